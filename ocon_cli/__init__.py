@@ -1,0 +1,1 @@
+"""The ``ocon`` console script: one entry point, one sub-command module per package."""

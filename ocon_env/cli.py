@@ -1,0 +1,77 @@
+"""``ocon data``: generate, inspect and plot datasets."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def register(sub) -> None:
+    from ocon_cli.args import add_dataclass
+
+    from .dataset import DatasetConfig
+
+    data = sub.add_parser("data", help="generate, inspect and plot Bennett datasets (Algorithms 1-2)",
+                          description="Generate, inspect and plot Bennett datasets (the paper's Algorithms 1 and 2).")
+    dsub = data.add_subparsers(dest="data_command", metavar="ACTION")
+
+    gen = dsub.add_parser("generate", help="run the pipeline and write one .npz file",
+                          description="Run the candidate grid, the three gates, the low-pass filter, the 64-frame "
+                          "subsampling, both normalization stages and the splits; write one .npz file.")
+    gen.add_argument("--out", type=Path, default=Path("data/bennett.npz"), help="output file (.npz) (default: data/bennett.npz)")
+    add_dataclass(gen, DatasetConfig)
+    gen.set_defaults(handler=_generate)
+
+    info = dsub.add_parser("info", help="counts, c99, ranges and the gate table of a dataset file")
+    info.add_argument("file", type=Path, help="a dataset .npz written by `ocon data generate`")
+    info.set_defaults(handler=_info)
+
+    plot = dsub.add_parser("plot", help="draw sample trajectories in 3D coloured by speed (the paper's Fig. 2)")
+    plot.add_argument("file", type=Path, nargs="?", help="dataset .npz (default: the cached default dataset)")
+    plot.add_argument("--out", type=Path, default=Path("fig2_samples.png"), help="output PNG (default: fig2_samples.png)")
+    plot.add_argument("--n", type=int, default=6, help="number of samples (default: 6)")
+    plot.add_argument("--seed", type=int, default=0, help="which samples (default: 0)")
+    plot.set_defaults(handler=_plot)
+    data.set_defaults(handler=lambda ns: data.print_help() or 2)
+
+
+def _generate(ns: argparse.Namespace) -> int:
+    import time
+
+    from ocon_cli.args import build
+    from ocon_cli.main import CLIError
+
+    from .dataset import DatasetConfig, generate
+
+    if ns.out.suffix != ".npz":
+        raise CLIError(f"--out must end in .npz, got {ns.out}")
+    config = build(DatasetConfig, ns)
+    t0 = time.perf_counter()
+    ds = generate(config, progress=True)
+    elapsed = time.perf_counter() - t0
+    try:
+        ds.save(ns.out)
+    except OSError as exc:
+        raise CLIError(f"cannot write {ns.out}: {exc.strerror or exc}") from None
+    print(ds.summary())
+    print(f"generated in {elapsed:.2f} s -> {ns.out}")
+    return 0
+
+
+def _info(ns: argparse.Namespace) -> int:
+    from .dataset import load
+
+    ds = load(ns.file)
+    print(f"{ns.file}  (format {ds.meta['format_version']}, ocon_env {ds.meta.get('package_version')})")
+    print(ds.summary())
+    return 0
+
+
+def _plot(ns: argparse.Namespace) -> int:
+    from .dataset import default, load
+    from .plots import plot_samples
+
+    ds = load(ns.file) if ns.file else default()
+    path = plot_samples(ds, ns.out, n=ns.n, seed=ns.seed)
+    print(f"wrote {path}")
+    return 0

@@ -1,0 +1,166 @@
+"""The one batched FK scorer that the environment and every synthesis method share.
+
+Everything here lives in the dataset's normalized frame (DESIGN.md section 3): a proposal is
+(a12n, alpha12) with a12n = a12 / a23 / c99, and the normalized joint-3 position is
+p = (-1/c99 - a12n cos theta2, -a12n cos(alpha23) sin theta2, a12n sin(alpha23) sin theta2),
+the circle of :mod:`ocon_env.kinematics` divided by a23 c99. Gate 1 reads |sin alpha12| <= a12n c99.
+
+Waypoint fit (the quantity every method minimizes and every table reports) is the RMS over the
+waypoints of the Euclidean distance between each target waypoint and the proposal's point:
+
+* ``phase="fixed"``: at the same driving angle as the target (the paper's protocol);
+* ``phase="free"``: the nearest point of the proposal's whole cycle, found on a grid of
+  ``free_grid`` angles and refined by Gauss-Newton in theta below the grid spacing.
+
+An infeasible proposal scores ``INFEASIBLE_FIT + excess`` (excess = |sin alpha12| / (a12n c99) - 1),
+finite and decreasing toward the feasible set, so searches are pulled back rather than stalled.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import features as F
+from ._checks import as_finite, last_dim
+
+INFEASIBLE_FIT = 10.0
+_TINY = np.finfo(float).tiny
+
+
+def a12_to_norm(a12, c99: float) -> np.ndarray:
+    """Raw a12 (a12 + a23 = 1) -> normalized a12n = a12 / a23 / c99."""
+    a12 = np.asarray(a12, dtype=np.float64)
+    return a12 / (1.0 - a12) / c99
+
+
+def a12_to_raw(a12n, c99: float) -> np.ndarray:
+    """Normalized a12n -> raw a12 = rho / (1 + rho), rho = a12n c99."""
+    rho = np.asarray(a12n, dtype=np.float64) * c99
+    return rho / (1.0 + rho)
+
+
+def twist23(a12n, alpha12, c99: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(alpha23, feasible, excess) for normalized proposals; alpha23 is finite everywhere."""
+    rho = np.maximum(np.asarray(a12n, dtype=np.float64) * c99, _TINY)
+    ratio = np.sin(alpha12) / rho
+    excess = np.maximum(np.abs(ratio) - 1.0, 0.0)
+    feasible = (excess == 0.0) & (np.asarray(a12n) > 0)
+    return np.arcsin(np.clip(ratio, -1.0, 1.0)), feasible, excess
+
+
+def joint3(a12n, alpha12, theta, c99: float, *, derivative: bool = False):
+    """Normalized joint-3 positions (..., 3) at driving angles ``theta`` (all broadcast).
+
+    With ``derivative=True`` also returns dp/dtheta1 (..., 3), exact.
+    Where a proposal is infeasible the values are those of the clipped ratio (finite, meaningless).
+    """
+    a12n = np.asarray(a12n, dtype=np.float64)
+    alpha12 = np.asarray(alpha12, dtype=np.float64)
+    b, _, _ = twist23(a12n, alpha12, c99)
+    n, d = np.sin(0.5 * (b + alpha12)), np.sin(0.5 * (b - alpha12))
+    a = d * np.sin(0.5 * theta)
+    c = n * np.cos(0.5 * theta)
+    inv = 1.0 / np.maximum(a * a + c * c, _TINY)
+    cos2 = (a * a - c * c) * inv
+    sin2 = 2.0 * a * c * inv
+    cb, sb = np.cos(b), np.sin(b)
+    p = np.stack([-1.0 / c99 - a12n * cos2, -a12n * cb * sin2, a12n * sb * sin2], axis=-1)
+    if not derivative:
+        return p
+    dtheta2 = -n * d * inv  # d theta2 / d theta1
+    dp = np.stack([a12n * sin2, -a12n * cb * cos2, a12n * sb * cos2], axis=-1) * dtheta2[..., None]
+    return p, dp
+
+
+def features(a12n, alpha12, c99: float, n_waypoints: int = F.N_IN, phase=0.0) -> np.ndarray:
+    """Exact waypoint features (..., n_waypoints, 7) of proposals, in the dataset's convention.
+
+    Positions at the waypoint frames, velocities by the same central difference over the 64-frame
+    neighbours the dataset uses, speed ratio over the waypoints. ``phase`` (scalar or (...,))
+    shifts every driving angle. Infeasible proposals raise ``ValueError``.
+    """
+    a12n = as_finite("a12n", a12n)
+    alpha12 = as_finite("alpha12", alpha12)
+    if not np.all(twist23(a12n, alpha12, c99)[1]):
+        raise ValueError("features() needs feasible proposals (Gate 1)")
+    th = _waypoint_theta(n_waypoints, phase)
+    step = 2.0 * np.pi / F.N_FRAMES
+    frames = F.traj_frame_indices()
+    idx = F.waypoint_indices(n_waypoints)
+    prev = frames[(idx - 1) % F.N_TRAJ] - frames[idx]
+    nxt = frames[(idx + 1) % F.N_TRAJ] - frames[idx]
+    prev = np.where(prev > 0, prev - F.N_FRAMES, prev) * step
+    nxt = np.where(nxt < 0, nxt + F.N_FRAMES, nxt) * step
+    args = (a12n[..., None], alpha12[..., None])
+    p = joint3(*args, th, c99)
+    v = 0.5 * (joint3(*args, th + nxt, c99) - joint3(*args, th + prev, c99))
+    return np.concatenate([p, v, F.speed_ratio(v)[..., None]], axis=-1)
+
+
+def _waypoint_theta(n_waypoints: int, phase) -> np.ndarray:
+    phase = np.asarray(phase, dtype=np.float64)
+    return F.waypoint_angles(n_waypoints) + phase[..., None]
+
+
+def waypoint_fit(
+    a12n,
+    alpha12,
+    targets,
+    c99: float,
+    *,
+    theta=None,
+    phase: str = "fixed",
+    target_velocity=None,
+    velocity_weight: float = 0.0,
+    free_grid: int = 360,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Waypoint fit of proposals against target positions; returns (fit, feasible).
+
+    Args:
+        a12n, alpha12: proposals, shape (...).
+        targets: target waypoint positions (..., N, 3), broadcast against the proposals.
+        c99: the dataset's stage-2 divisor.
+        theta: driving angles (N,) or (..., N) of the targets (default: the paper's waypoint angles
+            for N waypoints); ignored for ``phase="free"``.
+        phase: "fixed" or "free" (see module docstring).
+        target_velocity: optional (..., N, 3); adds ``velocity_weight * mean(1 - cos)`` between the
+            target's and the proposal's exact velocity directions.
+        free_grid: grid size of the nearest-point search for ``phase="free"``.
+    """
+    targets = np.asarray(targets, dtype=np.float64)
+    last_dim("targets", targets, 3)
+    a12n = np.asarray(a12n, dtype=np.float64)
+    alpha12 = np.asarray(alpha12, dtype=np.float64)
+    n_wp = targets.shape[-2]
+    _, feasible, excess = twist23(a12n, alpha12, c99)
+    pa, pb = a12n[..., None], alpha12[..., None]
+    if phase == "fixed":
+        th = F.waypoint_angles(n_wp) if theta is None else np.asarray(theta, dtype=np.float64)
+    elif phase == "free":
+        th = _nearest_theta(pa, pb, targets, c99, free_grid)
+    else:
+        raise ValueError(f"phase must be 'fixed' or 'free', got {phase!r}")
+    if target_velocity is None or velocity_weight == 0.0:
+        p = joint3(pa, pb, th, c99)
+        fit = np.sqrt(np.mean(np.sum((p - targets) ** 2, axis=-1), axis=-1))
+    else:
+        p, dp = joint3(pa, pb, th, c99, derivative=True)
+        fit = np.sqrt(np.mean(np.sum((p - targets) ** 2, axis=-1), axis=-1))
+        tv = np.asarray(target_velocity, dtype=np.float64)
+        cos = np.sum(dp * tv, -1) / np.maximum(np.linalg.norm(dp, axis=-1) * np.linalg.norm(tv, axis=-1), _TINY)
+        fit = fit + velocity_weight * np.mean(1.0 - cos, axis=-1)
+    fit = np.where(feasible, fit, INFEASIBLE_FIT + excess)
+    return fit, feasible
+
+
+def _nearest_theta(pa, pb, targets, c99, grid: int, newton_steps: int = 4) -> np.ndarray:
+    """Driving angle (..., N) of the proposal's point nearest each target waypoint."""
+    grid_theta = 2.0 * np.pi * np.arange(grid) / grid
+    curve = joint3(pa, pb, grid_theta, c99)  # (..., G, 3)
+    d2 = np.sum((curve[..., None, :, :] - targets[..., :, None, :]) ** 2, axis=-1)  # (..., N, G)
+    th = grid_theta[np.argmin(d2, axis=-1)]
+    for _ in range(newton_steps):  # Gauss-Newton on |p(theta) - w|^2, one angle per waypoint
+        p, dp = joint3(pa, pb, th, c99, derivative=True)
+        step = np.sum((p - targets) * dp, -1) / np.maximum(np.sum(dp * dp, -1), _TINY)
+        th = th - np.clip(step, -np.pi / grid, np.pi / grid)
+    return th
