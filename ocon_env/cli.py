@@ -11,14 +11,22 @@ def register(sub) -> None:
 
     from .dataset import DatasetConfig
 
-    data = sub.add_parser("data", help="generate, inspect and plot Bennett datasets (Algorithms 1-2)",
-                          description="Generate, inspect and plot Bennett datasets (the paper's Algorithms 1 and 2).")
+    data = sub.add_parser(
+        "data",
+        help="generate, inspect and plot Bennett datasets (Algorithms 1-2)",
+        description="Generate, inspect and plot Bennett datasets (the paper's Algorithms 1 and 2).",
+    )
     dsub = data.add_subparsers(dest="data_command", metavar="ACTION")
 
-    gen = dsub.add_parser("generate", help="run the pipeline and write one .npz file",
-                          description="Run the candidate grid, the three gates, the low-pass filter, the 64-frame "
-                          "subsampling, both normalization stages and the splits; write one .npz file.")
-    gen.add_argument("--out", type=Path, default=Path("data/bennett.npz"), help="output file (.npz) (default: data/bennett.npz)")
+    gen = dsub.add_parser(
+        "generate",
+        help="run the pipeline and write one .npz file",
+        description="Run the candidate grid, the three gates, the low-pass filter, the 64-frame "
+        "subsampling, both normalization stages and the splits; write one .npz file.",
+    )
+    gen.add_argument(
+        "--out", type=Path, default=Path("data/bennett.npz"), help="output file (.npz) (default: data/bennett.npz)"
+    )
     add_dataclass(gen, DatasetConfig)
     gen.set_defaults(handler=_generate)
 
@@ -28,7 +36,9 @@ def register(sub) -> None:
 
     plot = dsub.add_parser("plot", help="draw sample trajectories in 3D coloured by speed (the paper's Fig. 2)")
     plot.add_argument("file", type=Path, nargs="?", help="dataset .npz (default: the cached default dataset)")
-    plot.add_argument("--out", type=Path, default=Path("fig2_samples.png"), help="output PNG (default: fig2_samples.png)")
+    plot.add_argument(
+        "--out", type=Path, default=Path("fig2_samples.png"), help="output PNG (default: fig2_samples.png)"
+    )
     plot.add_argument("--n", type=int, default=6, help="number of samples (default: 6)")
     plot.add_argument("--seed", type=int, default=0, help="which samples (default: 0)")
     plot.set_defaults(handler=_plot)

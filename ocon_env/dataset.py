@@ -159,7 +159,9 @@ class Dataset:
         if gates:
             lines.append("gates:")
             lines += [f"  {k:<28} {v}" for k, v in gates.items()]
-        lines.append(f"a12 raw in [{self.a12.min():.4f}, {self.a12.max():.4f}], normalized up to {self.a12_norm.max():.4f}")
+        lines.append(
+            f"a12 raw in [{self.a12.min():.4f}, {self.a12.max():.4f}], normalized up to {self.a12_norm.max():.4f}"
+        )
         lines.append(f"alpha12 in [{np.degrees(self.alpha12.min()):.2f}, {np.degrees(self.alpha12.max()):.2f}] deg")
         inside = np.mean(np.abs(self.trajectory) <= 1.0)
         lines.append(f"normalized coordinates inside [-1, 1]: {100 * inside:.2f} %")
@@ -220,7 +222,9 @@ def generate(config: DatasetConfig | None = None, *, progress: bool = False, **o
     if config.solver == "lm":
         from .lm_solver import solve_many
 
-        traj, n_ok = solve_many(a12, alpha12, config.n_frames, tol=config.lm_tol, workers=config.workers, progress=progress)
+        traj, n_ok = solve_many(
+            a12, alpha12, config.n_frames, tol=config.lm_tol, workers=config.workers, progress=progress
+        )
     else:
         traj, n_ok = solve_closed_form(a12, alpha12, config.n_frames)
     ok = n_ok >= config.converge_fraction * config.n_frames
@@ -248,10 +252,22 @@ def generate(config: DatasetConfig | None = None, *, progress: bool = False, **o
     feats = F.waypoint_features(traj, vel, config.n_waypoints)
     from . import __version__
 
-    meta = {"format_version": FORMAT_VERSION, "package_version": __version__, "config": config.to_dict(), "gates": gates}
+    meta = {
+        "format_version": FORMAT_VERSION,
+        "package_version": __version__,
+        "config": config.to_dict(),
+        "gates": gates,
+    }
     ds = Dataset(
-        a12=a12, alpha12=alpha12, a12_norm=a12 / a23 / c99, trajectory=traj, velocity=vel,
-        features=feats, split_code=split_code, c99=c99, meta=meta,
+        a12=a12,
+        alpha12=alpha12,
+        a12_norm=a12 / a23 / c99,
+        trajectory=traj,
+        velocity=vel,
+        features=feats,
+        split_code=split_code,
+        c99=c99,
+        meta=meta,
     )
     ds.meta["content_hash"] = ds.content_hash
     return ds
@@ -301,8 +317,13 @@ def save(ds: Dataset, path) -> Path:
     try:
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
             for name in _ARRAYS:
-                zf.writestr(zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0)), _npy_bytes(getattr(ds, name)))
-            zf.writestr(zipfile.ZipInfo("meta.json", date_time=(1980, 1, 1, 0, 0, 0)), json.dumps(meta, sort_keys=True, indent=1))
+                zf.writestr(
+                    zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0)), _npy_bytes(getattr(ds, name))
+                )
+            zf.writestr(
+                zipfile.ZipInfo("meta.json", date_time=(1980, 1, 1, 0, 0, 0)),
+                json.dumps(meta, sort_keys=True, indent=1),
+            )
         os.replace(tmp, path)
     finally:
         if tmp.exists():
@@ -330,7 +351,9 @@ def load(path) -> Dataset:
             raise
         raise ValueError(f"{path} is corrupted: {exc}") from None
     if meta.get("format_version") != FORMAT_VERSION:
-        raise ValueError(f"{path} has dataset format {meta.get('format_version')!r}; this version reads {FORMAT_VERSION}: regenerate it with `ocon data generate`")
+        raise ValueError(
+            f"{path} has dataset format {meta.get('format_version')!r}; this version reads {FORMAT_VERSION}: regenerate it with `ocon data generate`"
+        )
     for key in ("c99", "content_hash", "config", "gates"):
         if key not in meta:
             raise ValueError(f"{path} metadata lacks {key!r}")
@@ -338,7 +361,7 @@ def load(path) -> Dataset:
     if _content_hash(arrays, c99) != meta["content_hash"]:
         raise ValueError(f"{path} failed its content-hash check: the file is corrupted or was edited")
     ds = Dataset(**arrays, c99=c99, meta=meta)
-    ds.config  # validates the stored config
+    DatasetConfig.from_dict(meta["config"])  # a config from another version fails here
     return ds
 
 

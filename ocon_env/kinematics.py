@@ -90,9 +90,7 @@ def closure_constant(a12, alpha12) -> tuple[np.ndarray, np.ndarray]:
 
 def dh_transform(theta, a, alpha) -> np.ndarray:
     """D-H link transform ``Rz(theta) Tx(a) Rx(alpha)``, shape (..., 4, 4) (paper eq. 1)."""
-    theta, a, alpha = np.broadcast_arrays(
-        as_finite("theta", theta), as_finite("a", a), as_finite("alpha", alpha)
-    )
+    theta, a, alpha = np.broadcast_arrays(as_finite("theta", theta), as_finite("a", a), as_finite("alpha", alpha))
     ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
     out = np.zeros(theta.shape + (4, 4))
     out[..., 0, :] = np.stack([ct, -st * ca, st * sa, a * ct], -1)

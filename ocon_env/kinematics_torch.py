@@ -62,9 +62,7 @@ def joint3_at(theta1: torch.Tensor, a12: torch.Tensor, alpha12: torch.Tensor, tw
     cos2 = (a * a - b * b) * inv
     sin2 = 2.0 * a * b * inv
     a23 = 1.0 - a12
-    return torch.stack(
-        [-a23 - a12 * cos2, -a12 * torch.cos(twist23) * sin2, a12 * torch.sin(twist23) * sin2], dim=-1
-    )
+    return torch.stack([-a23 - a12 * cos2, -a12 * torch.cos(twist23) * sin2, a12 * torch.sin(twist23) * sin2], dim=-1)
 
 
 def trajectory(a12, alpha12, n_frames: int = 360, phase: float = 0.0, clamp_ratio: float | None = None):
