@@ -7,7 +7,8 @@ Conventions (DESIGN.md section 2, paper eq. 1):
   sin(alpha12) / a12 = sin(alpha23) / a23 and the scale a12 + a23 = 1;
 * alpha23 on the principal branch of arcsin (our convention; the paper names none);
 * loop closure theta3 = -theta1, theta4 = -theta2, tan(theta1/2) tan(theta2/2) = K with
-  K = sin((alpha23 + alpha12)/2) / sin((alpha23 - alpha12)/2) = N / D.
+  K = sin((alpha23 + alpha12)/2) / sin((alpha23 - alpha12)/2) = 1 / (a23 cos alpha12 - a12 cos alpha23)
+  (the second form is exact near alpha12 = 0, pi, 2 pi, where the first cancels; see closure_constant).
 
 The traced point is fixed in the coupler's frame (link 23, the frame of ``T1 @ T2``); its default,
 the frame origin, is joint 3, the paper's "third joint endpoint". All functions broadcast over any
@@ -82,10 +83,20 @@ def require_feasible(a12, alpha12) -> np.ndarray:
 
 
 def closure_constant(a12, alpha12) -> tuple[np.ndarray, np.ndarray]:
-    """Numerator N and denominator D of K = N / D (kept apart: D = 0 at a12 = 1/2)."""
+    """Numerator N and denominator D of K = N / D, scaled so that N = 1 and D = a23 cos a12 - a12 cos a23.
+
+    sin((b + a)/2) / sin((b - a)/2) = (sin b + sin a) / sin(b - a) (b = alpha23, a = alpha12), and
+    with sin b = (a23/a12) sin a the common factor sin(a) / a12 cancels. The half-angle form loses
+    all digits near alpha12 = 0, pi, 2 pi (it subtracts nearly equal angles); this one loses none.
+    D = 0 only at a12 = 1/2, kept apart so the caller can use atan2.
+    """
     twist23 = require_feasible(a12, alpha12)
-    alpha12 = np.asarray(alpha12, dtype=np.float64)
-    return np.sin(0.5 * (twist23 + alpha12)), np.sin(0.5 * (twist23 - alpha12))
+    return _closure_nd(np.asarray(a12, dtype=np.float64), np.asarray(alpha12, dtype=np.float64), twist23)
+
+
+def _closure_nd(a12, alpha12, twist23):
+    d = (1.0 - a12) * np.cos(alpha12) - a12 * np.cos(twist23)
+    return np.ones_like(d), d
 
 
 def dh_transform(theta, a, alpha) -> np.ndarray:
@@ -166,7 +177,7 @@ def trajectory(a12, alpha12, n_frames: int = 360, phase: float = 0.0, point=None
         return coupler_positions(theta, a12, alpha12, q)
     a12, alpha12 = bennett_params(a12, alpha12)
     twist23 = require_feasible(a12, alpha12)
-    n, d = np.sin(0.5 * (twist23 + alpha12)), np.sin(0.5 * (twist23 - alpha12))
+    n, d = _closure_nd(a12, alpha12, twist23)
     shape = a12.shape
     a12f, tw23f, nf, df = (x.reshape(-1) for x in (a12, twist23, n, d))
     out = np.empty((a12f.size, theta.size, 3))
@@ -208,7 +219,7 @@ def _frames(theta1, a12, alpha12):
     a12, alpha12 = bennett_params(a12, alpha12)
     theta1 = as_finite("theta1", theta1)
     twist23 = require_feasible(a12, alpha12)
-    n, d = np.sin(0.5 * (twist23 + alpha12)), np.sin(0.5 * (twist23 - alpha12))
+    n, d = _closure_nd(a12, alpha12, twist23)
     theta2 = 2.0 * np.arctan2(n * np.cos(0.5 * theta1), d * np.sin(0.5 * theta1))
     r1 = _rot(theta1, alpha12)
     r12 = r1 @ _rot(theta2, twist23)

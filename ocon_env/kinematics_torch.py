@@ -54,10 +54,10 @@ def joint3_at(theta1: torch.Tensor, a12: torch.Tensor, alpha12: torch.Tensor, tw
     Same circle form as the numpy twin: p = (-a23 - a12 cos theta2, -a12 cos(alpha23) sin theta2,
     a12 sin(alpha23) sin theta2), theta2 from the half-angle rational form.
     """
-    n = torch.sin(0.5 * (twist23 + alpha12))
-    d = torch.sin(0.5 * (twist23 - alpha12))
+    # K = N / D with N = 1, D = a23 cos(alpha12) - a12 cos(alpha23) (numpy twin: closure_constant)
+    d = (1.0 - a12) * torch.cos(alpha12) - a12 * torch.cos(twist23)
     a = d * torch.sin(0.5 * theta1)
-    b = n * torch.cos(0.5 * theta1)
+    b = torch.cos(0.5 * theta1)
     inv = 1.0 / (a * a + b * b)
     cos2 = (a * a - b * b) * inv
     sin2 = 2.0 * a * b * inv

@@ -57,7 +57,10 @@ def joint3(a12n, alpha12, theta, c99: float, *, derivative: bool = False):
     a12n = np.asarray(a12n, dtype=np.float64)
     alpha12 = np.asarray(alpha12, dtype=np.float64)
     b, _, _ = twist23(a12n, alpha12, c99)
-    n, d = np.sin(0.5 * (b + alpha12)), np.sin(0.5 * (b - alpha12))
+    # K = N / D, here divided by a23 c99: N = 1 + rho, D = cos(alpha12) - rho cos(alpha23), rho = a12n c99
+    rho = a12n * c99
+    n = 1.0 + rho
+    d = np.cos(alpha12) - rho * np.cos(b)
     a = d * np.sin(0.5 * theta)
     c = n * np.cos(0.5 * theta)
     inv = 1.0 / np.maximum(a * a + c * c, _TINY)

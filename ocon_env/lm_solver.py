@@ -1,0 +1,118 @@
+"""The paper's numerical loop closure: Levenberg-Marquardt on T1 T2 T3 T4 = I, frame by frame.
+
+For each driving angle theta1 the unknowns are (theta2, theta3, theta4) and the residuals the 12
+non-trivial entries of T1 T2 T3 T4 - I. Frame k starts from frame k-1's solution (warm start); the
+first frame starts from the best of a few fixed guesses. A frame counts as converged when the
+solver reports success and every residual is below ``tol`` (the paper's epsilon = 1e-6); Gate 2
+needs that count. This is the paper's method, the cross-check of the closed form and the slow
+anchor of the speed benchmark: the closed form in :mod:`ocon_env.kinematics` replaces it.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from . import kinematics as K
+from ._checks import bennett_params, positive_int
+
+# Fixed first-frame guesses (theta2, theta3, theta4): deterministic, spread over the torus.
+_FIRST_GUESSES = np.array(
+    [
+        [np.pi, 0.0, np.pi],
+        [2.5, 0.5, -2.5],
+        [-2.5, -0.5, 2.5],
+        [1.0, 1.0, 1.0],
+        [-1.0, -1.0, -1.0],
+        [np.pi / 2, -np.pi / 2, np.pi],
+    ]
+)
+
+
+def _residuals(q, theta1, a, al):
+    t = K.dh_transform(np.array([theta1, q[0], q[1], q[2]]), a, al)
+    prod = t[0] @ t[1] @ t[2] @ t[3]
+    return (prod - np.eye(4))[:3, :].ravel()
+
+
+def solve_trajectory(a12: float, alpha12: float, n_frames: int = 360, tol: float = 1e-6, phase: float = 0.0):
+    """Solve the loop for one mechanism over ``n_frames`` driving angles.
+
+    Returns:
+        (positions (n_frames, 3) of joint 3, joint angles (n_frames, 4), converged mask (n_frames,)).
+        Unconverged frames keep the solver's last iterate (Gate 2 counts them).
+
+    Raises:
+        ValueError: on bad input or an infeasible pair (Gate 1).
+    """
+    from scipy.optimize import least_squares
+
+    a12_arr, alpha12_arr = bennett_params(a12, alpha12)
+    if a12_arr.ndim:
+        raise ValueError("solve_trajectory takes one mechanism; use solve_many for a batch")
+    n_frames = positive_int("n_frames", n_frames)
+    twist23 = float(K.require_feasible(a12, alpha12))
+    a = np.array([a12, 1.0 - a12, a12, 1.0 - a12], dtype=float)
+    al = np.array([alpha12, twist23, alpha12, twist23], dtype=float)
+    thetas = K.driving_angles(n_frames, phase)
+    q = np.zeros((n_frames, 3))
+    ok = np.zeros(n_frames, dtype=bool)
+    kw = dict(method="lm", xtol=tol * 1e-3, ftol=tol * 1e-3, gtol=tol * 1e-3)
+
+    best = None
+    for guess in _FIRST_GUESSES:
+        sol = least_squares(_residuals, guess, args=(thetas[0], a, al), **kw)
+        if best is None or sol.cost < best.cost:
+            best = sol
+    prev = best.x
+    for k, th in enumerate(thetas):
+        sol = best if k == 0 else least_squares(_residuals, prev, args=(th, a, al), **kw)
+        q[k] = sol.x
+        ok[k] = bool(sol.success) and float(np.abs(sol.fun).max()) < tol
+        prev = sol.x
+    angles = np.column_stack([thetas, q])
+    # joint 3 = origin of T1 T2
+    t1 = K.dh_transform(thetas, a12, alpha12)
+    t2 = K.dh_transform(q[:, 0], 1.0 - a12, twist23)
+    pos = (t1 @ t2)[:, :3, 3]
+    return pos, angles, ok
+
+
+def _solve_one(args):
+    a12, alpha12, n_frames, tol = args
+    pos, _, ok = solve_trajectory(a12, alpha12, n_frames, tol)
+    return pos, int(ok.sum())
+
+
+def solve_many(a12, alpha12, n_frames: int = 360, *, tol: float = 1e-6, workers: int = 0, progress: bool = False):
+    """LM trajectories for many mechanisms in a process pool: (positions (M, F, 3), converged counts (M,))."""
+    a12, alpha12 = (np.ravel(x) for x in bennett_params(a12, alpha12))
+    jobs = [(float(a), float(b), n_frames, tol) for a, b in zip(a12, alpha12, strict=True)]
+    workers = workers or os.cpu_count() or 1
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(jobs), desc="LM closure", unit="mech")
+    results = []
+    if workers == 1 or len(jobs) < 4:
+        for job in jobs:
+            results.append(_solve_one(job))
+            if bar is not None:
+                bar.update()
+    else:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for res in pool.map(_solve_one, jobs, chunksize=max(1, len(jobs) // (workers * 16))):
+                results.append(res)
+                if bar is not None:
+                    bar.update()
+    if bar is not None:
+        bar.close()
+    if not results:
+        return np.zeros((0, n_frames, 3)), np.zeros(0, dtype=int)
+    pos = np.stack([r[0] for r in results])
+    n_ok = np.array([r[1] for r in results])
+    return pos, n_ok
