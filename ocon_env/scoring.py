@@ -87,6 +87,22 @@ def features(a12n, alpha12, c99: float, n_waypoints: int = F.N_IN, phase=0.0) ->
     if not np.all(twist23(a12n, alpha12, c99)[1]):
         raise ValueError("features() needs feasible proposals (Gate 1)")
     th = _waypoint_theta(n_waypoints, phase)
+    prev, nxt = _stencil(n_waypoints)
+    args = (a12n[..., None], alpha12[..., None])
+    p = joint3(*args, th, c99)
+    v = _central_velocity(*args, th, prev, nxt, c99)
+    return np.concatenate([p, v, F.speed_ratio(v)[..., None]], axis=-1)
+
+
+def _stencil(n_waypoints: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """Angle offsets to the previous and next 64-frame samples of each waypoint.
+
+    For the paper's waypoints these are the dataset's own (irregular, rounded) frame neighbours; for
+    waypoints at arbitrary angles (``None``) the uniform spacing 2 pi / 64.
+    """
+    if n_waypoints is None:
+        h = 2.0 * np.pi / F.N_TRAJ
+        return np.array(-h), np.array(h)
     step = 2.0 * np.pi / F.N_FRAMES
     frames = F.traj_frame_indices()
     idx = F.waypoint_indices(n_waypoints)
@@ -94,10 +110,12 @@ def features(a12n, alpha12, c99: float, n_waypoints: int = F.N_IN, phase=0.0) ->
     nxt = frames[(idx + 1) % F.N_TRAJ] - frames[idx]
     prev = np.where(prev > 0, prev - F.N_FRAMES, prev) * step
     nxt = np.where(nxt < 0, nxt + F.N_FRAMES, nxt) * step
-    args = (a12n[..., None], alpha12[..., None])
-    p = joint3(*args, th, c99)
-    v = 0.5 * (joint3(*args, th + nxt, c99) - joint3(*args, th + prev, c99))
-    return np.concatenate([p, v, F.speed_ratio(v)[..., None]], axis=-1)
+    return prev, nxt
+
+
+def _central_velocity(a12n, alpha12, theta, prev, nxt, c99: float) -> np.ndarray:
+    """The dataset's velocity convention, (p(theta + next) - p(theta + prev)) / 2, per frame step."""
+    return 0.5 * (joint3(a12n, alpha12, theta + nxt, c99) - joint3(a12n, alpha12, theta + prev, c99))
 
 
 def _waypoint_theta(n_waypoints: int, phase) -> np.ndarray:
@@ -127,7 +145,8 @@ def waypoint_fit(
             for N waypoints); ignored for ``phase="free"``.
         phase: "fixed" or "free" (see module docstring).
         target_velocity: optional (..., N, 3); adds ``velocity_weight * mean(1 - cos)`` between the
-            target's and the proposal's exact velocity directions.
+            target's and the proposal's velocity directions, the proposal's taken with the dataset's
+            central difference (so the true mechanism scores exactly 0).
         free_grid: grid size of the nearest-point search for ``phase="free"``.
     """
     targets = np.asarray(targets, dtype=np.float64)
@@ -143,14 +162,14 @@ def waypoint_fit(
         th = _nearest_theta(pa, pb, targets, c99, free_grid)
     else:
         raise ValueError(f"phase must be 'fixed' or 'free', got {phase!r}")
-    if target_velocity is None or velocity_weight == 0.0:
-        p = joint3(pa, pb, th, c99)
-        fit = np.sqrt(np.mean(np.sum((p - targets) ** 2, axis=-1), axis=-1))
-    else:
-        p, dp = joint3(pa, pb, th, c99, derivative=True)
-        fit = np.sqrt(np.mean(np.sum((p - targets) ** 2, axis=-1), axis=-1))
+    p = joint3(pa, pb, th, c99)
+    fit = np.sqrt(np.mean(np.sum((p - targets) ** 2, axis=-1), axis=-1))
+    if target_velocity is not None and velocity_weight != 0.0:
+        paper_angles = phase == "fixed" and theta is None
+        prev, nxt = _stencil(n_wp if paper_angles else None)
+        v = _central_velocity(pa, pb, th, prev, nxt, c99)
         tv = np.asarray(target_velocity, dtype=np.float64)
-        cos = np.sum(dp * tv, -1) / np.maximum(np.linalg.norm(dp, axis=-1) * np.linalg.norm(tv, axis=-1), _TINY)
+        cos = np.sum(v * tv, -1) / np.maximum(np.linalg.norm(v, axis=-1) * np.linalg.norm(tv, axis=-1), _TINY)
         fit = fit + velocity_weight * np.mean(1.0 - cos, axis=-1)
     fit = np.where(feasible, fit, INFEASIBLE_FIT + excess)
     return fit, feasible
