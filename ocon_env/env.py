@@ -1,0 +1,641 @@
+"""Bennett-v0: propose a Bennett 4R linkage, get scored on how well it passes the target waypoints.
+
+The environment class is :class:`BennettEnv`; the action map is exposed as :func:`encode_action` and
+:func:`decode_action` so that agents (and O-ConNet used as a policy) produce actions the env decodes.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from . import dataset as D
+from . import features as F
+from . import scoring as S
+
+A12N_MIN = 1e-4
+"""Smallest normalized a12 an action can propose (action channel 0 = -1); the data start at 8.6e-4."""
+A12N_MAX = 2.0
+"""Largest normalized a12 (channel 0 = +1): the paper's A_max, headroom over the data's 1.19 (c99 = 41)."""
+LOG_EPS = 1e-9
+"""eps of the ``reward="neg_log10"`` transform, -log10(fit + eps): a perfect fit earns 9."""
+INFEASIBLE_FIT = S.INFEASIBLE_FIT
+"""Base fit of a proposal that fails Gate 1 (plus its excess); above any feasible fit (< 5.3)."""
+OBS_BOUND = 10.0
+"""Bound on observed target coordinates (normalized; the data reach 1.22): larger targets are refused."""
+
+_LOG_FIT_MAX = 3.0  # the log-fit channel is clipped here (infeasible fits reach ~253 for c99 = 41)
+_LOG_MIN = math.log(A12N_MIN)
+_LOG_SPAN = math.log(A12N_MAX / A12N_MIN)
+_TWO_PI = 2.0 * math.pi
+_OPTION_KEYS = ("a12", "alpha12", "index", "waypoints", "phase", "x0")
+_PHASES = ("fixed", "random", "free")
+_REWARDS = ("neg_fit", "neg_log10")
+
+
+def decode_action(action) -> tuple[np.ndarray, np.ndarray]:
+    """Action(s) (..., 3) in [-1, 1] -> (a12n, alpha12), float64.
+
+    a12n = exp(ln A12N_MIN + (u0 + 1) / 2 * ln(A12N_MAX / A12N_MIN)) (log-uniform over the box, so
+    a Gaussian policy explores the data's right-skewed a12n range evenly); alpha12 = atan2(u1, u2)
+    mod 2 pi in [0, 2 pi) (u1, u2 need not be unit length; u1 = u2 = 0 decodes to alpha12 = 0).
+    No validation: the env checks its actions itself.
+    """
+    u = np.asarray(action, dtype=np.float64)
+    a12n = np.exp(_LOG_MIN + 0.5 * (u[..., 0] + 1.0) * _LOG_SPAN)
+    alpha12 = np.mod(np.arctan2(u[..., 1], u[..., 2]), _TWO_PI)
+    return a12n, np.where(alpha12 >= _TWO_PI, 0.0, alpha12)
+
+
+def encode_action(a12n, alpha12, dtype=np.float32) -> np.ndarray:
+    """(a12n, alpha12) -> action(s) (..., 3), the inverse of :func:`decode_action`.
+
+    u0 = 2 ln(a12n / A12N_MIN) / ln(A12N_MAX / A12N_MIN) - 1, (u1, u2) = (sin, cos) alpha12, so
+    ``decode_action(encode_action(a, b)) == (a, b)`` to round-off of ``dtype`` for a12n in
+    [A12N_MIN, A12N_MAX] (outside, a12n is clipped into it) and any alpha12 (returned mod 2 pi).
+    float32 (the action space's dtype) keeps a12n to ~3e-7 relative; pass ``dtype=np.float64`` for
+    full precision (the env accepts float64 actions).
+
+    Raises:
+        ValueError: a NaN or Inf parameter.
+    """
+    a12n = np.asarray(a12n, dtype=np.float64)
+    alpha12 = np.asarray(alpha12, dtype=np.float64)
+    if not (np.all(np.isfinite(a12n)) and np.all(np.isfinite(alpha12))):
+        raise ValueError("encode_action: a12n and alpha12 must be finite")
+    a12n, alpha12 = np.broadcast_arrays(a12n, alpha12)
+    u0 = 2.0 * (np.log(np.clip(a12n, A12N_MIN, A12N_MAX)) - _LOG_MIN) / _LOG_SPAN - 1.0
+    u = np.stack([np.clip(u0, -1.0, 1.0), np.sin(alpha12), np.cos(alpha12)], axis=-1)
+    return u.astype(dtype)
+
+
+class BennettEnv(gym.Env):
+    """
+    ## Description
+
+    Inverse design of a Bennett 4R spatial linkage (O-ConNet, DESIGN.md). Each episode holds a target
+    mechanism, shown as ``n_waypoints`` waypoints of its joint-3 point (the paper's 7-d features
+    (p, v, r): position, central-difference velocity over the 64-frame trajectory, speed ratio), in
+    the dataset's normalized frame (a23 = 1, divided by c99). The agent proposes structural parameters
+    (a12n, alpha12), a12n = a12 / a23 / c99, and is scored by the shared batched FK scorer
+    :func:`ocon_env.scoring.waypoint_fit`: the RMS distance between each target waypoint and the
+    proposal's point at the same driving angle (``phase="fixed"`` / ``"random"``), or the nearest point
+    of its whole cycle (``phase="free"``).
+
+    Two modes. One-shot (``horizon=1``, the amortized setting): one proposal, then the episode ends.
+    Refinement (``horizon=H > 1``): up to H proposals; the observation also holds the current proposal
+    and its residuals, and the episode ends as soon as fit < ``tol``.
+
+    ## Action Space
+
+    ``Box(-1, 1, (3,), float32)`` (float64 actions are accepted too, for full precision), decoded in
+    ``step`` by :func:`decode_action`:
+
+    | Num | Action                                                   | Min | Max |
+    |-----|----------------------------------------------------------|-----|-----|
+    | 0   | u0: a12n = exp(ln 1e-4 + (u0 + 1)/2 ln(2 / 1e-4)), log-uniform in [1e-4, 2] | -1  | 1   |
+    | 1   | u1: sine channel, alpha12 = atan2(u1, u2) mod 2 pi        | -1  | 1   |
+    | 2   | u2: cosine channel                                        | -1  | 1   |
+
+    :func:`encode_action` is the inverse map. A NaN, a wrong shape or a value outside [-1, 1] raises
+    ``ValueError`` (SB3 clips its actions to the box before stepping).
+
+    ## Observation Space
+
+    ``Box(-inf, inf, (D,), float32)``, the concatenation of:
+
+    | Num           | Observation                                                   | Min  | Max |
+    |---------------|---------------------------------------------------------------|------|-----|
+    | 0 .. 7N-1     | target features, waypoint-major: (px, py, pz, vx, vy, vz, r) x N | -Inf | Inf |
+    | +2 if random  | cos phi, sin phi of the episode's phase offset (``phase="random"``) | -1 | 1 |
+    | +3 if H > 1   | current proposal as an action (u0, u1, u2), :func:`encode_action` | -1 | 1 |
+    | +3N if H > 1  | residuals, proposal point - target position, per waypoint      | -Inf | Inf |
+    | +1 if H > 1   | feasible (1.0) or not (0.0), the current proposal              | 0    | 1   |
+    | +1 if H > 1   | log10(fit + 1e-9) of the current proposal                      | -9   | Inf |
+    | +1 if H > 1   | steps left / H                                                 | 0    | 1   |
+
+    so D = 7N (+2) (+3N + 6). Targets built from parameters use the exact FK features
+    (:func:`ocon_env.scoring.features`; for dataset targets, of the true parameters, not the stored
+    low-passed ones). With ``noise_std > 0`` the positions carry Gaussian noise (drawn once per episode;
+    the velocity and ratio columns stay clean). With ``phase="free"`` the residuals are taken at the
+    proposal's nearest points.
+
+    ## Rewards
+
+    With fit the waypoint fit of the proposal (normalized units; ``use_velocity`` adds
+    ``velocity_weight * mean(1 - cos)`` between the target's exact and the proposal's velocity
+    directions): ``reward="neg_fit"`` gives -fit, ``reward="neg_log10"`` gives -log10(fit + 1e-9)
+    (monotone, in [-2.5, 9] for feasible proposals). A proposal that fails Gate 1
+    (|sin alpha12| > a12n c99, no real alpha23) has the finite fit ``10 + excess``, excess =
+    |sin alpha12| / (a12n c99) - 1 (at most 243), worse than any feasible fit (at most 5.3), and
+    ``info["feasible"] = False``; rewards are never NaN. With noise the fit is against the noisy
+    waypoints the agent sees (``info["fit_clean"]`` against the clean ones).
+
+    ## Starting State
+
+    The target: a random sample of the dataset split (uniform, from ``self.np_random``), or
+    ``options``: ``{"a12": raw a12 in (0, 1), "alpha12": rad}``, ``{"index": i}`` (row i of the split),
+    or ``{"waypoints": (N, 7) or (N, 3) array}`` in normalized units (with (N, 3), velocity and ratio
+    columns are zero and ``use_velocity`` is not allowed). ``"phase": phi`` fixes the offset for
+    ``phase="random" | "free"`` (otherwise phi ~ U[0, 2 pi); ``phase="fixed"``: phi = 0, the paper's
+    angles). In refinement mode the first proposal is a random feasible one, or ``"x0": (a12n, alpha12)``.
+    Malformed options raise ``ValueError`` naming the problem.
+
+    ## Episode End
+
+    One-shot: terminated after the single step. Refinement: terminated when fit < ``tol``, truncated
+    after ``horizon`` steps. The env owns its horizon because the horizon changes the observation (the
+    steps-left channel), so ``Bennett-v0`` is registered without ``max_episode_steps``; pass
+    ``max_episode_steps`` to ``gym.make`` for an extra external limit. ``info["is_success"]`` is
+    fit < ``tol`` at every step (SB3 reads it at episode end).
+
+    ``info`` holds: ``fit``, ``feasible``, ``a12n``, ``a12`` (raw, a12 + a23 = 1), ``alpha12`` (the
+    decoded proposal), ``is_success``, ``phase_offset``; when the target has known parameters also
+    ``true_a12n``, ``true_a12``, ``true_alpha12``, ``a12n_error`` (absolute), ``alpha12_error``
+    (absolute, wrapped into [0, pi]) and, for ``phase="free"`` without velocity (where the twin
+    {alpha12, pi - alpha12} cannot be told apart), ``alpha12_twin_error``; dataset targets add
+    ``index``; ``fit_clean`` with noise.
+
+    ## Arguments
+
+    ```python
+    >>> import gymnasium as gym
+    >>> import ocon_env
+    >>> env = gym.make("Bennett-v0", split="test", n_waypoints=3, phase="fixed", horizon=1)
+    >>> obs, info = env.reset(seed=0)
+    >>> obs.shape
+    (21,)
+    >>> action = ocon_env.env.encode_action(info["true_a12n"], info["true_alpha12"], dtype=np.float64)
+    >>> obs, reward, terminated, truncated, info = env.step(action)
+    >>> info["fit"] < 1e-12
+    True
+
+    ```
+
+    * ``dataset``: a :class:`ocon_env.dataset.Dataset`, a path to a dataset file, or None (the default
+      dataset, :func:`ocon_env.dataset.default`, loaded once per process). It gives c99 and the targets.
+    * ``split``: "train" (default), "val", "test" or "ood".
+    * ``n_waypoints``: N >= 2 (default 3, the paper's).
+    * ``phase``: "fixed" (default), "random" (per-episode offset, observed, scored at known angles) or
+      "free" (per-episode offset, not observed, nearest-point scoring).
+    * ``noise_std``: standard deviation of the noise on observed waypoint positions (default 0).
+    * ``use_velocity``: add the velocity-direction term to the fit (default False);
+      ``velocity_weight`` its weight (default 0.1).
+    * ``horizon``: 1 (one-shot, default) or H > 1 (refinement).
+    * ``reward``: "neg_fit" (default) or "neg_log10".
+    * ``tol``: success threshold on the fit (default 1e-3).
+    * ``render_mode``: None or "rgb_array".
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+
+    def __init__(
+        self,
+        dataset=None,
+        split: str = "train",
+        n_waypoints: int = F.N_IN,
+        phase: str = "fixed",
+        noise_std: float = 0.0,
+        use_velocity: bool = False,
+        velocity_weight: float = 0.1,
+        horizon: int = 1,
+        reward: str = "neg_fit",
+        tol: float = 1e-3,
+        render_mode: str | None = None,
+    ):
+        if isinstance(n_waypoints, bool) or not isinstance(n_waypoints, (int, np.integer)) or n_waypoints < 2:
+            raise ValueError(f"n_waypoints must be an integer >= 2, got {n_waypoints!r}")
+        if phase not in _PHASES:
+            raise ValueError(f"phase must be one of {_PHASES}, got {phase!r}")
+        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
+            raise ValueError(f"horizon must be an integer >= 1, got {horizon!r}")
+        if reward not in _REWARDS:
+            raise ValueError(f"reward must be one of {_REWARDS}, got {reward!r}")
+        for name, value in (("noise_std", noise_std), ("velocity_weight", velocity_weight), ("tol", tol)):
+            if not (isinstance(value, (int, float, np.floating)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        self.n_waypoints = int(n_waypoints)
+        self.phase = phase
+        self.noise_std = float(noise_std)
+        self.use_velocity = bool(use_velocity)
+        self.velocity_weight = float(velocity_weight) if use_velocity else 0.0
+        self.horizon = int(horizon)
+        self.reward_mode = reward
+        self.tol = float(tol)
+        self.render_mode = render_mode
+        self.split = split
+
+        self._targets = _split_targets(dataset, split, self.n_waypoints)
+        self.c99 = self._targets.c99
+        self._theta0 = F.waypoint_angles(self.n_waypoints)
+        self._scorer_phase = "free" if phase == "free" else "fixed"
+        self._twin = phase == "free" and not self.use_velocity
+        self._log_reward = reward == "neg_log10"
+
+        n = self.n_waypoints
+        self._n_target = 7 * n + (2 if phase == "random" else 0)
+        dim = self._n_target + (3 * n + 6 if self.horizon > 1 else 0)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+        self.observation_space = _observation_space(n, phase == "random", self.horizon > 1)
+
+        self._obs = np.zeros(dim, dtype=np.float32)
+        self._fast_reset = phase == "fixed" and self.noise_std == 0.0 and not self.use_velocity and self.horizon == 1
+        self._active = False  # an episode is running (reset done, not ended)
+        self._t = 0
+        self._info0: dict = {}
+        self._last = None  # the last proposal (a12n, alpha12), for render
+
+    def step(self, action):
+        if not self._active:
+            raise RuntimeError("BennettEnv.step() called before reset() or after the episode ended; call reset() first")
+        if type(action) is np.ndarray and action.shape == (3,) and action.dtype.kind == "f":
+            u0, u1, u2 = action.tolist()
+        else:
+            u0, u1, u2 = _as_action(action)
+        if not (-1.0 <= u0 <= 1.0 and -1.0 <= u1 <= 1.0 and -1.0 <= u2 <= 1.0):
+            raise ValueError(_action_problem((u0, u1, u2)))
+        a12n = math.exp(_LOG_MIN + 0.5 * (u0 + 1.0) * _LOG_SPAN)
+        alpha12 = math.atan2(u1, u2) % _TWO_PI
+        if alpha12 >= _TWO_PI:
+            alpha12 = 0.0
+        fit, feasible = self._score(a12n, alpha12, self._wp)
+        self._t += 1
+        self._last = (a12n, alpha12)
+        success = fit < self.tol
+        if self.horizon == 1:
+            terminated, truncated = True, False
+            obs = self._obs.copy()
+        else:
+            terminated = success
+            truncated = not success and self._t >= self.horizon
+            obs = self._get_obs(a12n, alpha12, fit, feasible)
+        self._active = not (terminated or truncated)
+        reward = -math.log10(fit + LOG_EPS) if self._log_reward else -fit
+        info = self._get_info(a12n, alpha12, fit, feasible, success)
+        return obs, reward, terminated, truncated, info
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._active = False  # a failed reset leaves no episode running
+        if not options and self._fast_reset:  # the common case, kept lean for one-shot throughput
+            self._install_row(int(self.np_random.integers(len(self._targets.a12n))))
+        else:
+            self._install(self._draw_target(options or {}))
+        self._t = 0
+        self._last = None
+        info = dict(self._info0)
+        if self.horizon == 1:
+            obs = self._obs.copy()
+        else:
+            a12n, alpha12 = self._x0
+            fit, feasible = self._score(a12n, alpha12, self._wp)
+            obs = self._get_obs(a12n, alpha12, fit, feasible)
+            info.update(fit=fit, feasible=feasible, a12n=a12n, alpha12=alpha12)
+        self._active = True
+        return obs, info
+
+    def _get_obs(self, a12n: float, alpha12: float, fit: float, feasible: bool) -> np.ndarray:
+        """Refinement observation: target block, proposal, residuals, feasible, log fit, steps left."""
+        k = self._n_target
+        n = self.n_waypoints
+        obs = self._obs
+        obs[k : k + 3] = encode_action(a12n, alpha12, dtype=np.float64)
+        pa, pb = np.array([a12n]), np.array([alpha12])
+        if self._scorer_phase == "free":
+            theta = S._nearest_theta(pa, pb, self._wp, self.c99, 360)
+        else:
+            theta = self._theta
+        obs[k + 3 : k + 3 + 3 * n] = (S.joint3(pa, pb, theta, self.c99) - self._wp).ravel()
+        log_fit = min(math.log10(fit + LOG_EPS), _LOG_FIT_MAX)
+        obs[k + 3 + 3 * n :] = (float(feasible), log_fit, (self.horizon - self._t) / self.horizon)
+        return obs.copy()
+
+    def _get_info(self, a12n: float, alpha12: float, fit: float, feasible: bool, success: bool) -> dict:
+        rho = a12n * self.c99
+        info = dict(self._info0)
+        info.update(fit=fit, feasible=feasible, a12n=a12n, a12=rho / (1.0 + rho), alpha12=alpha12, is_success=success)
+        true_alpha = info.get("true_alpha12")
+        if true_alpha is not None:
+            info["a12n_error"] = abs(a12n - info["true_a12n"])
+            info["alpha12_error"] = _abs_wrap(alpha12 - true_alpha)
+            if self._twin:
+                info["alpha12_twin_error"] = min(info["alpha12_error"], _abs_wrap(alpha12 - (math.pi - true_alpha)))
+        if self.noise_std > 0.0:
+            info["fit_clean"] = self._score(a12n, alpha12, self._wp_clean)[0]
+        return info
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without render_mode; create the env with render_mode='rgb_array'")
+            return None
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        theta = 2.0 * np.pi * F.traj_frame_indices() / F.N_FRAMES + self._phi
+        theta = np.append(theta, theta[:1])
+        fig = Figure(figsize=(4.8, 4.8), dpi=100)
+        canvas = FigureCanvasAgg(fig)
+        ax = fig.add_subplot(projection="3d")
+        if self._true is not None:
+            ax.plot(*S.joint3(*self._true, theta, self.c99).T, "-", color="tab:blue", lw=1.5, label="true")
+        if self._last is not None:
+            p = S.joint3(*self._last, theta, self.c99)
+            ax.plot(*p.T, "--", color="tab:red", lw=1.5, label="proposal")
+        ax.scatter(*self._wp.T, marker="*", s=120, color="tab:orange", depthshade=False, label="waypoints")
+        ax.legend(loc="upper left", fontsize=7)
+        ax.tick_params(labelsize=6)
+        title = f"step {self._t}"
+        if self._last is not None:
+            fit = self._score(*self._last, self._wp)[0]
+            title += f"  fit {fit:.3g}  a12n {self._last[0]:.4f}  alpha12 {math.degrees(self._last[1]):.1f} deg"
+        ax.set_title(title, fontsize=8)
+        canvas.draw()
+        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+
+    def close(self):
+        self._active = False
+
+    # -- episode set-up -------------------------------------------------------------------------
+
+    def _score(self, a12n: float, alpha12: float, targets: np.ndarray) -> tuple[float, bool]:
+        fit, feasible = S.waypoint_fit(
+            a12n,
+            alpha12,
+            targets,
+            self.c99,
+            theta=self._theta,
+            phase=self._scorer_phase,
+            target_velocity=self._tv,
+            velocity_weight=self.velocity_weight,
+        )
+        return float(fit), bool(feasible)
+
+    def _draw_target(self, options: dict) -> dict:
+        """Validate ``options`` and choose this episode's target; mutates nothing but np_random."""
+        if not isinstance(options, dict):
+            raise ValueError(f"options must be a dict, got {type(options).__name__}")
+        unknown = sorted(set(options) - set(_OPTION_KEYS))
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; valid keys are {list(_OPTION_KEYS)}")
+        kinds = [k for k in (("a12", "alpha12"), ("index",), ("waypoints",)) if any(x in options for x in k)]
+        if len(kinds) > 1:
+            raise ValueError(f"give one target: a12 + alpha12, index, or waypoints; got {sorted(options)}")
+        n = self.n_waypoints
+        rng = self.np_random
+
+        if "phase" in options:
+            if self.phase == "fixed":
+                raise ValueError("the 'phase' option needs phase='random' or 'free' (this env has phase='fixed')")
+            phi = _finite_scalar("phase", options["phase"])
+        else:
+            phi = float(rng.uniform(0.0, _TWO_PI)) if self.phase != "fixed" else 0.0
+
+        true = index = None
+        features = None
+        if "waypoints" in options:
+            wp = _finite_array("waypoints", options["waypoints"])
+            if wp.shape not in ((n, 7), (n, 3)):
+                raise ValueError(f"waypoints must have shape ({n}, 7) or ({n}, 3) (n_waypoints={n}), got {wp.shape}")
+            if wp.shape[1] == 3:
+                if self.use_velocity:
+                    raise ValueError("use_velocity=True needs (N, 7) waypoints (with velocities), got (N, 3)")
+                wp = np.concatenate([wp, np.zeros((n, 4))], axis=1)
+            features = wp
+        elif "a12" in options or "alpha12" in options:
+            if not ("a12" in options and "alpha12" in options):
+                raise ValueError("options need both 'a12' (raw, in (0, 1)) and 'alpha12' (rad)")
+            a12 = _finite_scalar("a12", options["a12"])
+            alpha12 = _finite_scalar("alpha12", options["alpha12"])
+            if not 0.0 < a12 < 1.0:
+                raise ValueError(f"a12 must be raw, in the open interval (0, 1) (a12 + a23 = 1), got {a12}")
+            a12n = float(S.a12_to_norm(a12, self.c99))
+            _, ok, excess = S.twist23(a12n, alpha12, self.c99)
+            if not ok:
+                ratio = float(excess) + 1.0
+                raise ValueError(
+                    f"target a12={a12}, alpha12={alpha12} is infeasible (Gate 1: |a23/a12 sin alpha12| = {ratio:.4g} > 1)"
+                )
+            true = (a12n, alpha12 % _TWO_PI)
+        else:
+            m = len(self._targets.a12n)
+            if "index" in options:
+                index = options["index"]
+                if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < m:
+                    raise ValueError(
+                        f"index must be an integer in [0, {m}) (rows of split {self.split!r}), got {index!r}"
+                    )
+                index = int(index)
+            else:
+                index = int(rng.integers(m))
+            true = (float(self._targets.a12n[index]), float(self._targets.alpha12[index]))
+            if self.phase == "fixed":
+                features = self._targets.features[index]
+
+        if features is None:
+            features = S.features(true[0], true[1], self.c99, n, phase=phi)
+        if np.max(np.abs(features[:, :6])) > OBS_BOUND:
+            raise ValueError(
+                f"target waypoints reach {np.max(np.abs(features[:, :6])):.3g}, beyond the observation bound "
+                f"{OBS_BOUND} (normalized units; the data reach 1.22): is the target normalized?"
+            )
+        noise = rng.normal(0.0, self.noise_std, size=(n, 3)) if self.noise_std > 0.0 else None
+
+        x0 = None
+        if "x0" in options:
+            if self.horizon == 1:
+                raise ValueError("the 'x0' option (first proposal) needs refinement mode (horizon > 1)")
+            x0 = _finite_array("x0", options["x0"])
+            if x0.shape != (2,):
+                raise ValueError(f"x0 must be (a12n, alpha12), shape (2,), got {x0.shape}")
+            x0 = (float(x0[0]), float(x0[1]) % _TWO_PI)
+        elif self.horizon > 1:
+            x0 = self._random_feasible()
+        return dict(features=features, true=true, index=index, phi=phi, noise=noise, x0=x0)
+
+    def _random_feasible(self) -> tuple[float, float]:
+        """A proposal decoded from uniform actions, the first of 32 draws that passes Gate 1."""
+        a12n, alpha12 = decode_action(self.np_random.uniform(-1.0, 1.0, size=(32, 3)))
+        ok = S.twist23(a12n, alpha12, self.c99)[1]
+        i = int(np.argmax(ok)) if ok.any() else None
+        if i is None:  # probability ~1e-11; a fixed mid-range mechanism
+            return 0.05, 1.0
+        return float(a12n[i]), float(alpha12[i])
+
+    def _install_row(self, index: int) -> None:
+        """:meth:`_install` for dataset row ``index`` at phase 0, no noise, one-shot, from cached arrays."""
+        t = self._targets
+        self._phi = 0.0
+        self._true = (float(t.a12n[index]), float(t.alpha12[index]))
+        self._wp = self._wp_clean = t.positions[index]
+        self._theta = self._theta0
+        self._tv = None
+        self._obs[:] = t.obs[index]
+        self._info0 = {
+            "phase_offset": 0.0,
+            "true_a12n": self._true[0],
+            "true_a12": float(t.a12[index]),
+            "true_alpha12": self._true[1],
+            "index": index,
+        }
+
+    def _install(self, target: dict) -> None:
+        """Per-episode constants, so step() only decodes and scores."""
+        n = self.n_waypoints
+        features = target["features"]
+        phi = target["phi"]
+        self._phi = phi
+        self._true = target["true"]
+        self._wp_clean = np.ascontiguousarray(features[:, :3], dtype=np.float64)
+        if target["noise"] is None:
+            self._wp = self._wp_clean
+        else:  # clipped into the observation box (matters only for absurd noise_std)
+            self._wp = np.clip(self._wp_clean + target["noise"], -OBS_BOUND, OBS_BOUND)
+        self._x0 = target["x0"]
+        self._theta = self._theta0 + phi if self._scorer_phase == "fixed" else None
+        if self.use_velocity:
+            if self._true is not None:  # exact tangents of the target at its angles
+                self._tv = S.joint3(*self._true, self._theta0 + phi, self.c99, derivative=True)[1]
+            else:
+                self._tv = np.ascontiguousarray(features[:, 3:6], dtype=np.float64)
+        else:
+            self._tv = None
+        obs = self._obs
+        obs[:] = 0.0
+        obs[: 7 * n] = features.ravel()
+        obs[: 7 * n].reshape(n, 7)[:, :3] = self._wp
+        if self.phase == "random":
+            obs[7 * n : 7 * n + 2] = (math.cos(phi), math.sin(phi))
+        info = {"phase_offset": phi}
+        if self._true is not None:
+            rho = self._true[0] * self.c99
+            info.update(true_a12n=self._true[0], true_a12=rho / (1.0 + rho), true_alpha12=self._true[1])
+        if target["index"] is not None:
+            info["index"] = target["index"]
+        self._info0 = info
+
+
+def _observation_space(n: int, with_phase: bool, refine: bool) -> spaces.Box:
+    """The bounds of the table in the class docstring."""
+    wp = np.tile([OBS_BOUND] * 6 + [1.0], n)
+    low, high = [np.where(np.arange(7 * n) % 7 == 6, 0.0, -wp)], [wp]
+    if with_phase:
+        low.append([-1.0, -1.0])
+        high.append([1.0, 1.0])
+    if refine:
+        res = OBS_BOUND + A12N_MAX + 1.0  # |proposal point| <= A12N_MAX + 1 / c99
+        low += [[-1.0] * 3, [-res] * (3 * n), [0.0, math.log10(LOG_EPS), 0.0]]
+        high += [[1.0] * 3, [res] * (3 * n), [1.0, _LOG_FIT_MAX, 1.0]]
+    return spaces.Box(np.concatenate(low).astype(np.float32), np.concatenate(high).astype(np.float32), dtype=np.float32)
+
+
+# -- targets: loaded once per process ---------------------------------------------------------------
+
+
+class _Targets:
+    """The parameters (and phase-0 exact features) of one split, shared by every env of a process."""
+
+    def __init__(self, ds: D.Dataset, split: str, n_waypoints: int):
+        if split not in D.SPLITS:
+            raise ValueError(f"split must be one of {D.SPLITS}, got {split!r}")
+        mask = ds.split_code == D.SPLITS.index(split)
+        if not mask.any():
+            raise ValueError(f"split {split!r} of this dataset is empty")
+        self.c99 = float(ds.c99)
+        self.a12n = np.ascontiguousarray(ds.a12_norm[mask], dtype=np.float64)
+        self.alpha12 = np.ascontiguousarray(ds.alpha12[mask], dtype=np.float64)
+        self.features = S.features(self.a12n, self.alpha12, self.c99, n_waypoints)  # exact FK, (M, N, 7)
+        self.features.setflags(write=False)
+        self.positions = np.ascontiguousarray(self.features[..., :3])  # (M, N, 3) scoring targets
+        self.obs = self.features.reshape(len(self.a12n), -1).astype(np.float32)  # (M, 7N) one-shot obs
+        rho = self.a12n * self.c99
+        self.a12 = rho / (1.0 + rho)
+        for arr in (self.positions, self.obs, self.a12):
+            arr.setflags(write=False)
+
+
+_DATASETS: dict = {}
+_TARGETS: dict = {}
+
+
+def _split_targets(dataset, split: str, n_waypoints: int) -> _Targets:
+    if dataset is None:
+        key = ("default",)
+        if key not in _DATASETS:
+            _DATASETS[key] = D.default()
+        ds = _DATASETS[key]
+    elif isinstance(dataset, (str, Path)):
+        path = Path(dataset).expanduser().resolve()
+        if not path.is_file():
+            raise ValueError(f"dataset: no dataset file at {path}")
+        key = ("path", str(path), path.stat().st_mtime_ns)
+        if key not in _DATASETS:
+            _DATASETS[key] = D.load(path)
+        ds = _DATASETS[key]
+    elif isinstance(dataset, D.Dataset):
+        key = ("object", id(dataset))
+        entry = _DATASETS.get(key)
+        if entry is not dataset:  # keep a reference so the id is not reused
+            _DATASETS[key] = dataset
+        ds = dataset
+    else:
+        raise ValueError(f"dataset must be None, a path or an ocon_env.dataset.Dataset, got {type(dataset).__name__}")
+    tkey = (key, split, n_waypoints)
+    if tkey not in _TARGETS:
+        _TARGETS[tkey] = _Targets(ds, split, n_waypoints)
+    return _TARGETS[tkey]
+
+
+# -- validation helpers ------------------------------------------------------------------------------
+
+
+def _abs_wrap(delta: float) -> float:
+    """|delta| folded into [0, pi]."""
+    return abs((delta + math.pi) % _TWO_PI - math.pi)
+
+
+def _as_action(action) -> tuple[float, float, float]:
+    try:
+        arr = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"action must be a numeric array of shape (3,), got {type(action).__name__}") from None
+    if arr.shape != (3,):
+        raise ValueError(f"action must have shape (3,), got {arr.shape}")
+    return tuple(arr.tolist())
+
+
+def _action_problem(u) -> str:
+    if not all(math.isfinite(x) for x in u):
+        return f"action must be finite, got {list(u)}"
+    return f"action must lie in the box [-1, 1]^3, got {list(u)}"
+
+
+def _finite_scalar(name: str, value) -> float:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"option {name!r} must be a number, got {type(value).__name__}") from None
+    if arr.shape != ():
+        raise ValueError(f"option {name!r} must be a scalar, got shape {arr.shape}")
+    if not math.isfinite(float(arr)):
+        raise ValueError(f"option {name!r} must be finite, got {float(arr)}")
+    return float(arr)
+
+
+def _finite_array(name: str, value) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"option {name!r} must be a numeric array, got {type(value).__name__}") from None
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"option {name!r} must be finite; it holds NaN or Inf")
+    return arr
