@@ -32,6 +32,7 @@ def plot_samples(ds, out, n: int = 6, seed: int = 0) -> Path:
             ax.plot(*closed[j : j + 2].T, color=plt.cm.plasma(speed[j] / max(speed.max(), 1e-300)), lw=2)
         wp = ds.features[i, :, :3]
         ax.scatter(*wp.T, marker="*", s=90, color="tab:orange", depthshade=False)
+        _equal_axes(ax, p)
         ax.set_title(f"a12={ds.a12[i]:.3f}  alpha12={np.degrees(ds.alpha12[i]):.1f} deg", fontsize=9)
         ax.tick_params(labelsize=6)
     fig.suptitle("Joint-3 trajectories (normalized), colour = speed, stars = waypoints")
@@ -40,3 +41,12 @@ def plot_samples(ds, out, n: int = 6, seed: int = 0) -> Path:
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def _equal_axes(ax, points: np.ndarray) -> None:
+    """Same scale on x, y, z so circles look like circles."""
+    centre = 0.5 * (points.max(0) + points.min(0))
+    half = 0.5 * float(np.max(points.max(0) - points.min(0))) or 1.0
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
