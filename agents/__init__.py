@@ -1,0 +1,38 @@
+"""Bennett linkage synthesis: one ``synthesize()`` over exact, search, local, amortized and prior methods.
+
+>>> import agents
+>>> from ocon_env.scoring import features
+>>> w = features(0.3, 1.0, c99=41.0)              # (3, 7) waypoint features of a known mechanism
+>>> r = agents.synthesize(w, "analytic", c99=41.0)
+>>> bool(r.success), round(float(r.a12n), 12), round(float(r.alpha12), 12)
+(True, 0.3, 1.0)
+"""
+
+from __future__ import annotations
+
+from .prior import MethodUnavailable
+from .registry import DEFAULT_FIT_TOL, describe, get_method, methods, synthesize
+from .result import SynthesisResult
+
+__all__ = [
+    "DEFAULT_FIT_TOL",
+    "MethodUnavailable",
+    "SynthesisResult",
+    "describe",
+    "get_method",
+    "methods",
+    "synthesize",
+    "OConNetPolicy",
+]
+
+
+def __getattr__(name: str):
+    if name == "OConNetPolicy":
+        from .policy import OConNetPolicy
+
+        return OConNetPolicy
+    if name == "policy":
+        import importlib
+
+        return importlib.import_module(".policy", __name__)
+    raise AttributeError(f"module 'agents' has no attribute {name!r}")

@@ -1,0 +1,313 @@
+"""Local refinement: Levenberg-Marquardt on the waypoint residuals, with an analytic Jacobian.
+
+Residuals are the per-waypoint position differences p(theta_i; a12n, alpha12) - w_i (from the shared
+``ocon_env.scoring.joint3``), parameters x = (a12n, alpha12). The Jacobian is analytic; with
+rho = a12n c99, b = alpha23 = arcsin(sin(alpha12) / rho), N = 1 + rho, D = cos(alpha12) - rho cos(b),
+tan(theta2 / 2) = N cos(theta1 / 2) / (D sin(theta1 / 2)) and
+p = c + a12n (-cos theta2, -cos b sin theta2, sin b sin theta2):
+
+    db/da12n = -tan(b) / a12n,          db/dalpha12 = cos(alpha12) / (rho cos b)
+    dtheta2 = sin(theta1) (D dN - N dD) / (A^2 + C^2),   A = D sin(theta1/2), C = N cos(theta1/2)
+    dN = c99 da12n,  dD = -sin(alpha12) dalpha12 - c99 cos(b) da12n + rho sin(b) db
+
+Two solvers:
+
+* ``lm``: ``scipy.optimize.least_squares`` (MINPACK ``method="lm"`` by default) from x0, one problem;
+* ``lm_batch``: the same damped Gauss-Newton vectorized over many problems at once (2 x 2 normal
+  equations in closed form); trial steps that leave Gate 1 are rejected, so iterates stay feasible.
+
+Without ``x0`` both start from the domain's centre (a12 = 0.5, alpha12 = pi/2), which converges only
+for easy targets: give a prior (``atlas+lm``, ``oconnet+lm``) or use ``multistart_lm``.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+
+from ocon_env import scoring as S
+
+from ._problem import TWO_PI, Problem, as_x0, feasible_projection, to_norm
+
+DEFAULT_X0 = (0.5, 0.5 * np.pi)
+_TINY = 1e-300
+
+
+def residual_jacobian(a12n, alpha12, theta, targets, c99: float, *, jacobian: bool = True):
+    """Residuals (..., N, 3) and, optionally, d residual / d(a12n, alpha12) (..., N, 3, 2).
+
+    ``a12n``, ``alpha12``: (...); ``theta``: (..., N); ``targets``: (..., N, 3). Proposals must be
+    feasible for the Jacobian to be meaningful (at Gate 1's boundary it is clipped, finite).
+    """
+    a = np.asarray(a12n, dtype=np.float64)[..., None]
+    al = np.asarray(alpha12, dtype=np.float64)[..., None]
+    p = S.joint3(a, al, theta, c99)
+    r = p - targets
+    if not jacobian:
+        return r
+    b, _, _ = S.twist23(a, al, c99)
+    rho = a * c99
+    cb, sb = np.cos(b), np.sin(b)
+    cb_safe = np.maximum(cb, 1e-12)
+    db_da = -sb / (np.maximum(a, _TINY) * cb_safe)
+    db_dal = np.cos(al) / (np.maximum(rho, _TINY) * cb_safe)
+    n, d = 1.0 + rho, np.cos(al) - rho * cb
+    s1, c1 = np.sin(0.5 * theta), np.cos(0.5 * theta)
+    A, C = d * s1, n * c1
+    inv = 1.0 / np.maximum(A * A + C * C, _TINY)
+    cos2, sin2 = (A * A - C * C) * inv, 2.0 * A * C * inv
+    dd_da = -c99 * cb + rho * sb * db_da
+    dd_dal = -np.sin(al) + rho * sb * db_dal
+    k = np.sin(theta) * inv
+    dth_da = k * (d * c99 - n * dd_da)
+    dth_dal = k * (-n * dd_dal)
+    dp_dth = np.stack([a * sin2, -a * cb * cos2, a * sb * cos2], -1)
+    dp_db = np.stack([np.zeros_like(cos2), a * sb * sin2, a * cb * sin2], -1)
+    dp_da = np.stack([-cos2, -cb * sin2, sb * sin2], -1)
+    J_a = dp_da + dp_db * db_da[..., None] + dp_dth * dth_da[..., None]
+    J_al = dp_db * db_dal[..., None] + dp_dth * dth_dal[..., None]
+    return r, np.stack([J_a, J_al], -1)
+
+
+def start_points(problem: Problem, x0) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """x0 (raw) -> feasible normalized starts (B,), (B,) and a note per problem."""
+    x = as_x0(x0, problem.size)
+    notes = [""] * problem.size
+    if x is None:
+        x = np.broadcast_to(np.asarray(DEFAULT_X0), (problem.size, 2)).copy()
+        notes = ["no x0: started from the domain centre (a12 = 0.5, alpha12 = pi/2)"] * problem.size
+    a, al = to_norm(x, problem.c99)
+    a, projected = feasible_projection(a, al, problem.c99)
+    for i in np.flatnonzero(projected):
+        notes[i] = (
+            f"x0 infeasible (Gate 1: |sin alpha12| > a12/a23); started from its feasible projection a12n = {a[i]:.6g}"
+        )
+    return a, np.mod(al, TWO_PI), notes
+
+
+def _theta(problem: Problem) -> np.ndarray:
+    if problem.theta is None:
+        raise ValueError("local least squares needs the waypoints' phase: use phase='fixed' (or theta=)")
+    return problem.theta
+
+
+def _single_rj(x, th, s1, c1, sin_t, tgt, c99: float, penalty: float):
+    """Residuals (3N + 1,) and Jacobian (3N + 1, 2) of one problem; scalar math, numpy over N only.
+
+    The same formulas as ``residual_jacobian`` (checked against it in the tests); the last row pulls
+    proposals outside Gate 1 back inside. The positions are recomputed by ``scoring.joint3`` at the
+    end of the solve (the returned fit), so a slip here could not pass unseen.
+    """
+    a, al = float(x[0]), float(x[1])
+    sal, cal = math.sin(al), math.cos(al)
+    rho = a * c99
+    ratio = sal / rho if rho > 0 else math.copysign(2.0, sal)
+    excess = max(abs(ratio) - 1.0, 0.0)
+    b = math.asin(min(max(ratio, -1.0), 1.0))
+    cb, sb = math.cos(b), math.sin(b)
+    cbs = max(cb, 1e-12)
+    n, d = 1.0 + rho, cal - rho * cb
+    A, C = d * s1, n * c1
+    inv = 1.0 / np.maximum(A * A + C * C, _TINY)
+    cos2, sin2 = (A * A - C * C) * inv, 2.0 * A * C * inv
+    m = len(th)
+    r = np.empty(3 * m + 1)
+    r[0 : 3 * m : 3] = -1.0 / c99 - a * cos2 - tgt[:, 0]
+    r[1 : 3 * m : 3] = -a * cb * sin2 - tgt[:, 1]
+    r[2 : 3 * m : 3] = a * sb * sin2 - tgt[:, 2]
+    r[-1] = penalty * excess + (0.0 if a > 0 else penalty * (1e-9 - a))
+    db_da = -sb / (max(a, _TINY) * cbs) if excess == 0 else 0.0
+    db_dal = cal / (max(rho, _TINY) * cbs) if excess == 0 else 0.0
+    dd_da = -c99 * cb + rho * sb * db_da
+    dd_dal = -sal + rho * sb * db_dal
+    k = sin_t * inv
+    dth_da = k * (d * c99 - n * dd_da)
+    dth_dal = k * (-n * dd_dal)
+    J = np.zeros((3 * m + 1, 2))
+    J[0 : 3 * m : 3, 0] = -cos2 + a * sin2 * dth_da
+    J[1 : 3 * m : 3, 0] = -cb * sin2 + a * sb * sin2 * db_da - a * cb * cos2 * dth_da
+    J[2 : 3 * m : 3, 0] = sb * sin2 + a * cb * sin2 * db_da + a * sb * cos2 * dth_da
+    J[0 : 3 * m : 3, 1] = a * sin2 * dth_dal
+    J[1 : 3 * m : 3, 1] = a * sb * sin2 * db_dal - a * cb * cos2 * dth_dal
+    J[2 : 3 * m : 3, 1] = a * cb * sin2 * db_dal + a * sb * cos2 * dth_dal
+    if excess > 0 and a > 0:
+        J[-1] = penalty * np.array([-abs(ratio) / a, math.copysign(1.0, sal) * cal / rho])
+    return r, J
+
+
+def solve_lm(
+    problem: Problem,
+    *,
+    rng=None,
+    budget=None,
+    x0=None,
+    scipy_method: str = "lm",
+    xtol: float = 1e-15,
+    ftol: float = 1e-15,
+    gtol: float = 1e-15,
+    a0=None,
+    alpha0=None,
+) -> dict:
+    """``scipy.optimize.least_squares`` per problem with the analytic Jacobian.
+
+    Options: ``scipy_method`` ("lm", MINPACK, the default, or "trf"/"dogbox"), ``xtol``, ``ftol``,
+    ``gtol``. ``budget``: residual evaluations per problem (Jacobian evaluations come on top and are
+    counted in ``nfev`` too). ``a0``/``alpha0``: normalized starts (internal, used by the priors).
+    """
+    from scipy.optimize import least_squares
+
+    theta = _theta(problem)
+    c99 = problem.c99
+    if a0 is None:
+        a0, al0, notes = start_points(problem, x0)
+    else:
+        a0, proj = feasible_projection(a0, alpha0, c99)
+        al0 = np.mod(alpha0, TWO_PI)
+        notes = ["prior infeasible: started from its feasible projection" if p else "" for p in proj]
+    if scipy_method not in ("lm", "trf", "dogbox"):
+        raise ValueError(f"lm: scipy_method must be 'lm', 'trf' or 'dogbox', got {scipy_method!r}")
+    out = _empty(problem.size)
+    for i in range(problem.size):
+        th = theta[i]
+        args = (th, np.sin(0.5 * th), np.cos(0.5 * th), np.sin(th), problem.positions[i], c99, 1e3)
+        cache: dict = {}
+
+        def rj(x, args=args, cache=cache):
+            key = (float(x[0]), float(x[1]))
+            if cache.get("key") != key:
+                cache["key"], cache["rj"] = key, _single_rj(x, *args)
+            return cache["rj"]
+
+        x_start = np.array([a0[i], al0[i]])
+        kw = dict(xtol=xtol, ftol=ftol, gtol=gtol, max_nfev=None if budget is None else int(budget))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            try:
+                res = least_squares(lambda x: rj(x)[0], x_start, jac=lambda x: rj(x)[1], method=scipy_method, **kw)
+            except ValueError as exc:  # e.g. MINPACK's "max_nfev must be >= number of parameters + 1"
+                _fill(out, i, a0[i], al0[i], 0, 0, _join(notes[i], f"least_squares refused: {exc}"), False)
+                continue
+        a, al = _finite_or(res.x, x_start)
+        msg = res.message if res.status != 0 else f"budget of {budget} evaluations exhausted"
+        _fill(out, i, a, al, res.nfev + (res.njev or 0), res.nfev, _join(notes[i], msg), res.status > 0)
+    return out
+
+
+def solve_lm_batch(
+    problem: Problem,
+    *,
+    rng=None,
+    budget=None,
+    x0=None,
+    max_iter: int = 100,
+    lam0: float = 1e-3,
+    xtol: float = 1e-15,
+    fit_stop: float = 1e-16,
+    a0=None,
+    alpha0=None,
+) -> dict:
+    """Vectorized damped Gauss-Newton (Levenberg-Marquardt with diagonal scaling) over all problems.
+
+    Options: ``max_iter``, ``lam0`` (initial damping), ``xtol`` (relative step), ``fit_stop`` (stop
+    when the RMS fit is below). ``budget``: evaluations (one residual + Jacobian each) per problem.
+    ``a0``/``alpha0``: normalized starts (internal, used by the prior methods); else ``x0`` (raw).
+    """
+    theta = _theta(problem)
+    c99 = problem.c99
+    if a0 is None:
+        a0, alpha0, notes = start_points(problem, x0)
+    else:
+        a0, proj = feasible_projection(a0, alpha0, c99)
+        alpha0 = np.mod(alpha0, TWO_PI)
+        notes = ["prior infeasible: started from its feasible projection" if p else "" for p in proj]
+    iters = max_iter if budget is None else max(int(budget) - 1, 0)
+    T, th = problem.positions, theta
+    n_wp = T.shape[1]
+    a, al = a0.copy(), alpha0.copy()
+    r, J = residual_jacobian(a, al, th, T, c99)
+    cost = np.sum(r * r, axis=(-1, -2))
+    lam = np.full(a.shape, lam0)
+    active = cost > n_wp * fit_stop**2
+    nfev = np.ones(a.shape, int)
+    nit = np.zeros(a.shape, int)
+    converged = ~active
+    for _ in range(iters):
+        if not active.any():
+            break
+        idx = np.flatnonzero(active)
+        Ji, ri = J[idx].reshape(len(idx), -1, 2), r[idx].reshape(len(idx), -1)
+        g = np.einsum("bki,bk->bi", Ji, ri)
+        H = np.einsum("bki,bkj->bij", Ji, Ji)
+        h00 = H[:, 0, 0] * (1.0 + lam[idx]) + 1e-300
+        h11 = H[:, 1, 1] * (1.0 + lam[idx]) + 1e-300
+        h01 = H[:, 0, 1]
+        det = h00 * h11 - h01 * h01
+        det = np.where(np.abs(det) > 1e-300, det, 1e-300)
+        da = -(h11 * g[:, 0] - h01 * g[:, 1]) / det
+        dal = -(h00 * g[:, 1] - h01 * g[:, 0]) / det
+        ta, tal = a[idx] + da, al[idx] + dal
+        _, ok, _ = S.twist23(ta, tal, c99)
+        ok &= np.isfinite(ta) & np.isfinite(tal) & (ta > 0)
+        ta = np.where(ok, ta, a[idx])
+        tal = np.where(ok, tal, al[idx])
+        tr, tJ = residual_jacobian(ta, tal, th[idx], T[idx], c99)
+        tcost = np.sum(tr * tr, axis=(-1, -2))
+        nfev[idx] += 1
+        nit[idx] += 1
+        better = ok & (tcost < cost[idx])
+        acc = idx[better]
+        a[acc], al[acc], r[acc], J[acc], cost[acc] = ta[better], tal[better], tr[better], tJ[better], tcost[better]
+        lam[acc] = np.maximum(lam[acc] / 3.0, 1e-12)
+        rej = idx[~better]
+        lam[rej] = lam[rej] * 4.0
+        step = np.hypot(da, dal)
+        small = step <= xtol * (np.hypot(a[idx], al[idx]) + xtol)
+        done = (cost[idx] <= n_wp * fit_stop**2) | (better & small) | (lam[idx] > 1e16)
+        converged[idx[done]] = True
+        active[idx[done]] = False
+    messages = []
+    for i in range(a.size):
+        if converged[i]:
+            m = "converged"
+        elif budget is not None and nfev[i] >= int(budget):
+            m = f"budget of {budget} evaluations exhausted"
+        else:
+            m = f"iteration limit {max_iter} reached"
+        messages.append(_join(notes[i], m))
+    return dict(
+        a12n=a,
+        alpha12=np.mod(al, TWO_PI),
+        nfev=nfev,
+        nit=nit,
+        messages=messages,
+        converged=converged,
+        extras={},
+    )
+
+
+def _finite_or(x, fallback):
+    x = np.asarray(x, dtype=np.float64)
+    return (x[0], x[1]) if np.all(np.isfinite(x)) else (fallback[0], fallback[1])
+
+
+def _join(note: str, msg: str) -> str:
+    return f"{msg}; {note}" if note else msg
+
+
+def _empty(n: int) -> dict:
+    return dict(
+        a12n=np.zeros(n),
+        alpha12=np.zeros(n),
+        nfev=np.zeros(n, int),
+        nit=np.zeros(n, int),
+        messages=[""] * n,
+        converged=np.zeros(n, bool),
+        extras={},
+    )
+
+
+def _fill(out: dict, i: int, a, al, nfev, nit, msg, conv) -> None:
+    out["a12n"][i], out["alpha12"][i] = a, np.mod(al, TWO_PI)
+    out["nfev"][i], out["nit"][i], out["messages"][i], out["converged"][i] = nfev, nit, msg, conv

@@ -1,0 +1,146 @@
+"""Amortized proposals from trained models, and the learned-prior compositions.
+
+* ``oconnet``: one forward pass of ``ocon_net.load_pretrained()`` (imported on first use);
+* ``sb3_sac`` / ``sb3_ppo``: the shipped SB3 one-shot policies, through ``agents.sb3_agents.propose``;
+* ``<amortized>+lm``: the amortized proposal is the starting point of the local least squares
+  (``lm_batch`` for a batch, scipy ``lm`` for a single problem; option ``local``);
+* ``oconnet+de``: differential evolution whose initial population is drawn around the proposal.
+
+The prior is only a better x0 (or initial population): the search is the ordinary one.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from ._problem import TWO_PI, Problem
+
+
+class MethodUnavailable(ValueError):
+    """A registered method whose package, checkpoint or policy file is not installed."""
+
+
+@functools.lru_cache(maxsize=2)
+def _oconnet_model(name: str | None):
+    try:
+        import ocon_net
+    except ImportError as exc:
+        raise MethodUnavailable(f"method 'oconnet' needs the ocon_net package: {exc}") from None
+    if not hasattr(ocon_net, "load_pretrained"):
+        raise MethodUnavailable("method 'oconnet' needs ocon_net.load_pretrained(), which this ocon_net lacks")
+    try:
+        return ocon_net.load_pretrained() if name is None else ocon_net.load_pretrained(name)
+    except (ImportError, AttributeError, FileNotFoundError, OSError, KeyError, RuntimeError, ValueError) as exc:
+        raise MethodUnavailable(f"method 'oconnet': no pretrained checkpoint could be loaded ({exc})") from None
+
+
+def oconnet_available() -> bool:
+    try:
+        _oconnet_model(None)
+    except MethodUnavailable:
+        return False
+    return True
+
+
+def _to_numpy(x) -> np.ndarray:
+    if hasattr(x, "detach"):
+        x = x.detach().cpu().numpy()
+    return np.asarray(x, dtype=np.float64).reshape(-1)
+
+
+def solve_oconnet(problem: Problem, *, rng=None, budget=None, x0=None, checkpoint: str | None = None) -> dict:
+    """One forward pass of the pretrained O-ConNet on (B, N, 7) features. Option ``checkpoint`` (name)."""
+    if problem.features.shape[-1] != 7:
+        raise ValueError(
+            f"oconnet needs waypoint features (N, 7) (positions, velocities, speed ratios), got k = {problem.features.shape[-1]}"
+        )
+    model = _oconnet_model(checkpoint)
+    n_in = getattr(getattr(model, "config", None), "n_in", None)
+    if isinstance(n_in, int) and n_in != problem.n_waypoints:
+        raise ValueError(f"oconnet checkpoint expects {n_in} waypoints, got {problem.n_waypoints}")
+    out = model.predict(problem.features.astype(np.float32))
+    a12n, alpha12 = _to_numpy(out["a12"]), np.mod(_to_numpy(out["alpha12"]), TWO_PI)
+    ok = np.isfinite(a12n) & np.isfinite(alpha12)
+    a12n = np.where(ok, np.maximum(a12n, 1e-9), 1.0 / problem.c99)
+    alpha12 = np.where(ok, alpha12, 0.5 * np.pi)
+    n = problem.size
+    return dict(
+        a12n=a12n,
+        alpha12=alpha12,
+        nfev=np.zeros(n, int),
+        nit=np.ones(n, int),
+        messages=["O-ConNet forward pass" if o else "O-ConNet returned non-finite parameters" for o in ok],
+        converged=ok,
+        extras={},
+    )
+
+
+def _sb3(algo: str):
+    def solve(problem: Problem, *, rng=None, budget=None, x0=None, **options) -> dict:
+        try:
+            from . import sb3_agents
+        except ImportError as exc:
+            raise MethodUnavailable(f"method 'sb3_{algo}' needs agents.sb3_agents: {exc}") from None
+        if not hasattr(sb3_agents, "propose"):
+            raise MethodUnavailable(f"method 'sb3_{algo}': agents.sb3_agents has no propose()")
+        a12n, alpha12, info = sb3_agents.propose(algo, problem, rng=rng, budget=budget, **options)
+        a12n, alpha12 = _to_numpy(a12n), np.mod(_to_numpy(alpha12), TWO_PI)
+        ok = np.isfinite(a12n) & np.isfinite(alpha12)
+        n = problem.size
+        return dict(
+            a12n=np.where(ok, a12n, 1.0 / problem.c99),
+            alpha12=np.where(ok, alpha12, 0.5 * np.pi),
+            nfev=np.asarray(info.get("nfev", np.zeros(n, int))),
+            nit=np.asarray(info.get("nit", np.ones(n, int))),
+            messages=[f"SB3 {algo.upper()} policy" if o else f"SB3 {algo} returned non-finite parameters" for o in ok],
+            converged=ok,
+            extras={k: v for k, v in info.items() if k not in ("nfev", "nit")},
+        )
+
+    solve.__doc__ = f"The shipped SB3 {algo.upper()} policy (agents.sb3_agents.propose)."
+    return solve
+
+
+solve_sb3_sac = _sb3("sac")
+solve_sb3_ppo = _sb3("ppo")
+
+
+def then_local(first):
+    """``first`` (an amortized method) then local least squares from its proposal."""
+
+    def solve(
+        problem: Problem, *, rng=None, budget=None, x0=None, local: str | None = None, prior_options=None, **options
+    ) -> dict:
+        from .local import solve_lm, solve_lm_batch
+
+        prior = first(problem, rng=rng, **(prior_options or {}))
+        local = local or ("lm_batch" if problem.batched else "lm")
+        if local not in ("lm", "lm_batch"):
+            raise ValueError(f"local must be 'lm' or 'lm_batch', got {local!r}")
+        fn = solve_lm_batch if local == "lm_batch" else solve_lm
+        rest = None if budget is None else max(int(budget) - int(np.max(prior["nfev"])), 0)
+        res = fn(problem, budget=rest, a0=prior["a12n"], alpha0=prior["alpha12"], **options)
+        res["nfev"] = res["nfev"] + prior["nfev"]
+        res["extras"] = dict(prior["extras"], prior_a12n=prior["a12n"], prior_alpha12=prior["alpha12"], local=local)
+        return res
+
+    solve.__doc__ = f"Prior then local least squares (prior: {first.__name__})."
+    return solve
+
+
+def then_de(first):
+    """``first`` then differential evolution with its initial population around the proposal."""
+
+    def solve(problem: Problem, *, rng=None, budget=None, x0=None, prior_options=None, **options) -> dict:
+        from .search import solve_de_prior
+
+        prior = first(problem, rng=rng, **(prior_options or {}))
+        res = solve_de_prior(problem, prior["a12n"], prior["alpha12"], rng=rng, budget=budget, **options)
+        res["nfev"] = res["nfev"] + prior["nfev"]
+        res["extras"] = dict(prior_a12n=prior["a12n"], prior_alpha12=prior["alpha12"])
+        return res
+
+    solve.__doc__ = f"Prior then DE around it (prior: {first.__name__})."
+    return solve
