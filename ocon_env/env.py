@@ -127,12 +127,13 @@ class BennettEnv(gym.Env):
     ## Rewards
 
     With fit the waypoint fit of the proposal (normalized units; ``use_velocity`` adds
-    ``velocity_weight * mean(1 - cos)`` between the target's exact and the proposal's velocity
-    directions): ``reward="neg_fit"`` gives -fit, ``reward="neg_log10"`` gives -log10(fit + 1e-9)
-    (monotone, in [-2.5, 9] for feasible proposals). A proposal that fails Gate 1
-    (|sin alpha12| > a12n c99, no real alpha23) has the finite fit ``10 + excess``, excess =
-    |sin alpha12| / (a12n c99) - 1 (at most 243), worse than any feasible fit (at most 5.3), and
-    ``info["feasible"] = False``; rewards are never NaN. With noise the fit is against the noisy
+    ``velocity_weight * mean(1 - cos)`` between the target's and the proposal's central-difference
+    velocity directions, in the scorer's stencil, so the true mechanism scores 0):
+    ``reward="neg_fit"`` gives -fit, ``reward="neg_log10"`` gives -log10(fit + 1e-9) (monotone
+    decreasing in fit; at most 9). A proposal that fails Gate 1 (|sin alpha12| > a12n c99, no real
+    alpha23) has the finite fit ``10 + excess``, excess = |sin alpha12| / (a12n c99) - 1 (at most
+    1 / (1e-4 c99) - 1, 243 for c99 = 41), worse than any feasible fit on targets in the data's range
+    (those stay below 3.3 + 2 velocity_weight), and ``info["feasible"] = False``; rewards are never NaN. With noise the fit is against the noisy
     waypoints the agent sees (``info["fit_clean"]`` against the clean ones).
 
     ## Starting State
@@ -502,13 +503,16 @@ class BennettEnv(gym.Env):
             self._wp = np.clip(self._wp_clean + target["noise"], -OBS_BOUND, OBS_BOUND)
         self._x0 = target["x0"]
         self._theta = self._theta0 + phi if self._scorer_phase == "fixed" else None
-        if self.use_velocity:
-            if self._true is not None:  # exact tangents of the target at its angles
-                self._tv = S.joint3(*self._true, self._theta0 + phi, self.c99, derivative=True)[1]
-            else:
+        self._tv = None
+        if self.use_velocity:  # the scorer's stencil, so that the true mechanism scores exactly 0
+            if self.phase == "fixed":  # paper angles (theta=None): the dataset's stencil, as in the features
+                self._theta = None
                 self._tv = np.ascontiguousarray(features[:, 3:6], dtype=np.float64)
-        else:
-            self._tv = None
+            elif self._true is not None:  # other angles: the uniform stencil 2 pi / 64
+                th, h = self._theta0 + phi, 2.0 * np.pi / F.N_TRAJ
+                self._tv = 0.5 * (S.joint3(*self._true, th + h, self.c99) - S.joint3(*self._true, th - h, self.c99))
+            else:  # given waypoints at a shifted phase: their own velocities (dataset stencil)
+                self._tv = np.ascontiguousarray(features[:, 3:6], dtype=np.float64)
         obs = self._obs
         obs[:] = 0.0
         obs[: 7 * n] = features.ravel()
