@@ -85,6 +85,9 @@ def _sb3(algo: str):
             raise MethodUnavailable(f"method 'sb3_{algo}' needs agents.sb3_agents: {exc}") from None
         if not hasattr(sb3_agents, "propose"):
             raise MethodUnavailable(f"method 'sb3_{algo}': agents.sb3_agents has no propose()")
+        check = getattr(sb3_agents, "available", None)
+        if callable(check) and not check(algo):
+            raise MethodUnavailable(f"method 'sb3_{algo}': no shipped {algo.upper()} policy file")
         a12n, alpha12, info = sb3_agents.propose(algo, problem, rng=rng, budget=budget, **options)
         a12n, alpha12 = _to_numpy(a12n), np.mod(_to_numpy(alpha12), TWO_PI)
         ok = np.isfinite(a12n) & np.isfinite(alpha12)

@@ -14,9 +14,10 @@ import warnings
 
 import numpy as np
 
+from ocon_env import scoring as S
+
 from ._problem import A12_BOUNDS, ALPHA12_BOUNDS, TWO_PI, Problem, as_x0
 from .local import _empty, _fill, _join, solve_lm_batch
-from ocon_env import scoring as S
 
 
 class _BudgetExhausted(Exception):
@@ -257,6 +258,8 @@ def solve_multistart_lm(problem: Problem, *, rng=None, budget=None, x0=None, sta
     xs = as_x0(x0, problem.size)
     gen = np.random.default_rng(rng)
     B = problem.size
+    if budget is not None:  # every start costs at least one evaluation
+        starts = max(min(starts, int(budget) - (xs is not None)), 1)
     raw = box[:, 0] + gen.random((B, starts, 2)) * (box[:, 1] - box[:, 0])
     if xs is not None:
         raw = np.concatenate([xs[:, None], raw], axis=1)
