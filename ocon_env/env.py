@@ -106,23 +106,26 @@ class BennettEnv(gym.Env):
 
     ## Observation Space
 
-    ``Box(-inf, inf, (D,), float32)``, the concatenation of:
+    ``Box(low, high, (D,), float32)``, the concatenation of (N = ``n_waypoints``, H = ``horizon``):
 
-    | Num           | Observation                                                   | Min  | Max |
-    |---------------|---------------------------------------------------------------|------|-----|
-    | 0 .. 7N-1     | target features, waypoint-major: (px, py, pz, vx, vy, vz, r) x N | -Inf | Inf |
-    | +2 if random  | cos phi, sin phi of the episode's phase offset (``phase="random"``) | -1 | 1 |
-    | +3 if H > 1   | current proposal as an action (u0, u1, u2), :func:`encode_action` | -1 | 1 |
-    | +3N if H > 1  | residuals, proposal point - target position, per waypoint      | -Inf | Inf |
-    | +1 if H > 1   | feasible (1.0) or not (0.0), the current proposal              | 0    | 1   |
-    | +1 if H > 1   | log10(fit + 1e-9) of the current proposal                      | -9   | Inf |
-    | +1 if H > 1   | steps left / H                                                 | 0    | 1   |
+    | Num                  | Observation                                                | Min   | Max  |
+    |----------------------|------------------------------------------------------------|-------|------|
+    | 7i .. 7i+2, i < N    | target waypoint i position (px, py, pz)                    | -10   | 10   |
+    | 7i+3 .. 7i+5         | its velocity (vx, vy, vz), central difference per frame     | -10   | 10   |
+    | 7i+6                 | its speed ratio r = abs(v) / max abs(v)                     | 0     | 1    |
+    | next 2 (if "random") | cos phi, sin phi of the episode's phase offset phi          | -1    | 1    |
+    | next 3 (if H > 1)    | current proposal as an action (u0, u1, u2), encode_action  | -1    | 1    |
+    | next 3N (if H > 1)   | residuals, proposal point - target position, per waypoint  | -13   | 13   |
+    | next 1 (if H > 1)    | 1.0 if the current proposal is feasible, else 0.0          | 0     | 1    |
+    | next 1 (if H > 1)    | log10(fit + 1e-9) of the current proposal, clipped at 3    | -9    | 3    |
+    | last 1 (if H > 1)    | steps left / H                                             | 0     | 1    |
 
     so D = 7N (+2) (+3N + 6). Targets built from parameters use the exact FK features
     (:func:`ocon_env.scoring.features`; for dataset targets, of the true parameters, not the stored
-    low-passed ones). With ``noise_std > 0`` the positions carry Gaussian noise (drawn once per episode;
-    the velocity and ratio columns stay clean). With ``phase="free"`` the residuals are taken at the
-    proposal's nearest points.
+    low-passed ones). With ``noise_std > 0`` the positions carry Gaussian noise (drawn once per episode,
+    clipped into the box; the velocity and ratio columns stay clean). A target beyond the bound 10 (the
+    data reach 1.22) is refused with ``ValueError``. With ``phase="free"`` the residuals are taken at
+    the proposal's nearest points.
 
     ## Rewards
 
@@ -165,6 +168,7 @@ class BennettEnv(gym.Env):
 
     ```python
     >>> import gymnasium as gym
+    >>> import numpy as np
     >>> import ocon_env
     >>> env = gym.make("Bennett-v0", split="test", n_waypoints=3, phase="fixed", horizon=1)
     >>> obs, info = env.reset(seed=0)

@@ -410,3 +410,12 @@ def test_ppo_smoke_run(tiny, tmp_path):
     model.save(tmp_path / "ppo")
     mean, _ = evaluate_policy(PPO.load(tmp_path / "ppo", device="cpu"), env, n_eval_episodes=3)
     assert np.isfinite(mean) and model.num_timesteps >= 256
+
+
+def test_docstring_example_runs():
+    import doctest
+
+    import ocon_env.env
+
+    result = doctest.testmod(ocon_env.env, optionflags=doctest.ELLIPSIS)
+    assert result.attempted >= 5 and result.failed == 0

@@ -1,0 +1,168 @@
+"""Bennett-v0 throughput: env steps/s through ``gym.make`` and scorer proposals/s, measured in one run.
+
+    python -m benchmarks.env_speed [--n-steps 20000] [--repeats 3] [--json out.json]
+
+Targets (issue 3): >= 10,000 env steps/s one-shot through ``gym.make`` (wrappers included: the
+passive env checker and order enforcing; a one-shot step costs a reset too, and both are timed), and
+>= 1 M proposals/s through :func:`ocon_env.scoring.waypoint_fit` batched with known phase. Also
+reported: the single-proposal scorer call timed in the same run (the floor of one env step), the
+refinement mode and the other phase variants. Best of ``repeats`` timed runs after a burn-in, since
+the machine is shared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import ocon_env  # noqa: F401  (registers Bennett-v0)
+from ocon_env import scoring as S
+from ocon_env.env import decode_action
+
+
+def _best_rate(fn, count: int, repeats: int) -> float:
+    """``count`` / best wall time of ``fn()`` over ``repeats`` runs after one burn-in run."""
+    fn()
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return count / best
+
+
+def _one_shot_rate(n_steps: int, repeats: int, **kw) -> float:
+    env = gym.make("Bennett-v0", **kw)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    actions = [env.action_space.sample() for _ in range(256)]
+
+    def run():
+        for i in range(n_steps):
+            env.reset()
+            env.step(actions[i & 255])
+
+    rate = _best_rate(run, n_steps, repeats)
+    env.close()
+    return rate
+
+
+def _refine_rate(n_steps: int, repeats: int, horizon: int = 20) -> float:
+    env = gym.make("Bennett-v0", horizon=horizon, tol=0.0)  # tol 0: every episode runs the full horizon
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    actions = [env.action_space.sample() for _ in range(256)]
+
+    def run():
+        env.reset()
+        for i in range(n_steps):
+            _, _, terminated, truncated, _ = env.step(actions[i & 255])
+            if terminated or truncated:
+                env.reset()
+
+    rate = _best_rate(run, n_steps, repeats)
+    env.close()
+    return rate
+
+
+def measure(n_steps: int = 20_000, batch: int = 100_000, repeats: int = 3) -> dict:
+    """Env steps/s (one-shot, refinement, phase variants) and batched scorer proposals/s.
+
+    Args:
+        n_steps: env steps per timed run of the default one-shot env (the variants use fewer).
+        batch: proposals per batched scorer call.
+        repeats: timed runs after the burn-in; the best is kept.
+    """
+    env = gym.make("Bennett-v0")
+    env.reset(seed=0)
+    base = env.unwrapped
+    c99, wp, theta = base.c99, base._wp.copy(), base._theta.copy()
+    env.close()
+
+    # one proposal at a time: what every env step pays for scoring
+    a12n, alpha12 = 0.05, 1.0
+    n_single = max(n_steps // 2, 1)
+
+    def single():
+        for _ in range(n_single):
+            S.waypoint_fit(a12n, alpha12, wp, c99, theta=theta)
+
+    # timed alternately, so both see the same load on a shared machine
+    env = gym.make("Bennett-v0")
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    actions = [env.action_space.sample() for _ in range(256)]
+
+    def episodes():
+        for i in range(n_steps):
+            env.reset()
+            env.step(actions[i & 255])
+
+    episodes(), single()  # burn-in
+    t_env = t_single = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        episodes()
+        t1 = time.perf_counter()
+        single()
+        t2 = time.perf_counter()
+        t_env, t_single = min(t_env, t1 - t0), min(t_single, t2 - t1)
+    env.close()
+    steps, single_rate = n_steps / t_env, n_single / t_single
+
+    rng = np.random.default_rng(0)
+    pa, pb = decode_action(rng.uniform(-1.0, 1.0, (batch, 3)))
+    proposals = _best_rate(lambda: S.waypoint_fit(pa, pb, wp, c99, theta=theta), batch, repeats)
+
+    small = max(n_steps // 10, 1)
+    return {
+        "env_steps_per_s": steps,
+        "env_step_us": 1e6 / steps,
+        "scorer_single_call_us": 1e6 / single_rate,
+        "env_overhead_us": 1e6 / steps - 1e6 / single_rate,
+        "env_steps_per_s_refine_h20": _refine_rate(n_steps // 2, repeats),
+        "env_steps_per_s_phase_random": _one_shot_rate(small, repeats, phase="random"),
+        "env_steps_per_s_phase_free": _one_shot_rate(small, repeats, phase="free"),
+        "env_steps_per_s_velocity": _one_shot_rate(small, repeats, use_velocity=True),
+        "proposals_per_s": proposals,
+        "proposals_batch": batch,
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n-steps", type=int, default=20_000, help="env steps per timed run (default: 20000)")
+    ap.add_argument("--batch", type=int, default=100_000, help="proposals per batched scorer call (default: 100000)")
+    ap.add_argument("--repeats", type=int, default=3, help="timed runs after burn-in; best is kept (default: 3)")
+    ap.add_argument("--json", help="also write the figures to this JSON file")
+    ns = ap.parse_args(argv)
+    fig = measure(ns.n_steps, ns.batch, ns.repeats)
+    rows = [
+        ("Bennett-v0 one-shot via gym.make (reset + step)", f"{fig['env_steps_per_s']:12,.0f} steps/s", ">= 10,000"),
+        ("  time per one-shot episode", f"{fig['env_step_us']:12.1f} us", ""),
+        ("  of which one waypoint_fit call", f"{fig['scorer_single_call_us']:12.1f} us", ""),
+        ("  env + wrappers overhead", f"{fig['env_overhead_us']:12.1f} us", ""),
+        ("refinement, horizon 20", f"{fig['env_steps_per_s_refine_h20']:12,.0f} steps/s", ""),
+        ("one-shot, phase='random'", f"{fig['env_steps_per_s_phase_random']:12,.0f} steps/s", ""),
+        ("one-shot, phase='free'", f"{fig['env_steps_per_s_phase_free']:12,.0f} steps/s", ""),
+        ("one-shot, use_velocity", f"{fig['env_steps_per_s_velocity']:12,.0f} steps/s", ""),
+        (
+            f"waypoint_fit batched ({fig['proposals_batch']:,}), known phase",
+            f"{fig['proposals_per_s']:12,.0f} proposals/s",
+            ">= 1,000,000",
+        ),
+    ]
+    for label, value, target in rows:
+        print(f"{label:<50} {value:>24}   {target}")
+    if ns.json:
+        with open(ns.json, "w") as f:
+            json.dump(fig, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
