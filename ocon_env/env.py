@@ -183,6 +183,7 @@ class BennettEnv(gym.Env):
 
     * ``dataset``: a :class:`ocon_env.dataset.Dataset`, a path to a dataset file, or None (the default
       dataset, :func:`ocon_env.dataset.default`, loaded once per process). It gives c99 and the targets.
+      For subprocess vector envs pass a path (or None), not a Dataset object, which would be pickled.
     * ``split``: "train" (default), "val", "test" or "ood".
     * ``n_waypoints``: N >= 2 (default 3, the paper's).
     * ``phase``: "fixed" (default), "random" (per-episode offset, observed, scored at known angles) or
@@ -259,6 +260,8 @@ class BennettEnv(gym.Env):
         self._t = 0
         self._info0: dict = {}
         self._last = None  # the last proposal (a12n, alpha12), for render
+        self._wp = self._true = None
+        self._phi = 0.0
 
     def step(self, action):
         if not self._active:
@@ -323,7 +326,7 @@ class BennettEnv(gym.Env):
         obs[k + 3 : k + 3 + 3 * n] = (S.joint3(pa, pb, theta, self.c99) - self._wp).ravel()
         log_fit = min(math.log10(fit + LOG_EPS), _LOG_FIT_MAX)
         obs[k + 3 + 3 * n :] = (float(feasible), log_fit, (self.horizon - self._t) / self.horizon)
-        return obs.copy()
+        return np.clip(obs, self.observation_space.low, self.observation_space.high)
 
     def _get_info(self, a12n: float, alpha12: float, fit: float, feasible: bool, success: bool) -> dict:
         rho = a12n * self.c99
@@ -343,6 +346,8 @@ class BennettEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() called without render_mode; create the env with render_mode='rgb_array'")
             return None
+        if self._wp is None:
+            raise RuntimeError("BennettEnv.render() called before reset(); call reset() first")
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
 
@@ -462,6 +467,8 @@ class BennettEnv(gym.Env):
             x0 = _finite_array("x0", options["x0"])
             if x0.shape != (2,):
                 raise ValueError(f"x0 must be (a12n, alpha12), shape (2,), got {x0.shape}")
+            if not A12N_MIN <= x0[0] <= A12N_MAX:
+                raise ValueError(f"x0's a12n must lie in [{A12N_MIN}, {A12N_MAX}] (the action's range), got {x0[0]}")
             x0 = (float(x0[0]), float(x0[1]) % _TWO_PI)
         elif self.horizon > 1:
             x0 = self._random_feasible()

@@ -197,6 +197,21 @@ def test_infeasible_proposal_gets_the_finite_penalty(tiny):
         assert r == pytest.approx(-info["fit"] if reward == "neg_fit" else -math.log10(info["fit"] + 1e-9))
 
 
+@pytest.mark.parametrize(
+    "kw", [{"horizon": 50, "tol": 0.0}, {"horizon": 50, "tol": 0.0, "phase": "free", "use_velocity": True}]
+)
+def test_any_action_in_the_box_gives_finite_rewards_and_in_space_observations(tiny, kw):
+    env = make(tiny, **kw)
+    corners = np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1])).reshape(3, -1).T.astype(np.float32)
+    actions = np.concatenate([corners, np.random.default_rng(0).uniform(-1, 1, (40, 3)).astype(np.float32)])
+    env.reset(seed=0)
+    for u in actions:
+        obs, reward, terminated, truncated, info = env.step(u)
+        assert np.isfinite(reward) and np.isfinite(info["fit"]) and env.observation_space.contains(obs)
+        if terminated or truncated:
+            env.reset()
+
+
 def test_targets_from_options(tiny):
     env = make(tiny, n_waypoints=3)
     obs, info = env.reset(options={"a12": 0.6, "alpha12": 1.2})
@@ -332,6 +347,10 @@ def test_more_bad_options(tiny):
         make(tiny, use_velocity=True).reset(options={"waypoints": np.zeros((3, 3))})
     with pytest.raises(ValueError, match="shape"):
         make(tiny, horizon=3).reset(options={"x0": (0.1, 1.0, 2.0)})
+    with pytest.raises(ValueError, match="x0's a12n"):
+        make(tiny, horizon=3).reset(options={"x0": (-0.1, 1.0)})
+    with pytest.raises(RuntimeError, match="before reset"):
+        make(tiny, render_mode="rgb_array").render()
     with pytest.raises(ValueError, match="dict"):
         make(tiny).reset(options=[1, 2])
 
