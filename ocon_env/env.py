@@ -160,9 +160,10 @@ class BennettEnv(gym.Env):
     ``info`` holds: ``fit``, ``feasible``, ``a12n``, ``a12`` (raw, a12 + a23 = 1), ``alpha12`` (the
     decoded proposal), ``is_success``, ``phase_offset``; when the target has known parameters also
     ``true_a12n``, ``true_a12``, ``true_alpha12``, ``a12n_error`` (absolute), ``alpha12_error``
-    (absolute, wrapped into [0, pi]) and, for ``phase="free"`` without velocity (where the twin
-    {alpha12, pi - alpha12} cannot be told apart), ``alpha12_twin_error``; dataset targets add
-    ``index``; ``fit_clean`` with noise.
+    (absolute, wrapped into [0, pi]) and, for ``phase="free"``, ``alpha12_twin_error`` (the error up
+    to the twin {alpha12, pi - alpha12}: both trace the same circle in the same sense, so nearest-point
+    scoring cannot tell them apart, and velocity directions barely do, the twin scoring ~1e-6 with
+    ``use_velocity``); dataset targets add ``index``; ``fit_clean`` with noise.
 
     ## Arguments
 
@@ -245,7 +246,7 @@ class BennettEnv(gym.Env):
         self.c99 = self._targets.c99
         self._theta0 = F.waypoint_angles(self.n_waypoints)
         self._scorer_phase = "free" if phase == "free" else "fixed"
-        self._twin = phase == "free" and not self.use_velocity
+        self._twin = phase == "free"  # velocity directions do not separate the twins either
         self._log_reward = reward == "neg_log10"
 
         n = self.n_waypoints

@@ -159,7 +159,14 @@ def test_env_decodes_like_decode_action(tiny):
 
 @pytest.mark.parametrize(
     "kw",
-    [{}, {"phase": "random"}, {"phase": "free"}, {"use_velocity": True}, {"phase": "random", "use_velocity": True}],
+    [
+        {},
+        {"phase": "random"},
+        {"phase": "free"},
+        {"use_velocity": True},
+        {"phase": "random", "use_velocity": True},
+        {"phase": "free", "use_velocity": True},
+    ],
 )
 def test_true_mechanism_scores_zero(tiny, kw):
     env = make(tiny, **kw)
@@ -236,7 +243,13 @@ def test_free_phase_reports_the_twin_error(tiny):
     info = env.step(twin)[4]
     assert info["fit"] < 1e-9  # the twin traces the same circle
     assert info["alpha12_error"] == pytest.approx(np.pi - 2.0) and info["alpha12_twin_error"] < 1e-12
-    assert "alpha12_twin_error" not in make(tiny, phase="free", use_velocity=True).reset(seed=0)[1]
+    # velocity *directions* do not tell the twins apart either (same circle, same sense of motion):
+    # the twin still fits to ~1e-6, so the twin error is reported with use_velocity too
+    env = make(tiny, phase="free", use_velocity=True)
+    env.reset(seed=0, options={"a12": 0.6, "alpha12": 1.0, "phase": 2.0})
+    info = env.step(twin)[4]
+    assert info["fit"] < 1e-4 and info["alpha12_twin_error"] < 1e-12
+    assert "alpha12_twin_error" not in make(tiny, phase="random").reset(seed=0)[1]
 
 
 def test_noise_moves_the_observed_waypoints_only(tiny):
