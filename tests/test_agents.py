@@ -263,3 +263,76 @@ def test_result_indexing_and_repr():
 def test_make_problem_theta_default():
     p = make_problem(W, c99=C99)
     np.testing.assert_array_equal(p.theta[0], F.waypoint_angles(3))
+
+
+# --- policies and the CLI ---------------------------------------------------------------------------
+
+
+def _env(**kw):
+    gym = pytest.importorskip("gymnasium")
+    try:
+        import ocon_env.env  # noqa: F401
+    except ImportError:
+        pytest.skip("Bennett-v0 is not there yet")
+    return gym.make("Bennett-v0", split="test", **kw)
+
+
+@pytest.mark.parametrize("phase", ["fixed", "random"])
+def test_method_policy_through_evaluate_policy(phase):
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+
+    from agents.policy import MethodPolicy
+
+    env = Monitor(_env(phase=phase))
+    policy = MethodPolicy.for_env(env, "analytic", dtype=np.float64)
+    mean, _ = evaluate_policy(policy, env, n_eval_episodes=4)
+    assert -1e-6 < mean <= 0  # -fit; the observation is float32, so the fit is ~1e-8, not round-off
+    act, state = policy.predict(env.observation_space.sample())
+    assert act.shape == (3,) and state is None
+    batch, _ = policy.predict(np.stack([env.observation_space.sample()] * 2))
+    assert batch.shape == (2, 3) and np.all(np.abs(batch) <= 1)
+
+
+def test_oconnet_policy():
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+
+    env = Monitor(_env())
+    if not _available("oconnet"):
+        pytest.skip("ocon_net or its pretrained checkpoint is not there yet")
+    policy = agents.OConNetPolicy.for_env(env)
+    mean, _ = evaluate_policy(policy, env, n_eval_episodes=4)
+    assert -0.1 < mean <= 0
+
+
+def test_policy_bad_arguments():
+    from agents.policy import MethodPolicy
+
+    with pytest.raises(ValueError, match="valid methods"):
+        MethodPolicy("nope")
+    with pytest.raises(ValueError, match="observation"):
+        MethodPolicy("analytic").predict(np.zeros(5))
+
+
+def test_cli_synthesize(capsys, tmp_path):
+    from ocon_cli.main import main
+
+    assert main(["synthesize", "--method", "analytic", "--a12", "0.6", "--alpha12", "1.0", "--c99", "41"]) == 0
+    assert "success True" in capsys.readouterr().out
+    path = tmp_path / "w.npy"
+    np.save(path, W)
+    assert (
+        main(
+            ["synthesize", "--method", "lm", "--waypoints", str(path), "--c99", "41", "--x0", "0.62", "1.05", "--json"]
+        )
+        == 0
+    )
+    import json
+
+    out = json.loads(capsys.readouterr().out)
+    assert out["success"] and abs(out["a12"] - A12) < 1e-9
+    assert main(["synthesize", "--method", "nope", "--a12", "0.6", "--alpha12", "1.0"]) == 2
+    assert main(["synthesize", "--method", "atlas_cvx", "--index", "0", "--option", "k=1"]) == 2
+    assert main(["synthesize", "--list"]) == 0
+    assert "atlas_cvx" in capsys.readouterr().out

@@ -1,0 +1,154 @@
+"""``ocon synthesize``: run one synthesis method on waypoints, a known mechanism or dataset rows."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "synthesize",
+        help="find Bennett linkage parameters that pass given waypoints (any method)",
+        description="Run one synthesis method (agents.synthesize) on waypoints. The target is one of: "
+        "--waypoints FILE (.npy or .txt, (N, 7), (N, 6) or (N, 3), or a batch (B, N, k), normalized units), "
+        "--a12/--alpha12 (the exact features of a known mechanism), or --index rows of a dataset split.",
+    )
+    p.add_argument("--method", default="analytic", help="method name (default: analytic; --list shows all)")
+    p.add_argument("--list", action="store_true", help="list the methods and exit")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--waypoints", type=Path, help="waypoint file (.npy, or whitespace text with one waypoint a row)")
+    src.add_argument("--a12", type=float, help="raw a12 of a known mechanism (with --alpha12)")
+    src.add_argument(
+        "--index", type=int, nargs="+", help="row(s) of --split of the default dataset (exact FK features)"
+    )
+    p.add_argument("--alpha12", type=float, help="alpha12 in radians of the known mechanism (with --a12)")
+    p.add_argument("--split", default="test", help="dataset split for --index (default: test)")
+    p.add_argument("--n-waypoints", type=int, default=3, help="waypoints for --a12/--index targets (default: 3)")
+    p.add_argument("--budget", type=int, default=None, help="FK evaluations per problem (default: the method's)")
+    p.add_argument("--seed", type=int, default=0, help="rng seed of stochastic methods (default: 0)")
+    p.add_argument("--x0", type=float, nargs=2, metavar=("A12", "ALPHA12"), help="raw starting point")
+    p.add_argument("--phase", default="fixed", choices=("fixed", "free"), help="waypoint phase (default: fixed)")
+    p.add_argument("--c99", type=float, default=None, help="frame divisor (default: the default dataset's)")
+    p.add_argument("--fit-tol", type=float, default=1e-9, help="success threshold on the fit (default: 1e-9)")
+    p.add_argument(
+        "--option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a method option (repeatable; VALUE parsed as JSON, else a string)",
+    )
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.set_defaults(handler=_synthesize)
+
+
+def _options(items: list[str]) -> dict:
+    from ocon_cli.main import CLIError
+
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise CLIError(f"--option needs KEY=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        try:
+            out[k.strip().replace("-", "_")] = json.loads(v)
+        except json.JSONDecodeError:
+            out[k.strip().replace("-", "_")] = v
+    return out
+
+
+def _target(ns):
+    import numpy as np
+
+    from ocon_cli.main import CLIError
+    from ocon_env import scoring as S
+
+    if ns.waypoints is not None:
+        try:
+            w = np.load(ns.waypoints) if ns.waypoints.suffix == ".npy" else np.loadtxt(ns.waypoints, ndmin=2)
+        except (OSError, ValueError) as exc:
+            raise CLIError(f"cannot read waypoints from {ns.waypoints}: {exc}") from None
+        return w, None, ns.c99
+    from agents._problem import default_dataset
+
+    if ns.a12 is not None:
+        if ns.alpha12 is None:
+            raise CLIError("--a12 needs --alpha12")
+        c99 = ns.c99 if ns.c99 is not None else float(default_dataset().c99)
+        if not 0 < ns.a12 < 1:
+            raise CLIError(f"--a12 must lie in (0, 1), got {ns.a12}")
+        a12n = float(S.a12_to_norm(ns.a12, c99))
+        if not S.twist23(a12n, ns.alpha12, c99)[1]:
+            raise CLIError(f"a12 = {ns.a12}, alpha12 = {ns.alpha12} fails Gate 1 (|sin alpha12| > a12/a23)")
+        return S.features(a12n, ns.alpha12, c99, n_waypoints=ns.n_waypoints), (ns.a12, ns.alpha12), c99
+    ds = default_dataset()
+    split = ds.split(ns.split)
+    idx = ns.index if ns.index is not None else [0]
+    if min(idx) < 0 or max(idx) >= len(split):
+        raise CLIError(f"--index must lie in [0, {len(split) - 1}] for split {ns.split!r}")
+    a12n = S.a12_to_norm(split.a12[idx], ds.c99)
+    w = S.features(a12n, split.alpha12[idx], ds.c99, n_waypoints=ns.n_waypoints)
+    truth = (split.a12[idx], split.alpha12[idx])
+    return (w[0], (float(truth[0][0]), float(truth[1][0])), ds.c99) if len(idx) == 1 else (w, truth, ds.c99)
+
+
+def _synthesize(ns: argparse.Namespace) -> int:
+    import numpy as np
+
+    import agents
+
+    if ns.list:
+        for name in agents.methods():
+            m = agents.get_method(name)
+            print(f"{name:<16} {m.kind:<10} {m.summary}")
+        return 0
+    w, truth, c99 = _target(ns)
+    res = agents.synthesize(
+        w,
+        ns.method,
+        rng=ns.seed,
+        budget=ns.budget,
+        x0=ns.x0,
+        c99=c99,
+        phase=ns.phase,
+        fit_tol=ns.fit_tol,
+        **_options(ns.option),
+    )
+    if ns.json:
+        out = {k: _plain(getattr(res, k)) for k in res.keys()}
+        if truth is not None:
+            out["true_a12"], out["true_alpha12"] = _plain(truth[0]), _plain(truth[1])
+        print(json.dumps(out, indent=1))
+        return 0
+    if res.batched:
+        print(
+            f"{res.method}: {int(np.sum(res.success))} of {len(res)} solved (fit <= {ns.fit_tol:g}) in {res.wall_time * 1e3:.2f} ms"
+        )
+        for i in range(len(res)):
+            r = res[i]
+            print(f"  [{i}] a12 = {r.a12:.12g}  alpha12 = {r.alpha12:.12g}  fit = {r.fit:.3g}  {r.message}")
+        return 0
+    print(f"method     {res.method}")
+    print(f"a12        {res.a12:.15g}   (raw, a12 + a23 = 1; normalized a12n = {res.a12n:.15g})")
+    print(f"alpha12    {res.alpha12:.15g} rad  ({np.degrees(res.alpha12):.10g} deg)")
+    if truth is not None:
+        print(f"truth      a12 = {truth[0]:.15g}, alpha12 = {truth[1]:.15g}")
+    print(f"fit        {res.fit:.3e}   success {res.success}")
+    print(f"nfev       {res.nfev}   nit {res.nit}   wall {res.wall_time * 1e3:.3f} ms")
+    print(f"message    {res.message}")
+    return 0
+
+
+def _plain(v):
+    import numpy as np
+
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    return v
