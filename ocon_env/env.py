@@ -163,7 +163,8 @@ class BennettEnv(gym.Env):
     (absolute, wrapped into [0, pi]) and, for ``phase="free"``, ``alpha12_twin_error`` (the error up
     to the twin {alpha12, pi - alpha12}: both trace the same circle in the same sense, so nearest-point
     scoring cannot tell them apart, and velocity directions barely do, the twin scoring ~1e-6 with
-    ``use_velocity``); dataset targets add ``index``; ``fit_clean`` with noise.
+    ``use_velocity``); dataset targets add ``index``; ``fit_clean`` with noise. ``reset`` returns the
+    target's part (one-shot) or, in refinement mode, the same keys for the first proposal.
 
     ## Arguments
 
@@ -301,15 +302,14 @@ class BennettEnv(gym.Env):
         else:
             self._install(self._draw_target(options or {}))
         self._t = 0
-        self._last = None
-        info = dict(self._info0)
         if self.horizon == 1:
-            obs = self._obs.copy()
-        else:
-            a12n, alpha12 = self._x0
+            self._last = None
+            obs, info = self._obs.copy(), dict(self._info0)
+        else:  # the first proposal is part of the observation; its fit and errors are in info
+            a12n, alpha12 = self._last = self._x0
             fit, feasible = self._score(a12n, alpha12, self._wp)
             obs = self._get_obs(a12n, alpha12, fit, feasible)
-            info.update(fit=fit, feasible=feasible, a12n=a12n, alpha12=alpha12)
+            info = self._get_info(a12n, alpha12, fit, feasible, fit < self.tol)
         self._active = True
         return obs, info
 
