@@ -51,17 +51,28 @@ def _to_numpy(x) -> np.ndarray:
 
 
 def solve_oconnet(problem: Problem, *, rng=None, budget=None, x0=None, checkpoint: str | None = None) -> dict:
-    """One forward pass of the pretrained O-ConNet on (B, N, 7) features. Option ``checkpoint`` (name)."""
+    """One forward pass of the pretrained O-ConNet on (B, N, 7) features. Option ``checkpoint`` (name).
+
+    The checkpoint carries the c99 of its training data; a problem in another frame is rescaled into
+    the model's frame (positions and velocities scale with 1 / c99, speed ratios do not) and the
+    predicted a12n back.
+    """
     if problem.features.shape[-1] != 7:
         raise ValueError(
-            f"oconnet needs waypoint features (N, 7) (positions, velocities, speed ratios), got k = {problem.features.shape[-1]}"
+            "oconnet needs waypoint features (N, 7) (positions, velocities, speed ratios), "
+            f"got k = {problem.features.shape[-1]}"
         )
     model = _oconnet_model(checkpoint)
-    n_in = getattr(getattr(model, "config", None), "n_in", None)
-    if isinstance(n_in, int) and n_in != problem.n_waypoints:
-        raise ValueError(f"oconnet checkpoint expects {n_in} waypoints, got {problem.n_waypoints}")
-    out = model.predict(problem.features.astype(np.float32))
-    a12n, alpha12 = _to_numpy(out["a12"]), np.mod(_to_numpy(out["alpha12"]), TWO_PI)
+    c_model = float(getattr(model, "c99", problem.c99) or problem.c99)
+    scale = problem.c99 / c_model
+    feats = problem.features.copy()
+    feats[..., :6] *= scale
+    try:
+        out = model.predict(feats.astype(np.float32))
+    except (ValueError, RuntimeError) as exc:
+        raise ValueError(f"oconnet cannot take these waypoints: {exc}") from None
+    a12n = _to_numpy(out["a12"]) / scale
+    alpha12 = np.mod(_to_numpy(out["alpha12"]), TWO_PI)
     ok = np.isfinite(a12n) & np.isfinite(alpha12)
     a12n = np.where(ok, np.maximum(a12n, 1e-9), 1.0 / problem.c99)
     alpha12 = np.where(ok, alpha12, 0.5 * np.pi)

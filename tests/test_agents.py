@@ -336,3 +336,34 @@ def test_cli_synthesize(capsys, tmp_path):
     assert main(["synthesize", "--method", "atlas_cvx", "--index", "0", "--option", "k=1"]) == 2
     assert main(["synthesize", "--list"]) == 0
     assert "atlas_cvx" in capsys.readouterr().out
+
+
+class _FakeOConNet:
+    """Stands in for a checkpoint: the truth plus a small error, in a frame of its own (c99 = 30)."""
+
+    c99 = 30.0
+
+    def __init__(self, truth):
+        self.truth = truth
+
+    def predict(self, features):
+        assert features.shape[-1] == 7 and features.dtype == np.float32
+        a12n, alpha12 = self.truth
+        n = features.shape[0]
+        return dict(a12=np.full(n, a12n * C99 / self.c99 * 1.01), alpha12=np.full(n, alpha12 + 0.01), trajectory=None)
+
+
+def test_oconnet_prior_wiring(monkeypatch):
+    from agents import prior
+
+    monkeypatch.setattr(prior, "_oconnet_model", lambda name: _FakeOConNet((A12N, ALPHA12)))
+    r = agents.synthesize(W, "oconnet", c99=C99)
+    assert abs(r.a12n - A12N * 1.01) < 1e-6 and abs(r.alpha12 - ALPHA12 - 0.01) < 1e-6  # frame rescaled back
+    for name, opts in [("oconnet+lm", {}), ("oconnet+de", dict(rng=0, popsize=8, maxiter=200))]:
+        r = agents.synthesize(W, name, c99=C99, **opts)
+        assert r.success, r.message
+        assert abs(r.prior_a12n - A12N * 1.01) < 1e-6
+    rb = agents.synthesize(np.stack([W] * 4), "oconnet+lm", c99=C99)
+    assert rb.success.all() and rb.local == "lm_batch"
+    with pytest.raises(ValueError, match=r"\(N, 7\)"):
+        agents.synthesize(W[:, :3], "oconnet", c99=C99)
