@@ -14,6 +14,8 @@ from ocon_env import scoring as S
 A12_BOUNDS = (0.02, 0.98)
 ALPHA12_BOUNDS = (0.0, 2.0 * np.pi)
 TWO_PI = 2.0 * np.pi
+MAX_COORD = 1e6
+"""Largest waypoint coordinate accepted (normalized units; the data reach 1.22): squares stay finite."""
 
 
 @functools.lru_cache(maxsize=1)
@@ -103,6 +105,11 @@ def make_problem(waypoints, *, c99=None, phase: str = "fixed", theta=None) -> Pr
     if not np.all(np.isfinite(w)):
         bad = int(np.sum(~np.isfinite(w).all(axis=(1, 2))))
         raise ValueError(f"waypoints must be finite; {bad} of {w.shape[0]} problems hold NaN or Inf")
+    if np.max(np.abs(w)) > MAX_COORD:
+        raise ValueError(
+            f"waypoints must lie within {MAX_COORD:g} of the origin (normalized units; the data reach 1.22), "
+            f"got a coordinate of {np.max(np.abs(w)):.3g}"
+        )
     if c99 is None:
         c99 = default_c99()
     try:

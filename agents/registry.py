@@ -144,6 +144,11 @@ def synthesize(
     if not fit_tol >= 0:
         raise ValueError(f"fit_tol must be >= 0, got {fit_tol}")
     _check_options(m, options)
+    if rng is not None:
+        try:
+            np.random.default_rng(rng)
+        except (TypeError, ValueError):
+            raise ValueError(f"rng must be a numpy Generator, an int or None, got {rng!r}") from None
     B = problem.size
     failure = None
     with np.errstate(all="ignore"):

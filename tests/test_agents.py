@@ -159,6 +159,7 @@ def test_jacobian_matches_finite_differences():
         (np.zeros((0, 3, 7)), "empty"),
         ("waypoints", "numeric"),
         ([[1, 2], [3]], "numeric"),
+        (np.full((3, 3), 1e200), "within"),
     ],
 )
 def test_bad_waypoints(bad, match):
@@ -178,6 +179,7 @@ def test_bad_waypoints(bad, match):
         (dict(budget=2.5), "budget"),
         (dict(fit_tol=-1), "fit_tol"),
         (dict(wiggle=3), "unknown option"),
+        (dict(rng="seed"), "rng"),
     ],
 )
 def test_bad_arguments(kwargs, match):
