@@ -1,0 +1,126 @@
+"""``ocon bench``: the synthesis benchmark (every method on the same held-out problems)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+_DESCRIPTION = """\
+Run every synthesis method of the registry (agents.methods()) on the same seeded held-out test
+problems, with the shipped checkpoints and policies, plus the reference rows (median parameters,
+zero trajectory, nearest neighbour, nearest neighbour + LM, analytic inverse), and write a run folder:
+table.md, results.csv (one row per method x problem), results.json (aggregates and per-problem
+columns), config.json (command line, versions, data and checkpoint hashes, machine) and PNG figures.
+
+--quick (the default) finishes in about 5 minutes on 2 cores: fast (vectorized) methods on 2,000
+problems, per-problem methods on 100-200, global searches on 10 (and outside the paper protocol
+only DE). --full uses the whole test split for every method except the global searches (200
+problems each unless --slow-problems 0) and 3 seeds; it takes hours on 2 cores.
+
+Rerunning with the same --out resumes: finished shards whose configuration hash matches are reused.
+"""
+
+_EPILOG = """\
+examples:
+  ocon bench                                   # quick run into runs/bench-quick
+  ocon bench --protocol paper --methods analytic atlas atlas+lm de --out /tmp/b
+  ocon bench --full --workers 2 --out runs/bench-full
+"""
+
+
+def register(sub) -> None:
+    from ocon_cli.args import add_dataclass
+
+    from .synthesis import PROTOCOLS, BenchConfig
+
+    p = sub.add_parser(
+        "bench",
+        help="benchmark every synthesis method on the same held-out problems (table, CSV/JSON, figures)",
+        description=_DESCRIPTION,
+        epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--quick", dest="mode", action="store_const", const="quick", help="the quick run (default)")
+    mode.add_argument("--full", dest="mode", action="store_const", const="full", help="whole test split, 3 seeds")
+    p.set_defaults(mode="quick")
+    p.add_argument("--out", type=Path, default=None, help="run folder (default: runs/bench-quick or runs/bench-full)")
+    p.add_argument(
+        "--protocol",
+        dest="protocols",
+        nargs="+",
+        choices=PROTOCOLS,
+        default=list(PROTOCOLS),
+        metavar="NAME",
+        help=f"protocols to run, among {', '.join(PROTOCOLS)} (default: all)",
+    )
+    p.add_argument(
+        "--n-waypoints",
+        nargs="+",
+        type=int,
+        default=[2, 3, 5],
+        metavar="N",
+        help="waypoint counts (default: 2 3 5; in --quick the sweep runs on the paper protocol only)",
+    )
+    p.add_argument(
+        "--noise-levels",
+        nargs="+",
+        type=float,
+        default=[1e-4, 1e-3, 1e-2],
+        metavar="SIGMA",
+        help="noisy protocol: noise std relative to the trajectory size (default: 1e-4 1e-3 1e-2)",
+    )
+    p.add_argument(
+        "--methods",
+        nargs="+",
+        default=None,
+        metavar="NAME",
+        help="registry methods to run (default: all; `ocon bench --list-methods` lists them); references stay unless --no-references",
+    )
+    p.add_argument(
+        "--list-methods", action="store_true", help="print the registry's methods and their families, then exit"
+    )
+    add_dataclass(p, BenchConfig, skip=("mode", "protocols", "n_waypoints", "noise_levels", "methods", "progress"))
+    p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
+    p.set_defaults(handler=_bench, progress=True)
+
+
+def _bench(ns: argparse.Namespace) -> int:
+    import sys
+
+    from ocon_cli.args import build
+    from ocon_cli.main import CLIError
+
+    from . import synthesis as B
+
+    if ns.list_methods:
+        names, why = B.registry_methods()
+        if why:
+            raise CLIError(why)
+        for m in names:
+            print(f"{m:16s} {B.family(m):14s} {B.tier(m)}")
+        for m, label in B.REFERENCES.items():
+            print(f"{m:16s} {'reference':14s} {label}")
+        return 0
+    try:
+        config = build(
+            B.BenchConfig,
+            ns,
+            protocols=tuple(ns.protocols),
+            n_waypoints=tuple(ns.n_waypoints),
+            noise_levels=tuple(ns.noise_levels),
+            methods=None if ns.methods is None else tuple(ns.methods),
+        )
+    except (TypeError, ValueError) as exc:
+        raise CLIError(str(exc)) from None
+    out = ns.out if ns.out is not None else Path("runs") / f"bench-{config.mode}"
+    result = B.run(config, out, argv=sys.argv[2:] if len(sys.argv) > 2 and sys.argv[1] == "bench" else None)
+    text = (out / "table.md").read_text()
+    head = text.split("## Main table")[0]
+    main = "## Main table" + text.split("## Main table", 1)[1].split("\n## ", 1)[0] if "## Main table" in text else ""
+    print(head.rstrip())
+    print()
+    print(main.rstrip())
+    print()
+    print(f"wrote {len(result.files) + 1} files to {out} in {result.wall_s:.1f} s (table: {out / 'table.md'})")
+    return 0

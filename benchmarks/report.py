@@ -1,0 +1,578 @@
+"""The bench's outputs: table.md, results.csv, results.json and the PNG figures.
+
+matplotlib is imported inside the figure functions only.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from . import synthesis as B
+
+CSV_COLUMNS = (
+    "method",
+    "family",
+    "case",
+    "seed",
+    "problem",
+    "test_row",
+    "phase",
+    "true_a12n",
+    "true_alpha12",
+    "a12n",
+    "alpha12",
+    "a12_err",
+    "alpha12_err",
+    "param_err",
+    "kin_traj_err",
+    "fit",
+    "feasible",
+    "nfev",
+    "wall_ms",
+    "message",
+)
+"""results.csv: one row per method x case x seed x problem (errors in normalized units, alpha12 twin-aware where the case is)."""
+
+TABLE_COLUMNS = (
+    "method",
+    "family",
+    "n",
+    "a12-MAE",
+    "alpha12-MAE",
+    "Param-MAE",
+    "Kin-Traj-MAE",
+    "fit median",
+    "fit p95",
+    "solved 1e-6",
+    "solved 1e-9",
+    "FK evals (median)",
+    "ms/problem single",
+    "ms/problem batched",
+    "speed ratio",
+)
+"""The main table's columns, in order."""
+
+FAMILY_ORDER = {f: i for i, f in enumerate(B.FAMILIES)}
+FAMILY_COLOURS = {
+    "exact": "black",
+    "learned prior": "tab:green",
+    "amortized": "tab:blue",
+    "RL": "tab:purple",
+    "search": "tab:red",
+    "reference": "tab:gray",
+}
+PANEL_METHODS = ("oconnet", "atlas", "atlas_cvx", "sb3_sac", "de", "oconnet+lm")
+
+
+def write_all(result, problem_sets: dict, *, figures: bool = True) -> list[Path]:
+    out = result.out
+    files = [write_csv(result.per_problem, out / "results.csv")]
+    files.append(write_json(result, out / "results.json"))
+    files.append(write_table(result, out / "table.md"))
+    if figures:
+        main = result.config["cases"][0]["key"]
+        seed = result.config["seeds"][0]
+        files.append(plot_accuracy_time([r for r in result.summary if r["case"] == main], out / "accuracy_vs_time.png"))
+        files.append(plot_solved_fk(result.per_problem, main, seed, out / "solved_vs_fk_evals.png"))
+        files.append(plot_trajectories(result.per_problem, problem_sets[(main, seed)], out / "trajectories.png"))
+        noisy = [r for r in result.summary if r["protocol"] == "noisy"]
+        if noisy:
+            files.append(plot_noise(noisy, out / "error_vs_noise.png"))
+    return [f for f in files if f is not None]
+
+
+# --- files -------------------------------------------------------------------------------------------
+
+
+def write_csv(per_problem: list[dict], path: Path) -> Path:
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+        w.writeheader()
+        for r in per_problem:
+            w.writerow({k: _csv(r.get(k)) for k in CSV_COLUMNS})
+    return path
+
+
+def _csv(v):
+    if isinstance(v, float):
+        return repr(v)
+    if v is None:
+        return ""
+    return v
+
+
+def write_json(result, path: Path) -> Path:
+    """results.json: aggregates per seed, over seeds, and the per-problem rows as columns per (case, seed, method)."""
+    cols: dict = {}
+    for r in result.per_problem:
+        key = f"{r['case']}|{r['seed']}|{r['method']}"
+        d = cols.setdefault(key, {k: [] for k in CSV_COLUMNS if k not in ("method", "family", "case", "seed")})
+        for k in d:
+            d[k].append(r.get(k))
+    doc = dict(
+        schema="ocon-bench-v1",
+        columns=list(TABLE_COLUMNS),
+        csv_columns=list(CSV_COLUMNS),
+        aggregates=result.summary,
+        per_seed=result.rows,
+        problems=[
+            dict(case=k.split("|")[0], seed=int(k.split("|")[1]), method=k.split("|")[2], **v) for k, v in cols.items()
+        ],
+    )
+    path.write_text(
+        json.dumps(doc, default=B._json_default, allow_nan=False, separators=(",", ":"))
+        if _finite(doc)
+        else json.dumps(doc, default=B._json_default)
+    )
+    return path
+
+
+def _finite(doc) -> bool:
+    try:
+        json.dumps(doc, default=B._json_default, allow_nan=False)
+    except ValueError:
+        return False
+    return True
+
+
+# --- table.md ---------------------------------------------------------------------------------------
+
+
+def _num(v, std=None, kind="g") -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "–"
+    if kind == "pct":
+        s = f"{100 * v:.1f} %" if v < 0.9995 or v == 1 else f"{100 * v:.2f} %"
+        if std:
+            s += f" ± {100 * std:.1f}"
+        return s
+    if kind == "int":
+        return f"{v:,.0f}"
+    if kind == "ms":
+        s = f"{v:.3g}" if v >= 0.01 else f"{v:.2e}"
+    elif kind == "x":
+        s = f"{v:,.0f}x" if v >= 10 else f"{v:.2g}x"
+    else:
+        s = f"{v:.3g}" if (v == 0 or 1e-3 <= abs(v) < 1e4) else f"{v:.2e}"
+    if std:
+        s += f" ± {std:.2g}"
+    return s
+
+
+def _sorted(rows):
+    return sorted(rows, key=lambda r: (FAMILY_ORDER.get(r["family"], 9), r["method"]))
+
+
+def _label(r) -> str:
+    name = f"`{r['method']}`"
+    if r["method"] in B.REFERENCE_LABELS:
+        name += f" ({B.REFERENCE_LABELS[r['method']]})"
+    if r["method"] in B.REFERENCES:
+        name = B.REFERENCES[r["method"]]
+    return name
+
+
+def main_row(r) -> list[str]:
+    if r.get("error"):
+        return [_label(r), r["family"], str(r["n"]), f"error: {_short(r['error'])}"] + [""] * (len(TABLE_COLUMNS) - 4)
+    sd = lambda k: r.get(k + "_std")  # noqa: E731
+    ratio = _num(r.get("speed_ratio"), sd("speed_ratio"), "x")
+    return [
+        _label(r),
+        r["family"],
+        str(r["n"]),
+        _num(r["a12_mae"], sd("a12_mae")),
+        _num(r["alpha12_mae"], sd("alpha12_mae")),
+        _num(r["param_mae"], sd("param_mae")),
+        _num(r["kin_traj_mae"], sd("kin_traj_mae")),
+        _num(r["fit_median"], sd("fit_median")),
+        _num(r["fit_p95"], sd("fit_p95")),
+        _num(r["solved_1e-06"], sd("solved_1e-06"), "pct"),
+        _num(r["solved_1e-09"], sd("solved_1e-09"), "pct"),
+        _num(r["nfev_median"], None, "int"),
+        _num(r["ms_single"], sd("ms_single"), "ms"),
+        _num(r["ms_batched"], sd("ms_batched"), "ms"),
+        ratio,
+    ]
+
+
+def _short(msg: str, n: int = 140) -> str:
+    msg = " ".join(str(msg).split()).replace("|", "/")
+    return msg if len(msg) <= n else msg[: n - 1] + "…"
+
+
+def _md(header, rows) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return lines
+
+
+def write_table(result, path: Path) -> Path:
+    cfg = result.config
+    summary = result.summary
+    cases = cfg["cases"]
+    main_key = cases[0]["key"]
+    seeds = cfg["seeds"]
+    lines = [
+        "# `ocon bench`: amortized against search synthesis on the same held-out problems",
+        "",
+        f"- command: `{cfg.get('command') or 'ocon bench'}`",
+        f"- date: {cfg['date']}; machine: {cfg['machine']['cpu']} ({cfg['machine']['affinity'] or cfg['machine']['cpu_count']} cores usable,"
+        f" load average at start {_load(cfg)}); workers: {cfg['config']['workers']} ({cfg['config']['executor']})",
+        f"- wall time: {cfg['wall_s']:.1f} s (shards: {cfg['shards']['run']} run, {cfg['shards']['reused']} reused)",
+        f"- data: test split of the default dataset ({cfg['dataset']['test_size']} problems), hash `{cfg['dataset']['content_hash'][:12]}`,"
+        f" c99 = {cfg['dataset']['c99']:.4f}; seeds: {', '.join(map(str, seeds))}"
+        + (" (mean ± std over seeds)" if len(seeds) > 1 else ""),
+        f"- git: `{(cfg.get('git') or {}).get('commit', '?')}`{' (dirty)' if (cfg.get('git') or {}).get('dirty') else ''}",
+        "",
+    ]
+    if cfg.get("agents_error"):
+        lines += [f"**The agents package could not be used: {cfg['agents_error']}**", ""]
+    lines += _targets(result)
+    main = [r for r in summary if r["case"] == main_key]
+    lines += [f"## Main table: {cases[0]['label']} (the paper's protocol)", ""]
+    lines += _md(TABLE_COLUMNS, [main_row(r) for r in _sorted(main)])
+    lines += [""] + _notes(result, main)
+    lines += ["", "### Reported in the paper (Table I, validation set, mean ± std over 10 runs; not measured here)", ""]
+    lines += _md(
+        (
+            "method (reported in the paper)",
+            "params",
+            "Param-MAE",
+            "a12-MAE",
+            "alpha12-MAE",
+            "Traj-MAE (decoder output)",
+            "Vel-MAE",
+        ),
+        [list(r) for r in B.PAPER_ROWS],
+    )
+    lines += [
+        "",
+        "The paper's Traj-MAE is the decoder's own trajectory; the Kin-Traj-MAE column above is the FK trajectory of the"
+        " predicted parameters (the paper's 'Kin' curve), a stricter measure.",
+        "",
+    ]
+    lines += _cross_tables(result)
+    for c in cases[1:]:
+        rows = [r for r in summary if r["case"] == c["key"]]
+        if not rows:
+            continue
+        title = c["label"] + (
+            " — alpha12 and Kin-Traj scored up to the twin {alpha12, pi - alpha12}" if c["twin_aware"] else ""
+        )
+        lines += [f"## {title}", ""]
+        if c["protocol"] == "noisy":
+            lines += [
+                "Success here is parameter recovery (solved 1e-6 / 1e-9 = parameter error below that; 'recovered' ="
+                f" parameter error <= {B.NOISY_RECOVERED:g}); 'fit' is against the noisy waypoints the method saw.",
+                "",
+            ]
+        lines += _md(TABLE_COLUMNS, [main_row(r) for r in _sorted(rows)])
+        lines.append("")
+    lines += _problem_counts(result)
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _load(cfg) -> str:
+    la = cfg["machine"].get("load_avg_at_start")
+    return f"{la[0]:.2f}" if la else "?"
+
+
+def _notes(result, main) -> list[str]:
+    ref = next((r.get("ratio_ref") for r in main if r.get("ratio_ref")), None)
+    notes = [
+        "Columns: errors in the dataset's normalized units (a12 = a12n = a12/a23/c99, alpha12 in rad, wrapped);"
+        " Param-MAE = mean of the two; Kin-Traj-MAE = mean |FK trajectory of the prediction - true trajectory| over"
+        " 64 x 3; fit = RMS distance of the target waypoints to the prediction (the shared scorer, re-scored here for"
+        " every method); solved = feasible and fit <= tol; FK evals = the method's own count (nfev); ms/problem"
+        " single = one `synthesize` call per problem (mean), batched = one call for all n problems / n (best of up to 3).",
+        "Speed ratio = ERT of the fastest scipy global method / ERT of the row, ERT = ms per problem / fraction solved"
+        " at 1e-9 (time per solved problem, the usual way to compare at equal success); batched time where the method"
+        f" has a batch form. Reference: `{ref}`."
+        if ref
+        else "Speed ratio: no scipy global method solved a problem at 1e-9 in this run, so there is no reference.",
+        "Problem counts differ by row (n): fast methods run on many problems, global searches on the first few of the"
+        " same seeded order (nested sets); see the counts at the end.",
+        "Reference rows (DESIGN.md section 4), measured in this run: median parameters, all-zero trajectory (its"
+        " Kin-Traj-MAE is the Traj-MAE of predicting zeros), nearest neighbour (`atlas`), nearest neighbour + LM"
+        " (`atlas+lm`), analytic inverse; the plain standardized MLP " + _mlp_note(result) + ".",
+    ]
+    return ["- " + n for n in notes]
+
+
+def _mlp_note(result) -> str:
+    if "ref:mlp" in result.config["methods"]:
+        return "is the `ref:mlp` row (ocon_net's shipped 'mlp-reference' checkpoint)"
+    return "is not in this table: ocon_net ships no 'mlp-reference' checkpoint (DESIGN.md measured Param-MAE 0.0004 for it)"
+
+
+def _targets(result) -> list[str]:
+    cfg = result.config
+    main = {r["method"]: r for r in result.summary if r["case"] == cfg["cases"][0]["key"]}
+    lines = ["## Targets (DESIGN.md section 6), measured in this run", ""]
+    a = main.get("analytic")
+    if a and not a.get("error") and a.get("ms_batched"):
+        rate = 1e3 / a["ms_batched"]
+        lines.append(
+            f"- analytic inverse: {rate:,.0f} problems/s batched (target >= 100,000: {'met' if rate >= 1e5 else 'NOT met'});"
+            f" solved at 1e-9: {_num(a['solved_1e-09'], kind='pct')}, median parameter error {_num(a['param_err_median'])}."
+        )
+    for name in ("oconnet+lm", "atlas+lm", "sb3_sac+lm"):
+        r = main.get(name)
+        if not r:
+            continue
+        if r.get("error"):
+            lines.append(f"- `{name}`: not run ({_short(r['error'], 100)}).")
+            continue
+        ok_n = r["n"] >= 2000
+        s = r["solved_1e-09"] or 0.0
+        med = r["param_err_median"]
+        ratio = r.get("speed_ratio")
+        checks = [
+            f"{r['n']} problems{'' if ok_n else ' (target asks 2,000)'}",
+            f"solved at 1e-9 {_num(s, kind='pct')} ({'met' if s >= 0.999 else 'NOT met'}, >= 99.9 %)",
+            f"median parameter error {_num(med)} ({'met' if med is not None and med <= 1e-9 else 'NOT met'}, <= 1e-9)",
+            f"speed ratio {_num(ratio, kind='x')} vs `{r.get('ratio_ref')}` ({'met' if ratio and ratio >= 100 else 'NOT met'}, >= 100x)",
+            f"{_num(r['ms_single'], kind='ms')} ms single (<= 2), {_num(r['ms_batched'], kind='ms')} ms batched (<= 0.1)",
+        ]
+        lines.append(f"- `{name}`: " + "; ".join(checks) + ".")
+    quick = cfg["config"]["mode"] == "quick"
+    lines.append(
+        f"- wall time {cfg['wall_s']:.0f} s"
+        + (f" (quick target <= 300 s: {'met' if cfg['wall_s'] <= 300 else 'NOT met'})" if quick else "")
+        + "."
+    )
+    return lines + [""]
+
+
+def _cross_tables(result) -> list[str]:
+    """Compact views across cases: solved at 1e-9 and Param-MAE per protocol / waypoint count; error vs noise."""
+    cases = result.config["cases"]
+    by = {(r["case"], r["method"]): r for r in result.summary}
+    methods = [r["method"] for r in _sorted([r for r in result.summary if r["case"] == cases[0]["key"]])]
+    lines = []
+    clean = [c for c in cases if c["protocol"] != "noisy"]
+    if len(clean) > 1:
+        head = ["method"] + [c["key"] + (" (twin-aware)" if c["twin_aware"] else "") for c in clean]
+        rows = []
+        for m in methods:
+            cells = []
+            for c in clean:
+                r = by.get((c["key"], m))
+                if r is None:
+                    cells.append("–")
+                elif r.get("error"):
+                    cells.append("error")
+                else:
+                    cells.append(f"{_num(r['solved_1e-09'], kind='pct')} / {_num(r['param_mae'])} (n={r['n']})")
+            rows.append([f"`{m}`"] + cells)
+        lines += ["## Across protocols and waypoint counts: solved at 1e-9 / Param-MAE", ""]
+        lines += [
+            "random-phase: the phase offset is known (given to every method as theta); free-phase: unknown, fit to the"
+            " whole cycle, and parameters are scored up to the twin {alpha12, pi - alpha12}, which no phase-free fit can"
+            " tell apart. Amortized models and the atlas were trained on the paper's fixed phase and N = 3.",
+            "",
+        ]
+        lines += _md(head, rows) + [""]
+    noisy = [c for c in cases if c["protocol"] == "noisy"]
+    if noisy:
+        head = ["method"] + [f"noise {c['noise']:g}" for c in noisy]
+        rows = []
+        for m in methods:
+            cells = []
+            for c in noisy:
+                r = by.get((c["key"], m))
+                if r is None:
+                    cells.append("–")
+                elif r.get("error"):
+                    cells.append("error")
+                else:
+                    cells.append(
+                        f"{_num(r['param_err_median'])} / {_num(r['param_mae'])} / {_num(r['recovered'], kind='pct')}"
+                    )
+            rows.append([f"`{m}`"] + cells)
+        lines += [
+            f"## Error against noise (N = {noisy[0]['n_waypoints']}): median parameter error / Param-MAE / recovered (error <= {B.NOISY_RECOVERED:g})",
+            "",
+            "Noise: Gaussian, on the waypoint positions, std = level x the problem's trajectory size (its circle radius).",
+            "",
+        ]
+        lines += _md(head, rows) + [""]
+    return lines
+
+
+def _problem_counts(result) -> list[str]:
+    cfg = result.config
+    counts = cfg["problem_counts"]
+    lines = ["## Problems per row", ""]
+    quick = cfg["config"]["mode"] == "quick"
+    lines.append(
+        "Vectorized methods (one call for the whole batch) run on many problems; per-problem methods on fewer, global"
+        " searches on the fewest."
+        + (" In --quick, global searches other than `de` run on the main case only." if quick else "")
+    )
+    lines.append("")
+    by_n: dict = {}
+    for ck, per in counts.items():
+        for m, n in per.items():
+            by_n.setdefault(ck, {}).setdefault(n, []).append(m)
+    for ck, groups in by_n.items():
+        parts = [f"{n}: {', '.join(sorted(ms))}" for n, ms in sorted(groups.items(), reverse=True) if n > 0]
+        lines.append(f"- {ck}: " + "; ".join(parts))
+    return lines + [""]
+
+
+# --- figures -----------------------------------------------------------------------------------------
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_accuracy_time(rows, path: Path) -> Path:
+    """Accuracy against time per problem (log-log), one point per method, coloured by family."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5))
+    for ax, key, ylabel in (
+        (axes[0], "param_mae", "Param-MAE (normalized units)"),
+        (axes[1], "fit_median", "median waypoint fit"),
+    ):
+        for r in rows:
+            if r.get("error") or r.get(key) is None or r.get("ms") is None:
+                continue
+            y = max(r[key], 1e-18)
+            x = max(r["ms"], 1e-6)
+            ax.scatter(x, y, color=FAMILY_COLOURS.get(r["family"], "k"), s=40, zorder=3)
+            ax.annotate(r["method"].replace("ref:", ""), (x, y), fontsize=7, xytext=(3, 3), textcoords="offset points")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("ms per problem (batched where the method has a batch form)")
+        ax.set_ylabel(ylabel)
+        ax.grid(True, which="major", alpha=0.3)
+    for fam, col in FAMILY_COLOURS.items():
+        axes[0].scatter([], [], color=col, label=fam)
+    axes[0].legend(fontsize=8, loc="best")
+    fig.suptitle("Accuracy against time per problem (paper protocol; floor 1e-18 for exact zeros)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_solved_fk(per_problem, case_key, seed, path: Path) -> Path:
+    """COCO-style: fraction of problems solved (fit <= 1e-9) within x FK evaluations, search and prior methods."""
+    plt = _plt()
+    groups: dict = {}
+    for r in per_problem:
+        if r["case"] == case_key and r["seed"] == seed and r["family"] in ("search", "learned prior"):
+            groups.setdefault(r["method"], []).append(r)
+    fig, ax = plt.subplots(figsize=(8, 5))
+    cmap = plt.get_cmap("tab20")
+    for k, (m, rs) in enumerate(sorted(groups.items())):
+        n = len(rs)
+        solved = np.sort([max(r["nfev"], 1) for r in rs if r["fit"] is not None and r["feasible"] and r["fit"] <= 1e-9])
+        if n == 0:
+            continue
+        xs = np.concatenate([[1], solved, [max(solved[-1] if len(solved) else 1, 1) * 3]])
+        ys = np.concatenate([[0], np.arange(1, len(solved) + 1) / n, [len(solved) / n]])
+        style = "-" if B.family(m) == "learned prior" else "--"
+        ax.step(xs, ys, where="post", label=f"{m} (n={n})", color=cmap(k % 20), ls=style)
+    ax.set_xscale("log")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel("FK evaluations (the method's count at termination)")
+    ax.set_ylabel("fraction of problems solved (fit <= 1e-9)")
+    ax.set_title("Fraction solved against FK evaluations (paper protocol; solid: learned prior, dashed: search)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_trajectories(per_problem, problems, path: Path, n_samples: int = 3) -> Path:
+    """Fig. 3 style: GT trajectory, the FK ('Kin') curves of several methods, the input waypoints, 3D + projections."""
+    from ocon_env import features as F
+    from ocon_env import scoring as S
+
+    plt = _plt()
+    theta = 2.0 * np.pi * F.traj_frame_indices() / F.N_FRAMES
+    theta = np.append(theta, theta[:1])
+    preds: dict = {}
+    for r in per_problem:
+        if r["case"] == problems.case.key and r["seed"] == problems.seed and r["problem"] < n_samples:
+            if r["method"] in PANEL_METHODS and r["a12n"] is not None and r["alpha12"] is not None:
+                preds.setdefault(r["problem"], {})[r["method"]] = (r["a12n"], r["alpha12"], r["fit"])
+    k = min(n_samples, len(problems))
+    fig = plt.figure(figsize=(16, 4 * k))
+    cmap = plt.get_cmap("tab10")
+    colours = {m: cmap(i + 1) for i, m in enumerate(PANEL_METHODS)}
+    for i in range(k):
+        gt = S.joint3(problems.a12n[i], problems.alpha12[i], theta, problems.c99)
+        wp = problems.waypoints[i, :, :3]
+        curves = [("GT", gt, "k", "-")]
+        for m in PANEL_METHODS:
+            if m in preds.get(i, {}):
+                a, al, fit = preds[i][m]
+                fit_s = "–" if fit is None else f"{fit:.1e}"
+                curves.append((f"{m} (fit {fit_s})", S.joint3(a, al, theta, problems.c99), colours[m], "--"))
+        ax = fig.add_subplot(k, 4, 4 * i + 1, projection="3d")
+        for name, p, col, ls in curves:
+            ax.plot(*p.T, ls, color=col, lw=1.6 if name == "GT" else 1.1, label=name)
+        ax.scatter(*wp.T, marker="*", s=120, color="tab:orange", depthshade=False, label="input waypoints")
+        ax.set_title(
+            f"test row {problems.rows[i]}: a12n={problems.a12n[i]:.4f}, alpha12={np.degrees(problems.alpha12[i]):.1f} deg",
+            fontsize=8,
+        )
+        ax.tick_params(labelsize=6)
+        if i == 0:
+            ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(0.0, 1.25))
+        for j, (u, v, name) in enumerate(((0, 1, "XY"), (0, 2, "XZ"), (1, 2, "YZ"))):
+            ax2 = fig.add_subplot(k, 4, 4 * i + 2 + j)
+            for cname, p, col, ls in curves:
+                ax2.plot(p[:, u], p[:, v], ls, color=col, lw=1.6 if cname == "GT" else 1.1)
+            ax2.scatter(wp[:, u], wp[:, v], marker="*", s=100, color="tab:orange", zorder=5)
+            ax2.set_title(name, fontsize=8)
+            ax2.set_aspect("equal", adjustable="datalim")
+            ax2.tick_params(labelsize=6)
+    fig.suptitle("GT (black), FK trajectories of the predicted parameters ('Kin', dashed), input waypoints (stars)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def plot_noise(rows, path: Path) -> Path:
+    """Median parameter error against noise level, one line per method."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 5))
+    by: dict = {}
+    for r in rows:
+        if not r.get("error") and r.get("param_err_median") is not None:
+            by.setdefault(r["method"], []).append((r["noise"], r["param_err_median"], r["family"]))
+    for m, pts in sorted(by.items()):
+        pts.sort()
+        x, y = [p[0] for p in pts], [max(p[1], 1e-18) for p in pts]
+        ax.plot(x, y, "o-", color=FAMILY_COLOURS.get(pts[0][2], "k"), alpha=0.8)
+        ax.annotate(m.replace("ref:", ""), (x[-1], y[-1]), fontsize=7, xytext=(3, 0), textcoords="offset points")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("noise std / trajectory size")
+    ax.set_ylabel("median parameter error")
+    ax.set_title("Parameter error against waypoint noise (colour: family)")
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

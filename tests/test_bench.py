@@ -1,0 +1,237 @@
+"""``ocon bench``: a tiny bench writes every output with the documented columns, is deterministic for
+a seed, resumes from its shards, and turns failing methods into rows instead of crashes."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from benchmarks import report as R
+from benchmarks import synthesis as B
+
+TINY = dict(
+    protocols=("paper", "free-phase", "noisy"),
+    n_waypoints=(3,),
+    noise_levels=(1e-3,),
+    methods=("analytic", "atlas", "lm_batch", "de"),
+    problems=6,
+    secondary_problems=4,
+    medium_problems=3,
+    slow_problems=2,
+    single_timing=2,
+    budget=150,
+    progress=False,
+)
+ACCURACY = ("a12n", "alpha12", "a12_err", "alpha12_err", "param_err", "kin_traj_err", "fit", "feasible", "nfev")
+OUTPUTS = (
+    "table.md",
+    "results.csv",
+    "results.json",
+    "config.json",
+    "accuracy_vs_time.png",
+    "solved_vs_fk_evals.png",
+    "trajectories.png",
+    "error_vs_noise.png",
+)
+
+
+@pytest.fixture(scope="module")
+def tiny_runs(tmp_path_factory):
+    a = B.run(B.BenchConfig(**TINY), tmp_path_factory.mktemp("a"), argv=["--tiny"])
+    b = B.run(B.BenchConfig(**TINY, figures=False), tmp_path_factory.mktemp("b"))
+    return a, b
+
+
+def _csv(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_tiny_bench_writes_every_output(tiny_runs):
+    a, _ = tiny_runs
+    for name in OUTPUTS:
+        assert (a.out / name).is_file() and (a.out / name).stat().st_size > 0, name
+    rows = _csv(a.out / "results.csv")
+    assert tuple(rows[0]) == R.CSV_COLUMNS
+    methods = {r["method"] for r in rows}
+    assert set(TINY["methods"]) | {"ref:median", "ref:zero"} <= methods
+    # one row per method x case x problem, with the documented counts
+    main = [r for r in rows if r["case"] == "paper-n3"]
+    assert sum(r["method"] == "analytic" for r in main) == 6 and sum(r["method"] == "de" for r in main) == 2
+    # the exact inverse solves its problems to round-off
+    ana = [r for r in main if r["method"] == "analytic"]
+    assert all(float(r["fit"]) < 1e-12 and float(r["param_err"]) < 1e-10 for r in ana)
+
+    doc = json.loads((a.out / "results.json").read_text())
+    assert doc["columns"] == list(R.TABLE_COLUMNS)
+    agg = {(r["case"], r["method"]): r for r in doc["aggregates"]}
+    for key in (
+        "a12_mae",
+        "alpha12_mae",
+        "param_mae",
+        "kin_traj_mae",
+        "fit_median",
+        "fit_p95",
+        "solved_1e-06",
+        "solved_1e-09",
+        "nfev_median",
+        "ms_single",
+        "ms_batched",
+        "speed_ratio",
+    ):
+        assert key in agg[("paper-n3", "analytic")], key
+    assert agg[("paper-n3", "analytic")]["solved_1e-09"] == 1.0
+    assert agg[("paper-n3", "analytic")]["ms_batched"] > 0 and agg[("paper-n3", "de")]["ms_batched"] is None
+    assert agg[("free-phase-n3", "analytic")]["twin_aware"] and not agg[("paper-n3", "analytic")]["twin_aware"]
+    assert any(p["method"] == "de" and len(p["fit"]) == 2 for p in doc["problems"])
+
+    table = (a.out / "table.md").read_text()
+    header = "| " + " | ".join(R.TABLE_COLUMNS) + " |"
+    assert header in table
+    assert "reported in the paper" in table and "0.276 ± 0.077" in table
+    assert "up to the twin" in table and "Error against noise" in table
+    assert "median parameters" in table and "all-zero trajectory" in table
+
+    cfg = json.loads((a.out / "config.json").read_text())
+    for key in ("command", "versions", "dataset", "artefacts", "machine", "code_hash", "problem_counts", "git"):
+        assert key in cfg, key
+    assert cfg["command"] == "ocon bench --tiny" and cfg["dataset"]["content_hash"]
+
+
+def test_two_runs_one_seed_identical_accuracy(tiny_runs):
+    a, b = tiny_runs
+    ra, rb = _csv(a.out / "results.csv"), _csv(b.out / "results.csv")
+    assert len(ra) == len(rb) > 0
+    for x, y in zip(ra, rb, strict=True):
+        assert (x["method"], x["case"], x["problem"]) == (y["method"], y["case"], y["problem"])
+        assert all(x[k] == y[k] for k in ACCURACY), (x["method"], x["case"])
+    keys = ("param_mae", "a12_mae", "alpha12_mae", "kin_traj_mae", "fit_median", "solved_1e-09", "nfev_median")
+    sa = {(r["case"], r["method"]): r for r in a.summary}
+    for r in b.summary:
+        assert all(r[k] == sa[(r["case"], r["method"])][k] for k in keys)
+
+
+def test_resume_reuses_shards_and_config_change_does_not(monkeypatch, tmp_path):
+    # the sources are part of the shard key; pin them so that edits elsewhere cannot interfere
+    monkeypatch.setattr(B, "code_hash", lambda: "pinned")
+    base = TINY | dict(methods=("analytic", "de"), protocols=("paper",), figures=False)
+    first = B.run(B.BenchConfig(**base), tmp_path)
+    again = B.run(B.BenchConfig(**base), tmp_path)
+    assert again.config["shards"]["run"] == 0 and again.config["shards"]["reused"] == first.config["shards"]["total"]
+    cols = ("method", "case", "problem", "a12n", "alpha12", "fit", "nfev", "wall_ms")
+    assert [tuple(r[k] for k in cols) for r in again.per_problem] == [
+        tuple(r[k] for k in cols) for r in first.per_problem
+    ]
+    # an interrupted run: drop one shard, only that one is recomputed
+    victim = sorted((tmp_path / "shards").rglob("de-*.json"))[0]
+    victim.unlink()
+    resumed = B.run(B.BenchConfig(**base), tmp_path)
+    assert resumed.config["shards"]["run"] == 1
+    assert [tuple(r[k] for k in cols[:-1]) for r in resumed.per_problem] == [
+        tuple(r[k] for k in cols[:-1]) for r in first.per_problem
+    ]
+    # a changed configuration (another budget) gets new shard keys: nothing old is mixed in
+    changed = B.run(B.BenchConfig(**(base | dict(budget=120))), tmp_path)
+    assert changed.config["shards"]["reused"] == 0 and changed.config["shards"]["run"] > 0
+    de = [r for r in changed.rows if r["method"] == "de"]
+    assert de and all(r["nfev_median"] <= 120 for r in de)
+
+
+def test_failing_and_unknown_methods_become_rows(monkeypatch, tmp_path):
+    real = B._synthesize()
+
+    def fake(waypoints, method, **kw):
+        if method == "boom":
+            raise RuntimeError("kaboom")
+        return real(waypoints, method, **kw)
+
+    monkeypatch.setattr(B, "_synthesize", lambda: fake)
+    monkeypatch.setattr(B, "registry_methods", lambda: (["analytic", "boom"], None))
+    cfg = B.BenchConfig(**(TINY | dict(methods=("analytic", "boom"), protocols=("paper",))), figures=False)
+    res = B.run(cfg, tmp_path)
+    rows = {r["method"]: r for r in res.summary}
+    assert "kaboom" in rows["boom"]["error"] and rows["boom"]["param_mae"] is None
+    assert rows["analytic"]["solved_1e-09"] == 1.0
+    assert "error: RuntimeError: kaboom" in (tmp_path / "table.md").read_text()
+    with pytest.raises(ValueError, match="unknown method"):
+        B.run(B.BenchConfig(**(TINY | dict(methods=("nope",))), figures=False), tmp_path / "x")
+
+
+def test_problems_match_the_env_variant():
+    """The bench's problems are the Bennett-v0 variant's targets: same features for the same parameters."""
+    import gymnasium as gym
+
+    import ocon_env  # noqa: F401
+    from ocon_env import dataset as D
+
+    ds = D.default()
+    case = B.Case("random-phase", 3)
+    P = B.make_problems(case, 0, 5, ds)
+    env = gym.make("Bennett-v0", **case.env_kwargs)
+    for i in range(3):
+        obs, info = env.reset(seed=0, options={"index": int(P.rows[i]), "phase": float(P.phi[i])})
+        assert np.allclose(obs[:21], P.waypoints[i].ravel().astype(np.float32), rtol=0, atol=0)
+        assert info["true_a12n"] == P.a12n[i] and info["true_alpha12"] == P.alpha12[i]
+    noisy = B.make_problems(B.Case("noisy", 3, 1e-2), 0, 5, ds)
+    rel = np.linalg.norm(noisy.waypoints[..., :3] - noisy.clean, axis=-1) / noisy.a12n[:, None]
+    assert 1e-4 < np.median(rel) < 0.1
+
+
+def test_process_pool_matches_serial(tmp_path):
+    cfg = dict(
+        TINY, methods=("de",), protocols=("paper",), slow_problems=4, shard_size=2, references=False, figures=False
+    )
+    serial = B.run(B.BenchConfig(**cfg), tmp_path / "serial")
+    pooled = B.run(B.BenchConfig(**cfg, workers=2), tmp_path / "pool")
+    cols = ("a12n", "alpha12", "fit", "nfev")
+    assert [tuple(r[k] for k in cols) for r in serial.per_problem] == [
+        tuple(r[k] for k in cols) for r in pooled.per_problem
+    ]
+
+
+def test_ray_local_mode(tmp_path):
+    pytest.importorskip("ray")
+    cfg = dict(TINY, methods=("analytic",), protocols=("paper",), references=False, figures=False)
+    res = B.run(B.BenchConfig(**cfg, executor="ray"), tmp_path)
+    assert res.summary[0]["solved_1e-09"] == 1.0
+
+
+def test_ray_missing_is_a_clear_error(monkeypatch):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_ray(name, *args, **kw):
+        if name == "ray":
+            raise ImportError("No module named 'ray'")
+        return real_import(name, *args, **kw)
+
+    monkeypatch.setattr(builtins, "__import__", no_ray)
+    with pytest.raises(ValueError, match="pip install ray"):
+        B._ray()
+
+
+def test_cli_help_and_bad_options(capsys):
+    from ocon_cli.main import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", "--help"])
+    assert exc.value.code == 0
+    text = capsys.readouterr().out
+    for flag in (
+        "--quick",
+        "--full",
+        "--out",
+        "--protocol",
+        "--n-waypoints",
+        "--workers",
+        "--seed",
+        "--methods",
+        "--executor",
+    ):
+        assert flag in text
+    assert main(["bench", "--n-waypoints", "1", "--no-progress", "--out", "/nonexistent/x"]) == 2
+    assert "n_waypoints" in capsys.readouterr().err
