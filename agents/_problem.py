@@ -26,6 +26,13 @@ def default_dataset():
     return default()
 
 
+@functools.lru_cache(maxsize=64)
+def _angles(n: int) -> np.ndarray:
+    out = F.waypoint_angles(n)
+    out.flags.writeable = False
+    return out
+
+
 def default_c99() -> float:
     return float(default_dataset().c99)
 
@@ -124,7 +131,7 @@ def make_problem(waypoints, *, c99=None, phase: str = "fixed", theta=None) -> Pr
     th = None
     if phase == "fixed":
         if theta is None:
-            th = np.broadcast_to(F.waypoint_angles(n), (w.shape[0], n)).copy()
+            th = np.broadcast_to(_angles(n), (w.shape[0], n)).copy()
         else:
             try:
                 th = np.asarray(theta, dtype=np.float64)

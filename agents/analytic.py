@@ -59,18 +59,21 @@ def solve(problem: Problem, *, rng=None, budget=None, x0=None, **options) -> dic
     a12n = np.where(radius_ok, a12n, 1.0 / c99)
     rho = a12n * c99
 
-    cand = [_arcsin(rho, sb)]
-    cand.append(np.pi - cand[0])
-    flip = [-b, -b]  # the same plane with the in-plane axis reversed (differs only at |b| = pi/2)
-    cand += [_arcsin(rho, np.sin(f)) for f in flip[:1]]
-    cand.append(np.pi - cand[-1])
     theta = problem.theta
     phase_ok = np.zeros(problem.size, bool)
+    s0 = _arcsin(rho, sb)
     if theta is not None:
+        # the phase candidate for both orientations of the plane (they differ only at |b| = pi/2),
+        # the first one's twin (so its fit is known) and the principal arcsin as a fallback
+        cand = []
         for bb in (b, b - np.sign(b + (b == 0)) * np.pi):
             alpha, ok = _phase_alpha(w, theta, bb, rho)
             cand.append(alpha)
             phase_ok |= ok
+        cand += [np.pi - cand[0], s0]
+    else:
+        s1 = _arcsin(rho, -sb)  # the flipped orientation
+        cand = [s0, np.pi - s0, s1, np.pi - s1]
     cand = np.mod(np.stack(cand, -1), TWO_PI)  # (B, C)
     cand = np.where(np.isfinite(cand), cand, 0.5 * np.pi)
     a_c = np.broadcast_to(a12n[:, None], cand.shape)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import inspect
 import time
 from collections.abc import Callable
@@ -81,8 +82,15 @@ def get_method(name) -> Method:
     return REGISTRY[name]
 
 
+@functools.lru_cache(maxsize=64)
+def _params(fn) -> dict:
+    return dict(inspect.signature(fn).parameters)
+
+
 def _check_options(m: Method, options: dict) -> None:
-    params = inspect.signature(m.solve).parameters
+    if not options:
+        return
+    params = _params(m.solve)
     if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
         return  # forwarded; checked where they land
     allowed = {k for k, p in params.items() if p.kind is inspect.Parameter.KEYWORD_ONLY} - {
