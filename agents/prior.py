@@ -121,6 +121,17 @@ solve_sb3_sac = _sb3("sac")
 solve_sb3_ppo = _sb3("ppo")
 
 
+def _split_options(first, options: dict, prior_options) -> tuple[dict, dict]:
+    """Options the prior method accepts (e.g. ``checkpoint``) go to it; the rest to the search."""
+    import inspect
+
+    names = {k for k, p in inspect.signature(first).parameters.items() if p.kind is inspect.Parameter.KEYWORD_ONLY}
+    names -= {"rng", "budget", "x0"}
+    mine = dict(prior_options or {})
+    mine.update({k: options[k] for k in list(options) if k in names})
+    return mine, {k: v for k, v in options.items() if k not in names}
+
+
 def then_local(first):
     """``first`` (an amortized method) then local least squares from its proposal."""
 
@@ -129,7 +140,8 @@ def then_local(first):
     ) -> dict:
         from .local import solve_lm, solve_lm_batch
 
-        prior = first(problem, rng=rng, **(prior_options or {}))
+        popts, options = _split_options(first, options, prior_options)
+        prior = first(problem, rng=rng, **popts)
         local = local or ("lm_batch" if problem.batched else "lm")
         if local not in ("lm", "lm_batch"):
             raise ValueError(f"local must be 'lm' or 'lm_batch', got {local!r}")
@@ -150,7 +162,8 @@ def then_de(first):
     def solve(problem: Problem, *, rng=None, budget=None, x0=None, prior_options=None, **options) -> dict:
         from .search import solve_de_prior
 
-        prior = first(problem, rng=rng, **(prior_options or {}))
+        popts, options = _split_options(first, options, prior_options)
+        prior = first(problem, rng=rng, **popts)
         res = solve_de_prior(problem, prior["a12n"], prior["alpha12"], rng=rng, budget=budget, **options)
         res["nfev"] = res["nfev"] + prior["nfev"]
         res["extras"] = dict(prior_a12n=prior["a12n"], prior_alpha12=prior["alpha12"])

@@ -358,14 +358,15 @@ class _FakeOConNet:
 def test_oconnet_prior_wiring(monkeypatch):
     from agents import prior
 
-    monkeypatch.setattr(prior, "_oconnet_model", lambda name: _FakeOConNet((A12N, ALPHA12)))
+    seen = []
+    monkeypatch.setattr(prior, "_oconnet_model", lambda name: seen.append(name) or _FakeOConNet((A12N, ALPHA12)))
     r = agents.synthesize(W, "oconnet", c99=C99)
     assert abs(r.a12n - A12N * 1.01) < 1e-6 and abs(r.alpha12 - ALPHA12 - 0.01) < 1e-6  # frame rescaled back
     for name, opts in [("oconnet+lm", {}), ("oconnet+de", dict(rng=0, popsize=8, maxiter=200))]:
         r = agents.synthesize(W, name, c99=C99, **opts)
         assert r.success, r.message
         assert abs(r.prior_a12n - A12N * 1.01) < 1e-6
-    rb = agents.synthesize(np.stack([W] * 4), "oconnet+lm", c99=C99)
-    assert rb.success.all() and rb.local == "lm_batch"
+    rb = agents.synthesize(np.stack([W] * 4), "oconnet+lm", c99=C99, checkpoint="mlp-reference", max_iter=50)
+    assert rb.success.all() and rb.local == "lm_batch" and seen[-1] == "mlp-reference"
     with pytest.raises(ValueError, match=r"\(N, 7\)"):
         agents.synthesize(W[:, :3], "oconnet", c99=C99)
