@@ -409,9 +409,9 @@ def test_gymnasium_make_vec(tiny, mode):
     finally:
         envs.close()
     single = make(tiny, horizon=2)
-    np.testing.assert_array_equal(
-        single.reset(seed=4)[0], gym.make_vec("Bennett-v0", 2, dataset=tiny, horizon=2).reset(seed=3)[0][1]
-    )
+    envs = gym.make_vec("Bennett-v0", 2, vectorization_mode="sync", dataset=tiny, horizon=2)
+    np.testing.assert_array_equal(single.reset(seed=4)[0], envs.reset(seed=3)[0][1])  # env i gets seed + i
+    envs.close()
 
 
 @pytest.mark.parametrize("cls", ["DummyVecEnv", "SubprocVecEnv"])
