@@ -24,7 +24,9 @@ So, per problem, all in closed form:
 
 Free phase: step 4 is impossible (theta1 unknown); the twins share the circle, so only the velocities
 can tell them apart (step 5 compares each twin's central-difference velocities at its own theta1 of
-each waypoint with the targets'). Without velocities the twin is ambiguous and the result says so.
+each waypoint, in the dataset's stencil of 5- or 6-degree neighbours, with the targets'). Without
+velocities, or where the twins' velocities differ by less than the stencil can resolve, the twin is
+ambiguous and the result says so (``twin_ambiguous``).
 """
 
 from __future__ import annotations
@@ -96,10 +98,11 @@ def solve(problem: Problem, *, rng=None, budget=None, x0=None, **options) -> dic
     gap = np.abs(twin_score - score[rows, best])
     ambiguous = ~(gap > 1e-12 + 1e-9 * np.abs(score[rows, best]))  # inf gap (twin not scored): not ambiguous
     if theta is None and problem.velocity is not None:
-        # the velocity tie-break compares central differences of an assumed uniform 64-frame stencil:
-        # gaps under 2.5 % of the speed are within that approximation's error (measured on the test split)
+        # velocities in the dataset's stencil match the right twin to round-off; for any other stencil,
+        # gaps under 2.5 % of the speed are within the stencil's own error: call those ambiguous
         speed = np.sqrt(np.mean(np.sum(problem.velocity**2, -1), -1))
-        ambiguous |= gap <= 0.025 * speed
+        exact = (score[rows, best] - best_fit) <= 1e-9 * speed
+        ambiguous |= (gap <= 0.025 * speed) & ~(exact & (gap > 1e-6 * speed))
     ambiguous &= np.abs(_wrap(twin - alpha12)) > 1e-6  # a twin pair that has not collapsed
 
     messages = []
@@ -180,9 +183,13 @@ def _free_scores(problem: Problem, a_c, cand):
     fit, _ = S.waypoint_fit(a_c, cand, pos, c99, theta=theta1)
     if problem.velocity is None:
         return fit, fit
-    step = TWO_PI / 64
+    # the dataset's velocities are central differences over the neighbouring kept frames, which lie 5 or
+    # 6 solver frames (degrees) away: try the four stencils per waypoint and keep the closest
     pa, pb = a_c[..., None], cand[..., None]
-    v = 0.5 * (S.joint3(pa, pb, theta1 + step, c99) - S.joint3(pa, pb, theta1 - step, c99))
     tv = problem.velocity[:, None]
-    verr = np.sqrt(np.mean(np.sum((v - tv) ** 2, -1), -1))
+    deg = TWO_PI / 360
+    ahead = {k: S.joint3(pa, pb, theta1 + k * deg, c99) for k in (5, 6)}
+    behind = {k: S.joint3(pa, pb, theta1 - k * deg, c99) for k in (5, 6)}
+    err = np.min([np.sum((0.5 * (ahead[f] - behind[r]) - tv) ** 2, -1) for f in (5, 6) for r in (5, 6)], axis=0)
+    verr = np.sqrt(np.mean(err, -1))
     return fit, fit + verr

@@ -107,7 +107,7 @@ def test_free_phase_up_to_the_twin():
     rv = agents.synthesize(X, "analytic", c99=C99, phase="free")
     right = np.abs(wrap_angle(rv.alpha12 - alpha12)) <= 1e-9
     assert np.all(right | rv.twin_ambiguous)
-    assert right.mean() > 0.8
+    assert right.mean() > 0.99  # the dataset stencil reproduces the right twin's velocities to round-off
 
 
 def test_noisy_waypoints_least_squares():
