@@ -321,7 +321,7 @@ class BennettEnv(gym.Env):
         obs[k : k + 3] = encode_action(a12n, alpha12, dtype=np.float64)
         pa, pb = np.array([a12n]), np.array([alpha12])
         if self._scorer_phase == "free":
-            theta = S._nearest_theta(pa, pb, self._wp, self.c99, 360)
+            theta = S.nearest_theta(pa, pb, self._wp, self.c99, 360)
         else:
             theta = self._theta
         obs[k + 3 : k + 3 + 3 * n] = (S.joint3(pa, pb, theta, self.c99) - self._wp).ravel()

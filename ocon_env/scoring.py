@@ -18,6 +18,9 @@ finite and decreasing toward the feasible set, so searches are pulled back rathe
 
 from __future__ import annotations
 
+import math
+from functools import lru_cache
+
 import numpy as np
 
 from . import features as F
@@ -154,12 +157,26 @@ def waypoint_fit(
     a12n = np.asarray(a12n, dtype=np.float64)
     alpha12 = np.asarray(alpha12, dtype=np.float64)
     n_wp = targets.shape[-2]
+    if (
+        a12n.ndim == 0
+        and alpha12.ndim == 0
+        and targets.ndim == 2
+        and phase == "fixed"
+        and (target_velocity is None or velocity_weight == 0.0)
+    ):
+        th = (
+            _paper_half_angles(n_wp)
+            if theta is None
+            else _half_angles(tuple(np.broadcast_to(np.asarray(theta, dtype=np.float64), (n_wp,))))
+        )
+        fit, ok = _fit_one(float(a12n), float(alpha12), targets, c99, th)
+        return np.asarray(fit), np.asarray(ok)
     _, feasible, excess = twist23(a12n, alpha12, c99)
     pa, pb = a12n[..., None], alpha12[..., None]
     if phase == "fixed":
         th = F.waypoint_angles(n_wp) if theta is None else np.asarray(theta, dtype=np.float64)
     elif phase == "free":
-        th = _nearest_theta(pa, pb, targets, c99, free_grid)
+        th = nearest_theta(pa, pb, targets, c99, free_grid)
     else:
         raise ValueError(f"phase must be 'fixed' or 'free', got {phase!r}")
     p = joint3(pa, pb, th, c99)
@@ -175,8 +192,12 @@ def waypoint_fit(
     return fit, feasible
 
 
-def _nearest_theta(pa, pb, targets, c99, grid: int, newton_steps: int = 4) -> np.ndarray:
-    """Driving angle (..., N) of the proposal's point nearest each target waypoint."""
+def nearest_theta(pa, pb, targets, c99, grid: int = 360, newton_steps: int = 4) -> np.ndarray:
+    """Driving angle (..., N) of the proposal's point nearest each target waypoint.
+
+    ``pa``, ``pb``: proposals with a trailing waypoint axis of 1, (..., 1); targets (..., N, 3).
+    Grid search over ``grid`` angles, then Gauss-Newton steps in theta (clipped to half a grid cell).
+    """
     grid_theta = 2.0 * np.pi * np.arange(grid) / grid
     curve = joint3(pa, pb, grid_theta, c99)  # (..., G, 3)
     d2 = np.sum((curve[..., None, :, :] - targets[..., :, None, :]) ** 2, axis=-1)  # (..., N, G)
@@ -186,3 +207,43 @@ def _nearest_theta(pa, pb, targets, c99, grid: int, newton_steps: int = 4) -> np
         step = np.sum((p - targets) * dp, -1) / np.maximum(np.sum(dp * dp, -1), _TINY)
         th = th - np.clip(step, -np.pi / grid, np.pi / grid)
     return th
+
+
+@lru_cache(maxsize=64)
+def _half_angles(theta: tuple) -> tuple:
+    return tuple((math.sin(0.5 * t), math.cos(0.5 * t)) for t in theta)
+
+
+@lru_cache(maxsize=16)
+def _paper_half_angles(n_wp: int) -> tuple:
+    return _half_angles(tuple(float(t) for t in F.waypoint_angles(n_wp)))
+
+
+def _fit_one(a12n: float, alpha12: float, targets: np.ndarray, c99: float, half_angles: tuple):
+    """Scalar twin of the batched fit for one proposal at fixed phase (the env's per-step call).
+
+    Same formulas as :func:`joint3` with ``math`` instead of numpy: about 5x faster per call.
+    """
+    rho = a12n * c99
+    sa = math.sin(alpha12)
+    ratio = sa / rho if rho > _TINY else math.copysign(math.inf, sa) if sa else 0.0
+    excess = abs(ratio) - 1.0
+    if excess > 0.0 or not a12n > 0:
+        return INFEASIBLE_FIT + (excess if math.isfinite(excess) else 1e300), False
+    b = math.asin(ratio)
+    cb, sb = math.cos(b), math.sin(b)
+    n = 1.0 + rho
+    d = math.cos(alpha12) - rho * cb
+    x0 = -1.0 / c99
+    total = 0.0
+    for (sh, ch), (tx, ty, tz) in zip(half_angles, targets.tolist(), strict=True):
+        a = d * sh
+        c = n * ch
+        inv = 1.0 / max(a * a + c * c, _TINY)
+        cos2 = (a * a - c * c) * inv
+        sin2 = 2.0 * a * c * inv
+        dx = x0 - a12n * cos2 - tx
+        dy = -a12n * cb * sin2 - ty
+        dz = a12n * sb * sin2 - tz
+        total += dx * dx + dy * dy + dz * dz
+    return math.sqrt(total / len(half_angles)), True
