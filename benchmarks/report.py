@@ -89,12 +89,30 @@ def write_all(result, problem_sets: dict, *, figures: bool = True) -> list[Path]
 # --- files -------------------------------------------------------------------------------------------
 
 
+_SHORT = ("a12_err", "alpha12_err", "param_err", "kin_traj_err", "fit", "wall_ms")
+"""Columns kept to 5 significant digits in the files (errors and times); parameters keep full precision."""
+MESSAGE_CHARS = 90
+
+
+def compact(r: dict) -> dict:
+    """A per-problem row as written: errors and times to 5 significant digits, messages shortened."""
+    out = dict(r)
+    for k in _SHORT:
+        v = out.get(k)
+        if isinstance(v, float):
+            out[k] = float(f"{v:.5g}")
+    msg = str(out.get("message") or "")
+    out["message"] = msg if len(msg) <= MESSAGE_CHARS else msg[: MESSAGE_CHARS - 3] + "..."
+    return out
+
+
 def write_csv(per_problem: list[dict], path: Path) -> Path:
     with open(path, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=CSV_COLUMNS, extrasaction="ignore")
         w.writeheader()
         for r in per_problem:
-            w.writerow({k: _csv(r.get(k)) for k in CSV_COLUMNS})
+            c = compact(r)
+            w.writerow({k: _csv(c.get(k)) for k in CSV_COLUMNS})
     return path
 
 
@@ -107,13 +125,16 @@ def _csv(v):
 
 
 def write_json(result, path: Path) -> Path:
-    """results.json: aggregates per seed, over seeds, and the per-problem rows as columns per (case, seed, method)."""
+    """results.json: aggregates over seeds and per seed, and the per-problem rows as columns per (case, seed, method)
+    (the CSV's columns without the messages)."""
     cols: dict = {}
+    skip = ("method", "family", "case", "seed", "message")  # messages: results.csv
     for r in result.per_problem:
         key = f"{r['case']}|{r['seed']}|{r['method']}"
-        d = cols.setdefault(key, {k: [] for k in CSV_COLUMNS if k not in ("method", "family", "case", "seed")})
+        d = cols.setdefault(key, {k: [] for k in CSV_COLUMNS if k not in skip})
+        c = compact(r)
         for k in d:
-            d[k].append(r.get(k))
+            d[k].append(c.get(k))
     doc = dict(
         schema="ocon-bench-v1",
         columns=list(TABLE_COLUMNS),
@@ -343,6 +364,12 @@ def _targets(result) -> list[str]:
         ]
         lines.append(f"- `{name}`: " + "; ".join(checks) + ".")
     quick = cfg["config"]["mode"] == "quick"
+    est = cfg.get("full_run_estimate_s")
+    if quick and est:
+        lines.append(
+            f"- `ocon bench --full` (whole test split, 3 seeds, every protocol x N, global searches on 200 problems):"
+            f" about {est / 3600:.1f} h of compute at this run's per-problem times (divide by --workers)."
+        )
     lines.append(
         f"- wall time {cfg['wall_s']:.0f} s"
         + (f" (quick target <= 300 s: {'met' if cfg['wall_s'] <= 300 else 'NOT met'})" if quick else "")
@@ -536,14 +563,15 @@ def plot_trajectories(per_problem, problems, path: Path, n_samples: int = 3) -> 
             fontsize=8,
         )
         ax.tick_params(labelsize=6)
-        if i == 0:
-            ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(0.0, 1.25))
+        _equal_3d(ax, gt)
         for j, (u, v, name) in enumerate(((0, 1, "XY"), (0, 2, "XZ"), (1, 2, "YZ"))):
             ax2 = fig.add_subplot(k, 4, 4 * i + 2 + j)
             for cname, p, col, ls in curves:
                 ax2.plot(p[:, u], p[:, v], ls, color=col, lw=1.6 if cname == "GT" else 1.1)
             ax2.scatter(wp[:, u], wp[:, v], marker="*", s=100, color="tab:orange", zorder=5)
             ax2.set_title(name, fontsize=8)
+            if j == 0:
+                ax2.legend([c[0] for c in curves], fontsize=6, loc="best")
             ax2.set_aspect("equal", adjustable="datalim")
             ax2.tick_params(labelsize=6)
     fig.suptitle("GT (black), FK trajectories of the predicted parameters ('Kin', dashed), input waypoints (stars)")
@@ -551,6 +579,14 @@ def plot_trajectories(per_problem, problems, path: Path, n_samples: int = 3) -> 
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+def _equal_3d(ax, points) -> None:
+    centre = 0.5 * (points.max(0) + points.min(0))
+    half = 0.5 * float(np.max(points.max(0) - points.min(0))) or 1.0
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
 
 
 def plot_noise(rows, path: Path) -> Path:

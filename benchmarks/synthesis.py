@@ -129,7 +129,7 @@ class BenchConfig:
     secondary_problems: int | None = None
     """Problems for fast methods in the other cases; default 500 (quick) or the whole split (full)."""
     medium_problems: int | None = None
-    """Problems for per-problem methods that are not global searches (lm, nelder_mead, atlas_cvx, ...); default 200 / 100 (quick) or all (full)."""
+    """Problems for per-problem methods that are not global searches (lm, nelder_mead, atlas_cvx, ...); default 100 (main case) / 25 (others) in quick, all in full."""
     slow_problems: int | None = None
     """Problems for global searches (de, dual_annealing, ...); default 10 (quick) or 200 per seed (full); 0 = all."""
     single_timing: int = 20
@@ -558,7 +558,7 @@ def problem_counts(config: BenchConfig, case: Case, method: str, m_test: int) ->
         n = (
             config.medium_problems
             if config.medium_problems is not None
-            else ((200 if case.main else 100) if quick else 0)
+            else ((100 if case.main else 25) if quick else 0)
         )
     else:
         if quick and not case.main and method not in QUICK_SECONDARY_SLOW:
@@ -1031,6 +1031,7 @@ def run(config: BenchConfig, out, *, argv: list[str] | None = None) -> RunResult
     add_speed_ratios(rows)
     summary = over_seeds(rows)
     wall = time.perf_counter() - t0
+    full_est = estimate_full_seconds(rows, m_test, config.n_waypoints, len(config.noise_levels))
     cfg = dict(
         config=dataclasses.asdict(config),
         command=" ".join(["ocon", "bench"] + list(argv)) if argv is not None else None,
@@ -1055,6 +1056,7 @@ def run(config: BenchConfig, out, *, argv: list[str] | None = None) -> RunResult
         date=time.strftime("%Y-%m-%d %H:%M:%S %Z"),
         shards=dict(total=len(tasks), reused=reused, run=len(todo)),
         wall_s=wall,
+        full_run_estimate_s=full_est,
     )
     result = RunResult(out, cfg, rows, summary, per_problem, wall_s=wall)
     from . import report
@@ -1129,6 +1131,23 @@ def _collect(tasks, results, problem_sets, case_by_key) -> tuple[list[dict], lis
                 )
             )
     return rows, per_problem
+
+
+def estimate_full_seconds(
+    rows: list[dict], m_test: int, n_waypoints=(2, 3, 5), noise_levels=3, seeds: int = 3
+) -> float:
+    """Rough wall time of ``--full`` from this run's per-problem times (method's mean ms over its cases)."""
+    per: dict = {}
+    for r in rows:
+        t = r.get("ms")
+        if t is not None and not r.get("error"):
+            per.setdefault(r["method"], []).append(t)
+    n_cases = len(n_waypoints) * (3 + noise_levels)
+    total_ms = 0.0
+    for m, ts in per.items():
+        n = 200 if tier(m) == "slow" else m_test
+        total_ms += float(np.mean(ts)) * n * n_cases * seeds
+    return total_ms / 1e3
 
 
 def _f(x):
