@@ -1,0 +1,200 @@
+"""Fuzzing Bennett-v0 and synthesize() with random, extreme and malformed input.
+
+Contract: only the documented exceptions (ValueError for bad input, RuntimeError for a call out of
+order), never NaN or Inf in observations, rewards or returned parameters, and a usable object after
+every documented error. The counters are written to ``$OCON_FUZZ_REPORT`` (JSON) if set, for
+``benchmarks/reliability.py``.
+"""
+
+import json
+import os
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import agents
+import ocon_env  # noqa: F401  (registers Bennett-v0)
+from ocon_env import scoring as S
+
+VARIANTS = [
+    dict(),
+    dict(n_waypoints=2),
+    dict(n_waypoints=5, phase="random"),
+    dict(phase="free"),
+    dict(noise_std=5.0),
+    dict(use_velocity=True, reward="neg_log10"),
+    dict(horizon=4),
+    dict(horizon=3, phase="random", n_waypoints=2, noise_std=1e-3),
+]
+
+_REPORT: dict = {}
+
+
+def _record(key, n=1):
+    _REPORT[key] = _REPORT.get(key, 0) + n
+    path = os.environ.get("OCON_FUZZ_REPORT")
+    if path:
+        with open(path, "w") as fh:
+            json.dump(_REPORT, fh)
+
+
+def _actions(rng, n):
+    """Box edges, near-infeasible proposals (tiny a12n), random interior points, float64 actions."""
+    edges = np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1])).reshape(3, -1).T.astype(np.float32)
+    tiny = np.column_stack([np.full(20, -1.0), rng.uniform(-1, 1, (20, 2))]).astype(np.float32)
+    rand = rng.uniform(-1, 1, (n, 3)).astype(np.float32)
+    doubles = rng.uniform(-1, 1, (10, 3))
+    return [*edges, *tiny, *rand, *doubles]
+
+
+def _bad_actions():
+    return [
+        np.array([np.nan, 0, 0], np.float32),
+        np.array([2.0, 0, 0], np.float32),
+        np.zeros(2, np.float32),
+        "left",
+        np.full(3, np.inf),
+    ]
+
+
+def _bad_options(env):
+    n = env.unwrapped.n_waypoints
+    return [
+        {"colour": 1},
+        {"a12": np.nan, "alpha12": 1.0},
+        {"a12": 0.3, "alpha12": 1.0},  # infeasible target
+        {"a12": 1.5, "alpha12": 1.0},
+        {"waypoints": np.zeros((n + 1, 7))},
+        {"waypoints": np.full((n, 7), np.nan)},
+        {"waypoints": np.full((n, 3), 1e6)},
+        {"a12": 0.7},
+        "not a dict",
+    ]
+
+
+@pytest.mark.parametrize("variant", VARIANTS, ids=[str(v) for v in VARIANTS])
+def test_env_fuzz(variant):
+    rng = np.random.default_rng(0)
+    env = gym.make("Bennett-v0", split="test", **variant)
+    n_actions = 1300 if variant.get("phase") != "free" else 300
+    obs, _ = env.reset(seed=1)
+    with pytest.raises(RuntimeError):
+        gym.make("Bennett-v0", split="test", **variant).unwrapped.step(np.zeros(3, np.float32))
+    tried = 0
+    for i, action in enumerate(_actions(rng, n_actions)):
+        obs, reward, terminated, truncated, info = env.step(action)
+        tried += 1
+        assert np.all(np.isfinite(obs)) and np.isfinite(reward), (variant, action)
+        assert np.isfinite(info["fit"])
+        assert env.observation_space.contains(obs)
+        if terminated or truncated:
+            obs, _ = env.reset(seed=i)
+        if i % 97 == 0:  # a documented error, then the env must still work
+            bad = _bad_actions()[i % 5]
+            with pytest.raises(ValueError):
+                env.step(bad)
+            _record("env_documented_errors")
+            obs, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+            assert np.isfinite(reward)
+            if terminated or truncated:
+                obs, _ = env.reset()
+        if i % 131 == 0:
+            bad_opt = _bad_options(env)[i % 9]
+            with pytest.raises(ValueError):
+                env.reset(options=bad_opt)
+            _record("env_documented_errors")
+            obs, _ = env.reset()
+            assert np.all(np.isfinite(obs))
+    _record("env_actions", tried)
+
+
+def test_env_extreme_but_valid_options():
+    env = gym.make("Bennett-v0", split="test", horizon=2)
+    for a12, alpha12 in [(0.98, 1e-6), (0.5 + 1e-9, 1.0), (0.02, np.pi - 1e-4), (0.98, 2 * np.pi - 1e-9), (0.51, 0.2)]:
+        if not ocon_env.kinematics.alpha23(a12, alpha12)[1]:
+            continue
+        obs, _ = env.reset(options={"a12": a12, "alpha12": alpha12})
+        assert np.all(np.isfinite(obs))
+        for action in (np.array([1, 0, 1], np.float32), np.array([-1, 1, 0], np.float32)):
+            obs, r, term, trunc, info = env.step(action)
+            assert np.all(np.isfinite(obs)) and np.isfinite(r)
+            if term or trunc:
+                break
+        _record("env_extreme_targets")
+    # far outside the paper's domain the normalized waypoints leave the observation box: documented refusal
+    with pytest.raises(ValueError, match="observation bound"):
+        env.reset(options={"a12": 0.999, "alpha12": 2 * np.pi - 1e-9})
+    assert np.all(np.isfinite(env.reset()[0]))
+
+
+def _problem(rng, c99, n=3):
+    a12 = rng.uniform(0.55, 0.95)
+    alpha12 = rng.uniform(0.2, 2.9)
+    return S.features(np.array([S.a12_to_norm(a12, c99)]), np.array([alpha12]), c99, n)[0]
+
+
+MALFORMED = [
+    ("nan", lambda w: np.where(np.arange(w.size).reshape(w.shape) == 4, np.nan, w)),
+    ("inf", lambda w: np.where(np.arange(w.size).reshape(w.shape) == 2, np.inf, w)),
+    ("one waypoint", lambda w: w[:1]),
+    ("wrong width", lambda w: w[:, :5]),
+    ("scalar", lambda w: np.float64(1.0)),
+    ("4-d", lambda w: w[None, None]),
+    ("strings", lambda w: np.array([["a"] * 7] * 3)),
+]
+DEGENERATE = [
+    ("duplicate points", lambda w: np.repeat(w[:1], 3, axis=0)),
+    ("collinear points", lambda w: np.stack([w[0], 0.5 * (w[0] + w[1]), w[1]])),
+    ("all zeros", lambda w: np.zeros_like(w)),
+    ("huge", lambda w: w * 1e3),
+    ("tiny", lambda w: w * 1e-12),
+]
+
+
+def _fast_methods():
+    skip_slow = {"shgo", "dual_annealing", "basinhopping", "direct"}
+    return [m for m in agents.methods(available=True) if m not in skip_slow]
+
+
+@pytest.mark.parametrize("method", _fast_methods())
+def test_synthesize_fuzz(method):
+    rng = np.random.default_rng(5)
+    c99 = ocon_env.dataset.default().c99
+    base = _problem(rng, c99)
+    budget = 400
+    for _name, make in MALFORMED:
+        with pytest.raises(ValueError):
+            agents.synthesize(make(base), method=method, rng=0, budget=budget)
+        _record("synthesize_malformed_rejected")
+    for name, make in DEGENERATE:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", RuntimeWarning)  # numpy warnings must not leak either
+            try:
+                res = agents.synthesize(make(base), method=method, rng=0, budget=budget)
+            except ValueError:
+                _record("synthesize_degenerate_rejected")
+                continue
+        assert np.isfinite(res.a12) and np.isfinite(res.alpha12), (method, name)
+        assert 0 < res.a12 < 1 and np.isfinite(res.fit), (method, name)
+        assert isinstance(res.message, str) and res.message
+        _record("synthesize_degenerate_handled")
+    # and it still works on a good problem afterwards
+    res = agents.synthesize(base, method=method, rng=0, budget=budget)
+    assert np.isfinite(res.fit)
+    _record("synthesize_inputs", len(MALFORMED) + len(DEGENERATE) + 1)
+
+
+def test_synthesize_unknown_method_and_bad_budget():
+    w = _problem(np.random.default_rng(0), ocon_env.dataset.default().c99)
+    with pytest.raises(ValueError, match="analytic"):
+        agents.synthesize(w, method="gradient-descent-please")
+    for budget in (-3, 1.5, np.nan, "many"):
+        with pytest.raises(ValueError):
+            agents.synthesize(w, method="de", budget=budget)
+    res = agents.synthesize(w, method="de", budget=0, rng=0)
+    assert not res.success and np.isfinite(res.a12) and res.message
+    res = agents.synthesize(w, method="de", budget=20, rng=0)  # a budget that runs out
+    assert res.nfev <= 20 + 64 and np.isfinite(res.a12)  # at most one vectorized population over
+    _record("synthesize_inputs", 5)
