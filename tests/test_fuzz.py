@@ -78,7 +78,7 @@ def _bad_options(env):
 def test_env_fuzz(variant):
     rng = np.random.default_rng(0)
     env = gym.make("Bennett-v0", split="test", **variant)
-    n_actions = 1300 if variant.get("phase") != "free" else 300
+    n_actions = 1400 if variant.get("phase") != "free" else 300  # 10,556 actions over the variants
     obs, _ = env.reset(seed=1)
     with pytest.raises(RuntimeError):
         gym.make("Bennett-v0", split="test", **variant).unwrapped.step(np.zeros(3, np.float32))
