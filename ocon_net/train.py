@@ -1,0 +1,395 @@
+"""Supervised training of O-ConNet, its ablations and baselines (paper Section V-A), CleanRL style.
+
+One straight recipe: data -> model + loss -> AdamW + warm-up/cosine -> epochs of shuffled batches ->
+per-epoch validation (``ocon_env.metrics.summary``) -> atomic checkpoint -> JSONL. A killed run resumes
+exactly with ``resume=True`` (the checkpoint carries model, loss weights, optimizer, scheduler, step,
+RNG states; batch order is a pure function of (seed, epoch)).
+
+    ocon train --config compact --epochs 40 --out runs/compact
+    ocon train --config paper --device cuda            # the paper's 100 epochs on a GPU
+    python -m ocon_net.train --config compact --epochs 2 --train-subset 2048
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import random
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from . import checkpoint as C
+from .config import get_config
+from .losses import OConNetLoss
+from .model import from_config, standardization_stats
+
+
+@dataclass
+class TrainConfig:
+    """Every option of a training run (``ocon train --help``)."""
+
+    config: str = "compact"
+    """O-ConNet base config, 'paper' or 'compact' (used when --model is empty)."""
+    model: str = ""
+    """Any name of ocon_net.model_names() (e.g. 'oconnet-compact/no-residual', 'mlp-direct'); overrides --config."""
+    overrides: str = ""
+    """Model config overrides as JSON, e.g. '{"n_layers": 1, "standardize": false}'."""
+    epochs: int = 100
+    """Epochs (paper: 100); the cosine schedule spans all of them."""
+    batch_size: int = 256
+    """Batch size (paper: 256)."""
+    lr: float = 3e-4
+    """Peak AdamW learning rate (paper: 3e-4)."""
+    weight_decay: float = 0.01
+    """AdamW weight decay on weight matrices (biases, norms, loss weights s_i: none); the paper gives none."""
+    warmup_epochs: float = 1.0
+    """Linear warm-up length in epochs ('a short linear warm-up'), then cosine annealing to 0."""
+    grad_clip: float = 1.0
+    """Clip the global gradient norm (0: off). Not in the paper; guards the early uncertainty-weighted steps."""
+    seed: int = 0
+    """Seed of weights, dropout and batch order."""
+    device: str = "cpu"
+    """'cpu', 'cuda' or 'cuda:N'."""
+    amp: bool = True
+    """Mixed precision on CUDA (bf16 autocast where supported, else fp16 with a grad scaler)."""
+    bf16_cpu: bool = False
+    """bf16 autocast on CPU (faster on some CPUs, less precise)."""
+    threads: int = 1
+    """torch CPU threads (the CPU here is shared: 1)."""
+    data: str = ""
+    """Dataset .npz (ocon data generate); empty: the cached default paper dataset."""
+    train_subset: int = 0
+    """Train on a fixed random K-sample subset of the training split (0: all)."""
+    val_subset: int = 0
+    """Validate on a fixed random K-sample subset of the validation split (0: all)."""
+    out: str = ""
+    """Run folder for config.json, metrics.jsonl, last.pt, best.pt (default: runs/<model name>)."""
+    resume: bool = False
+    """Continue from OUT/last.pt (same config and data required)."""
+    stop_after: int = 0
+    """Stop after this many epochs in this invocation (0: run to the end); the schedule still spans --epochs."""
+    max_minutes: float = 0.0
+    """Stop after the first epoch that ends past this wall budget (0: none); resume later."""
+    progress: bool = True
+    """tqdm progress bar."""
+    log_step_losses: bool = False
+    """Store every step's loss in metrics.jsonl (tests use it)."""
+
+
+def seed_everything(seed: int) -> None:
+    """Seed python, numpy and torch (CPU + CUDA) and ask torch for deterministic kernels."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+    os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+    torch.use_deterministic_algorithms(True, warn_only=True)
+
+
+def model_name(cfg: TrainConfig) -> str:
+    if cfg.model:
+        return cfg.model
+    if cfg.config not in ("paper", "compact"):
+        raise ValueError(f"--config must be 'paper' or 'compact', got {cfg.config!r}")
+    return f"oconnet-{cfg.config}"
+
+
+def parse_overrides(text: str) -> dict:
+    if not text:
+        return {}
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--overrides must be a JSON object: {exc}") from None
+    if not isinstance(d, dict):
+        raise ValueError("--overrides must be a JSON object")
+    return d
+
+
+def load_dataset(path: str = ""):
+    from ocon_env import dataset as D
+
+    return D.load(path) if path else D.default()
+
+
+def random_subset(ds, k: int):
+    """A fixed random subset of k samples (0: all). Splits keep the a12-major grid order, so the *first*
+    k samples would all have small a12; the subset is the same for every training seed."""
+    if not k or k >= len(ds):
+        return ds
+    return ds.subset(np.sort(np.random.default_rng(12345).permutation(len(ds))[:k]))
+
+
+def to_tensors(ds, device) -> dict:
+    """The arrays a batch needs, as float32 tensors on ``device``."""
+
+    def t(a):
+        return torch.as_tensor(np.asarray(a), dtype=torch.float32, device=device)
+
+    return {
+        "x": t(ds.features),
+        "a12": t(ds.a12_norm),
+        "alpha12": t(ds.alpha12),
+        "traj": t(ds.trajectory),
+        "vel": t(ds.velocity),
+    }
+
+
+def lr_lambda(warmup_steps: int, total_steps: int):
+    """Linear warm-up from 0 to 1 over warmup_steps, then cosine to 0 at total_steps."""
+
+    def f(step: int) -> float:
+        if step < warmup_steps:
+            return (step + 1) / max(warmup_steps, 1)
+        progress = (step - warmup_steps) / max(total_steps - warmup_steps, 1)
+        return 0.5 * (1.0 + math.cos(math.pi * min(progress, 1.0)))
+
+    return f
+
+
+def make_optimizer(model, criterion, cfg: TrainConfig) -> torch.optim.Optimizer:
+    decay, no_decay = [], []
+    for p in model.parameters():
+        (decay if p.dim() >= 2 else no_decay).append(p)
+    no_decay += list(criterion.parameters())
+    groups = [{"params": decay, "weight_decay": cfg.weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+    return torch.optim.AdamW(groups, lr=cfg.lr)
+
+
+def batch_order(n: int, seed: int, epoch: int) -> torch.Tensor:
+    """The permutation of epoch ``epoch``: a pure function of (seed, epoch), so resume needs no state."""
+    g = torch.Generator().manual_seed(seed * 100_003 + epoch)
+    return torch.randperm(n, generator=g)
+
+
+def validate(model, ds, batch_size: int = 4096) -> dict:
+    """Paper metrics + Kin-Traj-MAE + waypoint fit of ``model`` on a dataset split."""
+    from ocon_env.metrics import summary
+
+    pred = model.predict(ds.features, batch_size=batch_size)
+    return summary(pred, ds)
+
+
+def _autocast(cfg: TrainConfig, device: torch.device):
+    if device.type == "cuda" and cfg.amp:
+        dtype = torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+        return torch.autocast("cuda", dtype=dtype), dtype == torch.float16
+    if device.type == "cpu" and cfg.bf16_cpu:
+        return torch.autocast("cpu", dtype=torch.bfloat16), False
+    return torch.autocast(device.type, enabled=False), False
+
+
+def train(cfg: TrainConfig, ds=None) -> dict:
+    """Run (or resume) one training run; returns a summary with the best validation metrics.
+
+    Args:
+        cfg: the run's options.
+        ds: a Dataset (default: ``cfg.data`` or the cached default dataset).
+    """
+    torch.set_num_threads(max(int(cfg.threads), 1))
+    device = torch.device(cfg.device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError("--device cuda requested but torch sees no CUDA device")
+    name = model_name(cfg)
+    out = Path(cfg.out or Path("runs") / name.replace("/", "_"))
+    out.mkdir(parents=True, exist_ok=True)
+    last_path, best_path = out / "last.pt", out / "best.pt"
+    model_cfg = get_config(name, **parse_overrides(cfg.overrides))
+
+    # data
+    ds = ds if ds is not None else load_dataset(cfg.data)
+    train_ds, val_ds = ds.split("train"), ds.split("val")
+    train_ds, val_ds = random_subset(train_ds, cfg.train_subset), random_subset(val_ds, cfg.val_subset)
+    data_hash = ds.content_hash
+    tensors = to_tensors(train_ds, device)
+    n_train = len(train_ds)
+    steps_per_epoch = math.ceil(n_train / cfg.batch_size)
+    total_steps = steps_per_epoch * cfg.epochs
+
+    # model, loss, optimizer, schedule
+    seed_everything(cfg.seed)
+    model = from_config(model_cfg)
+    stats = standardization_stats(ds.split("train"))  # always the whole training split
+    model.set_standardization(stats)
+    if model_cfg.init_a_bias:
+        model.init_a_bias(stats["a12n_median"])
+    model.to(device)
+    criterion = OConNetLoss(model_cfg).to(device)
+    optimizer = make_optimizer(model, criterion, cfg)
+    warmup = int(round(cfg.warmup_epochs * steps_per_epoch))
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lr_lambda(warmup, total_steps))
+    autocast, use_scaler = _autocast(cfg, device)
+    scaler = torch.amp.GradScaler("cuda") if use_scaler else None
+
+    start_epoch, step, best = 0, 0, {"epoch": -1, "param_mae": float("inf")}
+    if cfg.resume and last_path.is_file():
+        ckpt = C.read(last_path, map_location=device)
+        if ckpt["data_hash"] != data_hash:
+            raise ValueError(f"{last_path} was trained on data {ckpt['data_hash'][:12]}, not {data_hash[:12]}")
+        if ckpt["model_config"] != model_cfg.to_dict():
+            raise ValueError(f"{last_path} has another model config; use a fresh --out or the same options")
+        model.load_state_dict(ckpt["model"], strict=True)
+        criterion.load_state_dict(ckpt["criterion"], strict=True)
+        optimizer.load_state_dict(ckpt["optimizer"])
+        scheduler.load_state_dict(ckpt["scheduler"])
+        start_epoch, step, best = ckpt["epoch"], ckpt["step"], ckpt["best"]
+        torch.set_rng_state(ckpt["rng"]["torch"].cpu())
+        if device.type == "cuda" and ckpt["rng"].get("cuda") is not None:
+            torch.cuda.set_rng_state(ckpt["rng"]["cuda"].cpu())
+        random.setstate(_py_state(ckpt["rng"]["python"]))
+        print(f"resumed {last_path} at epoch {start_epoch} (step {step})", file=sys.stderr)
+    elif cfg.resume:
+        print(f"--resume: no {last_path} yet, starting fresh", file=sys.stderr)
+
+    (out / "config.json").write_text(
+        json.dumps(
+            {
+                "train": dataclasses.asdict(cfg),
+                "model_name": name,
+                "model": model_cfg.to_dict(),
+                "num_params": model.num_params(),
+                "data_hash": data_hash,
+                "c99": ds.c99,
+                "n_train": n_train,
+                "n_val": len(val_ds),
+                "argv": sys.argv,
+            },
+            indent=1,
+        )
+    )
+    log = open(out / "metrics.jsonl", "a")
+    t_start = time.perf_counter()
+    epochs_run = 0
+    for epoch in range(start_epoch, cfg.epochs):
+        model.train()
+        t0 = time.perf_counter()
+        order = batch_order(n_train, cfg.seed, epoch).to(device)
+        sums: dict[str, float] = {}
+        step_losses = []
+        bar = _progress(range(steps_per_epoch), cfg.progress and sys.stderr.isatty(), f"epoch {epoch + 1}/{cfg.epochs}")
+        for i in bar:
+            idx = order[i * cfg.batch_size : (i + 1) * cfg.batch_size]
+            batch = {k: v[idx] for k, v in tensors.items()}
+            with autocast:
+                outputs = model(batch["x"])
+            loss, parts = criterion(outputs, batch)
+            optimizer.zero_grad(set_to_none=True)
+            if scaler is not None:
+                scaler.scale(loss).backward()
+                scaler.unscale_(optimizer)
+            else:
+                loss.backward()
+            if cfg.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(list(model.parameters()) + list(criterion.parameters()), cfg.grad_clip)
+            if scaler is not None:
+                scaler.step(optimizer)
+                scaler.update()
+            else:
+                optimizer.step()
+            scheduler.step()
+            step += 1
+            value = float(loss.detach())
+            step_losses.append(value)
+            for k, v in {"loss": value, **parts}.items():
+                sums[k] = sums.get(k, 0.0) + v
+            if hasattr(bar, "set_postfix") and i % 10 == 0:
+                bar.set_postfix(loss=f"{value:.4f}")
+        train_time = time.perf_counter() - t0
+        val = validate(model, val_ds)
+        record = {
+            "epoch": epoch + 1,
+            "step": step,
+            "lr": scheduler.get_last_lr()[0],
+            "train": {k: v / steps_per_epoch for k, v in sums.items()},
+            "s": criterion.s.detach().cpu().tolist(),
+            "val": val,
+            "epoch_s": train_time,
+            "val_s": time.perf_counter() - t0 - train_time,
+        }
+        if cfg.log_step_losses:
+            record["step_losses"] = step_losses
+        if val["param_mae"] < best["param_mae"]:
+            best = {"epoch": epoch + 1, **val}
+        ckpt = {
+            "format": C.FORMAT,
+            "model_name": name,
+            "model_config": model_cfg.to_dict(),
+            "model": model.state_dict(),
+            "criterion": criterion.state_dict(),
+            "optimizer": optimizer.state_dict(),
+            "scheduler": scheduler.state_dict(),
+            "epoch": epoch + 1,
+            "step": step,
+            "rng": {
+                "torch": torch.get_rng_state(),
+                "cuda": torch.cuda.get_rng_state() if device.type == "cuda" else None,
+                "python": _py_state_list(random.getstate()),
+            },
+            "train_config": dataclasses.asdict(cfg),
+            "c99": float(ds.c99),
+            "data_hash": data_hash,
+            "standardization": stats,
+            "val": val,
+            "best": best,
+        }
+        C.save_atomic(ckpt, last_path)
+        if best["epoch"] == epoch + 1:
+            C.save_atomic(ckpt, best_path)
+        log.write(json.dumps(record) + "\n")
+        log.flush()
+        print(
+            f"epoch {epoch + 1}/{cfg.epochs}  loss {record['train']['loss']:.4f}  val Param-MAE {val['param_mae']:.5f}"
+            f"  a12 {val['a12_mae']:.5f}  alpha12 {val['alpha12_mae']:.5f}"
+            + (f"  Traj {val['traj_mae']:.5f}" if "traj_mae" in val else "")
+            + f"  Kin {val['kin_traj_mae']:.5f}  ({train_time:.1f} s)",
+            file=sys.stderr,
+            flush=True,
+        )
+        epochs_run += 1
+        if cfg.stop_after and epochs_run >= cfg.stop_after:
+            break
+        if cfg.max_minutes and time.perf_counter() - t_start > 60.0 * cfg.max_minutes:
+            print(f"stopping after {cfg.max_minutes} min budget; resume with --resume", file=sys.stderr)
+            break
+    log.close()
+    return {"out": str(out), "best": best, "epochs_done": start_epoch + epochs_run, "model_name": name}
+
+
+def _py_state_list(state):
+    """random.getstate() as nested lists (loadable with torch.load(weights_only=True))."""
+    return [state[0], list(state[1]), state[2]]
+
+
+def _py_state(state):
+    return (state[0], tuple(state[1]), state[2])
+
+
+def _progress(it, enabled: bool, desc: str):
+    if not enabled:
+        return it
+    from tqdm.auto import tqdm
+
+    return tqdm(it, desc=desc, leave=False, dynamic_ncols=True)
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    from ocon_cli.args import add_dataclass, build
+
+    parser = argparse.ArgumentParser(prog="python -m ocon_net.train", description=__doc__.splitlines()[0])
+    add_dataclass(parser, TrainConfig)
+    ns = parser.parse_args(argv)
+    res = train(build(TrainConfig, ns))
+    print(json.dumps(res["best"], indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

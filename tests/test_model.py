@@ -1,0 +1,182 @@
+"""O-ConNet, its ablations and baselines: shapes, invariances, initialization, losses (tiny configs)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import ocon_net
+from ocon_net.config import ABLATIONS, get_config
+from ocon_net.losses import OConNetLoss, angle_loss, wrapped_delta
+from ocon_net.model import decode
+
+TINY = dict(
+    enc_widths=(8, 16),
+    attn_hidden=8,
+    latent=16,
+    d_model=16,
+    n_layers=1,
+    n_heads=2,
+    d_ff=16,
+    head_hidden=8,
+    shortcut_widths=(16, 8),
+    res_widths=(8, 16),
+    res_mlp=(8, 4),
+    mlp_widths=(16, 16, 8),
+    lstm_hidden=16,
+)
+
+
+def tiny(name="oconnet-compact", **kw):
+    torch.manual_seed(0)
+    return ocon_net.build(name, **{**TINY, **kw})
+
+
+def batch(b=5, n=3, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    x = torch.randn(b, n, 7, generator=g) * 0.1
+    target = {
+        "a12": torch.rand(b, generator=g) * 1.1 + 0.01,
+        "alpha12": torch.rand(b, generator=g) * 2 * math.pi,
+        "traj": torch.randn(b, 64, 3, generator=g) * 0.1,
+        "vel": torch.randn(b, 64, 3, generator=g) * 0.01,
+    }
+    return x, target
+
+
+@pytest.mark.parametrize("name", ocon_net.model_names())
+def test_every_name_builds_runs_forward_loss_backward(name):
+    model = tiny(name)
+    x, target = batch()
+    out = model(x)
+    assert out["logits"].shape == (5, 3)
+    has_traj = model.cfg.arch in ("oconnet", "lstm-seq2seq")
+    assert (out["traj"] is not None) == has_traj
+    if has_traj:
+        assert out["traj"].shape == (5, 64, 3) and out["vel"].shape == (5, 64, 3)
+    assert (out["sc"] is not None) == (model.cfg.arch == "oconnet")
+    crit = OConNetLoss(model.cfg)
+    loss, parts = crit(out, target)
+    assert torch.isfinite(loss)
+    loss.backward()
+    grads = [p.grad for p in model.parameters() if p.requires_grad]
+    assert any(g is not None and torch.any(g != 0) for g in grads)
+    assert "L_p" in parts and (("L_aux" in parts) == (model.cfg.arch == "oconnet" and model.cfg.use_aux_loss))
+    assert ("L_v" in parts) == (has_traj and model.cfg.use_vel_loss)
+
+
+def test_predict_shapes_ranges_and_inputs():
+    model = tiny()
+    x, _ = batch(b=7)
+    res = model.predict(x.numpy())
+    assert res["a12"].shape == (7,) and res["alpha12"].shape == (7,)
+    assert res["trajectory"].shape == (7, 64, 3) and res["velocity"].shape == (7, 64, 3)
+    assert np.all((res["a12"] > 0) & (res["a12"] < model.cfg.a_max))
+    assert np.all((res["alpha12"] >= 0) & (res["alpha12"] < 2 * np.pi))
+    same = model.predict(x, batch_size=3)  # tensor input, several chunks
+    np.testing.assert_allclose(same["a12"], res["a12"], rtol=1e-6)
+    one = model.predict(x[0].numpy())
+    assert one["a12"].shape == () and one["trajectory"].shape == (64, 3)
+    assert model.training  # predict restores the mode
+    with pytest.raises(ValueError, match="shape"):
+        model.predict(np.zeros((2, 3, 6)))
+    base = tiny("mlp-direct").predict(x)
+    assert base["trajectory"] is None and base["velocity"] is None
+
+
+@pytest.mark.parametrize("pooling", ["attn", "max+attn", "max", "max+avg"])
+def test_encoder_and_outputs_are_permutation_invariant(pooling):
+    model = tiny(pooling=pooling).eval()
+    x, _ = batch(b=4, n=5)
+    perm = torch.tensor([3, 0, 4, 1, 2])
+    with torch.no_grad():
+        torch.testing.assert_close(model.encoder(x), model.encoder(x[:, perm]), rtol=1e-5, atol=1e-6)
+        a, b = model(x), model(x[:, perm])
+    torch.testing.assert_close(a["logits"], b["logits"], rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(a["traj"], b["traj"], rtol=1e-5, atol=1e-6)
+
+
+def test_zero_initialized_residual_gives_the_shortcut_output():
+    model = tiny().eval()
+    assert torch.all(model.residual.out.weight == 0) and torch.all(model.residual.out.bias == 0)
+    x, _ = batch()
+    with torch.no_grad():
+        out = model(x)
+    torch.testing.assert_close(out["logits"], out["sc"], rtol=0, atol=0)
+    a, alpha = decode(out["logits"], model.cfg.a_max)
+    a_sc, alpha_sc = decode(out["sc"], model.cfg.a_max)
+    assert torch.equal(a, a_sc) and torch.equal(alpha, alpha_sc)
+
+
+def test_local_attention_bias_acts_in_training_only():
+    x, _ = batch()
+    plain, local = tiny(), tiny(local_attn_bias=True, local_attn_sigma=1.0)
+    local.load_state_dict(plain.state_dict())  # same weights; the bias is a non-persistent buffer
+    plain.eval(), local.eval()
+    with torch.no_grad():
+        torch.testing.assert_close(plain(x)["traj"], local(x)["traj"])
+        plain.train(), local.train()  # compact has no dropout: train mode is deterministic
+        assert not torch.allclose(plain(x)["traj"], local(x)["traj"])
+        torch.testing.assert_close(plain(x)["traj"], plain.eval()(x)["traj"])
+
+
+def test_standardization_switch_and_buffers():
+    x, _ = batch()
+    stats = {
+        "feat_mean": [0.1] * 7,
+        "feat_std": [0.5] * 7,
+        "out_mean": [[0.0, 0.1, 0.2], [0.0, 0.0, 0.0]],
+        "out_std": [[2.0, 2.0, 2.0], [0.1, 0.1, 0.1]],
+    }
+    on = tiny(standardize=True).eval()
+    ref = on(x)
+    on.set_standardization(stats)
+    assert not torch.allclose(on(x)["logits"], ref["logits"])
+    torch.testing.assert_close(on.standardization()["feat_std"], [0.5] * 7)
+    off = tiny(standardize=False).eval()
+    ref = off(x)
+    off.set_standardization(stats)
+    torch.testing.assert_close(off(x)["logits"], ref["logits"])  # buffers present but unused
+
+
+def test_init_a_bias_starts_at_the_median():
+    model = tiny(init_a_bias=True)
+    model.init_a_bias(0.03)
+    res = model.predict(torch.zeros(4, 3, 7))
+    # the bias sets m_a; the weights add a small input-dependent term on top
+    assert np.all(np.abs(np.log(res["a12"] / 0.03)) < 1.5)
+
+
+def test_paper_config_size_and_names():
+    n = ocon_net.build("oconnet-paper").num_params()
+    assert 4.8e6 < n < 5.0e6  # the paper reports 5.00 M; see the README for the 0.13 M difference
+    assert ocon_net.build("mlp-direct").num_params() < 0.12e6
+    assert len(ABLATIONS) >= 9
+    with pytest.raises(ValueError, match="valid"):
+        ocon_net.build("oconnet-huge")
+    with pytest.raises(ValueError, match="ablation"):
+        ocon_net.build("oconnet-compact/no-such-thing")
+    with pytest.raises(ValueError, match="field"):
+        get_config("oconnet-compact", no_such_field=1)
+    assert get_config("oconnet-compact/no-residual").residual is False
+
+
+def test_wrapped_angle_loss_is_periodic():
+    pred, true = torch.tensor([0.01]), torch.tensor([2 * math.pi - 0.01])
+    assert abs(float(wrapped_delta(pred, true)) - 0.02) < 1e-6
+    assert float(angle_loss(pred, true, periodic=True)) < 1e-4
+    assert float(angle_loss(pred, true, periodic=False)) > 0.4
+
+
+def test_loss_ablation_switches_drop_their_terms():
+    x, target = batch()
+    model = tiny()
+    out = model(x)
+    full, _ = OConNetLoss(model.cfg)(out, target)
+    for field in ("use_aux_loss", "use_vel_loss", "use_sincos_loss", "use_periodic_loss"):
+        cfg = get_config("oconnet-compact", **TINY, **{field: False})
+        value, _ = OConNetLoss(cfg)(out, target)
+        assert not torch.isclose(value, full), field

@@ -1,0 +1,167 @@
+"""Training, resume, checkpoints and the pretrained loader (tiny data, tiny models)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import ocon_net
+from ocon_net import checkpoint as C
+from ocon_net.losses import OConNetLoss
+from ocon_net.pretrained import export, load_pretrained
+from ocon_net.train import TrainConfig, to_tensors, train
+
+TINY = json.dumps(
+    dict(
+        enc_widths=[8, 16],
+        attn_hidden=8,
+        latent=16,
+        d_model=16,
+        n_layers=1,
+        n_heads=2,
+        d_ff=16,
+        head_hidden=8,
+        shortcut_widths=[16, 8],
+        res_widths=[8, 16],
+        res_mlp=[8, 4],
+    )
+)
+
+
+@pytest.fixture(scope="module")
+def ds():
+    from ocon_env.dataset import generate
+
+    return generate(grid_size=30)  # 580 samples: 464 / 58 / 58
+
+
+def run_cfg(tmp, **kw):
+    base = dict(overrides=TINY, epochs=2, batch_size=64, out=str(tmp), progress=False, log_step_losses=True)
+    return TrainConfig(**{**base, **kw})
+
+
+def read_log(path):
+    return [json.loads(line) for line in open(path / "metrics.jsonl")]
+
+
+def test_tiny_model_overfits_one_batch(ds):
+    torch.manual_seed(0)
+    model = ocon_net.build("oconnet-compact", **json.loads(TINY))
+    from ocon_net.model import standardization_stats
+
+    model.set_standardization(standardization_stats(ds.split("train")))
+    model.init_a_bias(float(np.median(ds.a12_norm)))
+    crit = OConNetLoss(model.cfg)
+    batch = {k: v[:16] for k, v in to_tensors(ds.split("train"), "cpu").items()}
+    opt = torch.optim.Adam(list(model.parameters()) + list(crit.parameters()), lr=3e-3)
+    model.train()
+
+    def param_err():
+        res = model.predict(batch["x"])
+        a = np.abs(res["a12"] - batch["a12"].numpy()).mean()
+        d = np.angle(np.exp(1j * (res["alpha12"] - batch["alpha12"].numpy())))
+        return a + np.abs(d).mean()
+
+    before = param_err()
+    for _ in range(300):
+        loss, _ = crit(model(batch["x"]), batch)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    after = param_err()
+    assert after < 0.05 * before, (before, after)
+
+
+def test_train_writes_checkpoints_metrics_and_config(ds, tmp_path):
+    res = train(run_cfg(tmp_path, epochs=1), ds)
+    assert (tmp_path / "last.pt").is_file() and (tmp_path / "best.pt").is_file()
+    rec = read_log(tmp_path)
+    assert len(rec) == 1 and rec[0]["epoch"] == 1 and len(rec[0]["step_losses"]) == 8
+    for key in ("param_mae", "a12_mae", "alpha12_mae", "traj_mae", "vel_mae", "kin_traj_mae"):
+        assert np.isfinite(rec[0]["val"][key])
+    cfg = json.loads((tmp_path / "config.json").read_text())
+    assert cfg["data_hash"] == ds.content_hash and cfg["model_name"] == "oconnet-compact"
+    assert res["epochs_done"] == 1
+    ckpt = C.read(tmp_path / "last.pt")
+    for key in ("optimizer", "scheduler", "criterion", "rng", "c99", "data_hash", "standardization", "step"):
+        assert key in ckpt
+    assert ckpt["c99"] == ds.c99 and not any(p.name.endswith(".tmp") for p in tmp_path.iterdir())
+
+
+def test_kill_and_resume_continues_exactly(ds, tmp_path):
+    full = tmp_path / "full"
+    part = tmp_path / "part"
+    train(run_cfg(full, enc_dropout=0.0, overrides=TINY.replace("}", ', "enc_dropout": 0.1}')), ds)
+    # the same run, "killed" after epoch 1, then resumed in a fresh call
+    kw = dict(overrides=TINY.replace("}", ', "enc_dropout": 0.1}'))
+    train(run_cfg(part, stop_after=1, **kw), ds)
+    train(run_cfg(part, resume=True, **kw), ds)
+    a, b = read_log(full), read_log(part)
+    assert [r["epoch"] for r in b] == [1, 2]
+    assert a[1]["step_losses"][0] == b[1]["step_losses"][0]  # the next step after the kill
+    assert a[1]["step_losses"] == b[1]["step_losses"]
+    sa, sb = C.read(full / "last.pt")["model"], C.read(part / "last.pt")["model"]
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+def test_resume_refuses_other_data_or_config(ds, tmp_path):
+    from ocon_env.dataset import generate
+
+    train(run_cfg(tmp_path, epochs=1), ds)
+    with pytest.raises(ValueError, match="data"):
+        train(run_cfg(tmp_path, resume=True), generate(grid_size=31))
+    with pytest.raises(ValueError, match="config"):
+        train(run_cfg(tmp_path, resume=True, overrides=TINY.replace("}", ', "residual": false}')), ds)
+
+
+def test_checkpoint_round_trip_is_strict(ds, tmp_path):
+    train(run_cfg(tmp_path, epochs=1), ds)
+    model, ckpt = C.load_model(tmp_path / "best.pt")
+    assert not model.training
+    again, _ = C.load_model(tmp_path / "best.pt")
+    x = ds.split("test").features
+    np.testing.assert_array_equal(model.predict(x)["a12"], again.predict(x)["a12"])
+    # a missing weight or an edited config fails clearly
+    broken = dict(ckpt, model={k: v for k, v in ckpt["model"].items() if not k.startswith("residual.out")})
+    C.save_atomic(broken, tmp_path / "broken.pt")
+    with pytest.raises(ValueError, match="do not match"):
+        C.load_model(tmp_path / "broken.pt")
+    other = dict(ckpt, model_config=dict(ckpt["model_config"], latent=32))
+    C.save_atomic(other, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="do not match"):
+        C.load_model(tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="no checkpoint"):
+        C.load_model(tmp_path / "missing.pt")
+
+
+def test_corrupted_checkpoint_and_pretrained_errors(ds, tmp_path):
+    train(run_cfg(tmp_path / "run", epochs=1), ds)
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes((tmp_path / "run" / "best.pt").read_bytes()[:1000])
+    with pytest.raises(ValueError, match="corrupted"):
+        C.load_model(bad)
+    shipped = tmp_path / "pretrained"
+    export(tmp_path / "run" / "best.pt", "tiny", directory=shipped)
+    model = load_pretrained("tiny", directory=shipped)
+    assert model.c99 == ds.c99 and model.data_hash == ds.content_hash
+    with pytest.raises(ValueError, match="no pretrained"):
+        load_pretrained("nothing", directory=shipped)
+    raw = bytearray((shipped / "tiny.pt").read_bytes())
+    raw[len(raw) // 2] ^= 0xFF
+    (shipped / "tiny.pt").write_bytes(bytes(raw))
+    with pytest.raises(ValueError, match="sha256"):
+        load_pretrained("tiny", directory=shipped)
+
+
+def test_shipped_compact_checkpoint_loads_and_predicts():
+    from ocon_net.pretrained import available
+
+    if "oconnet-compact" not in available():
+        pytest.skip("no shipped checkpoint yet")
+    model = load_pretrained()
+    assert model.cfg.standardize and model.num_params() < 1e6
+    res = model.predict(np.zeros((2, 3, 7)))
+    assert np.all(np.isfinite(res["a12"])) and res["trajectory"].shape == (2, 64, 3)
