@@ -284,7 +284,9 @@ def write_table(result, path: Path) -> Path:
         if not rows:
             continue
         title = c["label"] + (
-            " — alpha12 and Kin-Traj scored up to the twin {alpha12, pi - alpha12}" if c["twin_aware"] else ""
+            " (twin-aware: alpha12 and Kin-Traj scored up to the twin {alpha12, pi - alpha12})"
+            if c["twin_aware"]
+            else ""
         )
         lines += [f"## {title}", ""]
         if c["protocol"] == "noisy":
@@ -295,6 +297,17 @@ def write_table(result, path: Path) -> Path:
             ]
         lines += _md(TABLE_COLUMNS, [main_row(r) for r in _sorted(rows)])
         lines.append("")
+        if c["twin_aware"]:
+            strict = [
+                f"`{r['method']}` {_num(r['alpha12_mae_strict'])}"
+                for r in _sorted(rows)
+                if r.get("alpha12_mae_strict") is not None
+            ]
+            lines += [
+                "Twin-sensitive alpha12-MAE (against the true twin only; the waypoints' velocity columns can tell the"
+                " twins apart, the fit cannot): " + ", ".join(strict) + ".",
+                "",
+            ]
     lines += _problem_counts(result)
     path.write_text("\n".join(lines) + "\n")
     return path
@@ -402,8 +415,10 @@ def _cross_tables(result) -> list[str]:
         lines += ["## Across protocols and waypoint counts: solved at 1e-9 / Param-MAE", ""]
         lines += [
             "random-phase: the phase offset is known (given to every method as theta); free-phase: unknown, fit to the"
-            " whole cycle, and parameters are scored up to the twin {alpha12, pi - alpha12}, which no phase-free fit can"
-            " tell apart. Amortized models and the atlas were trained on the paper's fixed phase and N = 3.",
+            " whole cycle. Twin-aware columns score alpha12 up to the twin {alpha12, pi - alpha12}, which the fit cannot"
+            " tell apart there: no phase-free fit can, and with the paper's angles for N = 2 (theta1 = 0 and pi) both"
+            " twins pass through the same two points. Amortized models and the atlas were trained on the paper's fixed"
+            " phase and N = 3.",
             "",
         ]
         lines += _md(head, rows) + [""]

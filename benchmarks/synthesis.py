@@ -201,8 +201,18 @@ class Case:
 
     @property
     def twin_aware(self) -> bool:
-        """No phase and no velocity term: fit cannot tell alpha12 from pi - alpha12."""
-        return self.protocol == "free-phase"
+        """Whether waypoint fit cannot tell alpha12 from pi - alpha12, so parameters are scored up to the twin.
+
+        Free phase (no phase, no velocity term), and fixed phase when every waypoint sits at theta1 = 0 or pi
+        (the paper's angles for N = 2): there theta2 = pi or 0 whatever K, so both twins pass through the
+        same points.
+        """
+        if self.protocol == "free-phase":
+            return True
+        if self.protocol == "random-phase":
+            return False
+        th = np.mod(F.waypoint_angles(self.n_waypoints), np.pi)
+        return bool(np.all(np.minimum(th, np.pi - th) < 1e-12))
 
     @property
     def env_kwargs(self) -> dict:
@@ -419,7 +429,8 @@ def _run_batched(task, out, W, kw_all) -> None:
         t0 = time.perf_counter()
         r = synthesize(W, method, rng=rng, budget=budget, c99=c99, **kw_all, **opts)
         walls.append(time.perf_counter() - t0)
-        res = res or r
+        if res is None:
+            res = r
         if rep == 0 and walls[0] > 0.5:
             break
     out["batched_repeats"] = walls
@@ -807,6 +818,8 @@ def aggregate(case: Case, method: str, per: dict, res: dict) -> dict:
 
     row["a12_mae"] = nanmean(per["a12_err"])
     row["alpha12_mae"] = nanmean(per["alpha_err"])
+    if case.twin_aware and "alpha_err_strict" in per:
+        row["alpha12_mae_strict"] = nanmean(per["alpha_err_strict"])
     row["param_mae"] = None if row["a12_mae"] is None else 0.5 * (row["a12_mae"] + row["alpha12_mae"])
     row["param_err_median"] = q(per["param_err"], 0.5) if np.any(np.isfinite(per["param_err"])) else None
     row["kin_traj_mae"] = nanmean(per["kin_err"])
@@ -858,6 +871,7 @@ def add_speed_ratios(rows: list[dict]) -> None:
 NUMERIC = (
     "a12_mae",
     "alpha12_mae",
+    "alpha12_mae_strict",
     "param_mae",
     "param_err_median",
     "kin_traj_mae",
@@ -972,7 +986,7 @@ def run(config: BenchConfig, out, *, argv: list[str] | None = None) -> RunResult
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     ds = _dataset(config.dataset)
-    m_test = int(np.sum(np.asarray(ds.split("test").a12).shape[0]))
+    m_test = len(ds.split("test").a12)
     registered, why = registry_methods()
     if config.methods is not None:
         unknown = [m for m in config.methods if m not in registered and m not in REFERENCES]
