@@ -13,7 +13,7 @@ table.md, results.csv (one row per method x problem), results.json (aggregates a
 columns), config.json (command line, versions, data and checkpoint hashes, machine) and PNG figures.
 
 --quick (the default) finishes in about 5 minutes on 2 cores: fast (vectorized) methods on 2,000
-problems (500 outside the main case), per-problem methods on 100 (25), global searches on 10 (and outside the paper protocol
+problems (300 outside the main case), per-problem methods on 100 (25), global searches on 10 (and outside the paper protocol
 only DE). --full uses the whole test split for every method except the global searches (200
 problems each unless --slow-problems 0) and 3 seeds; it takes hours on 2 cores.
 

@@ -38,6 +38,20 @@ CSV_COLUMNS = (
 )
 """results.csv: one row per method x case x seed x problem (errors in normalized units, alpha12 twin-aware where the case is)."""
 
+JSON_PROBLEM_COLUMNS = (
+    "problem",
+    "test_row",
+    "a12n",
+    "alpha12",
+    "param_err",
+    "kin_traj_err",
+    "fit",
+    "feasible",
+    "nfev",
+    "wall_ms",
+)
+"""results.json's per-problem columns (per case, seed and method); the CSV has them all, with the messages."""
+
 TABLE_COLUMNS = (
     "method",
     "family",
@@ -126,12 +140,11 @@ def _csv(v):
 
 def write_json(result, path: Path) -> Path:
     """results.json: aggregates over seeds and per seed, and the per-problem rows as columns per (case, seed, method)
-    (the CSV's columns without the messages)."""
+    (:data:`JSON_PROBLEM_COLUMNS`; results.csv holds every column)."""
     cols: dict = {}
-    skip = ("method", "family", "case", "seed", "message")  # messages: results.csv
     for r in result.per_problem:
         key = f"{r['case']}|{r['seed']}|{r['method']}"
-        d = cols.setdefault(key, {k: [] for k in CSV_COLUMNS if k not in skip})
+        d = cols.setdefault(key, {k: [] for k in JSON_PROBLEM_COLUMNS})
         c = compact(r)
         for k in d:
             d[k].append(c.get(k))
@@ -139,6 +152,7 @@ def write_json(result, path: Path) -> Path:
         schema="ocon-bench-v1",
         columns=list(TABLE_COLUMNS),
         csv_columns=list(CSV_COLUMNS),
+        problem_columns=list(JSON_PROBLEM_COLUMNS),
         aggregates=result.summary,
         per_seed=result.rows,
         problems=[
@@ -513,30 +527,44 @@ def plot_accuracy_time(rows, path: Path) -> Path:
 
 
 def plot_solved_fk(per_problem, case_key, seed, path: Path) -> Path:
-    """COCO-style: fraction of problems solved (fit <= 1e-9) within x FK evaluations, search and prior methods."""
+    """COCO-style: fraction of problems solved (fit <= 1e-9) within x FK evaluations (search, learned prior, exact)."""
     plt = _plt()
     groups: dict = {}
     for r in per_problem:
-        if r["case"] == case_key and r["seed"] == seed and r["family"] in ("search", "learned prior"):
+        if r["case"] == case_key and r["seed"] == seed and r["family"] in ("search", "learned prior", "exact"):
             groups.setdefault(r["method"], []).append(r)
-    fig, ax = plt.subplots(figsize=(8, 5))
-    cmap = plt.get_cmap("tab20")
-    for k, (m, rs) in enumerate(sorted(groups.items())):
+    groups = {
+        m: rs for m, rs in groups.items() if any(r["fit"] is not None for r in rs)
+    }  # drop methods that did not run
+    fig, ax = plt.subplots(figsize=(9, 5.5))
+    search_c, prior_c = plt.get_cmap("tab10"), plt.get_cmap("Greens")
+    n_prior = sum(B.family(m) == "learned prior" for m in groups) or 1
+    k_s = k_p = 0
+    for m, rs in sorted(groups.items()):
         n = len(rs)
         solved = np.sort([max(r["nfev"], 1) for r in rs if r["fit"] is not None and r["feasible"] and r["fit"] <= 1e-9])
-        if n == 0:
-            continue
-        xs = np.concatenate([[1], solved, [max(solved[-1] if len(solved) else 1, 1) * 3]])
+        fam = B.family(m)
+        if fam == "exact":
+            colour, ls = "black", "-"
+        elif fam == "learned prior":
+            colour, ls = prior_c(0.45 + 0.5 * k_p / n_prior), "-"
+            k_p += 1
+        else:
+            colour, ls = search_c(k_s % 10), "--"
+            k_s += 1
+        top = max(solved[-1] if len(solved) else 1, 1) * 3
+        xs = np.concatenate([[1], solved, [top]])
         ys = np.concatenate([[0], np.arange(1, len(solved) + 1) / n, [len(solved) / n]])
-        style = "-" if B.family(m) == "learned prior" else "--"
-        ax.step(xs, ys, where="post", label=f"{m} (n={n})", color=cmap(k % 20), ls=style)
+        ax.step(xs, ys, where="post", label=f"{m} (n={n})", color=colour, ls=ls, lw=1.6)
     ax.set_xscale("log")
     ax.set_ylim(-0.02, 1.02)
     ax.set_xlabel("FK evaluations (the method's count at termination)")
     ax.set_ylabel("fraction of problems solved (fit <= 1e-9)")
-    ax.set_title("Fraction solved against FK evaluations (paper protocol; solid: learned prior, dashed: search)")
+    ax.set_title(
+        "Fraction solved against FK evaluations, paper protocol\n(solid green: learned prior, dashed: search, black: analytic)"
+    )
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

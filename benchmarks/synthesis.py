@@ -127,7 +127,7 @@ class BenchConfig:
     problems: int | None = None
     """Problems for fast (vectorized) methods in the main case; default 2000 (quick) or the whole test split (full)."""
     secondary_problems: int | None = None
-    """Problems for fast methods in the other cases; default 500 (quick) or the whole split (full)."""
+    """Problems for fast methods in the other cases; default 300 (quick) or the whole split (full)."""
     medium_problems: int | None = None
     """Problems for per-problem methods that are not global searches (lm, nelder_mead, atlas_cvx, ...); default 100 (main case) / 25 (others) in quick, all in full."""
     slow_problems: int | None = None
@@ -564,7 +564,7 @@ def problem_counts(config: BenchConfig, case: Case, method: str, m_test: int) ->
     t = tier(method)
     if t == "fast":
         n = config.problems if case.main else config.secondary_problems
-        n = n if n is not None else ((2000 if case.main else 500) if quick else 0)
+        n = n if n is not None else ((2000 if case.main else 300) if quick else 0)
     elif t == "medium":
         n = (
             config.medium_problems
@@ -676,7 +676,8 @@ def execute(tasks: list[dict], config: BenchConfig, desc: str = "bench"):
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    with ProcessPoolExecutor(max_workers=config.workers, mp_context=mp.get_context("spawn")) as pool:
+    pool = ProcessPoolExecutor(max_workers=config.workers, mp_context=mp.get_context("spawn"))
+    try:
         futures = {pool.submit(run_task, t): t for t in tasks}
         for fut in as_completed(futures):
             t = futures[fut]
@@ -685,6 +686,8 @@ def execute(tasks: list[dict], config: BenchConfig, desc: str = "bench"):
             except Exception as exc:  # noqa: BLE001 - a dead worker: record, go on
                 res = dict(method=t["method"], idx=t["idx"], error=f"worker failed: {type(exc).__name__}: {exc}")
             yield t, res
+    finally:  # on Ctrl-C (or any error) drop the queued shards at once; finished ones are saved already
+        pool.shutdown(wait=False, cancel_futures=True)
 
 
 def _ray():
