@@ -317,3 +317,75 @@ def evaluate_model(model, env_kwargs: dict, split: str = "test", *, n: int | Non
 def evaluate_split(kind: str, split: str = "test", *, mode: str = "one-shot", n: int | None = None, rng=0) -> dict:
     """:func:`evaluate_model` of the shipped policy ``kind``/``mode``."""
     return evaluate_model(load_policy(kind, mode), policy_env_kwargs(kind, mode), split, n=n, rng=rng)
+
+
+def evaluate_with_lm(kind: str, split: str = "test", *, n: int | None = 2000, local: str = "lm", rng=0) -> dict:
+    """The shipped one-shot policy, then ``agents.synthesize(..., method=local, x0=proposal)`` per problem.
+
+    ``local="lm"`` (scipy least squares, one problem at a time, as ``sb3_sac+lm`` does for a single
+    problem) or ``"lm_batch"`` (the vectorized LM over the whole batch). Returns the policy's own
+    figures (``policy``) and those after refinement (``refined``: :func:`quality` plus ``frac_fit_lt_1e-9``,
+    the median LM evaluations and the wall time per problem).
+    """
+    import time
+
+    import agents
+    from ocon_env import scoring as S
+
+    a, b, feats, c99 = split_targets(split, n, 3, rng)
+    a12n, alpha12 = run_policy(kind, feats, c99)
+    out = {"policy": quality(a12n, alpha12, a, b, feats[..., :3], c99)}
+    x0 = np.stack([S.a12_to_raw(a12n, c99), alpha12], axis=-1)
+    t0 = time.perf_counter()
+    if local == "lm_batch":
+        res = agents.synthesize(feats, method="lm_batch", x0=x0, c99=c99)
+        ra, rb, nfev = np.asarray(res.a12n), np.asarray(res.alpha12), np.asarray(res.nfev)
+    else:
+        rs = [agents.synthesize(feats[i], method="lm", x0=x0[i], c99=c99) for i in range(len(feats))]
+        ra = np.array([r.a12n for r in rs], dtype=float)
+        rb = np.array([r.alpha12 for r in rs], dtype=float)
+        nfev = np.array([r.nfev for r in rs])
+    wall = time.perf_counter() - t0
+    q = quality(ra, rb, a, b, feats[..., :3], c99)
+    fit = S.waypoint_fit(ra, rb, feats[..., :3], c99)[0]
+    q.update(
+        {
+            "frac_fit_lt_1e-9": float(np.mean(fit < 1e-9)),
+            "nfev_median": float(np.median(nfev)),
+            "ms_per_problem": 1e3 * wall / len(feats),
+            "local": local,
+        }
+    )
+    out["refined"] = q
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m agents.sb3_agents [--n N] [--split S]``: the shipped policies' figures as JSON."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m agents.sb3_agents", description=main.__doc__)
+    parser.add_argument("--split", default="test", help="dataset split of the targets (default: test)")
+    parser.add_argument("--n", type=int, default=2000, help="targets for the +lm figures (default: 2000)")
+    parser.add_argument("--local", default="lm", choices=("lm", "lm_batch"), help="refiner (default: lm)")
+    ns = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    report = {}
+    for kind in KINDS:
+        for mode in MODES:
+            if available(kind, mode):
+                report[f"{kind}-{mode}"] = {
+                    "alone": evaluate_split(
+                        kind, ns.split, mode=mode, n=None if mode == "one-shot" else min(ns.n, 1000)
+                    )
+                }
+        if available(kind, "one-shot"):
+            report[f"{kind}-one-shot"]["then_" + ns.local] = evaluate_with_lm(kind, ns.split, n=ns.n, local=ns.local)[
+                "refined"
+            ]
+    print(json.dumps(report, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -67,6 +67,8 @@ class TrainConfig:
     """PPO: steps per env per rollout"""
     n_epochs: int = 10
     """PPO: epochs per rollout"""
+    log_std_init: float = -1.0
+    """PPO: initial log std of the Gaussian policy (0 would clip most actions of the [-1, 1] box)"""
     ent_coef: str = "auto"
     """SAC entropy coefficient ("auto" or a number) / PPO's (a number; "auto" -> 0.0)"""
     max_minutes: float = 12.0
@@ -75,6 +77,8 @@ class TrainConfig:
     """torch CPU threads"""
     out_dir: str = "agents/policies"
     """where <algo>-<mode>.zip and .json are written"""
+    run_dir: str = "runs/sb3"
+    """EvalCallback's best model and evaluations.npz go to <run-dir>/<name> (not shipped)"""
     name: str = ""
     """file stem (default <algo>-<mode>)"""
     n_test: int = 0
@@ -85,7 +89,8 @@ class TrainConfig:
     """observations sampled for the policy's fixed standardization statistics"""
     bc_source: str = ""
     """SAC one-shot warm start by behaviour cloning: "" (none), "oconnet" (ocon_net.load_pretrained()'s
-    proposals) or "labels" (the training split's true parameters, the targets O-ConNet is trained on)"""
+    proposals), "oconnet:<checkpoint.pt>" (a training checkpoint's) or "labels" (the training split's true
+    parameters, the targets O-ConNet is trained on)"""
     bc_epochs: int = 20
     """behaviour-cloning epochs over the training split"""
     bc_prefill: int = 20_000
@@ -171,6 +176,7 @@ def _model(cfg: TrainConfig, vec_env, extractor: dict):
             **common,
         )
     ent = 0.0 if cfg.ent_coef.startswith("auto") else float(cfg.ent_coef)
+    policy_kwargs["log_std_init"] = cfg.log_std_init
     return PPO(
         "MlpPolicy",
         vec_env,
@@ -211,21 +217,22 @@ def _bc_targets(source: str, env_kwargs: dict):
     from .sb3_agents import split_targets
 
     a, b, feats, c99 = split_targets("train", n_waypoints=int(env_kwargs["n_waypoints"]))
-    if source == "oconnet":
-        import torch
-
+    if source == "oconnet" or source.startswith("oconnet:"):
         import ocon_net
 
-        model = ocon_net.load_pretrained()
-        with torch.no_grad():
-            out = model.predict(torch.as_tensor(feats, dtype=torch.float32))
-        a = np.asarray(out["a12"].detach().cpu().numpy() if hasattr(out["a12"], "detach") else out["a12"], float)
-        b = np.asarray(
-            out["alpha12"].detach().cpu().numpy() if hasattr(out["alpha12"], "detach") else out["alpha12"], float
+        if source == "oconnet":
+            net = ocon_net.load_pretrained()
+        else:
+            from ocon_net.checkpoint import load_model
+
+            net = load_model(source.split(":", 1)[1])[0]
+        out = net.predict(feats)
+        a, b = (
+            np.asarray(out["a12"], dtype=np.float64).reshape(-1),
+            np.asarray(out["alpha12"], dtype=np.float64).reshape(-1),
         )
-        a, b = a.reshape(-1), b.reshape(-1)
     elif source != "labels":
-        raise ValueError(f"bc_source must be '', 'labels' or 'oconnet', got {source!r}")
+        raise ValueError(f"bc_source must be '', 'labels', 'oconnet' or 'oconnet:<checkpoint>', got {source!r}")
     obs = feats.reshape(len(feats), -1).astype(np.float32)
     act = np.clip(encode_action(a, b, dtype=np.float64), -0.999, 0.999)  # tanh(mean) cannot reach +-1
     return obs, act
@@ -238,6 +245,8 @@ def _warm_start(cfg: TrainConfig, model, env_kwargs: dict) -> dict:
     """
     import torch
     import torch.nn.functional as Fn
+
+    from .sb3_agents import evaluate_model
 
     if cfg.algo != "sac" or cfg.mode != "one-shot":
         raise ValueError("the behaviour-cloning warm start is implemented for SAC one-shot")
@@ -294,7 +303,8 @@ def _warm_start(cfg: TrainConfig, model, env_kwargs: dict) -> dict:
         "bc_mse": bc_loss,
         "prefill": n,
         "critic_fit_steps": 2_000,
-        "critic_mse": float(loss) / 2,
+        "critic_mse": float(loss.detach()) / 2,
+        "val_after_warm_start": evaluate_model(model, env_kwargs, "val", n=1000, rng=cfg.seed),
         "seconds": round(time.perf_counter() - t0, 1),
     }
 
@@ -317,8 +327,8 @@ def train(cfg: TrainConfig, argv: list[str] | None = None) -> dict:
     out_dir = Path(cfg.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     stem = cfg.name or f"{cfg.algo}-{cfg.mode}"
-    run_dir = out_dir / f".{stem}-run"  # EvalCallback's best model and evaluations.npz (not shipped)
-    run_dir.mkdir(exist_ok=True)
+    run_dir = Path(cfg.run_dir) / stem  # EvalCallback's best model and evaluations.npz (not shipped)
+    run_dir.mkdir(parents=True, exist_ok=True)
     env_kwargs = env_kwargs_for(cfg)
 
     # envs: training on the train split, evaluation (separate, Monitor-wrapped) on the val split

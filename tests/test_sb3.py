@@ -140,6 +140,7 @@ def test_tiny_training_run(tmp_path, algo, mode, extra):
         n_eval_episodes=3,
         net_arch=(16, 16),
         out_dir=str(tmp_path),
+        run_dir=str(tmp_path / "runs"),
         n_test=20,
         n_stat_obs=200,
         progress_bar=False,
