@@ -41,12 +41,17 @@ def load_pretrained(name: str = "oconnet-compact", *, directory=None, map_locati
             f"{pt} failed its sha256 check (file {digest[:12]}, card {str(card.get('sha256'))[:12]}): corrupted or replaced"
         )
     ckpt = C.read(pt, map_location=map_location)
-    if ckpt["model_config"] != card.get("model_config") or ckpt.get("data_hash") != card.get("data_hash"):
+    if _plain(ckpt["model_config"]) != card.get("model_config") or ckpt.get("data_hash") != card.get("data_hash"):
         raise ValueError(f"{pt} does not match its card {card_path.name} (config or data hash differ)")
     model = C.model_from_checkpoint(ckpt, pt)
     model.eval()
     model.c99, model.data_hash, model.card = ckpt["c99"], ckpt["data_hash"], card
     return model
+
+
+def _plain(obj):
+    """As JSON would store it (tuples -> lists)."""
+    return json.loads(json.dumps(obj))
 
 
 def export(checkpoint, name: str, *, metrics: dict | None = None, directory=None, half: bool = False) -> Path:

@@ -13,6 +13,8 @@ from ocon_net.config import ABLATIONS, get_config
 from ocon_net.losses import OConNetLoss, angle_loss, wrapped_delta
 from ocon_net.model import decode
 
+torch.set_num_threads(1)  # the CPU is shared; oversubscribed threads make tiny models crawl
+
 TINY = dict(
     enc_widths=(8, 16),
     attn_hidden=8,

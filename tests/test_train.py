@@ -14,6 +14,8 @@ from ocon_net.losses import OConNetLoss
 from ocon_net.pretrained import export, load_pretrained
 from ocon_net.train import TrainConfig, to_tensors, train
 
+torch.set_num_threads(1)  # the CPU is shared; oversubscribed threads make tiny models crawl
+
 TINY = json.dumps(
     dict(
         enc_widths=[8, 16],
@@ -94,9 +96,9 @@ def test_train_writes_checkpoints_metrics_and_config(ds, tmp_path):
 def test_kill_and_resume_continues_exactly(ds, tmp_path):
     full = tmp_path / "full"
     part = tmp_path / "part"
-    train(run_cfg(full, enc_dropout=0.0, overrides=TINY.replace("}", ', "enc_dropout": 0.1}')), ds)
+    kw = dict(overrides=TINY.replace("}", ', "enc_dropout": 0.1}'))  # dropout: the RNG state must resume too
+    train(run_cfg(full, **kw), ds)
     # the same run, "killed" after epoch 1, then resumed in a fresh call
-    kw = dict(overrides=TINY.replace("}", ', "enc_dropout": 0.1}'))
     train(run_cfg(part, stop_after=1, **kw), ds)
     train(run_cfg(part, resume=True, **kw), ds)
     a, b = read_log(full), read_log(part)
