@@ -334,17 +334,21 @@ def _load(cfg) -> str:
 
 def _notes(result, main) -> list[str]:
     ref = next((r.get("ratio_ref") for r in main if r.get("ratio_ref")), None)
+    ref_solved = next((r.get("ratio_ref_solved") for r in main if r.get("ratio_ref")), None)
     notes = [
         "Columns: errors in the dataset's normalized units (a12 = a12n = a12/a23/c99, alpha12 in rad, wrapped);"
         " Param-MAE = mean of the two; Kin-Traj-MAE = mean |FK trajectory of the prediction - true trajectory| over"
         " 64 x 3; fit = RMS distance of the target waypoints to the prediction (the shared scorer, re-scored here for"
         " every method); solved = feasible and fit <= tol; FK evals = the method's own count (nfev); ms/problem"
         " single = one `synthesize` call per problem (mean), batched = one call for all n problems / n (best of up to 3).",
-        "Speed ratio = ERT of the fastest scipy global method / ERT of the row, ERT = ms per problem / fraction solved"
-        " at 1e-9 (time per solved problem, the usual way to compare at equal success); batched time where the method"
-        f" has a batch form. Reference: `{ref}`."
-        if ref
-        else "Speed ratio: no scipy global method solved a problem at 1e-9 in this run, so there is no reference.",
+        (
+            f"Speed ratio = ms per problem of `{ref}` (the fastest scipy global method among those with the best"
+            f" success, {_num(ref_solved, kind='pct')} solved at 1e-9) / ms per problem of the row (batched where the"
+            " method has a batch form), shown only where the row solves as many problems (within 0.5 points): equal"
+            " success. results.json also has `ert_ratio` (ratio of times per solved problem) for every row."
+            if ref
+            else "Speed ratio: no scipy global method solved a problem at 1e-9 in this run, so there is no reference."
+        ),
         "Problem counts differ by row (n): fast methods run on many problems, global searches on the first few of the"
         " same seeded order (nested sets); see the counts at the end.",
         "Reference rows (DESIGN.md section 4), measured in this run: median parameters, all-zero trajectory (its"

@@ -858,17 +858,38 @@ def aggregate(case: Case, method: str, per: dict, res: dict) -> dict:
     return row
 
 
+EQUAL_SUCCESS = 0.005
+"""A row is at equal success with the reference when its solved-at-1e-9 fraction is at most this much lower."""
+
+
 def add_speed_ratios(rows: list[dict]) -> None:
-    """ratio = ERT of the fastest scipy global method / this method's ERT (ERT = ms per solved problem)."""
+    """Speed ratio against the fastest scipy global method, at equal success.
+
+    The reference G is the fastest (ms per problem) of the scipy global methods that reach the best
+    solved-at-1e-9 fraction among them. A row's ratio is ms(G) / ms(row) when the row solves at least as
+    many problems (within :data:`EQUAL_SUCCESS`); a row that solves fewer gets no ratio (it is not at
+    equal success). ``ert_ratio`` (time per solved problem, ERT) is kept alongside for every row.
+    """
     by_case: dict = {}
     for r in rows:
         by_case.setdefault((r["case"], r.get("seed")), []).append(r)
     for group in by_case.values():
-        glob = [r for r in group if r["method"] in SCIPY_GLOBAL and r.get("ert_ms")]
-        best = min(glob, key=lambda r: r["ert_ms"]) if glob else None
+        glob = [r for r in group if r["method"] in SCIPY_GLOBAL and r.get("ms") and r.get("solved_1e-09")]
+        best = None
+        if glob:
+            top = max(r["solved_1e-09"] for r in glob)
+            best = min((r for r in glob if r["solved_1e-09"] >= top - 1e-12), key=lambda r: r["ms"])
+        best_ert = min((r["ert_ms"] for r in glob if r.get("ert_ms")), default=None)
         for r in group:
             r["ratio_ref"] = best["method"] if best else None
-            r["speed_ratio"] = (best["ert_ms"] / r["ert_ms"]) if (best and r.get("ert_ms")) else None
+            r["ratio_ref_solved"] = best["solved_1e-09"] if best else None
+            equal = (
+                best is not None
+                and r.get("ms")
+                and (r.get("solved_1e-09") or 0) >= best["solved_1e-09"] - EQUAL_SUCCESS
+            )
+            r["speed_ratio"] = best["ms"] / r["ms"] if equal else None
+            r["ert_ratio"] = (best_ert / r["ert_ms"]) if (best_ert and r.get("ert_ms")) else None
 
 
 NUMERIC = (
@@ -890,6 +911,7 @@ NUMERIC = (
     "ms",
     "ert_ms",
     "speed_ratio",
+    "ert_ratio",
 )
 
 
