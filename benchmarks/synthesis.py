@@ -311,6 +311,7 @@ def make_problems(case: Case, seed: int, n: int, dataset) -> Problems:
 
 
 def family(method: str) -> str:
+    method = _base(method)
     if method.startswith("ref:"):
         return "reference"
     if method in ("sb3_sac", "sb3_ppo"):
@@ -331,15 +332,25 @@ def family(method: str) -> str:
 
 
 def tier(method: str) -> str:
+    method = _base(method)
     if method.startswith("ref:") or method in VECTORIZED:
         return "fast"
     return "slow" if method in SLOW else "medium"
 
 
+def shipped_checkpoints() -> list[str]:
+    """Names of the checkpoints ocon_net ships (``ocon_net/pretrained/<name>.pt``)."""
+    root = Path(__file__).resolve().parents[1]
+    return sorted(f.stem for f in (root / "ocon_net" / "pretrained").glob("*.pt"))
+
+
 def mlp_reference_shipped() -> bool:
     """Whether ocon_net ships the plain standardized MLP of DESIGN.md section 4 ('mlp-reference')."""
-    root = Path(__file__).resolve().parents[1]
-    return (root / "ocon_net" / "pretrained" / "mlp-reference.pt").is_file()
+    return "mlp-reference" in shipped_checkpoints()
+
+
+DEFAULT_CHECKPOINT = "oconnet-compact"
+"""The checkpoint the ``oconnet`` methods load; other shipped checkpoints get rows ``oconnet@<name>``."""
 
 
 def registry_methods() -> tuple[list[str], str | None]:
@@ -404,7 +415,15 @@ def _kw_for(kw_all: dict, sl) -> dict:
 
 def _options(task: dict) -> dict:
     opts = dict(task.get("options") or {})
+    _, _, ckpt = task["method"].partition("@")
+    if ckpt:
+        opts["checkpoint"] = ckpt
     return opts
+
+
+def _base(method: str) -> str:
+    """The registry name of a row: ``oconnet@NAME`` (another shipped checkpoint) runs ``oconnet``."""
+    return method.partition("@")[0]
 
 
 def _record(out: dict, j: int, r) -> None:
@@ -418,7 +437,7 @@ def _record(out: dict, j: int, r) -> None:
 
 def _run_batched(task, out, W, kw_all) -> None:
     synthesize = _synthesize()
-    method, c99, budget = task["method"], task["c99"], task["budget"]
+    method, c99, budget = _base(task["method"]), task["c99"], task["budget"]
     opts = _options(task)
     rng = int(task["rng"][0])
     # burn-in (model / atlas loading, imports), not timed
@@ -447,7 +466,7 @@ def _run_batched(task, out, W, kw_all) -> None:
 
 def _run_single(task, out, W, kw_all) -> None:
     synthesize = _synthesize()
-    method, c99, budget = task["method"], task["c99"], task["budget"]
+    method, c99, budget = _base(task["method"]), task["c99"], task["budget"]
     opts = _options(task)
     warm = WARMUP_BUDGET if budget is None else min(budget, WARMUP_BUDGET)
     try:  # burn-in with a tiny budget: imports, model loading
@@ -611,7 +630,7 @@ def plan(config: BenchConfig, case: Case, problems: Problems, methods: list[str]
                 artefacts=ctx["artefacts"],
             )
             key = _sha(spec)[:16]
-            safe = method.replace("+", "_plus_").replace(":", "_")
+            safe = method.replace("+", "_plus_").replace(":", "_").replace("@", "_at_")
             tasks.append(
                 dict(
                     method=method,
@@ -1014,12 +1033,15 @@ def run(config: BenchConfig, out, *, argv: list[str] | None = None) -> RunResult
     m_test = len(ds.split("test").a12)
     registered, why = registry_methods()
     if config.methods is not None:
-        unknown = [m for m in config.methods if m not in registered and m not in REFERENCES]
+        unknown = [m for m in config.methods if _base(m) not in registered and m not in REFERENCES]
         if unknown and registered:
             raise ValueError(f"unknown method(s) {unknown}; valid: {', '.join(registered + list(REFERENCES))}")
         wanted = list(config.methods)
     else:
         wanted = registered or ["analytic"]
+    if config.methods is None and "oconnet" in registered:
+        others = [c for c in shipped_checkpoints() if c not in (DEFAULT_CHECKPOINT, "mlp-reference")]
+        wanted += [f"oconnet@{c}" for c in others]
     if config.references:
         refs = [r for r in REFERENCES if r != "ref:mlp" or mlp_reference_shipped()]
         wanted = wanted + [r for r in refs if r not in wanted]

@@ -180,6 +180,25 @@ def test_problems_match_the_env_variant():
     assert 1e-4 < np.median(rel) < 0.1
 
 
+def test_twin_aware_cases_are_exactly_those_where_the_fit_cannot_tell_twins_apart():
+    from ocon_env import scoring as S
+
+    c99, a12n, alpha12 = 41.0, 0.05, 1.1
+    for case in (
+        B.Case("paper", 2),
+        B.Case("paper", 3),
+        B.Case("paper", 5),
+        B.Case("random-phase", 2),
+        B.Case("free-phase", 3),
+    ):
+        phase = "free" if case.protocol == "free-phase" else "fixed"
+        phi = 0.7 if case.protocol != "paper" else 0.0
+        w = S.features(a12n, alpha12, c99, case.n_waypoints, phase=phi)[:, :3]
+        theta = None if phase == "free" else S.F.waypoint_angles(case.n_waypoints) + phi
+        twin_fit, _ = S.waypoint_fit(a12n, np.pi - alpha12, w, c99, theta=theta, phase=phase)
+        assert case.twin_aware == bool(twin_fit < 1e-12), case.key
+
+
 def test_process_pool_matches_serial(tmp_path):
     cfg = dict(
         TINY, methods=("de",), protocols=("paper",), slow_problems=4, shard_size=2, references=False, figures=False
