@@ -80,7 +80,7 @@ FAMILY_COLOURS = {
     "search": "tab:red",
     "reference": "tab:gray",
 }
-PANEL_METHODS = ("oconnet", "atlas", "atlas_cvx", "sb3_sac", "de", "oconnet+lm")
+PANEL_METHODS = ("oconnet", "atlas", "atlas_cvx", "sb3_sac", "de", "oconnet+lm", "ref:median")
 
 
 def write_all(result, problem_sets: dict, *, figures: bool = True) -> list[Path]:

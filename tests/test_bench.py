@@ -218,6 +218,32 @@ def test_ray_local_mode(tmp_path):
     assert res.summary[0]["solved_1e-09"] == 1.0
 
 
+def test_ray_executor_path_with_a_stand_in(monkeypatch, tmp_path):
+    """The Ray code path (init, remote, wait, get, shutdown) on a synchronous stand-in for the ray module."""
+    import sys
+    import types
+
+    calls = []
+
+    class Ref:
+        def __init__(self, value):
+            self.value = value
+
+    fake = types.ModuleType("ray")
+    fake.is_initialized = lambda: False
+    fake.init = lambda **kw: calls.append(("init", kw))
+    fake.shutdown = lambda: calls.append(("shutdown",))
+    fake.remote = lambda fn: types.SimpleNamespace(remote=lambda *a: Ref(fn(*a)))
+    fake.wait = lambda refs, num_returns=1: (refs[:num_returns], refs[num_returns:])
+    fake.get = lambda ref: ref.value
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    cfg = dict(TINY, methods=("analytic", "de"), protocols=("paper",), references=False, figures=False)
+    res = B.run(B.BenchConfig(**cfg, executor="ray", workers=2), tmp_path)
+    assert calls[0][0] == "init" and calls[0][1]["num_cpus"] == 2 and calls[-1] == ("shutdown",)
+    rows = {r["method"]: r for r in res.summary}
+    assert rows["analytic"]["solved_1e-09"] == 1.0 and rows["de"]["n"] == 2
+
+
 def test_ray_missing_is_a_clear_error(monkeypatch):
     import builtins
 
