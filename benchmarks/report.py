@@ -199,8 +199,38 @@ def _num(v, std=None, kind="g") -> str:
     return s
 
 
+METHOD_ORDER = (
+    "analytic",
+    "oconnet+lm",
+    "atlas+lm",
+    "sb3_sac+lm",
+    "oconnet+de",
+    "atlas+de",
+    "oconnet",
+    "atlas",
+    "atlas_cvx",
+    "sb3_sac",
+    "sb3_ppo",
+    "de",
+    "dual_annealing",
+    "basinhopping",
+    "shgo",
+    "direct",
+    "multistart_lm",
+    "nelder_mead",
+    "lm",
+    "lm_batch",
+)
+"""Row order within a family (the registry's, with the learned-prior LM rows first); others follow by name."""
+
+
 def _sorted(rows):
-    return sorted(rows, key=lambda r: (FAMILY_ORDER.get(r["family"], 9), r["method"]))
+    def key(r):
+        m = r["method"].partition("@")[0]
+        pos = METHOD_ORDER.index(m) if m in METHOD_ORDER else len(METHOD_ORDER)
+        return (FAMILY_ORDER.get(r["family"], 9), pos, r["method"])
+
+    return sorted(rows, key=key)
 
 
 def _label(r) -> str:

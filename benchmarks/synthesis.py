@@ -140,6 +140,8 @@ class BenchConfig:
     """Processes for the per-problem methods (1: in this process; timings are cleanest with 1)."""
     executor: str = "process"
     """'process' (a local process pool) or 'ray' (needs `pip install ray`; uses a running cluster or a local one)."""
+    threads: int | None = None
+    """torch intra-op threads in every bench process (default: torch's own; 1 avoids oversubscription on a shared machine)."""
     shard_size: int = 4
     """Problems per shard of a per-problem method (the unit of parallelism and of resuming)."""
     resume: bool = True
@@ -169,6 +171,8 @@ class BenchConfig:
             v = getattr(self, name)
             if v is not None and v < 0:
                 raise ValueError(f"{name} must be >= 0, got {v}")
+        if self.threads is not None and self.threads < 1:
+            raise ValueError(f"threads must be >= 1, got {self.threads}")
         if self.shard_size < 1 or self.single_timing < 0:
             raise ValueError("shard_size must be >= 1 and single_timing >= 0")
         self.protocols = tuple(dict.fromkeys(self.protocols))
@@ -377,6 +381,10 @@ def run_task(task: dict) -> dict:
     Never raises: a failure becomes ``error`` (for the whole shard) or a per-problem message.
     """
     t_start = time.perf_counter()
+    if task.get("threads"):
+        import torch
+
+        torch.set_num_threads(int(task["threads"]))
     method, idx = task["method"], np.asarray(task["idx"], dtype=int)
     W, kw_all = np.asarray(task["waypoints"]), task["synth_kwargs"]
     B = len(idx)
@@ -644,6 +652,7 @@ def plan(config: BenchConfig, case: Case, problems: Problems, methods: list[str]
                     options={},
                     batched=batched,
                     single_timing=config.single_timing,
+                    threads=config.threads,
                     rng=rng,
                     dataset=config.dataset,
                     hash=key,
