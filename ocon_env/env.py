@@ -379,6 +379,8 @@ class BennettEnv(gym.Env):
     # -- episode set-up -------------------------------------------------------------------------
 
     def _score(self, a12n: float, alpha12: float, targets: np.ndarray) -> tuple[float, bool]:
+        if self._scorer_phase == "fixed" and self.velocity_weight == 0.0:  # the hot path: scalar scorer
+            return S.fit_one(a12n, alpha12, targets, self.c99, theta=self._theta)
         fit, feasible = S.waypoint_fit(
             a12n,
             alpha12,

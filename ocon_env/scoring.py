@@ -219,11 +219,26 @@ def _paper_half_angles(n_wp: int) -> tuple:
     return _half_angles(tuple(float(t) for t in F.waypoint_angles(n_wp)))
 
 
-def _fit_one(a12n: float, alpha12: float, targets: np.ndarray, c99: float, half_angles: tuple):
-    """Scalar twin of the batched fit for one proposal at fixed phase (the env's per-step call).
+def fit_one(a12n: float, alpha12: float, targets: np.ndarray, c99: float, theta=None) -> tuple[float, bool]:
+    """Scalar twin of :func:`waypoint_fit` for one proposal at fixed phase (the env's per-step call).
 
-    Same formulas as :func:`joint3` with ``math`` instead of numpy: about 5x faster per call.
+    Same formulas with ``math`` instead of numpy, about 6x faster per call (8 us); agrees with the
+    batched scorer to round-off (libm and numpy's vectorized sin/cos may differ in the last bit).
+    ``targets`` (N, 3); ``theta`` (N,) or None for the paper's waypoint angles.
     """
+    targets = np.asarray(targets, dtype=np.float64)
+    last_dim("targets", targets, 3)
+    n_wp = targets.shape[0]
+    if theta is None:
+        half_angles = _paper_half_angles(n_wp)
+    else:
+        half_angles = _half_angles(
+            tuple(float(t) for t in np.broadcast_to(np.asarray(theta, dtype=np.float64), (n_wp,)))
+        )
+    return _fit_one(float(a12n), float(alpha12), targets, c99, half_angles)
+
+
+def _fit_one(a12n: float, alpha12: float, targets: np.ndarray, c99: float, half_angles: tuple) -> tuple[float, bool]:
     rho = a12n * c99
     sa = math.sin(alpha12)
     ratio = sa / rho if rho > _TINY else math.copysign(math.inf, sa) if sa else 0.0

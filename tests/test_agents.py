@@ -93,7 +93,9 @@ def test_sb3_methods_wired(name):
 
 def _check_fields(r, w, c99=C99, fit_tol=1e-9):
     fit, feas = S.waypoint_fit(r.a12n, r.alpha12, np.asarray(w)[..., :3], c99)
-    np.testing.assert_array_equal(r.fit, fit)
+    # the registry scores a (B,) batch, this a scalar: numpy's reductions may round the last bit
+    # differently for the two shapes, and a fit near 1e-9 is a difference of ~1e-2 positions
+    np.testing.assert_allclose(r.fit, fit, rtol=1e-8, atol=1e-300)
     np.testing.assert_allclose(r.a12n, S.a12_to_norm(r.a12, c99), rtol=1e-12)
     assert np.all((0 <= r.alpha12) & (r.alpha12 < 2 * np.pi))
     np.testing.assert_array_equal(r.success, feas & (fit <= fit_tol))

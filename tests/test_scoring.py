@@ -108,3 +108,15 @@ def test_bad_targets():
         S.waypoint_fit(0.5, 1.0, np.zeros((3, 3)), C99, phase="sometimes")
     with pytest.raises(ValueError, match="feasible"):
         S.features(np.array([1e-3]), np.array([1.0]), C99)
+
+
+def test_scalar_fit_agrees_with_batched():
+    rng = np.random.default_rng(0)
+    a, al = rng.uniform(1e-4, 2.0, 500), rng.uniform(-1.0, 7.0, 500)
+    targets = rng.normal(scale=0.05, size=(500, 3, 3))
+    theta = np.array([0.3, 1.0, 4.0])
+    for th in (None, theta):
+        fit, ok = S.waypoint_fit(a, al, targets, C99, theta=th)
+        one = [S.fit_one(a[i], al[i], targets[i], C99, theta=th) for i in range(500)]
+        np.testing.assert_allclose([f for f, _ in one], fit, rtol=1e-12, atol=1e-15)  # libm vs numpy sin: last bits
+        assert [o for _, o in one] == ok.tolist()
