@@ -288,7 +288,8 @@ def write_table(result, path: Path) -> Path:
         "",
         f"- command: `{cfg.get('command') or 'ocon bench'}`",
         f"- date: {cfg['date']}; machine: {cfg['machine']['cpu']} ({cfg['machine']['affinity'] or cfg['machine']['cpu_count']} cores usable,"
-        f" load average at start {_load(cfg)}); workers: {cfg['config']['workers']} ({cfg['config']['executor']})",
+        f" load average at start {_load(cfg)}); workers: {cfg['config']['workers']} ({cfg['config']['executor']});"
+        f" torch threads: {cfg['config'].get('threads') or 'default'}",
         f"- wall time: {cfg['wall_s']:.1f} s (shards: {cfg['shards']['run']} run, {cfg['shards']['reused']} reused)",
         f"- data: test split of the default dataset ({cfg['dataset']['test_size']} problems), hash `{cfg['dataset']['content_hash'][:12]}`,"
         f" c99 = {cfg['dataset']['c99']:.4f}; seeds: {', '.join(map(str, seeds))}"

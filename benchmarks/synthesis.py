@@ -140,8 +140,8 @@ class BenchConfig:
     """Processes for the per-problem methods (1: in this process; timings are cleanest with 1)."""
     executor: str = "process"
     """'process' (a local process pool) or 'ray' (needs `pip install ray`; uses a running cluster or a local one)."""
-    threads: int | None = None
-    """torch intra-op threads in every bench process (default: torch's own; 1 avoids oversubscription on a shared machine)."""
+    threads: int | None = 1
+    """torch intra-op threads in every bench process (1: comparable timings, no oversubscription next to other jobs; none: torch's default)."""
     shard_size: int = 4
     """Problems per shard of a per-problem method (the unit of parallelism and of resuming)."""
     resume: bool = True
