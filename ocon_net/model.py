@@ -107,6 +107,10 @@ class Attention(nn.Module):
     def forward(self, x: torch.Tensor, memory: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
         b, lq, d = x.shape
         h = self.n_heads
+        if memory.shape[1] == 1 and bias is None and not (self.training and self.dropout > 0):
+            # one key: the softmax weight is exactly 1, so attention returns the value (same math, no SDPA)
+            v = self.kv(memory)[..., d:]  # (B, 1, d)
+            return self.out(v).expand(b, lq, d)
         q = self.q(x).view(b, lq, h, d // h).transpose(1, 2)  # (B, H, Lq, d/H)
         k, v = self.kv(memory).view(b, memory.shape[1], 2, h, d // h).permute(2, 0, 3, 1, 4)  # 2 x (B, H, Lk, d/H)
         y = F.scaled_dot_product_attention(q, k, v, attn_mask=bias, dropout_p=self.dropout if self.training else 0.0)
