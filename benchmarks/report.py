@@ -331,7 +331,11 @@ def write_table(result, path: Path) -> Path:
         title = c["label"] + (
             " (twin-aware: alpha12 and Kin-Traj scored up to the twin {alpha12, pi - alpha12})"
             if c["twin_aware"]
-            else ""
+            else (
+                " (alpha12 not fixed by positions: both waypoints lie on the base x axis, every alpha12 fits them)"
+                if not c.get("positions_fix_alpha", True)
+                else ""
+            )
         )
         lines += [f"## {title}", ""]
         if c["protocol"] == "noisy":
@@ -448,7 +452,7 @@ def _cross_tables(result) -> list[str]:
     lines = []
     clean = [c for c in cases if c["protocol"] != "noisy"]
     if len(clean) > 1:
-        head = ["method"] + [c["key"] + (" (twin-aware)" if c["twin_aware"] else "") for c in clean]
+        head = ["method"] + [c["key"] + _case_flag(c) for c in clean]
         rows = []
         for m in methods:
             cells = []
@@ -464,10 +468,11 @@ def _cross_tables(result) -> list[str]:
         lines += ["## Across protocols and waypoint counts: solved at 1e-9 / Param-MAE", ""]
         lines += [
             "random-phase: the phase offset is known (given to every method as theta); free-phase: unknown, fit to the"
-            " whole cycle. Twin-aware columns score alpha12 up to the twin {alpha12, pi - alpha12}, which the fit cannot"
-            " tell apart there: no phase-free fit can, and with the paper's angles for N = 2 (theta1 = 0 and pi) both"
-            " twins pass through the same two points. Amortized models and the atlas were trained on the paper's fixed"
-            " phase and N = 3.",
+            " whole cycle, so alpha12 is scored up to the twin {alpha12, pi - alpha12} (twin-aware), which no"
+            " phase-free fit can tell apart. Cases marked 'alpha12 not fixed by positions' (the paper's angles for"
+            " N = 2, theta1 = 0 and pi) put both waypoints on the base x axis: every alpha12 with the right a12 fits"
+            " them exactly, so 'solved' there says nothing about alpha12, which only the velocity columns carry."
+            " Amortized models and the atlas were trained on the paper's fixed phase and N = 3.",
             "",
         ]
         lines += _md(head, rows) + [""]
@@ -496,6 +501,12 @@ def _cross_tables(result) -> list[str]:
         ]
         lines += _md(head, rows) + [""]
     return lines
+
+
+def _case_flag(c) -> str:
+    if c["twin_aware"]:
+        return " (twin-aware)"
+    return " (alpha12 not fixed by positions)" if not c.get("positions_fix_alpha", True) else ""
 
 
 def _problem_counts(result) -> list[str]:

@@ -205,18 +205,19 @@ class Case:
 
     @property
     def twin_aware(self) -> bool:
-        """Whether waypoint fit cannot tell alpha12 from pi - alpha12, so parameters are scored up to the twin.
+        """No phase (and no velocity term in the fit): fit cannot tell alpha12 from pi - alpha12, so
+        parameters are scored up to the twin."""
+        return self.protocol == "free-phase"
 
-        Free phase (no phase, no velocity term), and fixed phase when every waypoint sits at theta1 = 0 or pi
-        (the paper's angles for N = 2): there theta2 = pi or 0 whatever K, so both twins pass through the
-        same points.
-        """
-        if self.protocol == "free-phase":
+    @property
+    def positions_fix_alpha(self) -> bool:
+        """False when every waypoint sits at theta1 = 0 or pi (the paper's angles for N = 2): there theta2 = pi
+        or 0 whatever K, both points lie on the base x axis, and every alpha12 of the right a12 fits them
+        exactly. Only the velocity columns then carry alpha12."""
+        if self.protocol in ("random-phase", "free-phase"):
             return True
-        if self.protocol == "random-phase":
-            return False
         th = np.mod(F.waypoint_angles(self.n_waypoints), np.pi)
-        return bool(np.all(np.minimum(th, np.pi - th) < 1e-12))
+        return not bool(np.all(np.minimum(th, np.pi - th) < 1e-12))
 
     @property
     def env_kwargs(self) -> dict:
@@ -1108,7 +1109,13 @@ def run(config: BenchConfig, out, *, argv: list[str] | None = None) -> RunResult
         argv=sys.argv,
         cases=[
             dataclasses.asdict(c)
-            | {"key": c.key, "label": c.label, "env_kwargs": c.env_kwargs, "twin_aware": c.twin_aware}
+            | {
+                "key": c.key,
+                "label": c.label,
+                "env_kwargs": c.env_kwargs,
+                "twin_aware": c.twin_aware,
+                "positions_fix_alpha": c.positions_fix_alpha,
+            }
             for c in all_cases
         ],
         seeds=seeds,

@@ -180,7 +180,9 @@ def test_problems_match_the_env_variant():
     assert 1e-4 < np.median(rel) < 0.1
 
 
-def test_twin_aware_cases_are_exactly_those_where_the_fit_cannot_tell_twins_apart():
+def test_case_flags_match_what_the_fit_can_tell_apart():
+    """twin_aware: the twin fits as well as the truth; positions_fix_alpha False: any alpha12 fits."""
+    from ocon_env import features as F
     from ocon_env import scoring as S
 
     c99, a12n, alpha12 = 41.0, 0.05, 1.1
@@ -194,9 +196,11 @@ def test_twin_aware_cases_are_exactly_those_where_the_fit_cannot_tell_twins_apar
         phase = "free" if case.protocol == "free-phase" else "fixed"
         phi = 0.7 if case.protocol != "paper" else 0.0
         w = S.features(a12n, alpha12, c99, case.n_waypoints, phase=phi)[:, :3]
-        theta = None if phase == "free" else S.F.waypoint_angles(case.n_waypoints) + phi
+        theta = None if phase == "free" else F.waypoint_angles(case.n_waypoints) + phi
         twin_fit, _ = S.waypoint_fit(a12n, np.pi - alpha12, w, c99, theta=theta, phase=phase)
-        assert case.twin_aware == bool(twin_fit < 1e-12), case.key
+        other_fit, _ = S.waypoint_fit(a12n, 0.3, w, c99, theta=theta, phase=phase)
+        assert case.twin_aware == (phase == "free") and (phase != "free" or twin_fit < 1e-12), case.key
+        assert case.positions_fix_alpha == bool(other_fit > 1e-9), case.key
 
 
 def test_process_pool_matches_serial(tmp_path):
