@@ -223,8 +223,7 @@ class Case:
     def env_kwargs(self) -> dict:
         """The Bennett-v0 variant whose targets these problems are."""
         phase = {"paper": "fixed", "noisy": "fixed", "random-phase": "random", "free-phase": "free"}[self.protocol]
-        kw = dict(split="test", n_waypoints=self.n_waypoints, phase=phase)
-        return kw
+        return dict(split="test", n_waypoints=self.n_waypoints, phase=phase)
 
 
 def cases(config: BenchConfig) -> list[Case]:
@@ -514,19 +513,11 @@ def _is_method_error(exc: Exception) -> bool:
 
 
 def _run_reference(task, out) -> None:
-    from ocon_env import dataset as D
-
     method, B = task["method"], len(task["idx"])
-    if method == "ref:mlp":
-        synthesize = _synthesize()
-        W = np.asarray(task["waypoints"])
-        kw = dict(task["synth_kwargs"])
-        synthesize(W[:2], "oconnet", c99=task["c99"], checkpoint="mlp-reference", **_kw_for(kw, slice(0, 2)))
-        t0 = time.perf_counter()
-        r = synthesize(W, "oconnet", c99=task["c99"], checkpoint="mlp-reference", **kw)
-        out["ms_batched"] = 1e3 * (time.perf_counter() - t0) / B
-        for j in range(B):
-            _record(out, j, r[j])
+    if method == "ref:mlp":  # ocon_net's plain standardized MLP, through the oconnet method
+        _run_batched(
+            dict(task, method="oconnet@mlp-reference"), out, np.asarray(task["waypoints"]), task["synth_kwargs"]
+        )
         return
     ds = _dataset(task.get("dataset"))
     tr = ds.split("train")
@@ -540,7 +531,6 @@ def _run_reference(task, out) -> None:
     else:
         raise ValueError(f"unknown reference {method!r}; known: {sorted(REFERENCES)}")
     out["ms_batched"] = 1e3 * (time.perf_counter() - t0) / B
-    del D
 
 
 _DATASETS: dict = {}
