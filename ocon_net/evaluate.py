@@ -114,13 +114,13 @@ def reference_mlp(
     return model, {"trained": f"now, {time.perf_counter() - t0:.0f} s", **dataclasses.asdict(cfg)}
 
 
-def evaluate_model(model, ds, batch_size: int = 4096) -> dict:
+def evaluate_model(model, ds, batch_size: int = 1024) -> dict:
     from ocon_env.metrics import summary
 
     return summary(model.predict(ds.features, batch_size=batch_size), ds)
 
 
-def throughput(model, features, *, batch_size: int = 4096, repeats: int = 3) -> float:
+def throughput(model, features, *, batch_size: int = 1024, repeats: int = 3) -> float:
     """Problems per second of batched ``predict`` (best of ``repeats`` after one warm-up)."""
     model.predict(features[:batch_size], batch_size=batch_size)
     best = np.inf
@@ -181,22 +181,22 @@ def run(
         rows["paper MLP-Direct (reported in the paper, val)"] = paper_row("mlp-direct")
         result["splits"][split] = rows
     if speed:
-        feats = np.tile(ds.features, (1, 1, 1))[:40000]
-        result["problems_per_s"] = throughput(model, feats)
+        result["problems_per_s"] = throughput(model, ds.split("test").features)
+        result["speed_note"] = "batched predict, batch 1024, 1 torch thread, best of 3 over the 4,251 test problems"
     return result
 
 
 def format_table(rows: dict, title: str = "") -> str:
     """A markdown table of metric rows (missing metrics: '-')."""
-    width = max(len(k) for k in rows)
+    width = max([len("method"), *(len(k) for k in rows)])
     lines = [title] if title else []
-    lines.append(f"| {'method':<{width}} | " + " | ".join(HEADERS) + " |")
-    lines.append(f"|{'-' * (width + 2)}|" + "|".join("-" * (len(h) + 2) for h in HEADERS) + "|")
+    lines.append(f"| {'method':<{width}} | " + " | ".join(f"{h:>{max(len(h), 8)}}" for h in HEADERS) + " |")
+    lines.append(f"|{'-' * (width + 2)}|" + "|".join("-" * (max(len(h), 8) + 2) for h in HEADERS) + "|")
     for name, r in rows.items():
         cells = []
         for c, h in zip(COLUMNS, HEADERS, strict=True):
             v = r.get(c)
-            cells.append(f"{_fmt(v, r.get(c + '_std')):>{len(h)}}")
+            cells.append(f"{_fmt(v, r.get(c + '_std')):>{max(len(h), 8)}}")
         lines.append(f"| {name:<{width}} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -225,7 +225,7 @@ def report(result: dict) -> str:
             )
         )
     if "problems_per_s" in result:
-        out.append(f"\ninference: {result['problems_per_s']:,.0f} problems/s batched (batch 4096, 1 CPU thread)")
+        out.append(f"\ninference: {result['problems_per_s']:,.0f} problems/s ({result['speed_note']})")
     return "\n".join(out)
 
 

@@ -244,7 +244,7 @@ class BennettNet(nn.Module):
             nn.init.zeros_(res.out.bias)
 
     @torch.no_grad()
-    def predict(self, features, batch_size: int = 8192) -> dict:
+    def predict(self, features, batch_size: int = 1024) -> dict:
         """Batched inference on features (B, N, 7) (numpy or tensor; (N, 7) is one problem).
 
         Returns numpy arrays: a12 (normalized a12n, (B,)), alpha12 in [0, 2 pi) (B,), trajectory and

@@ -79,3 +79,13 @@ def export(checkpoint, name: str, *, metrics: dict | None = None, directory=None
     }
     (directory / f"{name}.json").write_text(json.dumps(card, indent=1))
     return pt
+
+
+def update_card(name: str, *, directory=None, **fields) -> Path:
+    """Add or replace fields (e.g. measured metrics) of a shipped model card; the .pt is not touched."""
+    directory = Path(directory) if directory is not None else PRETRAINED_DIR
+    path = directory / f"{name}.json"
+    card = json.loads(path.read_text())
+    card.update(_plain(fields))
+    path.write_text(json.dumps(card, indent=1))
+    return path

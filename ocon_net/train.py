@@ -168,7 +168,7 @@ def batch_order(n: int, seed: int, epoch: int) -> torch.Tensor:
     return torch.randperm(n, generator=g)
 
 
-def validate(model, ds, batch_size: int = 4096) -> dict:
+def validate(model, ds, batch_size: int = 1024) -> dict:
     """Paper metrics + Kin-Traj-MAE + waypoint fit of ``model`` on a dataset split."""
     from ocon_env.metrics import summary
 
