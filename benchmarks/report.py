@@ -550,13 +550,14 @@ def plot_accuracy_time(rows, path: Path) -> Path:
         (axes[0], "param_mae", "Param-MAE (normalized units)"),
         (axes[1], "fit_median", "median waypoint fit"),
     ):
-        for r in rows:
-            if r.get("error") or r.get(key) is None or r.get("ms") is None:
-                continue
+        pts = [r for r in rows if not r.get("error") and r.get(key) is not None and r.get("ms") is not None]
+        pts.sort(key=lambda r: (r["ms"], r[key]))
+        for k, r in enumerate(pts):
             y = max(r[key], 1e-18)
             x = max(r["ms"], 1e-6)
             ax.scatter(x, y, color=FAMILY_COLOURS.get(r["family"], "k"), s=40, zorder=3)
-            ax.annotate(r["method"].replace("ref:", ""), (x, y), fontsize=7, xytext=(3, 3), textcoords="offset points")
+            dy = (4, -10, 12)[k % 3]  # stagger the labels of neighbouring points
+            ax.annotate(r["method"].replace("ref:", ""), (x, y), fontsize=7, xytext=(3, dy), textcoords="offset points")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("ms per problem (batched where the method has a batch form)")
