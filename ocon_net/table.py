@@ -52,6 +52,9 @@ class TableConfig:
     """Comma-separated subset of row keys (e.g. 'full,no-residual,mlp-direct'); empty: all."""
     baseline_overrides: str = '{"lstm-seq2seq": {"lstm_hidden": 128}}'
     """JSON {baseline: {field: value}}: shrinks baselines for a CPU budget (say so with the table)."""
+    baselines_like_base: bool = True
+    """Give the baselines the base config's standardization, a-bias init and dropout, so that only the
+    architecture differs from the full row (off: the baselines exactly as the paper, raw inputs)."""
     out: str = "runs/table"
     """Folder for per-run checkpoints and table.json / table.md."""
     threads: int = 1
@@ -69,6 +72,7 @@ def _model_name(base: str, key: str) -> str:
 def run_table(cfg: TableConfig, ds=None) -> dict:
     from . import checkpoint as C
     from . import evaluate as E
+    from .config import get_config
     from .train import TrainConfig, load_dataset, random_subset, train
 
     ds = ds if ds is not None else load_dataset()
@@ -86,7 +90,11 @@ def run_table(cfg: TableConfig, ds=None) -> dict:
         if wanted and rkey not in wanted:
             continue
         name = _model_name(cfg.base, key)
-        overrides = base_overrides.get(key, {})
+        overrides = dict(base_overrides.get(key, {}))
+        if cfg.baselines_like_base and key in ("mlp-direct", "pointnet-only", "lstm-seq2seq"):
+            b = get_config(cfg.base)
+            shared = ("standardize", "init_a_bias", "enc_dropout", "dec_dropout", "sc_dropout")
+            overrides = {**{f: getattr(b, f) for f in shared}, **overrides}
         per_seed = []
         for seed in range(cfg.seeds):
             run_dir = out / f"{rkey}-s{seed}"
@@ -125,7 +133,8 @@ def run_table(cfg: TableConfig, ds=None) -> dict:
     rows["ref: mean trajectory"] = E.mean_trajectory(train_split, val)
     budget = (
         f"budget: {cfg.epochs} epochs on {cfg.subset or len(train_split)} training samples, {cfg.seeds} seed(s), "
-        f"base {cfg.base}, baseline overrides {cfg.baseline_overrides}, val split ({len(val)} samples); "
+        f"base {cfg.base}, baseline overrides {cfg.baseline_overrides}, baselines like base: {cfg.baselines_like_base}, "
+        f"val split ({len(val)} samples); "
         f"{time.perf_counter() - t_all:.0f} s in all"
     )
     text = E.format_table(rows, f"Table I (short budget, NOT the paper's 100 epochs): {budget}")
