@@ -160,3 +160,24 @@ def test_tiny_training_run(tmp_path, algo, mode, extra):
     obs, _ = env.reset(seed=0)
     action, _ = model.predict(obs, deterministic=True)
     assert env.action_space.contains(np.clip(action, -1, 1).astype(np.float32))
+
+
+@pytest.mark.skipif(not A.available("ppo", "refine"), reason="no shipped refinement policy")
+def test_shipped_refinement_policy(targets):
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+
+    a, b, feats, c99 = targets
+    kw = A.policy_env_kwargs("ppo", "refine")
+    assert kw["horizon"] > 1
+    x0 = np.stack([np.full(20, 0.5), np.full(20, 1.0)], axis=1)  # (a12n, alpha12), a poor start
+    a12n, alpha12 = A.run_policy("ppo", feats[:20], c99, mode="refine", x0=x0, rng=0)
+    fit = S.waypoint_fit(a12n, alpha12, feats[:20, :, :3], c99)[0]
+    fit0 = S.waypoint_fit(x0[:, 0], x0[:, 1], feats[:20, :, :3], c99)[0]
+    assert np.all(np.isfinite(fit)) and np.all(fit <= fit0) and np.median(fit) < 0.1 * np.median(fit0)
+    env = Monitor(gym.make("Bennett-v0", split="test", **kw))
+    env.reset(seed=0)
+    rewards, lengths = evaluate_policy(
+        A.load_policy("ppo", "refine"), env, n_eval_episodes=3, return_episode_rewards=True
+    )
+    assert np.all(np.isfinite(rewards)) and all(1 <= n <= kw["horizon"] for n in lengths)
