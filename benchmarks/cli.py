@@ -99,6 +99,8 @@ def _bench(ns: argparse.Namespace) -> int:
             raise CLIError(why)
         for m in names:
             print(f"{m:16s} {B.family(m):14s} {B.tier(m)}")
+        for v in B.shipped_variants():
+            print(f"{v:16s} {B.family(v):14s} {B.tier(v)} (registry method {B._base(v)} with {B.VARIANTS[v][1]})")
         for m, label in B.REFERENCES.items():
             print(f"{m:16s} {'reference':14s} {label}")
         return 0

@@ -226,7 +226,7 @@ METHOD_ORDER = (
 
 def _sorted(rows):
     def key(r):
-        m = r["method"].partition("@")[0]
+        m = r["method"].partition("@")[0].partition("[")[0]
         pos = METHOD_ORDER.index(m) if m in METHOD_ORDER else len(METHOD_ORDER)
         return (FAMILY_ORDER.get(r["family"], 9), pos, r["method"])
 

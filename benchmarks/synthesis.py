@@ -336,6 +336,8 @@ def family(method: str) -> str:
 
 
 def tier(method: str) -> str:
+    if method in VARIANTS:
+        return "medium"  # the refinement policies step an env per problem: one call per problem
     method = _base(method)
     if method.startswith("ref:") or method in VECTORIZED:
         return "fast"
@@ -421,8 +423,17 @@ def _kw_for(kw_all: dict, sl) -> dict:
     return {k: (np.asarray(v)[sl] if k == "theta" else v) for k, v in kw_all.items()}
 
 
+VARIANTS = {
+    "sb3_ppo[refine]": ("sb3_ppo", {"mode": "refine"}, "agents/policies/ppo-refine.zip"),
+    "sb3_sac[refine]": ("sb3_sac", {"mode": "refine"}, "agents/policies/sac-refine.zip"),
+}
+"""Rows that run a registry method with options: the shipped refinement-mode policies (H proposals in the env)."""
+
+
 def _options(task: dict) -> dict:
     opts = dict(task.get("options") or {})
+    if task["method"] in VARIANTS:
+        opts.update(VARIANTS[task["method"]][1])
     _, _, ckpt = task["method"].partition("@")
     if ckpt:
         opts["checkpoint"] = ckpt
@@ -430,8 +441,16 @@ def _options(task: dict) -> dict:
 
 
 def _base(method: str) -> str:
-    """The registry name of a row: ``oconnet@NAME`` (another shipped checkpoint) runs ``oconnet``."""
+    """The registry name of a row: ``oconnet@NAME`` (another shipped checkpoint) runs ``oconnet``;
+    ``sb3_ppo[refine]`` runs ``sb3_ppo`` with ``mode="refine"``."""
+    if method in VARIANTS:
+        return VARIANTS[method][0]
     return method.partition("@")[0]
+
+
+def shipped_variants() -> list[str]:
+    root = Path(__file__).resolve().parents[1]
+    return [v for v, (_, _, f) in VARIANTS.items() if (root / f).is_file()]
 
 
 def _record(out: dict, j: int, r) -> None:
@@ -629,7 +648,9 @@ def plan(config: BenchConfig, case: Case, problems: Problems, methods: list[str]
                 artefacts=ctx["artefacts"],
             )
             key = _sha(spec)[:16]
-            safe = method.replace("+", "_plus_").replace(":", "_").replace("@", "_at_")
+            safe = (
+                method.replace("+", "_plus_").replace(":", "_").replace("@", "_at_").replace("[", "_").replace("]", "")
+            )
             tasks.append(
                 dict(
                     method=method,
@@ -1033,7 +1054,11 @@ def run(config: BenchConfig, out, *, argv: list[str] | None = None) -> RunResult
     m_test = len(ds.split("test").a12)
     registered, why = registry_methods()
     if config.methods is not None:
-        unknown = [m for m in config.methods if _base(m) not in registered and m not in REFERENCES]
+        unknown = [
+            m
+            for m in config.methods
+            if (_base(m) not in registered or ("[" in m and m not in VARIANTS)) and m not in REFERENCES
+        ]
         if unknown and registered:
             raise ValueError(f"unknown method(s) {unknown}; valid: {', '.join(registered + list(REFERENCES))}")
         wanted = list(config.methods)
@@ -1042,6 +1067,8 @@ def run(config: BenchConfig, out, *, argv: list[str] | None = None) -> RunResult
     if config.methods is None and "oconnet" in registered:
         others = [c for c in shipped_checkpoints() if c not in (DEFAULT_CHECKPOINT, "mlp-reference")]
         wanted += [f"oconnet@{c}" for c in others]
+    if config.methods is None:
+        wanted += [v for v in shipped_variants() if _base(v) in registered]
     if config.references:
         refs = [r for r in REFERENCES if r != "ref:mlp" or mlp_reference_shipped()]
         wanted = wanted + [r for r in refs if r not in wanted]
