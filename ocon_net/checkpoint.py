@@ -41,10 +41,14 @@ def read(path, map_location="cpu") -> dict:
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"no checkpoint file at {path}")
+    with open(path, "rb") as fh:
+        if fh.read(4) != b"PK\x03\x04":  # torch.save writes a zip archive
+            raise ValueError(f"{path} is not a checkpoint file (not a torch archive; wrong file?)")
     try:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as exc:  # torch raises RuntimeError / pickle / zip errors for damaged files
-        raise ValueError(f"{path} is not a readable checkpoint (truncated or corrupted?): {exc}") from None
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise ValueError(f"{path} is not a readable checkpoint (truncated or corrupted?): {first}") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise ValueError(f"{path} is not an ocon_net checkpoint (format {FORMAT!r} expected)")
     for key in ("model", "model_config", "model_name"):
