@@ -100,8 +100,18 @@ def reference_mlp(
     it was trained there by this code on the same data, else trained now (``epochs`` at peak ``lr``, batch
     256, stopping early at ``minutes``; about 2 min on an idle core)."""
     from . import checkpoint as C
+    from .pretrained import PRETRAINED_DIR
     from .train import TrainConfig, train
 
+    shipped = PRETRAINED_DIR / "mlp-reference.pt"
+    if shipped.is_file():  # the shipped reference, trained by this code (its card says how)
+        model, ckpt = C.load_model(shipped)
+        if ckpt["data_hash"] == ds.content_hash:
+            return model, {
+                "trained": "shipped ocon_net/pretrained/mlp-reference.pt",
+                **ckpt.get("train_config", {}),
+                "epoch": ckpt["epoch"],
+            }
     path = Path(cache) / "best.pt"
     if path.is_file():
         model, ckpt = C.load_model(path)
