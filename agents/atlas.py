@@ -16,6 +16,7 @@ and searched with a KD-tree.
 from __future__ import annotations
 
 import functools
+import warnings
 
 import numpy as np
 
@@ -109,7 +110,9 @@ def solve_atlas_cvx(problem: Problem, *, rng=None, budget=None, x0=None, k: int 
         F.value = atlas.points[idx[i]] - target[i]
         f.value = np.zeros(target.shape[1])
         try:
-            prob.solve(solver=solver)
+            with warnings.catch_warnings():  # "solution may be inaccurate" is reported via the status below
+                warnings.simplefilter("ignore", UserWarning)
+                prob.solve(solver=solver)
             wi = np.asarray(w.value, dtype=np.float64) if w.value is not None else None
         except cp.SolverError as exc:
             wi, status = None, f"solver error: {exc}"
