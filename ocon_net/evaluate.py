@@ -93,6 +93,23 @@ def nearest_neighbour(train, ds) -> dict:
     return summary(pred, ds)
 
 
+def synthesis_reference(method: str, ds) -> dict:
+    """A row from ``agents.synthesize`` (nearest neighbour + LM, the analytic inverse) on the model's own inputs.
+
+    ``agents`` sits above ``ocon_net`` in the data flow, so it is imported here, lazily, for the report only;
+    without it the row says so. The inputs are the dataset's stored (low-passed) features, exactly what the
+    model sees, so these rows are not the round-off figures of ``ocon bench`` (exact FK targets).
+    """
+    from ocon_env.metrics import summary
+
+    try:
+        import agents
+    except ImportError as exc:  # pragma: no cover - agents ships with ocon_net
+        return {"note": f"agents not importable: {exc}"}
+    res = agents.synthesize(ds.features, method=method, c99=ds.c99)
+    return summary({"a12": np.asarray(res.a12n), "alpha12": np.asarray(res.alpha12)}, ds)
+
+
 def reference_mlp(
     ds, *, cache: str | Path = "runs/reference-mlp", minutes: float = 4.0, epochs: int = 40, lr: float = 1e-3
 ) -> tuple:
@@ -184,6 +201,8 @@ def run(
             rows["ref: mean trajectory"] = mean_trajectory(train, part)
             rows["ref: median parameters"] = median_parameters(train, part)
             rows["ref: nearest neighbour (cKDTree, 21-d features)"] = nearest_neighbour(train, part)
+            rows["ref: nearest neighbour + LM (agents atlas+lm)"] = synthesis_reference("atlas+lm", part)
+            rows["ref: analytic inverse (agents analytic)"] = synthesis_reference("analytic", part)
             rows[f"ref: standardized MLP 21-512x3-3 ({ref_model.num_params() / 1e6:.2f} M)"] = evaluate_model(
                 ref_model, part
             )
