@@ -174,7 +174,8 @@ def trajectory(a12, alpha12, n_frames: int = 360, phase: float = 0.0, point=None
     q = _coupler_point(point)
     theta = driving_angles(n_frames, phase)
     if q is not None:
-        return coupler_positions(theta, a12, alpha12, q)
+        a12, alpha12 = bennett_params(a12, alpha12)
+        return coupler_positions(theta, a12[..., None], alpha12[..., None], q)
     a12, alpha12 = bennett_params(a12, alpha12)
     twist23 = require_feasible(a12, alpha12)
     n, d = _closure_nd(a12, alpha12, twist23)

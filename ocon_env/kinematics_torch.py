@@ -65,11 +65,37 @@ def joint3_at(theta1: torch.Tensor, a12: torch.Tensor, alpha12: torch.Tensor, tw
     return torch.stack([-a23 - a12 * cos2, -a12 * torch.cos(twist23) * sin2, a12 * torch.sin(twist23) * sin2], dim=-1)
 
 
-def trajectory(a12, alpha12, n_frames: int = 360, phase: float = 0.0, clamp_ratio: float | None = None):
-    """Joint-3 trajectory (..., n_frames, 3) in raw units; differentiable in a12 and alpha12.
+def _rotate(c, s, ca, sa, v: torch.Tensor) -> torch.Tensor:
+    """R(theta, alpha) v for the D-H rotation Rz(theta) Rx(alpha), elementwise over the batch."""
+    v0, v1, v2 = v.unbind(-1)
+    return torch.stack(
+        [c * v0 - s * ca * v1 + s * sa * v2, s * v0 + c * ca * v1 - c * sa * v2, sa * v1 + ca * v2], dim=-1
+    )
 
-    Raises ``ValueError`` on any infeasible pair unless ``clamp_ratio`` is given (then infeasible
-    pairs are evaluated at the clamped ratio and the caller is responsible for the mask).
+
+def coupler_at(theta1, a12, alpha12, twist23, point) -> torch.Tensor:
+    """Position (..., 3) of a point fixed in the coupler frame (link 23, the frame of T1 T2).
+
+    p = o3 + Rz(theta1) Rx(alpha12) Rz(theta2) Rx(alpha23) q, with o3 the joint-3 circle point and
+    theta2 from the same half-angle rational form (the numpy twin: ``kinematics.coupler_positions``).
+    """
+    d = (1.0 - a12) * torch.cos(alpha12) - a12 * torch.cos(twist23)
+    a = d * torch.sin(0.5 * theta1)
+    b = torch.cos(0.5 * theta1)
+    inv = 1.0 / (a * a + b * b)
+    cos2, sin2 = (a * a - b * b) * inv, 2.0 * a * b * inv
+    q = point.expand(cos2.shape + (3,))
+    local = _rotate(cos2, sin2, torch.cos(twist23), torch.sin(twist23), q)
+    world = _rotate(torch.cos(theta1), torch.sin(theta1), torch.cos(alpha12), torch.sin(alpha12), local)
+    return joint3_at(theta1, a12, alpha12, twist23) + world
+
+
+def trajectory(a12, alpha12, n_frames: int = 360, phase: float = 0.0, clamp_ratio: float | None = None, point=None):
+    """Trajectory (..., n_frames, 3) of the traced point in raw units; differentiable in a12 and alpha12.
+
+    ``point``: coordinates (3,) of the traced point in the coupler frame (None: joint 3), as in the
+    numpy twin. Raises ``ValueError`` on any infeasible pair unless ``clamp_ratio`` is given (then
+    infeasible pairs are evaluated at the clamped ratio and the caller is responsible for the mask).
     """
     a12 = _as_tensor("a12", a12)
     alpha12 = _as_tensor("alpha12", alpha12, like=a12)
@@ -78,4 +104,10 @@ def trajectory(a12, alpha12, n_frames: int = 360, phase: float = 0.0, clamp_rati
     if clamp_ratio is None and not bool(ok.all()):
         raise ValueError(f"{int((~ok).sum())} infeasible (a12, alpha12) pair(s) (Gate 1)")
     theta = driving_angles(n_frames, phase, dtype=a12.dtype, device=a12.device)
-    return joint3_at(theta, a12[..., None], alpha12[..., None], twist23[..., None])
+    args = (theta, a12[..., None], alpha12[..., None], twist23[..., None])
+    if point is None:
+        return joint3_at(*args)
+    q = _as_tensor("point", point, like=a12)
+    if q.shape != (3,):
+        raise ValueError(f"point must be a length-3 vector in the coupler frame, got shape {tuple(q.shape)}")
+    return coupler_at(*args, q)

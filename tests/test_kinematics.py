@@ -86,6 +86,20 @@ def test_torch_twin_matches_numpy(dtype):
         assert err[regular].max() <= 1e-4
 
 
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_torch_twin_coupler_point_matches_numpy(dtype):
+    a, al = _feasible_table()
+    regular = np.abs(a - 0.5) > 1e-3
+    a, al = a[regular], al[regular]
+    q = [0.1, -0.2, 0.3]
+    ta, tal = torch.tensor(a, dtype=dtype), torch.tensor(al, dtype=dtype)
+    ref = K.trajectory(ta.double().numpy(), tal.double().numpy(), n_frames=90, point=q)
+    got = KT.trajectory(ta, tal, n_frames=90, point=q).double().numpy()
+    assert np.abs(got - ref).max() <= (1e-11 if dtype == torch.float64 else 1e-4)
+    with pytest.raises(ValueError, match="point"):
+        KT.trajectory(ta, tal, point=[1.0, 2.0])
+
+
 def test_torch_gradients_match_finite_differences():
     a = torch.tensor([0.3, 0.7, 0.85], dtype=torch.float64, requires_grad=True)
     al = torch.tensor([0.4, 2.0, 4.0], dtype=torch.float64, requires_grad=True)
@@ -93,7 +107,11 @@ def test_torch_gradients_match_finite_differences():
     def f(a_, al_):
         return (KT.trajectory(a_, al_, n_frames=24) ** 2).sum()
 
+    def g(a_, al_):
+        return (KT.trajectory(a_, al_, n_frames=24, point=[0.1, -0.2, 0.3]) ** 2).sum()
+
     assert torch.autograd.gradcheck(f, (a, al), eps=1e-7, atol=1e-6)
+    assert torch.autograd.gradcheck(g, (a, al), eps=1e-7, atol=1e-6)
 
 
 def test_analytic_velocity_matches_central_difference():
@@ -110,6 +128,15 @@ def test_analytic_velocity_matches_central_difference():
         ) / (2 * h)
         scale = np.abs(v).max(axis=(-1, -2), keepdims=True) + 1
         assert (np.abs(v - fd) / scale).max() < 1e-5
+
+
+def test_batched_coupler_point_matches_one_by_one():
+    a, al = _feasible_table()
+    q = [0.1, -0.2, 0.3]
+    batch = K.trajectory(a, al, n_frames=30, point=q)
+    assert batch.shape == (len(a), 30, 3)
+    for i in (0, 5, len(a) - 1):
+        np.testing.assert_allclose(batch[i], K.trajectory(a[i], al[i], n_frames=30, point=q), atol=1e-14)
 
 
 def test_coupler_point_gives_spatial_curve():
