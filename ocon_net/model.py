@@ -156,10 +156,19 @@ class TrajectoryDecoder(nn.Module):
     def forward(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # (B, latent) -> 2 x (B, L, 3)
         b = z.shape[0]
         memory = self.memory(z).view(b, self.cfg.memory_tokens, self.cfg.d_model)  # (B, M, D)
-        q = self.queries.unsqueeze(0).expand(b, -1, -1)  # (B, L, D)
         mask = self.local_bias if (self.cfg.local_attn_bias and self.training) else None
-        h = q
-        for block in self.blocks:
+        blocks = list(self.blocks)
+        if not self.training and mask is None and self.cfg.memory_tokens == 1 and blocks:
+            # inference: the first block's self-attention sees only the fixed queries, the same for every
+            # sample, so run it once (batch 1) and broadcast; cross-attention to one token is per sample
+            first = blocks.pop(0)
+            q = self.queries.unsqueeze(0)  # (1, L, D)
+            h = q + first.self_attn(first.ln1(q), first.ln1(q))  # (1, L, D), sample-independent
+            h = h + first.cross_attn(first.ln2(h).expand(b, -1, -1), memory)  # (B, L, D)
+            h = h + first.ff(first.ln3(h))
+        else:
+            h = self.queries.unsqueeze(0).expand(b, -1, -1)  # (B, L, D)
+        for block in blocks:
             h = block(h, memory, mask)  # (B, L, D)
         return self.traj_head(h), self.vel_head(h)
 
