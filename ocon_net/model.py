@@ -267,7 +267,8 @@ class BennettNet(nn.Module):
             raise ValueError(f"features must have shape (B, N, {self.cfg.d_in}), got {tuple(x.shape)}")
         device = next(self.parameters()).device
         was_training = self.training
-        self.eval()
+        if was_training:  # toggling walks every module: skip it when already in eval mode (the common case)
+            self.eval()
         parts: dict[str, list] = {"a12": [], "alpha12": [], "trajectory": [], "velocity": []}
         try:
             for chunk in torch.split(x, batch_size):
@@ -279,7 +280,8 @@ class BennettNet(nn.Module):
                     parts["trajectory"].append(out["traj"].float().cpu().numpy())
                     parts["velocity"].append(out["vel"].float().cpu().numpy())
         finally:
-            self.train(was_training)
+            if was_training:
+                self.train()
         res = {k: (np.concatenate(v).astype(np.float64) if v else None) for k, v in parts.items()}
         if single:
             res = {k: (v[0] if v is not None else None) for k, v in res.items()}
