@@ -128,9 +128,15 @@ def run_table(cfg: TableConfig, ds=None) -> dict:
             pkey = "oconnet-paper" if key == "" else key
             rows[f"  {label}: reported in the paper"] = E.paper_row(pkey)
         print(f"{label}: Param-MAE {agg['param_mae']:.4f}", file=sys.stderr, flush=True)
+    # the reference rows of DESIGN.md section 4, measured in this run on the same validation samples
+    rows["ref: all-zero trajectory"] = E.zero_trajectory(train_split, val)
+    rows["ref: mean trajectory"] = E.mean_trajectory(train_split, val)
     rows["ref: median parameters"] = E.median_parameters(train_split, val)
     rows["ref: nearest neighbour"] = E.nearest_neighbour(train_split, val)
-    rows["ref: mean trajectory"] = E.mean_trajectory(train_split, val)
+    rows["ref: nearest neighbour + LM (agents atlas+lm)"] = E.synthesis_reference("atlas+lm", val)
+    rows["ref: analytic inverse (agents analytic)"] = E.synthesis_reference("analytic", val)
+    mlp, _ = E.reference_mlp(ds)
+    rows[f"ref: standardized MLP 21-512x3-3 ({mlp.num_params() / 1e6:.2f} M)"] = E.evaluate_model(mlp, val)
     budget = (
         f"budget: {cfg.epochs} epochs on {cfg.subset or len(train_split)} training samples, {cfg.seeds} seed(s), "
         f"base {cfg.base}, baseline overrides {cfg.baseline_overrides}, baselines like base: {cfg.baselines_like_base}, "
