@@ -444,6 +444,18 @@ def _targets(result) -> list[str]:
     return lines + [""]
 
 
+def _case_grid(methods, cases, by, cell) -> list[list[str]]:
+    """One row per method, one cell per case: ``cell(summary_row)``, '–' where absent, 'error' where it failed."""
+    rows = []
+    for m in methods:
+        cells = []
+        for c in cases:
+            r = by.get((c["key"], m))
+            cells.append("–" if r is None else "error" if r.get("error") else cell(r))
+        rows.append([f"`{m}`"] + cells)
+    return rows
+
+
 def _cross_tables(result) -> list[str]:
     """Compact views across cases: solved at 1e-9 and Param-MAE per protocol / waypoint count; error vs noise."""
     cases = result.config["cases"]
@@ -453,18 +465,9 @@ def _cross_tables(result) -> list[str]:
     clean = [c for c in cases if c["protocol"] != "noisy"]
     if len(clean) > 1:
         head = ["method"] + [c["key"] + _case_flag(c) for c in clean]
-        rows = []
-        for m in methods:
-            cells = []
-            for c in clean:
-                r = by.get((c["key"], m))
-                if r is None:
-                    cells.append("–")
-                elif r.get("error"):
-                    cells.append("error")
-                else:
-                    cells.append(f"{_num(r['solved_1e-09'], kind='pct')} / {_num(r['param_mae'])} (n={r['n']})")
-            rows.append([f"`{m}`"] + cells)
+        rows = _case_grid(
+            methods, clean, by, lambda r: f"{_num(r['solved_1e-09'], kind='pct')} / {_num(r['param_mae'])} (n={r['n']})"
+        )
         lines += ["## Across protocols and waypoint counts: solved at 1e-9 / Param-MAE", ""]
         lines += [
             "random-phase: the phase offset is known (given to every method as theta); free-phase: unknown, fit to the"
@@ -479,20 +482,12 @@ def _cross_tables(result) -> list[str]:
     noisy = [c for c in cases if c["protocol"] == "noisy"]
     if noisy:
         head = ["method"] + [f"noise {c['noise']:g}" for c in noisy]
-        rows = []
-        for m in methods:
-            cells = []
-            for c in noisy:
-                r = by.get((c["key"], m))
-                if r is None:
-                    cells.append("–")
-                elif r.get("error"):
-                    cells.append("error")
-                else:
-                    cells.append(
-                        f"{_num(r['param_err_median'])} / {_num(r['param_mae'])} / {_num(r['recovered'], kind='pct')}"
-                    )
-            rows.append([f"`{m}`"] + cells)
+        rows = _case_grid(
+            methods,
+            noisy,
+            by,
+            lambda r: f"{_num(r['param_err_median'])} / {_num(r['param_mae'])} / {_num(r['recovered'], kind='pct')}",
+        )
         lines += [
             f"## Error against noise (N = {noisy[0]['n_waypoints']}): median parameter error / Param-MAE / recovered (error <= {B.NOISY_RECOVERED:g})",
             "",
