@@ -160,12 +160,7 @@ def solve_lm(
 
     theta = _theta(problem)
     c99 = problem.c99
-    if a0 is None:
-        a0, al0, notes = start_points(problem, x0)
-    else:
-        a0, proj = feasible_projection(a0, alpha0, c99)
-        al0 = np.mod(alpha0, TWO_PI)
-        notes = ["prior infeasible: started from its feasible projection" if p else "" for p in proj]
+    a0, al0, notes = _starts(problem, x0, a0, alpha0)
     if scipy_method not in ("lm", "trf", "dogbox"):
         raise ValueError(f"lm: scipy_method must be 'lm', 'trf' or 'dogbox', got {scipy_method!r}")
     out = _empty(problem.size)
@@ -195,6 +190,15 @@ def solve_lm(
     return out
 
 
+def _starts(problem: Problem, x0, a0, alpha0) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Normalized feasible starts and a note per problem: a prior (a0, alpha0) if given, else ``x0`` (raw)."""
+    if a0 is None:
+        return start_points(problem, x0)
+    a0, proj = feasible_projection(a0, alpha0, problem.c99)
+    notes = ["prior infeasible: started from its feasible projection" if p else "" for p in proj]
+    return a0, np.mod(alpha0, TWO_PI), notes
+
+
 def solve_lm_batch(
     problem: Problem,
     *,
@@ -216,12 +220,7 @@ def solve_lm_batch(
     """
     theta = _theta(problem)
     c99 = problem.c99
-    if a0 is None:
-        a0, alpha0, notes = start_points(problem, x0)
-    else:
-        a0, proj = feasible_projection(a0, alpha0, c99)
-        alpha0 = np.mod(alpha0, TWO_PI)
-        notes = ["prior infeasible: started from its feasible projection" if p else "" for p in proj]
+    a0, alpha0, notes = _starts(problem, x0, a0, alpha0)
     iters = max_iter if budget is None else max(int(budget) - 1, 0)
     T, th = problem.positions, theta
     n_wp = T.shape[1]
