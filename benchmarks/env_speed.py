@@ -35,7 +35,8 @@ def _best_rate(fn, count: int, repeats: int) -> float:
     return count / best
 
 
-def _one_shot_rate(n_steps: int, repeats: int, **kw) -> float:
+def _one_shot_episodes(n_steps: int, **kw):
+    """(env, run): ``run()`` plays ``n_steps`` one-shot episodes (reset + step) with fixed sampled actions."""
     env = gym.make("Bennett-v0", **kw)
     env.reset(seed=0)
     env.action_space.seed(0)
@@ -46,6 +47,11 @@ def _one_shot_rate(n_steps: int, repeats: int, **kw) -> float:
             env.reset()
             env.step(actions[i & 255])
 
+    return env, run
+
+
+def _one_shot_rate(n_steps: int, repeats: int, **kw) -> float:
+    env, run = _one_shot_episodes(n_steps, **kw)
     rate = _best_rate(run, n_steps, repeats)
     env.close()
     return rate
@@ -83,24 +89,16 @@ def measure(n_steps: int = 20_000, batch: int = 100_000, repeats: int = 3) -> di
     c99, wp, theta = base.c99, base._wp.copy(), base._theta.copy()
     env.close()
 
-    # one proposal at a time: what every env step pays for scoring
+    # one proposal at a time: what every fixed-phase env step pays for scoring (the scalar scorer)
     a12n, alpha12 = 0.05, 1.0
     n_single = max(n_steps // 2, 1)
 
     def single():
         for _ in range(n_single):
-            S.waypoint_fit(a12n, alpha12, wp, c99, theta=theta)
+            S.fit_one(a12n, alpha12, wp, c99, theta=theta)
 
     # timed alternately, so both see the same load on a shared machine
-    env = gym.make("Bennett-v0")
-    env.reset(seed=0)
-    env.action_space.seed(0)
-    actions = [env.action_space.sample() for _ in range(256)]
-
-    def episodes():
-        for i in range(n_steps):
-            env.reset()
-            env.step(actions[i & 255])
+    env, episodes = _one_shot_episodes(n_steps)
 
     episodes(), single()  # burn-in
     t_env = t_single = np.inf
@@ -144,7 +142,7 @@ def main(argv=None) -> int:
     rows = [
         ("Bennett-v0 one-shot via gym.make (reset + step)", f"{fig['env_steps_per_s']:12,.0f} steps/s", ">= 10,000"),
         ("  time per one-shot episode", f"{fig['env_step_us']:12.1f} us", ""),
-        ("  of which one waypoint_fit call", f"{fig['scorer_single_call_us']:12.1f} us", ""),
+        ("  of which one scorer call (scoring.fit_one)", f"{fig['scorer_single_call_us']:12.1f} us", ""),
         ("  env + wrappers overhead", f"{fig['env_overhead_us']:12.1f} us", ""),
         ("refinement, horizon 20", f"{fig['env_steps_per_s_refine_h20']:12,.0f} steps/s", ""),
         ("one-shot, phase='random'", f"{fig['env_steps_per_s_phase_random']:12,.0f} steps/s", ""),
