@@ -124,18 +124,23 @@ def joint_angles(theta1, a12, alpha12) -> np.ndarray:
     needs no division (an overall sign flip of N and D moves theta2 by 2 pi only).
     """
     theta1 = as_finite("theta1", theta1)
-    n, d = closure_constant(a12, alpha12)
-    theta2 = 2.0 * np.arctan2(n * np.cos(0.5 * theta1), d * np.sin(0.5 * theta1))
-    theta1, theta2 = np.broadcast_arrays(theta1, theta2)
+    return _joint_angles(theta1, *closure_constant(a12, alpha12))
+
+
+def _theta2(theta1, n, d):
+    return 2.0 * np.arctan2(n * np.cos(0.5 * theta1), d * np.sin(0.5 * theta1))
+
+
+def _joint_angles(theta1, n, d) -> np.ndarray:
+    theta1, theta2 = np.broadcast_arrays(theta1, _theta2(theta1, n, d))
     return np.stack([theta1, theta2, -theta1, -theta2], axis=-1)
 
 
 def loop_transforms(theta1, a12, alpha12) -> np.ndarray:
     """T1..T4 at the closed-form joint angles, shape (..., 4, 4, 4) (link, row, col)."""
-    q = joint_angles(theta1, a12, alpha12)
-    a12 = np.asarray(a12, dtype=np.float64)
+    a12, alpha12 = bennett_params(a12, alpha12)
     twist23 = require_feasible(a12, alpha12)
-    alpha12 = np.asarray(alpha12, dtype=np.float64)
+    q = _joint_angles(as_finite("theta1", theta1), *_closure_nd(a12, alpha12, twist23))
     a = np.stack(np.broadcast_arrays(a12, 1.0 - a12, a12, 1.0 - a12), -1)
     al = np.stack(np.broadcast_arrays(alpha12, twist23, alpha12, twist23), -1)
     return dh_transform(q, a, al)
@@ -221,7 +226,7 @@ def _frames(theta1, a12, alpha12):
     theta1 = as_finite("theta1", theta1)
     twist23 = require_feasible(a12, alpha12)
     n, d = _closure_nd(a12, alpha12, twist23)
-    theta2 = 2.0 * np.arctan2(n * np.cos(0.5 * theta1), d * np.sin(0.5 * theta1))
+    theta2 = _theta2(theta1, n, d)
     r1 = _rot(theta1, alpha12)
     r12 = r1 @ _rot(theta2, twist23)
     c1, s1 = np.cos(theta1), np.sin(theta1)
