@@ -48,21 +48,31 @@ def driving_angles(n_frames: int = 360, phase: float = 0.0, *, dtype=None, devic
     return phase + TWO_PI * torch.arange(n_frames, dtype=dtype, device=device) / n_frames
 
 
+def _theta2_cs(theta1, a12, alpha12, twist23) -> tuple[torch.Tensor, torch.Tensor]:
+    """(cos theta2, sin theta2) from the half-angle rational form, no trig of theta2.
+
+    K = N / D with N = 1, D = a23 cos(alpha12) - a12 cos(alpha23) (numpy twin: closure_constant).
+    """
+    d = (1.0 - a12) * torch.cos(alpha12) - a12 * torch.cos(twist23)
+    a = d * torch.sin(0.5 * theta1)
+    b = torch.cos(0.5 * theta1)
+    inv = 1.0 / (a * a + b * b)
+    return (a * a - b * b) * inv, 2.0 * a * b * inv
+
+
+def _joint3(a12, twist23, cos2, sin2) -> torch.Tensor:
+    return torch.stack(
+        [-(1.0 - a12) - a12 * cos2, -a12 * torch.cos(twist23) * sin2, a12 * torch.sin(twist23) * sin2], dim=-1
+    )
+
+
 def joint3_at(theta1: torch.Tensor, a12: torch.Tensor, alpha12: torch.Tensor, twist23: torch.Tensor) -> torch.Tensor:
     """Joint-3 position (..., 3) at driving angle theta1 (all arguments broadcast).
 
     Same circle form as the numpy twin: p = (-a23 - a12 cos theta2, -a12 cos(alpha23) sin theta2,
     a12 sin(alpha23) sin theta2), theta2 from the half-angle rational form.
     """
-    # K = N / D with N = 1, D = a23 cos(alpha12) - a12 cos(alpha23) (numpy twin: closure_constant)
-    d = (1.0 - a12) * torch.cos(alpha12) - a12 * torch.cos(twist23)
-    a = d * torch.sin(0.5 * theta1)
-    b = torch.cos(0.5 * theta1)
-    inv = 1.0 / (a * a + b * b)
-    cos2 = (a * a - b * b) * inv
-    sin2 = 2.0 * a * b * inv
-    a23 = 1.0 - a12
-    return torch.stack([-a23 - a12 * cos2, -a12 * torch.cos(twist23) * sin2, a12 * torch.sin(twist23) * sin2], dim=-1)
+    return _joint3(a12, twist23, *_theta2_cs(theta1, a12, alpha12, twist23))
 
 
 def _rotate(c, s, ca, sa, v: torch.Tensor) -> torch.Tensor:
@@ -79,15 +89,11 @@ def coupler_at(theta1, a12, alpha12, twist23, point) -> torch.Tensor:
     p = o3 + Rz(theta1) Rx(alpha12) Rz(theta2) Rx(alpha23) q, with o3 the joint-3 circle point and
     theta2 from the same half-angle rational form (the numpy twin: ``kinematics.coupler_positions``).
     """
-    d = (1.0 - a12) * torch.cos(alpha12) - a12 * torch.cos(twist23)
-    a = d * torch.sin(0.5 * theta1)
-    b = torch.cos(0.5 * theta1)
-    inv = 1.0 / (a * a + b * b)
-    cos2, sin2 = (a * a - b * b) * inv, 2.0 * a * b * inv
+    cos2, sin2 = _theta2_cs(theta1, a12, alpha12, twist23)
     q = point.expand(cos2.shape + (3,))
     local = _rotate(cos2, sin2, torch.cos(twist23), torch.sin(twist23), q)
     world = _rotate(torch.cos(theta1), torch.sin(theta1), torch.cos(alpha12), torch.sin(alpha12), local)
-    return joint3_at(theta1, a12, alpha12, twist23) + world
+    return _joint3(a12, twist23, cos2, sin2) + world
 
 
 def trajectory(a12, alpha12, n_frames: int = 360, phase: float = 0.0, clamp_ratio: float | None = None, point=None):
