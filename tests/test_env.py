@@ -185,6 +185,8 @@ def test_observation_is_the_exact_features_of_the_truth(tiny):
     obs, info = env.reset(seed=3)
     phi = info["phase_offset"]
     want = S.features(info["true_a12n"], info["true_alpha12"], env.c99, 4, phase=phi)
+    # the observation is the float64 features cast to float32: 6e-8 relative rounding, so rtol 1e-6;
+    # atol 1e-7 for components near 0 (velocities ~1e-3 carry absolute rounding ~1e-10)
     np.testing.assert_allclose(obs[:28], want.ravel(), rtol=1e-6, atol=1e-7)
     np.testing.assert_allclose(obs[28:], [math.cos(phi), math.sin(phi)], atol=1e-7)
     ds = D.load(tiny).split("train")

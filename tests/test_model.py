@@ -79,6 +79,8 @@ def test_predict_shapes_ranges_and_inputs():
     assert np.all((res["a12"] > 0) & (res["a12"] < model.cfg.a_max))
     assert np.all((res["alpha12"] >= 0) & (res["alpha12"] < 2 * np.pi))
     same = model.predict(x, batch_size=3)  # tensor input, several chunks
+    # chunks of 3 against one of 7: other GEMM shapes, other float32 summation orders; a tiny model's
+    # outputs carry ~10 ulps (6e-8 each) of that, so 1e-6 relative
     np.testing.assert_allclose(same["a12"], res["a12"], rtol=1e-6)
     one = model.predict(x[0].numpy())
     assert one["a12"].shape == () and one["trajectory"].shape == (64, 3)
@@ -94,6 +96,8 @@ def test_encoder_and_outputs_are_permutation_invariant(pooling):
     model = tiny(pooling=pooling).eval()
     x, _ = batch(b=4, n=5)
     perm = torch.tensor([3, 0, 4, 1, 2])
+    # pooling over permuted points sums in another order: float32 round-off only, ~100 ulps through the
+    # tiny model's layers (rtol 1e-5); atol 1e-6 for outputs near 0. A wrong pooling moves them by O(1).
     with torch.no_grad():
         torch.testing.assert_close(model.encoder(x), model.encoder(x[:, perm]), rtol=1e-5, atol=1e-6)
         a, b = model(x), model(x[:, perm])

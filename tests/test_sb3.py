@@ -37,7 +37,10 @@ def test_shipped_policy_acts(kind, targets):
     again = A.run_policy(kind, feats, c99)
     np.testing.assert_array_equal(again[0], a12n)  # deterministic
     one = A.run_policy(kind, feats[0], c99)  # a single (N, 7) problem
-    np.testing.assert_allclose(one[0], a12n[:1], rtol=1e-6)
+    # one row (GEMV) and 200 rows (GEMM) sum in another order: float32 actions differ by up to ~6e-7
+    # (measured against float64 in test_recorded_test_metrics_reproduce), and the decoding
+    # a12n = exp(c + u0 ln(2e4) / 2) turns du0 into a relative da12n of 4.95 du0: 3e-6, so 1e-5
+    np.testing.assert_allclose(one[0], a12n[:1], rtol=1e-5)
 
 
 @pytest.mark.parametrize("kind", SHIPPED)
@@ -49,16 +52,84 @@ def test_shipped_policy_beats_random_proposals(kind, targets):
     assert np.median(fit) < 0.2 * np.median(fit_rand)
 
 
+RECORDED_KEYS = ("fit_median", "frac_fit_lt_1e-3", "a12n_mae", "alpha12_mae_rad")
+
+
+def _float64_actions(model, obs: np.ndarray) -> np.ndarray:
+    """The deterministic action of ``model`` evaluated in float64 (a copy of its policy), clipped like the env.
+
+    SB3 casts every Box observation to float32 in ``preprocess_obs``; the copy skips that cast, so the
+    result is the float32 policy's exact value up to float64 round-off (the reference for its error).
+    """
+    import copy
+    from unittest import mock
+
+    import stable_baselines3.common.policies as sb3_policies
+
+    policy = copy.deepcopy(model.policy).double()
+    keep = lambda o, space, normalize_images=True: o  # noqa: E731
+    with torch.no_grad(), mock.patch.object(sb3_policies, "preprocess_obs", keep):
+        u = policy._predict(torch.as_tensor(obs, dtype=torch.float64), deterministic=True)
+    return np.clip(u.numpy(), -1.0, 1.0)
+
+
+def _metric_tolerances(model, a, b, feats, c99) -> tuple[dict, dict]:
+    """The metrics of the float32 policy here and, per metric, the most another CPU's float32 can move it.
+
+    Derivation: this CPU's float32 actions u32 sit at a distance e = u32 - u64 from the exact (float64)
+    ones; another CPU's kernels sum in another order and land at a comparable distance, so two CPUs
+    differ by at most about 2 |e| per action; 2x safety gives a band of 4 |e|.
+    - medians and means aggregate thousands of independent round-off errors: perturb every action by
+      +-4 RMS(e) per action channel (all +, all -, and random signs) and take the largest move;
+    - the fraction under a threshold changes only through samples whose fit sits within its own float32
+      band of the threshold: perturb by +-4 max(e) (a single sample may carry the largest error) and count
+      the samples that cross.
+    """
+    from ocon_env.env import decode_action
+
+    obs = feats.reshape(len(feats), -1).astype(np.float32)
+    u32 = np.clip(np.asarray(model.predict(obs, deterministic=True)[0], dtype=np.float64), -1.0, 1.0)
+    err = u32 - _float64_actions(model, obs)
+
+    def figures(u):
+        q = A.quality(*decode_action(np.clip(u, -1.0, 1.0)), a, b, feats[..., :3], c99)
+        fit = S.waypoint_fit(*decode_action(np.clip(u, -1.0, 1.0)), feats[..., :3], c99)[0]
+        return q, fit
+
+    base, fit = figures(u32)
+    gen = np.random.default_rng(0)
+    signs = [np.ones_like(u32), -np.ones_like(u32)] + [gen.choice([-1.0, 1.0], size=u32.shape) for _ in range(4)]
+    rms, worst = 4 * np.sqrt(np.mean(err**2, axis=0)), 4 * np.abs(err).max(axis=0)
+    tol = dict.fromkeys(RECORDED_KEYS, 0.0)
+    crossed = np.zeros(len(fit), dtype=bool)
+    for sign in signs:
+        moved = figures(u32 + sign * rms)[0]
+        for key in ("fit_median", "a12n_mae", "alpha12_mae_rad"):
+            tol[key] = max(tol[key], abs(moved[key] - base[key]))
+        crossed |= (figures(u32 + sign * worst)[1] < 1e-3) != (fit < 1e-3)
+    tol["frac_fit_lt_1e-3"] = crossed.sum() / len(fit)
+    return base, tol
+
+
 @pytest.mark.parametrize("kind", SHIPPED)
 def test_recorded_test_metrics_reproduce(kind):
     meta = A.policy_meta(kind, "one-shot")
     rec = meta["test_metrics"]
     n = meta["config"]["n_test"] or None
-    got = A.evaluate_split(kind, "test", n=n, rng=meta["config"]["seed"])
+    assert meta["budget"]["timesteps_done"] > 0
+    assert meta["env_kwargs"]["horizon"] == 1
+    a, b, feats, c99 = A.split_targets("test", n, 3, meta["config"]["seed"])
+    got, tol = _metric_tolerances(A.load_policy(kind), a, b, feats, c99)
     assert got["n"] == rec["n"]
-    for key in ("fit_median", "frac_fit_lt_1e-3", "a12n_mae", "alpha12_mae_rad"):
-        assert got[key] == pytest.approx(rec[key], rel=1e-5, abs=1e-9), key
-    assert meta["budget"]["timesteps_done"] > 0 and meta["env_kwargs"]["horizon"] == 1
+    for key in RECORDED_KEYS:
+        assert abs(got[key] - rec[key]) <= tol[key], (key, got[key], rec[key], tol[key])
+    # the band is tight enough to catch a real change: the other shipped policy, or this one on waypoints
+    # moved by 1e-4 relative (well above float32's 6e-8), is outside it
+    other = A.quality(*A.run_policy("sac" if kind == "ppo" else "ppo", feats, c99), a, b, feats[..., :3], c99)
+    assert abs(other["fit_median"] - rec["fit_median"]) > tol["fit_median"]
+    nudged = A.quality(*A.run_policy(kind, feats * (1 + 1e-4), c99), a, b, feats[..., :3], c99)
+    assert abs(nudged["fit_median"] - rec["fit_median"]) > tol["fit_median"]
+    assert abs(nudged["alpha12_mae_rad"] - rec["alpha12_mae_rad"]) > tol["alpha12_mae_rad"]
 
 
 @pytest.mark.parametrize("kind", SHIPPED)
@@ -77,14 +148,16 @@ def test_evaluate_policy_in_bennett(kind):
     raw = gym.make("Bennett-v0", split="test", **kw)
     a, b, feats, c99 = A.split_targets("test")
     idx = [0, 7, 99]
-    a12n, alpha12 = A.run_policy(kind, feats[idx], c99)
-    fit_batch = S.waypoint_fit(a12n, alpha12, feats[idx, :, :3], c99)[0]
-    for j, i in enumerate(idx):
+    for i in idx:
         obs, info = raw.reset(options={"index": i})
         assert info["true_a12n"] == pytest.approx(a[i], rel=1e-12)
         action, _ = model.predict(obs, deterministic=True)
+        # the batched scorer on the very action the env got, so policy round-off does not enter: the
+        # env's scalar scorer and the batched one differ only in float64 libm last bits (test_scoring)
+        fit_batch = S.waypoint_fit(*decode_action(np.clip(action[None], -1, 1)), feats[i : i + 1, :, :3], c99)[0]
         _, reward, term, _, info = raw.step(np.clip(action, -1, 1))
-        assert term and info["fit"] == pytest.approx(fit_batch[j], rel=1e-5, abs=1e-9)
+        assert term
+        assert info["fit"] == pytest.approx(fit_batch[0], rel=1e-12, abs=1e-300)
         if kw["reward"] == "neg_log10":
             assert reward == pytest.approx(-np.log10(info["fit"] + LOG_EPS))
 

@@ -167,3 +167,49 @@ def test_shipped_compact_checkpoint_loads_and_predicts():
     assert model.cfg.standardize and model.num_params() < 1e6
     res = model.predict(np.zeros((2, 3, 7)))
     assert np.all(np.isfinite(res["a12"])) and res["trajectory"].shape == (2, 64, 3)
+
+
+def _float64_outputs(model, features: np.ndarray) -> dict:
+    """``model.predict``'s fields computed by a float64 copy of the model (the float32 model's exact value)."""
+    import copy
+
+    from ocon_net.model import decode
+
+    twin = copy.deepcopy(model).double().eval()
+    with torch.no_grad():
+        out = twin(torch.as_tensor(features, dtype=torch.float64))
+        a12n, alpha12 = decode(out["logits"], model.cfg.a_max)
+    return {"a12": a12n.numpy(), "alpha12": alpha12.numpy(), "trajectory": out["traj"].numpy(),
+            "velocity": out["vel"].numpy()}
+
+
+def test_shipped_card_metrics_reproduce():
+    """The card's test-split MAEs, within the float32 band another CPU can move them by.
+
+    An MAE is 1-Lipschitz in its predictions: |MAE(p) - MAE(q)| <= mean |p - q|. This CPU's float32 outputs
+    sit mean |p32 - p64| from the exact (float64) ones, another CPU's about as far, so two CPUs differ by
+    at most ~2x that; 2x safety: 4 mean |p32 - p64| per field (angles wrapped).
+    """
+    from ocon_env import dataset as D
+    from ocon_env.metrics import summary, wrap_angle
+
+    model = load_pretrained()
+    test = D.default().split("test")
+    got = summary(model.predict(test.features), test, with_kin=False)
+    exact = _float64_outputs(model, test.features)
+    pred = model.predict(test.features)
+    band = {
+        "a12_mae": 4 * np.mean(np.abs(pred["a12"] - exact["a12"])),
+        "alpha12_mae": 4 * np.mean(np.abs(wrap_angle(pred["alpha12"] - exact["alpha12"]))),
+        "traj_mae": 4 * np.mean(np.abs(pred["trajectory"] - exact["trajectory"])),
+        "vel_mae": 4 * np.mean(np.abs(pred["velocity"] - exact["velocity"])),
+    }
+    band["param_mae"] = 0.5 * (band["a12_mae"] + band["alpha12_mae"])
+    rec = model.card["metrics"]["test"]
+    for key, tol in band.items():
+        assert abs(got[key] - rec[key]) <= tol, (key, got[key], rec[key], tol)
+    # tight enough to catch a real change: the shipped reference MLP, or inputs moved by 1e-4 relative
+    other = summary(load_pretrained("mlp-reference").predict(test.features), test, with_kin=False)
+    assert abs(other["param_mae"] - rec["param_mae"]) > band["param_mae"]
+    nudged = summary(model.predict(test.features * (1 + 1e-4)), test, with_kin=False)
+    assert abs(nudged["param_mae"] - rec["param_mae"]) > band["param_mae"]
