@@ -1,0 +1,361 @@
+"""Path synthesis, part 1: Design, its torch twin, the scorer fit() and its Jacobian (DESIGN.md sections 8, 10)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from ocon_env import kinematics as K
+from ocon_env import path as P
+from ocon_env import path_torch as PT
+
+torch.set_num_threads(1)
+
+EPS = np.finfo(float).eps
+
+
+def random_vectors(rng, n: int) -> np.ndarray:
+    """n feasible flat designs: (a12, alpha12) over the paper's Gate-1 domain, q ~ N(0, 0.5^2), any pose."""
+    out = []
+    while len(out) < n:
+        a12 = rng.choice([rng.uniform(0.02, 0.48), rng.uniform(0.52, 0.98)])
+        alpha12 = rng.uniform(0, 2 * np.pi)
+        if K.alpha23(a12, alpha12)[1]:
+            out.append(
+                np.concatenate(
+                    [[a12, alpha12, rng.normal()], rng.normal(0, 0.5, 3), rng.normal(0, 1.5, 3), rng.normal(0, 2, 3)]
+                )
+            )
+    return np.array(out)
+
+
+def random_design(rng) -> P.Design:
+    return P.Design.from_vector(random_vectors(rng, 1)[0])
+
+
+# -- Design ----------------------------------------------------------------------------------------
+
+
+def test_trace_is_the_posed_closed_form():
+    rng = np.random.default_rng(0)
+    d = random_design(rng)
+    theta = rng.uniform(0, 2 * np.pi, (4, 5))
+    p = K.coupler_positions(theta, d.a12, d.alpha12, d.point)
+    w = d.trace(theta)
+    assert w.shape == (4, 5, 3)
+    # one matrix product and a sum on positions of size ~10: a few ulps of 10
+    np.testing.assert_allclose(w, d.scale * np.einsum("ij,...j->...i", d.rotation, p) + d.translation, atol=1e-13)
+    assert d.trace(0.3).shape == (3,)
+
+
+def test_velocity_is_the_exact_derivative():
+    rng = np.random.default_rng(1)
+    d = random_design(rng)
+    theta = rng.uniform(0, 2 * np.pi, 20)
+    h = 1e-6
+    fd = (d.trace(theta + h) - d.trace(theta - h)) / (2 * h)
+    # central difference: truncation h^2 |w'''| / 6 ~ 1e-12 |w'''| plus rounding eps |w| / h ~ 1e-9
+    np.testing.assert_allclose(d.velocity(theta), fd, atol=1e-7 * max(1.0, np.abs(fd).max()))
+
+
+def test_json_round_trip_is_exact(tmp_path):
+    rng = np.random.default_rng(2)
+    d = random_design(rng)
+    text = d.to_json(task="path", fit=1e-13)
+    e = P.Design.from_json(text)
+    assert np.array_equal(e.to_vector(), d.to_vector())  # repr floats round-trip exactly
+    assert np.array_equal(e.rotation, d.rotation)
+    doc = json.loads(text)
+    assert doc["schema"] == "ocon.design" and doc["task"] == "path" and len(doc["dh"]) == 4
+    path = tmp_path / "d.json"
+    path.write_text(text)
+    assert np.array_equal(P.Design.from_json(path).translation, d.translation)
+
+
+def test_vector_round_trip():
+    rng = np.random.default_rng(3)
+    for x in random_vectors(rng, 20):
+        d = P.Design.from_vector(x)
+        y = d.to_vector()
+        # the rotation vector goes matrix -> scipy's as_rotvec: round-off of the Rodrigues product
+        np.testing.assert_allclose(y, x if np.linalg.norm(x[6:9]) <= np.pi else y, atol=1e-12)
+        np.testing.assert_allclose(P.Design.from_vector(y).rotation, d.rotation, atol=1e-14)
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        (dict(a12=0.3, alpha12=1.2), "Gate 1"),
+        (dict(a12=1.2, alpha12=0.1), "a12"),
+        (dict(a12=0.7, alpha12=np.nan), "alpha12"),
+        (dict(a12=0.7, alpha12=0.1, scale=0.0), "scale"),
+        (dict(a12=0.7, alpha12=0.1, scale=-1.0), "scale"),
+        (dict(a12=0.7, alpha12=0.1, point=(0, 1)), "point"),
+        (dict(a12=0.7, alpha12=0.1, translation=(0, np.inf, 0)), "translation"),
+        (dict(a12=0.7, alpha12=0.1, rotation=np.diag([1.0, 1.0, -1.0])), "proper rotation"),
+        (dict(a12=0.7, alpha12=0.1, rotation=np.eye(3) * 1.01), "orthonormal"),
+        (dict(a12=0.7, alpha12=0.1, rotation=np.eye(2)), "rotation"),
+    ],
+)
+def test_design_validation_names_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        P.Design(**kwargs)
+
+
+def test_design_is_frozen():
+    d = P.Design(0.7, 0.1)
+    with pytest.raises(AttributeError):
+        d.a12 = 0.5
+    with pytest.raises(ValueError):
+        d.point[0] = 1.0  # read-only array
+
+
+# -- torch twin ----------------------------------------------------------------------------------
+
+
+def test_torch_twin_matches_numpy():
+    rng = np.random.default_rng(4)
+    x = random_vectors(rng, 16)
+    theta = rng.uniform(0, 2 * np.pi, (16, 7))
+    w = np.stack([P.Design.from_vector(xi).trace(ti) for xi, ti in zip(x, theta, strict=True)])
+    wt = PT.trace(torch.tensor(theta), torch.tensor(x)[:, None, :]).numpy()
+    # two float64 evaluations of the same formulas (different factorings): ~100 ulps of |w| ~ 10
+    np.testing.assert_allclose(wt, w, atol=1e-12)
+
+
+def test_torch_twin_gradcheck_every_variable():
+    rng = np.random.default_rng(5)
+    x = random_vectors(rng, 3)
+    x[0, 6:9] = [1e-3, -2e-3, 5e-4]  # near the identity: the rotation series branch
+    x = torch.tensor(x, requires_grad=True)
+    theta = torch.tensor(rng.uniform(0, 2 * np.pi, (3, 4)), requires_grad=True)
+    assert torch.autograd.gradcheck(lambda t, v: PT.trace(t, v[:, None, :]), (theta, x), eps=1e-6, atol=1e-6)
+    grad = torch.autograd.grad(PT.trace(theta, x[:, None, :]).sum(), x)[0]
+    assert bool((grad != 0).all())  # every one of the 12 numbers moves the point
+
+
+def test_torch_rotation_matches_numpy():
+    rng = np.random.default_rng(6)
+    r = np.concatenate([rng.normal(0, 2, (50, 3)), rng.normal(0, 1e-3, (5, 3)), np.zeros((1, 3))])
+    np.testing.assert_allclose(PT.rotation_matrix(torch.tensor(r)).numpy(), P.rotation_matrix(r), atol=1e-15)
+
+
+# -- the scorer --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("timing", P.TIMINGS)
+@pytest.mark.parametrize("frame", P.FRAMES)
+def test_own_waypoints_fit_to_round_off(timing, frame):
+    rng = np.random.default_rng(7)
+    x = random_vectors(rng, 64)
+    theta = rng.uniform(0, 2 * np.pi, (64, 8))
+    if timing == "ordered":
+        theta = np.sort(theta, axis=1)
+        theta[1::2] = theta[1::2, ::-1]  # the other driving direction
+    designs = [P.Design.from_vector(v) for v in x]
+    if frame == "world":
+        w = np.stack([d.trace(t) for d, t in zip(designs, theta, strict=True)])
+    else:
+        w = np.stack([K.coupler_positions(t, d.a12, d.alpha12, d.point) for d, t in zip(designs, theta, strict=True)])
+    kw = {"delta": theta - theta[:, :1]} if timing == "timed" else {}
+    r = P.fit(x, w, timing, frame, **kw)
+    assert r.fit.shape == (64,) and r.feasible.all()
+    # a converged Newton phase leaves ~ eps |w| / rho; rho is >= 1e-2 |w| on these sets
+    assert r.fit.max() <= 1e-12
+    np.testing.assert_allclose(np.abs(r.residuals).max(), 0, atol=1e-12 * np.abs(w).max())
+
+
+def test_theta_is_recovered_and_inside_the_cycle():
+    rng = np.random.default_rng(8)
+    x = random_vectors(rng, 32)
+    theta = rng.uniform(0, 2 * np.pi, (32, 6))
+    w = np.stack([P.Design.from_vector(v).trace(t) for v, t in zip(x, theta, strict=True)])
+    r = P.fit(x, w)
+    assert np.all((r.theta >= 0) & (r.theta < 2 * np.pi))
+    # a curve could self-intersect at a waypoint; random ones do not: the phase itself comes back
+    err = np.abs(np.angle(np.exp(1j * (r.theta - theta))))
+    assert err.max() <= 1e-6
+
+
+def test_fit_is_relative_and_scale_free():
+    rng = np.random.default_rng(9)
+    x = random_vectors(rng, 8)
+    w = rng.normal(size=(8, 6, 3))
+    base = P.fit(x, w).fit
+    y = x.copy()
+    y[:, 2] += math.log(7.5)
+    y[:, 9:12] *= 7.5
+    # the same similarity on designs and waypoints: the same relative fit, to round-off
+    np.testing.assert_allclose(P.fit(y, 7.5 * w).fit, base, rtol=1e-9)
+    d = P.Design.from_vector(x[0])
+    r = P.fit(d, w[0])
+    manual = np.sqrt(np.mean(np.sum(r.residuals**2, -1))) / P.waypoint_radius(w[0])
+    assert r.fit.shape == () and abs(float(r.fit) - manual) <= 1e-15 * manual
+
+
+def test_fit_is_the_nearest_curve_point():
+    """Against a brute-force 200,000-sample search: never worse, and within its resolution."""
+    rng = np.random.default_rng(10)
+    x = random_vectors(rng, 6)
+    w = rng.normal(size=(6, 5, 3))
+    r = P.fit(x, w)
+    theta = np.linspace(0, 2 * np.pi, 200_000, endpoint=False)
+    for i, v in enumerate(x):
+        curve = P.Design.from_vector(v).trace(theta)
+        brute = np.sqrt(((curve[None] - w[i][:, None]) ** 2).sum(-1).min(1))
+        mine = np.linalg.norm(r.residuals[i], axis=-1)
+        # brute force is off by at most (speed * spacing)^2 / (2 dist); a local minimum would be far worse
+        assert np.all(mine <= brute + 1e-9)
+        assert np.all(mine >= brute - 1e-3 * brute.max())
+
+
+def test_ordered_is_at_least_free():
+    rng = np.random.default_rng(11)
+    x = random_vectors(rng, 16)
+    w = rng.normal(size=(16, 6, 3))
+    free, ordered = P.fit(x, w).fit, P.fit(x, w, "ordered").fit
+    assert np.all(ordered >= free * (1 - 1e-12))
+    # reversing the waypoint order is the other driving direction: the same ordered fit
+    np.testing.assert_allclose(P.fit(x, w[:, ::-1], "ordered").fit, ordered, rtol=1e-9)
+
+
+def test_batching_broadcasts_designs_against_waypoint_sets():
+    rng = np.random.default_rng(12)
+    x = random_vectors(rng, 5)
+    w = rng.normal(size=(3, 1, 7, 3))
+    r = P.fit(x, w)
+    assert r.fit.shape == (3, 5) and r.theta.shape == (3, 5, 7) and r.residuals.shape == (3, 5, 7, 3)
+    one = P.fit(x[2], w[1, 0])
+    # the same formulas on differently shaped blocks (einsum may sum in another order): round-off
+    np.testing.assert_allclose(r.fit[1, 2], one.fit, rtol=1e-13)
+    designs = [P.Design.from_vector(v) for v in x]
+    np.testing.assert_allclose(P.fit(designs, w[0, 0]).fit, r.fit[0], rtol=1e-13)
+
+
+def test_infeasible_designs_get_a_finite_graded_penalty():
+    rng = np.random.default_rng(13)
+    w = rng.normal(size=(6, 3))
+    x = np.tile(random_vectors(rng, 1), (6, 1))
+    x[:, 0] = [0.3, 0.3, 0.3, 1e-300, -5.0, 3.0]
+    x[:, 1] = [1.2, 1.0, 0.9, 1.0, 1.0, 1.0]  # excess shrinks toward the Gate-1 boundary in rows 0-2
+    r = P.fit(x, w, jacobian=True)
+    assert not r.feasible.any()
+    assert np.all(np.isfinite(r.fit)) and np.all(r.fit > P.INFEASIBLE_FIT)
+    assert r.fit[0] > r.fit[1] > r.fit[2]
+    assert r.fit[4] > r.fit[5] > P.INFEASIBLE_FIT + 1e6  # outside (0, 1): farther is worse
+    assert np.all(r.residuals == 0) and np.all(r.jacobian == 0) and np.all(r.theta == 0)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(timing="sometimes"), "timing"),
+        (dict(frame="moon"), "frame"),
+        (dict(timing="timed"), "delta"),
+        (dict(delta=np.zeros(5)), "delta"),
+        (dict(waypoints=np.zeros((5, 3))), "coincide"),
+        (dict(waypoints=np.full((5, 3), np.nan)), "finite"),
+        (dict(waypoints=np.zeros((5, 2))), "shape"),
+        (dict(designs=np.zeros(11)), "shape"),
+        (dict(designs=np.zeros((4, 12)), waypoints=np.ones((3, 5, 3))), "broadcast"),
+    ],
+)
+def test_bad_input_is_a_clear_error(kwargs, message):
+    rng = np.random.default_rng(14)
+    args = dict(designs=random_vectors(rng, 1)[0], waypoints=rng.normal(size=(5, 3)))
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=message):
+        P.fit(args.pop("designs"), args.pop("waypoints"), **args)
+
+
+# -- the Jacobian ----------------------------------------------------------------------------------
+
+
+def _residuals(x, theta, w):
+    return P.Design.from_vector(x).trace(theta) - w
+
+
+@pytest.mark.parametrize("frame", P.FRAMES)
+def test_jacobian_matches_finite_differences(frame):
+    rng = np.random.default_rng(15)
+    x = random_vectors(rng, 6)
+    w = rng.normal(size=(6, 5, 3))
+    r = P.fit(x, w, frame=frame, jacobian=True)
+    h = 1e-6
+    for i in range(6):
+        xi, th = x[i], r.theta[i]
+        if frame == "base":
+            xi = xi.copy()
+            xi[2:3], xi[6:12] = 0.0, 0.0
+        fd = np.zeros((5, 3, 12))
+        for k in range(12):
+            e = np.zeros(12)
+            e[k] = h
+            fd[..., k] = (_residuals(xi + e, th, w[i]) - _residuals(xi - e, th, w[i])) / (2 * h)
+        if frame == "base":
+            fd[..., 2], fd[..., 6:12] = 0.0, 0.0
+        fd_t = (_residuals(xi, th + h, w[i]) - _residuals(xi, th - h, w[i])) / (2 * h)
+        # central differences: h^2 truncation (~1e-12 x third derivatives up to ~1e3) + eps |w| / h ~ 1e-9
+        scale = max(1.0, np.abs(fd).max())
+        np.testing.assert_allclose(r.jacobian[i], fd, atol=2e-7 * scale)
+        np.testing.assert_allclose(r.jacobian_theta[i], fd_t, atol=2e-7 * scale)
+
+
+def test_jacobian_of_timed_and_ordered_is_the_same_formula():
+    rng = np.random.default_rng(16)
+    x = random_vectors(rng, 4)
+    w = rng.normal(size=(4, 5, 3))
+    rt = P.fit(x, w, "timed", delta=np.linspace(0, 3, 5), jacobian=True)
+    rf = P.fit(x, w, jacobian=True)
+    for r in (rt, rf):
+        for i in range(4):
+            res = _residuals(x[i], r.theta[i], w[i])
+            # the reported residuals are the posed curve minus the waypoints, to round-off of |w|
+            np.testing.assert_allclose(r.residuals[i], res, atol=1e-12 * max(1, np.abs(w).max()))
+
+
+# -- against the outside: a textbook D-H product ------------------------------------------------------
+
+
+def _rz(t):
+    c, s = math.cos(t), math.sin(t)
+    return np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+
+
+def _tx(a):
+    m = np.eye(4)
+    m[0, 3] = a
+    return m
+
+
+def _rx(t):
+    c, s = math.cos(t), math.sin(t)
+    return np.array([[1, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1.0]])
+
+
+def test_textbook_dh_product_scores_round_off():
+    """Waypoints from Rz Tx Rx products with the paper's K (not Design.trace, not the D form)."""
+    a12, alpha12 = 0.63, math.radians(40.0)
+    a23 = 1 - a12
+    alpha23 = math.asin(a23 / a12 * math.sin(alpha12))
+    kk = math.sin((alpha23 + alpha12) / 2) / math.sin((alpha23 - alpha12) / 2)
+    q = np.array([0.2, -0.4, 0.3, 1.0])
+    ang = 0.8
+    rot = _rz(ang) @ _rx(-0.5) @ _rz(1.9)  # the world pose as another D-H-style product
+    pose = rot.copy()
+    pose[:3, 3] = [1.5, -0.7, 2.0]
+    s = 3.0
+    pts = []
+    for t1 in np.radians([10, 60, 115, 170, 200, 250, 300, 340]):
+        t2 = 2 * math.atan(kk / math.tan(t1 / 2))
+        link = lambda t, a, al: _rz(t) @ _tx(a) @ _rx(al)  # noqa: E731
+        chain = link(t1, a12, alpha12) @ link(t2, a23, alpha23) @ link(-t1, a12, alpha12) @ link(-t2, a23, alpha23)
+        assert np.abs(chain - np.eye(4)).max() <= 1e-14  # the loop closes: the D-H reading is the same
+        local = link(t1, a12, alpha12) @ link(t2, a23, alpha23) @ q
+        pts.append(pose[:3, :3] @ (s * local[:3]) + pose[:3, 3])
+    design = P.Design(a12, alpha12, s, q[:3], pose[:3, :3], pose[:3, 3])
+    assert float(P.fit(design, np.array(pts)).fit) <= 1e-12
