@@ -9,8 +9,8 @@ _DESCRIPTION = """\
 Run every synthesis method of the registry (agents.methods()) on the same seeded held-out test
 problems, with the shipped checkpoints and policies, plus the reference rows (median parameters,
 zero trajectory, nearest neighbour, nearest neighbour + LM, analytic inverse), and write a run folder:
-table.md, results.csv (one row per method x problem), results.json (aggregates and per-problem
-columns), config.json (command line, versions, data and checkpoint hashes, machine) and PNG figures.
+table.md, results.csv.gz (one row per method x problem), problems.csv.gz (each problem's truth),
+results.json (aggregates over seeds and per seed), config.json (command line, versions, data and checkpoint hashes, machine) and PNG figures.
 
 --quick (the default) finishes in about 5 minutes on 2 cores: fast (vectorized) methods on 2,000
 problems (300 outside the main case), per-problem methods on 100 (25), global searches on 10 (and outside the paper protocol

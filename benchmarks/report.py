@@ -1,4 +1,4 @@
-"""The bench's outputs: table.md, results.csv, results.json and the PNG figures.
+"""The bench's outputs: table.md, results.csv.gz, problems.csv.gz, results.json and the PNG figures.
 
 matplotlib is imported inside the figure functions only.
 """
@@ -6,11 +6,15 @@ matplotlib is imported inside the figure functions only.
 from __future__ import annotations
 
 import csv
+import gzip
+import io
 import json
 import math
 from pathlib import Path
 
 import numpy as np
+
+from ocon_env.files import write_bytes_atomic
 
 from . import synthesis as B
 
@@ -20,12 +24,6 @@ CSV_COLUMNS = (
     "case",
     "seed",
     "problem",
-    "test_row",
-    "phase",
-    "true_a12n",
-    "true_alpha12",
-    "a12n",
-    "alpha12",
     "a12_err",
     "alpha12_err",
     "param_err",
@@ -36,21 +34,12 @@ CSV_COLUMNS = (
     "wall_ms",
     "message",
 )
-"""results.csv: one row per method x case x seed x problem (errors in normalized units, alpha12 twin-aware where the case is)."""
+"""results.csv.gz: one row per method x case x seed x problem (errors in normalized units, alpha12 twin-aware
+where the case is). The proposals' parameters are not written: the errors carry the accuracy to 5 digits,
+and 2 x 17 digits of noise per row were most of the 11 MB the file used to take."""
 
-JSON_PROBLEM_COLUMNS = (
-    "problem",
-    "test_row",
-    "a12n",
-    "alpha12",
-    "param_err",
-    "kin_traj_err",
-    "fit",
-    "feasible",
-    "nfev",
-    "wall_ms",
-)
-"""results.json's per-problem columns (per case, seed and method); the CSV has them all, with the messages."""
+PROBLEM_COLUMNS = ("case", "seed", "problem", "test_row", "phase", "true_a12n", "true_alpha12")
+"""problems.csv.gz: one row per case x seed x problem, the problem's truth (full precision)."""
 
 TABLE_COLUMNS = (
     "method",
@@ -85,7 +74,8 @@ PANEL_METHODS = ("oconnet", "atlas", "atlas_cvx", "sb3_sac", "de", "oconnet+lm",
 
 def write_all(result, problem_sets: dict, *, figures: bool = True) -> list[Path]:
     out = result.out
-    files = [write_csv(result.per_problem, out / "results.csv")]
+    files = [write_csv(result.per_problem, out / "results.csv.gz")]
+    files.append(write_csv(result.per_problem, out / "problems.csv.gz", PROBLEM_COLUMNS))
     files.append(write_json(result, out / "results.json"))
     files.append(write_table(result, out / "table.md"))
     if figures:
@@ -120,14 +110,28 @@ def compact(r: dict) -> dict:
     return out
 
 
-def write_csv(per_problem: list[dict], path: Path) -> Path:
-    with open(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=CSV_COLUMNS, extrasaction="ignore")
-        w.writeheader()
-        for r in per_problem:
-            c = compact(r)
-            w.writerow({k: _csv(c.get(k)) for k in CSV_COLUMNS})
-    return path
+def write_csv(per_problem: list[dict], path: Path, columns: tuple = CSV_COLUMNS) -> Path:
+    """Rows (their ``columns``; duplicates dropped) as gzip-compressed CSV, written atomically.
+
+    The gzip header's time stamp is 0, so equal rows give equal bytes.
+    """
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    seen = set()
+    for r in per_problem:
+        c = compact(r)
+        row = tuple(_csv(c.get(k)) for k in columns)
+        if row not in seen:
+            seen.add(row)
+            w.writerow(dict(zip(columns, row, strict=True)))
+    return write_bytes_atomic(path, gzip.compress(buf.getvalue().encode(), compresslevel=9, mtime=0))
+
+
+def read_csv(path: Path) -> list[dict]:
+    """The rows of a bench ``.csv.gz`` file, as strings (the inverse of :func:`write_csv`)."""
+    with gzip.open(path, "rt", newline="") as fh:
+        return list(csv.DictReader(fh))
 
 
 def _csv(v):
@@ -139,32 +143,21 @@ def _csv(v):
 
 
 def write_json(result, path: Path) -> Path:
-    """results.json: aggregates over seeds and per seed, and the per-problem rows as columns per (case, seed, method)
-    (:data:`JSON_PROBLEM_COLUMNS`; results.csv holds every column)."""
-    cols: dict = {}
-    for r in result.per_problem:
-        key = f"{r['case']}|{r['seed']}|{r['method']}"
-        d = cols.setdefault(key, {k: [] for k in JSON_PROBLEM_COLUMNS})
-        c = compact(r)
-        for k in d:
-            d[k].append(c.get(k))
+    """results.json: aggregates over seeds and per seed (per-problem rows: results.csv.gz, problems.csv.gz)."""
     doc = dict(
-        schema="ocon-bench-v1",
+        schema="ocon-bench-v2",
         columns=list(TABLE_COLUMNS),
         csv_columns=list(CSV_COLUMNS),
-        problem_columns=list(JSON_PROBLEM_COLUMNS),
+        problem_columns=list(PROBLEM_COLUMNS),
         aggregates=result.summary,
         per_seed=result.rows,
-        problems=[
-            dict(case=k.split("|")[0], seed=int(k.split("|")[1]), method=k.split("|")[2], **v) for k, v in cols.items()
-        ],
     )
-    path.write_text(
+    text = (
         json.dumps(doc, default=B._json_default, allow_nan=False, separators=(",", ":"))
         if _finite(doc)
         else json.dumps(doc, default=B._json_default)
     )
-    return path
+    return write_bytes_atomic(path, text.encode())
 
 
 def _finite(doc) -> bool:
@@ -358,7 +351,7 @@ def write_table(result, path: Path) -> Path:
                 "",
             ]
     lines += _problem_counts(result)
-    path.write_text("\n".join(lines) + "\n")
+    write_bytes_atomic(path, ("\n".join(lines) + "\n").encode())
     return path
 
 
