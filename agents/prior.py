@@ -12,6 +12,7 @@ The prior is only a better x0 (or initial population): the search is the ordinar
 from __future__ import annotations
 
 import functools
+import weakref
 
 import numpy as np
 
@@ -50,13 +51,20 @@ def _to_numpy(x) -> np.ndarray:
     return np.asarray(x, dtype=np.float64).reshape(-1)
 
 
-def solve_oconnet(problem: Problem, *, rng=None, budget=None, x0=None, checkpoint: str | None = None) -> dict:
-    """One forward pass of the pretrained O-ConNet on (B, N, 7) features. Option ``checkpoint`` (name).
+_PARAM_PATHS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
-    The checkpoint carries the c99 of its training data; a problem in another frame is rescaled into
-    the model's frame (positions and velocities scale with 1 / c99, speed ratios do not) and the
-    predicted a12n back.
-    """
+
+def _oconnet_params(model):
+    """The numpy parameter-only path of a loaded checkpoint, built once per model object (None where
+    ``ocon_net.fast`` does not cover the model). Shipped checkpoints are never trained further in place."""
+    if model not in _PARAM_PATHS:
+        from ocon_net.fast import param_predictor
+
+        _PARAM_PATHS[model] = param_predictor(model)
+    return _PARAM_PATHS[model]
+
+
+def _oconnet_proposals(problem: Problem, checkpoint: str | None, parameter_only: bool) -> dict:
     if problem.features.shape[-1] != 7:
         raise ValueError(
             "oconnet needs waypoint features (N, 7) (positions, velocities, speed ratios), "
@@ -67,25 +75,50 @@ def solve_oconnet(problem: Problem, *, rng=None, budget=None, x0=None, checkpoin
     scale = problem.c99 / c_model
     feats = problem.features.copy()
     feats[..., :6] *= scale
+    fast = _oconnet_params(model) if parameter_only else None
     try:
-        out = model.predict(feats.astype(np.float32))
+        if fast is not None:
+            a12n, alpha12 = fast.predict(feats.reshape(-1, *feats.shape[-2:]))
+        else:
+            out = model.predict(feats.astype(np.float32))
+            a12n, alpha12 = out["a12"], out["alpha12"]
     except (ValueError, RuntimeError) as exc:
         raise ValueError(f"oconnet cannot take these waypoints: {exc}") from None
-    a12n = _to_numpy(out["a12"]) / scale
-    alpha12 = np.mod(_to_numpy(out["alpha12"]), TWO_PI)
+    a12n = _to_numpy(a12n) / scale
+    alpha12 = np.mod(_to_numpy(alpha12), TWO_PI)
     ok = np.isfinite(a12n) & np.isfinite(alpha12)
     a12n = np.where(ok, np.maximum(a12n, 1e-9), 1.0 / problem.c99)
     alpha12 = np.where(ok, alpha12, 0.5 * np.pi)
     n = problem.size
+    what = "O-ConNet encoder + shortcut head" if fast is not None else "O-ConNet forward pass"
     return dict(
         a12n=a12n,
         alpha12=alpha12,
         nfev=np.zeros(n, int),
         nit=np.ones(n, int),
-        messages=["O-ConNet forward pass" if o else "O-ConNet returned non-finite parameters" for o in ok],
+        messages=[what if o else "O-ConNet returned non-finite parameters" for o in ok],
         converged=ok,
         extras={},
     )
+
+
+def solve_oconnet(problem: Problem, *, rng=None, budget=None, x0=None, checkpoint: str | None = None) -> dict:
+    """One forward pass of the pretrained O-ConNet on (B, N, 7) features. Option ``checkpoint`` (name).
+
+    The checkpoint carries the c99 of its training data; a problem in another frame is rescaled into
+    the model's frame (positions and velocities scale with 1 / c99, speed ratios do not) and the
+    predicted a12n back.
+    """
+    return _oconnet_proposals(problem, checkpoint, parameter_only=False)
+
+
+def solve_oconnet_prior(problem: Problem, *, rng=None, budget=None, x0=None, checkpoint: str | None = None) -> dict:
+    """O-ConNet as a prior: the parameter-only path (set encoder + shortcut head, numpy; ``ocon_net.fast``).
+
+    The prior needs no trajectory, and the decoder's residual correction does not change what least
+    squares solves from it; models the fast path does not cover fall back to the full forward pass.
+    """
+    return _oconnet_proposals(problem, checkpoint, parameter_only=True)
 
 
 def _sb3(algo: str):

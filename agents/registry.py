@@ -42,9 +42,9 @@ _M = [
     Method("atlas_cvx", atlas.solve_atlas_cvx, "amortized", "cvxpy simplex combination of the k nearest entries"),
     Method("sb3_sac", prior.solve_sb3_sac, "amortized", "shipped SB3 SAC one-shot policy", "sb3"),
     Method("sb3_ppo", prior.solve_sb3_ppo, "amortized", "shipped SB3 PPO one-shot policy", "sb3"),
-    Method("oconnet+lm", prior.then_local(prior.solve_oconnet), "prior", "O-ConNet prior, then LM", "oconnet"),
+    Method("oconnet+lm", prior.then_local(prior.solve_oconnet_prior), "prior", "O-ConNet prior, then LM", "oconnet"),
     Method("atlas+lm", prior.then_local(atlas.solve_atlas), "prior", "atlas prior, then LM"),
-    Method("oconnet+de", prior.then_de(prior.solve_oconnet), "prior", "O-ConNet prior, then DE around it", "oconnet"),
+    Method("oconnet+de", prior.then_de(prior.solve_oconnet_prior), "prior", "O-ConNet prior, then DE around it", "oconnet"),
     Method("atlas+de", prior.then_de(atlas.solve_atlas), "prior", "atlas prior, then DE around it"),
     Method("sb3_sac+lm", prior.then_local(prior.solve_sb3_sac), "prior", "SB3 SAC prior, then LM", "sb3"),
 ]

@@ -186,3 +186,32 @@ def test_loss_ablation_switches_drop_their_terms():
         cfg = get_config("oconnet-compact", **TINY, **{field: False})
         value, _ = OConNetLoss(cfg)(out, target)
         assert not torch.isclose(value, full), field
+
+
+def test_parameter_only_numpy_path_matches_the_shortcut_head():
+    """ocon_net.fast (the prior's path) computes model(x)["sc"]: within float32 round-off of the float64 value.
+
+    Both are float32 evaluations of one formula in different summation orders; each sits within its own
+    round-off of the exact (float64) value, so the numpy path must be as close to it as torch's float32
+    (4x, for another summation order and another CPU), far below what any wrong layer would give.
+    """
+    import copy
+
+    from ocon_net.fast import param_predictor
+    from ocon_net.pretrained import load_pretrained
+
+    model = load_pretrained()
+    x = np.random.default_rng(0).normal(0.0, 0.05, (64, 3, 7))
+    x[..., 6] = np.abs(x[..., 6]) / np.abs(x[..., 6]).max(axis=1, keepdims=True)
+    fast = param_predictor(model)
+    with torch.no_grad():
+        out32 = model(torch.as_tensor(x, dtype=torch.float32))
+        exact = copy.deepcopy(model).double()(torch.as_tensor(x, dtype=torch.float64))["sc"].numpy()
+    band = 4 * np.abs(out32["sc"].numpy() - exact).max()
+    got = fast.logits(x.astype(np.float32))
+    assert np.abs(got - exact).max() <= band
+    assert np.abs(out32["logits"].numpy() - exact).max() > band  # the full head's logits are another output
+    a12n, alpha12 = fast.predict(x)
+    assert np.all((a12n > 0) & (a12n < model.cfg.a_max))
+    assert np.all((alpha12 >= 0) & (alpha12 < 2 * np.pi))
+    assert param_predictor(tiny("mlp-direct")) is None  # baselines fall back to model.predict
