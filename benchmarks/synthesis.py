@@ -51,6 +51,7 @@ import numpy as np
 from ocon_env import features as F
 from ocon_env import metrics as M
 from ocon_env import scoring as S
+from ocon_env.files import write_bytes_atomic
 
 PROTOCOLS = ("paper", "random-phase", "free-phase", "noisy")
 FAMILIES = ("exact", "learned prior", "amortized", "RL", "search", "reference")
@@ -675,10 +676,7 @@ def plan(config: BenchConfig, case: Case, problems: Problems, methods: list[str]
 
 
 def _save_shard(path: Path, result: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(result, default=_json_default))
-    os.replace(tmp, path)
+    write_bytes_atomic(path, json.dumps(result, default=_json_default).encode())
 
 
 def _load_shard(path: Path, task: dict) -> dict | None:
@@ -740,6 +738,10 @@ def _ray():
     return ray
 
 
+RAY_MAX_RETRIES = 3
+"""Re-runs of a shard whose Ray worker process died (Ray's system-failure retries)."""
+
+
 def _execute_ray(tasks, config):
     ray = _ray()
     started = False
@@ -750,7 +752,9 @@ def _execute_ray(tasks, config):
         )
         started = True
     try:
-        remote = ray.remote(run_task)
+        # a worker that dies (killed, out of memory, node lost) has its shard re-run elsewhere by Ray;
+        # exceptions raised by the shard itself are results (recorded, retried on resume), not retried here
+        remote = ray.remote(max_retries=RAY_MAX_RETRIES, retry_exceptions=False)(run_task)
         refs = {remote.remote(t): t for t in tasks}
         pending = list(refs)
         while pending:

@@ -3,7 +3,6 @@ a seed, resumes from its shards, and turns failing methods into rows instead of 
 
 from __future__ import annotations
 
-import csv
 import json
 
 import numpy as np
@@ -28,7 +27,8 @@ TINY = dict(
 ACCURACY = ("a12n", "alpha12", "a12_err", "alpha12_err", "param_err", "kin_traj_err", "fit", "feasible", "nfev")
 OUTPUTS = (
     "table.md",
-    "results.csv",
+    "results.csv.gz",
+    "problems.csv.gz",
     "results.json",
     "config.json",
     "accuracy_vs_time.png",
@@ -46,15 +46,14 @@ def tiny_runs(tmp_path_factory):
 
 
 def _csv(path):
-    with open(path, newline="") as fh:
-        return list(csv.DictReader(fh))
+    return R.read_csv(path)
 
 
 def test_tiny_bench_writes_every_output(tiny_runs):
     a, _ = tiny_runs
     for name in OUTPUTS:
         assert (a.out / name).is_file() and (a.out / name).stat().st_size > 0, name
-    rows = _csv(a.out / "results.csv")
+    rows = _csv(a.out / "results.csv.gz")
     assert tuple(rows[0]) == R.CSV_COLUMNS
     methods = {r["method"] for r in rows}
     assert set(TINY["methods"]) | {"ref:median", "ref:zero"} <= methods
@@ -86,7 +85,10 @@ def test_tiny_bench_writes_every_output(tiny_runs):
     assert agg[("paper-n3", "analytic")]["solved_1e-09"] == 1.0
     assert agg[("paper-n3", "analytic")]["ms_batched"] > 0 and agg[("paper-n3", "de")]["ms_batched"] is None
     assert agg[("free-phase-n3", "analytic")]["twin_aware"] and not agg[("paper-n3", "analytic")]["twin_aware"]
-    assert any(p["method"] == "de" and len(p["fit"]) == 2 for p in doc["problems"])
+    assert "problems" not in doc  # per-problem rows live in the compressed CSVs only
+    truth = _csv(a.out / "problems.csv.gz")
+    assert tuple(truth[0]) == R.PROBLEM_COLUMNS
+    assert len(truth) == len({(r["case"], r["seed"], r["problem"]) for r in rows})
 
     table = (a.out / "table.md").read_text()
     header = "| " + " | ".join(R.TABLE_COLUMNS) + " |"
@@ -103,11 +105,13 @@ def test_tiny_bench_writes_every_output(tiny_runs):
 
 def test_two_runs_one_seed_identical_accuracy(tiny_runs):
     a, b = tiny_runs
-    ra, rb = _csv(a.out / "results.csv"), _csv(b.out / "results.csv")
-    assert len(ra) == len(rb) > 0
-    for x, y in zip(ra, rb, strict=True):
-        assert (x["method"], x["case"], x["problem"]) == (y["method"], y["case"], y["problem"])
-        assert all(x[k] == y[k] for k in ACCURACY), (x["method"], x["case"])
+    # full precision in memory (the proposals' parameters included), then the written files
+    for ra, rb in ((a.per_problem, b.per_problem), (_csv(a.out / "results.csv.gz"), _csv(b.out / "results.csv.gz"))):
+        assert len(ra) == len(rb) > 0
+        for x, y in zip(ra, rb, strict=True):
+            assert (x["method"], x["case"], x["problem"]) == (y["method"], y["case"], y["problem"])
+            assert all(x[k] == y[k] for k in ACCURACY if k in x), (x["method"], x["case"])
+    assert (a.out / "problems.csv.gz").read_bytes() == (b.out / "problems.csv.gz").read_bytes()
     keys = ("param_mae", "a12_mae", "alpha12_mae", "kin_traj_mae", "fit_median", "solved_1e-09", "nfev_median")
     sa = {(r["case"], r["method"]): r for r in a.summary}
     for r in b.summary:
@@ -215,11 +219,63 @@ def test_process_pool_matches_serial(tmp_path):
     ]
 
 
-def test_ray_local_mode(tmp_path):
-    pytest.importorskip("ray")
-    cfg = dict(TINY, methods=("analytic",), protocols=("paper",), references=False, figures=False)
-    res = B.run(B.BenchConfig(**cfg, executor="ray"), tmp_path)
-    assert res.summary[0]["solved_1e-09"] == 1.0
+RAY_CFG = dict(TINY, methods=("analytic", "de"), protocols=("paper",), slow_problems=4, shard_size=2)
+RAY_CFG.update(references=False, figures=False)
+RAY_COLUMNS = ("method", "problem", "a12n", "alpha12", "fit", "nfev")
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    """A real local Ray runtime on loopback with 2 CPUs, shared by the Ray tests, shut down after them."""
+    ray = pytest.importorskip("ray")
+    if ray.is_initialized():
+        ray.shutdown()
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, _node_ip_address="127.0.0.1")
+    yield ray
+    ray.shutdown()
+
+
+@pytest.fixture(scope="module")
+def in_process_run(tmp_path_factory):
+    """RAY_CFG in this process: test_process_pool_matches_serial ties the process executor to it."""
+    return B.run(B.BenchConfig(**RAY_CFG), tmp_path_factory.mktemp("serial"))
+
+
+def _accuracy(run) -> list[tuple]:
+    return [tuple(r[k] for k in RAY_COLUMNS) for r in run.per_problem]
+
+
+def test_ray_matches_the_process_executor(local_ray, in_process_run, tmp_path):
+    on_ray = B.run(B.BenchConfig(**RAY_CFG, executor="ray", workers=2), tmp_path)
+    assert local_ray.is_initialized()  # the bench used the runtime it found and left it running
+    assert _accuracy(on_ray) == _accuracy(in_process_run)
+    assert {r["method"]: r["solved_1e-09"] for r in on_ray.summary}["analytic"] == 1.0
+
+
+def test_ray_worker_killed_mid_run_is_retried(local_ray, in_process_run, tmp_path, monkeypatch):
+    """The first DE shard's worker process is SIGKILLed; Ray re-runs the shard and nothing is lost."""
+    marker = tmp_path / "killed-once"
+    real = B.run_task
+
+    def dies_once(task):  # a closure: Ray ships it by value to its workers
+        import os
+        import signal
+
+        if task["method"] == "de":
+            try:
+                os.close(os.open(marker, os.O_CREAT | os.O_EXCL))  # exactly one process wins
+            except FileExistsError:
+                pass
+            else:
+                os.kill(os.getpid(), signal.SIGKILL)
+        return real(task)
+
+    monkeypatch.setattr(B, "run_task", dies_once)
+    res = B.run(B.BenchConfig(**RAY_CFG, executor="ray", workers=2), tmp_path / "out")
+    assert marker.exists()  # a worker really died
+    assert _accuracy(res) == _accuracy(in_process_run)
+    assert all(r.get("error") is None for r in res.summary)
+    assert {r["method"]: r["n"] for r in res.summary}["de"] == RAY_CFG["slow_problems"]
 
 
 def test_ray_executor_path_with_a_stand_in(monkeypatch, tmp_path):
@@ -237,13 +293,20 @@ def test_ray_executor_path_with_a_stand_in(monkeypatch, tmp_path):
     fake.is_initialized = lambda: False
     fake.init = lambda **kw: calls.append(("init", kw))
     fake.shutdown = lambda: calls.append(("shutdown",))
-    fake.remote = lambda fn: types.SimpleNamespace(remote=lambda *a: Ref(fn(*a)))
+
+    def remote(fn=None, **options):  # ray.remote(fn) and ray.remote(**options)(fn)
+        calls.append(("remote", options))
+        wrap = lambda f: types.SimpleNamespace(remote=lambda *a: Ref(f(*a)))  # noqa: E731
+        return wrap if fn is None else wrap(fn)
+
+    fake.remote = remote
     fake.wait = lambda refs, num_returns=1: (refs[:num_returns], refs[num_returns:])
     fake.get = lambda ref: ref.value
     monkeypatch.setitem(sys.modules, "ray", fake)
     cfg = dict(TINY, methods=("analytic", "de"), protocols=("paper",), references=False, figures=False)
     res = B.run(B.BenchConfig(**cfg, executor="ray", workers=2), tmp_path)
     assert calls[0][0] == "init" and calls[0][1]["num_cpus"] == 2 and calls[-1] == ("shutdown",)
+    assert ("remote", {"max_retries": B.RAY_MAX_RETRIES, "retry_exceptions": False}) in calls
     rows = {r["method"]: r for r in res.summary}
     assert rows["analytic"]["solved_1e-09"] == 1.0 and rows["de"]["n"] == 2
 
