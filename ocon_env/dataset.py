@@ -34,6 +34,7 @@ import numpy as np
 
 from . import features as F
 from . import kinematics as K
+from .files import write_atomic
 
 FORMAT_VERSION = 1
 SPLITS = ("train", "val", "test", "ood")
@@ -311,24 +312,8 @@ def save(ds: Dataset, path) -> Path:
     path = Path(path)
     if path.suffix != ".npz":
         raise ValueError(f"dataset files end in .npz, got {path}")
-    path.parent.mkdir(parents=True, exist_ok=True)
     meta = dict(ds.meta, content_hash=ds.content_hash, c99=ds.c99)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-            for name in _ARRAYS:
-                zf.writestr(
-                    zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0)), _npy_bytes(getattr(ds, name))
-                )
-            zf.writestr(
-                zipfile.ZipInfo("meta.json", date_time=(1980, 1, 1, 0, 0, 0)),
-                json.dumps(meta, sort_keys=True, indent=1),
-            )
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    return write_archive(path, {name: getattr(ds, name) for name in _ARRAYS}, meta)
 
 
 def load(path) -> Dataset:
@@ -386,3 +371,57 @@ def default(**overrides) -> Dataset:
     except OSError:
         pass  # a read-only cache still gives a usable dataset
     return ds
+
+
+# -- generic archive helpers (public: the path-synthesis problem sets use the same format rules) ------
+
+
+def array_hash(arrays: dict, extra: str = "") -> str:
+    """sha256 over arrays (in key order: name, dtype, shape, bytes) and an extra string."""
+    h = hashlib.sha256()
+    for name, arr in arrays.items():
+        a = np.ascontiguousarray(arr)
+        h.update(name.encode() + str(a.dtype).encode() + str(a.shape).encode() + a.tobytes())
+    h.update(extra.encode())
+    return h.hexdigest()
+
+
+def write_archive(path, arrays: dict, meta: dict) -> Path:
+    """Write arrays + ``meta.json`` to one ``.npz`` atomically (temporary name, then rename), fixed zip
+    timestamps, so the same content gives the same bytes (the rules of :func:`save`)."""
+    path = Path(path)
+    if path.suffix != ".npz":
+        raise ValueError(f"archive files end in .npz, got {path}")
+    stamp = (1980, 1, 1, 0, 0, 0)
+
+    def write(tmp: Path) -> None:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            for name, arr in arrays.items():
+                zf.writestr(zipfile.ZipInfo(f"{name}.npy", date_time=stamp), _npy_bytes(arr))
+            zf.writestr(zipfile.ZipInfo("meta.json", date_time=stamp), json.dumps(meta, sort_keys=True, indent=1))
+
+    return write_atomic(path, write)
+
+
+def read_archive(path, names) -> tuple[dict, dict]:
+    """(arrays, meta) of a :func:`write_archive` file; ``ValueError`` if missing, truncated or incomplete."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"no archive file at {path}")
+    try:
+        with zipfile.ZipFile(path) as zf:
+            present = set(zf.namelist())
+            missing = [n for n in (*[f"{a}.npy" for a in names], "meta.json") if n not in present]
+            if missing:
+                raise ValueError(f"{path} is not a complete archive: missing {missing}")
+            meta = json.loads(zf.read("meta.json"))
+            arrays = {a: np.lib.format.read_array(io.BytesIO(zf.read(f"{a}.npy")), allow_pickle=False) for a in names}
+    except (zipfile.BadZipFile, OSError, EOFError, json.JSONDecodeError, zipfile.LargeZipFile) as exc:
+        raise ValueError(f"{path} is not a readable archive (truncated or corrupted?): {exc}") from None
+    except (ValueError, KeyError) as exc:
+        if "complete archive" in str(exc):
+            raise
+        raise ValueError(f"{path} is corrupted: {exc}") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path} is corrupted: meta.json is not an object")
+    return arrays, meta

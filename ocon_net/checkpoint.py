@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import os
 from pathlib import Path
 
 import torch
@@ -16,16 +15,9 @@ FORMAT = "ocon_net-checkpoint-v1"
 
 def save_atomic(obj: dict, path) -> Path:
     """torch.save to a temporary name in the same folder, then os.replace (a kill never leaves half a file)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    from ocon_env.files import write_atomic
+
+    return write_atomic(path, lambda tmp: torch.save(obj, tmp))
 
 
 def file_sha256(path) -> str:

@@ -1,6 +1,7 @@
 """The dataset pipeline (Algorithms 1-2), its file format and its gates."""
 
 import json
+import os
 import zipfile
 
 import numpy as np
@@ -203,3 +204,25 @@ def test_default_is_cached(tmp_path, monkeypatch):
     assert D.default(grid_size=21).content_hash == first.content_hash
     files[0].write_bytes(b"corrupt")  # a corrupted cache is regenerated, not trusted
     assert D.default(grid_size=21).content_hash == first.content_hash
+
+
+def test_stale_temporaries_of_killed_writers_are_swept(tmp_path, small):
+    import subprocess
+
+    from ocon_env.files import sweep_stale, temp_path
+
+    target = tmp_path / "d.npz"
+    dead = subprocess.Popen(["true"])
+    dead.wait()  # a finished process: its pid is free, like a writer killed before its rename
+    stale = tmp_path / f".d.npz.{dead.pid}.tmp"
+    stale.write_bytes(b"half a file")
+    live = tmp_path / f".d.npz.{os.getppid()}.tmp"  # a running process's file is never touched
+    live.write_bytes(b"in progress")
+    other = tmp_path / f".e.npz.{dead.pid}.tmp"  # another target's leftovers are not this write's business
+    other.write_bytes(b"x")
+    D.save(small, target)
+    assert not stale.exists()
+    assert live.exists()
+    assert other.exists()
+    assert not temp_path(target).exists()
+    assert sweep_stale(tmp_path / "e.npz") == [other]

@@ -179,8 +179,12 @@ def _float64_outputs(model, features: np.ndarray) -> dict:
     with torch.no_grad():
         out = twin(torch.as_tensor(features, dtype=torch.float64))
         a12n, alpha12 = decode(out["logits"], model.cfg.a_max)
-    return {"a12": a12n.numpy(), "alpha12": alpha12.numpy(), "trajectory": out["traj"].numpy(),
-            "velocity": out["vel"].numpy()}
+    return {
+        "a12": a12n.numpy(),
+        "alpha12": alpha12.numpy(),
+        "trajectory": out["traj"].numpy(),
+        "velocity": out["vel"].numpy(),
+    }
 
 
 def test_shipped_card_metrics_reproduce():
