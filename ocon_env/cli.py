@@ -28,6 +28,14 @@ def register(sub) -> None:
         "--out", type=Path, default=Path("data/bennett.npz"), help="output file (.npz) (default: data/bennett.npz)"
     )
     add_dataclass(gen, DatasetConfig)
+    path = gen.add_argument_group("path synthesis (--task path)", "a fixed problem set of ocon_env.path_data.SETS")
+    gen.add_argument(
+        "--task", choices=("bennett", "path"), default="bennett", help="bennett: the paper's dataset; path: problems"
+    )
+    path.add_argument("--path-set", choices=("val", "test"), default="val", help="which fixed set (default: val)")
+    path.add_argument("--n-problems", type=int, default=None, help="override the set's problem count (500)")
+    path.add_argument("--arc-deg", type=str, default=None, help="arc mode: waypoint span range LO,HI in degrees")
+    path.add_argument("--noise-std", type=float, default=None, help="waypoint noise relative to rho (default 0)")
     gen.set_defaults(handler=_generate)
 
     info = dsub.add_parser("info", help="counts, c99, ranges and the gate table of a dataset file")
@@ -55,6 +63,8 @@ def _generate(ns: argparse.Namespace) -> int:
 
     if ns.out.suffix != ".npz":
         raise CLIError(f"--out must end in .npz, got {ns.out}")
+    if ns.task == "path":
+        return _generate_path(ns)
     config = build(DatasetConfig, ns)
     t0 = time.perf_counter()
     ds = generate(config, progress=True)
@@ -68,9 +78,56 @@ def _generate(ns: argparse.Namespace) -> int:
     return 0
 
 
-def _info(ns: argparse.Namespace) -> int:
-    from .dataset import load
+def _generate_path(ns: argparse.Namespace) -> int:
+    import dataclasses
+    import time
 
+    from ocon_cli.main import CLIError
+
+    from . import path_data
+
+    overrides = {}
+    if ns.n_problems is not None:
+        overrides["n_problems"] = ns.n_problems
+    if ns.noise_std is not None:
+        overrides["noise_std"] = ns.noise_std
+    if ns.arc_deg is not None:
+        try:
+            overrides["arc_deg"] = tuple(float(v) for v in ns.arc_deg.replace(",", " ").split())
+        except ValueError:
+            raise CLIError(f"--arc-deg must be two numbers LO,HI, got {ns.arc_deg!r}") from None
+    try:
+        config = dataclasses.replace(path_data.SETS[ns.path_set], **overrides)
+    except (ValueError, TypeError) as exc:
+        raise CLIError(str(exc)) from None
+    t0 = time.perf_counter()
+    probs = path_data.generate(config)
+    elapsed = time.perf_counter() - t0
+    try:
+        probs.save(ns.out)
+    except OSError as exc:
+        raise CLIError(f"cannot write {ns.out}: {exc.strerror or exc}") from None
+    print(probs.summary())
+    print(f"generated in {elapsed:.2f} s -> {ns.out}")
+    return 0
+
+
+def _info(ns: argparse.Namespace) -> int:
+    from .dataset import load, read_archive
+
+    try:
+        _, meta = read_archive(ns.file, ())
+    except ValueError:
+        meta = {}
+    if meta.get("task") == "path":
+        from .path_data import load as load_problems
+
+        probs = load_problems(ns.file)
+        print(
+            f"{ns.file}  (path problems, format {probs.meta['format_version']}, ocon_env {probs.meta.get('package_version')})"
+        )
+        print(probs.summary())
+        return 0
     ds = load(ns.file)
     print(f"{ns.file}  (format {ds.meta['format_version']}, ocon_env {ds.meta.get('package_version')})")
     print(ds.summary())

@@ -577,9 +577,9 @@ def _trig(theta: np.ndarray):
     return ch * ch - sh * sh, 2.0 * sh * ch, ch, sh
 
 
-def _positions(shape: _Shape, theta: np.ndarray) -> np.ndarray:
+def _positions(shape: _Shape, theta: np.ndarray, trig=None) -> np.ndarray:
     """Base-frame curve points (..., 3) at phases theta (B, N) (or (B, G, N) with expanded constants)."""
-    c1, s1, ch, sh = _trig(theta)
+    c1, s1, ch, sh = _trig(theta) if trig is None else trig
     c2, s2, _ = shape.theta2(s1, ch, sh)
     _, _, m0, m1, m2 = shape.local(c2, s2)
     return np.stack([c1 * m0 - s1 * m1, s1 * m0 + c1 * m1, m2], -1)
@@ -664,16 +664,16 @@ def _free_phases(shape: _Shape, y: np.ndarray, n_samples: int, newton_steps: int
     grid = _grid(n_samples)
     b, n = y.shape[:2]
     theta0 = np.empty((b, n))
-    d_best = np.empty((b, n))
+    k_best = np.empty((b, n), dtype=np.intp)
     rows = np.arange(b)[:, None]
     for lo in range(0, b, _CHUNK):
         sl = slice(lo, lo + _CHUNK)
         d2 = _sample_distances(shape.rows(sl, _DENSE), y[sl].astype(_DENSE), grid)
         k = _ordered_indices(d2) if ordered else np.argmin(d2, axis=-1)
         r = rows[: len(k)]
-        d_best[sl] = d2[r, np.arange(n), k]
+        k_best[sl] = k
         theta0[sl] = grid.theta[k] + _parabola(d2, k, r) * (_TWO_PI / n_samples)
-    return _refine(shape, y, theta0, np.maximum(d_best, 0.0), _TWO_PI / n_samples, newton_steps)
+    return _refine(shape, y, theta0, k_best, n_samples, newton_steps)
 
 
 def _parabola(d2, k, rows):
@@ -687,13 +687,14 @@ def _parabola(d2, k, rows):
     return np.where(curv > 0.0, np.clip(0.5 * (dm - dp) / np.maximum(curv, 1e-30), -0.5, 0.5), 0.0)
 
 
-def _refine(shape, y, theta0, d0, cell, newton_steps):
-    """Newton on each phase within one sample cell of theta0; the sample wins where it is nearer.
+def _refine(shape, y, theta0, k, n_samples, newton_steps):
+    """Newton on each phase within one sample cell of theta0; the sample k wins where it is nearer.
 
     ``newton_steps`` steps for every phase, then up to ``_POLISH`` more for the phases whose last
     step still exceeded 1e-12 rad (a minority: only those are recomputed). Returns (theta in
     [0, 2 pi), base-frame points (B, N, 3)).
     """
+    cell = _TWO_PI / n_samples
     start = theta0
     theta = theta0
     step = None
@@ -705,11 +706,23 @@ def _refine(shape, y, theta0, d0, cell, newton_steps):
         theta = _polish(shape, y, start, theta, step, cell)
     p = _positions(shape, theta)
     d = np.sum((p - y) ** 2, axis=-1)
-    worse = d > d0 * (1.0 + 1e-5) + 1e-30  # d0 is float32 (the dense search): rounding is not "worse"
+    g = _grid64(n_samples)
+    p0 = _positions(shape, None, (g[0][k], g[1][k], g[2][k], g[3][k]))  # the samples, in float64
+    worse = d > np.sum((p0 - y) ** 2, axis=-1)
     if worse.any():
-        theta = np.where(worse, _sample_theta(start, cell), theta)
-        p = np.where(worse[..., None], _positions(shape, theta), p)
+        theta = np.where(worse, _TWO_PI * k / n_samples, theta)
+        p = np.where(worse[..., None], p0, p)
     return np.mod(theta, _TWO_PI), p
+
+
+_GRIDS64: dict = {}
+
+
+def _grid64(n: int):
+    if n not in _GRIDS64:
+        th = _TWO_PI * np.arange(n) / n
+        _GRIDS64[n] = (np.cos(th), np.sin(th), np.cos(0.5 * th), np.sin(0.5 * th))
+    return _GRIDS64[n]
 
 
 _POLISH = 6  # extra Newton steps at most, only where the phase has not converged
@@ -732,11 +745,6 @@ def _polish(shape, y, start, theta, step, cell):
         theta = theta.copy()
         theta[rows, cols] = new[:, 0]
     return theta
-
-
-def _sample_theta(theta, cell):
-    """The sample angle nearest theta (undoes the parabola offset)."""
-    return np.round(theta / cell) * cell
 
 
 def _ordered_indices(d2: np.ndarray) -> np.ndarray:

@@ -1,0 +1,313 @@
+"""Path-synthesis problems: a seeded generator (so training never runs out of data) and fixed sets.
+
+The distribution (:class:`ProblemConfig` holds every number; defaults in brackets):
+
+* (a12, alpha12) uniform over the paper's Gate-1 domain: a12 in [0.02, 0.48] U [0.52, 0.98],
+  alpha12 in [5, 178] U [185, 355] degrees, each uniform over its union, pairs failing Gate 1 redrawn;
+* coupler point q ~ N(c, sigma^2 I) around the coupler link: c = (-a23 / 2, 0, 0) is the midpoint of
+  link 23 in the coupler frame (joint 3 at the origin, joint 2 at (-a23, 0, 0)), sigma [0.5];
+* scale log-uniform in [0.1, 10]; rotation uniform on SO(3) (normalized Gaussian quaternion);
+  translation ~ N(0, (s tau)^2 I), tau [1];
+* N [6] waypoints at theta1 uniform over the whole cycle, or (``arc_deg`` = (lo, hi)) over an arc of
+  span ~ U[lo, hi] degrees (the issue's arc mode: 90-360) from a uniform start; stored sorted
+  ascending, so their order is the driving order;
+* optional Gaussian noise of standard deviation ``noise_std`` x rho per coordinate (rho: the RMS
+  radius of the clean waypoints about their centroid); ``clean`` keeps the exact ones.
+
+Two gates, with the counts they reject in ``meta["gates"]``: ``near_circular`` rejects a design whose
+curve (64 samples) lies within ``circle_tol`` [1e-2] (RMS, relative to its radius) of a circle (q on
+the joint-2 or joint-3 axis traces one exactly: the paper's degenerate case, where 3 waypoints fix
+everything); ``waypoints_too_close`` rejects a set whose closest two waypoints are nearer than
+``min_separation`` [1e-2] x rho.
+
+Fixed sets: :data:`SETS` (``val``, ``test``: 500 problems each, N = 6, fixed seeds), written by
+:func:`save` (atomic, byte-identical for one config) and checked by :func:`load` (content hash).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import dataset as D
+from . import kinematics as K
+from . import path as P
+
+FORMAT_VERSION = 1
+_ARRAYS = ("x", "theta", "waypoints", "clean")
+_TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class ProblemConfig:
+    """Everything that determines a problem set's bytes (module docstring: the distribution)."""
+
+    n_problems: int = 500
+    """Problems in the set."""
+    n_waypoints: int = 6
+    """Waypoints per problem (N = 6 determines finitely many solutions in world + free)."""
+    seed: int = 0
+    """Seed of the generator."""
+    arc_deg: tuple[float, float] | None = None
+    """Arc mode: waypoint span ~ U[lo, hi] degrees of theta1 (e.g. 90,360); none: the whole cycle."""
+    noise_std: float = 0.0
+    """Gaussian noise on the waypoints, per coordinate, relative to rho."""
+    point_std: float = 0.5
+    """sigma of the coupler point around the midpoint of link 23 (normalized units)."""
+    scale_range: tuple[float, float] = (0.1, 10.0)
+    """Scale, log-uniform in this range."""
+    translation_std: float = 1.0
+    """tau: translation ~ N(0, (scale tau)^2)."""
+    circle_tol: float = 1e-2
+    """near_circular gate: reject a curve within this relative RMS distance of a circle."""
+    min_separation: float = 1e-2
+    """waypoints_too_close gate: minimum pairwise waypoint distance / rho."""
+
+    def __post_init__(self):
+        if self.n_problems < 1 or self.n_waypoints < 2:
+            raise ValueError(f"n_problems must be >= 1 and n_waypoints >= 2, got {self.n_problems}, {self.n_waypoints}")
+        if self.arc_deg is not None:
+            lo, hi = self.arc_deg
+            if not 0.0 < lo <= hi <= 360.0:
+                raise ValueError(f"arc_deg must satisfy 0 < lo <= hi <= 360, got {self.arc_deg}")
+        lo, hi = self.scale_range
+        if not 0.0 < lo <= hi:
+            raise ValueError(f"scale_range must satisfy 0 < lo <= hi, got {self.scale_range}")
+        for name in ("noise_std", "point_std", "translation_std", "circle_tol", "min_separation"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {v}")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ProblemConfig:
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"unknown problem config field(s): {sorted(unknown)}")
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+
+SETS = {
+    "val": ProblemConfig(n_problems=500, n_waypoints=6, seed=10_001),
+    "test": ProblemConfig(n_problems=500, n_waypoints=6, seed=20_002),
+}
+"""The fixed validation and test sets (world frame, whole cycle, no noise)."""
+
+
+@dataclass
+class Problems:
+    """A set of path-synthesis problems.
+
+    Attributes:
+        x: (M, 12) the true designs, flat (:mod:`ocon_env.path`).
+        theta: (M, N) their driving angles at the waypoints, ascending.
+        waypoints: (M, N, 3) what a solver sees (noisy if ``noise_std`` > 0).
+        clean: (M, N, 3) the exact waypoints.
+        meta: config, gate counts, format version, content hash.
+    """
+
+    x: np.ndarray
+    theta: np.ndarray
+    waypoints: np.ndarray
+    clean: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.x.shape[0])
+
+    @property
+    def config(self) -> ProblemConfig:
+        return ProblemConfig.from_dict(self.meta["config"])
+
+    @property
+    def content_hash(self) -> str:
+        return D.array_hash({k: getattr(self, k) for k in _ARRAYS}, json.dumps(self.meta["config"], sort_keys=True))
+
+    def design(self, i: int) -> P.Design:
+        return P.Design.from_vector(self.x[i])
+
+    def save(self, path):
+        return save(self, path)
+
+    def summary(self) -> str:
+        c = self.config
+        lines = [f"problems: {len(self)} (N = {c.n_waypoints}, seed {c.seed}, hash {self.content_hash[:16]})"]
+        lines.append("gates:")
+        lines += [f"  {k:<28} {v}" for k, v in self.meta.get("gates", {}).items()]
+        span = "whole cycle" if c.arc_deg is None else f"arc {c.arc_deg[0]:g}-{c.arc_deg[1]:g} deg"
+        lines.append(f"waypoints over the {span}, noise {c.noise_std:g} rho")
+        return "\n".join(lines)
+
+
+def generate(config: ProblemConfig | None = None, *, rng=None, **overrides) -> Problems:
+    """Draw ``config.n_problems`` problems (module docstring). ``rng`` (a Generator) replaces the seed."""
+    config = dataclasses.replace(config or ProblemConfig(), **overrides)
+    rng = np.random.default_rng(config.seed) if rng is None else rng
+    m = config.n_problems
+    gates = {"drawn": 0, "gate1_rejected_no_real_alpha23": 0, "near_circular": 0, "waypoints_too_close": 0}
+    xs, thetas, clean = [], [], []
+    have = 0
+    while have < m:
+        if gates["drawn"] > 1000 * m + 10_000:
+            raise ValueError(f"the gates reject nearly everything ({gates}): loosen circle_tol / min_separation")
+        block = max(16, 2 * (m - have))
+        x, th, w, counts = _draw_block(rng, block, config)
+        for k, v in counts.items():
+            gates[k] += v
+        take = min(len(x), m - have)
+        xs.append(x[:take])
+        thetas.append(th[:take])
+        clean.append(w[:take])
+        have += take
+    x, theta, clean = np.concatenate(xs), np.concatenate(thetas), np.concatenate(clean)
+    gates["kept"] = m
+    if config.noise_std > 0.0:
+        rho = P.waypoint_radius(clean)
+        waypoints = clean + rng.normal(0.0, 1.0, clean.shape) * (config.noise_std * rho)[:, None, None]
+    else:
+        waypoints = clean.copy()
+    from . import __version__
+
+    meta = {
+        "format_version": FORMAT_VERSION,
+        "task": "path",
+        "package_version": __version__,
+        "config": config.to_dict(),
+        "gates": gates,
+    }
+    probs = Problems(x=x, theta=theta, waypoints=waypoints, clean=clean, meta=meta)
+    probs.meta["content_hash"] = probs.content_hash
+    return probs
+
+
+def _union(rng, bounds, size):
+    lo1, hi1, lo2, hi2 = bounds
+    len1, len2 = hi1 - lo1, hi2 - lo2
+    u = rng.uniform(0.0, len1 + len2, size)
+    return np.where(u < len1, lo1 + u, lo2 + (u - len1))
+
+
+def _draw_block(rng, size: int, c: ProblemConfig):
+    """One block of candidates through the gates, in a fixed order of draws (reproducible)."""
+    n = c.n_waypoints
+    a12 = _union(rng, (0.02, 0.48, 0.52, 0.98), size)
+    alpha12 = np.radians(_union(rng, (5.0, 178.0, 185.0, 355.0), size))
+    q = rng.normal(0.0, c.point_std, (size, 3))
+    q[:, 0] -= 0.5 * (1.0 - a12)
+    log_s = rng.uniform(math.log(c.scale_range[0]), math.log(c.scale_range[1]), size)
+    quat = rng.normal(size=(size, 4))
+    t = rng.normal(0.0, c.translation_std, (size, 3)) * np.exp(log_s)[:, None]
+    if c.arc_deg is None:
+        theta = np.sort(rng.uniform(0.0, _TWO_PI, (size, n)), axis=1)
+    else:
+        span = np.radians(rng.uniform(c.arc_deg[0], c.arc_deg[1], size))
+        start = rng.uniform(0.0, _TWO_PI, size)
+        theta = np.mod(start[:, None] + span[:, None] * np.sort(rng.uniform(0.0, 1.0, (size, n)), axis=1), _TWO_PI)
+    ok1 = K.alpha23(a12, alpha12)[1]
+    counts = {"drawn": size, "gate1_rejected_no_real_alpha23": int(np.sum(~ok1))}
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    quat *= np.where(quat[:, :1] < 0, -1.0, 1.0)  # w >= 0: rotation angle in [0, pi]
+    vnorm = np.linalg.norm(quat[:, 1:], axis=1)
+    angle = 2.0 * np.arctan2(vnorm, quat[:, 0])
+    rotvec = quat[:, 1:] * np.where(vnorm > 0, angle / np.maximum(vnorm, 1e-300), 0.0)[:, None]
+    x = np.column_stack([a12, alpha12, log_s, q, rotvec, t])[ok1]
+    theta = theta[ok1]
+    circ = _circularity(x)
+    ok2 = circ > c.circle_tol
+    counts["near_circular"] = int(np.sum(~ok2))
+    x, theta = x[ok2], theta[ok2]
+    w = _trace(x, theta)
+    rho = P.waypoint_radius(w)
+    pair = np.sum((w[:, :, None] - w[:, None]) ** 2, -1)
+    sep = np.sqrt(np.min(np.where(np.eye(n, dtype=bool), np.inf, pair), axis=(1, 2)))
+    ok3 = sep >= c.min_separation * rho
+    counts["waypoints_too_close"] = int(np.sum(~ok3))
+    return x[ok3], theta[ok3], w[ok3], counts
+
+
+def _trace(x: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """World positions (M, N, 3) of flat designs x (M, 12) at theta (M, N), through Design's formulas."""
+    a12, alpha12 = x[:, 0:1], x[:, 1:2]
+    p = np.stack([K.coupler_positions(theta[i], a12[i], alpha12[i], x[i, 3:6]) for i in range(len(x))])
+    rot = P.rotation_matrix(x[:, 6:9])
+    return np.exp(x[:, 2])[:, None, None] * np.einsum("bij,bnj->bni", rot, p) + x[:, None, 9:12]
+
+
+def _circularity(x: np.ndarray, n_samples: int = 64) -> np.ndarray:
+    """RMS distance of each base-frame curve (64 samples) from its best circle, over that circle's radius.
+
+    The plane from the scatter matrix (smallest eigenvector), then an algebraic (Kasa) circle fit in
+    it; out-of-plane offsets count in the residual. 0 for the exact circles of q on a joint axis.
+    """
+    theta = _TWO_PI * np.arange(n_samples) / n_samples
+    th = np.broadcast_to(theta, (len(x), n_samples))
+    base = x.copy()
+    base[:, 2], base[:, 6:] = 0.0, 0.0  # the curve in the base frame: scale 1, no rotation, no shift
+    p = _trace(base, th)
+    p = p - p.mean(axis=1, keepdims=True)
+    _, vecs = np.linalg.eigh(np.einsum("bni,bnj->bij", p, p))
+    uv = np.einsum("bni,bik->bnk", p, vecs[:, :, 1:])  # in-plane coordinates
+    h = np.einsum("bni,bi->bn", p, vecs[:, :, 0])  # out of plane
+    a = np.concatenate([uv, np.ones_like(uv[..., :1])], axis=-1)
+    rhs = np.sum(uv * uv, -1)
+    sol = np.linalg.solve(np.einsum("bni,bnj->bij", a, a), np.einsum("bni,bn->bi", a, rhs)[..., None])[..., 0]
+    center = 0.5 * sol[:, :2]
+    radius = np.sqrt(np.maximum(sol[:, 2] + np.sum(center**2, -1), 1e-300))
+    r_in = np.linalg.norm(uv - center[:, None], axis=-1)
+    res = np.sqrt(np.mean((r_in - radius[:, None]) ** 2 + h**2, axis=1))
+    return res / radius
+
+
+# -- files -----------------------------------------------------------------------------------------
+
+
+def save(probs: Problems, path):
+    """Write one ``.npz`` atomically; the same config gives the same bytes."""
+    meta = dict(probs.meta, content_hash=probs.content_hash)
+    return D.write_archive(path, {k: getattr(probs, k) for k in _ARRAYS}, meta)
+
+
+def load(path) -> Problems:
+    """Read a problem set; a missing array, another format or a content-hash mismatch is a ``ValueError``."""
+    arrays, meta = D.read_archive(path, _ARRAYS)
+    if meta.get("format_version") != FORMAT_VERSION or meta.get("task") != "path":
+        raise ValueError(
+            f"{path} is not a path problem set of format {FORMAT_VERSION} (format {meta.get('format_version')!r}, "
+            f"task {meta.get('task')!r}): regenerate it with `ocon data generate --task path`"
+        )
+    for key in ("config", "gates", "content_hash"):
+        if key not in meta:
+            raise ValueError(f"{path} metadata lacks {key!r}")
+    ProblemConfig.from_dict(meta["config"])
+    probs = Problems(**arrays, meta=meta)
+    if probs.content_hash != meta["content_hash"]:
+        raise ValueError(f"{path} failed its content-hash check: the file is corrupted or was edited")
+    return probs
+
+
+def problem_set(split: str = "val", **overrides) -> Problems:
+    """A fixed set of :data:`SETS` (or a variant by overrides), generated and cached on first use."""
+    if split not in SETS:
+        raise ValueError(f"split must be one of {sorted(SETS)}, got {split!r}")
+    config = dataclasses.replace(SETS[split], **overrides)
+    key = hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
+    path = D.cache_dir() / f"path-{split}-v{FORMAT_VERSION}-{key}.npz"
+    if path.is_file():
+        try:
+            return load(path)
+        except ValueError:
+            pass  # stale or corrupted cache: regenerate
+    probs = generate(config)
+    try:
+        save(probs, path)
+    except OSError:
+        pass
+    return probs

@@ -1,0 +1,225 @@
+"""Path synthesis: canonical frame, degrees of freedom, the problem generator and its files."""
+
+from __future__ import annotations
+
+import zipfile
+
+import numpy as np
+import pytest
+
+from ocon_cli.main import main
+from ocon_env import kinematics as K
+from ocon_env import path as P
+from ocon_env import path_data as PD
+
+# -- canonical frame ---------------------------------------------------------------------------------
+
+
+def _random_rotation(rng):
+    return P.rotation_matrix(rng.normal(size=3) * 2)
+
+
+def test_canonical_frame_properties():
+    rng = np.random.default_rng(0)
+    w = rng.normal(size=(7, 3)) * [3.0, 1.0, 0.2] + [5, -2, 1]
+    c = P.canonicalize(w)
+    # centroid 0 and rho 1 to round-off of coordinates ~ 1
+    np.testing.assert_allclose(c.points.mean(0), 0, atol=1e-14)
+    assert abs(np.sqrt(np.mean(np.sum(c.points**2, 1))) - 1) <= 1e-14
+    cov = c.points.T @ c.points / 7
+    np.testing.assert_allclose(cov - np.diag(np.diag(cov)), 0, atol=1e-14)  # principal axes
+    assert np.all(np.diff(np.diag(cov)) < 0)
+    assert np.all(np.mean(c.points[:, :2] ** 3, 0) > 0)  # signs fixed by the third moments
+    assert abs(np.linalg.det(c.axes) - 1) <= 1e-14 and not c.degenerate
+
+
+def test_canonical_round_trip_is_exact():
+    rng = np.random.default_rng(1)
+    probs = PD.generate(n_problems=20, seed=1)
+    for i in range(20):
+        w, d = probs.waypoints[i], probs.design(i)
+        c = P.canonicalize(w)
+        np.testing.assert_allclose(c.points_to_world(c.points), w, atol=1e-13 * np.abs(w).max())
+        dc = c.design_to_canonical(d)
+        back = c.design_to_world(dc)
+        # two similarity products: round-off of the pose entries
+        np.testing.assert_allclose(back.to_vector(), d.to_vector(), atol=1e-12 * max(1, np.abs(d.translation).max()))
+        # the canonical design traces the canonical points
+        assert float(P.fit(dc, c.points).fit) <= 1e-12
+        np.testing.assert_allclose(
+            c.vector_to_world(dc.to_vector()), d.to_vector(), atol=1e-12 * max(1, np.abs(d.translation).max())
+        )
+    del rng
+
+
+def test_canonical_points_are_invariant_to_similarity_and_order():
+    rng = np.random.default_rng(2)
+    w = rng.normal(size=(6, 3)) * [2.0, 1.0, 0.5]
+    c = P.canonicalize(w)
+    for _ in range(10):
+        rot, t, s = _random_rotation(rng), rng.normal(size=3) * 10, np.exp(rng.normal())
+        perm = rng.permutation(6)
+        moved = P.canonicalize(s * w[perm] @ rot.T + t)
+        # eigenvectors of a well-separated spectrum: round-off over the gap (gaps here are ~ 0.5)
+        np.testing.assert_allclose(moved.points, c.points[perm], atol=1e-12)
+
+
+def test_degenerate_axes_are_flagged_and_still_exact():
+    # a regular hexagon: two equal variances, and symmetric (third moments 0)
+    ang = np.arange(6) * np.pi / 3
+    hexagon = np.column_stack([np.cos(ang), np.sin(ang), np.zeros(6)]) * 2.0 + 1.0
+    c = P.canonicalize(hexagon)
+    assert c.degenerate
+    np.testing.assert_allclose(c.points_to_world(c.points), hexagon, atol=1e-14)
+    assert abs(np.linalg.det(c.axes) - 1) <= 1e-14
+    two = P.canonicalize(np.array([[0.0, 0, 0], [1.0, 0, 0]]))  # N = 2: a line, two zero variances
+    assert two.degenerate
+    # zero third moment: the documented fallback makes the first point's coordinate positive
+    np.testing.assert_allclose(two.points[:, 0], [1, -1], atol=1e-15)
+    with pytest.raises(ValueError, match="coincide"):
+        P.canonicalize(np.ones((4, 3)))
+
+
+# -- degrees of freedom -----------------------------------------------------------------------------
+
+
+def _full_jacobian(probs, timing, frame):
+    w = probs.waypoints
+    if frame == "base":
+        w = np.stack([K.coupler_positions(t, x[0], x[1], x[3:6]) for x, t in zip(probs.x, probs.theta, strict=True)])
+    kw = {"delta": probs.theta - probs.theta[:, :1]} if timing == "timed" else {}
+    r = P.fit(probs.x, w, timing, frame, jacobian=True, **kw)
+    b, n = probs.theta.shape
+    jx = r.jacobian.reshape(b, 3 * n, 12)[:, :, [0, 1, 3, 4, 5] if frame == "base" else slice(None)]
+    if timing == "timed":
+        jt = r.jacobian_theta.reshape(b, 3 * n, 1)
+    else:
+        jt = np.zeros((b, 3 * n, n))
+        for j in range(n):
+            jt[:, 3 * j : 3 * j + 3, j] = r.jacobian_theta[:, j]
+    jac = np.concatenate([jx, jt], -1)
+    return jac / np.linalg.norm(jac, axis=1, keepdims=True), r.fit
+
+
+# (frame, timing): unknowns as a function of N. ordered timing has the free count (order is an inequality)
+UNKNOWNS = {("world", "free"): lambda n: 12 + n, ("world", "timed"): lambda n: 13, ("base", "free"): lambda n: 5 + n}
+UNKNOWNS[("base", "timed")] = lambda n: 6
+
+
+@pytest.mark.parametrize("frame, timing", list(UNKNOWNS))
+@pytest.mark.parametrize("n", [3, 5, 6, 9])
+def test_generic_rank_is_min_of_equations_and_unknowns(frame, timing, n):
+    probs = PD.generate(n_problems=12, n_waypoints=n, seed=100 + n)
+    jac, fit = _full_jacobian(probs, timing, frame)
+    assert fit.max() <= 1e-12  # on the curve: the Jacobian of a zero-residual problem
+    unknowns = UNKNOWNS[(frame, timing)](n)
+    assert jac.shape[1:] == (3 * n, unknowns)
+    sv = np.linalg.svd(jac, compute_uv=False)
+    rel = sv / sv[:, :1]
+    # unit columns in float64: the Jacobian is exact to ~1e-15, so a true zero singular value reads
+    # below 1e-13; measured smallest non-zero ones are 1e-5 .. 1e-3 (median), 1e-10 leaves margin both ways
+    ranks = np.sum(rel > 1e-10, axis=1)
+    assert np.all(ranks == min(3 * n, unknowns))
+
+
+# -- the generator -----------------------------------------------------------------------------------
+
+
+def test_generator_is_seeded_and_counts_its_gates():
+    a, b = PD.generate(n_problems=40, seed=3), PD.generate(n_problems=40, seed=3)
+    assert a.content_hash == b.content_hash and np.array_equal(a.waypoints, b.waypoints)
+    assert PD.generate(n_problems=40, seed=4).content_hash != a.content_hash
+    g = a.meta["gates"]
+    assert g["kept"] == 40 and g["gate1_rejected_no_real_alpha23"] > 0 and g["near_circular"] > 0
+    assert g["drawn"] >= 40 + g["gate1_rejected_no_real_alpha23"] + g["near_circular"] + g["waypoints_too_close"]
+    assert np.all(K.alpha23(a.x[:, 0], a.x[:, 1])[1])
+    assert float(P.fit(a.x, a.waypoints).fit.max()) <= 1e-12
+
+
+def test_generator_distribution_edges():
+    p = PD.generate(n_problems=300, seed=5)
+    a12, deg = p.x[:, 0], np.degrees(p.x[:, 1])
+    assert np.all(((a12 >= 0.02) & (a12 <= 0.48)) | ((a12 >= 0.52) & (a12 <= 0.98)))
+    assert np.all(((deg >= 5) & (deg <= 178)) | ((deg >= 185) & (deg <= 355)))
+    s = np.exp(p.x[:, 2])
+    assert s.min() >= 0.1 and s.max() <= 10
+    assert np.all(np.diff(p.theta, axis=1) >= 0)  # ascending: the driving order
+    assert np.all(PD._circularity(p.x) > 1e-2)
+
+
+def test_near_circular_gate_sees_the_joint_axis_circles():
+    p = PD.generate(n_problems=3, seed=6)
+    x = p.x.copy()
+    x[:, 3:6] = [0.0, 0.0, 0.7]  # on the joint-3 axis: a circle
+    assert np.all(PD._circularity(x) <= 1e-12)
+
+
+def test_arc_mode_and_relative_noise():
+    p = PD.generate(n_problems=200, seed=7, arc_deg=(90.0, 120.0), noise_std=0.01)
+    span = np.degrees(np.mod(p.theta[:, -1] - p.theta[:, 0], 2 * np.pi))
+    unwrapped = np.degrees(np.max(np.diff(np.sort(p.theta, 1), axis=1, append=p.theta[:, :1] + 2 * np.pi), 1))
+    assert np.all((span <= 120 + 1e-9) | (unwrapped >= 240 - 1e-9))  # inside one arc of <= 120 deg
+    rel = (p.waypoints - p.clean) / P.waypoint_radius(p.clean)[:, None, None]
+    assert abs(rel.std() - 0.01) <= 0.001  # 3600 draws: std of the std ~ 0.01 / sqrt(7200) ~ 1.2e-4
+    assert float(P.fit(p.x, p.clean).fit.max()) <= 1e-12
+
+
+def test_bad_config_is_a_clear_error():
+    with pytest.raises(ValueError, match="arc_deg"):
+        PD.ProblemConfig(arc_deg=(10.0, 400.0))
+    with pytest.raises(ValueError, match="n_waypoints"):
+        PD.ProblemConfig(n_waypoints=1)
+    with pytest.raises(ValueError, match="unknown"):
+        PD.ProblemConfig.from_dict({"colour": 1})
+
+
+# -- files -----------------------------------------------------------------------------------------
+
+
+def test_files_are_byte_identical_and_validated(tmp_path):
+    a, b = tmp_path / "a.npz", tmp_path / "b.npz"
+    PD.generate(n_problems=30, seed=8).save(a)
+    PD.generate(n_problems=30, seed=8).save(b)
+    assert a.read_bytes() == b.read_bytes()
+    loaded = PD.load(a)
+    assert np.array_equal(loaded.x, PD.generate(n_problems=30, seed=8).x)
+    assert not list(tmp_path.glob(".*tmp"))  # atomic write leaves no temporary behind
+    # truncated
+    bad = tmp_path / "truncated.npz"
+    bad.write_bytes(a.read_bytes()[:200])
+    with pytest.raises(ValueError, match="truncated or corrupted"):
+        PD.load(bad)
+    # edited array: the hash catches it
+    edited = tmp_path / "edited.npz"
+    with zipfile.ZipFile(a) as zin, zipfile.ZipFile(edited, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item)
+            if item.filename == "waypoints.npy":
+                data = data[:-8] + np.float64(1.0).tobytes()
+            zout.writestr(item, data)
+    with pytest.raises(ValueError, match="content-hash"):
+        PD.load(edited)
+    with pytest.raises(ValueError, match="no archive"):
+        PD.load(tmp_path / "missing.npz")
+
+
+def test_fixed_sets_are_cached(tmp_path, monkeypatch):
+    monkeypatch.setenv("OCON_CACHE_DIR", str(tmp_path))
+    v = PD.problem_set("val", n_problems=20)
+    assert len(v) == 20 and v.config.seed == PD.SETS["val"].seed
+    assert len(list(tmp_path.glob("path-val-*.npz"))) == 1
+    assert PD.problem_set("val", n_problems=20).content_hash == v.content_hash
+    assert PD.problem_set("test", n_problems=20).content_hash != v.content_hash
+    with pytest.raises(ValueError, match="split"):
+        PD.problem_set("train")
+
+
+def test_cli_generate_task_path(tmp_path, capsys):
+    out = tmp_path / "p.npz"
+    assert (
+        main(["data", "generate", "--task", "path", "--path-set", "test", "--n-problems", "25", "--out", str(out)]) == 0
+    )
+    assert PD.load(out).config == PD.ProblemConfig(**{**PD.SETS["test"].to_dict(), "n_problems": 25})
+    assert main(["data", "info", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "near_circular" in text and "path problems" in text
