@@ -108,12 +108,26 @@ def _right_jacobian(r: np.ndarray) -> np.ndarray:
 
 
 def rotation_vector(matrix) -> np.ndarray:
-    """The rotation vector (..., 3) of proper rotation(s) (..., 3, 3), |r| <= pi (scipy)."""
-    from scipy.spatial.transform import Rotation
+    """The rotation vector (..., 3) of proper rotation(s) (..., 3, 3), |r| <= pi.
 
+    r = angle / (2 sin angle) vee(R - R^T) (a series below angle 1e-4); rotations within 1e-3 rad
+    of a half turn, where that form loses digits, go through scipy.
+    """
     m = np.asarray(matrix, dtype=np.float64)
-    flat = Rotation.from_matrix(m.reshape(-1, 3, 3)).as_rotvec()
-    return flat.reshape(m.shape[:-2] + (3,))
+    tr = np.trace(m, axis1=-2, axis2=-1)
+    angle = np.arccos(np.clip(0.5 * (tr - 1.0), -1.0, 1.0))
+    vee = np.stack([m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1)
+    small = angle < 1e-4
+    sin = np.where(small, 1.0, np.sin(angle))
+    factor = np.where(small, 0.5 * (1.0 + angle * angle / 6.0), 0.5 * angle / sin)
+    r = factor[..., None] * vee
+    near_pi = angle > np.pi - 1e-3
+    if np.any(near_pi):
+        from scipy.spatial.transform import Rotation
+
+        r = np.array(r)
+        r[near_pi] = Rotation.from_matrix(m[near_pi].reshape(-1, 3, 3)).as_rotvec()
+    return r
 
 
 def _check_rotation(name: str, rotation) -> np.ndarray:
@@ -312,6 +326,19 @@ class Design:
             raise ValueError(f"design JSON lacks {missing}")
         return cls(d["a12"], d["alpha12"], d["scale"], d["point"], d["rotation"], d["translation"])
 
+    def __eq__(self, other) -> bool:
+        """Exact equality of all fields (designs with the same curve but other parameters differ)."""
+        if not isinstance(other, Design):
+            return NotImplemented
+        return (
+            self.a12 == other.a12
+            and self.alpha12 == other.alpha12
+            and self.scale == other.scale
+            and all(np.array_equal(getattr(self, k), getattr(other, k)) for k in ("point", "rotation", "translation"))
+        )
+
+    __hash__ = None
+
     def __repr__(self) -> str:
         return (
             f"Design(a12={self.a12!r}, alpha12={self.alpha12!r}, scale={self.scale!r}, "
@@ -475,8 +502,9 @@ def fit(
 
     Returns:
         :class:`PathFit`. A design failing Gate 1 or with a12 outside (0, 1) has fit
-        ``INFEASIBLE_FIT + excess`` (:func:`feasibility`): finite, above any fit of a feasible design
-        on its own scale (a fit of 10 means a curve 10 rho away), decreasing toward feasibility.
+        ``INFEASIBLE_FIT + excess`` (:func:`feasibility`): finite, decreasing toward feasibility, and
+        above the fit of every feasible design whose curve passes within 10 rho of the waypoints (a
+        feasible design placed far away can score more: fits are distances, not bounded).
 
     Raises:
         ValueError: bad shapes, non-finite input, an unknown mode, coincident waypoints (rho = 0),
@@ -569,6 +597,12 @@ def _fit_flat(x, w, rho, timing, frame, delta, want_jac, n_samples, newton_steps
             jac_theta[~feasible] = 0.0
         out["jacobian"], out["jacobian_theta"] = jac, jac_theta
     return out
+
+
+def base_positions(x: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Base-frame curve points (B, N, 3) of feasible flat designs x (B, 12) at theta (B, N), vectorized
+    over per-design coupler points (the closed form of the module docstring; no validation)."""
+    return _positions(_Shape(x[:, 0:1], x[:, 1:2], x[:, 3:6]), theta)
 
 
 def _trig(theta: np.ndarray):
@@ -918,6 +952,15 @@ class Canonical:
         rot = self.axes @ rotation_matrix(x[..., 6:9])
         x[..., 9:12] = self.centroid + self.rho * x[..., 9:12] @ self.axes.T
         x[..., 2] += math.log(self.rho)
+        x[..., 6:9] = rotation_vector(rot)
+        return x
+
+    def vector_to_canonical(self, x) -> np.ndarray:
+        """Flat designs (..., 12) in the waypoints' frame -> the canonical frame (no validation)."""
+        x = np.array(x, dtype=np.float64)
+        rot = self.axes.T @ rotation_matrix(x[..., 6:9])
+        x[..., 9:12] = (x[..., 9:12] - self.centroid) @ self.axes / self.rho
+        x[..., 2] -= math.log(self.rho)
         x[..., 6:9] = rotation_vector(rot)
         return x
 

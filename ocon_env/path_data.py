@@ -235,8 +235,7 @@ def _draw_block(rng, size: int, c: ProblemConfig):
 
 def _trace(x: np.ndarray, theta: np.ndarray) -> np.ndarray:
     """World positions (M, N, 3) of flat designs x (M, 12) at theta (M, N), through Design's formulas."""
-    a12, alpha12 = x[:, 0:1], x[:, 1:2]
-    p = np.stack([K.coupler_positions(theta[i], a12[i], alpha12[i], x[i, 3:6]) for i in range(len(x))])
+    p = P.base_positions(x, theta)
     rot = P.rotation_matrix(x[:, 6:9])
     return np.exp(x[:, 2])[:, None, None] * np.einsum("bij,bnj->bni", rot, p) + x[:, None, 9:12]
 
