@@ -154,12 +154,19 @@ solve_sb3_sac = _sb3("sac")
 solve_sb3_ppo = _sb3("ppo")
 
 
-def _split_options(first, options: dict, prior_options) -> tuple[dict, dict]:
-    """Options the prior method accepts (e.g. ``checkpoint``) go to it; the rest to the search."""
+@functools.lru_cache(maxsize=32)
+def _prior_option_names(first) -> frozenset:
+    """The keyword-only options of a prior function (read once: inspect.signature costs ~0.1 ms a call)."""
     import inspect
 
-    names = {k for k, p in inspect.signature(first).parameters.items() if p.kind is inspect.Parameter.KEYWORD_ONLY}
-    names -= {"rng", "budget", "x0"}
+    kinds = inspect.signature(first).parameters.items()
+    names = {k for k, p in kinds if p.kind is inspect.Parameter.KEYWORD_ONLY}
+    return frozenset(names - {"rng", "budget", "x0"})
+
+
+def _split_options(first, options: dict, prior_options) -> tuple[dict, dict]:
+    """Options the prior method accepts (e.g. ``checkpoint``) go to it; the rest to the search."""
+    names = _prior_option_names(first)
     mine = dict(prior_options or {})
     mine.update({k: options[k] for k in list(options) if k in names})
     return mine, {k: v for k, v in options.items() if k not in names}
