@@ -17,37 +17,87 @@ from .result import SynthesisResult
 DEFAULT_FIT_TOL = 1e-9
 
 
+TASKS = ("bennett",)
+"""The problems a method can serve: "bennett" (waypoints of a Bennett 4R joint-3 point)."""
+FAMILIES = ("exact", "learned prior", "amortized", "RL", "search")
+"""The report's method families, in table order (the bench adds "reference" for its reference rows)."""
+_FAMILY_OF_KIND = {
+    "exact": "exact",
+    "search": "search",
+    "local": "search",
+    "amortized": "amortized",
+    "prior": "learned prior",
+}
+
+
 @dataclass(frozen=True)
 class Method:
+    """Every fact about one synthesis method; the bench, the report, the CLI and the tests read these.
+
+    Attributes:
+        name: the registry name (``synthesize(method=name)``).
+        solve: ``solve(problem, *, rng, budget, x0, **options) -> SolverOutput``.
+        kind: "exact" | "search" | "local" | "amortized" | "prior" (how it works).
+        summary: one line for listings.
+        needs: "oconnet" | "sb3" when it depends on an optional trained artefact, else None.
+        family: the report's family (default: from ``kind``; the SB3 policies are "RL").
+        vectorized: one call solves a whole batch at array speed (the bench runs it once on all problems).
+        slow: a global search (about 0.1-2 s per problem): the bench runs it on fewer problems.
+        display: its row position within its family in the report's tables.
+        tasks: the problems it serves (``TASKS``).
+    """
+
     name: str
     solve: Callable
-    kind: str  # "exact" | "search" | "local" | "amortized" | "prior"
+    kind: str
     summary: str
-    needs: str | None = None  # "oconnet" | "sb3" when it depends on an optional trained artefact
+    needs: str | None = None
+    family: str = ""
+    vectorized: bool = False
+    slow: bool = False
+    display: int = 0
+    tasks: tuple[str, ...] = ("bennett",)
+
+    def __post_init__(self):
+        if not self.family:
+            object.__setattr__(self, "family", _FAMILY_OF_KIND[self.kind])
+        if self.family not in FAMILIES:
+            raise ValueError(f"method {self.name!r}: unknown family {self.family!r}")
+        if self.vectorized and self.slow:
+            raise ValueError(f"method {self.name!r}: a vectorized method is not a slow global search")
+        if not set(self.tasks) <= set(TASKS):
+            raise ValueError(f"method {self.name!r}: unknown task(s) {sorted(set(self.tasks) - set(TASKS))}")
+
+    @property
+    def tier(self) -> str:
+        """The bench's cost tier: "fast" (vectorized), "medium" (one call per problem) or "slow" (global search)."""
+        return "fast" if self.vectorized else "slow" if self.slow else "medium"
 
 
+_V = dict(vectorized=True)
+_SLOW = dict(slow=True)
 _M = [
-    Method("analytic", analytic.solve, "exact", "closed-form circle fit (DESIGN.md section 2), batched"),
-    Method("de", search.solve_de, "search", "scipy differential_evolution, vectorized population scoring"),
-    Method("dual_annealing", search.solve_dual_annealing, "search", "scipy dual_annealing"),
-    Method("basinhopping", search.solve_basinhopping, "search", "scipy basinhopping with L-BFGS-B"),
-    Method("shgo", search.solve_shgo, "search", "scipy shgo (Sobol sampling)"),
-    Method("direct", search.solve_direct, "search", "scipy direct (DIRECT-L)"),
-    Method("multistart_lm", search.solve_multistart_lm, "search", "random restarts of the batched LM"),
-    Method("nelder_mead", search.solve_nelder_mead, "search", "scipy Nelder-Mead from x0 (or a random start)"),
-    Method("lm", local.solve_lm, "local", "scipy least_squares from x0, analytic Jacobian"),
-    Method("lm_batch", local.solve_lm_batch, "local", "vectorized Levenberg-Marquardt over many problems"),
-    Method("oconnet", prior.solve_oconnet, "amortized", "one forward pass of the pretrained O-ConNet", "oconnet"),
-    Method("atlas", atlas.solve_atlas, "amortized", "nearest training mechanism (KD-tree, standardized features)"),
-    Method("atlas_cvx", atlas.solve_atlas_cvx, "amortized", "cvxpy simplex combination of the k nearest entries"),
-    Method("sb3_sac", prior.solve_sb3_sac, "amortized", "shipped SB3 SAC one-shot policy", "sb3"),
-    Method("sb3_ppo", prior.solve_sb3_ppo, "amortized", "shipped SB3 PPO one-shot policy", "sb3"),
-    Method("oconnet+lm", prior.then_local(prior.solve_oconnet_prior), "prior", "O-ConNet prior, then LM", "oconnet"),
-    Method("atlas+lm", prior.then_local(atlas.solve_atlas), "prior", "atlas prior, then LM"),
-    Method("oconnet+de", prior.then_de(prior.solve_oconnet_prior), "prior", "O-ConNet prior, then DE around it", "oconnet"),
-    Method("atlas+de", prior.then_de(atlas.solve_atlas), "prior", "atlas prior, then DE around it"),
-    Method("sb3_sac+lm", prior.then_local(prior.solve_sb3_sac), "prior", "SB3 SAC prior, then LM", "sb3"),
-]
+    Method("analytic", analytic.solve, "exact", "closed-form circle fit (DESIGN.md section 2), batched", **_V, display=0),
+    Method("de", search.solve_de, "search", "scipy differential_evolution, vectorized population scoring", **_SLOW, display=11),
+    Method("dual_annealing", search.solve_dual_annealing, "search", "scipy dual_annealing", **_SLOW, display=12),
+    Method("basinhopping", search.solve_basinhopping, "search", "scipy basinhopping with L-BFGS-B", **_SLOW, display=13),
+    Method("shgo", search.solve_shgo, "search", "scipy shgo (Sobol sampling)", **_SLOW, display=14),
+    Method("direct", search.solve_direct, "search", "scipy direct (DIRECT-L)", **_SLOW, display=15),
+    Method("multistart_lm", search.solve_multistart_lm, "search", "random restarts of the batched LM", **_V, display=16),
+    Method("nelder_mead", search.solve_nelder_mead, "search", "scipy Nelder-Mead from x0 (or a random start)", display=17),
+    Method("lm", local.solve_lm, "local", "scipy least_squares from x0, analytic Jacobian", display=18),
+    Method("lm_batch", local.solve_lm_batch, "local", "vectorized Levenberg-Marquardt over many problems", **_V, display=19),
+    Method("oconnet", prior.solve_oconnet, "amortized", "one forward pass of the pretrained O-ConNet", "oconnet", **_V, display=6),
+    Method("atlas", atlas.solve_atlas, "amortized", "nearest training mechanism (KD-tree, standardized features)", **_V, display=7),
+    Method("atlas_cvx", atlas.solve_atlas_cvx, "amortized", "cvxpy simplex combination of the k nearest entries", display=8),
+    Method("sb3_sac", prior.solve_sb3_sac, "amortized", "shipped SB3 SAC one-shot policy", "sb3", family="RL", **_V, display=9),
+    Method("sb3_ppo", prior.solve_sb3_ppo, "amortized", "shipped SB3 PPO one-shot policy", "sb3", family="RL", **_V, display=10),
+    Method("oconnet+lm", prior.then_local(prior.solve_oconnet_prior), "prior", "O-ConNet prior, then LM", "oconnet", **_V, display=1),
+    Method("atlas+lm", prior.then_local(atlas.solve_atlas), "prior", "atlas prior, then LM", **_V, display=2),
+    Method("oconnet+de", prior.then_de(prior.solve_oconnet_prior), "prior", "O-ConNet prior, then DE around it", "oconnet", **_SLOW, display=4),
+    Method("atlas+de", prior.then_de(atlas.solve_atlas), "prior", "atlas prior, then DE around it", **_SLOW, display=5),
+    Method("sb3_sac+lm", prior.then_local(prior.solve_sb3_sac), "prior", "SB3 SAC prior, then LM", "sb3", **_V, display=3),
+]  # fmt: skip
 REGISTRY: dict[str, Method] = {m.name: m for m in _M}
 
 
@@ -60,9 +110,12 @@ def _sb3_available(algo: str) -> bool:
     return bool(check(algo)) if callable(check) else hasattr(sb3_agents, "propose")
 
 
-def methods(available: bool = False) -> list[str]:
-    """The registered method names; with ``available=True`` only those whose trained artefacts exist."""
-    names = list(REGISTRY)
+def methods(available: bool = False, task: str | None = None) -> list[str]:
+    """The registered method names (registry order); with ``available=True`` only those whose trained
+    artefacts exist, with ``task`` only those that serve it (``TASKS``)."""
+    if task is not None and task not in TASKS:
+        raise ValueError(f"unknown task {task!r}; valid tasks: {', '.join(TASKS)}")
+    names = [n for n, m in REGISTRY.items() if task is None or task in m.tasks]
     if not available:
         return names
     keep = []
@@ -74,6 +127,21 @@ def methods(available: bool = False) -> list[str]:
             continue
         keep.append(n)
     return keep
+
+
+def base_name(name: str) -> str:
+    """The registry name behind a bench row name: ``oconnet@CHECKPOINT`` (another shipped checkpoint)
+    and ``sb3_ppo[refine]`` (the method with options) run ``oconnet`` and ``sb3_ppo``."""
+    return name.partition("@")[0].partition("[")[0]
+
+
+def display_key(name: str) -> tuple[int, int]:
+    """Sort key of a (bench row) name in the report: its family's position, then its row within it;
+    names the registry does not know (reference rows) come after every method."""
+    m = REGISTRY.get(base_name(name))
+    if m is None:
+        return (len(FAMILIES), len(REGISTRY))
+    return (FAMILIES.index(m.family), m.display)
 
 
 def get_method(name) -> Method:

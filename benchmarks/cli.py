@@ -91,17 +91,21 @@ def _bench(ns: argparse.Namespace) -> int:
     from ocon_cli.args import build
     from ocon_cli.main import CLIError
 
+    from . import methods
     from . import synthesis as B
 
     if ns.list_methods:
-        names, why = B.registry_methods()
+        names, why = methods.registry_methods()
         if why:
             raise CLIError(why)
         for m in names:
-            print(f"{m:16s} {B.family(m):14s} {B.tier(m)}")
-        for v in B.shipped_variants():
-            print(f"{v:16s} {B.family(v):14s} {B.tier(v)} (registry method {B._base(v)} with {B.VARIANTS[v][1]})")
-        for m, label in B.REFERENCES.items():
+            print(f"{m:16s} {methods.family(m):14s} {methods.tier(m)}")
+        for v in methods.shipped_variants():
+            print(
+                f"{v:16s} {methods.family(v):14s} {methods.tier(v)} "
+                f"(registry method {methods.base(v)} with {methods.VARIANTS[v][1]})"
+            )
+        for m, label in methods.REFERENCES.items():
             print(f"{m:16s} {'reference':14s} {label}")
         return 0
     try:

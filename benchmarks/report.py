@@ -16,6 +16,7 @@ import numpy as np
 
 from ocon_env.files import write_bytes_atomic
 
+from . import methods
 from . import synthesis as B
 
 CSV_COLUMNS = (
@@ -60,7 +61,6 @@ TABLE_COLUMNS = (
 )
 """The main table's columns, in order."""
 
-FAMILY_ORDER = {f: i for i, f in enumerate(B.FAMILIES)}
 FAMILY_COLOURS = {
     "exact": "black",
     "learned prior": "tab:green",
@@ -192,46 +192,17 @@ def _num(v, std=None, kind="g") -> str:
     return s
 
 
-METHOD_ORDER = (
-    "analytic",
-    "oconnet+lm",
-    "atlas+lm",
-    "sb3_sac+lm",
-    "oconnet+de",
-    "atlas+de",
-    "oconnet",
-    "atlas",
-    "atlas_cvx",
-    "sb3_sac",
-    "sb3_ppo",
-    "de",
-    "dual_annealing",
-    "basinhopping",
-    "shgo",
-    "direct",
-    "multistart_lm",
-    "nelder_mead",
-    "lm",
-    "lm_batch",
-)
-"""Row order within a family (the registry's, with the learned-prior LM rows first); others follow by name."""
-
-
 def _sorted(rows):
-    def key(r):
-        m = r["method"].partition("@")[0].partition("[")[0]
-        pos = METHOD_ORDER.index(m) if m in METHOD_ORDER else len(METHOD_ORDER)
-        return (FAMILY_ORDER.get(r["family"], 9), pos, r["method"])
-
-    return sorted(rows, key=key)
+    """Rows in the registry's display order (``benchmarks.methods.display_key``)."""
+    return sorted(rows, key=lambda r: methods.display_key(r["method"]))
 
 
 def _label(r) -> str:
     name = f"`{r['method']}`"
-    if r["method"] in B.REFERENCE_LABELS:
-        name += f" ({B.REFERENCE_LABELS[r['method']]})"
-    if r["method"] in B.REFERENCES:
-        name = B.REFERENCES[r["method"]]
+    if r["method"] in methods.REFERENCE_LABELS:
+        name += f" ({methods.REFERENCE_LABELS[r['method']]})"
+    if r["method"] in methods.REFERENCES:
+        name = methods.REFERENCES[r["method"]]
     return name
 
 
@@ -437,10 +408,10 @@ def _targets(result) -> list[str]:
     return lines + [""]
 
 
-def _case_grid(methods, cases, by, cell) -> list[list[str]]:
+def _case_grid(names, cases, by, cell) -> list[list[str]]:
     """One row per method, one cell per case: ``cell(summary_row)``, '–' where absent, 'error' where it failed."""
     rows = []
-    for m in methods:
+    for m in names:
         cells = []
         for c in cases:
             r = by.get((c["key"], m))
@@ -453,13 +424,13 @@ def _cross_tables(result) -> list[str]:
     """Compact views across cases: solved at 1e-9 and Param-MAE per protocol / waypoint count; error vs noise."""
     cases = result.config["cases"]
     by = {(r["case"], r["method"]): r for r in result.summary}
-    methods = [r["method"] for r in _sorted([r for r in result.summary if r["case"] == cases[0]["key"]])]
+    names = [r["method"] for r in _sorted([r for r in result.summary if r["case"] == cases[0]["key"]])]
     lines = []
     clean = [c for c in cases if c["protocol"] != "noisy"]
     if len(clean) > 1:
         head = ["method"] + [c["key"] + _case_flag(c) for c in clean]
         rows = _case_grid(
-            methods, clean, by, lambda r: f"{_num(r['solved_1e-09'], kind='pct')} / {_num(r['param_mae'])} (n={r['n']})"
+            names, clean, by, lambda r: f"{_num(r['solved_1e-09'], kind='pct')} / {_num(r['param_mae'])} (n={r['n']})"
         )
         lines += ["## Across protocols and waypoint counts: solved at 1e-9 / Param-MAE", ""]
         lines += [
@@ -476,7 +447,7 @@ def _cross_tables(result) -> list[str]:
     if noisy:
         head = ["method"] + [f"noise {c['noise']:g}" for c in noisy]
         rows = _case_grid(
-            methods,
+            names,
             noisy,
             by,
             lambda r: f"{_num(r['param_err_median'])} / {_num(r['param_mae'])} / {_num(r['recovered'], kind='pct')}",
@@ -573,12 +544,12 @@ def plot_solved_fk(per_problem, case_key, seed, path: Path) -> Path:
     }  # drop methods that did not run
     fig, ax = plt.subplots(figsize=(9, 5.5))
     search_c, prior_c = plt.get_cmap("tab10"), plt.get_cmap("Greens")
-    n_prior = sum(B.family(m) == "learned prior" for m in groups) or 1
+    n_prior = sum(methods.family(m) == "learned prior" for m in groups) or 1
     k_s = k_p = 0
     for m, rs in sorted(groups.items()):
         n = len(rs)
         solved = np.sort([max(r["nfev"], 1) for r in rs if r["fit"] is not None and r["feasible"] and r["fit"] <= 1e-9])
-        fam = B.family(m)
+        fam = methods.family(m)
         if fam == "exact":
             colour, ls = "black", "-"
         elif fam == "learned prior":

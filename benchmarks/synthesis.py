@@ -53,39 +53,22 @@ from ocon_env import metrics as M
 from ocon_env import scoring as S
 from ocon_env.files import write_bytes_atomic
 
-PROTOCOLS = ("paper", "random-phase", "free-phase", "noisy")
-FAMILIES = ("exact", "learned prior", "amortized", "RL", "search", "reference")
-
-VECTORIZED = frozenset(
-    {
-        "analytic",
-        "lm_batch",
-        "multistart_lm",
-        "oconnet",
-        "atlas",
-        "sb3_sac",
-        "sb3_ppo",
-        "oconnet+lm",
-        "atlas+lm",
-        "sb3_sac+lm",
-    }
+from . import methods as methods_
+from .methods import (
+    DEFAULT_CHECKPOINT,
+    QUICK_SECONDARY_SLOW,
+    REFERENCES,
+    VARIANTS,
+    family,
+    mlp_reference_shipped,
+    registry_methods,
+    shipped_checkpoints,
+    shipped_variants,
+    tier,
 )
-"""Methods whose batch form is vectorized (one call for many problems); the others loop per problem."""
-SLOW = frozenset({"de", "dual_annealing", "basinhopping", "shgo", "direct", "oconnet+de", "atlas+de"})
-"""Global searches (about 0.1-2 s per problem here): run on fewer problems."""
-SCIPY_GLOBAL = ("de", "dual_annealing", "basinhopping", "shgo", "direct")
-"""The scipy global methods the speed-ratio column is measured against."""
-QUICK_SECONDARY_SLOW = ("de",)
-"""In --quick, the only global search run outside the main case (the fastest one, as the search representative)."""
+from .methods import base as _base
 
-REFERENCES = {
-    "ref:median": "median parameters (training split)",
-    "ref:zero": "all-zero trajectory",
-    "ref:mlp": "plain MLP on standardized features (pretrained 'mlp-reference')",
-}
-"""Reference rows (DESIGN.md section 4) that are not registry methods. Nearest neighbour, NN + LM and
-the analytic inverse are the registry's ``atlas``, ``atlas+lm`` and ``analytic``, labelled as such."""
-REFERENCE_LABELS = {"atlas": "nearest neighbour", "atlas+lm": "nearest neighbour + LM", "analytic": "analytic inverse"}
+PROTOCOLS = ("paper", "random-phase", "free-phase", "noisy")
 
 # The paper's Table I (validation set, mean +- std over 10 runs), reported, not measured here.
 PAPER_ROWS = [
@@ -315,60 +298,6 @@ def make_problems(case: Case, seed: int, n: int, dataset) -> Problems:
 # --- methods ---------------------------------------------------------------------------------------
 
 
-def family(method: str) -> str:
-    method = _base(method)
-    if method.startswith("ref:"):
-        return "reference"
-    if method in ("sb3_sac", "sb3_ppo"):
-        return "RL"
-    try:
-        from agents.registry import REGISTRY
-
-        kind = REGISTRY[method].kind
-    except (ImportError, KeyError):
-        kind = None
-    return {
-        "exact": "exact",
-        "search": "search",
-        "local": "search",
-        "amortized": "amortized",
-        "prior": "learned prior",
-    }.get(kind, "search" if method in SLOW else "amortized")
-
-
-def tier(method: str) -> str:
-    if method in VARIANTS:
-        return "medium"  # the refinement policies step an env per problem: one call per problem
-    method = _base(method)
-    if method.startswith("ref:") or method in VECTORIZED:
-        return "fast"
-    return "slow" if method in SLOW else "medium"
-
-
-def shipped_checkpoints() -> list[str]:
-    """Names of the checkpoints ocon_net ships (``ocon_net/pretrained/<name>.pt``)."""
-    root = Path(__file__).resolve().parents[1]
-    return sorted(f.stem for f in (root / "ocon_net" / "pretrained").glob("*.pt"))
-
-
-def mlp_reference_shipped() -> bool:
-    """Whether ocon_net ships the plain standardized MLP of DESIGN.md section 4 ('mlp-reference')."""
-    return "mlp-reference" in shipped_checkpoints()
-
-
-DEFAULT_CHECKPOINT = "oconnet-compact"
-"""The checkpoint the ``oconnet`` methods load; other shipped checkpoints get rows ``oconnet@<name>``."""
-
-
-def registry_methods() -> tuple[list[str], str | None]:
-    """The registry's method names, or ([], why) when ``agents`` cannot be imported."""
-    try:
-        from agents.registry import methods
-    except Exception as exc:  # noqa: BLE001 - any import failure becomes a message in the table
-        return [], f"agents could not be imported: {type(exc).__name__}: {exc}"
-    return list(methods()), None
-
-
 def _synthesize():
     from agents.registry import synthesize
 
@@ -424,13 +353,6 @@ def _kw_for(kw_all: dict, sl) -> dict:
     return {k: (np.asarray(v)[sl] if k == "theta" else v) for k, v in kw_all.items()}
 
 
-VARIANTS = {
-    "sb3_ppo[refine]": ("sb3_ppo", {"mode": "refine"}, "agents/policies/ppo-refine.zip"),
-    "sb3_sac[refine]": ("sb3_sac", {"mode": "refine"}, "agents/policies/sac-refine.zip"),
-}
-"""Rows that run a registry method with options: the shipped refinement-mode policies (H proposals in the env)."""
-
-
 def _options(task: dict) -> dict:
     opts = dict(task.get("options") or {})
     if task["method"] in VARIANTS:
@@ -439,19 +361,6 @@ def _options(task: dict) -> dict:
     if ckpt:
         opts["checkpoint"] = ckpt
     return opts
-
-
-def _base(method: str) -> str:
-    """The registry name of a row: ``oconnet@NAME`` (another shipped checkpoint) runs ``oconnet``;
-    ``sb3_ppo[refine]`` runs ``sb3_ppo`` with ``mode="refine"``."""
-    if method in VARIANTS:
-        return VARIANTS[method][0]
-    return method.partition("@")[0]
-
-
-def shipped_variants() -> list[str]:
-    root = Path(__file__).resolve().parents[1]
-    return [v for v, (_, _, f) in VARIANTS.items() if (root / f).is_file()]
 
 
 def _record(out: dict, j: int, r) -> None:
@@ -914,11 +823,12 @@ def add_speed_ratios(rows: list[dict]) -> None:
     many problems (within :data:`EQUAL_SUCCESS`); a row that solves fewer gets no ratio (it is not at
     equal success). ``ert_ratio`` (time per solved problem, ERT) is kept alongside for every row.
     """
+    scipy_global = methods_.scipy_global()
     by_case: dict = {}
     for r in rows:
         by_case.setdefault((r["case"], r.get("seed")), []).append(r)
     for group in by_case.values():
-        glob = [r for r in group if r["method"] in SCIPY_GLOBAL and r.get("ms") and r.get("solved_1e-09")]
+        glob = [r for r in group if r["method"] in scipy_global and r.get("ms") and r.get("solved_1e-09")]
         best = None
         if glob:
             top = max(r["solved_1e-09"] for r in glob)

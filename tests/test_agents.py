@@ -39,15 +39,37 @@ def _available(name):
     return name in agents.methods(available=True)
 
 
+def _needing(artefact):
+    return [n for n in agents.methods() if agents.get_method(n).needs == artefact]
+
+
 def test_registry_names():
     names = agents.methods()
-    for n in ["analytic", "de", "dual_annealing", "basinhopping", "shgo", "direct", "multistart_lm", "nelder_mead",
-              "lm", "lm_batch", "oconnet", "atlas", "atlas_cvx", "sb3_sac", "sb3_ppo", "oconnet+lm", "atlas+lm",
-              "oconnet+de", "sb3_sac+lm"]:  # fmt: skip
+    assert len(set(names)) == len(names)
+    for n in names:
+        assert agents.get_method(n).name == n
+    for n in EASY:  # every method with an easy-target fixture here is registered
         assert n in names
     with pytest.raises(ValueError, match="valid methods: analytic, de"):
         agents.synthesize(W, "gradient_descent", c99=C99)
     assert "lm" in agents.describe("lm")
+
+
+def test_registry_facts():
+    reg = agents.registry
+    displays = sorted(reg.REGISTRY[n].display for n in agents.methods())
+    assert displays == list(range(len(agents.methods())))
+    for n in agents.methods():
+        m = agents.get_method(n)
+        assert m.family in reg.FAMILIES
+        assert m.tier in ("fast", "medium", "slow")
+        assert m.vectorized == (m.tier == "fast")
+        assert "bennett" in m.tasks
+    assert agents.methods(task="bennett") == agents.methods()
+    with pytest.raises(ValueError, match="unknown task 'nope'; valid tasks: bennett"):
+        agents.methods(task="nope")
+    assert reg.base_name("oconnet@oconnet-paper") == "oconnet"
+    assert reg.base_name("sb3_ppo[refine]") == "sb3_ppo"
 
 
 @pytest.mark.parametrize("name", list(EASY))
@@ -69,7 +91,7 @@ def test_amortized_are_close(name):
     assert np.all(np.asarray(r.atlas_index) >= 0)
 
 
-@pytest.mark.parametrize("name", ["oconnet", "oconnet+lm", "oconnet+de"])
+@pytest.mark.parametrize("name", _needing("oconnet"))
 def test_oconnet_methods(name):
     if not _available(name):
         with pytest.raises(agents.MethodUnavailable):
@@ -81,7 +103,7 @@ def test_oconnet_methods(name):
     assert r.fit < (1e-1 if name == "oconnet" else 1e-9)
 
 
-@pytest.mark.parametrize("name", ["sb3_sac", "sb3_ppo", "sb3_sac+lm"])
+@pytest.mark.parametrize("name", _needing("sb3"))
 def test_sb3_methods_wired(name):
     if not _available(name):
         with pytest.raises(agents.MethodUnavailable):

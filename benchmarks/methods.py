@@ -1,0 +1,123 @@
+"""The bench's rows, read from the registry: what each row runs, its family, cost tier and display order.
+
+A bench row is a registry method (``agents.registry.REGISTRY``), a registry method with another shipped
+checkpoint (``oconnet@NAME``) or with options (``sb3_ppo[refine]``, :data:`VARIANTS`), or a reference
+row (``ref:...``, :data:`REFERENCES`). Every fact about a method comes from its registry entry; this
+module only adds the rows the registry does not know. ``agents`` is imported lazily, so a bench whose
+``agents`` cannot be imported still writes a table that says why.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+REFERENCE_FAMILY = "reference"
+
+REFERENCES = {
+    "ref:median": "median parameters (training split)",
+    "ref:zero": "all-zero trajectory",
+    "ref:mlp": "plain MLP on standardized features (pretrained 'mlp-reference')",
+}
+"""Reference rows (DESIGN.md section 4) that are not registry methods. Nearest neighbour, NN + LM and
+the analytic inverse are the registry's ``atlas``, ``atlas+lm`` and ``analytic``, labelled as such."""
+REFERENCE_LABELS = {"atlas": "nearest neighbour", "atlas+lm": "nearest neighbour + LM", "analytic": "analytic inverse"}
+
+VARIANTS = {
+    "sb3_ppo[refine]": ("sb3_ppo", {"mode": "refine"}, "agents/policies/ppo-refine.zip"),
+    "sb3_sac[refine]": ("sb3_sac", {"mode": "refine"}, "agents/policies/sac-refine.zip"),
+}
+"""Rows that run a registry method with options: the shipped refinement-mode policies (H proposals in the env)."""
+
+DEFAULT_CHECKPOINT = "oconnet-compact"
+"""The checkpoint the ``oconnet`` methods load; other shipped checkpoints get rows ``oconnet@<name>``."""
+
+QUICK_SECONDARY_SLOW = ("de",)
+"""In --quick, the only global search run outside the main case (the fastest one, as the search representative)."""
+
+
+def _registry() -> dict:
+    try:
+        from agents.registry import REGISTRY
+    except ImportError:
+        return {}
+    return REGISTRY
+
+
+def families() -> tuple[str, ...]:
+    """The report's families in table order: the registry's, then the reference rows."""
+    try:
+        from agents.registry import FAMILIES
+    except ImportError:
+        return (REFERENCE_FAMILY,)
+    return (*FAMILIES, REFERENCE_FAMILY)
+
+
+def base(row: str) -> str:
+    """The registry name a row runs (``oconnet@NAME`` -> ``oconnet``, ``sb3_ppo[refine]`` -> ``sb3_ppo``)."""
+    if row in VARIANTS:
+        return VARIANTS[row][0]
+    try:
+        from agents.registry import base_name
+    except ImportError:
+        return row.partition("@")[0].partition("[")[0]
+    return base_name(row)
+
+
+def family(row: str) -> str:
+    """The row's family (the registry's; "reference" for reference rows; "amortized" for unknown names)."""
+    if row.startswith("ref:"):
+        return REFERENCE_FAMILY
+    m = _registry().get(base(row))
+    return m.family if m is not None else "amortized"
+
+
+def tier(row: str) -> str:
+    """The row's cost tier: "fast" (vectorized: one call for all problems), "medium" or "slow" (global search)."""
+    if row in VARIANTS:
+        return "medium"  # the refinement policies step an env per problem: one call per problem
+    if row.startswith("ref:"):
+        return "fast"
+    m = _registry().get(base(row))
+    return m.tier if m is not None else "medium"
+
+
+def display_key(row: str) -> tuple[int, int, str]:
+    """Sort key of a row in the report: family, then the registry's display position, then the name."""
+    order = families()
+    fam = family(row)
+    m = _registry().get(base(row))
+    pos = m.display if m is not None else len(_registry())
+    return (order.index(fam) if fam in order else 9, pos, row)
+
+
+def scipy_global() -> tuple[str, ...]:
+    """The scipy global searches (slow "search" methods) the speed-ratio column is measured against."""
+    return tuple(n for n, m in _registry().items() if m.slow and m.kind == "search")
+
+
+def registry_methods() -> tuple[list[str], str | None]:
+    """The registry's method names, or ([], why) when ``agents`` cannot be imported."""
+    try:
+        from agents.registry import methods
+    except Exception as exc:  # noqa: BLE001 - any import failure becomes a message in the table
+        return [], f"agents could not be imported: {type(exc).__name__}: {exc}"
+    return list(methods()), None
+
+
+def _root() -> Path:
+    return Path(__file__).resolve().parents[1]
+
+
+def shipped_checkpoints() -> list[str]:
+    """Names of the checkpoints ocon_net ships (``ocon_net/pretrained/<name>.pt``)."""
+    return sorted(f.stem for f in (_root() / "ocon_net" / "pretrained").glob("*.pt"))
+
+
+def mlp_reference_shipped() -> bool:
+    """Whether ocon_net ships the plain standardized MLP of DESIGN.md section 4 ('mlp-reference')."""
+    return "mlp-reference" in shipped_checkpoints()
+
+
+def shipped_variants() -> list[str]:
+    """The :data:`VARIANTS` whose policy file is shipped."""
+    return [v for v, (_, _, f) in VARIANTS.items() if (_root() / f).is_file()]
