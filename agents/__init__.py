@@ -10,16 +10,21 @@
 
 from __future__ import annotations
 
+from .output import SolverOutput
 from .prior import MethodUnavailable
+from .problem import Problem, make_problem
 from .registry import DEFAULT_FIT_TOL, describe, get_method, methods, synthesize
 from .result import SynthesisResult
 
 __all__ = [
     "DEFAULT_FIT_TOL",
     "MethodUnavailable",
+    "Problem",
+    "SolverOutput",
     "SynthesisResult",
     "describe",
     "get_method",
+    "make_problem",
     "methods",
     "synthesize",
     "OConNetPolicy",

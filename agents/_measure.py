@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 import agents
-from agents._problem import default_dataset
+from agents.problem import default_dataset
 from ocon_env import scoring as S
 from ocon_env.metrics import wrap_angle
 

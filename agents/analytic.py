@@ -33,12 +33,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._problem import TWO_PI, Problem
+from .output import SolverOutput
+from .problem import TWO_PI, Problem
 
 _EPS = np.finfo(float).eps
 
 
-def solve(problem: Problem, *, rng=None, budget=None, x0=None, **options) -> dict:
+def solve(problem: Problem, *, rng=None, budget=None, x0=None, **options) -> SolverOutput:
     """Closed-form inverse of every problem in the batch. Options: none (``budget``/``x0`` ignored)."""
     if options:
         raise ValueError(f"analytic: unknown options {sorted(options)}")
@@ -117,7 +118,7 @@ def solve(problem: Problem, *, rng=None, budget=None, x0=None, **options) -> dic
         else:
             messages.append("closed-form circle fit")
     converged = plane_ok & radius_ok
-    return dict(
+    return SolverOutput(
         a12n=a12n,
         alpha12=alpha12,
         nfev=nfev,

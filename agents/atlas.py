@@ -22,7 +22,8 @@ import numpy as np
 
 from ocon_env import scoring as S
 
-from ._problem import TWO_PI, Problem, default_dataset
+from .output import SolverOutput
+from .problem import TWO_PI, Problem, default_dataset
 
 
 class Atlas:
@@ -62,12 +63,12 @@ def get_atlas(problem: Problem) -> Atlas:
     return _atlas_for(problem.c99, problem.n_waypoints, problem.features.shape[-1], str(id(ds)))
 
 
-def solve_atlas(problem: Problem, *, rng=None, budget=None, x0=None) -> dict:
+def solve_atlas(problem: Problem, *, rng=None, budget=None, x0=None) -> SolverOutput:
     """Nearest neighbour. ``budget``/``x0`` are ignored (no FK evaluations)."""
     atlas = get_atlas(problem)
     dist, idx = atlas.query(problem.features, k=1)
     n = problem.size
-    return dict(
+    return SolverOutput(
         a12n=atlas.a12n[idx].copy(),
         alpha12=atlas.alpha12[idx].copy(),
         nfev=np.zeros(n, int),
@@ -89,7 +90,9 @@ def _qp(k: int, dim: int, solver: str):
     return prob, F, f, w
 
 
-def solve_atlas_cvx(problem: Problem, *, rng=None, budget=None, x0=None, k: int = 8, solver: str = "CLARABEL") -> dict:
+def solve_atlas_cvx(
+    problem: Problem, *, rng=None, budget=None, x0=None, k: int = 8, solver: str = "CLARABEL"
+) -> SolverOutput:
     """Convex combination of the k nearest atlas entries. Options: ``k`` (>= 2), ``solver``."""
     import cvxpy as cp
 
@@ -130,7 +133,7 @@ def solve_atlas_cvx(problem: Problem, *, rng=None, budget=None, x0=None, k: int 
         a12n[i] = wi @ atlas.a12n[idx[i]]
         al = atlas.alpha12[idx[i]]
         alpha12[i] = np.mod(np.arctan2(wi @ np.sin(al), wi @ np.cos(al)), TWO_PI)
-    return dict(
+    return SolverOutput(
         a12n=a12n,
         alpha12=alpha12,
         nfev=np.zeros(n, int),

@@ -70,7 +70,7 @@ def _target(ns):
         except (OSError, ValueError) as exc:
             raise CLIError(f"cannot read waypoints from {ns.waypoints}: {exc}") from None
         return w, None, ns.c99
-    from agents._problem import default_dataset
+    from agents.problem import default_dataset
 
     if ns.a12 is not None:
         if ns.alpha12 is None:

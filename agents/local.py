@@ -29,7 +29,8 @@ import numpy as np
 
 from ocon_env import scoring as S
 
-from ._problem import TWO_PI, Problem, as_x0, feasible_projection, to_norm
+from .output import SolverOutput, join_note
+from .problem import TWO_PI, Problem, as_x0, feasible_projection, to_norm
 
 DEFAULT_X0 = (0.5, 0.5 * np.pi)
 _TINY = 1e-300
@@ -149,7 +150,7 @@ def solve_lm(
     gtol: float = 1e-15,
     a0=None,
     alpha0=None,
-) -> dict:
+) -> SolverOutput:
     """``scipy.optimize.least_squares`` per problem with the analytic Jacobian.
 
     Options: ``scipy_method`` ("lm", MINPACK, the default, or "trf"/"dogbox"), ``xtol``, ``ftol``,
@@ -163,7 +164,7 @@ def solve_lm(
     a0, al0, notes = _starts(problem, x0, a0, alpha0)
     if scipy_method not in ("lm", "trf", "dogbox"):
         raise ValueError(f"lm: scipy_method must be 'lm', 'trf' or 'dogbox', got {scipy_method!r}")
-    out = _empty(problem.size)
+    out = SolverOutput.empty(problem.size)
     for i in range(problem.size):
         th = theta[i]
         args = (th, np.sin(0.5 * th), np.cos(0.5 * th), np.sin(th), problem.positions[i], c99, 1e3)
@@ -182,11 +183,11 @@ def solve_lm(
             try:
                 res = least_squares(lambda x: rj(x)[0], x_start, jac=lambda x: rj(x)[1], method=scipy_method, **kw)
             except ValueError as exc:  # e.g. MINPACK's "max_nfev must be >= number of parameters + 1"
-                _fill(out, i, a0[i], al0[i], 0, 0, _join(notes[i], f"least_squares refused: {exc}"), False)
+                out.set(i, a0[i], al0[i], 0, 0, join_note(notes[i], f"least_squares refused: {exc}"), False)
                 continue
         a, al = _finite_or(res.x, x_start)
         msg = res.message if res.status != 0 else f"budget of {budget} evaluations exhausted"
-        _fill(out, i, a, al, res.nfev + (res.njev or 0), res.nfev, _join(notes[i], msg), res.status > 0)
+        out.set(i, a, al, res.nfev + (res.njev or 0), res.nfev, join_note(notes[i], msg), res.status > 0)
     return out
 
 
@@ -211,7 +212,7 @@ def solve_lm_batch(
     fit_stop: float = 1e-16,
     a0=None,
     alpha0=None,
-) -> dict:
+) -> SolverOutput:
     """Vectorized damped Gauss-Newton (Levenberg-Marquardt with diagonal scaling) over all problems.
 
     Options: ``max_iter``, ``lam0`` (initial damping), ``xtol`` (relative step), ``fit_stop`` (stop
@@ -274,8 +275,8 @@ def solve_lm_batch(
             m = f"budget of {budget} evaluations exhausted"
         else:
             m = f"iteration limit {max_iter} reached"
-        messages.append(_join(notes[i], m))
-    return dict(
+        messages.append(join_note(notes[i], m))
+    return SolverOutput(
         a12n=a,
         alpha12=np.mod(al, TWO_PI),
         nfev=nfev,
@@ -289,24 +290,3 @@ def solve_lm_batch(
 def _finite_or(x, fallback):
     x = np.asarray(x, dtype=np.float64)
     return (x[0], x[1]) if np.all(np.isfinite(x)) else (fallback[0], fallback[1])
-
-
-def _join(note: str, msg: str) -> str:
-    return f"{msg}; {note}" if note else msg
-
-
-def _empty(n: int) -> dict:
-    return dict(
-        a12n=np.zeros(n),
-        alpha12=np.zeros(n),
-        nfev=np.zeros(n, int),
-        nit=np.zeros(n, int),
-        messages=[""] * n,
-        converged=np.zeros(n, bool),
-        extras={},
-    )
-
-
-def _fill(out: dict, i: int, a, al, nfev, nit, msg, conv) -> None:
-    out["a12n"][i], out["alpha12"][i] = a, np.mod(al, TWO_PI)
-    out["nfev"][i], out["nit"][i], out["messages"][i], out["converged"][i] = nfev, nit, msg, conv

@@ -16,7 +16,8 @@ import weakref
 
 import numpy as np
 
-from ._problem import TWO_PI, Problem
+from .output import SolverOutput, fallback
+from .problem import TWO_PI, Problem
 
 
 class MethodUnavailable(ValueError):
@@ -64,7 +65,7 @@ def _oconnet_params(model):
     return _PARAM_PATHS[model]
 
 
-def _oconnet_proposals(problem: Problem, checkpoint: str | None, parameter_only: bool) -> dict:
+def _oconnet_proposals(problem: Problem, checkpoint: str | None, parameter_only: bool) -> SolverOutput:
     if problem.features.shape[-1] != 7:
         raise ValueError(
             "oconnet needs waypoint features (N, 7) (positions, velocities, speed ratios), "
@@ -87,11 +88,10 @@ def _oconnet_proposals(problem: Problem, checkpoint: str | None, parameter_only:
     a12n = _to_numpy(a12n) / scale
     alpha12 = np.mod(_to_numpy(alpha12), TWO_PI)
     ok = np.isfinite(a12n) & np.isfinite(alpha12)
-    a12n = np.where(ok, np.maximum(a12n, 1e-9), 1.0 / problem.c99)
-    alpha12 = np.where(ok, alpha12, 0.5 * np.pi)
+    a12n, alpha12 = fallback(np.maximum(a12n, 1e-9), alpha12, ok, problem.c99)
     n = problem.size
     what = "O-ConNet encoder + shortcut head" if fast is not None else "O-ConNet forward pass"
-    return dict(
+    return SolverOutput(
         a12n=a12n,
         alpha12=alpha12,
         nfev=np.zeros(n, int),
@@ -102,7 +102,7 @@ def _oconnet_proposals(problem: Problem, checkpoint: str | None, parameter_only:
     )
 
 
-def solve_oconnet(problem: Problem, *, rng=None, budget=None, x0=None, checkpoint: str | None = None) -> dict:
+def solve_oconnet(problem: Problem, *, rng=None, budget=None, x0=None, checkpoint: str | None = None) -> SolverOutput:
     """One forward pass of the pretrained O-ConNet on (B, N, 7) features. Option ``checkpoint`` (name).
 
     The checkpoint carries the c99 of its training data; a problem in another frame is rescaled into
@@ -112,7 +112,9 @@ def solve_oconnet(problem: Problem, *, rng=None, budget=None, x0=None, checkpoin
     return _oconnet_proposals(problem, checkpoint, parameter_only=False)
 
 
-def solve_oconnet_prior(problem: Problem, *, rng=None, budget=None, x0=None, checkpoint: str | None = None) -> dict:
+def solve_oconnet_prior(
+    problem: Problem, *, rng=None, budget=None, x0=None, checkpoint: str | None = None
+) -> SolverOutput:
     """O-ConNet as a prior: the parameter-only path (set encoder + shortcut head, numpy; ``ocon_net.fast``).
 
     The prior needs no trajectory, and the decoder's residual correction does not change what least
@@ -122,7 +124,7 @@ def solve_oconnet_prior(problem: Problem, *, rng=None, budget=None, x0=None, che
 
 
 def _sb3(algo: str):
-    def solve(problem: Problem, *, rng=None, budget=None, x0=None, **options) -> dict:
+    def solve(problem: Problem, *, rng=None, budget=None, x0=None, **options) -> SolverOutput:
         try:
             from . import sb3_agents
         except ImportError as exc:
@@ -135,10 +137,11 @@ def _sb3(algo: str):
         a12n, alpha12, info = sb3_agents.propose(algo, problem, rng=rng, budget=budget, **options)
         a12n, alpha12 = _to_numpy(a12n), np.mod(_to_numpy(alpha12), TWO_PI)
         ok = np.isfinite(a12n) & np.isfinite(alpha12)
+        a12n, alpha12 = fallback(a12n, alpha12, ok, problem.c99)
         n = problem.size
-        return dict(
-            a12n=np.where(ok, a12n, 1.0 / problem.c99),
-            alpha12=np.where(ok, alpha12, 0.5 * np.pi),
+        return SolverOutput(
+            a12n=a12n,
+            alpha12=alpha12,
             nfev=np.asarray(info.get("nfev", np.zeros(n, int))),
             nit=np.asarray(info.get("nit", np.ones(n, int))),
             messages=[f"SB3 {algo.upper()} policy" if o else f"SB3 {algo} returned non-finite parameters" for o in ok],
@@ -177,7 +180,7 @@ def then_local(first):
 
     def solve(
         problem: Problem, *, rng=None, budget=None, x0=None, local: str | None = None, prior_options=None, **options
-    ) -> dict:
+    ) -> SolverOutput:
         from .local import solve_lm, solve_lm_batch
 
         popts, options = _split_options(first, options, prior_options)
@@ -186,10 +189,10 @@ def then_local(first):
         if local not in ("lm", "lm_batch"):
             raise ValueError(f"local must be 'lm' or 'lm_batch', got {local!r}")
         fn = solve_lm_batch if local == "lm_batch" else solve_lm
-        rest = None if budget is None else max(int(budget) - int(np.max(prior["nfev"])), 0)
-        res = fn(problem, budget=rest, a0=prior["a12n"], alpha0=prior["alpha12"], **options)
-        res["nfev"] = res["nfev"] + prior["nfev"]
-        res["extras"] = dict(prior["extras"], prior_a12n=prior["a12n"], prior_alpha12=prior["alpha12"], local=local)
+        rest = None if budget is None else max(int(budget) - int(np.max(prior.nfev)), 0)
+        res = fn(problem, budget=rest, a0=prior.a12n, alpha0=prior.alpha12, **options)
+        res.nfev = res.nfev + prior.nfev
+        res.extras = dict(prior.extras, prior_a12n=prior.a12n, prior_alpha12=prior.alpha12, local=local)
         return res
 
     solve.__doc__ = f"Prior then local least squares (prior: {first.__name__})."
@@ -199,14 +202,14 @@ def then_local(first):
 def then_de(first):
     """``first`` then differential evolution with its initial population around the proposal."""
 
-    def solve(problem: Problem, *, rng=None, budget=None, x0=None, prior_options=None, **options) -> dict:
+    def solve(problem: Problem, *, rng=None, budget=None, x0=None, prior_options=None, **options) -> SolverOutput:
         from .search import solve_de_prior
 
         popts, options = _split_options(first, options, prior_options)
         prior = first(problem, rng=rng, **popts)
-        res = solve_de_prior(problem, prior["a12n"], prior["alpha12"], rng=rng, budget=budget, **options)
-        res["nfev"] = res["nfev"] + prior["nfev"]
-        res["extras"] = dict(prior_a12n=prior["a12n"], prior_alpha12=prior["alpha12"])
+        res = solve_de_prior(problem, prior.a12n, prior.alpha12, rng=rng, budget=budget, **options)
+        res.nfev = res.nfev + prior.nfev
+        res.extras = dict(prior_a12n=prior.a12n, prior_alpha12=prior.alpha12)
         return res
 
     solve.__doc__ = f"Prior then DE around it (prior: {first.__name__})."

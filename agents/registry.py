@@ -11,7 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import analytic, atlas, local, prior, search
-from ._problem import TWO_PI, make_problem
+from .output import FALLBACK_NOTE, SolverOutput, fallback
+from .problem import TWO_PI, make_problem
 from .result import SynthesisResult
 
 DEFAULT_FIT_TOL = 1e-9
@@ -241,35 +242,26 @@ def synthesize(
         except (np.linalg.LinAlgError, ArithmeticError, RuntimeError, IndexError) as exc:
             failure = exc
         if failure is not None:
-            raw = dict(
-                a12n=np.full(B, 1.0 / problem.c99),
-                alpha12=np.full(B, 0.5 * np.pi),
-                nfev=np.zeros(B, int),
-                nit=np.zeros(B, int),
-                messages=[f"{method} failed: {type(failure).__name__}: {failure}"] * B,
-                converged=np.zeros(B, bool),
-                extras={},
-            )
-        a12n = np.asarray(raw["a12n"], dtype=np.float64).reshape(B)
-        alpha12 = np.asarray(raw["alpha12"], dtype=np.float64).reshape(B)
+            raw = SolverOutput.failed(B, problem.c99, f"{method} failed: {type(failure).__name__}: {failure}")
+        a12n = np.asarray(raw.a12n, dtype=np.float64).reshape(B)
+        alpha12 = np.asarray(raw.alpha12, dtype=np.float64).reshape(B)
         finite = np.isfinite(a12n) & np.isfinite(alpha12) & (a12n > 0)
-        a12n = np.where(finite, a12n, 1.0 / problem.c99)
-        alpha12 = np.where(finite, np.mod(alpha12, TWO_PI), 0.5 * np.pi)
+        a12n, alpha12 = fallback(a12n, np.mod(alpha12, TWO_PI), finite, problem.c99)
         fit, feasible = problem.fit(a12n, alpha12)
     success = feasible & finite & (fit <= fit_tol)
     messages = []
     for i in range(B):
-        msg = str(raw["messages"][i]) or "done"
+        msg = str(raw.messages[i]) or "done"
         if not finite[i]:
-            msg = f"{msg}; non-finite parameters replaced by a12 = 0.5, alpha12 = pi/2"
+            msg = f"{msg}; {FALLBACK_NOTE}"
         elif not feasible[i]:
             msg = f"{msg}; the proposal is infeasible (Gate 1)"
         elif fit[i] > fit_tol:
             msg = f"{msg}; fit {fit[i]:.3g} > fit_tol {fit_tol:g}"
         messages.append(msg)
-    extras = dict(raw.get("extras") or {})
+    extras = dict(raw.extras or {})
     extras["feasible"] = feasible
-    extras["converged"] = np.asarray(raw.get("converged", np.zeros(B, bool)), bool).reshape(B)
+    extras["converged"] = np.asarray(raw.converged, bool).reshape(B)
     from ocon_env.scoring import a12_to_raw
 
     res = SynthesisResult(
@@ -279,8 +271,8 @@ def synthesize(
         fit=fit,
         success=success,
         message=messages,
-        nfev=np.asarray(raw.get("nfev", np.zeros(B, int))).reshape(B).astype(int),
-        nit=np.asarray(raw.get("nit", np.zeros(B, int))).reshape(B).astype(int),
+        nfev=np.asarray(raw.nfev).reshape(B).astype(int),
+        nit=np.asarray(raw.nit).reshape(B).astype(int),
         wall_time=0.0,
         method=method,
         extras=extras,

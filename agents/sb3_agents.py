@@ -8,7 +8,7 @@ Public functions (all in the dataset's normalized frame, a12n = a12 / a23 / c99)
   exactly as ``Bennett-v0`` decodes them. ``mode="refine"`` runs the refinement policy instead
   (H proposals per problem inside the env, the best one returned).
 * ``propose(algo, problem, *, rng=None, budget=None, deterministic=True, mode="one-shot")
-  -> (a12n, alpha12, info)``: the same for an ``agents._problem.Problem`` (the registry's entry point
+  -> (a12n, alpha12, info)``: the same for an ``agents.problem.Problem`` (the registry's entry point
   for the methods ``sb3_sac``, ``sb3_ppo`` and ``sb3_sac+lm``); ``info`` holds ``nfev`` (FK evaluations
   the policy itself used: 0 one-shot), ``nit`` (proposals: 1 one-shot) and ``policy`` (the zip file).
 * ``load_policy(kind, mode="one-shot")``: the SB3 model (cached per process); it has SB3's
@@ -228,7 +228,7 @@ def refine_params(model, env_kwargs: dict, waypoints: np.ndarray, *, x0=None, de
 def propose(
     algo: str, problem, *, rng=None, budget=None, deterministic: bool = True, mode: str = "one-shot", **options
 ) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Registry entry point: proposals for an ``agents._problem.Problem`` (see the module docstring).
+    """Registry entry point: proposals for an ``agents.problem.Problem`` (see the module docstring).
 
     ``budget`` is not used (a one-shot policy makes one proposal and no FK evaluation).
 

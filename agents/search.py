@@ -16,8 +16,9 @@ import numpy as np
 
 from ocon_env import scoring as S
 
-from ._problem import A12_BOUNDS, ALPHA12_BOUNDS, TWO_PI, Problem, as_x0
-from .local import _empty, _fill, _join, solve_lm_batch
+from .local import solve_lm_batch
+from .output import SolverOutput
+from .problem import A12_BOUNDS, ALPHA12_BOUNDS, TWO_PI, Problem, as_x0
 
 
 class _BudgetExhausted(Exception):
@@ -74,13 +75,13 @@ def _bounds(bounds) -> np.ndarray:
     return b
 
 
-def _run_each(problem: Problem, rng, x0, runner, budget, options) -> dict:
+def _run_each(problem: Problem, rng, x0, runner, budget, options) -> SolverOutput:
     """Loop ``runner(obj, bounds, rng, x0_i, **options) -> (nit, message, converged)`` over problems."""
     box = _bounds(options.pop("bounds", None))
     xs = as_x0(x0, problem.size)
     gen = np.random.default_rng(rng)
     seeds = gen.integers(0, 2**63 - 1, size=problem.size)
-    out = _empty(problem.size)
+    out = SolverOutput.empty(problem.size)
     for i in range(problem.size):
         obj = Objective(problem.take([i]), budget)
         x_i = None if xs is None else np.clip(xs[i], box[:, 0], box[:, 1])
@@ -96,7 +97,7 @@ def _run_each(problem: Problem, rng, x0, runner, budget, options) -> dict:
         else:
             x_best = obj.best_x
         a12n = S.a12_to_norm(np.clip(x_best[0], 1e-12, 1 - 1e-12), problem.c99)
-        _fill(out, i, a12n, x_best[1], obj.nfev, max(nit, 0), msg, conv)
+        out.set(i, a12n, x_best[1], obj.nfev, max(nit, 0), msg, conv)
     return out
 
 
@@ -189,7 +190,7 @@ def _nelder_mead(obj, box, rng, x0, *, xatol=1e-14, fatol=1e-16, maxiter=None, r
 
 
 def _runner(fn):
-    def solve(problem: Problem, *, rng=None, budget=None, x0=None, **options) -> dict:
+    def solve(problem: Problem, *, rng=None, budget=None, x0=None, **options) -> SolverOutput:
         return _run_each(problem, rng, x0, fn, budget, options)
 
     solve.__doc__ = fn.__doc__
@@ -214,7 +215,7 @@ def solve_de_prior(
     """
     box = _bounds(options.pop("bounds", None))
     gen = np.random.default_rng(rng)
-    out = _empty(problem.size)
+    out = SolverOutput.empty(problem.size)
     sd = np.asarray(spread, dtype=np.float64)
     pop_n = max(int(popsize) * 2, 5)
     for i in range(problem.size):
@@ -232,8 +233,7 @@ def solve_de_prior(
             except _BudgetExhausted:
                 nit, msg, conv = 0, f"budget of {budget} FK evaluations exhausted", False
         x_best = obj.best_x if obj.best_x is not None else prior
-        _fill(
-            out,
+        out.set(
             i,
             S.a12_to_norm(np.clip(x_best[0], 1e-12, 1 - 1e-12), problem.c99),
             x_best[1],
@@ -245,7 +245,9 @@ def solve_de_prior(
     return out
 
 
-def solve_multistart_lm(problem: Problem, *, rng=None, budget=None, x0=None, starts: int = 32, **options) -> dict:
+def solve_multistart_lm(
+    problem: Problem, *, rng=None, budget=None, x0=None, starts: int = 32, **options
+) -> SolverOutput:
     """Random restarts of the batched LM: ``starts`` uniform starts per problem, all solved at once.
 
     ``budget``: FK evaluations per problem over all starts (each start gets ``budget // starts``).
@@ -269,18 +271,18 @@ def solve_multistart_lm(problem: Problem, *, rng=None, budget=None, x0=None, sta
     res = solve_lm_batch(
         big, budget=per, a0=S.a12_to_norm(raw[..., 0].ravel(), problem.c99), alpha0=raw[..., 1].ravel(), **options
     )
-    fit, _ = big.fit(res["a12n"], res["alpha12"])
+    fit, _ = big.fit(res.a12n, res.alpha12)
     fit = fit.reshape(B, K)
     best = np.argmin(fit, axis=1)
     flat = np.arange(B) * K + best
-    msgs = [f"best of {K} starts: {res['messages'][j]}" for j in flat]
-    return dict(
-        a12n=res["a12n"][flat],
-        alpha12=res["alpha12"][flat],
-        nfev=res["nfev"].reshape(B, K).sum(1),
-        nit=res["nit"].reshape(B, K).sum(1),
+    msgs = [f"best of {K} starts: {res.messages[j]}" for j in flat]
+    return SolverOutput(
+        a12n=res.a12n[flat],
+        alpha12=res.alpha12[flat],
+        nfev=res.nfev.reshape(B, K).sum(1),
+        nit=res.nit.reshape(B, K).sum(1),
         messages=msgs,
-        converged=res["converged"][flat],
+        converged=res.converged[flat],
         extras=dict(starts_solved=np.sum(fit < 1e-9, axis=1)),
     )
 
@@ -295,5 +297,4 @@ __all__ = [
     "solve_direct",
     "solve_nelder_mead",
     "solve_multistart_lm",
-    "_join",
 ]

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 import agents
-from agents import local
-from agents._problem import make_problem
+from agents import local, make_problem
 from ocon_env import features as F
 from ocon_env import scoring as S
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import agents
-from agents._problem import default_dataset
+from agents.problem import default_dataset
 from ocon_env import scoring as S
 from ocon_env.metrics import alpha12_twin_error, wrap_angle
 

@@ -163,7 +163,7 @@ def test_evaluate_policy_in_bennett(kind):
 
 
 def test_propose_for_problems_and_bad_input(targets):
-    from agents._problem import make_problem
+    from agents import make_problem
 
     kind = SHIPPED[0]
     a, b, feats, c99 = targets

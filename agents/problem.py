@@ -1,4 +1,9 @@
-"""Validated synthesis problems: waypoints, frame, phase and starting points, in normalized units."""
+"""Validated synthesis problems: waypoints, frame, phase and starting points, in normalized units.
+
+``make_problem(waypoints, ...)`` checks what ``synthesize()`` was given and returns a :class:`Problem`, the
+first argument of every solver (``agents.Problem``): ``solve(problem, *, rng, budget, x0, **options)
+-> agents.SolverOutput``.
+"""
 
 from __future__ import annotations
 
