@@ -17,7 +17,7 @@ import numpy as np
 
 import agents
 from agents.problem import default_dataset
-from ocon_env import scoring as S
+from ocon_env import scoring
 from ocon_env.metrics import wrap_angle
 
 
@@ -25,9 +25,9 @@ def _problems(n: int, seed: int):
     ds = default_dataset()
     te = ds.split("test")
     idx = np.random.default_rng(seed).permutation(len(te.a12))[:n]
-    a12n = S.a12_to_norm(te.a12[idx], ds.c99)
+    a12n = scoring.a12_to_norm(te.a12[idx], ds.c99)
     alpha12 = te.alpha12[idx]
-    return a12n, alpha12, S.features(a12n, alpha12, ds.c99)
+    return a12n, alpha12, scoring.features(a12n, alpha12, ds.c99)
 
 
 def _err(r, a12n, alpha12):
@@ -78,8 +78,8 @@ def main(argv=None) -> int:
     # analytic: the whole test split, tiled to 100k problems for the rate
     ds = default_dataset()
     te = ds.split("test")
-    an, al = S.a12_to_norm(te.a12, ds.c99), te.alpha12
-    XT = S.features(an, al, ds.c99)
+    an, al = scoring.a12_to_norm(te.a12, ds.c99), te.alpha12
+    XT = scoring.features(an, al, ds.c99)
     r = agents.synthesize(XT, "analytic")
     e = _err(r, an, al)
     big = np.tile(XT, (24, 1, 1))

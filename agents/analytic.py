@@ -167,11 +167,11 @@ def _phase_alpha(w, theta, b, rho):
 
 def _free_scores(problem: Problem, a_c, cand):
     """Free phase: fit at each candidate's own theta1 of the waypoints, plus a velocity tie-break."""
-    from ocon_env import scoring as S
+    from ocon_env import scoring
 
     c99 = problem.c99
     rho = a_c * c99
-    b, _, _ = S.twist23(a_c, cand, c99)  # (B, C)
+    b, _, _ = scoring.alpha23(a_c, cand, c99)  # (B, C)
     w = problem.positions.copy()
     w[..., 0] += 1.0 / c99
     B, C = cand.shape
@@ -181,7 +181,7 @@ def _free_scores(problem: Problem, a_c, cand):
     D = (np.cos(cand) - rho * np.cos(b))[..., None]
     theta1 = 2.0 * np.arctan2((1.0 + rho)[..., None] * c2, D * s2)  # (B, C, N)
     pos = problem.positions[:, None]
-    fit, _ = S.waypoint_fit(a_c, cand, pos, c99, theta=theta1)
+    fit, _ = scoring.waypoint_fit(a_c, cand, pos, c99, theta=theta1)
     if problem.velocity is None:
         return fit, fit
     # the dataset's velocities are central differences over the neighbouring kept frames, which lie 5 or
@@ -189,8 +189,8 @@ def _free_scores(problem: Problem, a_c, cand):
     pa, pb = a_c[..., None], cand[..., None]
     tv = problem.velocity[:, None]
     deg = TWO_PI / 360
-    ahead = {k: S.joint3(pa, pb, theta1 + k * deg, c99) for k in (5, 6)}
-    behind = {k: S.joint3(pa, pb, theta1 - k * deg, c99) for k in (5, 6)}
+    ahead = {k: scoring.joint3(pa, pb, theta1 + k * deg, c99) for k in (5, 6)}
+    behind = {k: scoring.joint3(pa, pb, theta1 - k * deg, c99) for k in (5, 6)}
     err = np.min([np.sum((0.5 * (ahead[f] - behind[r]) - tv) ** 2, -1) for f in (5, 6) for r in (5, 6)], axis=0)
     verr = np.sqrt(np.mean(err, -1))
     return fit, fit + verr

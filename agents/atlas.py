@@ -20,7 +20,7 @@ import warnings
 
 import numpy as np
 
-from ocon_env import scoring as S
+from ocon_env import scoring
 
 from .output import SolverOutput
 from .problem import TWO_PI, Problem, default_dataset
@@ -32,7 +32,7 @@ class Atlas:
     def __init__(self, a12n: np.ndarray, alpha12: np.ndarray, c99: float, n_waypoints: int, n_cols: int):
         from scipy.spatial import cKDTree
 
-        feats = S.features(a12n, alpha12, c99, n_waypoints=n_waypoints)[..., :n_cols]
+        feats = scoring.features(a12n, alpha12, c99, n_waypoints=n_waypoints)[..., :n_cols]
         flat = feats.reshape(len(a12n), -1)
         self.mean = flat.mean(axis=0)
         self.std = np.maximum(flat.std(axis=0), 1e-12)
@@ -53,7 +53,7 @@ class Atlas:
 def _atlas_for(c99: float, n_waypoints: int, n_cols: int, dataset_key: str) -> Atlas:
     ds = default_dataset()
     tr = ds.split("train")
-    return Atlas(S.a12_to_norm(tr.a12, c99), tr.alpha12, c99, n_waypoints, n_cols)
+    return Atlas(scoring.a12_to_norm(tr.a12, c99), tr.alpha12, c99, n_waypoints, n_cols)
 
 
 def get_atlas(problem: Problem) -> Atlas:

@@ -62,7 +62,7 @@ def _target(ns):
     import numpy as np
 
     from ocon_cli.main import CLIError
-    from ocon_env import scoring as S
+    from ocon_env import scoring
 
     if ns.waypoints is not None:
         try:
@@ -78,17 +78,17 @@ def _target(ns):
         c99 = ns.c99 if ns.c99 is not None else float(default_dataset().c99)
         if not 0 < ns.a12 < 1:
             raise CLIError(f"--a12 must lie in (0, 1), got {ns.a12}")
-        a12n = float(S.a12_to_norm(ns.a12, c99))
-        if not S.twist23(a12n, ns.alpha12, c99)[1]:
+        a12n = float(scoring.a12_to_norm(ns.a12, c99))
+        if not scoring.alpha23(a12n, ns.alpha12, c99)[1]:
             raise CLIError(f"a12 = {ns.a12}, alpha12 = {ns.alpha12} fails Gate 1 (|sin alpha12| > a12/a23)")
-        return S.features(a12n, ns.alpha12, c99, n_waypoints=ns.n_waypoints), (ns.a12, ns.alpha12), c99
+        return scoring.features(a12n, ns.alpha12, c99, n_waypoints=ns.n_waypoints), (ns.a12, ns.alpha12), c99
     ds = default_dataset()
     split = ds.split(ns.split)
     idx = ns.index if ns.index is not None else [0]
     if min(idx) < 0 or max(idx) >= len(split):
         raise CLIError(f"--index must lie in [0, {len(split) - 1}] for split {ns.split!r}")
-    a12n = S.a12_to_norm(split.a12[idx], ds.c99)
-    w = S.features(a12n, split.alpha12[idx], ds.c99, n_waypoints=ns.n_waypoints)
+    a12n = scoring.a12_to_norm(split.a12[idx], ds.c99)
+    w = scoring.features(a12n, split.alpha12[idx], ds.c99, n_waypoints=ns.n_waypoints)
     truth = (split.a12[idx], split.alpha12[idx])
     return (w[0], (float(truth[0][0]), float(truth[1][0])), ds.c99) if len(idx) == 1 else (w, truth, ds.c99)
 

@@ -27,7 +27,7 @@ import warnings
 
 import numpy as np
 
-from ocon_env import scoring as S
+from ocon_env import scoring
 
 from .output import SolverOutput, join_note
 from .problem import TWO_PI, Problem, as_x0, feasible_projection, to_norm
@@ -44,11 +44,11 @@ def residual_jacobian(a12n, alpha12, theta, targets, c99: float, *, jacobian: bo
     """
     a = np.asarray(a12n, dtype=np.float64)[..., None]
     al = np.asarray(alpha12, dtype=np.float64)[..., None]
-    p = S.joint3(a, al, theta, c99)
+    p = scoring.joint3(a, al, theta, c99)
     r = p - targets
     if not jacobian:
         return r
-    b, _, _ = S.twist23(a, al, c99)
+    b, _, _ = scoring.alpha23(a, al, c99)
     rho = a * c99
     cb, sb = np.cos(b), np.sin(b)
     cb_safe = np.maximum(cb, 1e-12)
@@ -248,7 +248,7 @@ def solve_lm_batch(
         da = -(h11 * g[:, 0] - h01 * g[:, 1]) / det
         dal = -(h00 * g[:, 1] - h01 * g[:, 0]) / det
         ta, tal = a[idx] + da, al[idx] + dal
-        _, ok, _ = S.twist23(ta, tal, c99)
+        _, ok, _ = scoring.alpha23(ta, tal, c99)
         ok &= np.isfinite(ta) & np.isfinite(tal) & (ta > 0)
         ta = np.where(ok, ta, a[idx])
         tal = np.where(ok, tal, al[idx])

@@ -82,7 +82,7 @@ def _oconnet_proposals(problem: Problem, checkpoint: str | None, parameter_only:
             a12n, alpha12 = fast.predict(feats.reshape(-1, *feats.shape[-2:]))
         else:
             out = model.predict(feats.astype(np.float32))
-            a12n, alpha12 = out["a12"], out["alpha12"]
+            a12n, alpha12 = out["a12n"], out["alpha12"]
     except (ValueError, RuntimeError) as exc:
         raise ValueError(f"oconnet cannot take these waypoints: {exc}") from None
     a12n = _to_numpy(a12n) / scale

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ocon_env import features as F
-from ocon_env import scoring as S
+from ocon_env import scoring
 
 # The search box in raw units (a12 + a23 = 1): the paper's domain, both intervals joined.
 A12_BOUNDS = (0.02, 0.98)
@@ -92,12 +92,12 @@ class Problem:
         pos = self.positions.reshape(self.positions.shape[:1] + (1,) * extra + self.positions.shape[1:])
         if self.phase == "fixed":
             th = self.theta.reshape(self.theta.shape[:1] + (1,) * extra + self.theta.shape[1:])
-            return S.waypoint_fit(a12n, alpha12, pos, self.c99, theta=th)
+            return scoring.waypoint_fit(a12n, alpha12, pos, self.c99, theta=th)
         kw = {}
         if self.velocity is not None:
             vel = self.velocity.reshape(pos.shape)
             kw = dict(target_velocity=vel, velocity_weight=0.0)
-        return S.waypoint_fit(a12n, alpha12, pos, self.c99, phase="free", **kw)
+        return scoring.waypoint_fit(a12n, alpha12, pos, self.c99, phase="free", **kw)
 
 
 def make_problem(waypoints, *, c99=None, phase: str = "fixed", theta=None) -> Problem:
@@ -186,4 +186,4 @@ def feasible_projection(a12n, alpha12, c99: float, margin: float = 1e-9) -> tupl
 
 def to_norm(x: np.ndarray, c99: float) -> tuple[np.ndarray, np.ndarray]:
     """Raw (..., 2) (a12, alpha12) -> (a12n, alpha12)."""
-    return S.a12_to_norm(x[..., 0], c99), x[..., 1]
+    return scoring.a12_to_norm(x[..., 0], c99), x[..., 1]

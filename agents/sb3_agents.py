@@ -242,10 +242,10 @@ def propose(
         raise ValueError(
             f"sb3_{algo}: the shipped policies are trained with the paper's fixed phase, got phase={problem.phase!r}"
         )
-    from ocon_env import features as F
+    from ocon_env import features
 
     th = problem.theta
-    if th is not None and not np.allclose(th, F.waypoint_angles(problem.n_waypoints)[None], atol=1e-12):
+    if th is not None and not np.allclose(th, features.waypoint_angles(problem.n_waypoints)[None], atol=1e-12):
         raise ValueError(f"sb3_{algo}: the shipped policies know only the paper's waypoint angles")
     a12n, alpha12 = run_policy(algo, problem.features, problem.c99, deterministic=deterministic, mode=mode, rng=rng)
     n = len(a12n)
@@ -264,9 +264,9 @@ def _wrap(d: np.ndarray) -> np.ndarray:
 
 def quality(a12n, alpha12, true_a12n, true_alpha12, positions, c99: float) -> dict:
     """Fit and parameter-error figures (floats) of proposals against known targets, paper angles."""
-    from ocon_env import scoring as S
+    from ocon_env import scoring
 
-    fit, feasible = S.waypoint_fit(a12n, alpha12, positions, c99)
+    fit, feasible = scoring.waypoint_fit(a12n, alpha12, positions, c99)
     fit = np.asarray(fit, dtype=np.float64)
     a_err = np.abs(np.asarray(a12n) - true_a12n)
     b_err = _wrap(np.asarray(alpha12) - true_alpha12)
@@ -291,17 +291,17 @@ def split_targets(split: str = "test", n: int | None = None, n_waypoints: int = 
 
     ``n`` caps the count (a seeded random subset, in index order).
     """
-    from ocon_env import scoring as S
+    from ocon_env import scoring
     from ocon_env.dataset import default
 
     ds = default()
     sub = ds.split(split)
-    a = np.asarray(sub.a12_norm, dtype=np.float64)
+    a = np.asarray(sub.a12n, dtype=np.float64)
     b = np.mod(np.asarray(sub.alpha12, dtype=np.float64), 2.0 * np.pi)
     if n is not None and n < len(a):
         idx = np.sort(np.random.default_rng(rng).choice(len(a), size=n, replace=False))
         a, b = a[idx], b[idx]
-    return a, b, S.features(a, b, ds.c99, n_waypoints), float(ds.c99)
+    return a, b, scoring.features(a, b, ds.c99, n_waypoints), float(ds.c99)
 
 
 def evaluate_model(model, env_kwargs: dict, split: str = "test", *, n: int | None = None, rng=0) -> dict:
@@ -330,12 +330,12 @@ def evaluate_with_lm(kind: str, split: str = "test", *, n: int | None = 2000, lo
     import time
 
     import agents
-    from ocon_env import scoring as S
+    from ocon_env import scoring
 
     a, b, feats, c99 = split_targets(split, n, 3, rng)
     a12n, alpha12 = run_policy(kind, feats, c99)
     out = {"policy": quality(a12n, alpha12, a, b, feats[..., :3], c99)}
-    x0 = np.stack([S.a12_to_raw(a12n, c99), alpha12], axis=-1)
+    x0 = np.stack([scoring.a12_to_raw(a12n, c99), alpha12], axis=-1)
     t0 = time.perf_counter()
     if local == "lm_batch":
         res = agents.synthesize(feats, method="lm_batch", x0=x0, c99=c99)
@@ -347,7 +347,7 @@ def evaluate_with_lm(kind: str, split: str = "test", *, n: int | None = 2000, lo
         nfev = np.array([r.nfev for r in rs])
     wall = time.perf_counter() - t0
     q = quality(ra, rb, a, b, feats[..., :3], c99)
-    fit = S.waypoint_fit(ra, rb, feats[..., :3], c99)[0]
+    fit = scoring.waypoint_fit(ra, rb, feats[..., :3], c99)[0]
     q.update(
         {
             "frac_fit_lt_1e-9": float(np.mean(fit < 1e-9)),

@@ -14,7 +14,7 @@ import warnings
 
 import numpy as np
 
-from ocon_env import scoring as S
+from ocon_env import scoring
 
 from .local import solve_lm_batch
 from .output import SolverOutput
@@ -49,7 +49,7 @@ class Objective:
                 raise _BudgetExhausted
             xs = xs[:, :count]
         a12 = np.clip(xs[0], 1e-12, 1 - 1e-12)
-        fit, _ = self.problem.fit(S.a12_to_norm(a12, self.problem.c99)[None], xs[1][None])
+        fit, _ = self.problem.fit(scoring.a12_to_norm(a12, self.problem.c99)[None], xs[1][None])
         fit = fit[0]
         fit = np.where(np.isfinite(fit), fit, 1e300)
         self.nfev += count
@@ -96,7 +96,7 @@ def _run_each(problem: Problem, rng, x0, runner, budget, options) -> SolverOutpu
             msg = f"budget of {budget} FK evaluations allows no evaluation"
         else:
             x_best = obj.best_x
-        a12n = S.a12_to_norm(np.clip(x_best[0], 1e-12, 1 - 1e-12), problem.c99)
+        a12n = scoring.a12_to_norm(np.clip(x_best[0], 1e-12, 1 - 1e-12), problem.c99)
         out.set(i, a12n, x_best[1], obj.nfev, max(nit, 0), msg, conv)
     return out
 
@@ -219,7 +219,7 @@ def solve_de_prior(
     sd = np.asarray(spread, dtype=np.float64)
     pop_n = max(int(popsize) * 2, 5)
     for i in range(problem.size):
-        prior = np.array([float(S.a12_to_raw(a12n[i], problem.c99)), float(np.mod(alpha12[i], TWO_PI))])
+        prior = np.array([float(scoring.a12_to_raw(a12n[i], problem.c99)), float(np.mod(alpha12[i], TWO_PI))])
         pop = prior + sd * gen.standard_normal((pop_n, 2))
         pop[0] = prior
         pop = np.clip(pop, box[:, 0], box[:, 1])
@@ -235,7 +235,7 @@ def solve_de_prior(
         x_best = obj.best_x if obj.best_x is not None else prior
         out.set(
             i,
-            S.a12_to_norm(np.clip(x_best[0], 1e-12, 1 - 1e-12), problem.c99),
+            scoring.a12_to_norm(np.clip(x_best[0], 1e-12, 1 - 1e-12), problem.c99),
             x_best[1],
             obj.nfev,
             nit,
@@ -269,7 +269,7 @@ def solve_multistart_lm(
     per = None if budget is None else max(int(budget) // K, 1)
     big = problem.take(np.repeat(np.arange(B), K))
     res = solve_lm_batch(
-        big, budget=per, a0=S.a12_to_norm(raw[..., 0].ravel(), problem.c99), alpha0=raw[..., 1].ravel(), **options
+        big, budget=per, a0=scoring.a12_to_norm(raw[..., 0].ravel(), problem.c99), alpha0=raw[..., 1].ravel(), **options
     )
     fit, _ = big.fit(res.a12n, res.alpha12)
     fit = fit.reshape(B, K)

@@ -228,7 +228,7 @@ def _bc_targets(source: str, env_kwargs: dict):
             net = load_model(source.split(":", 1)[1])[0]
         out = net.predict(feats)
         a, b = (
-            np.asarray(out["a12"], dtype=np.float64).reshape(-1),
+            np.asarray(out["a12n"], dtype=np.float64).reshape(-1),
             np.asarray(out["alpha12"], dtype=np.float64).reshape(-1),
         )
     elif source != "labels":
@@ -321,7 +321,7 @@ def train(cfg: TrainConfig, argv: list[str] | None = None) -> dict:
 
     import ocon_env  # noqa: F401  (registers Bennett-v0)
 
-    from . import sb3_agents as A
+    from . import sb3_agents
 
     torch.set_num_threads(cfg.threads)
     out_dir = Path(cfg.out_dir)
@@ -340,7 +340,7 @@ def train(cfg: TrainConfig, argv: list[str] | None = None) -> dict:
         vec_env_cls=DummyVecEnv,
     )
     eval_env = make_vec_env("Bennett-v0", n_envs=1, seed=cfg.seed + 1000, env_kwargs=dict(split="val", **env_kwargs))
-    extractor = A.extractor_kwargs(
+    extractor = sb3_agents.extractor_kwargs(
         _obs_sample(env_kwargs, cfg.n_stat_obs, cfg.seed), n_log=vec_env.observation_space.shape[0]
     )
     model = _model(cfg, vec_env, extractor)
@@ -367,8 +367,8 @@ def train(cfg: TrainConfig, argv: list[str] | None = None) -> dict:
                 "mean_reward": d["results"].mean(axis=1).tolist(),
                 "success_rate": d["successes"].mean(axis=1).tolist() if "successes" in d.files else [],
             }
-    test = A.evaluate_model(shipped, env_kwargs, "test", n=cfg.n_test or None, rng=cfg.seed)
-    val = A.evaluate_model(shipped, env_kwargs, "val", n=min(cfg.n_test or 1000, 1000), rng=cfg.seed)
+    test = sb3_agents.evaluate_model(shipped, env_kwargs, "test", n=cfg.n_test or None, rng=cfg.seed)
+    val = sb3_agents.evaluate_model(shipped, env_kwargs, "val", n=min(cfg.n_test or 1000, 1000), rng=cfg.seed)
     import stable_baselines3
 
     from ocon_env.dataset import default
@@ -401,8 +401,8 @@ def train(cfg: TrainConfig, argv: list[str] | None = None) -> dict:
     zip_path.with_suffix(".json").write_text(json.dumps(record, indent=1) + "\n")
     vec_env.close()
     eval_env.close()
-    A.load_policy.cache_clear()
-    A.policy_meta.cache_clear()
+    sb3_agents.load_policy.cache_clear()
+    sb3_agents.policy_meta.cache_clear()
     return record
 
 

@@ -17,8 +17,7 @@ import time
 
 import numpy as np
 
-from ocon_env import dataset as D
-from ocon_env import kinematics as K
+from ocon_env import dataset, kinematics
 
 
 def _best_time(fn, repeats: int) -> float:
@@ -32,8 +31,8 @@ def _best_time(fn, repeats: int) -> float:
 
 
 def _feasible_grid():
-    a12, alpha12 = D.candidate_grid()
-    ok = K.alpha23(a12, alpha12)[1]
+    a12, alpha12 = dataset.candidate_grid()
+    ok = kinematics.alpha23(a12, alpha12)[1]
     return a12[ok], alpha12[ok]
 
 
@@ -45,7 +44,7 @@ def measure_fk(lm_samples: int = 4, repeats: int = 3) -> dict:
 
     a12, alpha12 = _feasible_grid()
     n_pos = a12.size * 360
-    t_np = _best_time(lambda: K.trajectory(a12, alpha12), repeats)
+    t_np = _best_time(lambda: kinematics.trajectory(a12, alpha12), repeats)
     ta, tal = torch.from_numpy(a12), torch.from_numpy(alpha12)
     with torch.no_grad():
         t_torch = _best_time(lambda: KT.trajectory(ta, tal), repeats)
@@ -69,10 +68,12 @@ def measure_fk(lm_samples: int = 4, repeats: int = 3) -> dict:
 
 
 def measure_dataset(repeats: int = 2, lm_t_per_traj: float | None = None, workers: int = 2) -> dict:
-    t = _best_time(lambda: D.generate(), repeats)
+    t = _best_time(lambda: dataset.generate(), repeats)
     out = {"dataset_closed_form_s": t}
     if lm_t_per_traj is not None:
-        n_kept = int(K.alpha23(*D.candidate_grid())[1].sum())  # Gate 1 survivors: the LM path solves these
+        n_kept = int(
+            kinematics.alpha23(*dataset.candidate_grid())[1].sum()
+        )  # Gate 1 survivors: the LM path solves these
         out["dataset_lm_extrapolated_s"] = lm_t_per_traj * n_kept / workers
         out["dataset_lm_workers"] = workers
     return out
@@ -80,18 +81,18 @@ def measure_dataset(repeats: int = 2, lm_t_per_traj: float | None = None, worker
 
 def measure_gate3(n_jumps: int = 2000, seed: int = 0) -> dict:
     a12, alpha12 = _feasible_grid()
-    clean = D.lowpass(K.trajectory(a12, alpha12), 72)
-    rejected = float(np.mean(D.jump_ratio(clean) > 3.0))
+    clean = dataset.lowpass(kinematics.trajectory(a12, alpha12), 72)
+    rejected = float(np.mean(dataset.jump_ratio(clean) > 3.0))
     rng = np.random.default_rng(seed)
     pick = rng.choice(a12.size, n_jumps, replace=False)
-    traj = K.trajectory(a12[pick], alpha12[pick])
+    traj = kinematics.trajectory(a12[pick], alpha12[pick])
     extent = np.linalg.norm(traj.max(1) - traj.min(1), axis=-1)
     sizes = rng.uniform(0.02, 0.3, n_jumps)
     for i in range(n_jumps):
         start, length = rng.integers(360), rng.integers(1, 120)
         d = rng.normal(size=3)
         traj[i, (start + np.arange(length)) % 360] += sizes[i] * extent[i] * d / np.linalg.norm(d)
-    caught = D.jump_ratio(D.lowpass(traj, 72)) > 3.0
+    caught = dataset.jump_ratio(dataset.lowpass(traj, 72)) > 3.0
     literal = np.linalg.norm(np.diff(clean, axis=1), axis=-1)
     literal_rej = float(np.mean(literal.max(1) > 3 * literal.std(1)))
     meanstd_rej = float(np.mean(literal.max(1) > literal.mean(1) + 3 * literal.std(1)))

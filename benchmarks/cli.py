@@ -91,8 +91,7 @@ def _bench(ns: argparse.Namespace) -> int:
     from ocon_cli.args import build
     from ocon_cli.main import CLIError
 
-    from . import methods
-    from . import synthesis as B
+    from . import methods, synthesis
 
     if ns.list_methods:
         names, why = methods.registry_methods()
@@ -110,7 +109,7 @@ def _bench(ns: argparse.Namespace) -> int:
         return 0
     try:
         config = build(
-            B.BenchConfig,
+            synthesis.BenchConfig,
             ns,
             protocols=tuple(ns.protocols),
             n_waypoints=tuple(ns.n_waypoints),
@@ -120,7 +119,7 @@ def _bench(ns: argparse.Namespace) -> int:
     except (TypeError, ValueError) as exc:
         raise CLIError(str(exc)) from None
     out = ns.out if ns.out is not None else Path("runs") / f"bench-{config.mode}"
-    result = B.run(config, out, argv=sys.argv[2:] if len(sys.argv) > 2 and sys.argv[1] == "bench" else None)
+    result = synthesis.run(config, out, argv=sys.argv[2:] if len(sys.argv) > 2 and sys.argv[1] == "bench" else None)
     text = (out / "table.md").read_text()
     head = text.split("## Main table")[0]
     main = "## Main table" + text.split("## Main table", 1)[1].split("\n## ", 1)[0] if "## Main table" in text else ""

@@ -20,7 +20,7 @@ import gymnasium as gym
 import numpy as np
 
 import ocon_env  # noqa: F401  (registers Bennett-v0)
-from ocon_env import scoring as S
+from ocon_env import scoring
 from ocon_env.env import decode_action
 
 
@@ -95,7 +95,7 @@ def measure(n_steps: int = 20_000, batch: int = 100_000, repeats: int = 3) -> di
 
     def single():
         for _ in range(n_single):
-            S.fit_one(a12n, alpha12, wp, c99, theta=theta)
+            scoring.fit_one(a12n, alpha12, wp, c99, theta=theta)
 
     # timed alternately, so both see the same load on a shared machine
     env, episodes = _one_shot_episodes(n_steps)
@@ -114,7 +114,7 @@ def measure(n_steps: int = 20_000, batch: int = 100_000, repeats: int = 3) -> di
 
     rng = np.random.default_rng(0)
     pa, pb = decode_action(rng.uniform(-1.0, 1.0, (batch, 3)))
-    proposals = _best_rate(lambda: S.waypoint_fit(pa, pb, wp, c99, theta=theta), batch, repeats)
+    proposals = _best_rate(lambda: scoring.waypoint_fit(pa, pb, wp, c99, theta=theta), batch, repeats)
 
     small = max(n_steps // 10, 1)
     return {

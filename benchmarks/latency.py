@@ -26,7 +26,7 @@ def _problems(n: int):
 
     ds = dataset.default()
     test = ds.split("test")
-    return scoring.features(test.a12_norm[:n], test.alpha12[:n], ds.c99)
+    return scoring.features(test.a12n[:n], test.alpha12[:n], ds.c99)
 
 
 def measure(n_problems: int = 200, n_de: int = 20) -> dict:

@@ -55,12 +55,12 @@ while True:
 
 
 def dataset_kill_section(kills: int, rng: np.random.Generator) -> dict:
-    from ocon_env import dataset as D
+    from ocon_env import dataset
 
     survived = lost = 0
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "d.npz"
-        original = D.generate(grid_size=121)
+        original = dataset.generate(grid_size=121)
         original.save(path)
         before = path.read_bytes()
         for _ in range(kills):
@@ -74,7 +74,7 @@ def dataset_kill_section(kills: int, rng: np.random.Generator) -> dict:
             proc.send_signal(signal.SIGKILL)
             proc.wait()
             try:
-                ok = D.load(path).content_hash == original.content_hash and path.read_bytes() == before
+                ok = dataset.load(path).content_hash == original.content_hash and path.read_bytes() == before
             except ValueError:
                 ok = False
             survived += ok
@@ -85,11 +85,11 @@ def dataset_kill_section(kills: int, rng: np.random.Generator) -> dict:
 
 
 def corruption_section(n: int, rng: np.random.Generator) -> dict:
-    from ocon_env import dataset as D
+    from ocon_env import dataset
 
     detected = 0
     with tempfile.TemporaryDirectory() as tmp:
-        good = D.generate(grid_size=41).save(Path(tmp) / "good.npz")
+        good = dataset.generate(grid_size=41).save(Path(tmp) / "good.npz")
         data = good.read_bytes()
         for i in range(n):
             bad = bytearray(data)
@@ -101,7 +101,7 @@ def corruption_section(n: int, rng: np.random.Generator) -> dict:
             path = Path(tmp) / f"bad{i}.npz"
             path.write_bytes(bytes(bad))
             try:
-                D.load(path)
+                dataset.load(path)
             except ValueError:
                 detected += 1
     return {"dataset_corruptions_injected": n, "dataset_corruptions_detected": detected}

@@ -16,8 +16,7 @@ import numpy as np
 
 from ocon_env.files import write_bytes_atomic
 
-from . import methods
-from . import synthesis as B
+from . import methods, synthesis
 
 CSV_COLUMNS = (
     "method",
@@ -153,16 +152,16 @@ def write_json(result, path: Path) -> Path:
         per_seed=result.rows,
     )
     text = (
-        json.dumps(doc, default=B._json_default, allow_nan=False, separators=(",", ":"))
+        json.dumps(doc, default=synthesis._json_default, allow_nan=False, separators=(",", ":"))
         if _finite(doc)
-        else json.dumps(doc, default=B._json_default)
+        else json.dumps(doc, default=synthesis._json_default)
     )
     return write_bytes_atomic(path, text.encode())
 
 
 def _finite(doc) -> bool:
     try:
-        json.dumps(doc, default=B._json_default, allow_nan=False)
+        json.dumps(doc, default=synthesis._json_default, allow_nan=False)
     except ValueError:
         return False
     return True
@@ -279,7 +278,7 @@ def write_table(result, path: Path) -> Path:
             "Traj-MAE (decoder output)",
             "Vel-MAE",
         ),
-        [list(r) for r in B.PAPER_ROWS],
+        [list(r) for r in synthesis.PAPER_ROWS],
     )
     lines += [
         "",
@@ -305,7 +304,7 @@ def write_table(result, path: Path) -> Path:
         if c["protocol"] == "noisy":
             lines += [
                 "Success here is parameter recovery (solved 1e-6 / 1e-9 = parameter error below that; 'recovered' ="
-                f" parameter error <= {B.NOISY_RECOVERED:g}); 'fit' is against the noisy waypoints the method saw.",
+                f" parameter error <= {synthesis.NOISY_RECOVERED:g}); 'fit' is against the noisy waypoints the method saw.",
                 "",
             ]
         lines += _md(TABLE_COLUMNS, [main_row(r) for r in _sorted(rows)])
@@ -453,7 +452,7 @@ def _cross_tables(result) -> list[str]:
             lambda r: f"{_num(r['param_err_median'])} / {_num(r['param_mae'])} / {_num(r['recovered'], kind='pct')}",
         )
         lines += [
-            f"## Error against noise (N = {noisy[0]['n_waypoints']}): median parameter error / Param-MAE / recovered (error <= {B.NOISY_RECOVERED:g})",
+            f"## Error against noise (N = {noisy[0]['n_waypoints']}): median parameter error / Param-MAE / recovered (error <= {synthesis.NOISY_RECOVERED:g})",
             "",
             "Noise: Gaussian, on the waypoint positions, std = level x the problem's trajectory size (its circle radius).",
             "",
@@ -579,11 +578,10 @@ def plot_solved_fk(per_problem, case_key, seed, path: Path) -> Path:
 
 def plot_trajectories(per_problem, problems, path: Path, n_samples: int = 3) -> Path:
     """Fig. 3 style: GT trajectory, the FK ('Kin') curves of several methods, the input waypoints, 3D + projections."""
-    from ocon_env import features as F
-    from ocon_env import scoring as S
+    from ocon_env import features, scoring
 
     plt = _plt()
-    theta = 2.0 * np.pi * F.traj_frame_indices() / F.N_FRAMES
+    theta = 2.0 * np.pi * features.traj_frame_indices() / features.N_FRAMES
     theta = np.append(theta, theta[:1])
     preds: dict = {}
     for r in per_problem:
@@ -595,14 +593,14 @@ def plot_trajectories(per_problem, problems, path: Path, n_samples: int = 3) -> 
     cmap = plt.get_cmap("tab10")
     colours = {m: cmap(i + 1) for i, m in enumerate(PANEL_METHODS)}
     for i in range(k):
-        gt = S.joint3(problems.a12n[i], problems.alpha12[i], theta, problems.c99)
+        gt = scoring.joint3(problems.a12n[i], problems.alpha12[i], theta, problems.c99)
         wp = problems.waypoints[i, :, :3]
         curves = [("GT", gt, "k", "-")]
         for m in PANEL_METHODS:
             if m in preds.get(i, {}):
                 a, al, fit = preds[i][m]
                 fit_s = "–" if fit is None else f"{fit:.1e}"
-                curves.append((f"{m} (fit {fit_s})", S.joint3(a, al, theta, problems.c99), colours[m], "--"))
+                curves.append((f"{m} (fit {fit_s})", scoring.joint3(a, al, theta, problems.c99), colours[m], "--"))
         ax = fig.add_subplot(k, 4, 4 * i + 1, projection="3d")
         for name, p, col, ls in curves:
             ax.plot(*p.T, ls, color=col, lw=1.6 if name == "GT" else 1.1, label=name)

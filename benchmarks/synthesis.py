@@ -48,9 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ocon_env import features as F
-from ocon_env import metrics as M
-from ocon_env import scoring as S
+from ocon_env import features, metrics, scoring
 from ocon_env.files import write_bytes_atomic
 
 from . import methods as methods_
@@ -200,7 +198,7 @@ class Case:
         exactly. Only the velocity columns then carry alpha12."""
         if self.protocol in ("random-phase", "free-phase"):
             return True
-        th = np.mod(F.waypoint_angles(self.n_waypoints), np.pi)
+        th = np.mod(features.waypoint_angles(self.n_waypoints), np.pi)
         return not bool(np.all(np.minimum(th, np.pi - th) < 1e-12))
 
     @property
@@ -252,7 +250,7 @@ class Problems:
         """Driving angles (B, N) for fixed-phase scoring, None for free phase."""
         if self.case.protocol == "free-phase":
             return None
-        return F.waypoint_angles(self.case.n_waypoints)[None, :] + self.phi[:, None]
+        return features.waypoint_angles(self.case.n_waypoints)[None, :] + self.phi[:, None]
 
     def synth_kwargs(self, idx) -> dict:
         """``synthesize`` keywords (phase / theta) for the problems ``idx``."""
@@ -266,8 +264,8 @@ class Problems:
         """Waypoint fit (B,) of predictions, the protocol's scorer (free phase: nearest points)."""
         targets = self.clean if clean else self.waypoints[..., :3]
         if self.case.protocol == "free-phase":
-            return S.waypoint_fit(a12n, alpha12, targets, self.c99, phase="free")
-        return S.waypoint_fit(a12n, alpha12, targets, self.c99, theta=self.theta)
+            return scoring.waypoint_fit(a12n, alpha12, targets, self.c99, phase="free")
+        return scoring.waypoint_fit(a12n, alpha12, targets, self.c99, theta=self.theta)
 
 
 def _seq(*parts) -> np.random.SeedSequence:
@@ -285,10 +283,10 @@ def make_problems(case: Case, seed: int, n: int, dataset) -> Problems:
     phi_all = gen.uniform(0.0, 2.0 * np.pi, m) if case.protocol in ("random-phase", "free-phase") else np.zeros(m)
     noise_all = gen.standard_normal((m, case.n_waypoints, 3)) if case.protocol == "noisy" else None
     rows = order[: (n or m)]
-    a12n = np.asarray(test.a12_norm, dtype=np.float64)[rows]
+    a12n = np.asarray(test.a12n, dtype=np.float64)[rows]
     alpha12 = np.asarray(test.alpha12, dtype=np.float64)[rows]
     phi = phi_all[rows]
-    w = S.features(a12n, alpha12, dataset.c99, case.n_waypoints, phase=phi)
+    w = scoring.features(a12n, alpha12, dataset.c99, case.n_waypoints, phase=phi)
     clean = w[..., :3].copy()
     if noise_all is not None:
         w[..., :3] = w[..., :3] + case.noise * a12n[:, None, None] * noise_all[rows]
@@ -452,7 +450,7 @@ def _run_reference(task, out) -> None:
     tr = ds.split("train")
     t0 = time.perf_counter()
     if method == "ref:median":
-        a, al = float(np.median(tr.a12_norm)), float(np.median(tr.alpha12))
+        a, al = float(np.median(tr.a12n)), float(np.median(tr.alpha12))
         out["a12n"], out["alpha12"] = [a] * B, [al] * B
         out["message"] = ["median of the training split"] * B
     elif method == "ref:zero":
@@ -690,9 +688,9 @@ def score(problems: Problems, method: str, res: dict) -> dict:
     a_t, al_t = problems.a12n[idx], problems.alpha12[idx]
     a_p = np.asarray(res["a12n"], dtype=np.float64)
     al_p = np.asarray(res["alpha12"], dtype=np.float64)
-    frames = F.traj_frame_indices()
-    theta = 2.0 * np.pi * frames / F.N_FRAMES
-    traj_t = S.joint3(a_t[:, None], al_t[:, None], theta, problems.c99)
+    frames = features.traj_frame_indices()
+    theta = 2.0 * np.pi * frames / features.N_FRAMES
+    traj_t = scoring.joint3(a_t[:, None], al_t[:, None], theta, problems.c99)
     out = dict(idx=idx, row=problems.rows[idx])
     if method == "ref:zero":
         out["kin_err"] = np.mean(np.abs(traj_t), axis=(-1, -2))
@@ -702,12 +700,12 @@ def score(problems: Problems, method: str, res: dict) -> dict:
     ok = np.isfinite(a_p) & np.isfinite(al_p) & (a_p > 0)
     a_s, al_s = np.where(ok, a_p, 1.0), np.where(ok, al_p, 0.0)
     a12_err = np.abs(a_s - a_t)
-    strict = np.abs(M.wrap_angle(al_s - al_t))
-    alpha_err = M.alpha12_twin_error(al_s, al_t) if case.twin_aware else strict
-    traj_p, _ = M.kin_trajectory(a_s, al_s, problems.c99)
+    strict = np.abs(metrics.wrap_angle(al_s - al_t))
+    alpha_err = metrics.alpha12_twin_error(al_s, al_t) if case.twin_aware else strict
+    traj_p, _ = metrics.kin_trajectory(a_s, al_s, problems.c99)
     kin = np.mean(np.abs(traj_p - traj_t), axis=(-1, -2))
     if case.twin_aware:
-        traj_twin = S.joint3(a_t[:, None], (np.pi - al_t)[:, None], theta, problems.c99)
+        traj_twin = scoring.joint3(a_t[:, None], (np.pi - al_t)[:, None], theta, problems.c99)
         kin = np.minimum(kin, np.mean(np.abs(traj_p - traj_twin), axis=(-1, -2)))
     sub = _subset(problems, idx)
     fit, feasible = sub.fit(a_s, al_s)

@@ -26,6 +26,7 @@ import hashlib
 import io
 import json
 import os
+import warnings
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,12 +34,24 @@ from pathlib import Path
 import numpy as np
 
 from . import features as F
-from . import kinematics as K
+from . import kinematics
 from .files import write_atomic
 
 FORMAT_VERSION = 1
 SPLITS = ("train", "val", "test", "ood")
 _ARRAYS = ("a12", "alpha12", "a12_norm", "trajectory", "velocity", "features", "split_code")
+"""The arrays of a dataset file, by their archive names (fixed: they enter the content hash)."""
+_FIELD = {"a12_norm": "a12n"}
+"""Archive name -> ``Dataset`` attribute, where they differ (the file format predates the name ``a12n``)."""
+
+
+def _arrays(ds: Dataset) -> dict:
+    """The dataset's arrays by archive name."""
+    return {name: getattr(ds, _FIELD.get(name, name)) for name in _ARRAYS}
+
+
+def _from_arrays(arrays: dict, c99: float, meta: dict) -> Dataset:
+    return Dataset(**{_FIELD.get(k, k): v for k, v in arrays.items()}, c99=c99, meta=meta)
 
 
 @dataclass(frozen=True)
@@ -107,7 +120,8 @@ class Dataset:
 
     Attributes:
         a12, alpha12: raw parameters (a12 + a23 = 1), shape (N,).
-        a12_norm: a12 after both normalization stages, a12 / a23 / c99 (the model's target).
+        a12n: a12 after both normalization stages, a12 / a23 / c99 (the model's target); ``a12_norm``
+            is its deprecated alias.
         c99: the stage-2 divisor, from the training split.
         trajectory, velocity: (N, 64, 3), normalized.
         features: (N, n_in, 7) waypoint features (p, v, r).
@@ -117,7 +131,7 @@ class Dataset:
 
     a12: np.ndarray
     alpha12: np.ndarray
-    a12_norm: np.ndarray
+    a12n: np.ndarray
     trajectory: np.ndarray
     velocity: np.ndarray
     features: np.ndarray
@@ -127,6 +141,12 @@ class Dataset:
 
     def __len__(self) -> int:
         return int(self.a12.shape[0])
+
+    @property
+    def a12_norm(self) -> np.ndarray:
+        """Deprecated alias of :attr:`a12n` (kept for one release)."""
+        warnings.warn("Dataset.a12_norm is deprecated: use Dataset.a12n", DeprecationWarning, stacklevel=2)
+        return self.a12n
 
     @property
     def config(self) -> DatasetConfig:
@@ -139,12 +159,12 @@ class Dataset:
         return self.subset(self.split_code == SPLITS.index(name))
 
     def subset(self, index) -> Dataset:
-        arrays = {k: getattr(self, k)[index] for k in _ARRAYS}
-        return Dataset(**arrays, c99=self.c99, meta=self.meta)
+        arrays = {k: v[index] for k, v in _arrays(self).items()}
+        return _from_arrays(arrays, self.c99, self.meta)
 
     @property
     def content_hash(self) -> str:
-        return _content_hash({k: getattr(self, k) for k in _ARRAYS}, self.c99)
+        return _content_hash(_arrays(self), self.c99)
 
     def save(self, path) -> Path:
         """Write one ``.npz`` atomically (temporary name, then rename); byte-identical for one config."""
@@ -160,9 +180,7 @@ class Dataset:
         if gates:
             lines.append("gates:")
             lines += [f"  {k:<28} {v}" for k, v in gates.items()]
-        lines.append(
-            f"a12 raw in [{self.a12.min():.4f}, {self.a12.max():.4f}], normalized up to {self.a12_norm.max():.4f}"
-        )
+        lines.append(f"a12 raw in [{self.a12.min():.4f}, {self.a12.max():.4f}], normalized up to {self.a12n.max():.4f}")
         lines.append(f"alpha12 in [{np.degrees(self.alpha12.min()):.2f}, {np.degrees(self.alpha12.max()):.2f}] deg")
         inside = np.mean(np.abs(self.trajectory) <= 1.0)
         lines.append(f"normalized coordinates inside [-1, 1]: {100 * inside:.2f} %")
@@ -207,7 +225,7 @@ def jump_ratio(traj: np.ndarray, window: int = 5) -> np.ndarray:
 
 def solve_closed_form(a12, alpha12, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
     """(trajectory, converged-frame count) from the closed form: every frame closes exactly."""
-    return K.trajectory(a12, alpha12, n_frames), np.full(np.shape(a12), n_frames)
+    return kinematics.trajectory(a12, alpha12, n_frames), np.full(np.shape(a12), n_frames)
 
 
 def generate(config: DatasetConfig | None = None, *, progress: bool = False, **overrides) -> Dataset:
@@ -216,7 +234,7 @@ def generate(config: DatasetConfig | None = None, *, progress: bool = False, **o
     a12, alpha12 = candidate_grid(config)
     gates = {"candidates": int(a12.size)}
 
-    ok = K.alpha23(a12, alpha12)[1]
+    ok = kinematics.alpha23(a12, alpha12)[1]
     gates["gate1_rejected_no_real_alpha23"] = int(np.sum(~ok))
     a12, alpha12 = a12[ok], alpha12[ok]
 
@@ -262,7 +280,7 @@ def generate(config: DatasetConfig | None = None, *, progress: bool = False, **o
     ds = Dataset(
         a12=a12,
         alpha12=alpha12,
-        a12_norm=a12 / a23 / c99,
+        a12n=a12 / a23 / c99,
         trajectory=traj,
         velocity=vel,
         features=feats,
@@ -313,7 +331,7 @@ def save(ds: Dataset, path) -> Path:
     if path.suffix != ".npz":
         raise ValueError(f"dataset files end in .npz, got {path}")
     meta = dict(ds.meta, content_hash=ds.content_hash, c99=ds.c99)
-    return write_archive(path, {name: getattr(ds, name) for name in _ARRAYS}, meta)
+    return write_archive(path, _arrays(ds), meta)
 
 
 def load(path) -> Dataset:
@@ -345,7 +363,7 @@ def load(path) -> Dataset:
     c99 = float(meta.pop("c99"))
     if _content_hash(arrays, c99) != meta["content_hash"]:
         raise ValueError(f"{path} failed its content-hash check: the file is corrupted or was edited")
-    ds = Dataset(**arrays, c99=c99, meta=meta)
+    ds = _from_arrays(arrays, c99, meta)
     DatasetConfig.from_dict(meta["config"])  # a config from another version fails here
     return ds
 

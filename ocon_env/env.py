@@ -15,7 +15,7 @@ from gymnasium import spaces
 
 from . import dataset as D
 from . import features as F
-from . import scoring as S
+from . import scoring
 
 A12N_MIN = 1e-4
 """Smallest normalized a12 an action can propose (action channel 0 = -1); the data start at 8.6e-4."""
@@ -23,7 +23,7 @@ A12N_MAX = 2.0
 """Largest normalized a12 (channel 0 = +1): the paper's A_max, headroom over the data's 1.19 (c99 = 41)."""
 LOG_EPS = 1e-9
 """eps of the ``reward="neg_log10"`` transform, -log10(fit + eps): a perfect fit earns 9."""
-INFEASIBLE_FIT = S.INFEASIBLE_FIT
+INFEASIBLE_FIT = scoring.INFEASIBLE_FIT
 """Base fit of a proposal that fails Gate 1 (plus its excess); above any feasible fit (< 5.3)."""
 OBS_BOUND = 10.0
 """Bound on observed target coordinates (normalized; the data reach 1.22): larger targets are refused."""
@@ -321,10 +321,10 @@ class BennettEnv(gym.Env):
         obs[k : k + 3] = encode_action(a12n, alpha12, dtype=np.float64)
         pa, pb = np.array([a12n]), np.array([alpha12])
         if self._scorer_phase == "free":
-            theta = S.nearest_theta(pa, pb, self._wp, self.c99, 360)
+            theta = scoring.nearest_theta(pa, pb, self._wp, self.c99, 360)
         else:
             theta = self._theta
-        obs[k + 3 : k + 3 + 3 * n] = (S.joint3(pa, pb, theta, self.c99) - self._wp).ravel()
+        obs[k + 3 : k + 3 + 3 * n] = (scoring.joint3(pa, pb, theta, self.c99) - self._wp).ravel()
         log_fit = min(math.log10(fit + LOG_EPS), _LOG_FIT_MAX)
         obs[k + 3 + 3 * n :] = (float(feasible), log_fit, (self.horizon - self._t) / self.horizon)
         return np.clip(obs, self.observation_space.low, self.observation_space.high)
@@ -358,9 +358,9 @@ class BennettEnv(gym.Env):
         canvas = FigureCanvasAgg(fig)
         ax = fig.add_subplot(projection="3d")
         if self._true is not None:
-            ax.plot(*S.joint3(*self._true, theta, self.c99).T, "-", color="tab:blue", lw=1.5, label="true")
+            ax.plot(*scoring.joint3(*self._true, theta, self.c99).T, "-", color="tab:blue", lw=1.5, label="true")
         if self._last is not None:
-            p = S.joint3(*self._last, theta, self.c99)
+            p = scoring.joint3(*self._last, theta, self.c99)
             ax.plot(*p.T, "--", color="tab:red", lw=1.5, label="proposal")
         ax.scatter(*self._wp.T, marker="*", s=120, color="tab:orange", depthshade=False, label="waypoints")
         ax.legend(loc="upper left", fontsize=7)
@@ -380,8 +380,8 @@ class BennettEnv(gym.Env):
 
     def _score(self, a12n: float, alpha12: float, targets: np.ndarray) -> tuple[float, bool]:
         if self._scorer_phase == "fixed" and self.velocity_weight == 0.0:  # the hot path: scalar scorer
-            return S.fit_one(a12n, alpha12, targets, self.c99, theta=self._theta)
-        fit, feasible = S.waypoint_fit(
+            return scoring.fit_one(a12n, alpha12, targets, self.c99, theta=self._theta)
+        fit, feasible = scoring.waypoint_fit(
             a12n,
             alpha12,
             targets,
@@ -431,8 +431,8 @@ class BennettEnv(gym.Env):
             alpha12 = _finite_scalar("alpha12", options["alpha12"])
             if not 0.0 < a12 < 1.0:
                 raise ValueError(f"a12 must be raw, in the open interval (0, 1) (a12 + a23 = 1), got {a12}")
-            a12n = float(S.a12_to_norm(a12, self.c99))
-            _, ok, excess = S.twist23(a12n, alpha12, self.c99)
+            a12n = float(scoring.a12_to_norm(a12, self.c99))
+            _, ok, excess = scoring.alpha23(a12n, alpha12, self.c99)
             if not ok:
                 ratio = float(excess) + 1.0
                 raise ValueError(
@@ -455,7 +455,7 @@ class BennettEnv(gym.Env):
                 features = self._targets.features[index]
 
         if features is None:
-            features = S.features(true[0], true[1], self.c99, n, phase=phi)
+            features = scoring.features(true[0], true[1], self.c99, n, phase=phi)
         if np.max(np.abs(features[:, :6])) > OBS_BOUND:
             raise ValueError(
                 f"target waypoints reach {np.max(np.abs(features[:, :6])):.3g}, beyond the observation bound "
@@ -480,7 +480,7 @@ class BennettEnv(gym.Env):
     def _random_feasible(self) -> tuple[float, float]:
         """A proposal decoded from uniform actions, the first of 32 draws that passes Gate 1."""
         a12n, alpha12 = decode_action(self.np_random.uniform(-1.0, 1.0, size=(32, 3)))
-        ok = S.twist23(a12n, alpha12, self.c99)[1]
+        ok = scoring.alpha23(a12n, alpha12, self.c99)[1]
         i = int(np.argmax(ok)) if ok.any() else None
         if i is None:  # probability ~1e-11; a fixed mid-range mechanism
             return 0.05, 1.0
@@ -524,7 +524,9 @@ class BennettEnv(gym.Env):
                 self._tv = np.ascontiguousarray(features[:, 3:6], dtype=np.float64)
             elif self._true is not None:  # other angles: the uniform stencil 2 pi / 64
                 th, h = self._theta0 + phi, 2.0 * np.pi / F.N_TRAJ
-                self._tv = 0.5 * (S.joint3(*self._true, th + h, self.c99) - S.joint3(*self._true, th - h, self.c99))
+                self._tv = 0.5 * (
+                    scoring.joint3(*self._true, th + h, self.c99) - scoring.joint3(*self._true, th - h, self.c99)
+                )
             else:  # given waypoints at a shifted phase: their own velocities (dataset stencil)
                 self._tv = np.ascontiguousarray(features[:, 3:6], dtype=np.float64)
         obs = self._obs
@@ -569,9 +571,9 @@ class _Targets:
         if not mask.any():
             raise ValueError(f"split {split!r} of this dataset is empty")
         self.c99 = float(ds.c99)
-        self.a12n = np.ascontiguousarray(ds.a12_norm[mask], dtype=np.float64)
+        self.a12n = np.ascontiguousarray(ds.a12n[mask], dtype=np.float64)
         self.alpha12 = np.ascontiguousarray(ds.alpha12[mask], dtype=np.float64)
-        self.features = S.features(self.a12n, self.alpha12, self.c99, n_waypoints)  # exact FK, (M, N, 7)
+        self.features = scoring.features(self.a12n, self.alpha12, self.c99, n_waypoints)  # exact FK, (M, N, 7)
         self.features.setflags(write=False)
         self.positions = np.ascontiguousarray(self.features[..., :3])  # (M, N, 3) scoring targets
         self.obs = self.features.reshape(len(self.a12n), -1).astype(np.float32)  # (M, 7N) one-shot obs

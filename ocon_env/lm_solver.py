@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 
-from . import kinematics as K
+from . import kinematics
 from ._checks import bennett_params, positive_int
 
 # Fixed first-frame guesses (theta2, theta3, theta4): deterministic, spread over the torus.
@@ -31,7 +31,7 @@ _FIRST_GUESSES = np.array(
 
 
 def _residuals(q, theta1, a, al):
-    t = K.dh_transform(np.array([theta1, q[0], q[1], q[2]]), a, al)
+    t = kinematics.dh_transform(np.array([theta1, q[0], q[1], q[2]]), a, al)
     prod = t[0] @ t[1] @ t[2] @ t[3]
     return (prod - np.eye(4))[:3, :].ravel()
 
@@ -52,10 +52,10 @@ def solve_trajectory(a12: float, alpha12: float, n_frames: int = 360, tol: float
     if a12_arr.ndim:
         raise ValueError("solve_trajectory takes one mechanism; use solve_many for a batch")
     n_frames = positive_int("n_frames", n_frames)
-    twist23 = float(K.require_feasible(a12, alpha12))
+    twist23 = float(kinematics.require_feasible(a12, alpha12))
     a = np.array([a12, 1.0 - a12, a12, 1.0 - a12], dtype=float)
     al = np.array([alpha12, twist23, alpha12, twist23], dtype=float)
-    thetas = K.driving_angles(n_frames, phase)
+    thetas = kinematics.driving_angles(n_frames, phase)
     q = np.zeros((n_frames, 3))
     ok = np.zeros(n_frames, dtype=bool)
     kw = dict(method="lm", xtol=tol * 1e-3, ftol=tol * 1e-3, gtol=tol * 1e-3)
@@ -73,8 +73,8 @@ def solve_trajectory(a12: float, alpha12: float, n_frames: int = 360, tol: float
         prev = sol.x
     angles = np.column_stack([thetas, q])
     # joint 3 = origin of T1 T2
-    t1 = K.dh_transform(thetas, a12, alpha12)
-    t2 = K.dh_transform(q[:, 0], 1.0 - a12, twist23)
+    t1 = kinematics.dh_transform(thetas, a12, alpha12)
+    t2 = kinematics.dh_transform(q[:, 0], 1.0 - a12, twist23)
     pos = (t1 @ t2)[:, :3, 3]
     return pos, angles, ok
 

@@ -6,10 +6,11 @@ radians. Every function takes arrays of shape (B,) or (B, T, 3) and returns a fl
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
-from . import features as F
-from . import scoring as S
+from . import features, scoring
 
 
 def wrap_angle(delta) -> np.ndarray:
@@ -51,12 +52,12 @@ def kin_trajectory(a12n, alpha12, c99: float) -> tuple[np.ndarray, np.ndarray]:
     Infeasible predictions get the trajectory of the nearest feasible alpha23 (clipped ratio) so the
     metric stays finite; the mask says which rows those are.
     """
-    frames = F.traj_frame_indices()
-    theta = 2.0 * np.pi * frames / F.N_FRAMES
+    frames = features.traj_frame_indices()
+    theta = 2.0 * np.pi * frames / features.N_FRAMES
     a12n = np.asarray(a12n, dtype=np.float64)
     alpha12 = np.asarray(alpha12, dtype=np.float64)
-    _, ok, _ = S.twist23(a12n, alpha12, c99)
-    traj = S.joint3(np.maximum(a12n, 1e-12)[..., None], alpha12[..., None], theta, c99)
+    _, ok, _ = scoring.alpha23(a12n, alpha12, c99)
+    traj = scoring.joint3(np.maximum(a12n, 1e-12)[..., None], alpha12[..., None], theta, c99)
     return traj, ok
 
 
@@ -66,10 +67,20 @@ def kin_traj_mae(a12n_pred, alpha12_pred, traj_true, c99: float) -> float:
     return traj_mae(traj, traj_true)
 
 
+def _a12n(pred: dict):
+    if "a12n" in pred:
+        return pred["a12n"]
+    warnings.warn(
+        'summary(pred): pred["a12"] is deprecated: name normalized a12 "a12n"', DeprecationWarning, stacklevel=3
+    )
+    return pred["a12"]
+
+
 def summary(pred: dict, ds, *, with_kin: bool = True) -> dict:
-    """All metrics of predictions ``pred`` (a12, alpha12, optional trajectory/velocity) on ``ds``."""
+    """All metrics of predictions ``pred`` (a12n, alpha12, optional trajectory/velocity) on ``ds``."""
+    a12n = _a12n(pred)
     out = {
-        "a12_mae": a12_mae(pred["a12"], ds.a12_norm),
+        "a12_mae": a12_mae(a12n, ds.a12n),
         "alpha12_mae": alpha12_mae(pred["alpha12"], ds.alpha12),
     }
     out["param_mae"] = 0.5 * (out["a12_mae"] + out["alpha12_mae"])
@@ -78,8 +89,8 @@ def summary(pred: dict, ds, *, with_kin: bool = True) -> dict:
     if pred.get("velocity") is not None:
         out["vel_mae"] = vel_mae(pred["velocity"], ds.velocity)
     if with_kin:
-        out["kin_traj_mae"] = kin_traj_mae(pred["a12"], pred["alpha12"], ds.trajectory, ds.c99)
-        fit, ok = S.waypoint_fit(np.maximum(pred["a12"], 1e-12), pred["alpha12"], ds.features[..., :3], ds.c99)
+        out["kin_traj_mae"] = kin_traj_mae(a12n, pred["alpha12"], ds.trajectory, ds.c99)
+        fit, ok = scoring.waypoint_fit(np.maximum(a12n, 1e-12), pred["alpha12"], ds.features[..., :3], ds.c99)
         out["waypoint_fit_median"] = float(np.median(fit))
         out["feasible_fraction"] = float(np.mean(ok))
     return out

@@ -19,6 +19,7 @@ finite and decreasing toward the feasible set, so searches are pulled back rathe
 from __future__ import annotations
 
 import math
+import warnings
 from functools import lru_cache
 
 import numpy as np
@@ -42,13 +43,24 @@ def a12_to_raw(a12n, c99: float) -> np.ndarray:
     return rho / (1.0 + rho)
 
 
-def twist23(a12n, alpha12, c99: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(alpha23, feasible, excess) for normalized proposals; alpha23 is finite everywhere."""
+def alpha23(a12n, alpha12, c99: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(alpha23, feasible, excess) for normalized proposals; alpha23 is finite everywhere.
+
+    The normalized-units twin of ``ocon_env.kinematics.alpha23`` (raw a12), plus Gate 1's excess.
+    """
     rho = np.maximum(np.asarray(a12n, dtype=np.float64) * c99, _TINY)
     ratio = np.sin(alpha12) / rho
     excess = np.maximum(np.abs(ratio) - 1.0, 0.0)
     feasible = (excess == 0.0) & (np.asarray(a12n) > 0)
     return np.arcsin(np.clip(ratio, -1.0, 1.0)), feasible, excess
+
+
+def twist23(a12n, alpha12, c99: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Deprecated alias of :func:`alpha23` (kept for one release)."""
+    warnings.warn(
+        "ocon_env.scoring.twist23 is deprecated: use ocon_env.scoring.alpha23", DeprecationWarning, stacklevel=2
+    )
+    return alpha23(a12n, alpha12, c99)
 
 
 def joint3(a12n, alpha12, theta, c99: float, *, derivative: bool = False):
@@ -59,7 +71,7 @@ def joint3(a12n, alpha12, theta, c99: float, *, derivative: bool = False):
     """
     a12n = np.asarray(a12n, dtype=np.float64)
     alpha12 = np.asarray(alpha12, dtype=np.float64)
-    b, _, _ = twist23(a12n, alpha12, c99)
+    b, _, _ = alpha23(a12n, alpha12, c99)
     # K = N / D, here divided by a23 c99: N = 1 + rho, D = cos(alpha12) - rho cos(alpha23), rho = a12n c99
     rho = a12n * c99
     n = 1.0 + rho
@@ -87,7 +99,7 @@ def features(a12n, alpha12, c99: float, n_waypoints: int = F.N_IN, phase=0.0) ->
     """
     a12n = as_finite("a12n", a12n)
     alpha12 = as_finite("alpha12", alpha12)
-    if not np.all(twist23(a12n, alpha12, c99)[1]):
+    if not np.all(alpha23(a12n, alpha12, c99)[1]):
         raise ValueError("features() needs feasible proposals (Gate 1)")
     th = _waypoint_theta(n_waypoints, phase)
     prev, nxt = _stencil(n_waypoints)
@@ -171,7 +183,7 @@ def waypoint_fit(
         )
         fit, ok = _fit_one(float(a12n), float(alpha12), targets, c99, th)
         return np.asarray(fit), np.asarray(ok)
-    _, feasible, excess = twist23(a12n, alpha12, c99)
+    _, feasible, excess = alpha23(a12n, alpha12, c99)
     pa, pb = a12n[..., None], alpha12[..., None]
     if phase == "fixed":
         th = F.waypoint_angles(n_wp) if theta is None else np.asarray(theta, dtype=np.float64)

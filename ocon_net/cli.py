@@ -69,10 +69,10 @@ def _train(ns: argparse.Namespace) -> int:
 
 
 def _evaluate(ns: argparse.Namespace) -> int:
-    from . import evaluate as E
+    from . import evaluate
 
     splits = ("val", "test") if ns.split == "both" else (ns.split,)
-    result = E.run(
+    result = evaluate.run(
         ns.checkpoint,
         splits,
         data=ns.data,
@@ -81,18 +81,18 @@ def _evaluate(ns: argparse.Namespace) -> int:
         ref_minutes=ns.ref_minutes,
         speed=not ns.no_speed,
     )
-    print(E.report(result))
+    print(evaluate.report(result))
     if ns.json:
         ns.json.parent.mkdir(parents=True, exist_ok=True)
         ns.json.write_text(json.dumps(result, indent=1))
     if ns.fig3:
-        from . import checkpoint as C
+        from . import checkpoint
         from .pretrained import load_pretrained
         from .train import load_dataset
 
-        model = load_pretrained() if ns.checkpoint is None else C.load_model(ns.checkpoint)[0]
+        model = load_pretrained() if ns.checkpoint is None else checkpoint.load_model(ns.checkpoint)[0]
         test = load_dataset(ns.data).split("test")
-        print(f"wrote {E.plot_fig3(model, test, ns.fig3)}")
+        print(f"wrote {evaluate.plot_fig3(model, test, ns.fig3)}")
     return 0
 
 

@@ -72,7 +72,7 @@ def median_parameters(train, ds) -> dict:
     from ocon_env.metrics import summary
 
     n = len(ds)
-    pred = {"a12": np.full(n, np.median(train.a12_norm)), "alpha12": np.full(n, np.median(train.alpha12))}
+    pred = {"a12n": np.full(n, np.median(train.a12n)), "alpha12": np.full(n, np.median(train.alpha12))}
     return summary(pred, ds)
 
 
@@ -85,7 +85,7 @@ def nearest_neighbour(train, ds) -> dict:
     tree = cKDTree(train.features.reshape(len(train), -1))
     _, idx = tree.query(ds.features.reshape(len(ds), -1), k=1, workers=1)
     pred = {
-        "a12": train.a12_norm[idx],
+        "a12n": train.a12n[idx],
         "alpha12": train.alpha12[idx],
         "trajectory": train.trajectory[idx],
         "velocity": train.velocity[idx],
@@ -107,7 +107,7 @@ def synthesis_reference(method: str, ds) -> dict:
     except ImportError as exc:  # pragma: no cover - agents ships with ocon_net
         return {"note": f"agents not importable: {exc}"}
     res = agents.synthesize(ds.features, method=method, c99=ds.c99)
-    return summary({"a12": np.asarray(res.a12n), "alpha12": np.asarray(res.alpha12)}, ds)
+    return summary({"a12n": np.asarray(res.a12n), "alpha12": np.asarray(res.alpha12)}, ds)
 
 
 def reference_mlp(
@@ -276,7 +276,7 @@ def plot_fig3(model, ds, out, indices=None, n: int = 3, seed: int = 0) -> Path:
         indices = np.random.default_rng(seed).choice(len(ds), size=min(n, len(ds)), replace=False)
     indices = np.asarray(indices)
     pred = model.predict(ds.features[indices])
-    kin, _ = kin_trajectory(pred["a12"], pred["alpha12"], ds.c99)
+    kin, _ = kin_trajectory(pred["a12n"], pred["alpha12"], ds.c99)
     fig = plt.figure(figsize=(16, 3.8 * len(indices)))
     views = ((0, 1, "XY"), (0, 2, "XZ"), (1, 2, "YZ"))
     for r, i in enumerate(indices):
@@ -291,7 +291,7 @@ def plot_fig3(model, ds, out, indices=None, n: int = 3, seed: int = 0) -> Path:
             ax.plot(*cc.T, color=color, ls=ls, lw=1.8, label=lab)
         ax.scatter(*stars.T, marker="*", s=120, color="tab:orange", depthshade=False, label="input")
         ax.set_title(
-            f"test #{i}: a12n {ds.a12_norm[i]:.4f} -> {pred['a12'][r]:.4f}, "
+            f"test #{i}: a12n {ds.a12n[i]:.4f} -> {pred['a12n'][r]:.4f}, "
             f"alpha12 {np.degrees(ds.alpha12[i]):.1f} -> {np.degrees(pred['alpha12'][r]):.1f} deg",
             fontsize=8,
         )

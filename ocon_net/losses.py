@@ -18,8 +18,8 @@ from __future__ import annotations
 import math
 
 import torch
-import torch.nn.functional as F
 from torch import nn
+from torch.nn import functional
 
 from .config import OConNetConfig
 from .model import TWO_PI, decode
@@ -35,17 +35,17 @@ def wrapped_delta(pred: torch.Tensor, true: torch.Tensor) -> torch.Tensor:
 def angle_loss(pred: torch.Tensor, true: torch.Tensor, periodic: bool) -> torch.Tensor:
     """SmoothL1(delta / 2 pi, 0; beta 0.1), delta wrapped (paper) or plain (the w/o-periodic ablation)."""
     delta = wrapped_delta(pred, true) if periodic else pred - true
-    return F.smooth_l1_loss(delta / TWO_PI, torch.zeros_like(delta), beta=0.1)
+    return functional.smooth_l1_loss(delta / TWO_PI, torch.zeros_like(delta), beta=0.1)
 
 
 def trajectory_loss(pred: torch.Tensor, true: torch.Tensor) -> torch.Tensor:
-    return F.mse_loss(pred, true)
+    return functional.mse_loss(pred, true)
 
 
 def velocity_loss(pred: torch.Tensor, true: torch.Tensor) -> torch.Tensor:
     """Direction (1 - mean cosine over B x L) plus magnitude (L1 of log norms) (paper Sec. IV-B)."""
-    cos = F.cosine_similarity(pred, true, dim=-1, eps=_EPS).mean()
-    log_norm = F.l1_loss(torch.log(pred.norm(dim=-1) + _EPS), torch.log(true.norm(dim=-1) + _EPS))
+    cos = functional.cosine_similarity(pred, true, dim=-1, eps=_EPS).mean()
+    log_norm = functional.l1_loss(torch.log(pred.norm(dim=-1) + _EPS), torch.log(true.norm(dim=-1) + _EPS))
     return (1.0 - cos) + log_norm
 
 
@@ -54,8 +54,8 @@ def parameter_loss(logits: torch.Tensor, a12: torch.Tensor, alpha12: torch.Tenso
     a_hat, alpha_hat = decode(logits, cfg.a_max)
     s_err = (logits[..., 1] - torch.sin(alpha12)) ** 2 + (logits[..., 2] - torch.cos(alpha12)) ** 2
     if cfg.param_loss == "mse":
-        return F.mse_loss(a_hat, a12) + s_err.mean()
-    loss = F.mse_loss(a_hat, a12) + 0.5 * F.l1_loss(torch.log(a_hat + _EPS), torch.log(a12))
+        return functional.mse_loss(a_hat, a12) + s_err.mean()
+    loss = functional.mse_loss(a_hat, a12) + 0.5 * functional.l1_loss(torch.log(a_hat + _EPS), torch.log(a12))
     loss = loss + angle_loss(alpha_hat, alpha12, periodic=cfg.use_periodic_loss)  # the switch picks the wrapping
     if cfg.use_sincos_loss:
         loss = loss + cfg.lambda_sc * s_err.mean()
@@ -65,7 +65,7 @@ def parameter_loss(logits: torch.Tensor, a12: torch.Tensor, alpha12: torch.Tenso
 def aux_loss(sc: torch.Tensor, a12: torch.Tensor, alpha12: torch.Tensor, cfg: OConNetConfig) -> torch.Tensor:
     """L_aux on the shortcut branch's own predictions (paper Sec. IV-B)."""
     a_sc, alpha_sc = decode(sc, cfg.a_max)
-    return F.mse_loss(a_sc, a12) + angle_loss(alpha_sc, alpha12, periodic=cfg.use_periodic_loss)
+    return functional.mse_loss(a_sc, a12) + angle_loss(alpha_sc, alpha12, periodic=cfg.use_periodic_loss)
 
 
 class OConNetLoss(nn.Module):
@@ -77,10 +77,10 @@ class OConNetLoss(nn.Module):
         self.s = nn.Parameter(torch.tensor(cfg.s_init, dtype=torch.float32))
 
     def forward(self, out: dict, target: dict) -> tuple[torch.Tensor, dict]:
-        """``target``: a12 (normalized, (B,)), alpha12 (B,), traj and vel (B, L, 3). Returns (loss, parts)."""
+        """``target``: a12n (normalized a12, (B,)), alpha12 (B,), traj and vel (B, L, 3). Returns (loss, parts)."""
         cfg = self.cfg
         logits = out["logits"].float()
-        a12, alpha12 = target["a12"], target["alpha12"]
+        a12, alpha12 = target["a12n"], target["alpha12"]
         parts: dict[str, torch.Tensor] = {"L_p": parameter_loss(logits, a12, alpha12, cfg)}
         if out.get("traj") is not None:
             parts["L_t"] = trajectory_loss(out["traj"].float(), target["traj"])

@@ -14,11 +14,12 @@ alpha12 = atan2(m_sin, m_cos) mod 2 pi. ``predict`` is the batched, no-grad nump
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import nn
+from torch.nn import functional
 
 from .config import OConNetConfig
 
@@ -113,7 +114,9 @@ class Attention(nn.Module):
             return self.out(v).expand(b, lq, d)
         q = self.q(x).view(b, lq, h, d // h).transpose(1, 2)  # (B, H, Lq, d/H)
         k, v = self.kv(memory).view(b, memory.shape[1], 2, h, d // h).permute(2, 0, 3, 1, 4)  # 2 x (B, H, Lk, d/H)
-        y = F.scaled_dot_product_attention(q, k, v, attn_mask=bias, dropout_p=self.dropout if self.training else 0.0)
+        y = functional.scaled_dot_product_attention(
+            q, k, v, attn_mask=bias, dropout_p=self.dropout if self.training else 0.0
+        )
         return self.out(y.transpose(1, 2).reshape(b, lq, d))
 
 
@@ -256,8 +259,9 @@ class BennettNet(nn.Module):
     def predict(self, features, batch_size: int = 1024) -> dict:
         """Batched inference on features (B, N, 7) (numpy or tensor; (N, 7) is one problem).
 
-        Returns numpy arrays: a12 (normalized a12n, (B,)), alpha12 in [0, 2 pi) (B,), trajectory and
-        velocity (B, 64, 3) or None for models without a decoder.
+        Returns a :class:`Prediction` of numpy arrays: a12n (normalized a12, (B,)), alpha12 in [0, 2 pi)
+        (B,), trajectory and velocity (B, 64, 3) or None for models without a decoder. ``"a12"`` is a
+        deprecated alias of ``"a12n"``.
         """
         x = torch.as_tensor(np.asarray(features) if not torch.is_tensor(features) else features)
         single = x.dim() == 2
@@ -269,12 +273,12 @@ class BennettNet(nn.Module):
         was_training = self.training
         if was_training:  # toggling walks every module: skip it when already in eval mode (the common case)
             self.eval()
-        parts: dict[str, list] = {"a12": [], "alpha12": [], "trajectory": [], "velocity": []}
+        parts: dict[str, list] = {"a12n": [], "alpha12": [], "trajectory": [], "velocity": []}
         try:
             for chunk in torch.split(x, batch_size):
                 out = self(chunk.to(device=device, dtype=torch.float32))
                 a12, alpha12 = decode(out["logits"].float(), self.cfg.a_max)
-                parts["a12"].append(a12.cpu().numpy())
+                parts["a12n"].append(a12.cpu().numpy())
                 parts["alpha12"].append(alpha12.cpu().numpy())
                 if out["traj"] is not None:
                     parts["trajectory"].append(out["traj"].float().cpu().numpy())
@@ -285,7 +289,23 @@ class BennettNet(nn.Module):
         res = {k: (np.concatenate(v).astype(np.float64) if v else None) for k, v in parts.items()}
         if single:
             res = {k: (v[0] if v is not None else None) for k, v in res.items()}
-        return res
+        return Prediction(res)
+
+
+class Prediction(dict):
+    """What ``predict()`` returns: a12n, alpha12, trajectory, velocity.
+
+    ``prediction["a12"]`` still reads ``"a12n"`` with a ``DeprecationWarning`` (one release).
+    """
+
+    def __getitem__(self, key):
+        if key == "a12":
+            warnings.warn('predict()["a12"] is deprecated: use "a12n"', DeprecationWarning, stacklevel=2)
+            key = "a12n"
+        return super().__getitem__(key)
+
+    def get(self, key, default=None):
+        return self[key] if key in self or key == "a12" else default
 
 
 class OConNet(BennettNet):
@@ -412,7 +432,7 @@ def standardization_stats(ds) -> dict:
         return np.maximum(s, 1e-12)
 
     return {
-        "a12n_median": float(np.median(ds.a12_norm)),
+        "a12n_median": float(np.median(ds.a12n)),
         "feat_mean": feats.mean(0).tolist(),
         "feat_std": safe(feats.std(0)).tolist(),
         "out_mean": [t.mean(0).tolist(), v.mean(0).tolist()],

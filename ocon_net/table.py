@@ -70,8 +70,7 @@ def _model_name(base: str, key: str) -> str:
 
 
 def run_table(cfg: TableConfig, ds=None) -> dict:
-    from . import checkpoint as C
-    from . import evaluate as E
+    from . import checkpoint, evaluate
     from .config import get_config
     from .train import TrainConfig, load_dataset, random_subset, train
 
@@ -113,8 +112,8 @@ def run_table(cfg: TableConfig, ds=None) -> dict:
             )
             t0 = time.perf_counter()
             train(tc, ds)
-            model, _ = C.load_model(run_dir / "last.pt")
-            m = E.evaluate_model(model, val)
+            model, _ = checkpoint.load_model(run_dir / "last.pt")
+            m = evaluate.evaluate_model(model, val)
             m["train_s"] = time.perf_counter() - t0
             per_seed.append(m)
         agg = {"name": name, "params_m": model.num_params() / 1e6}
@@ -124,26 +123,26 @@ def run_table(cfg: TableConfig, ds=None) -> dict:
             if len(vals) > 1:
                 agg[k + "_std"] = float(vals.std(ddof=1))
         rows[f"{label} [{name}, {agg['params_m']:.2f} M]"] = agg
-        if key in E.PAPER_TABLE_I or key == "":
+        if key in evaluate.PAPER_TABLE_I or key == "":
             pkey = "oconnet-paper" if key == "" else key
-            rows[f"  {label}: reported in the paper"] = E.paper_row(pkey)
+            rows[f"  {label}: reported in the paper"] = evaluate.paper_row(pkey)
         print(f"{label}: Param-MAE {agg['param_mae']:.4f}", file=sys.stderr, flush=True)
     # the reference rows of DESIGN.md section 4, measured in this run on the same validation samples
-    rows["ref: all-zero trajectory"] = E.zero_trajectory(train_split, val)
-    rows["ref: mean trajectory"] = E.mean_trajectory(train_split, val)
-    rows["ref: median parameters"] = E.median_parameters(train_split, val)
-    rows["ref: nearest neighbour"] = E.nearest_neighbour(train_split, val)
-    rows["ref: nearest neighbour + LM (agents atlas+lm)"] = E.synthesis_reference("atlas+lm", val)
-    rows["ref: analytic inverse (agents analytic)"] = E.synthesis_reference("analytic", val)
-    mlp, _ = E.reference_mlp(ds)
-    rows[f"ref: standardized MLP 21-512x3-3 ({mlp.num_params() / 1e6:.2f} M)"] = E.evaluate_model(mlp, val)
+    rows["ref: all-zero trajectory"] = evaluate.zero_trajectory(train_split, val)
+    rows["ref: mean trajectory"] = evaluate.mean_trajectory(train_split, val)
+    rows["ref: median parameters"] = evaluate.median_parameters(train_split, val)
+    rows["ref: nearest neighbour"] = evaluate.nearest_neighbour(train_split, val)
+    rows["ref: nearest neighbour + LM (agents atlas+lm)"] = evaluate.synthesis_reference("atlas+lm", val)
+    rows["ref: analytic inverse (agents analytic)"] = evaluate.synthesis_reference("analytic", val)
+    mlp, _ = evaluate.reference_mlp(ds)
+    rows[f"ref: standardized MLP 21-512x3-3 ({mlp.num_params() / 1e6:.2f} M)"] = evaluate.evaluate_model(mlp, val)
     budget = (
         f"budget: {cfg.epochs} epochs on {cfg.subset or len(train_split)} training samples, {cfg.seeds} seed(s), "
         f"base {cfg.base}, baseline overrides {cfg.baseline_overrides}, baselines like base: {cfg.baselines_like_base}, "
         f"val split ({len(val)} samples); "
         f"{time.perf_counter() - t_all:.0f} s in all"
     )
-    text = E.format_table(rows, f"Table I (short budget, NOT the paper's 100 epochs): {budget}")
+    text = evaluate.format_table(rows, f"Table I (short budget, NOT the paper's 100 epochs): {budget}")
     out.mkdir(parents=True, exist_ok=True)
     (out / "table.md").write_text(text + "\n")
     (out / "table.json").write_text(json.dumps({"config": asdict(cfg), "budget": budget, "rows": rows}, indent=1))

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import checkpoint as C
+from . import checkpoint
 from .config import get_config
 from .losses import OConNetLoss
 from .model import from_config, standardization_stats
@@ -113,9 +113,9 @@ def parse_overrides(text: str) -> dict:
 
 
 def load_dataset(path: str = ""):
-    from ocon_env import dataset as D
+    from ocon_env import dataset
 
-    return D.load(path) if path else D.default()
+    return dataset.load(path) if path else dataset.default()
 
 
 def random_subset(ds, k: int):
@@ -134,7 +134,7 @@ def to_tensors(ds, device) -> dict:
 
     return {
         "x": t(ds.features),
-        "a12": t(ds.a12_norm),
+        "a12n": t(ds.a12n),
         "alpha12": t(ds.alpha12),
         "traj": t(ds.trajectory),
         "vel": t(ds.velocity),
@@ -229,7 +229,7 @@ def train(cfg: TrainConfig, ds=None) -> dict:
 
     start_epoch, step, best = 0, 0, {"epoch": -1, "param_mae": float("inf")}
     if cfg.resume and last_path.is_file():
-        ckpt = C.read(last_path, map_location=device)
+        ckpt = checkpoint.read(last_path, map_location=device)
         if ckpt["data_hash"] != data_hash:
             raise ValueError(f"{last_path} was trained on data {ckpt['data_hash'][:12]}, not {data_hash[:12]}")
         if ckpt["model_config"] != model_cfg.to_dict():
@@ -317,7 +317,7 @@ def train(cfg: TrainConfig, ds=None) -> dict:
         if val["param_mae"] < best["param_mae"]:
             best = {"epoch": epoch + 1, **val}
         ckpt = {
-            "format": C.FORMAT,
+            "format": checkpoint.FORMAT,
             "model_name": name,
             "model_config": model_cfg.to_dict(),
             "model": model.state_dict(),
@@ -338,9 +338,9 @@ def train(cfg: TrainConfig, ds=None) -> dict:
             "val": val,
             "best": best,
         }
-        C.save_atomic(ckpt, last_path)
+        checkpoint.save_atomic(ckpt, last_path)
         if best["epoch"] == epoch + 1:
-            C.save_atomic(ckpt, best_path)
+            checkpoint.save_atomic(ckpt, best_path)
         log.write(json.dumps(record) + "\n")
         log.flush()
         print(

@@ -375,7 +375,7 @@ class _FakeOConNet:
         assert features.shape[-1] == 7 and features.dtype == np.float32
         a12n, alpha12 = self.truth
         n = features.shape[0]
-        return dict(a12=np.full(n, a12n * C99 / self.c99 * 1.01), alpha12=np.full(n, alpha12 + 0.01), trajectory=None)
+        return dict(a12n=np.full(n, a12n * C99 / self.c99 * 1.01), alpha12=np.full(n, alpha12 + 0.01), trajectory=None)
 
 
 def test_oconnet_prior_wiring(monkeypatch):

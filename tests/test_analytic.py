@@ -24,7 +24,7 @@ def _feasible_domain(n, seed, lo=0.02, hi=0.98):
     a12 = rng.uniform(lo, hi, 4 * n)
     alpha12 = rng.uniform(0.0, 2 * np.pi, 4 * n)
     a12n = S.a12_to_norm(a12, C99)
-    ok = S.twist23(a12n, alpha12, C99)[1]
+    ok = S.alpha23(a12n, alpha12, C99)[1]
     return a12n[ok][:n], alpha12[ok][:n]
 
 

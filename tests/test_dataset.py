@@ -37,7 +37,7 @@ def test_full_default_dataset(tmp_path):
     inside = np.mean(np.linalg.norm(tr.trajectory, axis=-1) <= 1.0)
     assert abs(inside - 0.99) < 1e-3  # c99 is the 99th percentile of training point norms
     assert 40.0 < ds.c99 < 42.0  # uniform grid, joint-3 point (DESIGN.md: about 41)
-    assert ds.a12_norm.max() == pytest.approx(0.98 / 0.02 / ds.c99)
+    assert ds.a12n.max() == pytest.approx(0.98 / 0.02 / ds.c99)
 
 
 def test_same_config_gives_identical_bytes(tmp_path, small):
@@ -72,7 +72,7 @@ def test_trajectory_is_the_normalized_fk(small):
     # the low-pass filter moves a few near-singular samples; the rest are the exact FK
     err = np.abs(norm - small.trajectory).max(axis=(1, 2))
     assert np.median(err) < 1e-12 and err.max() < 1e-2
-    exact = S.features(small.a12_norm, small.alpha12, small.c99)
+    exact = S.features(small.a12n, small.alpha12, small.c99)
     close = err < 1e-12
     np.testing.assert_allclose(exact[close], small.features[close], atol=1e-10)
 
@@ -226,3 +226,9 @@ def test_stale_temporaries_of_killed_writers_are_swept(tmp_path, small):
     assert other.exists()
     assert not temp_path(target).exists()
     assert sweep_stale(tmp_path / "e.npz") == [other]
+
+
+def test_a12_norm_is_a_deprecated_alias_of_a12n(small):
+    with pytest.warns(DeprecationWarning, match="Dataset.a12_norm is deprecated: use Dataset.a12n"):
+        old = small.a12_norm
+    assert old is small.a12n

@@ -190,7 +190,7 @@ def test_observation_is_the_exact_features_of_the_truth(tiny):
     np.testing.assert_allclose(obs[:28], want.ravel(), rtol=1e-6, atol=1e-7)
     np.testing.assert_allclose(obs[28:], [math.cos(phi), math.sin(phi)], atol=1e-7)
     ds = D.load(tiny).split("train")
-    assert info["true_a12n"] == ds.a12_norm[info["index"]] and info["true_alpha12"] == ds.alpha12[info["index"]]
+    assert info["true_a12n"] == ds.a12n[info["index"]] and info["true_alpha12"] == ds.alpha12[info["index"]]
 
 
 def test_infeasible_proposal_gets_the_finite_penalty(tiny):

@@ -41,7 +41,7 @@ def batch(b=5, n=3, seed=0):
     g = torch.Generator().manual_seed(seed)
     x = torch.randn(b, n, 7, generator=g) * 0.1
     target = {
-        "a12": torch.rand(b, generator=g) * 1.1 + 0.01,
+        "a12n": torch.rand(b, generator=g) * 1.1 + 0.01,
         "alpha12": torch.rand(b, generator=g) * 2 * math.pi,
         "traj": torch.randn(b, 64, 3, generator=g) * 0.1,
         "vel": torch.randn(b, 64, 3, generator=g) * 0.01,
@@ -74,16 +74,19 @@ def test_predict_shapes_ranges_and_inputs():
     model = tiny()
     x, _ = batch(b=7)
     res = model.predict(x.numpy())
-    assert res["a12"].shape == (7,) and res["alpha12"].shape == (7,)
+    assert res["a12n"].shape == (7,) and res["alpha12"].shape == (7,)
     assert res["trajectory"].shape == (7, 64, 3) and res["velocity"].shape == (7, 64, 3)
-    assert np.all((res["a12"] > 0) & (res["a12"] < model.cfg.a_max))
+    assert np.all((res["a12n"] > 0) & (res["a12n"] < model.cfg.a_max))
     assert np.all((res["alpha12"] >= 0) & (res["alpha12"] < 2 * np.pi))
     same = model.predict(x, batch_size=3)  # tensor input, several chunks
     # chunks of 3 against one of 7: other GEMM shapes, other float32 summation orders; a tiny model's
     # outputs carry ~10 ulps (6e-8 each) of that, so 1e-6 relative
-    np.testing.assert_allclose(same["a12"], res["a12"], rtol=1e-6)
+    np.testing.assert_allclose(same["a12n"], res["a12n"], rtol=1e-6)
     one = model.predict(x[0].numpy())
-    assert one["a12"].shape == () and one["trajectory"].shape == (64, 3)
+    assert one["a12n"].shape == () and one["trajectory"].shape == (64, 3)
+    with pytest.warns(DeprecationWarning, match=r'predict\(\)\["a12"\] is deprecated: use "a12n"'):
+        old = res["a12"]
+    assert old is res["a12n"]
     assert model.training  # predict restores the mode
     with pytest.raises(ValueError, match="shape"):
         model.predict(np.zeros((2, 3, 6)))
@@ -153,7 +156,7 @@ def test_init_a_bias_starts_at_the_median():
     model.init_a_bias(0.03)
     res = model.predict(torch.zeros(4, 3, 7))
     # the bias sets m_a; the weights add a small input-dependent term on top
-    assert np.all(np.abs(np.log(res["a12"] / 0.03)) < 1.5)
+    assert np.all(np.abs(np.log(res["a12n"] / 0.03)) < 1.5)
 
 
 def test_paper_config_size_and_names():

@@ -75,7 +75,7 @@ def test_infeasible_proposals_get_a_finite_graded_penalty():
 
 def test_features_match_dataset_on_clean_samples():
     ds = D.generate(grid_size=31)
-    exact = S.features(ds.a12_norm, ds.alpha12, ds.c99)
+    exact = S.features(ds.a12n, ds.alpha12, ds.c99)
     err = np.abs(exact - ds.features)[..., :6].max(axis=(1, 2))  # positions, velocities
     ratio_err = np.abs(exact - ds.features)[..., 6].max(axis=1)  # r = |v| / max |v| amplifies round-off
     raw = K.trajectory(ds.a12, ds.alpha12)
@@ -120,3 +120,11 @@ def test_scalar_fit_agrees_with_batched():
         one = [S.fit_one(a[i], al[i], targets[i], C99, theta=th) for i in range(500)]
         np.testing.assert_allclose([f for f, _ in one], fit, rtol=1e-12, atol=1e-15)  # libm vs numpy sin: last bits
         assert [o for _, o in one] == ok.tolist()
+
+
+def test_twist23_is_a_deprecated_alias_of_alpha23():
+    with pytest.warns(DeprecationWarning, match="twist23 is deprecated: use ocon_env.scoring.alpha23"):
+        old = S.twist23(0.02, 1.0, 41.0)
+    new = S.alpha23(0.02, 1.0, 41.0)
+    for a, b in zip(old, new, strict=True):
+        assert np.array_equal(a, b)

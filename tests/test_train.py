@@ -55,7 +55,7 @@ def test_tiny_model_overfits_one_batch(ds):
     from ocon_net.model import standardization_stats
 
     model.set_standardization(standardization_stats(ds.split("train")))
-    model.init_a_bias(float(np.median(ds.a12_norm)))
+    model.init_a_bias(float(np.median(ds.a12n)))
     crit = OConNetLoss(model.cfg)
     batch = {k: v[:16] for k, v in to_tensors(ds.split("train"), "cpu").items()}
     opt = torch.optim.Adam(list(model.parameters()) + list(crit.parameters()), lr=3e-3)
@@ -63,7 +63,7 @@ def test_tiny_model_overfits_one_batch(ds):
 
     def param_err():
         res = model.predict(batch["x"])
-        a = np.abs(res["a12"] - batch["a12"].numpy()).mean()
+        a = np.abs(res["a12n"] - batch["a12n"].numpy()).mean()
         d = np.angle(np.exp(1j * (res["alpha12"] - batch["alpha12"].numpy())))
         return a + np.abs(d).mean()
 
@@ -125,7 +125,7 @@ def test_checkpoint_round_trip_is_strict(ds, tmp_path):
     assert not model.training
     again, _ = C.load_model(tmp_path / "best.pt")
     x = ds.split("test").features
-    np.testing.assert_array_equal(model.predict(x)["a12"], again.predict(x)["a12"])
+    np.testing.assert_array_equal(model.predict(x)["a12n"], again.predict(x)["a12n"])
     # a missing weight or an edited config fails clearly
     broken = dict(ckpt, model={k: v for k, v in ckpt["model"].items() if not k.startswith("residual.out")})
     C.save_atomic(broken, tmp_path / "broken.pt")
@@ -166,7 +166,7 @@ def test_shipped_compact_checkpoint_loads_and_predicts():
     model = load_pretrained()
     assert model.cfg.standardize and model.num_params() < 1e6
     res = model.predict(np.zeros((2, 3, 7)))
-    assert np.all(np.isfinite(res["a12"])) and res["trajectory"].shape == (2, 64, 3)
+    assert np.all(np.isfinite(res["a12n"])) and res["trajectory"].shape == (2, 64, 3)
 
 
 def _float64_outputs(model, features: np.ndarray) -> dict:
@@ -180,7 +180,7 @@ def _float64_outputs(model, features: np.ndarray) -> dict:
         out = twin(torch.as_tensor(features, dtype=torch.float64))
         a12n, alpha12 = decode(out["logits"], model.cfg.a_max)
     return {
-        "a12": a12n.numpy(),
+        "a12n": a12n.numpy(),
         "alpha12": alpha12.numpy(),
         "trajectory": out["traj"].numpy(),
         "velocity": out["vel"].numpy(),
@@ -203,7 +203,7 @@ def test_shipped_card_metrics_reproduce():
     exact = _float64_outputs(model, test.features)
     pred = model.predict(test.features)
     band = {
-        "a12_mae": 4 * np.mean(np.abs(pred["a12"] - exact["a12"])),
+        "a12_mae": 4 * np.mean(np.abs(pred["a12n"] - exact["a12n"])),
         "alpha12_mae": 4 * np.mean(np.abs(wrap_angle(pred["alpha12"] - exact["alpha12"]))),
         "traj_mae": 4 * np.mean(np.abs(pred["trajectory"] - exact["trajectory"])),
         "vel_mae": 4 * np.mean(np.abs(pred["velocity"] - exact["velocity"])),
