@@ -185,6 +185,12 @@ def _autocast(cfg: TrainConfig, device: torch.device):
     return torch.autocast(device.type, enabled=False), False
 
 
+def _append_jsonl(path: Path, record: dict) -> None:
+    """One line of the run's metrics log (opened and closed per record: a killed run loses nothing)."""
+    with open(path, "a") as fh:
+        fh.write(json.dumps(record) + "\n")
+
+
 def train(cfg: TrainConfig, ds=None) -> dict:
     """Run (or resume) one training run; returns a summary with the best validation metrics.
 
@@ -263,7 +269,8 @@ def train(cfg: TrainConfig, ds=None) -> dict:
             indent=1,
         )
     )
-    log = open(out / "metrics.jsonl", "a")
+    log_path = out / "metrics.jsonl"
+    log_path.touch()
     t_start = time.perf_counter()
     epochs_run = 0
     for epoch in range(start_epoch, cfg.epochs):
@@ -341,8 +348,7 @@ def train(cfg: TrainConfig, ds=None) -> dict:
         checkpoint.save_atomic(ckpt, last_path)
         if best["epoch"] == epoch + 1:
             checkpoint.save_atomic(ckpt, best_path)
-        log.write(json.dumps(record) + "\n")
-        log.flush()
+        _append_jsonl(log_path, record)
         print(
             f"epoch {epoch + 1}/{cfg.epochs}  loss {record['train']['loss']:.4f}  val Param-MAE {val['param_mae']:.5f}"
             f"  a12 {val['a12_mae']:.5f}  alpha12 {val['alpha12_mae']:.5f}"
@@ -357,7 +363,6 @@ def train(cfg: TrainConfig, ds=None) -> dict:
         if cfg.max_minutes and time.perf_counter() - t_start > 60.0 * cfg.max_minutes:
             print(f"stopping after {cfg.max_minutes} min budget; resume with --resume", file=sys.stderr)
             break
-    log.close()
     return {"out": str(out), "best": best, "epochs_done": start_epoch + epochs_run, "model_name": name}
 
 

@@ -220,7 +220,7 @@ def test_bad_x0(x0, match):
 
 
 def test_unknown_option_of_forwarding_method():
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="method 'de': .*unexpected keyword argument 'wiggle'"):
         agents.synthesize(W, "de", c99=C99, wiggle=3, budget=20)
     with pytest.raises(ValueError, match="k must be"):
         agents.synthesize(W, "atlas_cvx", c99=C99, k=1)
@@ -279,9 +279,9 @@ def test_degenerate_points_never_nan(name, points):
 def test_result_indexing_and_repr():
     r = agents.synthesize(np.stack([W, W]), "analytic", c99=C99)
     assert "alpha12" in repr(r) and r[1].success
-    with pytest.raises(AttributeError):
+    with pytest.raises(AttributeError, match="SynthesisResult has no field or extra 'nonexistent'"):
         r.nonexistent  # noqa: B018
-    with pytest.raises(TypeError):
+    with pytest.raises(TypeError, match="a single-problem SynthesisResult cannot be indexed"):
         r[0][0]
 
 

@@ -80,7 +80,7 @@ def test_env_fuzz(variant):
     env = gym.make("Bennett-v0", split="test", **variant)
     n_actions = 1400 if variant.get("phase") != "free" else 300  # 10,556 actions over the variants
     obs, _ = env.reset(seed=1)
-    with pytest.raises(RuntimeError):
+    with pytest.raises(RuntimeError, match=r"step\(\) called before reset\(\)"):
         gym.make("Bennett-v0", split="test", **variant).unwrapped.step(np.zeros(3, np.float32))
     tried = 0
     for i, action in enumerate(_actions(rng, n_actions)):

@@ -193,7 +193,7 @@ def test_bad_frames_and_point():
         K.trajectory(0.7, 1.0, phase=np.nan)
     with pytest.raises(ValueError, match="infeasible"):
         K.Bennett(0.3, 1.0)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"infeasible \(a12, alpha12\) pair\(s\) \(Gate 1\)"):
         KT.trajectory(torch.tensor([0.3]), torch.tensor([1.0]))
 
 
