@@ -383,6 +383,13 @@ class _Shape:
         self.u2 = self.sb * q[..., 1:2] + self.cb * q[..., 2:3]
         self.big_a = self.a23 + self.u0
         self.d2 = self.d * self.d
+        self.omd2 = 1.0 - self.d2
+        self.k1 = -self.sa * self.u2  # m = k + M (cos theta2, sin theta2), k = (a12, k1, k2)
+        self.k2 = self.ca * self.u2
+        self.nu2 = self.big_a * self.big_a + self.u1 * self.u1  # |each column of M|^2 (they are orthogonal)
+        u22, a2 = self.u2 * self.u2, a12 * a12
+        self.k0 = self.nu2 + u22 - a2  # |m|^2 = k0 + 2 a12 m0
+        self.kk = self.nu2 + u22 + a2  # scale of |m|^2, for round-off bounds
 
     def _map(self, fn) -> _Shape:
         out = _Shape.__new__(_Shape)
@@ -392,6 +399,10 @@ class _Shape:
     def rows(self, sl, dtype=np.float64) -> _Shape:
         """The constants of some designs (a slice or an index array), in ``dtype``."""
         return self._map(lambda v: v[sl].astype(dtype, copy=False))
+
+    def take(self, rows) -> _Shape:
+        """The constants of designs ``rows`` as flat (M,) arrays (to broadcast against (M,) phases)."""
+        return self._map(lambda v: v[rows, 0])
 
     def expanded(self) -> _Shape:
         """Constants (B, 1, 1), to broadcast against (B, G, N)."""
@@ -569,17 +580,26 @@ def _fit_flat(x, w, rho, timing, frame, delta, want_jac, n_samples, newton_steps
         s = np.ones_like(s)
         rot = np.broadcast_to(np.eye(3), rot.shape)
         t = np.zeros_like(t)
-    # waypoints in the base frame, normalized units: y = R^T (w - t) / s; distances scale by s
-    y = np.einsum("bji,bnj->bni", rot, w - t[:, None, :]) / s[:, :, None]
+    # waypoints in the base frame, normalized units: y = R^T (w - t) / s (components (B, N), contiguous)
+    rs = rot / s[:, :, None]
+    dw = [w[..., j] - t[:, j : j + 1] for j in range(3)]
+    y = tuple(dw[0] * rs[:, 0, i : i + 1] + dw[1] * rs[:, 1, i : i + 1] + dw[2] * rs[:, 2, i : i + 1] for i in range(3))
     shape = _Shape(a12, alpha12, q)
     phase = None
     if timing == "timed":
-        theta, phase, p = _timed_phases(shape, y, delta, n_samples, newton_steps)
+        theta, phase, p = _timed_phases(shape, np.stack(y, -1), delta, n_samples, newton_steps)
+        p = (p[..., 0], p[..., 1], p[..., 2])
     else:
         theta, p = _free_phases(shape, y, n_samples, newton_steps, ordered=timing == "ordered")
-    res_base = p - y
-    residuals = s[:, :, None] * np.einsum("bij,bnj->bni", rot, res_base)
-    d2 = np.sum(residuals * residuals, axis=-1)
+    # residuals in the world: s R (p - y); distances scale by s
+    r = [p[j] - y[j] for j in range(3)]
+    sr = s[:, :, None] * rot
+    residuals = np.empty(theta.shape + (3,))
+    for i in range(3):
+        np.multiply(r[0], sr[:, i, 0:1], out=residuals[..., i])
+        residuals[..., i] += r[1] * sr[:, i, 1:2]
+        residuals[..., i] += r[2] * sr[:, i, 2:3]
+    d2 = np.einsum("bni,bni->bn", residuals, residuals)
     fit_value = np.sqrt(np.mean(d2, axis=-1)) / rho
     fit_value = np.where(feasible, fit_value, INFEASIBLE_FIT + excess)
     out = {"fit": fit_value, "feasible": feasible, "phase": phase}
@@ -591,7 +611,7 @@ def _fit_flat(x, w, rho, timing, frame, delta, want_jac, n_samples, newton_steps
             out["phase"] = np.where(bad, 0.0, phase)
     out["theta"], out["residuals"] = theta, residuals
     if want_jac:
-        jac, jac_theta = _jacobian(shape, theta, s, rot, x[:, 6:9], p, frame)
+        jac, jac_theta = _jacobian(shape, theta, s, rot, x[:, 6:9], np.stack(p, -1), frame)
         if not feasible.all():
             jac[~feasible] = 0.0
             jac_theta[~feasible] = 0.0
@@ -621,39 +641,339 @@ def _positions(shape: _Shape, theta: np.ndarray, trig=None) -> np.ndarray:
 
 @dataclass(frozen=True)
 class _Grid:
-    """Sample angles (float64) and their trig tables in the dense search's dtype (float32)."""
+    """Sample angles and their trig tables (float64): cos, sin of theta and squares of the half-angle ones."""
 
     theta: np.ndarray
     c1: np.ndarray
     s1: np.ndarray
     ch: np.ndarray
     sh: np.ndarray
+    ch2: np.ndarray
+    sh2: np.ndarray
 
 
 _GRIDS: dict = {}
-_DENSE = np.float32  # the dense search only picks each waypoint's start: float32 halves its cost
 
 
 def _grid(n: int) -> _Grid:
     if n not in _GRIDS:
         th = _TWO_PI * np.arange(n) / n
-        tables = (np.cos(th), np.sin(th), np.cos(0.5 * th), np.sin(0.5 * th))
-        _GRIDS[n] = _Grid(th, *(t.astype(_DENSE) for t in tables))
+        ch, sh = np.cos(0.5 * th), np.sin(0.5 * th)
+        _GRIDS[n] = _Grid(th, np.cos(th), np.sin(th), ch, sh, ch * ch, sh * sh)
     return _GRIDS[n]
 
 
-def _sample_distances(shape: _Shape, y: np.ndarray, grid: _Grid) -> np.ndarray:
-    """Squared distances (B, N, G) from the waypoints y (B, N, 3) to the G curve samples."""
-    c2, s2, _ = shape.theta2(grid.s1, grid.ch, grid.sh)  # (B, G)
-    _, _, m0, m1, m2 = shape.local(c2, s2)
-    p = np.stack([grid.c1 * m0 - grid.s1 * m1, grid.s1 * m0 + grid.c1 * m1, m2], -1)  # (B, G, 3)
-    pp = m0 * m0 + m1 * m1 + m2 * m2  # |p|^2 = |m|^2
-    yy = np.sum(y * y, axis=-1)  # (B, N)
-    d2 = np.matmul(y, p.transpose(0, 2, 1))  # (B, N, G)
-    d2 *= -2.0
-    d2 += pp[:, None, :]
-    d2 += yy[:, :, None]
-    return d2
+def _sample_features(shape: _Shape, grid: _Grid, out: np.ndarray) -> np.ndarray:
+    """The 8 sample features (B, 8, G) of :func:`_dense`: [c1, s1, b1, b1 c1, b1 s1, b2, b2 c1, b2 s1].
+
+    Rows 2-7 are written into ``out``; rows 0-1 (c1, s1: the same for every design) the caller fills once.
+
+    b1 = cos^2(theta1/2) / g and b2 = sin(theta1) / g with g = D^2 sin^2(theta1/2) + cos^2(theta1/2),
+    so cos theta2 = 1 - 2 b1 and sin theta2 = D b2: trig-free, from the grid's tables.
+    """
+    inv = shape.d2 * grid.sh2  # (B, G)
+    inv += grid.ch2
+    np.maximum(inv, _TINY, out=inv)
+    np.reciprocal(inv, out=inv)
+    b1 = np.multiply(inv, grid.ch2, out=out[:, 2])
+    np.multiply(b1, grid.c1, out=out[:, 3])
+    np.multiply(b1, grid.s1, out=out[:, 4])
+    b2 = np.multiply(inv, grid.s1, out=out[:, 5])
+    np.multiply(b2, grid.c1, out=out[:, 6])
+    np.multiply(b2, grid.s1, out=out[:, 7])
+    return out
+
+
+def _sample_weights(shape: _Shape, y: tuple):
+    """Per-waypoint weights (B, N, 8) of the sample features and the constant C (B, N) of :func:`_dense`.
+
+    The curve point is m = alpha + beta b1 + gamma b2 in the rotating frame (cos theta2 = 1 - 2 b1,
+    sin theta2 = D b2 in m = k + M (cos theta2, sin theta2)), p = Rz(theta1) m, and
+    |p - y|^2 - |y|^2 - K0 = 2 (-y.p + a12 m0) = 2 (C + weights . features) with
+    -y.p + a12 m0 = (a12 - y0 c1 - y1 s1) m0 + (y0 s1 - y1 c1) m1 - y2 m2.
+    """
+    y0, y1, y2 = y
+    a12, ca, sa, big_a, u1, d = shape.a12, shape.ca, shape.sa, shape.big_a, shape.u1, shape.d
+    al = (a12 + big_a, ca * u1 + shape.k1, sa * u1 + shape.k2)
+    be = (-2.0 * big_a, -2.0 * ca * u1, -2.0 * sa * u1)
+    ga = (-u1 * d, ca * big_a * d, sa * big_a * d)
+    # weights = [y0, y1, y2, 1] @ coef (one small matmul per design); columns [R1, R2] of the features
+    # c1, s1 (from alpha), [P0, P1, P2] (beta), [Q0, Q1, Q2] (gamma), then the constant C
+    coef = np.zeros((len(a12), 4, 9))
+    for lo, v in ((0, al), (2, be), (5, ga)):
+        if lo:
+            coef[:, 2, lo], coef[:, 3, lo] = -v[2][:, 0], (v[0] * a12)[:, 0]
+            lo += 1
+        coef[:, 0, lo], coef[:, 1, lo] = -v[0][:, 0], -v[1][:, 0]
+        coef[:, 0, lo + 1], coef[:, 1, lo + 1] = v[1][:, 0], -v[0][:, 0]
+    coef[:, 2, 8], coef[:, 3, 8] = -al[2][:, 0], (al[0] * a12)[:, 0]
+    y4 = np.empty(y0.shape + (4,))
+    y4[..., 0], y4[..., 1], y4[..., 2], y4[..., 3] = y0, y1, y2, 1.0
+    wts = np.matmul(y4, coef)
+    return wts[..., :8], wts[..., 8]
+
+
+def _dense(shape: _Shape, y: tuple, n_samples: int, ordered: bool):
+    """Sample index k (B, N), parabola offset (cells) and the estimated squared distance at k.
+
+    The G sample distances of every waypoint are one batched matmul of its 8 weights with the
+    design's 8 sample features (:func:`_sample_weights`, :func:`_sample_features`), in blocks of
+    _CHUNK designs; argmin (or the ordered dynamic program), then the parabola through k - 1, k, k + 1.
+    """
+    grid = _grid(n_samples)
+    b, n = y[0].shape
+    wts, const = _sample_weights(shape, y)
+    k_best = np.empty((b, n), dtype=np.intp)
+    near = np.empty((b, n, 3))
+    feats = np.empty((min(b, _CHUNK), 8, n_samples))
+    feats[:, 0], feats[:, 1] = grid.c1, grid.s1
+    cols = np.arange(min(b, _CHUNK) * n)[:, None]
+    shifts = np.array([-1, 0, 1])
+    for lo in range(0, b, _CHUNK):
+        sl = slice(lo, lo + _CHUNK)
+        rows = shape.rows(sl)
+        m = len(rows.d)
+        sc = np.matmul(wts[sl], _sample_features(rows, grid, feats[:m]))  # (m, N, G)
+        k = _ordered_indices(sc) if ordered else np.argmin(sc, axis=-1)
+        k_best[sl] = k
+        idx = (k.reshape(-1, 1) + shifts) % n_samples
+        near[sl] = sc.reshape(m * n, n_samples)[cols[: m * n], idx].reshape(m, n, 3)
+    dm, d0, dp = np.moveaxis(near, -1, 0)
+    curv = dm - 2.0 * d0 + dp
+    off = 0.5 * (dm - dp) / np.maximum(curv, 1e-30)
+    np.clip(off, -0.5, 0.5, out=off)
+    off = np.where(curv > 0.0, off, 0.0)  # the vertex of the parabola through k - 1, k, k + 1
+    y0, y1, y2 = y
+    d_sample = 2.0 * (d0 + const) + (y0 * y0 + y1 * y1 + y2 * y2) + shape.k0
+    return k_best, off, d_sample
+
+
+def _newton_sums(sh: _Shape, theta, y0, y1, y2):
+    """(r.p', p'.p' + r.p'', p'.p') at phases theta, r = p - y, derivatives in theta1 (:func:`_newton_terms`).
+
+    The same quantities in fewer passes: in the rotating frame m = Rz^T p, z = Rz^T y, r = m - z,
+    with m = k + M (cos theta2, sin theta2) (:class:`_Shape`), m_theta2 = (-f, ca e, sa e),
+    J = Rz'(0), t1 = theta2', t2 = theta2'' and w = ca r1 + sa r2:
+    r.p' = r.Jm + t1 r.m_theta2, r.p'' = r.JJm + 2 t1 r.J m_theta2 + t1^2 r.m_theta2theta2 + t2 r.m_theta2,
+    |p'|^2 = |m0, m1|^2 + 2 t1 (f m1 + ca e m0) + t1^2 (A^2 + u1^2) (e^2 + f^2 = A^2 + u1^2).
+    Constants broadcast against theta: (B, 1) columns with (B, N) phases, or (M,) rows with (M,).
+    """
+    half = 0.5 * theta
+    ch, sn = np.cos(half), np.sin(half)
+    chh = ch * ch
+    shh = sn * sn
+    sc = sn * ch
+    c1 = chh - shh
+    s1 = 2.0 * sc
+    dsh2 = sh.d2 * shh
+    inv = dsh2 + chh
+    np.maximum(inv, _TINY, out=inv)
+    np.reciprocal(inv, out=inv)
+    c2 = dsh2 - chh
+    c2 *= inv
+    t1 = sh.d * inv  # -theta2'
+    s2 = t1 * s1
+    np.negative(t1, out=t1)
+    t2 = sh.omd2 * sc
+    t2 *= inv
+    t2 *= t1  # theta2'' = d (d^2 - 1) sh ch / g^2
+    e = sh.big_a * c2
+    e -= sh.u1 * s2
+    f = sh.big_a * s2
+    f += sh.u1 * c2
+    m0 = e + sh.a12
+    m1 = sh.ca * f
+    m1 += sh.k1
+    r2 = sh.sa * f
+    r2 += sh.k2
+    r2 -= y2
+    r0 = c1 * y0
+    r0 += s1 * y1
+    np.subtract(m0, r0, out=r0)
+    r1 = c1 * y1
+    r1 -= s1 * y0
+    np.subtract(m1, r1, out=r1)
+    w = sh.ca * r1
+    w += sh.sa * r2
+    cae = sh.ca * e
+    b_ = e * w
+    b_ -= f * r0  # r.m_theta2
+    grad = r1 * m0
+    grad -= r0 * m1
+    grad += t1 * b_
+    # r.p'' = -(r0 m0 + r1 m1) - 2 t1 (ca e r0 + f r1) - t1^2 (e r0 + f w) + t2 r.m_theta2
+    tt = t1 * t1
+    hess = t2 * b_
+    hess -= r0 * m0
+    hess -= r1 * m1
+    x = cae * r0
+    x += f * r1
+    x *= 2.0 * t1
+    hess -= x
+    x = e * r0
+    x += f * w
+    x *= tt
+    hess -= x
+    gn = m0 * m0
+    gn += m1 * m1
+    x = f * m1
+    x += cae * m0
+    x *= 2.0 * t1
+    gn += x
+    gn += tt * sh.nu2
+    hess += gn
+    return grad, hess, gn
+
+
+def _points(sh: _Shape, theta):
+    """Base-frame curve points (p0, p1, p2) at phases theta (constants broadcast as in :func:`_newton_sums`)."""
+    half = 0.5 * theta
+    ch, sn = np.cos(half), np.sin(half)
+    return _points_trig(sh, ch * ch - sn * sn, 2.0 * sn * ch, ch, sn)
+
+
+def _points_trig(sh: _Shape, c1, s1, ch, sn):
+    chh = ch * ch
+    dsh2 = sh.d2 * (sn * sn)
+    inv = dsh2 + chh
+    np.maximum(inv, _TINY, out=inv)
+    np.reciprocal(inv, out=inv)
+    c2 = dsh2 - chh
+    c2 *= inv
+    s2 = sh.d * s1
+    s2 *= inv
+    e = sh.big_a * c2
+    e -= sh.u1 * s2
+    f = sh.big_a * s2
+    f += sh.u1 * c2
+    m0 = e + sh.a12
+    m1 = sh.ca * f
+    m1 += sh.k1
+    m2 = sh.sa * f
+    m2 += sh.k2
+    p0 = c1 * m0
+    p0 -= s1 * m1
+    p1 = s1 * m0
+    p1 += c1 * m1
+    return p0, p1, m2
+
+
+def _newton_step(grad, hess, gn):
+    """Newton step, or Gauss-Newton where the Hessian is not positive (not at a minimum yet)."""
+    h = np.where(hess > 1e-3 * gn, hess, gn)
+    np.maximum(h, _TINY, out=h)
+    step = np.divide(grad, h, out=h)
+    return np.negative(step, out=step)
+
+
+_POLISH = 6  # extra Newton steps at most, only where the phase has not converged
+_CONVERGED = 1e-12  # rad: a Newton step below this leaves a distance error of ~ |p'| 1e-12
+_PREDICTED = 1e-14  # rad: a predicted next step below this (~10 ulps of theta) is not taken
+_CONTRACTION = 1e-3  # |last step| / |step before| at most, for the prediction to be trusted
+_GATHER = 0.5  # step the whole batch while more phases than this fraction still move
+
+
+def _newton_update(shape, theta, y0, y1, y2, start, cell):
+    """One clipped Newton step: (new theta, |step|, pure) with pure = a Newton (not Gauss-Newton) step
+    that the cell did not clip (only such steps converge quadratically)."""
+    grad, hess, gn = _newton_sums(shape, theta, y0, y1, y2)
+    pure = hess > 1e-3 * gn
+    new = theta + _newton_step(grad, hess, gn)
+    new -= start
+    pure &= np.abs(new) < cell
+    np.clip(new, -cell, cell, out=new)
+    new += start
+    step = np.abs(new - theta)
+    return new, step, pure
+
+
+def _moving(step, prev, pure):
+    """Phases that need another step: the last step exceeded 1e-12 rad, and quadratic convergence
+    does not predict the next one below 1e-14 rad. Two pure Newton steps with |d_k| <= 1e-3 |d_k-1|
+    are in the quadratic regime, e_k+1 = M e_k^2 with M ~ d_k / d_k-1^2, so the next step is about
+    d_k^3 / d_k-1^2 (measured at 4096 x 8 random phases: where this stops, the step it skips is
+    <= 2e-14 rad, round-off of theta in [0, 2 pi))."""
+    moving = step > _CONVERGED
+    if prev is not None:
+        s3 = step * step * step
+        moving &= ~(pure & (step <= _CONTRACTION * prev) & (s3 <= _PREDICTED * prev * prev))
+    return moving
+
+
+def _free_phases(shape: _Shape, y: tuple, n_samples: int, newton_steps: int, ordered: bool):
+    """(theta (B, N) in [0, 2 pi), base-frame points (p0, p1, p2), each (B, N)) nearest each waypoint.
+
+    Dense samples (:func:`_dense`), the parabola vertex through the best sample and its neighbours,
+    then ``newton_steps`` Newton steps on every phase, each phase kept within one sample cell of its
+    start, then up to ``_POLISH`` more for the phases still moving (:func:`_moving`; the whole batch
+    while they are many, gathered once they are few). The sample wins where it is nearer.
+    """
+    y0, y1, y2 = y
+    k, off, d_sample = _dense(shape, y, n_samples, ordered)
+    grid = _grid(n_samples)
+    cell = _TWO_PI / n_samples
+    start = grid.theta[k] + off * cell
+    theta, step, prev, pure, pure_last = start, None, None, None, None
+    for _ in range(newton_steps):
+        theta, new_step, new_pure = _newton_update(shape, theta, y0, y1, y2, start, cell)
+        prev, step = step, new_step
+        pure = new_pure if pure_last is None else new_pure & pure_last
+        pure_last = new_pure
+    if step is not None:
+        theta = _polish(shape, y, start, theta, step, prev, pure, pure_last, cell)
+    p0, p1, p2 = _points(shape, theta)
+    d = (p0 - y0) ** 2 + (p1 - y1) ** 2 + (p2 - y2) ** 2
+    # the sample's distance from the matmul is exact to a few ulps of |y|^2 + |p|^2 (a sum of
+    # terms of that size); only where Newton is not nearer by far more is the sample recomputed exactly
+    cand = d > d_sample - 1e-12 * (1.0 + y0 * y0 + y1 * y1 + y2 * y2 + shape.kk)
+    if cand.any():
+        rows, cols = np.nonzero(cand)
+        kc = k[rows, cols]
+        sub = shape.take(rows)
+        q0, q1, q2 = _points_trig(sub, grid.c1[kc], grid.s1[kc], grid.ch[kc], grid.sh[kc])
+        yc0, yc1, yc2 = y0[rows, cols], y1[rows, cols], y2[rows, cols]
+        worse = d[rows, cols] > (q0 - yc0) ** 2 + (q1 - yc1) ** 2 + (q2 - yc2) ** 2
+        if worse.any():
+            r, c = rows[worse], cols[worse]
+            theta = theta.copy()
+            theta[r, c] = grid.theta[kc[worse]]
+            p0[r, c], p1[r, c], p2[r, c] = q0[worse], q1[worse], q2[worse]
+    return np.mod(theta, _TWO_PI), (p0, p1, p2)
+
+
+def _polish(shape, y, start, theta, step, prev, pure, pure_last, cell):
+    """Up to ``_POLISH`` more steps on the phases still moving; ``pure``: the last two steps were pure."""
+    y0, y1, y2 = y
+    theta = theta.copy()
+    for _ in range(_POLISH):
+        todo = _moving(step, prev, pure)
+        count = np.count_nonzero(todo)
+        if not count:
+            break
+        if count > _GATHER * todo.size:  # most phases still move: step all, keep the converged ones
+            new, new_step, new_pure = _newton_update(shape, theta, y0, y1, y2, start, cell)
+            np.copyto(theta, new, where=todo)
+            prev = np.where(todo, step, prev if prev is not None else 0.0)
+            step = np.where(todo, new_step, 0.0)
+            pure = np.where(todo, new_pure & pure_last, pure)
+            pure_last = np.where(todo, new_pure, pure_last)
+            continue
+        rows, cols = np.nonzero(todo)
+        new, new_step, new_pure = _newton_update(
+            shape.take(rows), theta[rows, cols], y0[rows, cols], y1[rows, cols], y2[rows, cols], start[rows, cols], cell
+        )
+        theta[rows, cols] = new
+        last = step[rows, cols]
+        step = np.zeros_like(step)
+        step[rows, cols] = new_step
+        prev = np.zeros_like(step)
+        prev[rows, cols] = last
+        pl = pure_last[rows, cols]
+        pure = np.zeros_like(pure)
+        pure[rows, cols] = new_pure & pl
+        pure_last = np.zeros_like(pure)
+        pure_last[rows, cols] = new_pure
+    return theta
 
 
 def _newton_terms(shape: _Shape, theta: np.ndarray, y: np.ndarray):
@@ -685,100 +1005,6 @@ def _newton_terms(shape: _Shape, theta: np.ndarray, y: np.ndarray):
     hess = l10 * l10 + l11 * l11 + l12 * l12 + r0 * l20 + r1 * l21 + r2 * l22
     gn = l10 * l10 + l11 * l11 + l12 * l12
     return grad, hess, gn
-
-
-def _newton_step(grad, hess, gn):
-    """Newton step, or Gauss-Newton where the Hessian is not positive (not at a minimum yet)."""
-    h = np.where(hess > 1e-3 * gn, hess, gn)
-    return -grad / np.maximum(h, _TINY)
-
-
-def _free_phases(shape: _Shape, y: np.ndarray, n_samples: int, newton_steps: int, ordered: bool):
-    """(theta (B, N), base-frame curve points (B, N, 3)) nearest each waypoint (ordered: in order)."""
-    grid = _grid(n_samples)
-    b, n = y.shape[:2]
-    theta0 = np.empty((b, n))
-    k_best = np.empty((b, n), dtype=np.intp)
-    rows = np.arange(b)[:, None]
-    for lo in range(0, b, _CHUNK):
-        sl = slice(lo, lo + _CHUNK)
-        d2 = _sample_distances(shape.rows(sl, _DENSE), y[sl].astype(_DENSE), grid)
-        k = _ordered_indices(d2) if ordered else np.argmin(d2, axis=-1)
-        r = rows[: len(k)]
-        k_best[sl] = k
-        theta0[sl] = grid.theta[k] + _parabola(d2, k, r) * (_TWO_PI / n_samples)
-    return _refine(shape, y, theta0, k_best, n_samples, newton_steps)
-
-
-def _parabola(d2, k, rows):
-    """Offset (in sample cells, |.| <= 1/2) of the vertex of the parabola through samples k - 1, k, k + 1."""
-    g = d2.shape[-1]
-    cols = np.arange(d2.shape[1])
-    dm = d2[rows, cols, (k - 1) % g]
-    d0 = d2[rows, cols, k]
-    dp = d2[rows, cols, (k + 1) % g]
-    curv = dm - 2.0 * d0 + dp
-    return np.where(curv > 0.0, np.clip(0.5 * (dm - dp) / np.maximum(curv, 1e-30), -0.5, 0.5), 0.0)
-
-
-def _refine(shape, y, theta0, k, n_samples, newton_steps):
-    """Newton on each phase within one sample cell of theta0; the sample k wins where it is nearer.
-
-    ``newton_steps`` steps for every phase, then up to ``_POLISH`` more for the phases whose last
-    step still exceeded 1e-12 rad (a minority: only those are recomputed). Returns (theta in
-    [0, 2 pi), base-frame points (B, N, 3)).
-    """
-    cell = _TWO_PI / n_samples
-    start = theta0
-    theta = theta0
-    step = None
-    for _ in range(newton_steps):
-        grad, hess, gn = _newton_terms(shape, theta, y)
-        new = start + np.clip(theta + _newton_step(grad, hess, gn) - start, -cell, cell)
-        step, theta = new - theta, new
-    if step is not None:
-        theta = _polish(shape, y, start, theta, step, cell)
-    p = _positions(shape, theta)
-    d = np.sum((p - y) ** 2, axis=-1)
-    g = _grid64(n_samples)
-    p0 = _positions(shape, None, (g[0][k], g[1][k], g[2][k], g[3][k]))  # the samples, in float64
-    worse = d > np.sum((p0 - y) ** 2, axis=-1)
-    if worse.any():
-        theta = np.where(worse, _TWO_PI * k / n_samples, theta)
-        p = np.where(worse[..., None], p0, p)
-    return np.mod(theta, _TWO_PI), p
-
-
-_GRIDS64: dict = {}
-
-
-def _grid64(n: int):
-    if n not in _GRIDS64:
-        th = _TWO_PI * np.arange(n) / n
-        _GRIDS64[n] = (np.cos(th), np.sin(th), np.cos(0.5 * th), np.sin(0.5 * th))
-    return _GRIDS64[n]
-
-
-_POLISH = 6  # extra Newton steps at most, only where the phase has not converged
-_CONVERGED = 1e-12  # rad: a Newton step below this leaves a distance error of ~ |p'| 1e-12
-
-
-def _polish(shape, y, start, theta, step, cell):
-    for _ in range(_POLISH):
-        todo = np.abs(step) > _CONVERGED
-        if not todo.any():
-            break
-        rows, cols = np.nonzero(todo)
-        sub = shape.rows(rows)
-        th = theta[rows, cols][:, None]
-        grad, hess, gn = _newton_terms(sub, th, y[rows, cols][:, None])
-        st = start[rows, cols][:, None]
-        new = st + np.clip(th + _newton_step(grad, hess, gn) - st, -cell, cell)
-        step = np.zeros_like(theta)
-        step[rows, cols] = (new - th)[:, 0]
-        theta = theta.copy()
-        theta[rows, cols] = new[:, 0]
-    return theta
 
 
 def _ordered_indices(d2: np.ndarray) -> np.ndarray:
@@ -886,28 +1112,45 @@ def _jacobian(shape: _Shape, theta, s, rot, rotvec, p, frame):
         (-s2, ca * c2, sa * c2),
         (zero, -sa + zero, ca + zero),
     ]
-    loc = np.stack([np.stack(col, -1) for col in cols], -1)  # (B, N, 3, 6) in the rotating frame
-    du = loc[..., 3:6]
-    dq = du.copy()
-    dq[..., 1] = du[..., 1] * cb[..., None] + du[..., 2] * sb[..., None]
-    dq[..., 2] = -du[..., 1] * sb[..., None] + du[..., 2] * cb[..., None]
-    loc[..., 3:6] = dq
-    # rotate by Rz(theta1): base frame
-    lx, ly = loc[..., 0, :], loc[..., 1, :]
-    base = np.stack(
-        [c1[..., None] * lx - s1[..., None] * ly, s1[..., None] * lx + c1[..., None] * ly, loc[..., 2, :]], -2
-    )
-    world = s[:, :, None, None] * np.einsum("bij,bnjk->bnik", rot, base)  # (B, N, 3, 6)
     b, n = theta.shape
+    loc = np.empty((b, 3, 6, n))  # (design, xyz, column, waypoint) in the rotating frame
+    for c, col in enumerate(cols[:3]):
+        for i in range(3):
+            loc[:, i, c] = col[i]
+    # d m / d q = (d m / d u) Rx(alpha23): u = Rx(alpha23) q
+    du0, du1, du2 = cols[3:]
+    for i in range(3):
+        loc[:, i, 3] = du0[i]
+        loc[:, i, 4] = du1[i] * cb + du2[i] * sb
+        loc[:, i, 5] = du2[i] * cb - du1[i] * sb
+    # rotate by Rz(theta1) into the base frame, then by s R into the world: one matmul per design
+    c1e, s1e = c1[:, None], s1[:, None]
+    lx, ly = loc[:, 0], loc[:, 1]
+    base = np.empty_like(loc)
+    np.multiply(c1e, lx, out=base[:, 0])
+    base[:, 0] -= s1e * ly
+    np.multiply(s1e, lx, out=base[:, 1])
+    base[:, 1] += c1e * ly
+    base[:, 2] = loc[:, 2]
+    sr = s[:, :, None] * rot  # (B, 3, 3)
+    world = np.matmul(sr, base.reshape(b, 3, 6 * n)).reshape(b, 3, 6, n)
     jac = np.zeros((b, n, 3, 12))
-    jac[..., 0:2] = world[..., 1:3]
-    jac[..., 3:6] = world[..., 3:6]
+    jt = jac.transpose(0, 2, 3, 1)  # (design, xyz, column, waypoint) view
+    jt[:, :, 0:2] = world[:, :, 1:3]
+    jt[:, :, 3:6] = world[:, :, 3:6]
     if frame == "world":
-        sr = s[:, :, None] * rot  # (B, 3, 3)
-        jac[..., 2] = np.einsum("bij,bnj->bni", sr, p)
-        jac[..., 6:9] = -np.einsum("bij,bnjk,bkl->bnil", sr, _skew(p), _right_jacobian(rotvec))
+        # dw/dlog s = v = s R p; dw/dr = -s R [p]x J_r = -[v]x Q with Q = R J_r (R [p]x = [R p]x R)
+        v = np.matmul(p, sr.transpose(0, 2, 1))  # (B, N, 3)
+        jac[..., 2] = v
+        qm = np.matmul(rot, _right_jacobian(rotvec))
+        v0, v1, v2 = v[..., 0], v[..., 1], v[..., 2]
+        for j in range(3):
+            q0, q1, q2 = qm[:, 0, j : j + 1], qm[:, 1, j : j + 1], qm[:, 2, j : j + 1]
+            jac[..., 0, 6 + j] = q1 * v2 - q2 * v1  # (Q_j x v)
+            jac[..., 1, 6 + j] = q2 * v0 - q0 * v2
+            jac[..., 2, 6 + j] = q0 * v1 - q1 * v0
         jac[..., 9:12] = np.eye(3)
-    return jac, world[..., 0]
+    return jac, np.ascontiguousarray(world[:, :, 0].transpose(0, 2, 1))
 
 
 # -- canonical frame -------------------------------------------------------------------------------
