@@ -11,7 +11,7 @@ import importlib
 import sys
 
 # (module, description) of every package's sub-command module, in data-flow order
-_COMMAND_MODULES = ("ocon_env.cli", "ocon_net.cli", "agents.cli", "benchmarks.cli")
+_COMMAND_MODULES = ("ocon_env.cli", "ocon_net.cli", "agents.cli", "benchmarks.cli", "ocon_viz.cli")
 
 
 class CLIError(Exception):

@@ -1,0 +1,186 @@
+"""A self-contained interactive HTML page of a design: plotly with plotly.js embedded (works offline,
+no network request, no server), an animation over theta1 with a slider and a play button.
+
+The page draws the four links as bars between the joint points (their common normals), the joint axes,
+the coupler link's triangle J2-q-J3 with the coupler point q, q's full curve and the waypoints; the
+parameters and the fit are the title. Axis ranges are fixed (one cube for every frame), so the scene
+does not rescale while it plays; ``scatter3d`` draws with WebGL.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ocon_env.design_file import DesignFile
+from ocon_env.files import write_bytes_atomic
+
+from . import scene
+
+LINK_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd")  # links 12, 23 (coupler), 34, 41 (ground)
+
+
+def _plotly():
+    try:
+        import plotly.graph_objects as go
+    except ImportError:
+        raise ValueError(
+            "the HTML viewer needs plotly, which is not installed: `pip install plotly` (the extra 'viz')"
+        ) from None
+    return go
+
+
+def _segments(starts: np.ndarray, ends: np.ndarray) -> tuple[list, list, list]:
+    """x, y, z lists of separate segments (None between them: one trace, many bars)."""
+    xs, ys, zs = [], [], []
+    for a, b in zip(starts, ends, strict=True):
+        xs += [a[0], b[0], None]
+        ys += [a[1], b[1], None]
+        zs += [a[2], b[2], None]
+    return xs, ys, zs
+
+
+def _moving_traces(go, p: scene.Pose, i: int, axis_len: float) -> list:
+    """The traces that move with theta1: links, joint axes, coupler triangle and point, at pose i."""
+    j, q = p.joints[i], p.coupler[i]
+    traces = []
+    for k in range(4):
+        a, b = j[k], j[(k + 1) % 4]
+        traces.append(
+            go.Scatter3d(
+                x=[a[0], b[0]],
+                y=[a[1], b[1]],
+                z=[a[2], b[2]],
+                mode="lines+markers",
+                line=dict(color=LINK_COLOURS[k], width=10),
+                marker=dict(size=4, color="black"),
+                name=f"link {k + 1}{(k + 1) % 4 + 1}",
+                showlegend=(i == 0),
+            )
+        )
+    half = 0.5 * axis_len * p.axes[i]
+    x, y, z = _segments(j - half, j + half)
+    traces.append(go.Scatter3d(x=x, y=y, z=z, mode="lines", line=dict(color="gray", width=5), name="joint axes"))
+    tri = np.stack([j[1], q, j[2], j[1]])
+    traces.append(
+        go.Scatter3d(
+            x=tri[:, 0],
+            y=tri[:, 1],
+            z=tri[:, 2],
+            mode="lines",
+            line=dict(color=LINK_COLOURS[1], width=3, dash="dot"),
+            name="coupler (link 23)",
+        )
+    )
+    traces.append(
+        go.Scatter3d(
+            x=[q[0]],
+            y=[q[1]],
+            z=[q[2]],
+            mode="markers",
+            marker=dict(size=7, color="#ff7f0e", symbol="diamond"),
+            name="coupler point",
+        )
+    )
+    return traces
+
+
+def figure(contents: DesignFile, n_frames: int = 72):
+    """The plotly Figure (static traces, then the moving ones; one animation frame per theta1 step)."""
+    go = _plotly()
+    design = contents.design
+    theta = np.linspace(0.0, 2.0 * np.pi, n_frames, endpoint=False)
+    p = scene.pose(design, theta)
+    centre, half = scene.extent(design, p, contents.waypoints)
+    axis_len = scene.axis_length(design)
+    c = scene.curve(design)
+    static = [
+        go.Scatter3d(
+            x=c[:, 0], y=c[:, 1], z=c[:, 2], mode="lines", line=dict(color="black", width=3), name="coupler curve"
+        ),
+    ]
+    if contents.waypoints is not None:
+        w = contents.waypoints
+        static.append(
+            go.Scatter3d(
+                x=w[:, 0],
+                y=w[:, 1],
+                z=w[:, 2],
+                mode="markers",
+                marker=dict(size=5, color="#e377c2", line=dict(color="black", width=1)),
+                name="waypoints",
+            )
+        )
+    n_static = len(static)
+    moving = _moving_traces(go, p, 0, axis_len)
+    frames = [
+        go.Frame(
+            data=_moving_traces(go, p, i, axis_len), traces=list(range(n_static, n_static + len(moving))), name=f"{i}"
+        )
+        for i in range(n_frames)
+    ]
+    steps = [
+        dict(
+            method="animate",
+            label=f"{np.degrees(t):.0f}",
+            args=[[f"{i}"], dict(mode="immediate", frame=dict(duration=0, redraw=True), transition=dict(duration=0))],
+        )
+        for i, t in enumerate(theta)
+    ]
+    rng = [[centre[k] - half, centre[k] + half] for k in range(3)]
+    units = f" ({contents.units})" if contents.units else ""
+    fig = go.Figure(data=static + moving, frames=frames)
+    fig.update_layout(
+        title=dict(
+            text=f"Bennett linkage, {contents.task} task{units}<br><sub>"
+            f"{scene.describe(design, contents.fit, contents.units)}</sub>",
+            font=dict(size=14),
+        ),
+        scene=dict(
+            xaxis=dict(range=rng[0], title="x"),
+            yaxis=dict(range=rng[1], title="y"),
+            zaxis=dict(range=rng[2], title="z"),
+            aspectmode="cube",
+        ),
+        updatemenus=[
+            dict(
+                type="buttons",
+                showactive=False,
+                x=0.05,
+                y=0.05,
+                xanchor="left",
+                yanchor="bottom",
+                buttons=[
+                    dict(
+                        label="play",
+                        method="animate",
+                        args=[
+                            None,
+                            dict(
+                                frame=dict(duration=60, redraw=True),
+                                fromcurrent=True,
+                                transition=dict(duration=0),
+                                mode="immediate",
+                            ),
+                        ],
+                    ),
+                    dict(
+                        label="pause",
+                        method="animate",
+                        args=[[None], dict(frame=dict(duration=0, redraw=False), mode="immediate")],
+                    ),
+                ],
+            )
+        ],
+        sliders=[dict(active=0, currentvalue=dict(prefix="theta1 = ", suffix=" deg"), pad=dict(t=40), steps=steps)],
+        legend=dict(x=0.0, y=1.0),
+        margin=dict(l=0, r=0, t=80, b=0),
+    )
+    return fig
+
+
+def write_html(contents: DesignFile, path, n_frames: int = 72) -> Path:
+    """The page, plotly.js embedded (about 5 MB), written atomically; opening it needs no server."""
+    html = figure(contents, n_frames).to_html(include_plotlyjs=True, full_html=True, auto_play=False)
+    return write_bytes_atomic(path, html.encode())

@@ -1,0 +1,114 @@
+"""The same scene as the HTML page, rendered by matplotlib: one PNG frame, or one cycle as GIF (Pillow)
+or MP4 (ffmpeg, where installed). Headless (Agg); a progress bar while frames render.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ocon_env.design_file import DesignFile
+from ocon_env.files import temp_path, write_atomic
+
+from . import scene
+from .html import LINK_COLOURS
+
+
+def _figure(contents: DesignFile, p: scene.Pose, size: float):
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    design = contents.design
+    centre, half = scene.extent(design, p, contents.waypoints)
+    fig = plt.figure(figsize=(size, size))
+    ax = fig.add_subplot(projection="3d")
+    c = scene.curve(design)
+    ax.plot(c[:, 0], c[:, 1], c[:, 2], color="black", lw=1.2, label="coupler curve")
+    if contents.waypoints is not None:
+        w = contents.waypoints
+        ax.scatter(w[:, 0], w[:, 1], w[:, 2], color="#e377c2", marker="x", s=50, label="waypoints", depthshade=False)
+    for k, lim in enumerate((ax.set_xlim, ax.set_ylim, ax.set_zlim)):
+        lim(centre[k] - half, centre[k] + half)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_title(scene.describe(design, contents.fit, contents.units), fontsize=7, wrap=True)
+    links = [
+        ax.plot([], [], [], color=col, lw=4, marker="o", mec="black", mfc="black", ms=3)[0] for col in LINK_COLOURS
+    ]
+    axes_lines = [ax.plot([], [], [], color="gray", lw=2)[0] for _ in range(4)]
+    tri = ax.plot([], [], [], color=LINK_COLOURS[1], lw=1.2, ls=":")[0]
+    point = ax.plot([], [], [], color="#ff7f0e", marker="D", ms=6, ls="")[0]
+    ax.legend(loc="upper left", fontsize=7)
+    axis_len = scene.axis_length(design)
+
+    def draw(i: int):
+        j, q = p.joints[i], p.coupler[i]
+        for k, line in enumerate(links):
+            a, b = j[k], j[(k + 1) % 4]
+            line.set_data_3d([a[0], b[0]], [a[1], b[1]], [a[2], b[2]])
+        for k, line in enumerate(axes_lines):
+            a, b = j[k] - 0.5 * axis_len * p.axes[i, k], j[k] + 0.5 * axis_len * p.axes[i, k]
+            line.set_data_3d([a[0], b[0]], [a[1], b[1]], [a[2], b[2]])
+        t = np.stack([j[1], q, j[2]])
+        tri.set_data_3d(t[:, 0], t[:, 1], t[:, 2])
+        point.set_data_3d([q[0]], [q[1]], [q[2]])
+        ax.view_init(elev=22, azim=-60 + 360.0 * i / len(p.theta1))  # the scene turns once per cycle
+        return [*links, *axes_lines, tri, point]
+
+    return fig, draw
+
+
+def write_png(contents: DesignFile, path, theta1: float = 0.6, size: float = 6.0, dpi: int = 100) -> Path:
+    """One frame (the linkage at ``theta1``) as PNG."""
+    import matplotlib.pyplot as plt
+
+    fig, draw = _figure(contents, scene.pose(contents.design, [theta1]), size)
+    draw(0)
+    try:
+        write_atomic(Path(path), lambda tmp: fig.savefig(tmp, format="png", dpi=dpi))
+    finally:
+        plt.close(fig)
+    return Path(path)
+
+
+def write_animation(
+    contents: DesignFile,
+    path,
+    n_frames: int = 48,
+    fps: int = 16,
+    size: float = 5.0,
+    dpi: int = 80,
+    progress: bool = True,
+) -> Path:
+    """One cycle as ``.gif`` (Pillow) or ``.mp4`` (ffmpeg); a tqdm bar counts the frames."""
+    import matplotlib.pyplot as plt
+    from matplotlib import animation
+    from tqdm.auto import tqdm
+
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".gif":
+        writer = animation.PillowWriter(fps=fps)
+    elif suffix == ".mp4":
+        if not animation.FFMpegWriter.isAvailable():
+            raise ValueError("writing .mp4 needs ffmpeg on PATH (e.g. `apt install ffmpeg`); .gif needs only Pillow")
+        writer = animation.FFMpegWriter(fps=fps)
+    else:
+        raise ValueError(f"animations are .gif or .mp4, got {path.name}")
+    theta = np.linspace(0.0, 2.0 * np.pi, n_frames, endpoint=False)
+    fig, draw = _figure(contents, scene.pose(contents.design, theta), size)
+    anim = animation.FuncAnimation(fig, draw, frames=n_frames, blit=False)
+    bar = tqdm(total=n_frames, desc=f"rendering {path.name}", unit="frame", disable=not progress)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temp_path(path).with_suffix(suffix)  # the writers pick the format from the suffix
+    try:
+        anim.save(tmp, writer=writer, dpi=dpi, progress_callback=lambda i, n: bar.update(1))
+        tmp.replace(path)
+    finally:
+        bar.close()
+        plt.close(fig)
+        if tmp.exists():
+            tmp.unlink()
+    return path

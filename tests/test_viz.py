@@ -1,0 +1,250 @@
+"""Design files, the HTML / PNG / GIF views, the MuJoCo export (static and driven), and the page in a browser."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+
+import numpy as np
+import pytest
+
+from ocon_cli.main import main as ocon
+from ocon_env import design_file, kinematics
+from ocon_env.path import Design, fit, rotation_matrix
+
+THETA_WP = np.radians([0.0, 50.0, 120.0, 190.0, 250.0, 310.0])
+
+
+def _design(scale: float = 1.0) -> Design:
+    return Design(
+        a12=0.3,
+        alpha12=np.radians(20.0),
+        scale=scale,
+        point=[-0.2, 0.3, 0.1],
+        rotation=rotation_matrix([0.3, -0.5, 0.9]),
+        translation=[0.5 * scale, 0.0, 0.1 * scale],
+    )
+
+
+def _contents(scale: float = 1.0) -> design_file.DesignFile:
+    d = _design(scale)
+    w = d.trace(THETA_WP)
+    r = fit(d, w)
+    return design_file.DesignFile(
+        design=d, task="path", waypoints=w, theta=np.ravel(r.theta), fit=float(np.ravel(r.fit)[0]), units="m"
+    )
+
+
+@pytest.fixture()
+def design_path(tmp_path):
+    return design_file.write(tmp_path / "d.json", _contents())
+
+
+def _rho(design: Design) -> float:
+    c = design.trace(np.linspace(0.0, 2.0 * np.pi, 64, endpoint=False))
+    return float(np.sqrt(np.mean(np.sum((c - c.mean(0)) ** 2, -1))))
+
+
+# -- design files ---------------------------------------------------------------------------------------
+
+
+def test_design_file_round_trip_is_exact(design_path):
+    back = design_file.read(design_path)
+    want = _contents()
+    assert back.design == want.design
+    np.testing.assert_array_equal(back.waypoints, want.waypoints)
+    np.testing.assert_array_equal(back.theta, want.theta)
+    assert back.fit == want.fit
+    assert back.task == "path"
+    assert back.units == "m"
+    doc = json.loads(design_path.read_text())
+    assert doc["schema"] == design_file.SCHEMA
+    assert doc["version"] == design_file.VERSION
+    assert len(doc["design"]["dh"]) == 4
+
+
+def test_bennett_results_are_designs_in_the_normalized_frame():
+    """scale 1 / (a23 c99) puts joint 3 where the dataset's normalized features put it."""
+    from ocon_env import scoring
+
+    a12, alpha12, c99 = 0.62, 1.05, 41.0
+    d = design_file.bennett_design(a12, alpha12, c99)
+    feats = scoring.features(scoring.a12_to_norm(a12, c99), alpha12, c99)  # (3, 7), the paper's angles
+    from ocon_env.features import waypoint_angles
+
+    theta = waypoint_angles(3)
+    # the same closed form, scaled once: round-off of a few multiplications
+    np.testing.assert_allclose(d.trace(theta), feats[:, :3], rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda d: d.update(version=2), "newer ocon"),
+        (lambda d: d.update(schema="other"), "not an ocon.design-file"),
+        (lambda d: d.pop("design"), "missing field 'design'"),
+        (lambda d: d["design"].update(a12=0.1, alpha12=1.5), "Gate 1"),
+        (lambda d: d["design"].update(scale=-1.0), "scale must be > 0"),
+        (lambda d: d.update(waypoints=[[0.0, 1.0]]), r"shape \(N, 3\)"),
+        (lambda d: d.update(task="planar"), "task must be one of"),
+        (lambda d: d.update(fit="good"), "fit must be a finite number"),
+    ],
+)
+def test_bad_design_files_are_one_line_errors(design_path, capsys, edit, message):
+    doc = json.loads(design_path.read_text())
+    edit(doc)
+    design_path.write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match=message):
+        design_file.read(design_path)
+    assert ocon(["show", str(design_path), "--out", str(design_path.with_suffix(".html"))]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert err.startswith("ocon show: error:")
+
+
+def test_not_json_and_missing_file(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(ValueError, match="is not JSON"):
+        design_file.read(bad)
+    with pytest.raises(ValueError, match="no design file"):
+        design_file.read(tmp_path / "none.json")
+
+
+# -- views ------------------------------------------------------------------------------------------------
+
+
+def test_show_writes_a_self_contained_html_page(design_path):
+    pytest.importorskip("plotly")
+    assert ocon(["show", str(design_path)]) == 0  # default: the HTML beside the design
+    html = design_path.with_suffix(".html").read_text()
+    assert "<script src=" not in html  # plotly.js is embedded, not fetched (the browser test checks requests)
+    assert 'src="http' not in html
+    assert html.count('"name":"71"') == 1  # 72 animation frames, the last named "71"
+    assert "theta1 = " in html  # the slider
+
+
+def test_show_png_and_gif(design_path, tmp_path):
+    from PIL import Image
+
+    png, gif = tmp_path / "d.png", tmp_path / "d.gif"
+    assert ocon(["show", str(design_path), "--out", str(png)]) == 0
+    assert ocon(["show", str(design_path), "--out", str(gif), "--frames", "4"]) == 0
+    assert Image.open(png).size[0] > 100
+    with Image.open(gif) as im:
+        assert im.n_frames == 4
+
+
+def test_show_rejects_unknown_formats(design_path, capsys):
+    assert ocon(["show", str(design_path), "--out", "x.svg"]) == 2
+    assert "--out must end in one of" in capsys.readouterr().err
+
+
+# -- MuJoCo -------------------------------------------------------------------------------------------------
+
+
+def _loop_residual(mujoco, data) -> float:
+    eq = data.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY
+    return float(np.abs(data.efc_pos[eq]).max())
+
+
+@pytest.mark.parametrize("closure", ["connect", "weld"])
+def test_mjcf_puts_the_coupler_site_on_our_fk(tmp_path, closure):
+    """With our closed-form joint angles MuJoCo's forward kinematics is ours: site on the curve, loop closed.
+
+    Both are the same D-H product evaluated twice in float64 (MuJoCo's quaternions against our matrices):
+    a few ulps of the design's size (scale 120 here), so 1e-12 relative; the issue asks <= 1e-9.
+    """
+    mujoco = pytest.importorskip("mujoco")
+    from ocon_viz.mjcf import write_mjcf
+
+    d = _design(scale=120.0)
+    model = mujoco.MjModel.from_xml_path(str(write_mjcf(d, tmp_path / "m.xml", closure=closure)))
+    data = mujoco.MjData(model)
+    site = model.site("coupler").id
+    theta = np.linspace(0.0, 2.0 * np.pi, 37)
+    q = kinematics.joint_angles(theta, d.a12, d.alpha12)
+    for i, t in enumerate(theta):
+        data.qpos[:] = q[i, : model.nq]
+        mujoco.mj_forward(model, data)
+        assert np.abs(data.site_xpos[site] - d.trace(t)).max() <= 1e-12 * d.scale
+        assert _loop_residual(mujoco, data) <= 1e-12 * d.scale
+
+
+def test_driven_simulation_keeps_the_loop_closed(tmp_path):
+    """J1 driven through one turn (gravity on): the default closure holds the loop and the site on our curve.
+
+    Bounds from the issue: residual <= 1e-6 rho, site within 1e-3 rho of our curve at the simulated J1
+    angle (measured: 4.6e-7 rho and 5.5e-7 rho with the exported solver settings).
+    """
+    mujoco = pytest.importorskip("mujoco")
+    from ocon_viz.mjcf import DEFAULT_CLOSURE, write_mjcf
+
+    d = _design(scale=1.0)
+    rho = _rho(d)
+    model = mujoco.MjModel.from_xml_path(str(write_mjcf(d, tmp_path / "m.xml")))
+    assert model.neq == (2 if DEFAULT_CLOSURE == "connect" else 1)
+    data = mujoco.MjData(model)
+    site = model.site("coupler").id
+    duration = 3.0
+    steps = int(duration / model.opt.timestep)
+    worst_loop = worst_site = 0.0
+    for k in range(steps):
+        data.ctrl[0] = 2.0 * np.pi * min(1.0, k / (0.9 * steps))
+        before = float(data.qpos[0])
+        mujoco.mj_step(model, data)  # positions, sites and constraints of the step are those of `before`
+        worst_loop = max(worst_loop, _loop_residual(mujoco, data))
+        worst_site = max(worst_site, float(np.linalg.norm(data.site_xpos[site] - d.trace(before))))
+    assert data.qpos[0] > 2.0 * np.pi - 0.05  # it did turn once
+    assert worst_loop <= 1e-6 * rho
+    assert worst_site <= 1e-3 * rho
+
+
+def test_export_cli(design_path, tmp_path, capsys):
+    out = tmp_path / "m.xml"
+    assert ocon(["export", str(design_path), "--mjcf", str(out)]) == 0
+    assert "mujoco.viewer" in capsys.readouterr().out
+    assert '<site name="coupler"' in out.read_text()
+    assert ocon(["export", str(design_path), "--mjcf", str(tmp_path / "m.txt")]) == 2
+
+
+# -- the page in a browser -----------------------------------------------------------------------------------
+
+
+def test_html_page_draws_in_headless_chromium_offline(design_path, tmp_path):
+    """Chromium loads the page from a file with the network off: no console errors, no request beyond the
+    file itself, and the WebGL scene is drawn (non-blank pixels in the plot area)."""
+    pytest.importorskip("plotly")
+    sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is in the dev extra")
+    from PIL import Image
+
+    browser = shutil.which("chromium") or shutil.which("chromium-browser")
+    if browser is None:
+        pytest.skip("no Chromium on PATH (Debian package 'chromium'; .ci/run installs it where it can)")
+    page_file = tmp_path / "d.html"
+    assert ocon(["show", str(design_path), "--out", str(page_file)]) == 0
+    messages, requests = [], []
+    flags = ["--no-sandbox", "--enable-unsafe-swiftshader", "--use-angle=swiftshader", "--no-first-run"]
+    flags += ["--disable-background-networking", "--disable-component-update", "--disable-sync"]
+    with sync_api.sync_playwright() as pw:
+        chrome = pw.chromium.launch(executable_path=browser, args=flags)
+        try:
+            page = chrome.new_context(viewport={"width": 1000, "height": 800}, offline=True).new_page()
+            page.on("console", lambda m: messages.append((m.type, m.text)))
+            page.on("pageerror", lambda e: messages.append(("error", str(e))))
+            page.on("request", lambda r: requests.append(r.url))
+            page.goto(page_file.as_uri())
+            page.wait_for_selector(".js-plotly-plot canvas", timeout=60_000)
+            page.wait_for_timeout(1000)  # WebGL draws on the next frames
+            shot = tmp_path / "shot.png"
+            page.screenshot(path=str(shot))
+        finally:
+            chrome.close()
+    assert [m for m in messages if m[0] == "error"] == []
+    assert [u for u in requests if not u.startswith("file:")] == []
+    pixels = np.asarray(Image.open(shot).convert("L"), dtype=float)
+    scene = pixels[200:650, 250:750]  # the 3-D scene's area in the 1000 x 800 page
+    dark = np.mean(scene < 100)  # the curve, the links and the axes are drawn dark on a light background
+    assert dark > 0.002, dark
+    assert math.isfinite(float(pixels.std()))
