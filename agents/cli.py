@@ -40,7 +40,43 @@ def register(sub) -> None:
         help="a method option (repeatable; VALUE parsed as JSON, else a string)",
     )
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="also write the design file (.json; one problem only) for `ocon show` / `ocon export`: the linkage "
+        "in the waypoints' normalized frame, the waypoints, their theta1 (known phase) and the fit",
+    )
     p.set_defaults(handler=_synthesize)
+
+
+def _write_design(ns: argparse.Namespace, res, waypoints, c99) -> None:
+    """The result as a design file (ocon_env.design_file): Bennett-v0 designs live in the normalized frame."""
+    import numpy as np
+
+    from agents.problem import default_c99
+    from ocon_cli.main import CLIError
+    from ocon_env import design_file
+    from ocon_env.features import waypoint_angles
+
+    if res.batched:
+        raise CLIError("--out writes the design of one problem; this target is a batch")
+    if ns.out.suffix != ".json":
+        raise CLIError(f"--out must end in .json, got {ns.out.name}")
+    w = np.asarray(waypoints, dtype=np.float64).reshape(-1, np.shape(waypoints)[-1])
+    theta = waypoint_angles(len(w)) if ns.phase == "fixed" else None
+    c99 = float(default_c99() if c99 is None else c99)
+    contents = design_file.DesignFile(
+        design=design_file.bennett_design(res.a12, res.alpha12, c99),
+        task="bennett",
+        waypoints=w[:, :3],
+        theta=theta,
+        fit=float(res.fit),
+        method=res.method,
+        units=f"normalized (a23 c99 = 1, c99 = {c99:.6g})",
+    )
+    design_file.write(ns.out, contents)
+    print(f"wrote {ns.out}")
 
 
 def _options(items: list[str]) -> dict:
@@ -115,6 +151,8 @@ def _synthesize(ns: argparse.Namespace) -> int:
         fit_tol=ns.fit_tol,
         **_options(ns.option),
     )
+    if ns.out is not None:
+        _write_design(ns, res, w, c99)
     if ns.json:
         out = {k: _plain(getattr(res, k)) for k in res.keys()}
         if truth is not None:

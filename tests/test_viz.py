@@ -248,3 +248,18 @@ def test_html_page_draws_in_headless_chromium_offline(design_path, tmp_path):
     dark = np.mean(scene < 100)  # the curve, the links and the axes are drawn dark on a light background
     assert dark > 0.002, dark
     assert math.isfinite(float(pixels.std()))
+
+
+def test_synthesize_writes_a_bennett_design_file(tmp_path, capsys):
+    """`ocon synthesize --out`: the solved linkage, in the waypoints' normalized frame, passes through them."""
+    out = tmp_path / "b.json"
+    assert ocon(["synthesize", "--method", "analytic", "--a12", "0.7", "--alpha12", "2.0", "--out", str(out)]) == 0
+    contents = design_file.read(out)
+    assert contents.task == "bennett"
+    assert contents.method == "analytic"
+    # the analytic inverse is exact to round-off (~1e-16 of the waypoints' size, here ~0.03)
+    np.testing.assert_allclose(contents.design.trace(contents.theta), contents.waypoints, rtol=0, atol=1e-14)
+    assert contents.design.a12 == pytest.approx(0.7, abs=1e-12)
+    capsys.readouterr()
+    assert ocon(["synthesize", "--method", "analytic", "--index", "0", "1", "--out", str(out)]) == 2
+    assert "one problem" in capsys.readouterr().err
