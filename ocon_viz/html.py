@@ -56,7 +56,7 @@ def _moving_traces(go, p: scene.Pose, i: int, axis_len: float) -> list:
                 line=dict(color=LINK_COLOURS[k], width=10),
                 marker=dict(size=4, color="black"),
                 name=f"link {k + 1}{(k + 1) % 4 + 1}",
-                showlegend=(i == 0),
+                showlegend=True,
             )
         )
     half = 0.5 * axis_len * p.axes[i]
@@ -113,7 +113,8 @@ def figure(contents: DesignFile, n_frames: int = 72):
             )
         )
     n_static = len(static)
-    moving = _moving_traces(go, p, 0, axis_len)
+    start = n_frames // 8  # open on a spread-out pose (at theta1 = 0 the links may lie folded)
+    moving = _moving_traces(go, p, start, axis_len)
     frames = [
         go.Frame(
             data=_moving_traces(go, p, i, axis_len), traces=list(range(n_static, n_static + len(moving))), name=f"{i}"
@@ -173,7 +174,7 @@ def figure(contents: DesignFile, n_frames: int = 72):
                 ],
             )
         ],
-        sliders=[dict(active=0, currentvalue=dict(prefix="theta1 = ", suffix=" deg"), pad=dict(t=40), steps=steps)],
+        sliders=[dict(active=start, currentvalue=dict(prefix="theta1 = ", suffix=" deg"), pad=dict(t=40), steps=steps)],
         legend=dict(x=0.0, y=1.0),
         margin=dict(l=0, r=0, t=80, b=0),
     )

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
-import shutil
 
 import numpy as np
 import pytest
@@ -216,38 +214,22 @@ def test_html_page_draws_in_headless_chromium_offline(design_path, tmp_path):
     """Chromium loads the page from a file with the network off: no console errors, no request beyond the
     file itself, and the WebGL scene is drawn (non-blank pixels in the plot area)."""
     pytest.importorskip("plotly")
-    sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is in the dev extra")
+    pytest.importorskip("playwright.sync_api", reason="playwright is in the dev extra")
     from PIL import Image
 
-    browser = shutil.which("chromium") or shutil.which("chromium-browser")
-    if browser is None:
+    from ocon_viz import browser
+
+    if browser.chromium() is None:
         pytest.skip("no Chromium on PATH (Debian package 'chromium'; .ci/run installs it where it can)")
     page_file = tmp_path / "d.html"
     assert ocon(["show", str(design_path), "--out", str(page_file)]) == 0
-    messages, requests = [], []
-    flags = ["--no-sandbox", "--enable-unsafe-swiftshader", "--use-angle=swiftshader", "--no-first-run"]
-    flags += ["--disable-background-networking", "--disable-component-update", "--disable-sync"]
-    with sync_api.sync_playwright() as pw:
-        chrome = pw.chromium.launch(executable_path=browser, args=flags)
-        try:
-            page = chrome.new_context(viewport={"width": 1000, "height": 800}, offline=True).new_page()
-            page.on("console", lambda m: messages.append((m.type, m.text)))
-            page.on("pageerror", lambda e: messages.append(("error", str(e))))
-            page.on("request", lambda r: requests.append(r.url))
-            page.goto(page_file.as_uri())
-            page.wait_for_selector(".js-plotly-plot canvas", timeout=60_000)
-            page.wait_for_timeout(1000)  # WebGL draws on the next frames
-            shot = tmp_path / "shot.png"
-            page.screenshot(path=str(shot))
-        finally:
-            chrome.close()
-    assert [m for m in messages if m[0] == "error"] == []
-    assert [u for u in requests if not u.startswith("file:")] == []
-    pixels = np.asarray(Image.open(shot).convert("L"), dtype=float)
+    load = browser.screenshot(page_file, tmp_path / "shot.png")
+    assert load.errors == []
+    assert load.remote_requests == []
+    pixels = np.asarray(Image.open(load.screenshot).convert("L"), dtype=float)
     scene = pixels[200:650, 250:750]  # the 3-D scene's area in the 1000 x 800 page
-    dark = np.mean(scene < 100)  # the curve, the links and the axes are drawn dark on a light background
-    assert dark > 0.002, dark
-    assert math.isfinite(float(pixels.std()))
+    # the curve, the links and the axes are drawn dark on plotly's light background; a blank scene has none
+    assert np.mean(scene < 100) > 0.002
 
 
 def test_synthesize_writes_a_bennett_design_file(tmp_path, capsys):
