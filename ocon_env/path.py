@@ -96,8 +96,17 @@ def rotation_matrix(rotvec) -> np.ndarray:
     """Rodrigues: R = I + A [r]x + B [r]x^2, shape (..., 3, 3); exact to round-off at any |r|."""
     r = np.asarray(rotvec, dtype=np.float64)
     a, b, _ = _rot_coeffs(r)
-    k = _skew(r)
-    return np.eye(3) + a[..., None, None] * k + b[..., None, None] * (k @ k)
+    # [r]x^2 = r r^T - |r|^2 I, written out entry by entry (no batched 3 x 3 products)
+    r0, r1, r2 = r[..., 0], r[..., 1], r[..., 2]
+    diag = 1.0 - b * (r0 * r0 + r1 * r1 + r2 * r2)
+    out = np.empty(r.shape[:-1] + (3, 3))
+    br0, br1, br2 = b * r0, b * r1, b * r2
+    ar0, ar1, ar2 = a * r0, a * r1, a * r2
+    out[..., 0, 0], out[..., 1, 1], out[..., 2, 2] = diag + br0 * r0, diag + br1 * r1, diag + br2 * r2
+    out[..., 0, 1], out[..., 1, 0] = br0 * r1 - ar2, br0 * r1 + ar2
+    out[..., 0, 2], out[..., 2, 0] = br0 * r2 + ar1, br0 * r2 - ar1
+    out[..., 1, 2], out[..., 2, 1] = br1 * r2 - ar0, br1 * r2 + ar0
+    return out
 
 
 def _right_jacobian(r: np.ndarray) -> np.ndarray:
@@ -477,8 +486,8 @@ class PathFit:
 def waypoint_radius(waypoints) -> np.ndarray:
     """rho (...): RMS distance of the waypoints (..., N, 3) to their centroid."""
     w = np.asarray(waypoints, dtype=np.float64)
-    c = w.mean(axis=-2, keepdims=True)
-    return np.sqrt(np.mean(np.sum((w - c) ** 2, axis=-1), axis=-1))
+    d = w - w.mean(axis=-2, keepdims=True)
+    return np.sqrt(np.einsum("...ni,...ni->...", d, d) / w.shape[-2])
 
 
 def fit(
@@ -663,29 +672,24 @@ def _grid(n: int) -> _Grid:
     return _GRIDS[n]
 
 
-def _sample_features(shape: _Shape, grid: _Grid, out: np.ndarray) -> np.ndarray:
-    """The 8 sample features (B, 8, G) of :func:`_dense`: [c1, s1, b1, b1 c1, b1 s1, b2, b2 c1, b2 s1].
-
-    Rows 2-7 are written into ``out``; rows 0-1 (c1, s1: the same for every design) the caller fills once.
-
-    b1 = cos^2(theta1/2) / g and b2 = sin(theta1) / g with g = D^2 sin^2(theta1/2) + cos^2(theta1/2),
-    so cos theta2 = 1 - 2 b1 and sin theta2 = D b2: trig-free, from the grid's tables.
-    """
-    inv = shape.d2 * grid.sh2  # (B, G)
-    inv += grid.ch2
-    np.maximum(inv, _TINY, out=inv)
-    np.reciprocal(inv, out=inv)
-    b1 = np.multiply(inv, grid.ch2, out=out[:, 2])
-    np.multiply(b1, grid.c1, out=out[:, 3])
-    np.multiply(b1, grid.s1, out=out[:, 4])
-    b2 = np.multiply(inv, grid.s1, out=out[:, 5])
-    np.multiply(b2, grid.c1, out=out[:, 6])
-    np.multiply(b2, grid.s1, out=out[:, 7])
-    return out
+def _grid_features(grid: _Grid) -> tuple[np.ndarray, np.ndarray]:
+    """The design-independent factors of the 8 sample features of :func:`_dense`: [c1, s1] (2, G) and
+    h = [ch2, ch2 c1, ch2 s1, s1, s1 c1, s1 s1] (6, G); the features are [c1, s1, inv * h] with
+    inv = 1 / g, g = D^2 sin^2(theta1/2) + cos^2(theta1/2), b1 = inv ch2 and b2 = inv s1 (so
+    cos theta2 = 1 - 2 b1 and sin theta2 = D b2: trig-free, from the grid's tables)."""
+    if grid.theta.size not in _GRID_FEATURES:
+        cs = np.stack([grid.c1, grid.s1])
+        h = np.stack([grid.ch2, grid.ch2 * grid.c1, grid.ch2 * grid.s1, grid.s1, grid.s1 * grid.c1, grid.s1 * grid.s1])
+        _GRID_FEATURES[grid.theta.size] = (cs, h)
+    return _GRID_FEATURES[grid.theta.size]
 
 
-def _sample_weights(shape: _Shape, y: tuple):
-    """Per-waypoint weights (B, N, 8) of the sample features and the constant C (B, N) of :func:`_dense`.
+_GRID_FEATURES: dict = {}
+
+
+def _sample_coefficients(shape: _Shape, y: tuple):
+    """Coefficients (B, 4, 8) of the per-waypoint feature weights, weights = [y0, y1, y2, 1] @ coef,
+    and the constant C (B, N) of :func:`_dense`.
 
     The curve point is m = alpha + beta b1 + gamma b2 in the rotating frame (cos theta2 = 1 - 2 b1,
     sin theta2 = D b2 in m = k + M (cos theta2, sin theta2)), p = Rz(theta1) m, and
@@ -697,55 +701,91 @@ def _sample_weights(shape: _Shape, y: tuple):
     al = (a12 + big_a, ca * u1 + shape.k1, sa * u1 + shape.k2)
     be = (-2.0 * big_a, -2.0 * ca * u1, -2.0 * sa * u1)
     ga = (-u1 * d, ca * big_a * d, sa * big_a * d)
-    # weights = [y0, y1, y2, 1] @ coef (one small matmul per design); columns [R1, R2] of the features
+    # columns: [R1, R2] of the features
     # c1, s1 (from alpha), [P0, P1, P2] (beta), [Q0, Q1, Q2] (gamma), then the constant C
-    coef = np.zeros((len(a12), 4, 9))
+    coef = np.zeros((len(a12), 4, 8))
     for lo, v in ((0, al), (2, be), (5, ga)):
         if lo:
             coef[:, 2, lo], coef[:, 3, lo] = -v[2][:, 0], (v[0] * a12)[:, 0]
             lo += 1
         coef[:, 0, lo], coef[:, 1, lo] = -v[0][:, 0], -v[1][:, 0]
         coef[:, 0, lo + 1], coef[:, 1, lo + 1] = v[1][:, 0], -v[0][:, 0]
-    coef[:, 2, 8], coef[:, 3, 8] = -al[2][:, 0], (al[0] * a12)[:, 0]
-    y4 = np.empty(y0.shape + (4,))
-    y4[..., 0], y4[..., 1], y4[..., 2], y4[..., 3] = y0, y1, y2, 1.0
-    wts = np.matmul(y4, coef)
-    return wts[..., :8], wts[..., 8]
+    return coef, al[0] * a12 - al[2] * y2
 
 
 def _dense(shape: _Shape, y: tuple, n_samples: int, ordered: bool):
-    """Sample index k (B, N), parabola offset (cells) and the estimated squared distance at k.
+    """Sample index k (B, N), offset (cells) of the interpolated minimum and the estimated squared distance at k.
 
-    The G sample distances of every waypoint are one batched matmul of its 8 weights with the
-    design's 8 sample features (:func:`_sample_weights`, :func:`_sample_features`), in blocks of
-    _CHUNK designs; argmin (or the ordered dynamic program), then the parabola through k - 1, k, k + 1.
+    The G sample distances of every waypoint are batched matmuls of [y, 1] with the design's
+    coefficients and its 8 sample features (:func:`_sample_coefficients`, :func:`_sample_features`), in blocks of
+    _CHUNK designs; argmin (or the ordered dynamic program), then :func:`_sample_vertex` on k - 2 .. k + 2.
     """
     grid = _grid(n_samples)
     b, n = y[0].shape
-    wts, const = _sample_weights(shape, y)
+    coef, const = _sample_coefficients(shape, y)
+    y4 = np.empty((b, n, 4))
+    y4[..., 0], y4[..., 1], y4[..., 2], y4[..., 3] = y[0], y[1], y[2], 1.0
     k_best = np.empty((b, n), dtype=np.intp)
-    near = np.empty((b, n, 3))
-    feats = np.empty((min(b, _CHUNK), 8, n_samples))
-    feats[:, 0], feats[:, 1] = grid.c1, grid.s1
-    cols = np.arange(min(b, _CHUNK) * n)[:, None]
-    shifts = np.array([-1, 0, 1])
+    near = np.empty((b, n, 5))
+    cs, h = _grid_features(grid)
+    # the design's 4 x G sample matrix coef @ features = coef[:2] @ cs + inv * (coef[2:] @ h), two
+    # 2-D products per block (blocks keep them small: a whole-batch product is 15x slower here, as
+    # BLAS threads it on a busy machine), then [y, 1] @ it: the shifted distances (m, N, G)
+    coef_h = np.ascontiguousarray(coef[:, :, 2:])
+    coef_cs = np.ascontiguousarray(coef[:, :, :2])
+    base = (np.arange(min(b, _CHUNK) * n) * n_samples)[:, None]
+    shifts = np.arange(-2, 3)
     for lo in range(0, b, _CHUNK):
         sl = slice(lo, lo + _CHUNK)
-        rows = shape.rows(sl)
-        m = len(rows.d)
-        sc = np.matmul(wts[sl], _sample_features(rows, grid, feats[:m]))  # (m, N, G)
+        d2 = shape.d2[sl]
+        m = len(d2)
+        inv = d2 * grid.sh2  # (m, G)
+        inv += grid.ch2
+        np.maximum(inv, _TINY, out=inv)
+        np.reciprocal(inv, out=inv)
+        mat = np.matmul(coef_h[sl].reshape(4 * m, 6), h).reshape(m, 4, n_samples)
+        mat *= inv[:, None, :]
+        mat += np.matmul(coef_cs[sl].reshape(4 * m, 2), cs).reshape(m, 4, n_samples)
+        sc = np.matmul(y4[sl], mat)
         k = _ordered_indices(sc) if ordered else np.argmin(sc, axis=-1)
         k_best[sl] = k
-        idx = (k.reshape(-1, 1) + shifts) % n_samples
-        near[sl] = sc.reshape(m * n, n_samples)[cols[: m * n], idx].reshape(m, n, 3)
-    dm, d0, dp = np.moveaxis(near, -1, 0)
-    curv = dm - 2.0 * d0 + dp
-    off = 0.5 * (dm - dp) / np.maximum(curv, 1e-30)
-    np.clip(off, -0.5, 0.5, out=off)
-    off = np.where(curv > 0.0, off, 0.0)  # the vertex of the parabola through k - 1, k, k + 1
+        idx = k.reshape(-1, 1) + shifts
+        if n_samples & (n_samples - 1):
+            idx %= n_samples
+        else:  # a power of two: the wrap is a mask
+            idx &= n_samples - 1
+        idx += base[: m * n]
+        near[sl] = np.take(sc, idx).reshape(m, n, 5)
+    fm2, fm1, f0, fp1, fp2 = np.moveaxis(near, -1, 0)
+    off = _sample_vertex(fm2, fm1, f0, fp1, fp2)
     y0, y1, y2 = y
-    d_sample = 2.0 * (d0 + const) + (y0 * y0 + y1 * y1 + y2 * y2) + shape.k0
+    d_sample = 2.0 * (f0 + const) + (y0 * y0 + y1 * y1 + y2 * y2) + shape.k0
     return k_best, off, d_sample
+
+
+def _sample_vertex(fm2, fm1, f0, fp1, fp2):
+    """Offset (in sample cells, |.| <= 1/2) of the minimum near sample k, from the samples k - 2 .. k + 2.
+
+    The vertex of the parabola through k - 1, k, k + 1 (0 where it opens downward), then one
+    Newton step on the quartic through all five (where it is convex): the start then lies about
+    5e-6 rad from the nearest point instead of 7e-4 (medians, 4096 x 8 random phases), so the two
+    Newton steps on theta1 end in the quadratic regime and 4 % of the phases need a third, not 48 %
+    (a second step on the quartic gains nothing measurable).
+    """
+    curv = fm1 - 2.0 * f0 + fp1
+    x = 0.5 * (fm1 - fp1) / np.maximum(curv, 1e-30)
+    np.clip(x, -0.5, 0.5, out=x)
+    x = np.where(curv > 0.0, x, 0.0)
+    # q(x) = f0 + a x + b x^2 / 2 + c x^3 / 6 + d x^4 / 24 interpolates the five samples
+    a = (fm2 - fp2 + 8.0 * (fp1 - fm1)) / 12.0
+    b = (16.0 * (fm1 + fp1) - 30.0 * f0 - fm2 - fp2) / 12.0
+    c = 0.5 * (fp2 - fm2) + (fm1 - fp1)
+    d = fm2 + fp2 - 4.0 * (fm1 + fp1) + 6.0 * f0
+    qpp = b + x * (c + 0.5 * d * x)
+    qp = a + x * (b + x * (0.5 * c + d * x / 6.0))
+    convex = qpp > 0.0
+    step = qp / np.where(convex, qpp, 1.0)
+    return np.where(convex, np.clip(x - step, -0.5, 0.5), x)
 
 
 def _newton_sums(sh: _Shape, theta, y0, y1, y2):
@@ -868,7 +908,7 @@ def _newton_step(grad, hess, gn):
 
 _POLISH = 6  # extra Newton steps at most, only where the phase has not converged
 _CONVERGED = 1e-12  # rad: a Newton step below this leaves a distance error of ~ |p'| 1e-12
-_PREDICTED = 1e-14  # rad: a predicted next step below this (~10 ulps of theta) is not taken
+_PREDICTED = 1e-15  # rad: a predicted next step below this (the round-off of theta, 2 pi eps) is not taken
 _CONTRACTION = 1e-3  # |last step| / |step before| at most, for the prediction to be trusted
 _GATHER = 0.5  # step the whole batch while more phases than this fraction still move
 
@@ -889,10 +929,10 @@ def _newton_update(shape, theta, y0, y1, y2, start, cell):
 
 def _moving(step, prev, pure):
     """Phases that need another step: the last step exceeded 1e-12 rad, and quadratic convergence
-    does not predict the next one below 1e-14 rad. Two pure Newton steps with |d_k| <= 1e-3 |d_k-1|
+    does not predict the next one below 1e-15 rad. Two pure Newton steps with |d_k| <= 1e-3 |d_k-1|
     are in the quadratic regime, e_k+1 = M e_k^2 with M ~ d_k / d_k-1^2, so the next step is about
     d_k^3 / d_k-1^2 (measured at 4096 x 8 random phases: where this stops, the step it skips is
-    <= 2e-14 rad, round-off of theta in [0, 2 pi))."""
+    <= 2e-14 rad, the round-off of evaluating the step; own-waypoint fits stay <= 1.3e-14)."""
     moving = step > _CONVERGED
     if prev is not None:
         s3 = step * step * step
@@ -903,7 +943,7 @@ def _moving(step, prev, pure):
 def _free_phases(shape: _Shape, y: tuple, n_samples: int, newton_steps: int, ordered: bool):
     """(theta (B, N) in [0, 2 pi), base-frame points (p0, p1, p2), each (B, N)) nearest each waypoint.
 
-    Dense samples (:func:`_dense`), the parabola vertex through the best sample and its neighbours,
+    Dense samples (:func:`_dense`), the vertex of the interpolant through the best sample and its neighbours,
     then ``newton_steps`` Newton steps on every phase, each phase kept within one sample cell of its
     start, then up to ``_POLISH`` more for the phases still moving (:func:`_moving`; the whole batch
     while they are many, gathered once they are few). The sample wins where it is nearer.
@@ -942,37 +982,44 @@ def _free_phases(shape: _Shape, y: tuple, n_samples: int, newton_steps: int, ord
 
 
 def _polish(shape, y, start, theta, step, prev, pure, pure_last, cell):
-    """Up to ``_POLISH`` more steps on the phases still moving; ``pure``: the last two steps were pure."""
+    """Up to ``_POLISH`` more steps on the phases still moving; ``pure``: the last two steps were pure.
+
+    While most phases move, the whole batch steps (the converged ones keep their value); then the
+    moving ones are gathered once into flat arrays that shrink as phases converge, and scattered back.
+    """
     y0, y1, y2 = y
     theta = theta.copy()
-    for _ in range(_POLISH):
+    todo, done = None, 0
+    for done in range(_POLISH):  # noqa: B007  (the count carries on below)
         todo = _moving(step, prev, pure)
-        count = np.count_nonzero(todo)
-        if not count:
+        if np.count_nonzero(todo) <= _GATHER * todo.size:
             break
-        if count > _GATHER * todo.size:  # most phases still move: step all, keep the converged ones
-            new, new_step, new_pure = _newton_update(shape, theta, y0, y1, y2, start, cell)
-            np.copyto(theta, new, where=todo)
-            prev = np.where(todo, step, prev if prev is not None else 0.0)
-            step = np.where(todo, new_step, 0.0)
-            pure = np.where(todo, new_pure & pure_last, pure)
-            pure_last = np.where(todo, new_pure, pure_last)
-            continue
-        rows, cols = np.nonzero(todo)
-        new, new_step, new_pure = _newton_update(
-            shape.take(rows), theta[rows, cols], y0[rows, cols], y1[rows, cols], y2[rows, cols], start[rows, cols], cell
-        )
-        theta[rows, cols] = new
-        last = step[rows, cols]
-        step = np.zeros_like(step)
-        step[rows, cols] = new_step
-        prev = np.zeros_like(step)
-        prev[rows, cols] = last
-        pl = pure_last[rows, cols]
-        pure = np.zeros_like(pure)
-        pure[rows, cols] = new_pure & pl
-        pure_last = np.zeros_like(pure)
-        pure_last[rows, cols] = new_pure
+        new, new_step, new_pure = _newton_update(shape, theta, y0, y1, y2, start, cell)
+        np.copyto(theta, new, where=todo)
+        prev = np.where(todo, step, 0.0)
+        step = np.where(todo, new_step, 0.0)
+        pure = np.where(todo, new_pure & pure_last, pure)
+        pure_last = np.where(todo, new_pure, pure_last)
+    else:
+        return theta
+    rows, cols = np.nonzero(todo)
+    if not len(rows):
+        return theta
+    sub = shape.take(rows)
+    th, st = theta[rows, cols], start[rows, cols]
+    z0, z1, z2 = y0[rows, cols], y1[rows, cols], y2[rows, cols]
+    last, pl = step[rows, cols], pure_last[rows, cols]
+    active = np.arange(len(rows))  # positions in the gathered arrays that still move
+    for _ in range(done, _POLISH):
+        new, new_step, new_pure = _newton_update(sub, th[active], z0, z1, z2, st[active], cell)
+        th[active] = new
+        keep = _moving(new_step, last, new_pure & pl)
+        if not keep.any():
+            break
+        active, last, pl = active[keep], new_step[keep], new_pure[keep]
+        sub = sub._map(lambda v, keep=keep: v[keep])
+        z0, z1, z2 = z0[keep], z1[keep], z2[keep]
+    theta[rows, cols] = th
     return theta
 
 
@@ -1134,7 +1181,7 @@ def _jacobian(shape: _Shape, theta, s, rot, rotvec, p, frame):
     base[:, 2] = loc[:, 2]
     sr = s[:, :, None] * rot  # (B, 3, 3)
     world = np.matmul(sr, base.reshape(b, 3, 6 * n)).reshape(b, 3, 6, n)
-    jac = np.zeros((b, n, 3, 12))
+    jac = np.empty((b, n, 3, 12)) if frame == "world" else np.zeros((b, n, 3, 12))  # world: every entry written
     jt = jac.transpose(0, 2, 3, 1)  # (design, xyz, column, waypoint) view
     jt[:, :, 0:2] = world[:, :, 1:3]
     jt[:, :, 3:6] = world[:, :, 3:6]
