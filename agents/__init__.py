@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 from .output import SolverOutput
+from .path_synthesis import PathResult, PathSolution, path_methods, synthesize_path
 from .prior import MethodUnavailable
 from .problem import Problem, make_problem
 from .registry import DEFAULT_FIT_TOL, describe, get_method, methods, synthesize
@@ -28,6 +29,10 @@ __all__ = [
     "methods",
     "synthesize",
     "OConNetPolicy",
+    "PathResult",
+    "PathSolution",
+    "path_methods",
+    "synthesize_path",
 ]
 
 

@@ -48,6 +48,108 @@ def register(sub) -> None:
         "in the waypoints' normalized frame, the waypoints, their theta1 (known phase) and the fit",
     )
     p.set_defaults(handler=_synthesize)
+    _register_path(sub)
+
+
+def _register_path(sub) -> None:
+    p = sub.add_parser(
+        "synthesize-path",
+        help="find a Bennett linkage whose coupler point passes through your points (your frame, your units)",
+        description="Path synthesis (agents.synthesize_path): N >= 3 points in your own frame and units, one a row "
+        "(x, y, z) of a .csv / .txt (comma or whitespace separated; a header line is skipped) or an (N, 3) .npy. "
+        "The design (shape, scale, coupler point, base pose) and each point's theta1 are unknown. Prints the "
+        "distinct solutions found (fit = RMS distance to the curve / RMS radius of the points) and writes the best "
+        "as a design file for `ocon show` / `ocon export`. Six points determine finitely many designs; more are "
+        "fitted in the least-squares sense; fewer leave a family.",
+    )
+    p.add_argument("--waypoints", type=Path, default=None, help="points file (.csv, .txt or .npy), (N, 3)")
+    p.add_argument("--timing", default="free", choices=("free", "ordered"), help="free: any theta1 per point "
+                   "(default); ordered: visited in the file's cyclic order")  # fmt: skip
+    p.add_argument("--frame", default="world", choices=("world", "base"), help="world: scale and pose unknown "
+                   "(default); base: points in the base frame, units a12 + a23 = 1")  # fmt: skip
+    p.add_argument("--method", default="multistart_lm", help="path method (default multistart_lm; --list)")
+    p.add_argument("--list", action="store_true", help="list the path methods and exit")
+    p.add_argument("--solutions", type=int, default=1, help="distinct solutions to look for (default 1)")
+    p.add_argument("--starts", type=int, default=200, help="multistart_lm: random starts at most (default 200)")
+    p.add_argument("--budget", type=int, default=None, help="design evaluations at most (default: none)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random starts (default 0)")
+    p.add_argument("--units", default="", help="name of your unit, stored in the design file (e.g. mm)")
+    p.add_argument("--out", type=Path, default=None, help="design file to write (.json)")
+    p.set_defaults(handler=_synthesize_path)
+
+
+def read_points(path: Path):
+    """(N, 3) points of a .npy, or of a .csv / .txt with one point a row (a non-numeric header is skipped)."""
+    import numpy as np
+
+    if not path.is_file():
+        raise FileNotFoundError(f"no points file at {path}")
+    if path.suffix == ".npy":
+        pts = np.load(path, allow_pickle=False)
+    else:
+        text = path.read_text().replace(",", " ").splitlines()
+        rows = [line.split() for line in text if line.strip() and not line.lstrip().startswith("#")]
+        try:
+            if rows and any(not _is_number(v) for v in rows[0]):
+                rows = rows[1:]  # a header
+            pts = np.array([[float(v) for v in r] for r in rows], dtype=np.float64)
+        except ValueError as exc:
+            raise ValueError(f"{path}: not a table of numbers ({exc})") from None
+    pts = np.asarray(pts, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"{path}: points must be (N, 3) (x, y, z a row), got shape {pts.shape}")
+    if not np.all(np.isfinite(pts)):
+        raise ValueError(f"{path}: points must be finite")
+    return pts
+
+
+def _is_number(v: str) -> bool:
+    try:
+        float(v)
+    except ValueError:
+        return False
+    return True
+
+
+def _synthesize_path(ns: argparse.Namespace) -> int:
+    import sys
+
+    import numpy as np
+
+    import agents
+    from ocon_env import design_file
+
+    if ns.list:
+        from agents.path_synthesis import PATH_METHODS
+
+        for name, (_, summary) in PATH_METHODS.items():
+            print(f"{name:<16} {summary}")
+        return 0
+    if ns.waypoints is None:
+        raise ValueError("--waypoints FILE is required (the points the coupler point must pass through)")
+    pts = read_points(ns.waypoints)
+    opts = {"starts": ns.starts, "progress": sys.stderr.isatty()} if ns.method == "multistart_lm" else {}
+    res = agents.synthesize_path(
+        pts, ns.method, timing=ns.timing, frame=ns.frame, n_solutions=ns.solutions, rng=ns.seed,
+        budget=ns.budget, **opts,
+    )  # fmt: skip
+    print(f"{res.method}: {res.message} ({res.nfev} design evaluations, {res.wall_time:.2f} s)")
+    for k, sol in enumerate(res.solutions[: max(ns.solutions, 1)]):
+        d = sol.design
+        print(
+            f"  [{k}] fit {sol.fit:.3e}  a12 {d.a12:.6g}  alpha12 {np.degrees(d.alpha12):.6g} deg  scale {d.scale:.6g}"
+            f"  largest link / rho {sol.compactness:.3g}"
+        )
+    if ns.out is not None and res.design is not None:
+        if ns.out.suffix != ".json":
+            raise ValueError(f"--out must end in .json, got {ns.out.name}")
+        contents = design_file.DesignFile(
+            design=res.design, task="path", waypoints=pts, theta=res.theta, fit=float(res.fit),
+            method=res.method, units=ns.units or None,
+        )  # fmt: skip
+        design_file.write(ns.out, contents)
+        print(f"wrote {ns.out}")
+    return 0
 
 
 def _write_design(ns: argparse.Namespace, res, waypoints, c99) -> None:

@@ -1,4 +1,5 @@
-"""Write examples/example_design.json: a known path design and six of its points, in millimetres.
+"""Write examples/example_design.json (a known path design and six of its points, in millimetres) and
+examples/points.csv (those six points, the input of the README's designer session).
 
 Not a synthesis result: the design is constructed (the README's path tour), so its fit is round-off.
 It exists so that `ocon show` and `ocon export` have a shipped input; regenerate with
@@ -35,4 +36,6 @@ design_file.write(
         units="mm",
     ),
 )
-print(f"wrote {out}")
+csv = out.parent / "points.csv"
+csv.write_text("x_mm,y_mm,z_mm\n" + "".join(f"{x:.6f},{y:.6f},{z:.6f}\n" for x, y, z in waypoints))
+print(f"wrote {out} and {csv}")
