@@ -336,23 +336,7 @@ def save(ds: Dataset, path) -> Path:
 
 def load(path) -> Dataset:
     """Read a dataset file; a missing field, another format version or a hash mismatch fails clearly."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"no dataset file at {path}")
-    try:
-        with zipfile.ZipFile(path) as zf:
-            names = set(zf.namelist())
-            missing = [n for n in (*[f"{a}.npy" for a in _ARRAYS], "meta.json") if n not in names]
-            if missing:
-                raise ValueError(f"{path} is not an ocon dataset: missing {missing}")
-            meta = json.loads(zf.read("meta.json"))
-            arrays = {a: np.lib.format.read_array(io.BytesIO(zf.read(f"{a}.npy")), allow_pickle=False) for a in _ARRAYS}
-    except (zipfile.BadZipFile, OSError, EOFError, json.JSONDecodeError, zipfile.LargeZipFile) as exc:
-        raise ValueError(f"{path} is not a readable dataset file (truncated or corrupted?): {exc}") from None
-    except (ValueError, KeyError) as exc:
-        if "ocon dataset" in str(exc):
-            raise
-        raise ValueError(f"{path} is corrupted: {exc}") from None
+    arrays, meta = read_archive(path, _ARRAYS, kind="dataset")
     if meta.get("format_version") != FORMAT_VERSION:
         raise ValueError(
             f"{path} has dataset format {meta.get('format_version')!r}; this version reads {FORMAT_VERSION}: regenerate it with `ocon data generate`"
@@ -421,23 +405,25 @@ def write_archive(path, arrays: dict, meta: dict) -> Path:
     return write_atomic(path, write)
 
 
-def read_archive(path, names) -> tuple[dict, dict]:
-    """(arrays, meta) of a :func:`write_archive` file; ``ValueError`` if missing, truncated or incomplete."""
+def read_archive(path, names, kind: str = "archive") -> tuple[dict, dict]:
+    """(arrays, meta) of a :func:`write_archive` file; ``ValueError`` (naming ``kind``) if missing,
+    truncated or incomplete."""
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"no archive file at {path}")
+        raise ValueError(f"no {kind} file at {path}")
+    incomplete = f"{path} is not a complete {kind} file"
     try:
         with zipfile.ZipFile(path) as zf:
             present = set(zf.namelist())
             missing = [n for n in (*[f"{a}.npy" for a in names], "meta.json") if n not in present]
             if missing:
-                raise ValueError(f"{path} is not a complete archive: missing {missing}")
+                raise ValueError(f"{incomplete}: missing {missing}")
             meta = json.loads(zf.read("meta.json"))
             arrays = {a: np.lib.format.read_array(io.BytesIO(zf.read(f"{a}.npy")), allow_pickle=False) for a in names}
     except (zipfile.BadZipFile, OSError, EOFError, json.JSONDecodeError, zipfile.LargeZipFile) as exc:
-        raise ValueError(f"{path} is not a readable archive (truncated or corrupted?): {exc}") from None
+        raise ValueError(f"{path} is not a readable {kind} file (truncated or corrupted?): {exc}") from None
     except (ValueError, KeyError) as exc:
-        if "complete archive" in str(exc):
+        if str(exc).startswith(incomplete):
             raise
         raise ValueError(f"{path} is corrupted: {exc}") from None
     if not isinstance(meta, dict):
