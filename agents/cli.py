@@ -120,10 +120,10 @@ def _synthesize_path(ns: argparse.Namespace) -> int:
     from ocon_env import design_file
 
     if ns.list:
-        from agents.path_synthesis import PATH_METHODS
+        from agents.registry import PATH_PREFIX
 
-        for name, (_, summary) in PATH_METHODS.items():
-            print(f"{name:<16} {summary}")
+        for name in agents.path_methods():
+            print(f"{name:<16} {agents.get_method(PATH_PREFIX + name, task='path').summary}")
         return 0
     if ns.waypoints is None:
         raise ValueError("--waypoints FILE is required (the points the coupler point must pass through)")

@@ -329,15 +329,11 @@ def solve_multistart_lm(
     return {"solutions": found, "nfev": nfev, "starts": k}
 
 
-PATH_METHODS = {
-    "lm": (solve_lm, "Levenberg-Marquardt from x0 in Gate-1-safe coordinates (phases projected out)"),
-    "multistart_lm": (solve_multistart_lm, "LM from random starts until n_solutions distinct solutions"),
-}
-
-
 def path_methods() -> list[str]:
-    """The path-synthesis method names (``synthesize_path(method=...)``)."""
-    return list(PATH_METHODS)
+    """The path-synthesis method names (``synthesize_path(method=...)``), from the shared registry."""
+    from .registry import PATH_PREFIX, methods
+
+    return [n.removeprefix(PATH_PREFIX) for n in methods(task="path")]
 
 
 def synthesize_path(
@@ -369,8 +365,12 @@ def synthesize_path(
         :class:`PathResult` (a list of them for a batch): best design, its fit and theta, success
         (fit <= 1e-9), the distinct solutions best first, evaluations and wall time.
     """
-    if method not in PATH_METHODS:
-        raise ValueError(f"unknown path method {method!r}; valid methods: {', '.join(PATH_METHODS)}")
+    from .registry import PATH_PREFIX, get_method
+
+    try:
+        entry = get_method(PATH_PREFIX + str(method), task="path")
+    except ValueError:
+        raise ValueError(f"unknown path method {method!r}; valid methods: {', '.join(path_methods())}") from None
     if timing not in P.TIMINGS:
         raise ValueError(f"timing must be one of {P.TIMINGS}, got {timing!r}")
     if frame not in P.FRAMES:
@@ -392,7 +392,7 @@ def synthesize_path(
     unknowns = (12 if frame == "world" else 5) + (len(w) if timing != "timed" else 1)
     if len(w) < 3:
         raise ValueError(f"path synthesis needs at least 3 waypoints, got {len(w)}")
-    fn, _ = PATH_METHODS[method]
+    fn = entry.solve
     import inspect
 
     allowed = {k for k, p in inspect.signature(fn).parameters.items() if p.kind is inspect.Parameter.KEYWORD_ONLY}

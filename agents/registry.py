@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import analytic, atlas, local, prior, search
+from . import analytic, atlas, local, path_synthesis, prior, search
 from .output import FALLBACK_NOTE, SolverOutput, fallback
 from .problem import TWO_PI, make_problem
 from .result import SynthesisResult
@@ -18,8 +18,12 @@ from .result import SynthesisResult
 DEFAULT_FIT_TOL = 1e-9
 
 
-TASKS = ("bennett",)
-"""The problems a method can serve: "bennett" (waypoints of a Bennett 4R joint-3 point)."""
+TASKS = ("bennett", "path")
+"""The problems a method can serve: "bennett" (``synthesize``: waypoints of a Bennett 4R joint-3 point) and
+"path" (``synthesize_path``: a coupler point through points in the user's frame, DESIGN.md section 8)."""
+PATH_PREFIX = "path:"
+"""Registry names of path methods carry this prefix (``synthesize_path(method="lm")`` runs ``path:lm``), so
+the two tasks can share short names."""
 FAMILIES = ("exact", "learned prior", "amortized", "RL", "search")
 """The report's method families, in table order (the bench adds "reference" for its reference rows)."""
 _FAMILY_OF_KIND = {
@@ -98,6 +102,8 @@ _M = [
     Method("oconnet+de", prior.then_de(prior.solve_oconnet_prior), "prior", "O-ConNet prior, then DE around it", "oconnet", **_SLOW, display=4),
     Method("atlas+de", prior.then_de(atlas.solve_atlas), "prior", "atlas prior, then DE around it", **_SLOW, display=5),
     Method("sb3_sac+lm", prior.then_local(prior.solve_sb3_sac), "prior", "SB3 SAC prior, then LM", "sb3", **_V, display=3),
+    Method("path:lm", path_synthesis.solve_lm, "local", "LM from x0 in Gate-1-safe coordinates, phases projected out", tasks=("path",), display=0),
+    Method("path:multistart_lm", path_synthesis.solve_multistart_lm, "search", "LM from random starts until n_solutions distinct solutions", tasks=("path",), display=1),
 ]  # fmt: skip
 REGISTRY: dict[str, Method] = {m.name: m for m in _M}
 
@@ -111,9 +117,9 @@ def _sb3_available(algo: str) -> bool:
     return bool(check(algo)) if callable(check) else hasattr(sb3_agents, "propose")
 
 
-def methods(available: bool = False, task: str | None = None) -> list[str]:
-    """The registered method names (registry order); with ``available=True`` only those whose trained
-    artefacts exist, with ``task`` only those that serve it (``TASKS``)."""
+def methods(available: bool = False, task: str | None = "bennett") -> list[str]:
+    """The registered method names of ``task`` (registry order; default the paper's task, ``synthesize``'s;
+    None: every task); with ``available=True`` only those whose trained artefacts exist."""
     if task is not None and task not in TASKS:
         raise ValueError(f"unknown task {task!r}; valid tasks: {', '.join(TASKS)}")
     names = [n for n, m in REGISTRY.items() if task is None or task in m.tasks]
@@ -145,10 +151,13 @@ def display_key(name: str) -> tuple[int, int]:
     return (FAMILIES.index(m.family), m.display)
 
 
-def get_method(name) -> Method:
-    if not isinstance(name, str) or name not in REGISTRY:
-        raise ValueError(f"unknown method {name!r}; valid methods: {', '.join(REGISTRY)}")
-    return REGISTRY[name]
+def get_method(name, task: str = "bennett") -> Method:
+    """The registry entry of a ``task``'s method; an unknown name lists that task's valid ones."""
+    m = REGISTRY.get(name) if isinstance(name, str) else None
+    if m is None or task not in m.tasks:
+        valid = [n.removeprefix(PATH_PREFIX) for n in methods(task=task)]
+        raise ValueError(f"unknown method {name!r}; valid methods: {', '.join(valid)}")
+    return m
 
 
 @functools.lru_cache(maxsize=64)

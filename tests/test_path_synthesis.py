@@ -133,3 +133,14 @@ def test_points_files(tmp_path, capsys):
     assert ocon(["synthesize-path", "--waypoints", str(tmp_path / "bad.csv")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
+
+
+def test_path_methods_live_in_the_shared_registry():
+    from agents.registry import PATH_PREFIX, REGISTRY
+
+    names = agents.methods(task="path")
+    assert [n.removeprefix(PATH_PREFIX) for n in names] == agents.path_methods()
+    assert all(REGISTRY[n].tasks == ("path",) for n in names)
+    assert not set(names) & set(agents.methods())  # synthesize() (the paper's task) does not list them
+    with pytest.raises(ValueError, match="unknown method 'path:lm'"):
+        agents.synthesize(np.zeros((3, 7)), "path:lm", c99=41.0)
