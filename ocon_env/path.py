@@ -139,6 +139,17 @@ def rotation_vector(matrix) -> np.ndarray:
     return r
 
 
+def _rotvec_one(m):
+    """:func:`rotation_vector` of one rotation ((3, 3) array or row-major 9-tuple) in scalar arithmetic,
+    or None within 1e-3 rad of a half turn (where the caller uses :func:`rotation_vector`)."""
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = m.ravel().tolist() if isinstance(m, np.ndarray) else m
+    angle = math.acos(min(max(0.5 * (m00 + m11 + m22 - 1.0), -1.0), 1.0))
+    if angle > math.pi - 1e-3:
+        return None
+    factor = 0.5 * (1.0 + angle * angle / 6.0) if angle < 1e-4 else 0.5 * angle / math.sin(angle)
+    return (factor * (m21 - m12), factor * (m02 - m20), factor * (m10 - m01))
+
+
 def _check_rotation(name: str, rotation) -> np.ndarray:
     r = as_finite(name, rotation)
     if r.shape != (3, 3):
@@ -263,6 +274,31 @@ class Design:
         if x.shape != (12,):
             raise ValueError(f"x must have shape (12,), got {x.shape}")
         return cls(x[0], x[1], math.exp(x[2]), x[3:6], rotation_matrix(x[6:9]), x[9:12])
+
+    @classmethod
+    def _trusted(cls, a12, alpha12, scale, point, rotation, translation) -> Design:
+        """A design from values already known valid (the hot paths: a feasible scored vector, or a
+        similarity of a valid design), without re-running the constructor's checks."""
+        d = object.__new__(cls)
+        setattr_ = object.__setattr__
+        setattr_(d, "a12", float(a12))
+        setattr_(d, "alpha12", float(alpha12))
+        setattr_(d, "scale", float(scale))
+        setattr_(d, "point", _frozen(point))
+        setattr_(d, "rotation", _frozen(rotation))
+        setattr_(d, "translation", _frozen(translation))
+        return d
+
+    @classmethod
+    def _from_feasible_vector(cls, x) -> Design:
+        """:meth:`from_vector` of a flat design the scorer found feasible (Gate 1 holds, 0 < a12 < 1;
+        R from the rotation vector is orthonormal to round-off): validated only where it could fail."""
+        scale = math.exp(float(x[2]))
+        if not (0.0 < scale < math.inf):
+            return cls.from_vector(x)  # raises the constructor's error
+        v = x.tolist()
+        rot = np.array(_rotation_one(v[6], v[7], v[8])).reshape(3, 3)
+        return cls._trusted(v[0], v[1], scale, v[3:6], rot, v[9:12])
 
     def replace(self, **changes) -> Design:
         fields = dict(
@@ -1124,6 +1160,260 @@ def _timed_phases(shape, y, delta, n_samples, newton_steps):
     return np.mod(phase[:, None] + delta, _TWO_PI), phase, pts
 
 
+# -- one design, lean (the environment's hot path) ---------------------------------------------------
+
+
+def _rotation_one(r0: float, r1: float, r2: float) -> tuple:
+    """:func:`rotation_matrix` of one rotation vector, as a row-major 9-tuple of floats (same formulas)."""
+    t2 = r0 * r0 + r1 * r1 + r2 * r2
+    t = math.sqrt(t2)
+    if t < 0.1:
+        a = 1 - t2 / 6 * (1 - t2 / 20 * (1 - t2 / 42 * (1 - t2 / 72)))
+        b = 0.5 * (1 - t2 / 12 * (1 - t2 / 30 * (1 - t2 / 56 * (1 - t2 / 90))))
+    else:
+        half = 0.5 * t
+        a = math.sin(t) / t
+        b = 0.5 * (math.sin(half) / half) ** 2
+    diag = 1.0 - b * (r0 * r0 + r1 * r1 + r2 * r2)
+    br0, br1, br2 = b * r0, b * r1, b * r2
+    ar0, ar1, ar2 = a * r0, a * r1, a * r2
+    return (
+        diag + br0 * r0,
+        br0 * r1 - ar2,
+        br0 * r2 + ar1,
+        br0 * r1 + ar2,
+        diag + br1 * r1,
+        br1 * r2 - ar0,
+        br0 * r2 - ar1,
+        br1 * r2 + ar0,
+        diag + br2 * r2,
+    )
+
+
+def _penalty_one(a12: float, alpha12: float) -> float:
+    """:func:`feasibility`'s excess of one design (0.0 exactly when feasible)."""
+    if not 0.0 < a12 < 1.0:
+        return _OUT_OF_DOMAIN + abs(a12 - min(max(a12, 0.0), 1.0))
+    ratio = abs((1.0 - a12) / a12 * math.sin(alpha12))
+    return min(max(ratio - 1.0, 0.0), _EXCESS_CAP)
+
+
+def fit_one(x, waypoints, timing: str = "free", frame: str = "world", *, delta=None, rho=None) -> PathFit:
+    """:func:`fit` of one flat design (12,) against one waypoint set (N, 3): the same numbers, faster.
+
+    ``timing="free"`` runs a lean single-design path (the dense samples as one small matmul, the Newton
+    steps and the stopping rule of :func:`fit` per waypoint in scalar arithmetic, no re-validation of
+    the design); the other timings call :func:`fit`. Fits agree with :func:`fit` to round-off
+    (tests/test_path.py checks 1e-12 relative over random designs). ``rho`` (the waypoints' RMS
+    radius, :func:`waypoint_radius`) may be passed to skip recomputing it. Inputs are trusted to be
+    finite and of the right shapes (this is the hot path; :func:`fit` validates).
+    """
+    if timing != "free" or frame not in FRAMES:
+        kw = {} if delta is None else {"delta": delta}
+        return fit(x, waypoints, timing, frame, **kw)
+    x = np.asarray(x, dtype=np.float64)
+    w = np.asarray(waypoints, dtype=np.float64)
+    n = len(w)
+    rho = float(waypoint_radius(w)) if rho is None else float(rho)
+    a12, alpha12 = float(x[0]), float(x[1])
+    excess = _penalty_one(a12, alpha12)
+    if excess != 0.0:
+        return PathFit(
+            fit=np.float64(INFEASIBLE_FIT + excess),
+            feasible=np.bool_(False),
+            theta=np.zeros(n),
+            residuals=np.zeros((n, 3)),
+            rho=np.float64(rho),
+        )
+    # the constants of _Shape, as floats
+    a23 = 1.0 - a12
+    ca, sa = math.cos(alpha12), math.sin(alpha12)
+    beta = math.asin(min(max(a23 / a12 * sa, -1.0), 1.0))
+    cb, sb = math.cos(beta), math.sin(beta)
+    d = a23 * ca - a12 * cb
+    q0, q1, q2 = float(x[3]), float(x[4]), float(x[5])
+    u1 = cb * q1 - sb * q2
+    u2 = sb * q1 + cb * q2
+    big_a = a23 + q0
+    d2 = d * d
+    omd2 = 1.0 - d2
+    k1, k2 = -sa * u2, ca * u2
+    nu2 = big_a * big_a + u1 * u1
+    k0 = nu2 + u2 * u2 - a12 * a12
+    kk = nu2 + u2 * u2 + a12 * a12
+    if frame == "world":
+        s = math.exp(float(x[2]))
+        rot = _rotation_one(float(x[6]), float(x[7]), float(x[8]))
+        t = x[9:12]
+    else:
+        s, rot, t = 1.0, (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0), np.zeros(3)
+    rot_m = np.array(rot).reshape(3, 3)
+    ys = ((w - t) @ (rot_m / s)).tolist()  # y_i = sum_j (w - t)_j R_ji / s
+    sr = [s * v for v in rot]
+    # dense samples: the 4 x G sample matrix of _dense, then [y, 1] @ it
+    grid = _grid(N_SAMPLES)
+    cs, h = _grid_features(grid)
+    al0, al1, al2 = a12 + big_a, ca * u1 + k1, sa * u1 + k2
+    be0, be1, be2 = -2.0 * big_a, -2.0 * ca * u1, -2.0 * sa * u1
+    ga0, ga1, ga2 = -u1 * d, ca * big_a * d, sa * big_a * d
+    coef_cs = np.array([[-al0, al1], [-al1, -al0], [0.0, 0.0], [0.0, 0.0]])
+    coef_h = np.array(
+        [
+            [0.0, -be0, be1, 0.0, -ga0, ga1],
+            [0.0, -be1, -be0, 0.0, -ga1, -ga0],
+            [-be2, 0.0, 0.0, -ga2, 0.0, 0.0],
+            [be0 * a12, 0.0, 0.0, ga0 * a12, 0.0, 0.0],
+        ]
+    )
+    inv = 1.0 / (d2 * grid.sh2 + grid.ch2)  # >= cos^2(theta1 / 2) > 1e-33 on the grid: no floor needed
+    mat = coef_h @ h
+    mat *= inv
+    mat += coef_cs @ cs
+    sc = np.array(ys) @ mat[:3]
+    sc += mat[3]
+    ks = np.argmin(sc, axis=1).tolist()
+    scl = sc.tolist()
+    g = N_SAMPLES
+    mask = g - 1 if not g & (g - 1) else None
+    thetas, tabs = grid.theta, (grid.c1, grid.s1, grid.ch, grid.sh)
+    cell = _TWO_PI / g
+    cos, sin = math.cos, math.sin
+    theta_out, res, sq = [], [], 0.0
+    for j in range(n):
+        y0, y1, y2 = ys[j]
+        kj = ks[j]
+        row = scl[j]
+        if mask is None:
+            fm2, fm1, f0, fp1, fp2 = (row[(kj + i) % g] for i in (-2, -1, 0, 1, 2))
+        else:
+            fm2, fm1, f0, fp1, fp2 = (
+                row[(kj - 2) & mask],
+                row[(kj - 1) & mask],
+                row[kj],
+                row[(kj + 1) & mask],
+                row[(kj + 2) & mask],
+            )
+        # _sample_vertex
+        curv = fm1 - 2.0 * f0 + fp1
+        xo = 0.0
+        if curv > 0.0:
+            xo = 0.5 * (fm1 - fp1) / (curv if curv > 1e-30 else 1e-30)
+            xo = -0.5 if xo < -0.5 else (0.5 if xo > 0.5 else xo)
+        qb = (16.0 * (fm1 + fp1) - 30.0 * f0 - fm2 - fp2) / 12.0
+        qc = 0.5 * (fp2 - fm2) + (fm1 - fp1)
+        qd = fm2 + fp2 - 4.0 * (fm1 + fp1) + 6.0 * f0
+        qpp = qb + xo * (qc + 0.5 * qd * xo)
+        if qpp > 0.0:
+            qa = (fm2 - fp2 + 8.0 * (fp1 - fm1)) / 12.0
+            qp = qa + xo * (qb + xo * (0.5 * qc + qd * xo / 6.0))
+            xo -= qp / qpp
+            xo = -0.5 if xo < -0.5 else (0.5 if xo > 0.5 else xo)
+        start = float(thetas[kj]) + xo * cell
+        th = start
+        step = prev = None
+        pure = pure_last = True
+        for i in range(NEWTON_STEPS + _POLISH):
+            if i >= NEWTON_STEPS and not _moving_one(step, prev, pure):
+                break
+            # _newton_sums / _newton_update, one phase
+            half = 0.5 * th
+            ch, sn = cos(half), sin(half)
+            chh, shh, scs = ch * ch, sn * sn, sn * ch
+            c1, s1 = chh - shh, 2.0 * scs
+            dsh2 = d2 * shh
+            ginv = 1.0 / (dsh2 + chh)  # >= cos^2(theta / 2) > 0 (no double makes it 0): the floor is moot
+            c2 = (dsh2 - chh) * ginv
+            t1 = d * ginv
+            s2 = t1 * s1
+            t1 = -t1
+            t2 = omd2 * scs * ginv * t1
+            e = big_a * c2 - u1 * s2
+            f = big_a * s2 + u1 * c2
+            m0 = e + a12
+            m1 = ca * f + k1
+            r2 = sa * f + k2 - y2
+            r0 = m0 - (c1 * y0 + s1 * y1)
+            r1 = m1 - (c1 * y1 - s1 * y0)
+            wv = ca * r1 + sa * r2
+            cae = ca * e
+            bm = e * wv - f * r0
+            grad = r1 * m0 - r0 * m1 + t1 * bm
+            tt = t1 * t1
+            t12 = 2.0 * t1
+            hess = t2 * bm - r0 * m0 - r1 * m1 - (cae * r0 + f * r1) * t12 - (e * r0 + f * wv) * tt
+            gn = m0 * m0 + m1 * m1 + (f * m1 + cae * m0) * t12 + tt * nu2
+            hess += gn
+            ok = hess > 1e-3 * gn
+            hh = hess if ok else gn
+            new = th + -(grad / (hh if hh > _TINY else _TINY)) - start
+            if new < -cell:
+                new, ok = -cell, False
+            elif new > cell:
+                new, ok = cell, False
+            elif new == -cell or new == cell:
+                ok = False
+            new += start
+            prev, step = step, abs(new - th)
+            pure, pure_last = ok and pure_last, ok
+            th = new
+        # the curve point (_points_trig) and the sample check of _free_phases
+        p0, p1, p2 = _point_one(th, a12, big_a, u1, ca, sa, k1, k2, d, d2)
+        dd = (p0 - y0) ** 2 + (p1 - y1) ** 2 + (p2 - y2) ** 2
+        yy = y0 * y0 + y1 * y1 + y2 * y2
+        if dd > 2.0 * (f0 + (al0 * a12 - al2 * y2)) + yy + k0 - 1e-12 * (1.0 + yy + kk):
+            trig = tuple(float(tab[kj]) for tab in tabs)
+            q = _point_one(None, a12, big_a, u1, ca, sa, k1, k2, d, d2, trig)
+            if dd > (q[0] - y0) ** 2 + (q[1] - y1) ** 2 + (q[2] - y2) ** 2:
+                th, (p0, p1, p2) = float(thetas[kj]), q
+        theta_out.append(th % _TWO_PI)
+        # the world residual s R (p - y), as _fit_flat sums it
+        r0, r1, r2 = p0 - y0, p1 - y1, p2 - y2
+        e0 = r0 * sr[0] + r1 * sr[1] + r2 * sr[2]
+        e1 = r0 * sr[3] + r1 * sr[4] + r2 * sr[5]
+        e2 = r0 * sr[6] + r1 * sr[7] + r2 * sr[8]
+        res.append((e0, e1, e2))
+        sq += e0 * e0 + e1 * e1 + e2 * e2
+    return PathFit(
+        fit=np.float64(math.sqrt(sq / n) / rho),
+        feasible=np.bool_(True),
+        theta=np.array(theta_out),
+        residuals=np.array(res),
+        rho=np.float64(rho),
+    )
+
+
+_SHIFTS5 = np.arange(-2, 3)
+
+
+def _moving_one(step, prev, pure) -> bool:
+    """:func:`_moving` of one phase."""
+    if step is None:
+        return True
+    if not step > _CONVERGED:
+        return False
+    return prev is None or not (pure and step <= _CONTRACTION * prev and step * step * step <= _PREDICTED * prev * prev)
+
+
+def _point_one(th, a12, big_a, u1, ca, sa, k1, k2, d, d2, trig=None):
+    """:func:`_points_trig` of one phase (or of the tables ``trig`` = (c1, s1, ch, sh))."""
+    if trig is None:
+        half = 0.5 * th
+        ch, sn = math.cos(half), math.sin(half)
+        c1, s1 = ch * ch - sn * sn, 2.0 * sn * ch
+    else:
+        c1, s1, ch, sn = trig
+    chh = ch * ch
+    dsh2 = d2 * (sn * sn)
+    inv = 1.0 / max(dsh2 + chh, _TINY)
+    c2 = (dsh2 - chh) * inv
+    s2 = d * s1 * inv
+    e = big_a * c2 - u1 * s2
+    f = big_a * s2 + u1 * c2
+    m0 = e + a12
+    m1 = ca * f + k1
+    return (c1 * m0 - s1 * m1, s1 * m0 + c1 * m1, sa * f + k2)
+
+
 # -- the Jacobian ----------------------------------------------------------------------------------
 
 
@@ -1230,7 +1520,16 @@ class Canonical:
 
     def design_to_world(self, design: Design) -> Design:
         """A design in the canonical frame -> the same design in the waypoints' frame."""
-        return design.transformed(self.axes, self.centroid, self.rho)
+        # design.transformed(axes, centroid, rho) without re-validating: a similarity of a valid design
+        # with a proper rotation (axes) and rho > 0 is valid
+        return Design._trusted(
+            design.a12,
+            design.alpha12,
+            self.rho * design.scale,
+            design.point,
+            self.axes @ design.rotation,
+            self.rho * self.axes @ design.translation + self.centroid,
+        )
 
     def design_to_canonical(self, design: Design) -> Design:
         """A design in the waypoints' frame -> the canonical frame (inverse of design_to_world)."""
@@ -1248,6 +1547,14 @@ class Canonical:
     def vector_to_canonical(self, x) -> np.ndarray:
         """Flat designs (..., 12) in the waypoints' frame -> the canonical frame (no validation)."""
         x = np.array(x, dtype=np.float64)
+        if x.shape == (12,):  # one design: scalar rotations (the environment's reset)
+            rot = self.axes.T @ np.array(_rotation_one(float(x[6]), float(x[7]), float(x[8]))).reshape(3, 3)
+            r = _rotvec_one(rot)
+            if r is not None:
+                x[9:12] = (x[9:12] - self.centroid) @ self.axes / self.rho
+                x[2] -= math.log(self.rho)
+                x[6:9] = r
+                return x
         rot = self.axes.T @ rotation_matrix(x[..., 6:9])
         x[..., 9:12] = (x[..., 9:12] - self.centroid) @ self.axes / self.rho
         x[..., 2] -= math.log(self.rho)
@@ -1270,24 +1577,35 @@ def canonicalize(waypoints) -> Canonical:
     w = as_finite("waypoints", waypoints)
     if w.ndim != 2 or w.shape[1] != 3:
         raise ValueError(f"waypoints must have shape (N, 3), got {w.shape}")
-    c = w.mean(axis=0)
+    return _canonicalize(w)
+
+
+def _canonicalize(w: np.ndarray) -> Canonical:
+    """:func:`canonicalize` of finite float64 waypoints (N, 3) (the environment's reset: no re-validation)."""
+    n = len(w)
+    c = w.sum(axis=0) / n
     x = w - c
-    rho = float(np.sqrt(np.mean(np.sum(x * x, axis=1))))
+    rho = math.sqrt(float(np.einsum("ij,ij->", x, x)) / n)
     if not rho > 0.0:
         raise ValueError("waypoints must not all coincide (rho = 0): no canonical frame")
-    x = x / rho
-    evals, evecs = np.linalg.eigh(x.T @ x / len(x))
-    evals, axes = evals[::-1], evecs[:, ::-1].copy()
-    degenerate = bool(np.any(np.diff(-evals) <= _GAP_TOL * max(evals[0], _TINY)))
+    x /= rho
+    evals, evecs = np.linalg.eigh((x.T @ x) / n)
+    axes = evecs[:, ::-1].copy()
+    e2, e1, e0 = evals.tolist()  # ascending from eigh: e0 >= e1 >= e2
+    gap = _GAP_TOL * max(e0, _TINY)
+    degenerate = e0 - e1 <= gap or e1 - e2 <= gap
+    proj = x @ axes[:, :2]
+    m3s = (np.einsum("ij,ij,ij->j", proj, proj, proj) / n).tolist()
     for k in range(2):
-        proj = x @ axes[:, k]
-        m3 = float(np.mean(proj**3))
+        m3 = m3s[k]
         if abs(m3) <= _SKEW_TOL:
             degenerate = True
-            nz = np.flatnonzero(np.abs(proj) > 1e-12)
-            sign = 1.0 if not nz.size or proj[nz[0]] > 0 else -1.0
+            nz = np.flatnonzero(np.abs(proj[:, k]) > 1e-12)
+            sign = 1.0 if not nz.size or proj[nz[0], k] > 0 else -1.0
         else:
             sign = 1.0 if m3 > 0 else -1.0
-        axes[:, k] *= sign
-    axes[:, 2] = np.cross(axes[:, 0], axes[:, 1])
-    return Canonical(points=x @ axes, centroid=c, rho=rho, axes=axes, degenerate=degenerate)
+        if sign < 0:
+            axes[:, k] *= -1.0
+    (a0, a1, a2), (b0, b1, b2) = axes[:, 0].tolist(), axes[:, 1].tolist()
+    axes[:, 2] = (a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0)  # e1 x e2
+    return Canonical(points=x @ axes, centroid=c, rho=rho, axes=axes, degenerate=bool(degenerate))

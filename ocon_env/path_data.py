@@ -248,16 +248,17 @@ def _circularity(x: np.ndarray, n_samples: int = 64) -> np.ndarray:
     """
     theta = _TWO_PI * np.arange(n_samples) / n_samples
     th = np.broadcast_to(theta, (len(x), n_samples))
-    base = x.copy()
-    base[:, 2], base[:, 6:] = 0.0, 0.0  # the curve in the base frame: scale 1, no rotation, no shift
-    p = _trace(base, th)
+    # the curve in the base frame (scale 1, no rotation, no shift): _trace of the unposed design, whose
+    # pose is exactly the identity, is bit for bit these points
+    p = P.base_positions(x, th)
     p = p - p.mean(axis=1, keepdims=True)
-    _, vecs = np.linalg.eigh(np.einsum("bni,bnj->bij", p, p))
-    uv = np.einsum("bni,bik->bnk", p, vecs[:, :, 1:])  # in-plane coordinates
-    h = np.einsum("bni,bi->bn", p, vecs[:, :, 0])  # out of plane
+    # batched matmuls in place of einsum (the same sums; only the gate's decision uses them)
+    _, vecs = np.linalg.eigh(np.matmul(p.transpose(0, 2, 1), p))
+    uv = np.matmul(p, vecs[:, :, 1:])  # in-plane coordinates
+    h = np.matmul(p, vecs[:, :, :1])[..., 0]  # out of plane
     a = np.concatenate([uv, np.ones_like(uv[..., :1])], axis=-1)
     rhs = np.sum(uv * uv, -1)
-    sol = np.linalg.solve(np.einsum("bni,bnj->bij", a, a), np.einsum("bni,bn->bi", a, rhs)[..., None])[..., 0]
+    sol = np.linalg.solve(np.matmul(a.transpose(0, 2, 1), a), np.matmul(a.transpose(0, 2, 1), rhs[..., None]))[..., 0]
     center = 0.5 * sol[:, :2]
     radius = np.sqrt(np.maximum(sol[:, 2] + np.sum(center**2, -1), 1e-300))
     r_in = np.linalg.norm(uv - center[:, None], axis=-1)

@@ -68,6 +68,42 @@ def decode_action(action, frame: str = "world") -> np.ndarray:
     return x
 
 
+def _decode_one(u: np.ndarray, frame: str) -> np.ndarray:
+    """:func:`decode_action` of one validated action (the step's hot path), in scalar arithmetic."""
+    v = u.tolist()
+    a12 = A12_MIN + 0.5 * (v[0] + 1.0) * (A12_MAX - A12_MIN)
+    alpha = math.atan2(v[1], v[2]) % _TWO_PI
+    if alpha >= _TWO_PI:
+        alpha = 0.0
+    q = [POINT_MAX * v[3], POINT_MAX * v[4], POINT_MAX * v[5]]
+    if frame != "world":
+        return np.array([a12, alpha, 0.0] + q + [0.0] * 6)
+    rot = _gram_schmidt_one(v[7:10], v[10:13])
+    r = None if rot is None else P._rotvec_one(rot)
+    if r is None:  # a degenerate pair of columns, or a half turn: the array form
+        return decode_action(u, frame)
+    log_s = _LOG_SCALE[0] + 0.5 * (v[6] + 1.0) * _LOG_SCALE[1]
+    ts = OFFSET_MAX * math.exp(log_s)
+    return np.array([a12, alpha, log_s] + q + list(r) + [ts * v[13], ts * v[14], ts * v[15]])
+
+
+def _gram_schmidt_one(a, b):
+    """:func:`_gram_schmidt` of one pair of columns (lists) as a row-major 9-tuple, or None where it
+    takes a fallback."""
+    a0, a1, a2 = a
+    na = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    if not na > 1e-12:
+        return None
+    e0, e1, e2 = a0 / na, a1 / na, a2 / na
+    dot = e0 * b[0] + e1 * b[1] + e2 * b[2]
+    b0, b1, b2 = b[0] - dot * e0, b[1] - dot * e1, b[2] - dot * e2
+    nb = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+    if not nb > 1e-12:
+        return None
+    f0, f1, f2 = b0 / nb, b1 / nb, b2 / nb
+    return (e0, f0, e1 * f2 - e2 * f1, e1, f1, e2 * f0 - e0 * f2, e2, f2, e0 * f1 - e1 * f0)
+
+
 def encode_action(x, frame: str = "world", dtype=np.float32) -> np.ndarray:
     """Flat designs (..., 12) -> action(s), the inverse of :func:`decode_action`.
 
@@ -276,8 +312,8 @@ class BennettPathEnv(gym.Env):
         if not self._active:
             raise RuntimeError("BennettPathEnv.step() called before reset() or after the episode ended; call reset()")
         u = _as_action(action, self._n_act)
-        x = decode_action(u, self.frame)
-        r = self._score(x, self._wp)
+        x = _decode_one(u, self.frame)
+        r = self._score(x, self._wp, self._rho_wp)
         fit = float(r.fit)
         self._t += 1
         self._last = (x, r)
@@ -302,7 +338,7 @@ class BennettPathEnv(gym.Env):
         info = self._info_start()
         if self.horizon > 1:  # the first proposal: the box centre, scored
             x = decode_action(np.zeros(self._n_act), self.frame)
-            r = self._score(x, self._wp)
+            r = self._score(x, self._wp, self._rho_wp)
             self._last = (x, r)
             info = self._get_info(x, r, bool(r.fit < self.tol))
         self._active = True
@@ -330,8 +366,8 @@ class BennettPathEnv(gym.Env):
         info = self._info_start()
         design = design_world = None
         if bool(r.feasible):
-            try:
-                design = P.Design.from_vector(x)
+            try:  # the scorer found it feasible: built without re-running Design's checks
+                design = P.Design._from_feasible_vector(x)
                 design_world = design if self._canon is None else self._canon.design_to_world(design)
             except ValueError:  # a design exactly on an edge the vector form allows but Design refuses
                 design = design_world = None
@@ -345,7 +381,7 @@ class BennettPathEnv(gym.Env):
             is_success=bool(success),
         )
         if self._clean is not None:
-            info["fit_clean"] = float(self._score(x, self._clean).fit)
+            info["fit_clean"] = float(self._score(x, self._clean, self._rho_clean).fit)
         return info
 
     def _info_start(self) -> dict:
@@ -388,7 +424,9 @@ class BennettPathEnv(gym.Env):
 
     # -- episodes ----------------------------------------------------------------------------------
 
-    def _score(self, x, waypoints):
+    def _score(self, x, waypoints, rho=None):
+        if self.timing == "free":  # the lean single-design scorer: the same numbers as P.fit
+            return P.fit_one(_posed(x, self.frame), waypoints, "free", self.frame, rho=rho)
         kw = {"delta": self._delta} if self.timing == "timed" else {}
         return P.fit(_posed(x, self.frame), waypoints, self.timing, self.frame, **kw)
 
@@ -456,7 +494,7 @@ class BennettPathEnv(gym.Env):
             th = prob["theta"][order]
             self._delta = np.mod(th - th[0], _TWO_PI)
         if self.frame == "world":
-            self._canon = P.canonicalize(wp)
+            self._canon = P._canonicalize(wp)  # generator or validated option waypoints: finite (N, 3)
             self._wp = self._canon.points
             self._clean = None if clean is None else self._canon.points_to_canonical(clean)
             self._rho = 1.0
@@ -465,11 +503,14 @@ class BennettPathEnv(gym.Env):
             self._wp = wp
             self._clean = clean
             self._rho = float(P.waypoint_radius(wp))
-        obs = np.zeros(self.observation_space.shape, dtype=np.float32)
+        self._rho_wp = float(P.waypoint_radius(self._wp))  # what the scorer computes, once per episode
+        self._rho_clean = None if self._clean is None else float(P.waypoint_radius(self._clean))
+        space = self.observation_space
+        obs = np.zeros(space.shape, dtype=np.float32)
         obs[: 3 * n] = self._wp.ravel()
         if self.timing == "timed":
             obs[3 * n : 5 * n] = np.concatenate([np.cos(self._delta), np.sin(self._delta)])
-        self._obs0 = np.clip(obs, self.observation_space.low, self.observation_space.high)
+        self._obs0 = np.clip(obs, space.low, space.high, out=obs)
         info = {}
         if prob["x"] is not None:
             info["true_x"] = prob["x"]
@@ -496,9 +537,9 @@ def _as_action(action, n: int) -> np.ndarray:
         raise ValueError(f"action must be a numeric array of shape ({n},), got {type(action).__name__}") from None
     if u.shape != (n,):
         raise ValueError(f"action must have shape ({n},), got {u.shape}")
-    if not np.all(np.isfinite(u)):
-        raise ValueError(f"action must be finite, got {u.tolist()}")
-    if np.any(np.abs(u) > 1.0):
+    if not float(np.max(np.abs(u))) <= 1.0:  # NaN fails this too
+        if not np.all(np.isfinite(u)):
+            raise ValueError(f"action must be finite, got {u.tolist()}")
         raise ValueError(f"action must lie in the box [-1, 1]^{n}, got {u.tolist()}")
     return u
 

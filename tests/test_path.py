@@ -236,6 +236,37 @@ def test_batching_broadcasts_designs_against_waypoint_sets():
     np.testing.assert_allclose(P.fit(designs, w[0, 0]).fit, r.fit[0], rtol=1e-13)
 
 
+@pytest.mark.parametrize("frame", P.FRAMES)
+def test_fit_one_gives_the_batched_numbers(frame):
+    """The lean single-design scorer (the environment's hot path) against the batched one."""
+    rng = np.random.default_rng(21)
+    x = random_vectors(rng, 300)
+    x[:20, 0] = rng.choice([-0.2, 0.0, 1.0, 1.3], 20)  # out of (0, 1): the penalty branch
+    x[20:40, 1] = np.pi / 2  # with small a12 below: Gate 1 fails
+    x[20:40, 0] = rng.uniform(0.02, 0.4, 20)
+    n = rng.integers(3, 13, 300)
+    for i, v in enumerate(x):
+        w = rng.normal(size=(n[i], 3)) * rng.choice([0.01, 1.0, 30.0]) + rng.normal(0, 5, 3)
+        if i % 3 == 0 and P.feasibility(v)[0]:  # own waypoints (fit at round-off) on a third of them
+            d = P.Design.from_vector(v)
+            w = (
+                d.trace(rng.uniform(0, 2 * np.pi, n[i]))
+                if frame == "world"
+                else K.coupler_positions(rng.uniform(0, 2 * np.pi, n[i]), d.a12, d.alpha12, d.point)
+            )
+        a, b = P.fit(v, w, "free", frame), P.fit_one(v, w, "free", frame)
+        assert bool(a.feasible) == bool(b.feasible)
+        # the same algorithm in scalar arithmetic: phases equal to round-off of theta (a few 1e-15;
+        # the dense argmin could differ only on an exact tie), fits to round-off of the residuals
+        assert abs(float(b.fit) - float(a.fit)) <= 1e-12 * float(a.fit) + 1e-14
+        np.testing.assert_allclose(b.residuals, a.residuals, rtol=0, atol=1e-12 * max(1.0, np.abs(w).max()))
+        dth = np.abs(np.angle(np.exp(1j * (b.theta - a.theta))))
+        assert dth.max() <= 1e-12
+    # the other timings go through fit itself
+    r = P.fit_one(x[50], w[:3], "timed", delta=np.array([0.0, 1.0, 2.0]))
+    assert r.fit == P.fit(x[50], w[:3], "timed", delta=np.array([0.0, 1.0, 2.0])).fit
+
+
 def test_infeasible_designs_get_a_finite_graded_penalty():
     rng = np.random.default_rng(13)
     w = rng.normal(size=(6, 3))

@@ -219,6 +219,48 @@ def test_render_rgb_array():
 # -- fuzzing ------------------------------------------------------------------------------------
 
 
+def test_step_decodes_like_decode_action():
+    """The step's scalar decoder against the public array one, on random and degenerate actions."""
+    from ocon_env.path_env import _decode_one
+
+    rng = np.random.default_rng(3)
+    u = rng.uniform(-1, 1, (4000, 16))
+    u[:50, 7:10] = 0.0  # a zero first column
+    u[50:100, 10:13] = 2 * u[50:100, 7:10]  # parallel columns
+    u[100:150, 1:3] = [[0.0, 1.0]] * 50  # alpha12 = 0 exactly
+    for frame in P.FRAMES:
+        m = 16 if frame == "world" else 6
+        for a in u[:, :m]:
+            x, y = decode_action(a, frame), _decode_one(a, frame)
+            # the same formulas in another summation order; the rotation vector's factor
+            # angle / (2 sin angle) reaches 1.6e3 1e-3 rad from a half turn: ~1e-13 there
+            np.testing.assert_allclose(y, x, rtol=0, atol=1e-12 * max(1.0, np.abs(x).max()))
+
+
+@pytest.mark.parametrize("kw", [{}, {"frame": "base"}, {"noise_std": 0.05}])
+def test_step_scores_like_the_batched_scorer(kw):
+    env = make(**kw)
+    env.reset(seed=4)
+    env.action_space.seed(4)
+    for _ in range(200):
+        env.reset()
+        _, reward, *_, info = env.step(env.action_space.sample())
+        x = info["x"] if env.frame == "world" else np.concatenate([info["x"][:2], [0.0], info["x"][3:6], np.zeros(6)])
+        ref = P.fit(x, env._wp, "free", env.frame)
+        # the lean single-design scorer: the batched numbers to round-off
+        assert abs(info["fit"] - float(ref.fit)) <= 1e-12 * float(ref.fit) and reward == -info["fit"]
+        assert info["feasible"] == bool(ref.feasible)
+        if info["feasible"]:
+            d, dw = info["design"], info["design_world"]
+            np.testing.assert_allclose(d.to_vector(), P.Design.from_vector(x).to_vector(), atol=1e-12)
+            if env.frame == "world":
+                c = env._canon  # the validated similarity, against the env's trusted one
+                ref_w = P.Design.from_vector(x).transformed(c.axes, c.centroid, c.rho)
+                np.testing.assert_allclose(
+                    dw.trace(0.7), ref_w.trace(0.7), atol=1e-12 * max(1.0, abs(dw.translation).max())
+                )
+
+
 def test_scorer_fuzz_ten_thousand_actions():
     rng = np.random.default_rng(0)
     edges = np.array(np.meshgrid(*[[-1.0, 0.0, 1.0]] * 3)).reshape(3, -1).T
