@@ -117,37 +117,55 @@ def _right_jacobian(r: np.ndarray) -> np.ndarray:
 
 
 def rotation_vector(matrix) -> np.ndarray:
-    """The rotation vector (..., 3) of proper rotation(s) (..., 3, 3), |r| <= pi.
+    """The rotation vector (..., 3) of proper rotation(s) (..., 3, 3), |r| <= pi, exact to round-off.
 
-    r = angle / (2 sin angle) vee(R - R^T) (a series below angle 1e-4); rotations within 1e-3 rad
-    of a half turn, where that form loses digits, go through scipy.
+    angle = atan2(|vee| / 2, (tr R - 1) / 2) with vee = vee(R - R^T) = 2 sin(angle) n (well conditioned
+    at every angle, unlike arccos near 0 and pi). Up to pi / 2, r = angle / (2 sin angle) vee (a
+    series below 1e-4). Beyond, vee shrinks toward the half turn and its direction loses digits
+    (the round trip lost 6e-10 at 1e-3 rad from pi), so the axis comes from the symmetric part,
+    (R + R^T) / 2 - cos(angle) I = (1 - cos angle) n n^T (its largest diagonal column), signed by vee.
     """
     m = np.asarray(matrix, dtype=np.float64)
     tr = np.trace(m, axis1=-2, axis2=-1)
-    angle = np.arccos(np.clip(0.5 * (tr - 1.0), -1.0, 1.0))
     vee = np.stack([m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1)
+    cos = 0.5 * (tr - 1.0)
+    angle = np.arctan2(0.5 * np.sqrt(np.einsum("...i,...i->...", vee, vee)), cos)
     small = angle < 1e-4
     sin = np.where(small, 1.0, np.sin(angle))
     factor = np.where(small, 0.5 * (1.0 + angle * angle / 6.0), 0.5 * angle / sin)
     r = factor[..., None] * vee
-    near_pi = angle > np.pi - 1e-3
-    if np.any(near_pi):
-        from scipy.spatial.transform import Rotation
-
+    wide = angle > 0.5 * np.pi
+    if np.any(wide):
+        mw, cw = m[wide], cos[wide]
+        b = 0.5 * (mw + np.swapaxes(mw, -1, -2)) - cw[:, None, None] * np.eye(3)
+        diag = np.diagonal(b, axis1=-2, axis2=-1)
+        j = np.argmax(diag, axis=-1)
+        rows = np.arange(len(j))
+        n = b[rows, :, j] / np.sqrt(diag[rows, j] * (1.0 - cw))[:, None]
+        n *= np.where(np.einsum("ki,ki->k", n, vee[wide]) < 0.0, -1.0, 1.0)[:, None]
         r = np.array(r)
-        r[near_pi] = Rotation.from_matrix(m[near_pi].reshape(-1, 3, 3)).as_rotvec()
+        r[wide] = angle[wide][:, None] * n
     return r
 
 
 def _rotvec_one(m):
-    """:func:`rotation_vector` of one rotation ((3, 3) array or row-major 9-tuple) in scalar arithmetic,
-    or None within 1e-3 rad of a half turn (where the caller uses :func:`rotation_vector`)."""
+    """:func:`rotation_vector` of one rotation ((3, 3) array or row-major 9-tuple) in scalar arithmetic."""
     m00, m01, m02, m10, m11, m12, m20, m21, m22 = m.ravel().tolist() if isinstance(m, np.ndarray) else m
-    angle = math.acos(min(max(0.5 * (m00 + m11 + m22 - 1.0), -1.0), 1.0))
-    if angle > math.pi - 1e-3:
-        return None
-    factor = 0.5 * (1.0 + angle * angle / 6.0) if angle < 1e-4 else 0.5 * angle / math.sin(angle)
-    return (factor * (m21 - m12), factor * (m02 - m20), factor * (m10 - m01))
+    v0, v1, v2 = m21 - m12, m02 - m20, m10 - m01
+    cos = 0.5 * (m00 + m11 + m22 - 1.0)
+    angle = math.atan2(0.5 * math.sqrt(v0 * v0 + v1 * v1 + v2 * v2), cos)
+    if angle <= 0.5 * math.pi:
+        factor = 0.5 * (1.0 + angle * angle / 6.0) if angle < 1e-4 else 0.5 * angle / math.sin(angle)
+        return (factor * v0, factor * v1, factor * v2)
+    d = (m00 - cos, m11 - cos, m22 - cos)  # the diagonal of (R + R^T) / 2 - cos I
+    j = max(range(3), key=d.__getitem__)
+    col = [(m00 - cos, 0.5 * (m10 + m01), 0.5 * (m20 + m02)),
+           (0.5 * (m01 + m10), m11 - cos, 0.5 * (m21 + m12)),
+           (0.5 * (m02 + m20), 0.5 * (m12 + m21), m22 - cos)][j]  # fmt: skip
+    scale = angle / math.sqrt(d[j] * (1.0 - cos))
+    if col[0] * v0 + col[1] * v1 + col[2] * v2 < 0.0:
+        scale = -scale
+    return (scale * col[0], scale * col[1], scale * col[2])
 
 
 def _check_rotation(name: str, rotation) -> np.ndarray:
@@ -320,6 +338,64 @@ class Design:
             scale=scale * self.scale, rotation=rot @ self.rotation, translation=scale * rot @ self.translation + t
         )
 
+    # -- the symmetry group: other parameters, the identical curve (DESIGN.md section 8) -------------
+
+    def reversed(self) -> Design:
+        """The same mechanism with its loop labels reversed, J1..J4 -> J4..J1: the identical coupler curve.
+
+        Derivation (D-H frames F0 = base at J1, F1 at J2, F2 = T1 T2 the coupler frame at J3, F3 at J4;
+        x_i along the common normal into joint i + 1, z_i its axis; d = 0, so each joint is one point).
+        Relabelled, the ground link is still link 41 and the coupler still link 23, with the same
+        (a, alpha) per link, so the shape (a12, alpha12) and alpha23 stay. Keeping every axis
+        direction and reversing every common normal keeps each twist (the angle from z_i+1 back to
+        z_i about -x is alpha again). The new base frame sits at J4 = (-a23, 0, 0) with x' = -x0 and
+        z' = the J4 axis = (0, sin alpha23, cos alpha23) in F0 (F3 = T4^-1, rotation Rx(-alpha41) Rz(-theta4)),
+        so with c, s = cos, sin alpha23 its axes in F0 are the columns of
+
+            M = [[-1, 0, 0], [0, -c, s], [0, s, c]]       (a half turn: M^2 = I, det M = 1)
+
+        and the new pose is R' = R M, t' = t + s R (-a23, 0, 0). The new coupler frame sits at J2, which
+        is (-a23, 0, 0) in F2, with x' = -x2 and z' = the J2 axis = (0, sin alpha23, cos alpha23) in F2:
+        the same M, so the point becomes q' = M^T (q + (a23, 0, 0)) =
+        (-(q0 + a23), -c q1 + s q2, s q1 + c q2). The new driving angle is the old joint-2 angle,
+        theta1' = theta2(theta1) (at J4 the angle from -x0 to -x3 about z3 is -theta4 = theta2), on the
+        same branch tan(theta1'/2) tan(theta2'/2) = K. An involution: ``d.reversed().reversed() == d``
+        to round-off.
+        """
+        b = self.alpha23
+        c, s = math.cos(b), math.sin(b)
+        m = np.array([[-1.0, 0.0, 0.0], [0.0, -c, s], [0.0, s, c]])
+        q = self.point + np.array([self.a23, 0.0, 0.0])
+        return Design(
+            self.a12,
+            self.alpha12,
+            self.scale,
+            m.T @ q,
+            self.rotation @ m,
+            self.translation + self.scale * self.rotation @ np.array([-self.a23, 0.0, 0.0]),
+        )
+
+    def axes_flipped(self) -> Design:
+        """The same mechanism with all four joint axes reversed: the identical coupler curve.
+
+        Flipping z_i at every joint (x_i kept) turns every frame by Rx(pi): each twist is the angle
+        between two flipped axes, so it stays, and every joint angle changes sign (Rx(pi) Rz(theta)
+        Rx(pi)^-1 = Rz(-theta)), still on the branch tan(theta1/2) tan(theta2/2) = K. So R' = R Rx(pi),
+        q' = (q0, -q1, -q2), t' = t, theta1' = -theta1. Flipping only some axes shifts the twists of
+        the links between a flipped and an unflipped axis by pi: keeping alpha34 = alpha12 and
+        alpha41 = alpha23 then shifts both alpha12 and alpha23 by pi, which puts alpha23 on the other
+        branch of arcsin (sin(alpha23 + pi) = sin(-alpha23)); a :class:`Design` takes the principal
+        branch, so those mechanisms are not designs of this family and this is the only flip in it.
+        """
+        return Design(
+            self.a12,
+            self.alpha12,
+            self.scale,
+            self.point * np.array([1.0, -1.0, -1.0]),
+            self.rotation * np.array([1.0, -1.0, -1.0]),  # R Rx(pi): the last two columns negated
+            self.translation,
+        )
+
     def dh_table(self) -> list[list[float]]:
         """[a, alpha, d] of links 12, 23, 34, 41 in world units (d = 0)."""
         a23, b = self.a23 * self.scale, self.alpha23
@@ -407,6 +483,21 @@ def as_vectors(designs) -> np.ndarray:
     x = as_finite("designs", designs)
     last_dim("designs", x, 12)
     return x
+
+
+def equivalent_designs(design: Design) -> list[Design]:
+    """The orbit of a design under the parametrization's symmetry group: every design with the
+    identical coupler curve that differs only in labels and axis directions.
+
+    Returns ``[design, design.reversed(), design.axes_flipped(), design.reversed().axes_flipped()]``:
+    the group is {identity, reversal of the loop labels, flip of all four joint axes, both} (a Klein
+    four-group: each element is its own inverse and the two commute). Phases map as theta1' =
+    theta2(theta1), -theta1 and -theta2(theta1). alpha12 + 2 pi k is the same design up to the value
+    stored and is not listed. Use it to compare parameters modulo the symmetry, or for a min over
+    the group in a loss. Tested: every pair traces the same curve to 1e-12.
+    """
+    rev = design.reversed()
+    return [design, rev, design.axes_flipped(), rev.axes_flipped()]
 
 
 # -- the curve in closed form ----------------------------------------------------------------------
@@ -1549,12 +1640,10 @@ class Canonical:
         x = np.array(x, dtype=np.float64)
         if x.shape == (12,):  # one design: scalar rotations (the environment's reset)
             rot = self.axes.T @ np.array(_rotation_one(float(x[6]), float(x[7]), float(x[8]))).reshape(3, 3)
-            r = _rotvec_one(rot)
-            if r is not None:
-                x[9:12] = (x[9:12] - self.centroid) @ self.axes / self.rho
-                x[2] -= math.log(self.rho)
-                x[6:9] = r
-                return x
+            x[9:12] = (x[9:12] - self.centroid) @ self.axes / self.rho
+            x[2] -= math.log(self.rho)
+            x[6:9] = _rotvec_one(rot)
+            return x
         rot = self.axes.T @ rotation_matrix(x[..., 6:9])
         x[..., 9:12] = (x[..., 9:12] - self.centroid) @ self.axes / self.rho
         x[..., 2] -= math.log(self.rho)

@@ -79,9 +79,9 @@ def _decode_one(u: np.ndarray, frame: str) -> np.ndarray:
     if frame != "world":
         return np.array([a12, alpha, 0.0] + q + [0.0] * 6)
     rot = _gram_schmidt_one(v[7:10], v[10:13])
-    r = None if rot is None else P._rotvec_one(rot)
-    if r is None:  # a degenerate pair of columns, or a half turn: the array form
+    if rot is None:  # a degenerate pair of columns: the array form's fallback
         return decode_action(u, frame)
+    r = P._rotvec_one(rot)
     log_s = _LOG_SCALE[0] + 0.5 * (v[6] + 1.0) * _LOG_SCALE[1]
     ts = OFFSET_MAX * math.exp(log_s)
     return np.array([a12, alpha, log_s] + q + list(r) + [ts * v[13], ts * v[14], ts * v[15]])

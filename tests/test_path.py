@@ -117,6 +117,25 @@ def test_design_is_frozen():
 # -- torch twin ----------------------------------------------------------------------------------
 
 
+def test_rotation_vector_round_trip_up_to_the_half_turn():
+    """Regression: the arccos / vee form lost up to 6e-10 within 0.1 rad of a half turn."""
+    rng = np.random.default_rng(33)
+    axis = rng.normal(size=(400, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    gap = np.concatenate([np.geomspace(3.0, 1e-12, 399), [0.0]])
+    r = axis * (np.pi - gap)[:, None]
+    rot = P.rotation_matrix(r)
+    back = P.rotation_vector(rot)
+    # Rodrigues twice at |r| <= pi: a few ulps of the unit entries
+    np.testing.assert_allclose(P.rotation_matrix(back), rot, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(np.linalg.norm(back, axis=1), np.pi - gap, rtol=0, atol=1e-14)
+    for m, b in zip(rot, back, strict=True):  # the scalar twin (the environment's decoder)
+        one = np.array(P._rotvec_one(m))
+        np.testing.assert_allclose(P.rotation_matrix(one), m, rtol=0, atol=1e-14)
+        if np.linalg.norm(b) < np.pi - 1e-9:  # at the half turn itself r and -r are the same rotation
+            np.testing.assert_allclose(one, b, rtol=0, atol=1e-14)
+
+
 def test_torch_twin_matches_numpy():
     rng = np.random.default_rng(4)
     x = random_vectors(rng, 16)
@@ -390,3 +409,75 @@ def test_textbook_dh_product_scores_round_off():
         pts.append(pose[:3, :3] @ (s * local[:3]) + pose[:3, 3])
     design = P.Design(a12, alpha12, s, q[:3], pose[:3, :3], pose[:3, 3])
     assert float(P.fit(design, np.array(pts)).fit) <= 1e-12
+
+
+# -- the symmetry group ------------------------------------------------------------------------------
+
+
+def _same_curve(d: P.Design, e: P.Design, tol: float) -> None:
+    """Symmetric nearest-point fit of each curve's samples on the other (a discrete Hausdorff check)."""
+    theta = np.linspace(0, 2 * np.pi, 360, endpoint=False)
+    dense = np.linspace(0, 2 * np.pi, 4096, endpoint=False)
+    for a, b in ((d, e), (e, d)):
+        w = b.trace(theta)
+        # 4096 dense samples resolve the fast stretch of a curve (theta2 turns by ~pi over ~|D| rad
+        # near theta1 = pi); Newton stops at steps below 1e-12 rad, which leaves up to
+        # 1e-12 |dw/dtheta1| of distance: the tolerance scales with the curve's top speed / rho
+        speed = np.linalg.norm(a.velocity(dense), axis=-1).max() / P.waypoint_radius(w)
+        assert float(P.fit(a, w, n_samples=4096).fit) <= tol * max(1.0, speed)
+
+
+def test_reversing_the_loop_labels_gives_the_same_curve():
+    rng = np.random.default_rng(30)
+    for v in random_vectors(rng, 40):
+        d = P.Design.from_vector(v)
+        e = d.reversed()
+        assert (e.a12, e.alpha12, e.scale, e.alpha23) == (d.a12, d.alpha12, d.scale, d.alpha23)
+        assert not np.allclose(e.to_vector(), d.to_vector())  # other parameters
+        theta = rng.uniform(0, 2 * np.pi, 50)
+        theta2 = K.joint_angles(theta, d.a12, d.alpha12)[..., 1]
+        w = d.trace(theta)
+        # point for point at the mapped phase theta1' = theta2(theta1): closed forms of size |w|
+        # through one more 3 x 3 product, so a few ulps of |w|
+        np.testing.assert_allclose(e.trace(theta2), w, rtol=0, atol=1e-12 * max(1.0, np.abs(w).max()))
+        _same_curve(d, e, 1e-12)
+        back = e.reversed()  # an involution
+        np.testing.assert_allclose(back.to_vector(), d.to_vector(), rtol=0, atol=1e-12 * max(1.0, np.abs(v).max()))
+
+
+def test_equivalent_designs_are_the_symmetry_group():
+    rng = np.random.default_rng(31)
+    for v in random_vectors(rng, 20):
+        d = P.Design.from_vector(v)
+        orbit = P.equivalent_designs(d)
+        assert len(orbit) == 4 and orbit[0] is d
+        theta = rng.uniform(0, 2 * np.pi, 30)
+        theta2 = K.joint_angles(theta, d.a12, d.alpha12)[..., 1]
+        w = d.trace(theta)
+        atol = 1e-12 * max(1.0, np.abs(w).max())
+        for e, phase in zip(orbit[1:], (theta2, -theta, -theta2), strict=True):
+            np.testing.assert_allclose(e.trace(phase), w, rtol=0, atol=atol)
+            _same_curve(d, e, 1e-12)
+        # four distinct parameter sets; each element its own inverse; reversal and flip commute
+        vecs = np.array([e.to_vector() for e in orbit])
+        assert min(np.abs(vecs[i] - vecs[j]).max() for i in range(4) for j in range(i)) > 1e-6
+        for e in orbit[1:]:
+            again = P.equivalent_designs(e)
+            assert any(np.abs(g.to_vector() - d.to_vector()).max() <= 1e-12 * max(1.0, np.abs(v).max()) for g in again)
+        np.testing.assert_allclose(
+            d.axes_flipped().reversed().to_vector(),
+            orbit[3].to_vector(),
+            rtol=0,
+            atol=1e-12 * max(1.0, np.abs(v).max()),
+        )
+
+
+def test_a_twist_shift_by_pi_alone_is_another_mechanism():
+    """alpha12 + pi (alpha23 then on the principal branch of the new ratio) is not in the orbit: its
+    curve differs from every posed copy of the original's (checked against the orbit's curves)."""
+    rng = np.random.default_rng(32)
+    for v in random_vectors(rng, 5):
+        d = P.Design.from_vector(v)
+        e = d.replace(alpha12=d.alpha12 + np.pi)
+        theta = np.linspace(0, 2 * np.pi, 90, endpoint=False)
+        assert all(float(P.fit(g, e.trace(theta), n_samples=1024).fit) > 1e-3 for g in P.equivalent_designs(d))
