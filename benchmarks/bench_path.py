@@ -5,8 +5,9 @@
 Prints: design evaluations/s of :func:`ocon_env.path.fit` batched at N = 8 (64 samples + 2 Newton
 steps, then Newton only on unconverged phases; issue 10 target >= 200,000/s), the Jacobian's cost as a
 ratio to a fit (target <= 3x; both ``fit(jacobian=True)`` / ``fit()`` and the Jacobian alone at given
-phases), the ordered and timed modes, and one-shot ``BennettPath-v0`` steps/s through ``gym.make``
-for N = 6 (target >= 5,000/s; a one-shot step costs a reset too, both timed).
+phases), the ordered and timed modes, one design at a time (:func:`ocon_env.path.fit_one`, the
+environment's scorer, against :func:`ocon_env.path.fit`), and one-shot ``BennettPath-v0`` steps/s
+through ``gym.make`` for N = 6 (target >= 5,000/s; a one-shot step costs a reset too, both timed).
 """
 
 from __future__ import annotations
@@ -51,6 +52,16 @@ def measure(batch: int = 4096, n_steps: int = 3000, repeats: int = 3) -> dict:
     t_ord = _best(lambda: P.fit(x[sub], w[sub], "ordered"), repeats) * 4
     t_timed = _best(lambda: P.fit(x, w, "timed", delta=delta), repeats)
 
+    one = PD.generate(n_problems=256, n_waypoints=6, seed=1)
+    x1 = one.x + rng.normal(0, 0.02, one.x.shape)
+    x1[:, 0] = one.x[:, 0]
+
+    def singles(fn):
+        return lambda: [fn(x1[i], one.waypoints[i]) for i in range(len(x1))]
+
+    t_one = _best(singles(P.fit_one), repeats) / len(x1)
+    t_one_batched = _best(singles(P.fit), repeats) / len(x1)
+
     env = gym.make("BennettPath-v0", n_waypoints=6)
     env.reset(seed=0)
     env.action_space.seed(0)
@@ -69,6 +80,8 @@ def measure(batch: int = 4096, n_steps: int = 3000, repeats: int = 3) -> dict:
         "ordered_per_s": batch / t_ord,
         "timed_per_s": batch / t_timed,
         "env_steps_per_s": n_steps / t_env,
+        "fit_one_us": 1e6 * t_one,
+        "fit_single_us": 1e6 * t_one_batched,
     }
 
 
@@ -85,6 +98,10 @@ def main(argv=None) -> int:
         f"Jacobian alone at given phases / fit() = {m['jacobian_alone_ratio']:.2f}x  (target <= 3x)"
     )
     print(f"  ordered: {m['ordered_per_s']:,.0f} designs/s; timed: {m['timed_per_s']:,.0f} designs/s")
+    print(
+        f"  one design, N = 6: fit_one {m['fit_one_us']:.0f} us, fit {m['fit_single_us']:.0f} us "
+        f"({m['fit_single_us'] / m['fit_one_us']:.1f}x)"
+    )
     print(f"BennettPath-v0 one-shot, N = 6, via gym.make: {m['env_steps_per_s']:,.0f} steps/s  (target >= 5,000)")
     return 0
 

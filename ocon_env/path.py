@@ -13,10 +13,15 @@ Flat form (what optimizers and :func:`fit` take), ``x`` of shape (..., 12)::
 with r the rotation vector of R (R = exp([r]x), Rodrigues); log s keeps the scale positive.
 
 :func:`fit` is the batched scorer that every method and ``BennettPath-v0`` share: for each waypoint the
-nearest point of the design's closed curve (64 uniform samples of theta1, then Newton steps on theta1,
-each phase kept within one sample spacing of its sample and wrapped into [0, 2 pi)), the relative RMS
-fit (RMS distance divided by the RMS radius rho of the waypoints about their centroid: scale-free),
-the phases, the residual vectors and, on request, their analytic Jacobian.
+nearest point of the design's closed curve (64 uniform samples of theta1, trig-free, as one matmul per
+design block; the minimum of the quartic through the best sample and its four neighbours; then Newton
+steps on theta1, each phase kept within one sample spacing of that start and wrapped into [0, 2 pi)),
+the relative RMS fit (RMS distance divided by the RMS radius rho of the waypoints about their
+centroid: scale-free), the phases, the residual vectors and, on request, their analytic Jacobian.
+:func:`fit_one` is the same algorithm for one design in scalar arithmetic (the environment's step).
+
+Parameters are not comparable directly: :meth:`Design.reversed`, :meth:`Design.axes_flipped` and
+:func:`equivalent_designs` give the other designs with the identical curve.
 
 The base-frame curve in closed form (no 4x4 products). With u = Rx(alpha23) q, A = a23 + u0,
 B = u1, e = A cos theta2 - B sin theta2 and f = A sin theta2 + B cos theta2::
@@ -1306,6 +1311,8 @@ def fit_one(x, waypoints, timing: str = "free", frame: str = "world", *, delta=N
     w = np.asarray(waypoints, dtype=np.float64)
     n = len(w)
     rho = float(waypoint_radius(w)) if rho is None else float(rho)
+    if not rho > 0.0:
+        raise ValueError("waypoints must not all coincide (rho = 0): the relative fit is undefined")
     a12, alpha12 = float(x[0]), float(x[1])
     excess = _penalty_one(a12, alpha12)
     if excess != 0.0:
