@@ -329,6 +329,77 @@ def solve_multistart_lm(
     return {"solutions": found, "nfev": nfev, "starts": k}
 
 
+def _design_vectors(z: np.ndarray) -> np.ndarray:
+    """Vectorized :func:`_design_vector` (values only) for DE populations z (M, 13): column 12 is the
+    branch as a number in [0, 1] (< 0.5: the principal arc)."""
+    a12 = np.clip(1.0 / (1.0 + np.exp(-np.clip(z[:, 0], -700, 700))), _A12_MIN, 1.0 - _A12_MIN)
+    c = np.minimum(1.0, a12 / (1.0 - a12)) * _INSIDE
+    g = np.clip(c * np.sin(z[:, 1]), -1.0, 1.0)
+    alpha = np.where(z[:, 12] < 0.5, np.arcsin(g), np.pi - np.arcsin(g))
+    x = z[:, :12].copy()
+    x[:, 0], x[:, 1] = a12, alpha
+    return x
+
+
+def solve_de(
+    w,
+    *,
+    timing,
+    frame,
+    delta,
+    rng,
+    budget,
+    x0,
+    n_solutions=1,
+    popsize: int = 15,
+    maxiter: int = 400,
+    polish_nfev: int = 2000,
+) -> dict:
+    """scipy's differential evolution over Gate-1-safe coordinates in the waypoints' canonical frame
+    (centroid 0, rho 1), the population scored in one batched ``fit`` call per generation; the best
+    member is then polished by ``lm`` (and says so in ``polished``). ``budget`` counts both."""
+    from scipy.optimize import differential_evolution
+
+    canon = P.canonicalize(w)
+    wc = canon.points
+    lo = np.r_[-3.0, -math.pi, math.log(0.2), -1.5, -1.5, -1.5, -math.pi, -math.pi, -math.pi, -5.0, -5.0, -5.0, 0.0]
+    hi = np.r_[3.0, math.pi, math.log(20.0), 1.5, 1.5, 1.5, math.pi, math.pi, math.pi, 5.0, 5.0, 5.0, 1.0]
+    if frame == "base":  # no pose: scale 1, identity rotation, no shift (the scorer ignores them)
+        wc = w
+        lo[2:3], hi[2:3] = 0.0, 0.0
+        lo[6:12], hi[6:12] = 0.0, 0.0
+    dim = len(lo)
+    keep = hi > lo
+    evals = [0]
+
+    def score(zt: np.ndarray) -> np.ndarray:  # (k, M) -> (M,), DE's vectorized call
+        z = np.tile(lo, (zt.shape[1], 1))
+        z[:, keep] = zt.T
+        evals[0] += z.shape[0]
+        with np.errstate(all="ignore"):
+            f = P.fit(_design_vectors(z), wc, timing, frame, delta=delta).fit
+        return np.where(np.isfinite(f), f, 1e6)
+
+    pop = popsize * int(keep.sum())
+    gens = maxiter if budget is None else max(1, min(maxiter, int(budget) // pop - 1))
+    gen = np.random.default_rng(rng)
+    res = differential_evolution(
+        score, list(zip(lo[keep], hi[keep], strict=True)), popsize=popsize, maxiter=gens, tol=1e-12,
+        polish=False, vectorized=True, updating="deferred", seed=gen,
+    )  # fmt: skip
+    z = np.tile(lo, (1, 1))
+    z[:, keep] = res.x
+    x = _design_vectors(z)[0]
+    if frame == "world":
+        x = canon.vector_to_world(x)
+    nfev = evals[0]
+    rest = math.inf if budget is None else int(budget) - nfev
+    if rest > 0:
+        x, used = _lm(w, x, timing, frame, delta, int(min(polish_nfev, rest)))
+        nfev += used
+    return {"solutions": [_solution(x, w, timing, frame, delta)], "nfev": nfev, "starts": 1, "polished": rest > 0}
+
+
 def path_methods() -> list[str]:
     """The path-synthesis method names (``synthesize_path(method=...)``), from the shared registry."""
     from .registry import PATH_PREFIX, methods

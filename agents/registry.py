@@ -104,6 +104,7 @@ _M = [
     Method("sb3_sac+lm", prior.then_local(prior.solve_sb3_sac), "prior", "SB3 SAC prior, then LM", "sb3", **_V, display=3),
     Method("path:lm", path_synthesis.solve_lm, "local", "LM from x0 in Gate-1-safe coordinates, phases projected out", tasks=("path",), display=0),
     Method("path:multistart_lm", path_synthesis.solve_multistart_lm, "search", "LM from random starts until n_solutions distinct solutions", tasks=("path",), display=1),
+    Method("path:de", path_synthesis.solve_de, "search", "scipy DE on the batched scorer (canonical frame), then LM polish", tasks=("path",), display=2),
 ]  # fmt: skip
 REGISTRY: dict[str, Method] = {m.name: m for m in _M}
 

@@ -102,7 +102,7 @@ def test_bad_inputs_are_clear_errors():
         agents.synthesize_path(pts, n_solutions=0)
     with pytest.raises(ValueError, match="unknown option"):
         agents.synthesize_path(pts, bogus=1)
-    assert agents.path_methods() == ["lm", "multistart_lm"]
+    assert agents.path_methods() == ["lm", "multistart_lm", "de"]
 
 
 def test_designer_session_csv_to_design_file_to_views(tmp_path, capsys):
@@ -144,3 +144,14 @@ def test_path_methods_live_in_the_shared_registry():
     assert not set(names) & set(agents.methods())  # synthesize() (the paper's task) does not list them
     with pytest.raises(ValueError, match="unknown method 'path:lm'"):
         agents.synthesize(np.zeros((3, 7)), "path:lm", c99=41.0)
+
+
+def test_de_counts_its_budget_and_polishes(problems):
+    """DE is a baseline here (measured: fits ~1e-2 on generated N = 6 problems even at 290k evaluations):
+    check the mechanics, the evaluation count inside the budget, and a valid, scored design."""
+    w = problems.waypoints[0]
+    r = agents.synthesize_path(w, "de", rng=0, budget=6000, popsize=5)
+    assert r.nfev <= 6000
+    assert r.extras["starts"] == 1
+    assert np.isfinite(r.fit)
+    np.testing.assert_allclose(P.fit(r.design, w).fit, r.fit, rtol=0, atol=0)  # scored as returned
