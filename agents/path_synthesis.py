@@ -368,7 +368,6 @@ def solve_de(
         wc = w
         lo[2:3], hi[2:3] = 0.0, 0.0
         lo[6:12], hi[6:12] = 0.0, 0.0
-    dim = len(lo)
     keep = hi > lo
     evals = [0]
 
