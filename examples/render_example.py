@@ -17,7 +17,7 @@ from ocon_viz.render import write_animation
 root = Path(__file__).resolve().parents[1]
 contents = design_file.read(root / "examples" / "example_design.json")
 docs = root / "docs"
-write_animation(contents, docs / "example.gif", n_frames=30, fps=10, size=4.0, dpi=64)
+write_animation(contents, docs / "example.gif", n_frames=30, fps=10, size=5.0, dpi=72)
 with tempfile.TemporaryDirectory() as tmp:
     page = write_html(contents, Path(tmp) / "example.html")
     load = browser.screenshot(page, docs / "example_page.png")
