@@ -86,7 +86,7 @@ def measure(n_steps: int = 20_000, batch: int = 100_000, repeats: int = 3) -> di
     env = gym.make("Bennett-v0")
     env.reset(seed=0)
     base = env.unwrapped
-    c99, wp, theta = base.c99, base._wp.copy(), base._theta.copy()
+    c99, wp, theta = base.c99, base.target_waypoints, base.target_theta
     env.close()
 
     # one proposal at a time: what every fixed-phase env step pays for scoring (the scalar scorer)

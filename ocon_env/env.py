@@ -376,6 +376,17 @@ class BennettEnv(gym.Env):
     def close(self):
         self._active = False
 
+    @property
+    def target_waypoints(self) -> np.ndarray | None:
+        """The current episode's waypoint positions (N, 3), normalized units (a copy; None before reset)."""
+        return None if self._wp is None else self._wp.copy()
+
+    @property
+    def target_theta(self) -> np.ndarray | None:
+        """The current episode's waypoint driving angles (N,) for the fixed-phase scorer (a copy), else None."""
+        theta = getattr(self, "_theta", None)
+        return None if theta is None else np.array(theta, dtype=np.float64)
+
     # -- episode set-up -------------------------------------------------------------------------
 
     def _score(self, a12n: float, alpha12: float, targets: np.ndarray) -> tuple[float, bool]:

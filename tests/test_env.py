@@ -453,3 +453,14 @@ def test_docstring_example_runs():
 
     result = doctest.testmod(ocon_env.env, optionflags=doctest.ELLIPSIS)
     assert result.attempted >= 5 and result.failed == 0
+
+
+def test_target_accessors_are_copies(tiny):
+    env = make(tiny)
+    assert env.unwrapped.target_waypoints is None
+    env.reset(seed=0)
+    wp = env.unwrapped.target_waypoints
+    assert wp.shape == (env.unwrapped.n_waypoints, 3)
+    wp[:] = 0.0  # a copy: the episode's target is untouched
+    assert np.abs(env.unwrapped.target_waypoints).max() > 0
+    np.testing.assert_array_equal(env.unwrapped.target_theta, ocon_env.features.waypoint_angles(3))
