@@ -19,9 +19,18 @@ import torch
 from torch.nn import functional as torch_functional
 
 
+_SQRT_HALF = np.float32(math.sqrt(0.5))
+_SMALL = 8192  # elements: below, scipy's erf ufunc (16 ns an element, ~1 us a call) beats a torch round trip
+# (~15 us a call); above, torch's vectorized erf wins
+
+
 def _gelu(x: np.ndarray) -> np.ndarray:
-    # torch's own (vectorized erf) GELU on a zero-copy view: scipy's erf costs 16 ns an element, 10x more
-    return torch_functional.gelu(torch.from_numpy(x)).numpy()
+    """Exact (erf) GELU, as nn.GELU(), in float32."""
+    if x.size <= _SMALL:
+        from scipy.special import erf
+
+        return (0.5 * x * (1.0 + erf(x * _SQRT_HALF))).astype(np.float32, copy=False)
+    return torch_functional.gelu(torch.from_numpy(np.ascontiguousarray(x))).numpy()
 
 
 class _Linear:
