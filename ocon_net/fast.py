@@ -18,7 +18,6 @@ import numpy as np
 import torch
 from torch.nn import functional as torch_functional
 
-
 _SQRT_HALF = np.float32(math.sqrt(0.5))
 _SMALL = 8192  # elements: below, scipy's erf ufunc (16 ns an element, ~1 us a call) beats a torch round trip
 # (~15 us a call); above, torch's vectorized erf wins
