@@ -166,7 +166,7 @@ def test_load_rejects_bad_files(tmp_path, small):
         D.load(tmp_path / "text.npz")
     truncated = tmp_path / "trunc.npz"
     truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="truncated or corrupted"):
         D.load(truncated)
     _rewrite(good, tmp_path / "nofield.npz", drop="velocity.npy")
     with pytest.raises(ValueError, match="missing"):

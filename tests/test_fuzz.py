@@ -191,7 +191,7 @@ def test_synthesize_unknown_method_and_bad_budget():
     with pytest.raises(ValueError, match="analytic"):
         agents.synthesize(w, method="gradient-descent-please")
     for budget in (-3, 1.5, np.nan, "many"):
-        with pytest.raises(ValueError):
+        with pytest.raises(ValueError, match="budget must be a non-negative integer"):
             agents.synthesize(w, method="de", budget=budget)
     res = agents.synthesize(w, method="de", budget=0, rng=0)
     assert not res.success and np.isfinite(res.a12) and res.message

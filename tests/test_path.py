@@ -108,9 +108,9 @@ def test_design_validation_names_the_field(kwargs, field):
 
 def test_design_is_frozen():
     d = P.Design(0.7, 0.1)
-    with pytest.raises(AttributeError):
+    with pytest.raises(AttributeError, match="cannot assign to field 'a12'"):
         d.a12 = 0.5
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="read-only"):
         d.point[0] = 1.0  # read-only array
 
 
