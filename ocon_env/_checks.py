@@ -44,3 +44,14 @@ def positive_int(name: str, value, minimum: int = 1) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
     return int(value)
+
+
+def finite_option_array(name: str, value) -> np.ndarray:
+    """An environment option as a finite float64 array (a copy); ``ValueError`` naming the option otherwise."""
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"option {name!r} must be a numeric array, got {type(value).__name__}") from None
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"option {name!r} must be finite; it holds NaN or Inf")
+    return arr

@@ -16,6 +16,7 @@ from gymnasium import spaces
 from . import dataset as D
 from . import features as F
 from . import scoring
+from ._checks import finite_option_array
 
 A12N_MIN = 1e-4
 """Smallest normalized a12 an action can propose (action channel 0 = -1); the data start at 8.6e-4."""
@@ -427,7 +428,7 @@ class BennettEnv(gym.Env):
         true = index = None
         features = None
         if "waypoints" in options:
-            wp = _finite_array("waypoints", options["waypoints"])
+            wp = finite_option_array("waypoints", options["waypoints"])
             if wp.shape not in ((n, 7), (n, 3)):
                 raise ValueError(f"waypoints must have shape ({n}, 7) or ({n}, 3) (n_waypoints={n}), got {wp.shape}")
             if wp.shape[1] == 3:
@@ -478,7 +479,7 @@ class BennettEnv(gym.Env):
         if "x0" in options:
             if self.horizon == 1:
                 raise ValueError("the 'x0' option (first proposal) needs refinement mode (horizon > 1)")
-            x0 = _finite_array("x0", options["x0"])
+            x0 = finite_option_array("x0", options["x0"])
             if x0.shape != (2,):
                 raise ValueError(f"x0 must be (a12n, alpha12), shape (2,), got {x0.shape}")
             if not A12N_MIN <= x0[0] <= A12N_MAX:
@@ -660,13 +661,3 @@ def _finite_scalar(name: str, value) -> float:
     if not math.isfinite(float(arr)):
         raise ValueError(f"option {name!r} must be finite, got {float(arr)}")
     return float(arr)
-
-
-def _finite_array(name: str, value) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"option {name!r} must be a numeric array, got {type(value).__name__}") from None
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"option {name!r} must be finite; it holds NaN or Inf")
-    return arr

@@ -14,6 +14,7 @@ from gymnasium import spaces
 
 from . import path as P
 from . import path_data as PD
+from ._checks import finite_option_array
 
 A12_MIN, A12_MAX = 0.01, 0.99
 """a12 range of the action (channel 0, linear); the generator's a12 lies in [0.02, 0.98]."""
@@ -455,7 +456,7 @@ class BennettPathEnv(gym.Env):
                 wp = clean_b + (wp - clean) @ d.rotation / d.scale  # the same noise, in base units
                 clean, x = clean_b, base.to_vector()
             return dict(wp=wp, clean=clean if self.noise_std > 0 else None, theta=theta, x=x)
-        wp = _finite_array("waypoints", options["waypoints"])
+        wp = finite_option_array("waypoints", options["waypoints"])
         if wp.shape != (n, 3):
             raise ValueError(f"waypoints must have shape ({n}, 3) (n_waypoints={n}), got {wp.shape}")
         if P.waypoint_radius(wp) <= 0:
@@ -466,7 +467,7 @@ class BennettPathEnv(gym.Env):
         if self.timing == "timed":
             if "delta" not in options:
                 raise ValueError("timing='timed' needs the 'delta' option (N prescribed theta1 offsets)")
-            theta = _finite_array("delta", options["delta"])
+            theta = finite_option_array("delta", options["delta"])
             if theta.shape != (n,):
                 raise ValueError(f"delta must have shape ({n},), got {theta.shape}")
         elif "delta" in options:
@@ -542,13 +543,3 @@ def _as_action(action, n: int) -> np.ndarray:
             raise ValueError(f"action must be finite, got {u.tolist()}")
         raise ValueError(f"action must lie in the box [-1, 1]^{n}, got {u.tolist()}")
     return u
-
-
-def _finite_array(name: str, value) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"option {name!r} must be a numeric array, got {type(value).__name__}") from None
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"option {name!r} must be finite; it holds NaN or Inf")
-    return arr
