@@ -29,9 +29,8 @@ def _best(fn, repeats: int) -> float:
 
 
 def measure(batch: int = 4096, n_steps: int = 3000, repeats: int = 3) -> dict:
-    import gymnasium as gym
-
     import ocon_env  # noqa: F401  (registers BennettPath-v0)
+    from benchmarks.env_speed import one_shot_episodes
     from ocon_env import path as P
     from ocon_env import path_data as PD
 
@@ -62,16 +61,7 @@ def measure(batch: int = 4096, n_steps: int = 3000, repeats: int = 3) -> dict:
     t_one = _best(singles(P.fit_one), repeats) / len(x1)
     t_one_batched = _best(singles(P.fit), repeats) / len(x1)
 
-    env = gym.make("BennettPath-v0", n_waypoints=6)
-    env.reset(seed=0)
-    env.action_space.seed(0)
-    actions = [env.action_space.sample() for _ in range(256)]
-
-    def run():
-        for i in range(n_steps):
-            env.reset()
-            env.step(actions[i & 255])
-
+    env, run = one_shot_episodes(n_steps, "BennettPath-v0", n_waypoints=6)
     t_env = _best(run, repeats)
     return {
         "fit_per_s": batch / t_fit,

@@ -35,9 +35,10 @@ def _best_rate(fn, count: int, repeats: int) -> float:
     return count / best
 
 
-def _one_shot_episodes(n_steps: int, **kw):
-    """(env, run): ``run()`` plays ``n_steps`` one-shot episodes (reset + step) with fixed sampled actions."""
-    env = gym.make("Bennett-v0", **kw)
+def one_shot_episodes(n_steps: int, env_id: str = "Bennett-v0", **kw):
+    """(env, run): ``run()`` plays ``n_steps`` one-shot episodes (reset + step) of ``gym.make(env_id, **kw)``
+    with fixed sampled actions (shared by this benchmark and ``benchmarks.bench_path``)."""
+    env = gym.make(env_id, **kw)
     env.reset(seed=0)
     env.action_space.seed(0)
     actions = [env.action_space.sample() for _ in range(256)]
@@ -51,7 +52,7 @@ def _one_shot_episodes(n_steps: int, **kw):
 
 
 def _one_shot_rate(n_steps: int, repeats: int, **kw) -> float:
-    env, run = _one_shot_episodes(n_steps, **kw)
+    env, run = one_shot_episodes(n_steps, **kw)
     rate = _best_rate(run, n_steps, repeats)
     env.close()
     return rate
@@ -98,7 +99,7 @@ def measure(n_steps: int = 20_000, batch: int = 100_000, repeats: int = 3) -> di
             scoring.fit_one(a12n, alpha12, wp, c99, theta=theta)
 
     # timed alternately, so both see the same load on a shared machine
-    env, episodes = _one_shot_episodes(n_steps)
+    env, episodes = one_shot_episodes(n_steps)
 
     episodes(), single()  # burn-in
     t_env = t_single = np.inf
