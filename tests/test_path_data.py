@@ -223,3 +223,22 @@ def test_cli_generate_task_path(tmp_path, capsys):
     assert main(["data", "info", str(out)]) == 0
     text = capsys.readouterr().out
     assert "near_circular" in text and "path problems" in text
+
+
+# The fixed sets' first designs and the sum of |waypoints| over each set, recorded when the sets were fixed
+# (2026-12-15). The generator is float64 numpy; another CPU's libm may differ in the last ulp, which moves
+# these by ~1e-15 relative, so they are compared at 1e-12: any change to the distribution, the seeds, the
+# gates or the order of draws moves them by O(1).
+FIXED = {
+    "val": ([0.7176219093085477, 0.4481434946722143, -1.6083198801202538], 18331.752479989456),
+    "test": ([0.7814286085337667, 5.39619405897857, 1.967633696598217], 18750.51685784218),
+}
+
+
+@pytest.mark.parametrize("split", sorted(FIXED))
+def test_fixed_sets_are_the_recorded_ones(split):
+    s = PD.problem_set(split)
+    head, total = FIXED[split]
+    assert len(s) == 500
+    np.testing.assert_allclose(s.x[0, :3], head, rtol=1e-12)
+    np.testing.assert_allclose(np.abs(s.waypoints).sum(), total, rtol=1e-12)
