@@ -20,8 +20,9 @@ coupler point q ~ N(0, 0.5^2) per axis and a uniform rotation, then sets the sca
 that the start's curve has the waypoints' centroid and RMS radius.
 
 Two designs are one solution when their curves coincide: symmetric Hausdorff distance over the cycle
-<= 1e-6 rho (DESIGN.md section 8). Not yet here (issue 11): DE / CMA-ES / dual annealing for paths, the
-O-ConNet prior for paths, SB3 agents and the atlas on BennettPath-v0, and the path protocols of the bench.
+<= 1e-6 rho (DESIGN.md section 8). ``de`` is scipy's differential evolution over the same coordinates,
+then ``lm``. Not yet here (issue 11): CMA-ES and dual annealing for paths, the O-ConNet prior for paths,
+SB3 agents and the atlas on BennettPath-v0, and the path protocols of the bench.
 """
 
 from __future__ import annotations
@@ -46,21 +47,29 @@ _A12_MIN = 1e-6
 # -- the Gate-1-safe parametrization ----------------------------------------------------------------------
 
 
+def _shape_terms(u, v) -> tuple:
+    """(a12, c, dc/da12, g = c sin v) of the Gate-1-safe coordinates, for arrays: the one formula."""
+    a12 = np.clip(1.0 / (1.0 + np.exp(-np.clip(u, -700.0, 700.0))), _A12_MIN, 1.0 - _A12_MIN)
+    a23 = 1.0 - a12
+    below = a12 < a23
+    c = np.where(below, a12 / a23, 1.0) * _INSIDE  # strictly inside Gate 1, whatever the rounding
+    dc = np.where(below, 1.0 / a23**2, 0.0) * _INSIDE
+    return a12, c, dc, np.clip(c * np.sin(v), -1.0, 1.0)
+
+
+def _alpha12(g, principal):
+    """alpha12 on the principal arc (cos >= 0) or its twin pi - alpha12."""
+    return np.where(principal, np.arcsin(g), np.pi - np.arcsin(g))
+
+
 def _shape(u: float, v: float, branch: int) -> tuple[float, float, np.ndarray]:
     """(a12, alpha12, d(a12, alpha12)/d(u, v) (2, 2)) of the Gate-1-safe coordinates."""
-    a12 = 1.0 / (1.0 + math.exp(-min(max(u, -700.0), 700.0)))
-    a12 = min(max(a12, _A12_MIN), 1.0 - _A12_MIN)
+    a12, c, dc, g = (float(t) for t in _shape_terms(u, v))
     da = a12 * (1.0 - a12)
-    a23 = 1.0 - a12
-    c, dc = (a12 / a23, 1.0 / a23**2) if a12 < a23 else (1.0, 0.0)
-    c, dc = c * _INSIDE, dc * _INSIDE  # strictly inside Gate 1, whatever the rounding
-    g = c * math.sin(v)
-    g = min(max(g, -1.0), 1.0)
     root = math.sqrt(max(1.0 - g * g, 1e-24))
     sign = 1.0 if branch == 0 else -1.0
-    alpha12 = math.asin(g) if branch == 0 else math.pi - math.asin(g)
     jac = np.array([[da, 0.0], [sign * math.sin(v) * dc * da / root, sign * c * math.cos(v) / root]])
-    return a12, alpha12, jac
+    return a12, float(_alpha12(g, branch == 0)), jac
 
 
 def _coordinates(x: np.ndarray) -> tuple[np.ndarray, int]:
@@ -133,13 +142,13 @@ class PathResult:
 class _Objective:
     """Residuals / rho and their Jacobian in Gate-1-safe coordinates, with an exact evaluation count."""
 
-    def __init__(self, waypoints, timing, frame, delta, branch, free):
+    def __init__(self, waypoints, timing, frame, delta, z0, branch, free):
         self.w, self.timing, self.frame, self.delta = waypoints, timing, frame, delta
+        self.z_fixed = z0.copy()  # the coordinates outside ``free`` stay at the start's values
         self.branch, self.free = branch, free  # free: indices of z that move (base frame: shape and q)
         self.rho = float(P.waypoint_radius(waypoints))
         self.nfev = 0
         self._key, self._out = None, None
-        self.z_fixed = None
 
     def _eval(self, zf: np.ndarray):
         key = zf.tobytes()
@@ -184,8 +193,7 @@ def _lm(w, x0, timing, frame, delta, max_nfev: int) -> tuple[np.ndarray, int]:
 
     z0, branch = _coordinates(np.asarray(x0, dtype=np.float64))
     free = np.arange(12) if frame == "world" else np.array([0, 1, 3, 4, 5])
-    obj = _Objective(w, timing, frame, delta, branch, free)
-    obj.z_fixed = z0.copy()
+    obj = _Objective(w, timing, frame, delta, z0, branch, free)
     m = 3 * len(w)
     method = "lm" if m >= len(free) else "trf"
     try:
@@ -211,9 +219,7 @@ def _random_start(w: np.ndarray, rng: np.random.Generator, frame: str) -> np.nda
     x, _ = _design_vector(z, int(rng.integers(2)))
     if frame == "base":
         return x
-    quat = rng.normal(size=4)
-    quat /= np.linalg.norm(quat)
-    x[6:9] = P.rotation_vector(_quat_matrix(quat))
+    x[6:9] = P.quaternion_rotation_vector(rng.normal(size=4))
     base = x.copy()
     base[2], base[6:] = 0.0, 0.0
     curve = P.Design.from_vector(base).trace(np.linspace(0.0, 2.0 * math.pi, 64, endpoint=False))
@@ -223,17 +229,6 @@ def _random_start(w: np.ndarray, rng: np.random.Generator, frame: str) -> np.nda
     x[2] = math.log(s)
     x[9:12] = w.mean(0) - s * P.rotation_matrix(x[6:9]) @ centre
     return x
-
-
-def _quat_matrix(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def curve_distance(a: P.Design, b: P.Design) -> float:
@@ -332,12 +327,9 @@ def solve_multistart_lm(
 def _design_vectors(z: np.ndarray) -> np.ndarray:
     """Vectorized :func:`_design_vector` (values only) for DE populations z (M, 13): column 12 is the
     branch as a number in [0, 1] (< 0.5: the principal arc)."""
-    a12 = np.clip(1.0 / (1.0 + np.exp(-np.clip(z[:, 0], -700, 700))), _A12_MIN, 1.0 - _A12_MIN)
-    c = np.minimum(1.0, a12 / (1.0 - a12)) * _INSIDE
-    g = np.clip(c * np.sin(z[:, 1]), -1.0, 1.0)
-    alpha = np.where(z[:, 12] < 0.5, np.arcsin(g), np.pi - np.arcsin(g))
+    a12, _, _, g = _shape_terms(z[:, 0], z[:, 1])
     x = z[:, :12].copy()
-    x[:, 0], x[:, 1] = a12, alpha
+    x[:, 0], x[:, 1] = a12, _alpha12(g, z[:, 12] < 0.5)
     return x
 
 
@@ -435,7 +427,7 @@ def synthesize_path(
         :class:`PathResult` (a list of them for a batch): best design, its fit and theta, success
         (fit <= 1e-9), the distinct solutions best first, evaluations and wall time.
     """
-    from .registry import PATH_PREFIX, get_method
+    from .registry import PATH_PREFIX, _check_options, get_method
 
     try:
         entry = get_method(PATH_PREFIX + str(method), task="path")
@@ -462,13 +454,8 @@ def synthesize_path(
     unknowns = (12 if frame == "world" else 5) + (len(w) if timing != "timed" else 1)
     if len(w) < 3:
         raise ValueError(f"path synthesis needs at least 3 waypoints, got {len(w)}")
+    _check_options(entry, options)
     fn = entry.solve
-    import inspect
-
-    allowed = {k for k, p in inspect.signature(fn).parameters.items() if p.kind is inspect.Parameter.KEYWORD_ONLY}
-    bad = sorted(set(options) - allowed)
-    if bad:
-        raise ValueError(f"path method {method!r}: unknown option(s) {bad}")
     P.fit(np.r_[0.3, 0.3, np.zeros(10)], w, timing, frame, delta=delta)  # validates w, timing, delta, rho
     t0 = time.perf_counter()
     out = fn(w, timing=timing, frame=frame, delta=delta, rng=rng, budget=budget, x0=x0,
@@ -497,5 +484,5 @@ def synthesize_path(
         method=method,
         timing=timing,
         frame=frame,
-        extras={"starts": out["starts"]},
+        extras={k: v for k, v in out.items() if k not in ("solutions", "nfev")},  # starts, polished, ...
     )

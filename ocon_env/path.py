@@ -121,6 +121,19 @@ def _right_jacobian(r: np.ndarray) -> np.ndarray:
     return np.eye(3) - b[..., None, None] * k + c[..., None, None] * (k @ k)
 
 
+def quaternion_rotation_vector(quat) -> np.ndarray:
+    """Rotation vectors (..., 3) of quaternions (..., 4) (w, x, y, z; normalized here), angle in [0, pi].
+
+    A normalized Gaussian 4-vector is a uniform rotation: the generator and random starts draw that way.
+    """
+    quat = np.asarray(quat, dtype=np.float64)
+    quat = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
+    quat = quat * np.where(quat[..., :1] < 0, -1.0, 1.0)  # w >= 0: rotation angle in [0, pi]
+    vnorm = np.linalg.norm(quat[..., 1:], axis=-1)
+    angle = 2.0 * np.arctan2(vnorm, quat[..., 0])
+    return quat[..., 1:] * np.where(vnorm > 0, angle / np.maximum(vnorm, 1e-300), 0.0)[..., None]
+
+
 def rotation_vector(matrix) -> np.ndarray:
     """The rotation vector (..., 3) of proper rotation(s) (..., 3, 3), |r| <= pi, exact to round-off.
 

@@ -213,11 +213,7 @@ def _draw_block(rng, size: int, c: ProblemConfig):
         theta = np.mod(start[:, None] + span[:, None] * np.sort(rng.uniform(0.0, 1.0, (size, n)), axis=1), _TWO_PI)
     ok1 = K.alpha23(a12, alpha12)[1]
     counts = {"drawn": size, "gate1_rejected_no_real_alpha23": int(np.sum(~ok1))}
-    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
-    quat *= np.where(quat[:, :1] < 0, -1.0, 1.0)  # w >= 0: rotation angle in [0, pi]
-    vnorm = np.linalg.norm(quat[:, 1:], axis=1)
-    angle = 2.0 * np.arctan2(vnorm, quat[:, 0])
-    rotvec = quat[:, 1:] * np.where(vnorm > 0, angle / np.maximum(vnorm, 1e-300), 0.0)[:, None]
+    rotvec = P.quaternion_rotation_vector(quat)
     x = np.column_stack([a12, alpha12, log_s, q, rotvec, t])[ok1]
     theta = theta[ok1]
     circ = _circularity(x)

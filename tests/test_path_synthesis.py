@@ -54,8 +54,7 @@ def test_variable_projection_gradient_is_exact(problems):
     """J^T r of the projected Jacobian is the exact gradient of 0.5 |r|^2 (the phases at their nearest points)."""
     w, x = problems.waypoints[0], problems.x[0] + 0.02
     z0, branch = S._coordinates(x)
-    obj = S._Objective(w, "free", "world", None, branch, np.arange(12))
-    obj.z_fixed = z0.copy()
+    obj = S._Objective(w, "free", "world", None, z0, branch, np.arange(12))
     g = obj.jacobian(z0).T @ obj.residuals(z0)
     h, fd = 1e-6, np.zeros(12)
     for k in range(12):
