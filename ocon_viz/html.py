@@ -31,10 +31,10 @@ def _plotly():
     return go
 
 
-def _segments(starts: np.ndarray, ends: np.ndarray) -> tuple[list, list, list]:
-    """x, y, z lists of separate segments (None between them: one trace, many bars)."""
+def _segments(segments: np.ndarray) -> tuple[list, list, list]:
+    """x, y, z lists of separate segments (K, 2, 3), None between them: one trace, many bars."""
     xs, ys, zs = [], [], []
-    for a, b in zip(starts, ends, strict=True):
+    for a, b in segments:
         xs += [a[0], b[0], None]
         ys += [a[1], b[1], None]
         zs += [a[2], b[2], None]
@@ -43,26 +43,21 @@ def _segments(starts: np.ndarray, ends: np.ndarray) -> tuple[list, list, list]:
 
 def _moving_traces(go, p: scene.Pose, i: int, axis_len: float) -> list:
     """The traces that move with theta1: links, joint axes, coupler triangle and point, at pose i."""
-    j, q = p.joints[i], p.coupler[i]
-    traces = []
-    for k in range(4):
-        a, b = j[k], j[(k + 1) % 4]
-        traces.append(
-            go.Scatter3d(
-                x=[a[0], b[0]],
-                y=[a[1], b[1]],
-                z=[a[2], b[2]],
-                mode="lines+markers",
-                line=dict(color=LINK_COLOURS[k], width=10),
-                marker=dict(size=4, color="black"),
-                name=f"link {k + 1}{(k + 1) % 4 + 1}",
-                showlegend=True,
-            )
+    traces = [
+        go.Scatter3d(
+            x=ab[:, 0],
+            y=ab[:, 1],
+            z=ab[:, 2],
+            mode="lines+markers",
+            line=dict(color=LINK_COLOURS[k], width=10),
+            marker=dict(size=4, color="black"),
+            name=f"link {k + 1}{(k + 1) % 4 + 1}",
         )
-    half = 0.5 * axis_len * p.axes[i]
-    x, y, z = _segments(j - half, j + half)
+        for k, ab in enumerate(p.links(i))
+    ]
+    x, y, z = _segments(p.axis_segments(i, axis_len))
     traces.append(go.Scatter3d(x=x, y=y, z=z, mode="lines", line=dict(color="gray", width=5), name="joint axes"))
-    tri = np.stack([j[1], q, j[2], j[1]])
+    tri = p.coupler_triangle(i)
     traces.append(
         go.Scatter3d(
             x=tri[:, 0],
@@ -73,6 +68,7 @@ def _moving_traces(go, p: scene.Pose, i: int, axis_len: float) -> list:
             name="coupler (link 23)",
         )
     )
+    q = p.coupler[i]
     traces.append(
         go.Scatter3d(
             x=[q[0]],

@@ -24,6 +24,21 @@ class Pose:
     axes: np.ndarray  # (F, 4, 3) unit joint-axis directions
     coupler: np.ndarray  # (F, 3) the traced point
 
+    def links(self, i: int) -> np.ndarray:
+        """(4, 2, 3) end points of links 12, 23, 34, 41 at pose i."""
+        j = self.joints[i]
+        return np.stack([j, np.roll(j, -1, axis=0)], axis=1)
+
+    def axis_segments(self, i: int, length: float) -> np.ndarray:
+        """(4, 2, 3) joint-axis segments of ``length`` centred on the joints at pose i."""
+        half = 0.5 * length * self.axes[i]
+        return np.stack([self.joints[i] - half, self.joints[i] + half], axis=1)
+
+    def coupler_triangle(self, i: int) -> np.ndarray:
+        """(4, 3) closed triangle J2 - coupler point - J3: the coupler link the point is fixed to."""
+        j = self.joints[i]
+        return np.stack([j[1], self.coupler[i], j[2], j[1]])
+
 
 def pose(design: Design, theta1) -> Pose:
     """Joint points, joint axes and coupler point at each theta1 (any 1-d array of angles)."""
