@@ -13,9 +13,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 
-def temp_path(path: Path) -> Path:
-    """The temporary name this process writes ``path`` under."""
-    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
+def temp_path(path: Path, keep_suffix: bool = False) -> Path:
+    """The temporary name this process writes ``path`` under; ``keep_suffix`` repeats the target's suffix
+    at the end, for writers that choose the format from it (matplotlib's animation writers)."""
+    return path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix if keep_suffix else ''}")
 
 
 def _alive(pid: int) -> bool:
@@ -29,8 +30,9 @@ def _alive(pid: int) -> bool:
 
 
 def sweep_stale(path: Path) -> list[Path]:
-    """Remove ``.NAME.PID.tmp`` leftovers of ``path`` whose writer process no longer runs; returns them."""
-    pattern = re.compile(rf"^\.{re.escape(path.name)}\.(\d+)\.tmp$")
+    """Remove ``.NAME.PID.tmp`` (or ``.NAME.PID.tmp.SUFFIX``) leftovers of ``path`` whose writer process no
+    longer runs; returns them."""
+    pattern = re.compile(rf"^\.{re.escape(path.name)}\.(\d+)\.tmp({re.escape(path.suffix)})?$")
     removed = []
     if not path.parent.is_dir():
         return removed
@@ -42,12 +44,13 @@ def sweep_stale(path: Path) -> list[Path]:
     return removed
 
 
-def write_atomic(path, write: Callable[[Path], None]) -> Path:
-    """Call ``write(tmp)`` to fill a temporary file, then rename it over ``path``; sweep stale leftovers first."""
+def write_atomic(path, write: Callable[[Path], None], keep_suffix: bool = False) -> Path:
+    """Call ``write(tmp)`` to fill a temporary file, then rename it over ``path``; sweep stale leftovers first.
+    ``keep_suffix``: the temporary name ends in ``path``'s suffix (:func:`temp_path`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     sweep_stale(path)
-    tmp = temp_path(path)
+    tmp = temp_path(path, keep_suffix)
     try:
         write(tmp)
         os.replace(tmp, path)

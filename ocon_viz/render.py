@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ocon_env.design_file import DesignFile
-from ocon_env.files import temp_path, write_atomic
+from ocon_env.files import write_atomic
 
 from . import scene
 from .html import LINK_COLOURS
@@ -44,15 +44,12 @@ def _figure(contents: DesignFile, p: scene.Pose, size: float):
     axis_len = scene.axis_length(design)
 
     def draw(i: int):
-        j, q = p.joints[i], p.coupler[i]
-        for k, line in enumerate(links):
-            a, b = j[k], j[(k + 1) % 4]
-            line.set_data_3d([a[0], b[0]], [a[1], b[1]], [a[2], b[2]])
-        for k, line in enumerate(axes_lines):
-            a, b = j[k] - 0.5 * axis_len * p.axes[i, k], j[k] + 0.5 * axis_len * p.axes[i, k]
-            line.set_data_3d([a[0], b[0]], [a[1], b[1]], [a[2], b[2]])
-        t = np.stack([j[1], q, j[2]])
-        tri.set_data_3d(t[:, 0], t[:, 1], t[:, 2])
+        for line, ab in zip(links, p.links(i), strict=True):
+            line.set_data_3d(*ab.T)
+        for line, ab in zip(axes_lines, p.axis_segments(i, axis_len), strict=True):
+            line.set_data_3d(*ab.T)
+        tri.set_data_3d(*p.coupler_triangle(i)[:3].T)  # open: J2 - q - J3
+        q = p.coupler[i]
         point.set_data_3d([q[0]], [q[1]], [q[2]])
         ax.view_init(elev=22, azim=-60 + 360.0 * i / len(p.theta1))  # the scene turns once per cycle
         return [*links, *axes_lines, tri, point]
@@ -101,14 +98,13 @@ def write_animation(
     fig, draw = _figure(contents, scene.pose(contents.design, theta), size)
     anim = animation.FuncAnimation(fig, draw, frames=n_frames, blit=False)
     bar = tqdm(total=n_frames, desc=f"rendering {path.name}", unit="frame", disable=not progress)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temp_path(path).with_suffix(suffix)  # the writers pick the format from the suffix
     try:
-        anim.save(tmp, writer=writer, dpi=dpi, progress_callback=lambda i, n: bar.update(1))
-        tmp.replace(path)
+        write_atomic(
+            path,
+            lambda tmp: anim.save(tmp, writer=writer, dpi=dpi, progress_callback=lambda i, n: bar.update(1)),
+            keep_suffix=True,  # the writers pick the format from the suffix
+        )
     finally:
         bar.close()
         plt.close(fig)
-        if tmp.exists():
-            tmp.unlink()
     return path

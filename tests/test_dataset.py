@@ -232,3 +232,20 @@ def test_a12_norm_is_a_deprecated_alias_of_a12n(small):
     with pytest.warns(DeprecationWarning, match="Dataset.a12_norm is deprecated: use Dataset.a12n"):
         old = small.a12_norm
     assert old is small.a12n
+
+
+def test_stale_temporaries_with_the_target_suffix_are_swept(tmp_path):
+    """Writers that need the format suffix (animations) leave .NAME.PID.tmp.SUFFIX; those are swept too."""
+    import subprocess
+
+    from ocon_env.files import temp_path, write_bytes_atomic
+
+    target = tmp_path / "a.gif"
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    stale = tmp_path / f".a.gif.{dead.pid}.tmp.gif"
+    stale.write_bytes(b"half")
+    assert temp_path(target, keep_suffix=True).name.endswith(".tmp.gif")
+    write_bytes_atomic(target, b"GIF89a")
+    assert not stale.exists()
+    assert target.read_bytes() == b"GIF89a"
