@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._checks import as_finite
 from .files import write_bytes_atomic
 from .path import Design
 
@@ -90,26 +91,18 @@ class DesignFile:
 def _points(name: str, value) -> np.ndarray | None:
     if value is None:
         return None
-    try:
-        w = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be an (N, 3) array of numbers") from None
+    w = as_finite(name, value)
     if w.ndim != 2 or w.shape[1] != 3 or len(w) == 0:
         raise ValueError(f"{name} must have shape (N, 3), got {w.shape}")
-    if not np.all(np.isfinite(w)):
-        raise ValueError(f"{name} must be finite")
     return w
 
 
 def _vector(name: str, value) -> np.ndarray | None:
     if value is None:
         return None
-    try:
-        v = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a list of numbers") from None
-    if v.ndim != 1 or not np.all(np.isfinite(v)):
-        raise ValueError(f"{name} must be a finite (N,) list")
+    v = as_finite(name, value)
+    if v.ndim != 1:
+        raise ValueError(f"{name} must be a finite (N,) list, got shape {v.shape}")
     return v
 
 

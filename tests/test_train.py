@@ -199,9 +199,9 @@ def test_shipped_card_metrics_reproduce():
 
     model = load_pretrained()
     test = D.default().split("test")
-    got = summary(model.predict(test.features), test, with_kin=False)
-    exact = _float64_outputs(model, test.features)
     pred = model.predict(test.features)
+    got = summary(pred, test, with_kin=False)
+    exact = _float64_outputs(model, test.features)
     band = {
         "a12_mae": 4 * np.mean(np.abs(pred["a12n"] - exact["a12n"])),
         "alpha12_mae": 4 * np.mean(np.abs(wrap_angle(pred["alpha12"] - exact["alpha12"]))),
