@@ -78,24 +78,33 @@ def _register_path(sub) -> None:
     p.set_defaults(handler=_synthesize_path)
 
 
-def read_points(path: Path):
-    """(N, 3) points of a .npy, or of a .csv / .txt with one point a row (a non-numeric header is skipped)."""
+def read_table(path: Path):
+    """A 2-D float array from a .npy, or from a .csv / .txt with one row a line (comma or whitespace
+    separated, ``#`` comments and a non-numeric header line skipped). ``ValueError`` if it is not one."""
     import numpy as np
 
     if not path.is_file():
-        raise FileNotFoundError(f"no points file at {path}")
+        raise FileNotFoundError(f"no file at {path}")
     if path.suffix == ".npy":
-        pts = np.load(path, allow_pickle=False)
-    else:
-        text = path.read_text().replace(",", " ").splitlines()
-        rows = [line.split() for line in text if line.strip() and not line.lstrip().startswith("#")]
         try:
-            if rows and any(not _is_number(v) for v in rows[0]):
-                rows = rows[1:]  # a header
-            pts = np.array([[float(v) for v in r] for r in rows], dtype=np.float64)
-        except ValueError as exc:
-            raise ValueError(f"{path}: not a table of numbers ({exc})") from None
-    pts = np.asarray(pts, dtype=np.float64)
+            return np.atleast_2d(np.load(path, allow_pickle=False))
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"{path}: not a .npy array ({exc})") from None
+    text = path.read_text().replace(",", " ").splitlines()
+    rows = [line.split() for line in text if line.strip() and not line.lstrip().startswith("#")]
+    try:
+        if rows and any(not _is_number(v) for v in rows[0]):
+            rows = rows[1:]  # a header
+        return np.atleast_2d(np.array([[float(v) for v in r] for r in rows], dtype=np.float64))
+    except ValueError as exc:
+        raise ValueError(f"{path}: not a table of numbers ({exc})") from None
+
+
+def read_points(path: Path):
+    """(N, 3) finite points of a :func:`read_table` file (x, y, z a row)."""
+    import numpy as np
+
+    pts = np.asarray(read_table(path), dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise ValueError(f"{path}: points must be (N, 3) (x, y, z a row), got shape {pts.shape}")
     if not np.all(np.isfinite(pts)):
@@ -127,6 +136,7 @@ def _synthesize_path(ns: argparse.Namespace) -> int:
         return 0
     if ns.waypoints is None:
         raise ValueError("--waypoints FILE is required (the points the coupler point must pass through)")
+    _check_json_out(ns.out)
     pts = read_points(ns.waypoints)
     opts = {"starts": ns.starts, "progress": sys.stderr.isatty()} if ns.method == "multistart_lm" else {}
     res = agents.synthesize_path(
@@ -141,8 +151,6 @@ def _synthesize_path(ns: argparse.Namespace) -> int:
             f"  largest link / rho {sol.compactness:.3g}"
         )
     if ns.out is not None and res.design is not None:
-        if ns.out.suffix != ".json":
-            raise ValueError(f"--out must end in .json, got {ns.out.name}")
         contents = design_file.DesignFile(
             design=res.design, task="path", waypoints=pts, theta=res.theta, fit=float(res.fit),
             method=res.method, units=ns.units or None,
@@ -150,6 +158,12 @@ def _synthesize_path(ns: argparse.Namespace) -> int:
         design_file.write(ns.out, contents)
         print(f"wrote {ns.out}")
     return 0
+
+
+def _check_json_out(out: Path | None) -> None:
+    """``--out`` must name a .json design file; checked before any work is done."""
+    if out is not None and out.suffix != ".json":
+        raise ValueError(f"--out must end in .json, got {out.name}")
 
 
 def _write_design(ns: argparse.Namespace, res, waypoints, c99) -> None:
@@ -163,8 +177,6 @@ def _write_design(ns: argparse.Namespace, res, waypoints, c99) -> None:
 
     if res.batched:
         raise CLIError("--out writes the design of one problem; this target is a batch")
-    if ns.out.suffix != ".json":
-        raise CLIError(f"--out must end in .json, got {ns.out.name}")
     w = np.asarray(waypoints, dtype=np.float64).reshape(-1, np.shape(waypoints)[-1])
     theta = waypoint_angles(len(w)) if ns.phase == "fixed" else None
     c99 = float(default_c99() if c99 is None else c99)
@@ -197,14 +209,13 @@ def _options(items: list[str]) -> dict:
 
 
 def _target(ns):
-    import numpy as np
 
     from ocon_cli.main import CLIError
     from ocon_env import scoring
 
     if ns.waypoints is not None:
         try:
-            w = np.load(ns.waypoints) if ns.waypoints.suffix == ".npy" else np.loadtxt(ns.waypoints, ndmin=2)
+            w = read_table(ns.waypoints)
         except (OSError, ValueError) as exc:
             raise CLIError(f"cannot read waypoints from {ns.waypoints}: {exc}") from None
         return w, None, ns.c99
@@ -241,6 +252,7 @@ def _synthesize(ns: argparse.Namespace) -> int:
             m = agents.get_method(name)
             print(f"{name:<16} {m.kind:<10} {m.summary}")
         return 0
+    _check_json_out(ns.out)
     w, truth, c99 = _target(ns)
     res = agents.synthesize(
         w,
