@@ -92,9 +92,10 @@ def _metric_tolerances(model, a, b, feats, c99) -> tuple[dict, dict]:
     err = u32 - _float64_actions(model, obs)
 
     def figures(u):
-        q = A.quality(*decode_action(np.clip(u, -1.0, 1.0)), a, b, feats[..., :3], c99)
-        fit = S.waypoint_fit(*decode_action(np.clip(u, -1.0, 1.0)), feats[..., :3], c99)[0]
-        return q, fit
+        a12n, alpha12 = decode_action(np.clip(u, -1.0, 1.0))
+        return A.quality(a12n, alpha12, a, b, feats[..., :3], c99), S.waypoint_fit(a12n, alpha12, feats[..., :3], c99)[
+            0
+        ]
 
     base, fit = figures(u32)
     gen = np.random.default_rng(0)
