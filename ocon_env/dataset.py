@@ -35,6 +35,7 @@ import numpy as np
 
 from . import features as F
 from . import kinematics
+from .config_io import DictConfig
 from .files import write_atomic
 
 FORMAT_VERSION = 1
@@ -55,8 +56,10 @@ def _from_arrays(arrays: dict, c99: float, meta: dict) -> Dataset:
 
 
 @dataclass(frozen=True)
-class DatasetConfig:
+class DatasetConfig(DictConfig):
     """Everything that determines a dataset's bytes."""
+
+    KIND = "dataset config"  # names the config in from_dict's errors (a class attribute, not a field)
 
     grid_size: int = 263
     """Candidates per axis; 263 x 263 = 69,169 (the first interval of each union gets the extra point)."""
@@ -100,18 +103,6 @@ class DatasetConfig:
             raise ValueError(f"fractions must be non-negative and sum to 1, got {self.fractions}")
         if not 0 < self.cutoff < self.n_frames // 2:
             raise ValueError(f"cutoff must be in (0, n_frames/2), got {self.cutoff}")
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> DatasetConfig:
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(d) - names
-        if unknown:
-            raise ValueError(f"unknown dataset config field(s): {sorted(unknown)}")
-        conv = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-        return cls(**conv)
 
 
 @dataclass
@@ -360,8 +351,7 @@ def cache_dir() -> Path:
 def default(**overrides) -> Dataset:
     """The default paper dataset (or a variant by config overrides), generated and cached on first use."""
     config = dataclasses.replace(DatasetConfig(), **overrides)
-    key = hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
-    path = cache_dir() / f"bennett-v{FORMAT_VERSION}-{key}.npz"
+    path = cache_dir() / f"bennett-v{FORMAT_VERSION}-{config.key()}.npz"
     if path.is_file():
         try:
             return load(path)

@@ -27,7 +27,6 @@ Fixed sets: :data:`SETS` (``val``, ``test``: 500 problems each, N = 6, fixed see
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import math
 from dataclasses import dataclass, field
@@ -37,6 +36,7 @@ import numpy as np
 from . import dataset as D
 from . import kinematics as K
 from . import path as P
+from .config_io import DictConfig
 
 FORMAT_VERSION = 1
 _ARRAYS = ("x", "theta", "waypoints", "clean")
@@ -44,8 +44,10 @@ _TWO_PI = 2.0 * math.pi
 
 
 @dataclass(frozen=True)
-class ProblemConfig:
+class ProblemConfig(DictConfig):
     """Everything that determines a problem set's bytes (module docstring: the distribution)."""
+
+    KIND = "problem config"  # names the config in from_dict's errors (a class attribute, not a field)
 
     n_problems: int = 500
     """Problems in the set."""
@@ -82,17 +84,6 @@ class ProblemConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v}")
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> ProblemConfig:
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(d) - names
-        if unknown:
-            raise ValueError(f"unknown problem config field(s): {sorted(unknown)}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
 SETS = {
@@ -294,8 +285,7 @@ def problem_set(split: str = "val", **overrides) -> Problems:
     if split not in SETS:
         raise ValueError(f"split must be one of {sorted(SETS)}, got {split!r}")
     config = dataclasses.replace(SETS[split], **overrides)
-    key = hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
-    path = D.cache_dir() / f"path-{split}-v{FORMAT_VERSION}-{key}.npz"
+    path = D.cache_dir() / f"path-{split}-v{FORMAT_VERSION}-{config.key()}.npz"
     if path.is_file():
         try:
             return load(path)

@@ -13,14 +13,18 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from ocon_env.config_io import DictConfig
+
 ARCHS = ("oconnet", "mlp-direct", "pointnet-only", "lstm-seq2seq")
 POOLINGS = ("attn", "max+attn", "max", "max+avg")
 PARAM_LOSSES = ("paper", "mse")
 
 
 @dataclass(frozen=True)
-class OConNetConfig:
+class OConNetConfig(DictConfig):
     """Architecture and loss switches; ``dataclasses.replace(cfg, **overrides)`` makes a variant."""
+
+    KIND = "model config"  # names the config in from_dict's errors (a class attribute, not a field)
 
     arch: str = "oconnet"
     """One of ARCHS: the full model or a baseline (MLP-Direct, PointNet-Only, LSTM-Seq2Seq)."""
@@ -123,17 +127,6 @@ class OConNetConfig:
             raise ValueError(f"param_loss must be one of {PARAM_LOSSES}, got {self.param_loss!r}")
         if self.d_model % self.n_heads:
             raise ValueError(f"d_model ({self.d_model}) must be divisible by n_heads ({self.n_heads})")
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> OConNetConfig:
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(d) - names
-        if unknown:
-            raise ValueError(f"unknown model config field(s): {sorted(unknown)}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
 PAPER = OConNetConfig()
