@@ -80,6 +80,7 @@ def _evaluate(ns: argparse.Namespace) -> int:
         ref_cache=ns.ref_cache,
         ref_minutes=ns.ref_minutes,
         speed=not ns.no_speed,
+        synthesis_rows=synthesis_rows(),
     )
     print(evaluate.report(result))
     if ns.json:
@@ -101,5 +102,17 @@ def _table(ns: argparse.Namespace) -> int:
 
     from .table import TableConfig, run_table
 
-    run_table(build(TableConfig, ns))
+    run_table(build(TableConfig, ns), synthesis_rows=synthesis_rows())
     return 0
+
+
+def synthesis_rows():
+    """``agents.references.synthesis_rows``, the synthesis methods' reference rows of ``ocon evaluate`` and
+    ``ocon table``. The command line wires the layers: ``ocon_net``'s library modules never import ``agents``
+    (it sits above them); without it the rows are one note."""
+    try:
+        from agents.references import synthesis_rows as rows
+    except ImportError as exc:  # pragma: no cover - agents ships with ocon_net
+        note = f"agents not importable: {exc}"
+        return lambda ds: {"ref: agents synthesis": {"note": note}}
+    return rows

@@ -2,6 +2,10 @@
 reference rows of DESIGN.md section 4 measured in the same run, the paper's reported Table I beside
 them, the Fig. 3 plot and the batched inference speed.
 
+The reference rows of the synthesis methods come from ``agents``, which sits above this package in the data
+flow: the caller passes them in (``run(..., synthesis_rows=agents.references.synthesis_rows)``; the
+``ocon evaluate`` command does), so nothing here imports ``agents``.
+
     ocon evaluate                                   # the shipped compact checkpoint, val and test
     ocon evaluate --checkpoint runs/compact/best.pt --split test --fig3 fig3.png
 """
@@ -11,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -93,23 +98,6 @@ def nearest_neighbour(train, ds) -> dict:
     return summary(pred, ds)
 
 
-def synthesis_reference(method: str, ds) -> dict:
-    """A row from ``agents.synthesize`` (nearest neighbour + LM, the analytic inverse) on the model's own inputs.
-
-    ``agents`` sits above ``ocon_net`` in the data flow, so it is imported here, lazily, for the report only;
-    without it the row says so. The inputs are the dataset's stored (low-passed) features, exactly what the
-    model sees, so these rows are not the round-off figures of ``ocon bench`` (exact FK targets).
-    """
-    from ocon_env.metrics import summary
-
-    try:
-        import agents
-    except ImportError as exc:  # pragma: no cover - agents ships with ocon_net
-        return {"note": f"agents not importable: {exc}"}
-    res = agents.synthesize(ds.features, method=method, c99=ds.c99)
-    return summary({"a12n": np.asarray(res.a12n), "alpha12": np.asarray(res.alpha12)}, ds)
-
-
 def reference_mlp(
     ds, *, cache: str | Path = "runs/reference-mlp", minutes: float = 4.0, epochs: int = 40, lr: float = 1e-3
 ) -> tuple:
@@ -167,8 +155,14 @@ def run(
     ref_cache: str = "runs/reference-mlp",
     ref_minutes: float = 4.0,
     speed: bool = True,
+    synthesis_rows: Callable[..., dict[str, dict]] | None = None,
 ) -> dict:
-    """Every row of the evaluation table, per split; ``checkpoint`` None: the shipped pretrained model."""
+    """Every row of the evaluation table, per split; ``checkpoint`` None: the shipped pretrained model.
+
+    ``synthesis_rows(split) -> {label: metrics}`` adds reference rows from the synthesis methods (with
+    ``references``; ``agents.references.synthesis_rows``, passed in by ``ocon evaluate``), placed after the
+    nearest-neighbour row.
+    """
     import torch
 
     from . import checkpoint as C
@@ -201,8 +195,8 @@ def run(
             rows["ref: mean trajectory"] = mean_trajectory(train, part)
             rows["ref: median parameters"] = median_parameters(train, part)
             rows["ref: nearest neighbour (cKDTree, 21-d features)"] = nearest_neighbour(train, part)
-            rows["ref: nearest neighbour + LM (agents atlas+lm)"] = synthesis_reference("atlas+lm", part)
-            rows["ref: analytic inverse (agents analytic)"] = synthesis_reference("analytic", part)
+            if synthesis_rows is not None:
+                rows.update(synthesis_rows(part))
             rows[f"ref: standardized MLP 21-512x3-3 ({ref_model.num_params() / 1e6:.2f} M)"] = evaluate_model(
                 ref_model, part
             )

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -69,7 +70,10 @@ def _model_name(base: str, key: str) -> str:
     return f"{base}/{key}"
 
 
-def run_table(cfg: TableConfig, ds=None) -> dict:
+def run_table(cfg: TableConfig, ds=None, *, synthesis_rows: Callable[..., dict[str, dict]] | None = None) -> dict:
+    """Train, evaluate and write every selected row; ``synthesis_rows(val) -> {label: metrics}`` adds the
+    synthesis methods' reference rows (``agents.references.synthesis_rows``, passed in by ``ocon table``:
+    ``agents`` sits above ``ocon_net``) after the nearest-neighbour row."""
     from . import checkpoint, evaluate
     from .config import get_config
     from .train import TrainConfig, load_dataset, random_subset, train
@@ -132,8 +136,8 @@ def run_table(cfg: TableConfig, ds=None) -> dict:
     rows["ref: mean trajectory"] = evaluate.mean_trajectory(train_split, val)
     rows["ref: median parameters"] = evaluate.median_parameters(train_split, val)
     rows["ref: nearest neighbour"] = evaluate.nearest_neighbour(train_split, val)
-    rows["ref: nearest neighbour + LM (agents atlas+lm)"] = evaluate.synthesis_reference("atlas+lm", val)
-    rows["ref: analytic inverse (agents analytic)"] = evaluate.synthesis_reference("analytic", val)
+    if synthesis_rows is not None:
+        rows.update(synthesis_rows(val))
     mlp, _ = evaluate.reference_mlp(ds)
     rows[f"ref: standardized MLP 21-512x3-3 ({mlp.num_params() / 1e6:.2f} M)"] = evaluate.evaluate_model(mlp, val)
     budget = (
@@ -155,9 +159,11 @@ def main(argv=None) -> int:
 
     from ocon_cli.args import add_dataclass, build
 
+    from .cli import synthesis_rows
+
     parser = argparse.ArgumentParser(prog="python -m ocon_net.table", description=__doc__.splitlines()[0])
     add_dataclass(parser, TableConfig)
-    run_table(build(TableConfig, parser.parse_args(argv)))
+    run_table(build(TableConfig, parser.parse_args(argv)), synthesis_rows=synthesis_rows())
     return 0
 
 

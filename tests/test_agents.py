@@ -71,6 +71,18 @@ def test_registry_facts():
     assert reg.base_name("sb3_ppo[refine]") == "sb3_ppo"
 
 
+def test_reference_rows_of_evaluate():
+    """The synthesis rows ``ocon evaluate`` / ``ocon table`` get passed in: every label, in order, near-exact."""
+    from agents.references import SYNTHESIS_REFERENCES, synthesis_rows
+    from ocon_env.dataset import generate
+
+    rows = synthesis_rows(generate(grid_size=30).split("val"))
+    assert list(rows) == [label for label, _ in SYNTHESIS_REFERENCES]
+    for label, row in rows.items():
+        assert row["param_mae"] < 1e-4, label
+        assert row["feasible_fraction"] == 1.0, label
+
+
 @pytest.mark.parametrize("name", list(EASY))
 def test_method_recovers_easy_mechanism(name):
     opts = dict(EASY[name])

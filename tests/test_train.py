@@ -49,6 +49,26 @@ def read_log(path):
     return [json.loads(line) for line in open(path / "metrics.jsonl")]
 
 
+def test_library_modules_do_not_import_agents():
+    """The data flow runs kinematics -> dataset -> model -> agents -> benchmarks: no ocon_net module but its
+    command line (which wires agents' reference rows into ``ocon evaluate``) imports ``agents``."""
+    import ast
+    from pathlib import Path
+
+    for path in sorted(Path(ocon_net.__file__).parent.glob("*.py")):
+        if path.name == "cli.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                imported = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                imported = [node.module or ""]
+            else:
+                continue
+            for name in imported:
+                assert name.split(".")[0] != "agents", (path.name, name)
+
+
 def test_tiny_model_overfits_one_batch(ds):
     torch.manual_seed(0)
     model = ocon_net.build("oconnet-compact", **json.loads(TINY))
