@@ -55,3 +55,16 @@ def finite_option_array(name: str, value) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"option {name!r} must be finite; it holds NaN or Inf")
     return arr
+
+
+def finite_option_scalar(name: str, value) -> float:
+    """An environment option as a finite float; ``ValueError`` naming the option otherwise."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"option {name!r} must be a number, got {type(value).__name__}") from None
+    if arr.shape != ():
+        raise ValueError(f"option {name!r} must be a scalar, got shape {arr.shape}")
+    if not np.isfinite(arr):
+        raise ValueError(f"option {name!r} must be finite, got {float(arr)}")
+    return float(arr)

@@ -1,27 +1,25 @@
 """Bennett-v0: propose a Bennett 4R linkage, get scored on how well it passes the target waypoints.
 
 The environment class is :class:`BennettEnv`; the action map is exposed as :func:`encode_action` and
-:func:`decode_action` so that agents (and O-ConNet used as a policy) produce actions the env decodes.
+:func:`decode_action` so that agents (and O-ConNet used as a policy) produce actions the env decodes. The codec
+lives in :mod:`ocon_env.action_codec` and the process-wide target cache in :mod:`ocon_env.env_targets`; their
+names are re-exported here.
 """
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from . import dataset as D
 from . import features as F
 from . import scoring
-from ._checks import finite_option_array
+from ._checks import finite_option_array, finite_option_scalar
+from .action_codec import A12N_MAX, A12N_MIN, action_channels, decode_action, decode_one, encode_action
+from .env_targets import _DATASETS, _TARGETS, SplitTargets, split_targets  # noqa: F401  (the caches: old names)
 
-A12N_MIN = 1e-4
-"""Smallest normalized a12 an action can propose (action channel 0 = -1); the data start at 8.6e-4."""
-A12N_MAX = 2.0
-"""Largest normalized a12 (channel 0 = +1): the paper's A_max, headroom over the data's 1.19 (c99 = 41)."""
 LOG_EPS = 1e-9
 """eps of the ``reward="neg_log10"`` transform, -log10(fit + eps): a perfect fit earns 9."""
 INFEASIBLE_FIT = scoring.INFEASIBLE_FIT
@@ -30,48 +28,10 @@ OBS_BOUND = 10.0
 """Bound on observed target coordinates (normalized; the data reach 1.22): larger targets are refused."""
 
 _LOG_FIT_MAX = 3.0  # the log-fit channel is clipped here (infeasible fits reach ~253 for c99 = 41)
-_LOG_MIN = math.log(A12N_MIN)
-_LOG_SPAN = math.log(A12N_MAX / A12N_MIN)
 _TWO_PI = 2.0 * math.pi
 _OPTION_KEYS = ("a12", "alpha12", "index", "waypoints", "phase", "x0")
 _PHASES = ("fixed", "random", "free")
 _REWARDS = ("neg_fit", "neg_log10")
-
-
-def decode_action(action) -> tuple[np.ndarray, np.ndarray]:
-    """Action(s) (..., 3) in [-1, 1] -> (a12n, alpha12), float64.
-
-    a12n = exp(ln A12N_MIN + (u0 + 1) / 2 * ln(A12N_MAX / A12N_MIN)) (log-uniform over the box, so
-    a Gaussian policy explores the data's right-skewed a12n range evenly); alpha12 = atan2(u1, u2)
-    mod 2 pi in [0, 2 pi) (u1, u2 need not be unit length; u1 = u2 = 0 decodes to alpha12 = 0).
-    No validation: the env checks its actions itself.
-    """
-    u = np.asarray(action, dtype=np.float64)
-    a12n = np.exp(_LOG_MIN + 0.5 * (u[..., 0] + 1.0) * _LOG_SPAN)
-    alpha12 = np.mod(np.arctan2(u[..., 1], u[..., 2]), _TWO_PI)
-    return a12n, np.where(alpha12 >= _TWO_PI, 0.0, alpha12)
-
-
-def encode_action(a12n, alpha12, dtype=np.float32) -> np.ndarray:
-    """(a12n, alpha12) -> action(s) (..., 3), the inverse of :func:`decode_action`.
-
-    u0 = 2 ln(a12n / A12N_MIN) / ln(A12N_MAX / A12N_MIN) - 1, (u1, u2) = (sin, cos) alpha12, so
-    ``decode_action(encode_action(a, b)) == (a, b)`` to round-off of ``dtype`` for a12n in
-    [A12N_MIN, A12N_MAX] (outside, a12n is clipped into it) and any alpha12 (returned mod 2 pi).
-    float32 (the action space's dtype) keeps a12n to ~3e-7 relative; pass ``dtype=np.float64`` for
-    full precision (the env accepts float64 actions).
-
-    Raises:
-        ValueError: a NaN or Inf parameter.
-    """
-    a12n = np.asarray(a12n, dtype=np.float64)
-    alpha12 = np.asarray(alpha12, dtype=np.float64)
-    if not (np.all(np.isfinite(a12n)) and np.all(np.isfinite(alpha12))):
-        raise ValueError("encode_action: a12n and alpha12 must be finite")
-    a12n, alpha12 = np.broadcast_arrays(a12n, alpha12)
-    u0 = 2.0 * (np.log(np.clip(a12n, A12N_MIN, A12N_MAX)) - _LOG_MIN) / _LOG_SPAN - 1.0
-    u = np.stack([np.clip(u0, -1.0, 1.0), np.sin(alpha12), np.cos(alpha12)], axis=-1)
-    return u.astype(dtype)
 
 
 class BennettEnv(gym.Env):
@@ -244,7 +204,7 @@ class BennettEnv(gym.Env):
         self.render_mode = render_mode
         self.split = split
 
-        self._targets = _split_targets(dataset, split, self.n_waypoints)
+        self._targets = split_targets(dataset, split, self.n_waypoints)
         self.c99 = self._targets.c99
         self._theta0 = F.waypoint_angles(self.n_waypoints)
         self._scorer_phase = "free" if phase == "free" else "fixed"
@@ -269,16 +229,7 @@ class BennettEnv(gym.Env):
     def step(self, action):
         if not self._active:
             raise RuntimeError("BennettEnv.step() called before reset() or after the episode ended; call reset() first")
-        if type(action) is np.ndarray and action.shape == (3,) and action.dtype.kind == "f":
-            u0, u1, u2 = action.tolist()
-        else:
-            u0, u1, u2 = _as_action(action)
-        if not (-1.0 <= u0 <= 1.0 and -1.0 <= u1 <= 1.0 and -1.0 <= u2 <= 1.0):
-            raise ValueError(_action_problem((u0, u1, u2)))
-        a12n = math.exp(_LOG_MIN + 0.5 * (u0 + 1.0) * _LOG_SPAN)
-        alpha12 = math.atan2(u1, u2) % _TWO_PI
-        if alpha12 >= _TWO_PI:
-            alpha12 = 0.0
+        a12n, alpha12 = decode_one(*action_channels(action))
         fit, feasible = self._score(a12n, alpha12, self._wp)
         self._t += 1
         self._last = (a12n, alpha12)
@@ -421,7 +372,7 @@ class BennettEnv(gym.Env):
         if "phase" in options:
             if self.phase == "fixed":
                 raise ValueError("the 'phase' option needs phase='random' or 'free' (this env has phase='fixed')")
-            phi = _finite_scalar("phase", options["phase"])
+            phi = finite_option_scalar("phase", options["phase"])
         else:
             phi = float(rng.uniform(0.0, _TWO_PI)) if self.phase != "fixed" else 0.0
 
@@ -439,8 +390,8 @@ class BennettEnv(gym.Env):
         elif "a12" in options or "alpha12" in options:
             if not ("a12" in options and "alpha12" in options):
                 raise ValueError("options need both 'a12' (raw, in (0, 1)) and 'alpha12' (rad)")
-            a12 = _finite_scalar("a12", options["a12"])
-            alpha12 = _finite_scalar("alpha12", options["alpha12"])
+            a12 = finite_option_scalar("a12", options["a12"])
+            alpha12 = finite_option_scalar("alpha12", options["alpha12"])
             if not 0.0 < a12 < 1.0:
                 raise ValueError(f"a12 must be raw, in the open interval (0, 1) (a12 + a23 = 1), got {a12}")
             a12n = float(scoring.a12_to_norm(a12, self.c99))
@@ -570,94 +521,15 @@ def _observation_space(n: int, with_phase: bool, refine: bool) -> spaces.Box:
     return spaces.Box(np.concatenate(low).astype(np.float32), np.concatenate(high).astype(np.float32), dtype=np.float32)
 
 
-# -- targets: loaded once per process ---------------------------------------------------------------
+# -- old names: the target cache moved to ocon_env.env_targets ----------------------------------------
+
+_Targets = SplitTargets
+_split_targets = split_targets
 
 
-class _Targets:
-    """The parameters (and phase-0 exact features) of one split, shared by every env of a process."""
-
-    def __init__(self, ds: D.Dataset, split: str, n_waypoints: int):
-        if split not in D.SPLITS:
-            raise ValueError(f"split must be one of {D.SPLITS}, got {split!r}")
-        mask = ds.split_code == D.SPLITS.index(split)
-        if not mask.any():
-            raise ValueError(f"split {split!r} of this dataset is empty")
-        self.c99 = float(ds.c99)
-        self.a12n = np.ascontiguousarray(ds.a12n[mask], dtype=np.float64)
-        self.alpha12 = np.ascontiguousarray(ds.alpha12[mask], dtype=np.float64)
-        self.features = scoring.features(self.a12n, self.alpha12, self.c99, n_waypoints)  # exact FK, (M, N, 7)
-        self.features.setflags(write=False)
-        self.positions = np.ascontiguousarray(self.features[..., :3])  # (M, N, 3) scoring targets
-        self.obs = self.features.reshape(len(self.a12n), -1).astype(np.float32)  # (M, 7N) one-shot obs
-        rho = self.a12n * self.c99
-        self.a12 = rho / (1.0 + rho)
-        for arr in (self.positions, self.obs, self.a12):
-            arr.setflags(write=False)
-
-
-_DATASETS: dict = {}
-_TARGETS: dict = {}
-
-
-def _split_targets(dataset, split: str, n_waypoints: int) -> _Targets:
-    if dataset is None:
-        key = ("default",)
-        if key not in _DATASETS:
-            _DATASETS[key] = D.default()
-        ds = _DATASETS[key]
-    elif isinstance(dataset, (str, Path)):
-        path = Path(dataset).expanduser().resolve()
-        if not path.is_file():
-            raise ValueError(f"dataset: no dataset file at {path}")
-        key = ("path", str(path), path.stat().st_mtime_ns)
-        if key not in _DATASETS:
-            _DATASETS[key] = D.load(path)
-        ds = _DATASETS[key]
-    elif isinstance(dataset, D.Dataset):
-        key = ("object", id(dataset))
-        entry = _DATASETS.get(key)
-        if entry is not dataset:  # keep a reference so the id is not reused
-            _DATASETS[key] = dataset
-        ds = dataset
-    else:
-        raise ValueError(f"dataset must be None, a path or an ocon_env.dataset.Dataset, got {type(dataset).__name__}")
-    tkey = (key, split, n_waypoints)
-    if tkey not in _TARGETS:
-        _TARGETS[tkey] = _Targets(ds, split, n_waypoints)
-    return _TARGETS[tkey]
-
-
-# -- validation helpers ------------------------------------------------------------------------------
+# -- helpers -----------------------------------------------------------------------------------------
 
 
 def _abs_wrap(delta: float) -> float:
     """|delta| folded into [0, pi]."""
     return abs((delta + math.pi) % _TWO_PI - math.pi)
-
-
-def _as_action(action) -> tuple[float, float, float]:
-    try:
-        arr = np.asarray(action, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"action must be a numeric array of shape (3,), got {type(action).__name__}") from None
-    if arr.shape != (3,):
-        raise ValueError(f"action must have shape (3,), got {arr.shape}")
-    return tuple(arr.tolist())
-
-
-def _action_problem(u) -> str:
-    if not all(math.isfinite(x) for x in u):
-        return f"action must be finite, got {list(u)}"
-    return f"action must lie in the box [-1, 1]^3, got {list(u)}"
-
-
-def _finite_scalar(name: str, value) -> float:
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"option {name!r} must be a number, got {type(value).__name__}") from None
-    if arr.shape != ():
-        raise ValueError(f"option {name!r} must be a scalar, got shape {arr.shape}")
-    if not math.isfinite(float(arr)):
-        raise ValueError(f"option {name!r} must be finite, got {float(arr)}")
-    return float(arr)

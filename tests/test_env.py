@@ -143,6 +143,22 @@ def test_encode_decode_are_inverses():
         encode_action(np.nan, 1.0)
 
 
+def test_codec_module_and_its_scalar_twin():
+    from ocon_env import action_codec
+    from ocon_env import env as env_module
+
+    for name in ("A12N_MIN", "A12N_MAX", "decode_action", "encode_action"):  # the env's names still work
+        assert getattr(env_module, name) is getattr(action_codec, name), name
+    u = np.concatenate([np.random.default_rng(2).uniform(-1, 1, (200, 3)), [[-1, 0, 1], [1, 1, 0], [0, 0, 0]]])
+    a12n, alpha12 = action_codec.decode_action(u)
+    for i, row in enumerate(u):
+        one = action_codec.decode_one(*row.tolist())
+        assert one[0] == pytest.approx(a12n[i], rel=1e-15), row
+        assert one[1] == pytest.approx(alpha12[i], rel=1e-15, abs=1e-15), row
+    assert action_codec.action_channels(np.array([0.5, -1.0, 1.0], np.float32)) == (0.5, -1.0, 1.0)
+    assert action_codec.action_channels([0.5, -1, 1]) == (0.5, -1.0, 1.0)
+
+
 def test_env_decodes_like_decode_action(tiny):
     env = make(tiny, horizon=5)
     env.reset(seed=0)
