@@ -1,0 +1,526 @@
+"""O-ConNet for path synthesis: a set encoder that maps N waypoints to K candidate Bennett designs.
+
+The waypoints enter in their canonical frame (``ocon_env.path.canonicalize``: centroid 0, RMS radius 1,
+principal axes with signs fixed by third moments), so the network never sees the user's frame or
+units; each hypothesis is a design in that frame, mapped back exactly (``Canonical.vector_to_world``).
+
+Network. A per-point MLP, ``blocks`` self-attention blocks without positional encoding (so the map is
+permutation-equivariant, as free timing needs), the paper's attention pooling (eq. 7,
+``ocon_net.model.SetPool``), then a head with K hypotheses of 16 numbers each:
+u (a12 = sigmoid u), an angle v (2 numbers), log s, q (3), a rotation in the 6-D Gram-Schmidt form (6),
+t (3). The shape uses the Gate-1-safe map of ``agents.path_synthesis`` (sin alpha12 = c sin v,
+c = min(1, a12 / a23)), whose two branches (alpha12 near 0 or near pi) cannot be joined continuously:
+hypothesis k takes branch k mod 2. Every decoded design passes Gate 1 by construction.
+
+Loss: the target is multimodal (DESIGN.md section 8): the parametrization's symmetry group (loop
+reversal, axis flip) gives four parameter vectors per curve, and N = 6 points can lie on several
+distinct curves. ``loss="curve"`` scores each hypothesis on the curve it traces, not on its
+parameters: the symmetric Chamfer distance between its curve and the true curve (64 samples each) plus
+the mean distance from the waypoints to its curve. A curve is invariant under the whole symmetry group,
+so this is the min over the group without enumerating it; the min over hypotheses (plus
+``mean_weight`` x their mean, so no hypothesis is left untrained) handles distinct solutions.
+``loss="param"`` is the plain regression the design notes measured (L1 on a fixed embedding of the 12
+numbers against the generator's representative), kept as the alternative the choice is measured against.
+
+Training draws fresh problems from ``ocon_env.path_data`` every step (an infinite stream, seeded and
+resumable), a mix of waypoint counts, whole-cycle and arc sets, and noise levels.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from ocon_env import path as P
+from ocon_env import path_data as PD
+from ocon_env.config_io import DictConfig
+from ocon_env.kinematics_torch import coupler_at
+
+from .model import SetPool, mlp
+
+FORMAT = "ocon_net-path-prior-v1"
+OUT_PER_HYPOTHESIS = 16
+_INSIDE = 1.0 - 1e-6  # Gate-1 margin of the decoded shape (keeps asin's derivative finite)
+_RATIO_CLAMP = 1.0 - 1e-4  # alpha23's ratio clamp in the loss only (gradients near the Gate-1 boundary)
+
+
+@dataclass(frozen=True)
+class PathPriorConfig(DictConfig):
+    """The network and its training recipe (everything the checkpoint needs to rebuild and resume)."""
+
+    KIND = "path prior config"
+
+    width: int = 128
+    """Feature width of the per-point MLP and the attention blocks."""
+    blocks: int = 3
+    """Self-attention blocks over the waypoints (0: the paper's encoder, per-point MLP + pooling only)."""
+    heads: int = 4
+    """Attention heads per block."""
+    hypotheses: int = 8
+    """K candidate designs per input."""
+    loss: str = "curve"
+    """'curve' (Chamfer to the true curve + waypoint distance; symmetry-free) or 'param' (plain L1)."""
+    mean_weight: float = 0.05
+    """Weight of the mean over hypotheses next to their min."""
+    curve_samples: int = 64
+    """Samples of each curve in the loss."""
+    n_waypoints: tuple[int, ...] = (6, 7, 8)
+    """Waypoint counts drawn in training (one per batch, cycled)."""
+    arc_fraction: float = 0.25
+    """Share of batches over arcs of 90-180 degrees instead of the whole cycle."""
+    noise_levels: tuple[float, ...] = (0.0, 0.0, 1e-3, 1e-2)
+    """Noise std / rho drawn per batch (cycled)."""
+    batch_size: int = 256
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.loss not in ("curve", "param"):
+            raise ValueError(f"loss must be 'curve' or 'param', got {self.loss!r}")
+        if self.hypotheses < 1 or self.width < 8 or self.blocks < 0 or self.width % self.heads:
+            raise ValueError("need hypotheses >= 1, width >= 8 divisible by heads, blocks >= 0")
+        if not self.n_waypoints or min(self.n_waypoints) < 3:
+            raise ValueError(f"n_waypoints must be >= 3, got {self.n_waypoints}")
+
+
+class _Block(nn.Module):
+    """Pre-norm self-attention + MLP over the point axis (no positions: permutation-equivariant)."""
+
+    def __init__(self, d: int, heads: int):
+        super().__init__()
+        self.norm1, self.norm2 = nn.LayerNorm(d), nn.LayerNorm(d)
+        self.attn = nn.MultiheadAttention(d, heads, batch_first=True)
+        self.ff = nn.Sequential(nn.Linear(d, 2 * d), nn.GELU(), nn.Linear(2 * d, d))
+
+    def forward(self, f: torch.Tensor) -> torch.Tensor:
+        h = self.norm1(f)
+        f = f + self.attn(h, h, h, need_weights=False)[0]
+        return f + self.ff(self.norm2(f))
+
+
+class PathPrior(nn.Module):
+    """Canonical waypoints (B, N, 3) -> raw hypotheses (B, K, 16); :func:`decode` makes them designs."""
+
+    def __init__(self, cfg: PathPriorConfig):
+        super().__init__()
+        self.cfg = cfg
+        d = cfg.width
+        self.point = mlp((3, d, d), norm=True, dropout=0.0)
+        self.blocks = nn.ModuleList(_Block(d, cfg.heads) for _ in range(cfg.blocks))
+        self.pool = SetPool(d, "attn+max", d)
+        self.head = nn.Sequential(
+            nn.Linear(self.pool.out_dim, 2 * d), nn.LayerNorm(2 * d), nn.GELU(), nn.Linear(2 * d, 2 * d), nn.GELU(),
+            nn.Linear(2 * d, cfg.hypotheses * OUT_PER_HYPOTHESIS),
+        )  # fmt: skip
+
+    def forward(self, y: torch.Tensor) -> torch.Tensor:
+        f = self.point(y)
+        for block in self.blocks:
+            f = block(f)
+        out = self.head(self.pool(f))
+        return out.view(y.shape[0], self.cfg.hypotheses, OUT_PER_HYPOTHESIS)
+
+    def num_params(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+
+# -- decoding ---------------------------------------------------------------------------------------------
+
+
+def _rotation_6d(r: torch.Tensor) -> torch.Tensor:
+    """Gram-Schmidt of two 3-vectors -> rotation matrices (..., 3, 3) with those columns (Zhou et al.)."""
+    a, b = r[..., :3], r[..., 3:6]
+    e1 = a / a.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+    b = b - (e1 * b).sum(-1, keepdim=True) * e1
+    e2 = b / b.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+    return torch.stack([e1, e2, torch.cross(e1, e2, dim=-1)], dim=-1)
+
+
+def decode(raw: torch.Tensor) -> dict:
+    """Raw hypotheses (B, K, 16) -> design parts, canonical frame: a12, alpha12, twist23 (clamped for
+    gradients), log_s, q (3), rotation (3, 3), t (3). Hypothesis k is on shape branch k mod 2."""
+    k = raw.shape[-2]
+    a12 = torch.sigmoid(raw[..., 0]).clamp(1e-4, 1 - 1e-4)
+    a23 = 1.0 - a12
+    v = torch.atan2(raw[..., 1], raw[..., 2])
+    c = torch.minimum(a12 / a23, torch.ones_like(a12)) * _INSIDE
+    s = c * torch.sin(v)
+    principal = torch.asin(s)
+    branch = (torch.arange(k, device=raw.device) % 2).to(raw.dtype)
+    alpha12 = principal + branch * (math.pi - 2.0 * principal)  # branch 1: pi - asin(c sin v)
+    ratio = (a23 / a12 * s).clamp(-_RATIO_CLAMP, _RATIO_CLAMP)
+    return {
+        "a12": a12,
+        "alpha12": alpha12,
+        "twist23": torch.asin(ratio),
+        "log_s": raw[..., 3],
+        "q": raw[..., 4:7],
+        "rotation": _rotation_6d(raw[..., 7:13]),
+        "t": raw[..., 13:16],
+    }
+
+
+def curves(parts: dict, theta: torch.Tensor) -> torch.Tensor:
+    """World (here: canonical) positions (B, K, M, 3) of decoded hypotheses at theta (M,)."""
+    a12, alpha12, tw = (parts[n][..., None] for n in ("a12", "alpha12", "twist23"))
+    p = coupler_at(theta, a12, alpha12, tw, parts["q"][..., None, :])  # (B, K, M, 3)
+    rot = parts["rotation"]
+    return torch.exp(parts["log_s"])[..., None, None] * (p @ rot.transpose(-1, -2)) + parts["t"][..., None, :]
+
+
+def design_vectors(parts: dict) -> np.ndarray:
+    """Decoded hypotheses -> flat design vectors (B, K, 12) in float64 (the rotation as a rotation vector)."""
+    rot = parts["rotation"].detach().double().cpu().numpy()
+    x = np.empty(rot.shape[:-2] + (12,))
+    x[..., 0] = parts["a12"].detach().double().cpu().numpy()
+    x[..., 1] = parts["alpha12"].detach().double().cpu().numpy()
+    x[..., 2] = parts["log_s"].detach().double().cpu().numpy()
+    x[..., 3:6] = parts["q"].detach().double().cpu().numpy()
+    x[..., 6:9] = P.rotation_vector(rot)
+    x[..., 9:12] = parts["t"].detach().double().cpu().numpy()
+    return x
+
+
+# -- the loss ---------------------------------------------------------------------------------------------
+
+
+def _sq_distances(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Squared distances (..., Ma, Mb) between the points of a (..., Ma, 3) and b (..., Mb, 3)."""
+    return (a * a).sum(-1)[..., :, None] + (b * b).sum(-1)[..., None, :] - 2.0 * a @ b.transpose(-1, -2)
+
+
+def _gather(points: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """points (..., M, 3) at indices idx (..., L) -> (..., L, 3)."""
+    return torch.gather(points, -2, idx[..., None].expand(*idx.shape, 3))
+
+
+def _to_nearest(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Mean over the points of a of the distance to the nearest point of b (both (..., M, 3)).
+
+    The nearest indices are found without gradient and the distances recomputed on the chosen pairs:
+    the same value and the same (sub)gradient as a min over all pairs, without back-propagating
+    through the full (M_a, M_b) matrix (3x faster per step, measured)."""
+    with torch.no_grad():
+        idx = _sq_distances(a, b).argmin(-1)
+    return torch.sqrt(((a - _gather(b, idx)) ** 2).sum(-1) + 1e-12).mean(-1)  # 1e-12: sqrt's gradient at 0
+
+
+def curve_loss(parts: dict, y: torch.Tensor, true_curve: torch.Tensor, theta: torch.Tensor) -> torch.Tensor:
+    """Per hypothesis (B, K): Chamfer(pred curve, true curve) + mean distance of the waypoints y to it."""
+    pred = curves(parts, theta)  # (B, K, M, 3)
+    truth = true_curve[:, None].expand_as(pred)
+    way = y[:, None].expand(-1, pred.shape[1], -1, -1)
+    return _to_nearest(pred, truth) + _to_nearest(truth, pred) + _to_nearest(way, pred)
+
+
+def param_embedding(a12, alpha12, log_s, q, rotation, t) -> torch.Tensor:
+    """A fixed embedding of the 12 numbers for the plain-regression loss: (a12, cos, sin alpha12, log s,
+    q, the rotation's 9 entries, t): 19 numbers, continuous in the design."""
+    flat = rotation.reshape(*rotation.shape[:-2], 9)
+    return torch.cat(
+        [a12[..., None], torch.cos(alpha12)[..., None], torch.sin(alpha12)[..., None], log_s[..., None], q, flat, t],
+        dim=-1,
+    )
+
+
+def param_loss(parts: dict, target: torch.Tensor) -> torch.Tensor:
+    """Per hypothesis (B, K): L1 between the embedding of each hypothesis and the target's (B, 19)."""
+    emb = param_embedding(parts["a12"], parts["alpha12"], parts["log_s"], parts["q"], parts["rotation"], parts["t"])
+    return (emb - target[:, None]).abs().mean(-1)
+
+
+def loss_of(per_hypothesis: torch.Tensor, mean_weight: float) -> torch.Tensor:
+    """min over hypotheses + mean_weight x mean over hypotheses, averaged over the batch."""
+    return per_hypothesis.amin(-1).mean() + mean_weight * per_hypothesis.mean()
+
+
+# -- batches from the generator -------------------------------------------------------------------------
+
+
+@dataclass
+class Batch:
+    """One training or evaluation batch, canonical frame, float32 tensors (and the frames, float64)."""
+
+    y: torch.Tensor  # (B, N, 3) canonical waypoints
+    true_curve: torch.Tensor  # (B, M, 3) the true design's curve, canonical frame
+    target: torch.Tensor  # (B, 19) the true design's parameter embedding, canonical frame
+    frames: list  # Canonical per problem (maps predictions back to the world)
+
+
+def canonical_batch(waypoints: np.ndarray, x_true: np.ndarray | None, curve_samples: int) -> Batch:
+    """Canonicalize each waypoint set; with true designs, their curves and embeddings in that frame."""
+    frames = [P.canonicalize(w) for w in waypoints]
+    y = np.stack([f.points for f in frames])
+    b = len(frames)
+    if x_true is None:
+        z = torch.zeros(b, 0)
+        return Batch(torch.as_tensor(y, dtype=torch.float32), z, z, frames)
+    theta = np.linspace(0.0, 2.0 * math.pi, curve_samples, endpoint=False)
+    base = P.base_positions(x_true, np.broadcast_to(theta, (b, curve_samples)))
+    rot = P.rotation_matrix(x_true[:, 6:9])
+    world = np.exp(x_true[:, 2])[:, None, None] * np.einsum("bij,bmj->bmi", rot, base) + x_true[:, None, 9:12]
+    curve = np.stack([f.points_to_canonical(c) for f, c in zip(frames, world, strict=True)])
+    xc = np.stack([f.vector_to_canonical(x) for f, x in zip(frames, x_true, strict=True)])
+    rc = P.rotation_matrix(xc[:, 6:9])
+    target = np.concatenate(
+        [xc[:, :1], np.cos(xc[:, 1:2]), np.sin(xc[:, 1:2]), xc[:, 2:6], rc.reshape(b, 9), xc[:, 9:12]], axis=1
+    )
+    as32 = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)  # noqa: E731
+    return Batch(as32(y), as32(curve), as32(target), frames)
+
+
+def draw_batch(cfg: PathPriorConfig, step: int, rng: np.random.Generator) -> tuple[Batch, dict]:
+    """Fresh problems for one step: waypoint count, arc mode and noise cycle with the step."""
+    n = cfg.n_waypoints[step % len(cfg.n_waypoints)]
+    arc = (step // len(cfg.n_waypoints)) % max(1, round(1 / cfg.arc_fraction)) == 0 if cfg.arc_fraction > 0 else False
+    noise = cfg.noise_levels[step % len(cfg.noise_levels)]
+    pcfg = PD.ProblemConfig(
+        n_problems=cfg.batch_size, n_waypoints=n, arc_deg=(90.0, 180.0) if arc else None, noise_std=noise
+    )
+    probs = PD.generate(pcfg, rng=rng)
+    return canonical_batch(probs.waypoints, probs.x, cfg.curve_samples), {"n": n, "arc": arc, "noise": noise}
+
+
+# -- training ---------------------------------------------------------------------------------------------
+
+
+def _theta(cfg: PathPriorConfig) -> torch.Tensor:
+    return torch.linspace(0.0, 2.0 * math.pi, cfg.curve_samples + 1)[:-1]
+
+
+def batch_loss(model: PathPrior, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+    """(training loss, per-hypothesis curve loss (B, K)) of one batch; 'param' models train on L1."""
+    parts = decode(model(batch.y))
+    curve = curve_loss(parts, batch.y, batch.true_curve, _theta(model.cfg))
+    train = curve if model.cfg.loss == "curve" else param_loss(parts, batch.target)
+    return loss_of(train, model.cfg.mean_weight), curve
+
+
+def validation_set(n_problems: int = 512, n_waypoints: int = 6, seed: int = 77_000) -> tuple[Batch, PD.Problems]:
+    """A fixed held-out set from another seed than any training stream (whole cycle, no noise)."""
+    probs = PD.generate(n_problems=n_problems, n_waypoints=n_waypoints, seed=seed)
+    return canonical_batch(probs.waypoints, probs.x, 64), probs
+
+
+def hypotheses(model: PathPrior, waypoints: np.ndarray) -> np.ndarray:
+    """World-frame design vectors (B, K, 12) for waypoint sets (B, N, 3) (each set in its own frame)."""
+    batch = canonical_batch(np.asarray(waypoints, dtype=np.float64), None, model.cfg.curve_samples)
+    with torch.no_grad():
+        xc = design_vectors(decode(model(batch.y)))
+    return np.stack([f.vector_to_world(x) for f, x in zip(batch.frames, xc, strict=True)])
+
+
+def ranked_hypotheses(model: PathPrior, waypoints: np.ndarray, timing: str = "free", frame: str = "world"):
+    """Per problem, the K hypotheses sorted by their fit to the waypoints: (designs (B, K, 12), fits (B, K))."""
+    x = hypotheses(model, waypoints)
+    fits = np.stack([P.fit(xi, wi, timing, frame).fit for xi, wi in zip(x, waypoints, strict=True)])
+    order = np.argsort(fits, axis=1, kind="stable")
+    return np.take_along_axis(x, order[..., None], 1), np.take_along_axis(fits, order, 1)
+
+
+def prior_metrics(model: PathPrior, problems: PD.Problems) -> dict:
+    """Prior alone on a problem set: the best hypothesis's relative fit (median, p90) and the single
+    (first-hypothesis-by-fit) design's, plus the curve loss."""
+    _, fits = ranked_hypotheses(model, problems.waypoints)
+    return {
+        "best_fit_median": float(np.median(fits[:, 0])),
+        "best_fit_p90": float(np.quantile(fits[:, 0], 0.9)),
+        "worst_fit_median": float(np.median(fits[:, -1])),
+    }
+
+
+@dataclass
+class TrainState:
+    step: int = 0
+    cpu_seconds: float = 0.0
+    wall_seconds: float = 0.0
+    history: list = dataclasses.field(default_factory=list)
+
+
+def _save(path: Path, model, opt, sched, state: TrainState, cfg: PathPriorConfig, rng, extra: dict) -> None:
+    from .checkpoint import save_atomic
+
+    save_atomic(
+        {
+            "format": FORMAT,
+            "config": cfg.to_dict(),
+            "model": model.state_dict(),
+            "optimizer": opt.state_dict(),
+            "scheduler": sched.state_dict(),
+            "state": dataclasses.asdict(state),
+            "rng": json.dumps(rng.bit_generator.state),
+            "torch_rng": torch.get_rng_state(),
+            **extra,
+        },
+        path,
+    )
+
+
+def train(
+    cfg: PathPriorConfig,
+    out: str | Path,
+    *,
+    cpu_minutes: float,
+    threads: int = 1,
+    eval_every: int = 500,
+    save_every_s: float = 120.0,
+    progress: bool = True,
+) -> Path:
+    """Train until ``cpu_minutes`` of this process's CPU time (resumes from ``out/last.pt``); returns the
+    path of the last checkpoint. The learning rate follows a cosine over the step count the budget is
+    expected to reach (estimated from the first 50 steps, fixed from then on for reproducibility)."""
+    torch.set_num_threads(threads)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    last = out / "last.pt"
+    torch.manual_seed(cfg.seed)
+    model = PathPrior(cfg)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    rng = np.random.default_rng(cfg.seed)
+    state = TrainState()
+    total_steps = None
+    if last.is_file():
+        ck = torch.load(last, weights_only=False)
+        if ck.get("config") != cfg.to_dict():
+            raise ValueError(f"{last} was trained with another config; use a new --out or the same config")
+        model.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        state = TrainState(**ck["state"])
+        rng.bit_generator.state = json.loads(ck["rng"])
+        torch.set_rng_state(ck["torch_rng"])
+        total_steps = ck.get("total_steps")
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 1.0)
+    val_batch, val_probs = validation_set(256)
+    log = open(out / "metrics.jsonl", "a")  # noqa: SIM115 (closed in the finally below)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(
+            total=round(cpu_minutes * 60), desc="path prior (CPU s)", unit="s", initial=round(state.cpu_seconds),
+            mininterval=10.0,
+        )  # fmt: skip
+    try:
+        t_cpu, t_wall, t_saved = time.process_time(), time.perf_counter(), time.perf_counter()
+        base_cpu = state.cpu_seconds
+        while state.cpu_seconds < cpu_minutes * 60:
+            if total_steps is not None:
+                frac = min(1.0, state.step / total_steps)
+                for g in opt.param_groups:
+                    g["lr"] = cfg.lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * frac)))
+            batch, info = draw_batch(cfg, state.step, rng)
+            model.train()
+            loss, _ = batch_loss(model, batch)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+            opt.step()
+            state.step += 1
+            state.cpu_seconds = base_cpu + time.process_time() - t_cpu
+            state.wall_seconds += 0.0
+            if total_steps is None and state.step == 50:
+                total_steps = int(50 * cpu_minutes * 60 / max(state.cpu_seconds, 1e-3))
+            if bar is not None:
+                bar.n = min(round(state.cpu_seconds), bar.total)
+                bar.set_postfix(step=state.step, loss=f"{loss.item():.4f}")
+            if state.step % eval_every == 0 or state.cpu_seconds >= cpu_minutes * 60:
+                model.eval()
+                with torch.no_grad():
+                    _, curve = batch_loss(model, val_batch)
+                row = {
+                    "step": state.step,
+                    "cpu_s": round(state.cpu_seconds, 1),
+                    "train_loss": float(loss),
+                    "val_curve_min": float(curve.amin(-1).mean()),
+                    **prior_metrics(model, val_probs),
+                }
+                state.history.append(row)
+                log.write(json.dumps(row) + "\n")
+                log.flush()
+            if time.perf_counter() - t_saved > save_every_s:
+                _save(last, model, opt, sched, state, cfg, rng, {"total_steps": total_steps})
+                t_saved = time.perf_counter()
+        state.wall_seconds = time.perf_counter() - t_wall
+        _save(last, model, opt, sched, state, cfg, rng, {"total_steps": total_steps})
+    finally:
+        log.close()
+        if bar is not None:
+            bar.close()
+    return last
+
+
+# -- shipped checkpoints -----------------------------------------------------------------------------------
+
+PRETRAINED = Path(__file__).parent / "pretrained"
+DEFAULT = "path-prior"
+
+
+def export(run_dir: str | Path, name: str = DEFAULT, *, card: dict) -> Path:
+    """Write a shipped checkpoint (weights and config only, float32) and its card JSON from a run."""
+    from .checkpoint import save_atomic
+
+    ck = torch.load(Path(run_dir) / "last.pt", weights_only=False)
+    path = PRETRAINED / f"{name}.pt"
+    save_atomic({"format": FORMAT, "config": ck["config"], "model": ck["model"], "card": card}, path)
+    from ocon_env.files import write_text_atomic
+
+    write_text_atomic(PRETRAINED / f"{name}.json", json.dumps(card, indent=2, sort_keys=True) + "\n")
+    return path
+
+
+def load(name_or_path: str | Path = DEFAULT) -> PathPrior:
+    """A shipped path prior by name (``ocon_net/pretrained/<name>.pt``) or a checkpoint path, in eval mode."""
+    path = Path(name_or_path)
+    if not path.suffix:
+        path = PRETRAINED / f"{name_or_path}.pt"
+    if not path.is_file():
+        shipped = sorted(p.stem for p in PRETRAINED.glob("path-*.pt"))
+        raise ValueError(f"no path prior at {path}; shipped: {shipped or 'none'}")
+    ck = torch.load(path, weights_only=False, map_location="cpu")
+    if ck.get("format") != FORMAT:
+        raise ValueError(f"{path} is not a path-prior checkpoint (format {ck.get('format')!r})")
+    model = PathPrior(PathPriorConfig.from_dict(ck["config"]))
+    model.load_state_dict(ck["model"])
+    model.card = ck.get("card", {})
+    return model.eval()
+
+
+def main(argv=None) -> int:
+    """``python -m ocon_net.path_prior --out runs/path-prior --cpu-minutes 45``: train (resumable)."""
+    import argparse
+
+    ap = argparse.ArgumentParser(
+        prog="python -m ocon_net.path_prior",
+        description="Train the O-ConNet path prior on the generator's stream, within a CPU-time budget "
+        "(resumes from OUT/last.pt; the config must match).",
+    )
+    ap.add_argument("--out", required=True, help="run folder (checkpoint last.pt, metrics.jsonl)")
+    ap.add_argument("--cpu-minutes", type=float, default=45.0, help="budget in this process's CPU minutes")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (1: the budget is one core's time)")
+    ap.add_argument("--loss", default="curve", choices=("curve", "param"))
+    ap.add_argument("--hypotheses", type=int, default=8)
+    ap.add_argument("--blocks", type=int, default=3)
+    ap.add_argument("--width", type=int, default=128)
+    ap.add_argument("--batch-size", type=int, default=256)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--eval-every", type=int, default=250)
+    a = ap.parse_args(argv)
+    cfg = PathPriorConfig(
+        loss=a.loss, hypotheses=a.hypotheses, blocks=a.blocks, width=a.width, batch_size=a.batch_size, seed=a.seed
+    )
+    path = train(cfg, a.out, cpu_minutes=a.cpu_minutes, threads=a.threads, eval_every=a.eval_every)
+    print(f"checkpoint: {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
