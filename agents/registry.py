@@ -12,7 +12,7 @@ import numpy as np
 
 from . import analytic, atlas, local, path_synthesis, prior, search
 from .output import FALLBACK_NOTE, SolverOutput, fallback
-from .problem import TWO_PI, make_problem
+from .problem import TWO_PI, Problem, make_problem
 from .result import SynthesisResult
 
 DEFAULT_FIT_TOL = 1e-9
@@ -166,7 +166,9 @@ def _params(fn) -> dict:
     return dict(inspect.signature(fn).parameters)
 
 
-def _check_options(m: Method, options: dict) -> None:
+def check_options(m: Method, options: dict) -> None:
+    """``ValueError`` unless every one of ``options`` is a keyword-only parameter of ``m.solve`` (other than
+    the front door's own rng, budget, x0, a0, alpha0); a solver taking ``**options`` checks them itself."""
     if not options:
         return
     params = _params(m.solve)
@@ -182,6 +184,9 @@ def _check_options(m: Method, options: dict) -> None:
     bad = sorted(set(options) - allowed)
     if bad:
         raise ValueError(f"method {m.name!r}: unknown option(s) {bad}; accepted: {sorted(allowed) or 'none'}")
+
+
+_check_options = check_options  # the old name, for code written against it
 
 
 def synthesize(
@@ -220,6 +225,15 @@ def synthesize(
         ValueError: bad waypoints, shapes, x0, budget, options or method name.
     """
     t0 = time.perf_counter()
+    m, problem, fit_tol = _validate(method, waypoints, rng, budget, c99, phase, theta, fit_tol, options)
+    raw = _run(m, problem, rng=rng, budget=budget, x0=x0, options=options)
+    res = _finalize(m, problem, raw, fit_tol)
+    res.wall_time = time.perf_counter() - t0
+    return res
+
+
+def _validate(method, waypoints, rng, budget, c99, phase, theta, fit_tol, options) -> tuple[Method, Problem, float]:
+    """``synthesize``'s arguments checked before any solver runs: (method entry, problem, fit_tol as a float)."""
     m = get_method(method)
     problem = make_problem(waypoints, c99=c99, phase=phase, theta=theta)
     if budget is not None and (isinstance(budget, bool) or not isinstance(budget, (int, np.integer)) or budget < 0):
@@ -230,29 +244,46 @@ def synthesize(
         raise ValueError(f"fit_tol must be a number, got {fit_tol!r}") from None
     if not fit_tol >= 0:
         raise ValueError(f"fit_tol must be >= 0, got {fit_tol}")
-    _check_options(m, options)
+    check_options(m, options)
     if rng is not None:
         try:
             np.random.default_rng(rng)
         except (TypeError, ValueError):
             raise ValueError(f"rng must be a numpy Generator, an int or None, got {rng!r}") from None
-    B = problem.size
+    return m, problem, fit_tol
+
+
+def _run(m: Method, problem: Problem, *, rng, budget, x0, options: dict) -> SolverOutput:
+    """The solver's output; a numerical failure becomes a failed output (the fallback), not an exception.
+
+    Raises:
+        MethodUnavailable: the method's optional artefact or package is missing.
+        ValueError: an option the solver does not take.
+    """
     failure = None
     with np.errstate(all="ignore"):
         try:
-            raw = m.solve(problem, rng=rng, budget=budget, x0=x0, **options)
+            return m.solve(problem, rng=rng, budget=budget, x0=x0, **options)
         except prior.MethodUnavailable:
             raise
         except ImportError as exc:
-            raise prior.MethodUnavailable(f"method {method!r} cannot run: {exc}") from None
+            raise prior.MethodUnavailable(f"method {m.name!r} cannot run: {exc}") from None
         except TypeError as exc:
             if "unexpected keyword argument" in str(exc):
-                raise ValueError(f"method {method!r}: {exc}") from None
+                raise ValueError(f"method {m.name!r}: {exc}") from None
             failure = exc
         except (np.linalg.LinAlgError, ArithmeticError, RuntimeError, IndexError) as exc:
             failure = exc
-        if failure is not None:
-            raw = SolverOutput.failed(B, problem.c99, f"{method} failed: {type(failure).__name__}: {failure}")
+    return SolverOutput.failed(problem.size, problem.c99, f"{m.name} failed: {type(failure).__name__}: {failure}")
+
+
+def _finalize(m: Method, problem: Problem, raw: SolverOutput, fit_tol: float) -> SynthesisResult:
+    """The result built in one place: non-finite parameters replaced by the fallback, the fit recomputed by the
+    shared scorer, success and a message per problem (a single problem unbatched; ``wall_time`` left at 0)."""
+    from ocon_env.scoring import a12_to_raw
+
+    B = problem.size
+    with np.errstate(all="ignore"):
         a12n = np.asarray(raw.a12n, dtype=np.float64).reshape(B)
         alpha12 = np.asarray(raw.alpha12, dtype=np.float64).reshape(B)
         finite = np.isfinite(a12n) & np.isfinite(alpha12) & (a12n > 0)
@@ -272,8 +303,6 @@ def synthesize(
     extras = dict(raw.extras or {})
     extras["feasible"] = feasible
     extras["converged"] = np.asarray(raw.converged, bool).reshape(B)
-    from ocon_env.scoring import a12_to_raw
-
     res = SynthesisResult(
         a12=a12_to_raw(a12n, problem.c99),
         alpha12=alpha12,
@@ -284,13 +313,10 @@ def synthesize(
         nfev=np.asarray(raw.nfev).reshape(B).astype(int),
         nit=np.asarray(raw.nit).reshape(B).astype(int),
         wall_time=0.0,
-        method=method,
+        method=m.name,
         extras=extras,
     )
-    if not problem.batched:
-        res = res[0]
-    res.wall_time = time.perf_counter() - t0
-    return res
+    return res if problem.batched else res[0]
 
 
 def describe(name: str) -> str:

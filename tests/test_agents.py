@@ -71,6 +71,16 @@ def test_registry_facts():
     assert reg.base_name("sb3_ppo[refine]") == "sb3_ppo"
 
 
+def test_check_options_names_the_accepted_ones():
+    reg = agents.registry
+    with pytest.raises(ValueError, match=r"method 'lm': unknown option\(s\) \['foo'\]; accepted: \['ftol', 'gtol'"):
+        reg.check_options(agents.get_method("lm"), {"foo": 1})
+    with pytest.raises(ValueError, match=r"method 'atlas': unknown option\(s\) \['foo'\]; accepted: none"):
+        reg.check_options(agents.get_method("atlas"), {"foo": 1})
+    reg.check_options(agents.get_method("lm"), {"xtol": 1e-12})  # accepted: no error
+    assert reg._check_options is reg.check_options  # the old name, for code written against it
+
+
 def test_reference_rows_of_evaluate():
     """The synthesis rows ``ocon evaluate`` / ``ocon table`` get passed in: every label, in order, near-exact."""
     from agents.references import SYNTHESIS_REFERENCES, synthesis_rows
