@@ -178,7 +178,10 @@ def curves(parts: dict, theta: torch.Tensor) -> torch.Tensor:
 
 
 def design_vectors(parts: dict) -> np.ndarray:
-    """Decoded hypotheses -> flat design vectors (B, K, 12) in float64 (the rotation as a rotation vector)."""
+    """Decoded hypotheses -> flat design vectors (B, K, 12) in float64 (the rotation as a rotation vector).
+
+    Decode in float64 (``decode(raw.double())``) for designs: float32's pi - asin(.) misses the Gate-1
+    margin by far at small a12 (a 1e-7 error against a margin of 1e-6 x a12)."""
     rot = parts["rotation"].detach().double().cpu().numpy()
     x = np.empty(rot.shape[:-2] + (12,))
     x[..., 0] = parts["a12"].detach().double().cpu().numpy()
@@ -305,17 +308,19 @@ def batch_loss(model: PathPrior, batch: Batch) -> tuple[torch.Tensor, torch.Tens
     return loss_of(train, model.cfg.mean_weight), curve
 
 
-def validation_set(n_problems: int = 512, n_waypoints: int = 6, seed: int = 77_000) -> tuple[Batch, PD.Problems]:
+def validation_set(
+    n_problems: int = 512, n_waypoints: int = 6, seed: int = 77_000, curve_samples: int = 64
+) -> tuple[Batch, PD.Problems]:
     """A fixed held-out set from another seed than any training stream (whole cycle, no noise)."""
     probs = PD.generate(n_problems=n_problems, n_waypoints=n_waypoints, seed=seed)
-    return canonical_batch(probs.waypoints, probs.x, 64), probs
+    return canonical_batch(probs.waypoints, probs.x, curve_samples), probs
 
 
 def hypotheses(model: PathPrior, waypoints: np.ndarray) -> np.ndarray:
     """World-frame design vectors (B, K, 12) for waypoint sets (B, N, 3) (each set in its own frame)."""
     batch = canonical_batch(np.asarray(waypoints, dtype=np.float64), None, model.cfg.curve_samples)
     with torch.no_grad():
-        xc = design_vectors(decode(model(batch.y)))
+        xc = design_vectors(decode(model(batch.y).double()))
     return np.stack([f.vector_to_world(x) for f, x in zip(batch.frames, xc, strict=True)])
 
 
@@ -399,7 +404,7 @@ def train(
         torch.set_rng_state(ck["torch_rng"])
         total_steps = ck.get("total_steps")
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 1.0)
-    val_batch, val_probs = validation_set(256)
+    val_batch, val_probs = validation_set(256, curve_samples=cfg.curve_samples)
     log = open(out / "metrics.jsonl", "a")  # noqa: SIM115 (closed in the finally below)
     bar = None
     if progress:
@@ -439,7 +444,7 @@ def train(
                 row = {
                     "step": state.step,
                     "cpu_s": round(state.cpu_seconds, 1),
-                    "train_loss": float(loss),
+                    "train_loss": loss.item(),
                     "val_curve_min": float(curve.amin(-1).mean()),
                     **prior_metrics(model, val_probs),
                 }

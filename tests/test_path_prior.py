@@ -1,0 +1,120 @@
+"""The O-ConNet path prior: decoding, invariances, the loss's curve, training's resume, checkpoints."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from ocon_env import path as P
+from ocon_env import path_data as PD
+from ocon_net import path_prior as PP
+
+TINY = PP.PathPriorConfig(width=16, blocks=1, heads=2, hypotheses=4, batch_size=8, curve_samples=16)
+
+
+@pytest.fixture(scope="module")
+def tiny_model():
+    torch.manual_seed(0)
+    return PP.PathPrior(TINY).eval()
+
+
+def test_every_decoded_hypothesis_is_a_valid_design_on_alternating_branches():
+    torch.manual_seed(1)
+    raw = torch.randn(64, 6, PP.OUT_PER_HYPOTHESIS, dtype=torch.float64) * 20.0  # far outside any trained range
+    parts = PP.decode(raw)
+    x = PP.design_vectors(parts).reshape(-1, 12)
+    for xi in x:
+        P.Design.from_vector(xi)  # raises on Gate 1 or a12 outside (0, 1)
+    cos_alpha = torch.cos(parts["alpha12"])
+    assert bool((cos_alpha[:, 0::2] >= 0).all())  # branch 0: alpha12 = asin(.) in [-pi/2, pi/2]
+    assert bool((cos_alpha[:, 1::2] <= 0).all())  # branch 1: pi - asin(.)
+
+
+def test_torch_curve_matches_the_numpy_design_trace():
+    probs = PD.generate(n_problems=5, n_waypoints=6, seed=3)
+    theta = torch.linspace(0.0, 2.0 * math.pi, 33, dtype=torch.float64)
+    for x in probs.x:
+        d = P.Design.from_vector(x)
+        t64 = lambda v: torch.tensor([[v]], dtype=torch.float64)  # noqa: E731
+        parts = {
+            "a12": t64(d.a12),
+            "alpha12": t64(d.alpha12),
+            "twist23": t64(d.alpha23),
+            "log_s": t64(math.log(d.scale)),
+            "q": torch.tensor(d.point)[None, None],
+            "rotation": torch.tensor(d.rotation)[None, None],
+            "t": torch.tensor(d.translation)[None, None],
+        }
+        got = PP.curves(parts, theta)[0, 0].numpy()
+        # float64 on both sides, the same closed form: round-off of a few ulps of the curve's size
+        np.testing.assert_allclose(got, d.trace(theta.numpy()), atol=1e-12 * max(1.0, d.scale * 10))
+
+
+def test_hypotheses_ignore_waypoint_order(tiny_model):
+    w = PD.generate(n_problems=1, n_waypoints=7, seed=4).waypoints[0]
+    perm = np.random.default_rng(0).permutation(7)
+    a = PP.hypotheses(tiny_model, w[None])[0]
+    b = PP.hypotheses(tiny_model, w[perm][None])[0]
+    # the network is permutation-invariant in exact arithmetic; in float32 the pooled sums run in
+    # another order (relative round-off ~1e-7 per feature, amplified by the untrained head's gain, well
+    # under 1e-4 in the design numbers); a network that used the order would differ by O(0.1)
+    np.testing.assert_allclose(a, b, atol=1e-4)
+
+
+def test_hypotheses_follow_the_users_frame_and_units(tiny_model):
+    w = PD.generate(n_problems=1, n_waypoints=6, seed=5).waypoints[0]
+    rot = P.rotation_matrix(np.array([0.3, -1.1, 0.7]))
+    s, t = 37.5, np.array([120.0, -4.0, 9.0])
+    a = PP.hypotheses(tiny_model, w[None])[0]
+    b = PP.hypotheses(tiny_model, (s * w @ rot.T + t)[None])[0]
+    theta = np.linspace(0.0, 2.0 * math.pi, 40, endpoint=False)
+    rho = float(P.waypoint_radius(w))
+    for xa, xb in zip(a, b, strict=True):
+        moved = s * P.Design.from_vector(xa).trace(theta) @ rot.T + t
+        # the canonical points agree to float64 round-off (eigh of the same scatter up to rotation),
+        # so the float32 network sees inputs equal to ~1e-7: designs agree to ~1e-5 of rho at most
+        np.testing.assert_allclose(P.Design.from_vector(xb).trace(theta), moved, atol=1e-4 * s * rho)
+
+
+def test_curve_loss_is_zero_for_the_true_curve_and_positive_elsewhere():
+    probs = PD.generate(n_problems=4, n_waypoints=6, seed=6)
+    batch = PP.canonical_batch(probs.waypoints, probs.x, 16)
+    theta = torch.linspace(0.0, 2.0 * math.pi, 17)[:-1]
+    pred = batch.true_curve[:, None]  # a "prediction" that traces exactly the true samples
+    way = batch.y[:, None]
+    chamfer = PP._to_nearest(pred, pred) + PP._to_nearest(pred, pred)
+    assert float(chamfer.max()) < 1e-5  # sqrt(1e-12) per point: the gradient guard, nothing else
+    assert float(PP._to_nearest(way, pred).min()) > 0  # 16 samples: waypoints between them
+    assert theta.shape == (16,)
+
+
+def test_training_resumes_and_refuses_another_config(tmp_path):
+    out = tmp_path / "run"
+    PP.train(TINY, out, cpu_minutes=0.02, eval_every=10**9, progress=False)
+    first = torch.load(out / "last.pt", weights_only=False)["state"]["step"]
+    PP.train(TINY, out, cpu_minutes=0.04, eval_every=10**9, progress=False)
+    second = torch.load(out / "last.pt", weights_only=False)["state"]["step"]
+    assert first >= 1
+    assert second > first
+    other = PP.PathPriorConfig(width=16, blocks=1, heads=2, hypotheses=2, batch_size=8, curve_samples=16)
+    with pytest.raises(ValueError, match="another config"):
+        PP.train(other, out, cpu_minutes=0.05, progress=False)
+
+
+def test_load_rejects_missing_and_foreign_files(tmp_path):
+    with pytest.raises(ValueError, match="no path prior"):
+        PP.load(tmp_path / "absent.pt")
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"format": "something-else"}, foreign)
+    with pytest.raises(ValueError, match="not a path-prior checkpoint"):
+        PP.load(foreign)
+
+
+def test_config_is_validated():
+    with pytest.raises(ValueError, match="loss must be"):
+        PP.PathPriorConfig(loss="l2")
+    with pytest.raises(ValueError, match="n_waypoints must be >= 3"):
+        PP.PathPriorConfig(n_waypoints=(2,))
