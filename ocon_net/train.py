@@ -220,93 +220,38 @@ def train(cfg: TrainConfig, ds=None) -> dict:
 
     # model, loss, optimizer, schedule
     seed_everything(cfg.seed)
-    model = from_config(model_cfg)
     stats = standardization_stats(ds.split("train"))  # always the whole training split
-    model.set_standardization(stats)
-    if model_cfg.init_a_bias:
-        model.init_a_bias(stats["a12n_median"])
-    model.to(device)
-    criterion = OConNetLoss(model_cfg).to(device)
-    optimizer = make_optimizer(model, criterion, cfg)
-    warmup = int(round(cfg.warmup_epochs * steps_per_epoch))
-    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lr_lambda(warmup, total_steps))
+    parts = _build_parts(model_cfg, cfg, stats, device, steps_per_epoch, total_steps)
+    model, criterion, scheduler = parts["model"], parts["criterion"], parts["scheduler"]
     autocast, use_scaler = _autocast(cfg, device)
     scaler = torch.amp.GradScaler("cuda") if use_scaler else None
+    run = {  # what every checkpoint of this run says about it
+        "model_name": name,
+        "model_config": model_cfg.to_dict(),
+        "train_config": dataclasses.asdict(cfg),
+        "c99": float(ds.c99),
+        "data_hash": data_hash,
+        "standardization": stats,
+    }
 
     start_epoch, step, best = 0, 0, {"epoch": -1, "param_mae": float("inf")}
     if cfg.resume and last_path.is_file():
-        ckpt = checkpoint.read(last_path, map_location=device)
-        if ckpt["data_hash"] != data_hash:
-            raise ValueError(f"{last_path} was trained on data {ckpt['data_hash'][:12]}, not {data_hash[:12]}")
-        if ckpt["model_config"] != model_cfg.to_dict():
-            raise ValueError(f"{last_path} has another model config; use a fresh --out or the same options")
-        model.load_state_dict(ckpt["model"], strict=True)
-        criterion.load_state_dict(ckpt["criterion"], strict=True)
-        optimizer.load_state_dict(ckpt["optimizer"])
-        scheduler.load_state_dict(ckpt["scheduler"])
-        start_epoch, step, best = ckpt["epoch"], ckpt["step"], ckpt["best"]
-        torch.set_rng_state(ckpt["rng"]["torch"].cpu())
-        if device.type == "cuda" and ckpt["rng"].get("cuda") is not None:
-            torch.cuda.set_rng_state(ckpt["rng"]["cuda"].cpu())
-        random.setstate(_py_state(ckpt["rng"]["python"]))
-        print(f"resumed {last_path} at epoch {start_epoch} (step {step})", file=sys.stderr)
+        start_epoch, step, best = _resume(last_path, parts, device, data_hash, run["model_config"])
     elif cfg.resume:
         print(f"--resume: no {last_path} yet, starting fresh", file=sys.stderr)
-
-    (out / "config.json").write_text(
-        json.dumps(
-            {
-                "train": dataclasses.asdict(cfg),
-                "model_name": name,
-                "model": model_cfg.to_dict(),
-                "num_params": model.num_params(),
-                "data_hash": data_hash,
-                "c99": ds.c99,
-                "n_train": n_train,
-                "n_val": len(val_ds),
-                "argv": sys.argv,
-            },
-            indent=1,
-        )
-    )
+    _write_run_config(out / "config.json", run, model.num_params(), ds.c99, n_train, len(val_ds))
     log_path = out / "metrics.jsonl"
     log_path.touch()
+
+    # epochs: shuffled batches, validation, checkpoint, log
     t_start = time.perf_counter()
     epochs_run = 0
     for epoch in range(start_epoch, cfg.epochs):
-        model.train()
         t0 = time.perf_counter()
         order = batch_order(n_train, cfg.seed, epoch).to(device)
-        sums: dict[str, float] = {}
-        step_losses = []
         bar = _progress(range(steps_per_epoch), cfg.progress and sys.stderr.isatty(), f"epoch {epoch + 1}/{cfg.epochs}")
-        for i in bar:
-            idx = order[i * cfg.batch_size : (i + 1) * cfg.batch_size]
-            batch = {k: v[idx] for k, v in tensors.items()}
-            with autocast:
-                outputs = model(batch["x"])
-            loss, parts = criterion(outputs, batch)
-            optimizer.zero_grad(set_to_none=True)
-            if scaler is not None:
-                scaler.scale(loss).backward()
-                scaler.unscale_(optimizer)
-            else:
-                loss.backward()
-            if cfg.grad_clip > 0:
-                torch.nn.utils.clip_grad_norm_(list(model.parameters()) + list(criterion.parameters()), cfg.grad_clip)
-            if scaler is not None:
-                scaler.step(optimizer)
-                scaler.update()
-            else:
-                optimizer.step()
-            scheduler.step()
-            step += 1
-            value = float(loss.detach())
-            step_losses.append(value)
-            for k, v in {"loss": value, **parts}.items():
-                sums[k] = sums.get(k, 0.0) + v
-            if hasattr(bar, "set_postfix") and i % 10 == 0:
-                bar.set_postfix(loss=f"{value:.4f}")
+        sums, step_losses = _train_epoch(parts, tensors, order, bar, cfg, autocast, scaler)
+        step += len(step_losses)
         train_time = time.perf_counter() - t0
         val = validate(model, val_ds)
         record = {
@@ -323,40 +268,12 @@ def train(cfg: TrainConfig, ds=None) -> dict:
             record["step_losses"] = step_losses
         if val["param_mae"] < best["param_mae"]:
             best = {"epoch": epoch + 1, **val}
-        ckpt = {
-            "format": checkpoint.FORMAT,
-            "model_name": name,
-            "model_config": model_cfg.to_dict(),
-            "model": model.state_dict(),
-            "criterion": criterion.state_dict(),
-            "optimizer": optimizer.state_dict(),
-            "scheduler": scheduler.state_dict(),
-            "epoch": epoch + 1,
-            "step": step,
-            "rng": {
-                "torch": torch.get_rng_state(),
-                "cuda": torch.cuda.get_rng_state() if device.type == "cuda" else None,
-                "python": _py_state_list(random.getstate()),
-            },
-            "train_config": dataclasses.asdict(cfg),
-            "c99": float(ds.c99),
-            "data_hash": data_hash,
-            "standardization": stats,
-            "val": val,
-            "best": best,
-        }
+        ckpt = _checkpoint(run, parts, epoch + 1, step, val, best, device)
         checkpoint.save_atomic(ckpt, last_path)
         if best["epoch"] == epoch + 1:
             checkpoint.save_atomic(ckpt, best_path)
         _append_jsonl(log_path, record)
-        print(
-            f"epoch {epoch + 1}/{cfg.epochs}  loss {record['train']['loss']:.4f}  val Param-MAE {val['param_mae']:.5f}"
-            f"  a12 {val['a12_mae']:.5f}  alpha12 {val['alpha12_mae']:.5f}"
-            + (f"  Traj {val['traj_mae']:.5f}" if "traj_mae" in val else "")
-            + f"  Kin {val['kin_traj_mae']:.5f}  ({train_time:.1f} s)",
-            file=sys.stderr,
-            flush=True,
-        )
+        print(_epoch_line(record, cfg.epochs), file=sys.stderr, flush=True)
         epochs_run += 1
         if cfg.stop_after and epochs_run >= cfg.stop_after:
             break
@@ -364,6 +281,134 @@ def train(cfg: TrainConfig, ds=None) -> dict:
             print(f"stopping after {cfg.max_minutes} min budget; resume with --resume", file=sys.stderr)
             break
     return {"out": str(out), "best": best, "epochs_done": start_epoch + epochs_run, "model_name": name}
+
+
+def _build_parts(model_cfg, cfg: TrainConfig, stats: dict, device, steps_per_epoch: int, total_steps: int) -> dict:
+    """The freshly initialized model (standardized, a12 bias at the data's median), loss, optimizer and schedule."""
+    model = from_config(model_cfg)
+    model.set_standardization(stats)
+    if model_cfg.init_a_bias:
+        model.init_a_bias(stats["a12n_median"])
+    model.to(device)
+    criterion = OConNetLoss(model_cfg).to(device)
+    optimizer = make_optimizer(model, criterion, cfg)
+    warmup = int(round(cfg.warmup_epochs * steps_per_epoch))
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lr_lambda(warmup, total_steps))
+    return {"model": model, "criterion": criterion, "optimizer": optimizer, "scheduler": scheduler}
+
+
+def _write_run_config(path: Path, run: dict, num_params: int, c99, n_train: int, n_val: int) -> None:
+    """The run's config.json: its options, the model, the data and the command line."""
+    config = {
+        "train": run["train_config"],
+        "model_name": run["model_name"],
+        "model": run["model_config"],
+        "num_params": num_params,
+        "data_hash": run["data_hash"],
+        "c99": c99,
+        "n_train": n_train,
+        "n_val": n_val,
+        "argv": sys.argv,
+    }
+    path.write_text(json.dumps(config, indent=1))
+
+
+def _train_epoch(parts: dict, tensors: dict, order: torch.Tensor, bar, cfg: TrainConfig, autocast, scaler):
+    """One epoch of optimizer steps over the batches of ``order``: (summed loss terms, every step's loss)."""
+    model, criterion, optimizer, scheduler = parts["model"], parts["criterion"], parts["optimizer"], parts["scheduler"]
+    model.train()
+    sums: dict[str, float] = {}
+    step_losses = []
+    for i in bar:
+        idx = order[i * cfg.batch_size : (i + 1) * cfg.batch_size]
+        batch = {k: v[idx] for k, v in tensors.items()}
+        with autocast:
+            outputs = model(batch["x"])
+        loss, terms = criterion(outputs, batch)
+        optimizer.zero_grad(set_to_none=True)
+        if scaler is not None:
+            scaler.scale(loss).backward()
+            scaler.unscale_(optimizer)
+        else:
+            loss.backward()
+        if cfg.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(list(model.parameters()) + list(criterion.parameters()), cfg.grad_clip)
+        if scaler is not None:
+            scaler.step(optimizer)
+            scaler.update()
+        else:
+            optimizer.step()
+        scheduler.step()
+        value = float(loss.detach())
+        step_losses.append(value)
+        for k, v in {"loss": value, **terms}.items():
+            sums[k] = sums.get(k, 0.0) + v
+        if hasattr(bar, "set_postfix") and i % 10 == 0:
+            bar.set_postfix(loss=f"{value:.4f}")
+    return sums, step_losses
+
+
+def _resume(path: Path, parts: dict, device: torch.device, data_hash: str, model_config: dict) -> tuple[int, int, dict]:
+    """Load ``path`` (last.pt) into the run's model, loss, optimizer and scheduler and restore the RNG states;
+    returns (epochs done, optimizer steps done, best validation so far).
+
+    Raises:
+        ValueError: the checkpoint was trained on other data or with another model config.
+    """
+    ckpt = checkpoint.read(path, map_location=device)
+    if ckpt["data_hash"] != data_hash:
+        raise ValueError(f"{path} was trained on data {ckpt['data_hash'][:12]}, not {data_hash[:12]}")
+    if ckpt["model_config"] != model_config:
+        raise ValueError(f"{path} has another model config; use a fresh --out or the same options")
+    parts["model"].load_state_dict(ckpt["model"], strict=True)
+    parts["criterion"].load_state_dict(ckpt["criterion"], strict=True)
+    parts["optimizer"].load_state_dict(ckpt["optimizer"])
+    parts["scheduler"].load_state_dict(ckpt["scheduler"])
+    torch.set_rng_state(ckpt["rng"]["torch"].cpu())
+    if device.type == "cuda" and ckpt["rng"].get("cuda") is not None:
+        torch.cuda.set_rng_state(ckpt["rng"]["cuda"].cpu())
+    random.setstate(_py_state(ckpt["rng"]["python"]))
+    print(f"resumed {path} at epoch {ckpt['epoch']} (step {ckpt['step']})", file=sys.stderr)
+    return ckpt["epoch"], ckpt["step"], ckpt["best"]
+
+
+def _checkpoint(run: dict, parts: dict, epoch: int, step: int, val: dict, best: dict, device: torch.device) -> dict:
+    """Everything to rebuild and resume the run after ``epoch`` epochs (``checkpoint.FORMAT``): the run's facts
+    (``run``: names, configs, data), the state of its ``parts``, the RNG states, this epoch's and the best
+    validation."""
+    return {
+        "format": checkpoint.FORMAT,
+        "model_name": run["model_name"],
+        "model_config": run["model_config"],
+        "model": parts["model"].state_dict(),
+        "criterion": parts["criterion"].state_dict(),
+        "optimizer": parts["optimizer"].state_dict(),
+        "scheduler": parts["scheduler"].state_dict(),
+        "epoch": epoch,
+        "step": step,
+        "rng": {
+            "torch": torch.get_rng_state(),
+            "cuda": torch.cuda.get_rng_state() if device.type == "cuda" else None,
+            "python": _py_state_list(random.getstate()),
+        },
+        "train_config": run["train_config"],
+        "c99": run["c99"],
+        "data_hash": run["data_hash"],
+        "standardization": run["standardization"],
+        "val": val,
+        "best": best,
+    }
+
+
+def _epoch_line(record: dict, epochs: int) -> str:
+    """The one progress line per epoch on stderr."""
+    val = record["val"]
+    return (
+        f"epoch {record['epoch']}/{epochs}  loss {record['train']['loss']:.4f}  val Param-MAE {val['param_mae']:.5f}"
+        f"  a12 {val['a12_mae']:.5f}  alpha12 {val['alpha12_mae']:.5f}"
+        + (f"  Traj {val['traj_mae']:.5f}" if "traj_mae" in val else "")
+        + f"  Kin {val['kin_traj_mae']:.5f}  ({record['epoch_s']:.1f} s)"
+    )
 
 
 def _py_state_list(state):

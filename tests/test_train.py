@@ -46,7 +46,7 @@ def run_cfg(tmp, **kw):
 
 
 def read_log(path):
-    return [json.loads(line) for line in open(path / "metrics.jsonl")]
+    return [json.loads(line) for line in (path / "metrics.jsonl").read_text().splitlines()]
 
 
 def test_library_modules_do_not_import_agents():
