@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import analytic, atlas, local, path_synthesis, prior, search
+from . import analytic, atlas, local, path_local, path_search, prior, search
 from .output import FALLBACK_NOTE, SolverOutput, fallback
 from .problem import TWO_PI, Problem, make_problem
 from .result import SynthesisResult
@@ -102,9 +102,13 @@ _M = [
     Method("oconnet+de", prior.then_de(prior.solve_oconnet_prior), "prior", "O-ConNet prior, then DE around it", "oconnet", **_SLOW, display=4),
     Method("atlas+de", prior.then_de(atlas.solve_atlas), "prior", "atlas prior, then DE around it", **_SLOW, display=5),
     Method("sb3_sac+lm", prior.then_local(prior.solve_sb3_sac), "prior", "SB3 SAC prior, then LM", "sb3", **_V, display=3),
-    Method("path:lm", path_synthesis.solve_lm, "local", "LM from x0 in Gate-1-safe coordinates, phases projected out", tasks=("path",), display=0),
-    Method("path:multistart_lm", path_synthesis.solve_multistart_lm, "search", "LM from random starts until n_solutions distinct solutions", tasks=("path",), display=1),
-    Method("path:de", path_synthesis.solve_de, "search", "scipy DE on the batched scorer (canonical frame), then LM polish", tasks=("path",), display=2),
+    Method("cma", search.solve_cma, "search", "CMA-ES (pycma, IPOP restarts), vectorized population scoring, L-BFGS-B polish", **_SLOW, display=20),
+    Method("path:lm", path_local.solve_lm, "local", "LM from x0 in Gate-1-safe coordinates, phases projected out", tasks=("path",), display=0),
+    Method("path:multistart_lm", path_search.solve_multistart_lm, "search", "LM from random starts until n_solutions distinct solutions", tasks=("path",), display=1),
+    Method("path:de", path_search.solve_de, "search", "scipy DE on the batched scorer (canonical frame), then LM polish", tasks=("path",), display=2),
+    Method("path:cma", path_search.solve_cma, "search", "CMA-ES (pycma, IPOP) on the batched scorer (canonical frame), LM polish per restart", tasks=("path",), display=3),
+    Method("path:dual_annealing", path_search.solve_dual_annealing, "search", "scipy dual_annealing (canonical frame), then LM polish", tasks=("path",), display=4),
+    Method("path:lm_batch", path_local.solve_lm_batch, "local", "vectorized LM over many problems and starts at once", tasks=("path",), vectorized=True, display=5),
 ]  # fmt: skip
 REGISTRY: dict[str, Method] = {m.name: m for m in _M}
 

@@ -189,6 +189,66 @@ def _nelder_mead(obj, box, rng, x0, *, xatol=1e-14, fatol=1e-16, maxiter=None, r
     return nit, msg, conv
 
 
+def _cma(
+    obj,
+    box,
+    rng,
+    x0,
+    *,
+    sigma0: float = 0.3,
+    popsize: int | None = None,
+    restarts: int = 9,
+    incpopsize: float = 2.0,
+    max_evals: int = 10_000,
+    ftarget: float = 1e-13,
+    tolfun: float = 1e-14,
+    tolx: float = 1e-13,
+    polish: bool = True,
+):
+    """CMA-ES (the ``cma`` package, ask/tell) over the box scaled to [0, 1]^2, IPOP restarts, then L-BFGS-B.
+
+    Each generation is scored in one vectorized call. Restarts double the population (``incpopsize``) from
+    a new uniform mean (the first from ``x0`` when given) until ``restarts``, a fit at ``ftarget``, or the
+    budget (``max_evals`` without one); the best point is then polished by L-BFGS-B in the box, DE's
+    ``polish`` step. ``sigma0``: initial step in box units. Random numbers come from ``rng`` through pycma's
+    ``randn`` option (its ``seed`` option would reseed numpy's global generator); ``verb_log=0`` keeps it
+    from writing ``outcmaes/``.
+    """
+    import cma
+    from scipy.optimize import minimize
+
+    lo, span = box[:, 0], box[:, 1] - box[:, 0]
+    cap = obj.budget if obj.budget is not None else int(max_evals)
+    lam0 = int(popsize) if popsize is not None else 6  # pycma's default 4 + int(3 ln 2)
+    nit, stops = 0, []
+    for restart in range(int(restarts) + 1):
+        lam = int(round(lam0 * incpopsize**restart))
+        if cap - obj.nfev < lam:
+            break
+        mean = (x0 - lo) / span if (restart == 0 and x0 is not None) else rng.random(2)
+        es = cma.CMAEvolutionStrategy(
+            mean, sigma0,
+            {"bounds": [0.0, 1.0], "popsize": lam, "randn": lambda *shape: rng.standard_normal(shape),
+             "seed": np.nan, "verb_log": 0, "verbose": -9, "verb_disp": 0, "tolfun": tolfun, "tolx": tolx,
+             "ftarget": ftarget, "maxfevals": np.inf},
+        )  # fmt: skip
+        while not es.stop() and cap - obj.nfev >= lam:
+            ys = es.ask()
+            es.tell(ys, obj((lo + span * np.asarray(ys)).T).tolist())
+            nit += 1
+        stops.append(",".join(es.stop()) or "budget")
+        if obj.best_f <= ftarget:
+            break
+    msg = f"CMA-ES: {len(stops)} run(s) ({'; '.join(stops)})"
+    if polish and obj.best_x is not None and (obj.budget is None or obj.nfev < obj.budget):
+        try:
+            res = minimize(obj, obj.best_x, method="L-BFGS-B", bounds=box)
+            msg += f"; polished by L-BFGS-B: {res.message}"
+        except _BudgetExhausted:
+            msg += f"; L-BFGS-B polish stopped at the budget of {obj.budget} FK evaluations"
+    return nit, msg, bool(obj.best_f <= ftarget or (stops and "budget" not in stops[-1]))
+
+
 def _runner(fn):
     def solve(problem: Problem, *, rng=None, budget=None, x0=None, **options) -> SolverOutput:
         return _run_each(problem, rng, x0, fn, budget, options)
@@ -199,6 +259,7 @@ def _runner(fn):
 
 solve_de = _runner(_de)
 solve_dual_annealing = _runner(_dual_annealing)
+solve_cma = _runner(_cma)
 solve_basinhopping = _runner(_basinhopping)
 solve_shgo = _runner(_shgo)
 solve_direct = _runner(_direct)
@@ -289,6 +350,7 @@ def solve_multistart_lm(
 
 __all__ = [
     "Objective",
+    "solve_cma",
     "solve_de",
     "solve_de_prior",
     "solve_dual_annealing",

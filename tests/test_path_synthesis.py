@@ -1,4 +1,5 @@
-"""agents.synthesize_path: the Gate-1-safe LM, multistart, the result, the CLI from a user's CSV to a design file."""
+"""agents.synthesize_path: the Gate-1-safe LM, lm_batch, the search methods, the result, the CLI from a user's CSV
+to a design file."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import numpy as np
 import pytest
 
 import agents
+from agents import path_local as L
 from agents import path_synthesis as S
 from ocon_cli.main import main as ocon
 from ocon_env import design_file, path_data
@@ -23,7 +25,7 @@ def test_gate1_safe_coordinates_never_leave_gate1():
     for _ in range(2000):
         z = gen.normal(0.0, 3.0, 12)
         z[0] = gen.uniform(-16.0, 16.0)  # a12 from 1e-7 to 1 - 1e-7, clipped to [1e-6, 1 - 1e-6]
-        x, _ = S._design_vector(z, int(gen.integers(2)))
+        x, _ = L._design_vector(z, int(gen.integers(2)))
         P.Design.from_vector(x)  # raises ValueError on a Gate-1 failure
 
 
@@ -35,8 +37,8 @@ def test_coordinates_round_trip_and_jacobian():
         alpha = np.arcsin(gen.uniform(-c, c) * 0.999)
         alpha = alpha if gen.random() < 0.5 else np.pi - alpha
         x = np.r_[a12, alpha, gen.normal(size=10)]
-        z, branch = S._coordinates(x)
-        back, dxdz = S._design_vector(z, branch)
+        z, branch = L._coordinates(x)
+        back, dxdz = L._design_vector(z, branch)
         # a12 through log/exp, alpha12 through asin/sin: a few ulps each, amplified by 1/cos near the fold
         np.testing.assert_allclose(back[0], x[0], rtol=1e-12)
         np.testing.assert_allclose(np.sin(back[1]), np.sin(x[1]), atol=1e-9)
@@ -45,7 +47,7 @@ def test_coordinates_round_trip_and_jacobian():
         for k in (0, 1):
             e = np.zeros(12)
             e[k] = h
-            fd = (S._design_vector(z + e, branch)[0][:2] - S._design_vector(z - e, branch)[0][:2]) / (2 * h)
+            fd = (L._design_vector(z + e, branch)[0][:2] - L._design_vector(z - e, branch)[0][:2]) / (2 * h)
             # central differences: O(h^2) truncation plus 1e-16 / h rounding, relative to the derivative's size
             np.testing.assert_allclose(dxdz[:2, k], fd, rtol=1e-5, atol=1e-8)
 
@@ -53,8 +55,8 @@ def test_coordinates_round_trip_and_jacobian():
 def test_variable_projection_gradient_is_exact(problems):
     """J^T r of the projected Jacobian is the exact gradient of 0.5 |r|^2 (the phases at their nearest points)."""
     w, x = problems.waypoints[0], problems.x[0] + 0.02
-    z0, branch = S._coordinates(x)
-    obj = S._Objective(w, "free", "world", None, z0, branch, np.arange(12))
+    z0, branch = L._coordinates(x)
+    obj = L._Objective(w, "free", "world", None, z0, branch, np.arange(12))
     g = obj.jacobian(z0).T @ obj.residuals(z0)
     h, fd = 1e-6, np.zeros(12)
     for k in range(12):
@@ -101,7 +103,7 @@ def test_bad_inputs_are_clear_errors():
         agents.synthesize_path(pts, n_solutions=0)
     with pytest.raises(ValueError, match="unknown option"):
         agents.synthesize_path(pts, bogus=1)
-    assert agents.path_methods() == ["lm", "multistart_lm", "de"]
+    assert agents.path_methods() == ["lm", "multistart_lm", "de", "cma", "dual_annealing", "lm_batch"]
 
 
 def test_designer_session_csv_to_design_file_to_views(tmp_path, capsys):
@@ -154,3 +156,142 @@ def test_de_counts_its_budget_and_polishes(problems):
     assert r.extras["starts"] == 1
     assert np.isfinite(r.fit)
     np.testing.assert_allclose(P.fit(r.design, w).fit, r.fit, rtol=0, atol=0)  # scored as returned
+
+
+# -- lm_batch, refine and the search methods (issue 11, step 2) ------------------------------------------
+
+
+def _scaled_condition(w, x) -> tuple[float, float]:
+    """(smallest, largest) singular value of the column-scaled projected Jacobian at design x."""
+    z, branch = L._coordinates(x)
+    jac = L._Objective(w, "free", "world", None, z, branch, np.arange(12)).jacobian(z)
+    sv = np.linalg.svd(jac / np.linalg.norm(jac, axis=0), compute_uv=False)
+    return float(sv[-1]), float(sv[0])
+
+
+def test_lm_batch_agrees_with_lm_from_the_same_start(problems):
+    """Four problems in one lm_batch call against four scipy lm runs from the same starts (truth + 0.01):
+    both reach round-off, and their curves coincide.
+
+    Tolerance: two designs that both fit the waypoints to f_a, f_b (relative) near one isolated root
+    differ, to first order, by at most |r_a - r_b| / s_min in the column-scaled coordinates, and their
+    curves by about s_max times that; |r_a - r_b| <= (f_a + f_b) sqrt(N) rho. So the curve distance is
+    bounded by (f_a + f_b) sqrt(N) rho s_max / s_min (x 10 for the first-order estimate); measured
+    here 1e-14 to 1e-13 rho against bounds of 1e-11 to 1e-8 rho, all far inside the section-8
+    same-solution test (1e-6 rho)."""
+    idx = [0, 1, 3, 4]
+    w, x0 = problems.waypoints[idx], problems.x[idx] + 0.01
+    res = L.lm_batch(w, x0[:, None])
+    assert res.x.shape == (4, 1, 12) and res.fit.shape == (4, 1)
+    for j, i in enumerate(idx):
+        x, nfev = L.lm_one(w[j], x0[j], "free", "world", None, 2000)
+        a, b = S.make_solution(x, w[j]), S.make_solution(res.x[j, 0], w[j])
+        assert a.fit <= S.SUCCESS_FIT, i
+        assert b.fit <= S.SUCCESS_FIT, i
+        rho = float(P.waypoint_radius(w[j]))
+        s_min, s_max = _scaled_condition(w[j], x)
+        bound = 10.0 * (a.fit + b.fit) * np.sqrt(len(w[j])) * rho * s_max / s_min
+        assert S.curve_distance(a.design, b.design) <= min(bound, S.SAME_CURVE * rho), i
+        np.testing.assert_allclose(res.fit[j, 0], b.fit, rtol=1e-6, atol=1e-14)  # its own fit, as scored
+
+
+def test_lm_batch_front_door_batched_and_per_problem_starts(problems):
+    idx = [0, 1, 3]  # problem 2 needs ~1,300 evaluations from this start (badly conditioned), lm too
+    w, x = problems.waypoints[idx], problems.x[idx]
+    rs = agents.synthesize_path(w, "lm_batch", x0=x + 0.01)
+    assert len(rs) == 3
+    assert all(r.success for r in rs)
+    assert all(r.extras["batch"] == 3 for r in rs)
+    gen = np.random.default_rng(0)
+    from agents.path_search import random_start
+
+    starts = np.stack([[x[i] + 0.01, random_start(w[i], gen)] for i in range(3)])  # (3, 2, 12)
+    res = L.lm_batch(w, starts, max_nfev=300)
+    assert res.x.shape == (3, 2, 12)
+    np.testing.assert_array_equal(res.best_fit, res.fit.min(axis=1))
+    assert np.all(res.best_fit <= S.SUCCESS_FIT)
+    assert np.all(res.nfev <= 300)
+    capped = agents.synthesize_path(w[0], "lm_batch", x0=starts[0], budget=7)
+    assert capped.nfev <= 7
+    with pytest.raises(ValueError, match="give x0"):
+        agents.synthesize_path(w[0], "lm_batch")
+
+
+def test_refine_returns_distinct_solutions_best_first(problems):
+    w, x = problems.waypoints[0], problems.x[0]
+    starts = np.stack([x + 0.01, x + 0.01, x - 0.01])  # one basin: one distinct solution
+    for batched in (True, False):
+        sols, nfev = L.refine(w, starts, batched=batched)
+        assert len(sols) == 1
+        assert sols[0].fit <= S.SUCCESS_FIT
+        assert 3 <= nfev <= 3 * 2000
+    sols, _ = L.refine(w, np.stack([x + 0.01, x + 0.4]), max_nfev=50)
+    assert [s.fit for s in sols] == sorted(s.fit for s in sols)
+
+
+class _CountingFit:
+    """ocon_env.path.fit wrapped: counts every design scored from an array (the solvers' evaluations;
+    the result's own fits and the curve test score Design objects and are not counted)."""
+
+    def __init__(self, fit):
+        self.fit, self.designs = fit, 0
+
+    def __call__(self, designs, *args, **kwargs):
+        if isinstance(designs, np.ndarray):
+            self.designs += int(np.prod(designs.shape[:-1]))
+        return self.fit(designs, *args, **kwargs)
+
+
+SEARCH = {
+    "de": dict(popsize=5),
+    "cma": {},
+    "dual_annealing": {},
+    "multistart_lm": dict(starts=1000),
+}
+
+
+@pytest.mark.parametrize("name", [*SEARCH, "lm", "lm_batch"])
+def test_budget_is_counted_exactly(problems, monkeypatch, name):
+    from agents.registry import PATH_PREFIX, get_method
+
+    counter = _CountingFit(P.fit)
+    monkeypatch.setattr(P, "fit", counter)
+    w = problems.waypoints[1]
+    budget = 300 if name in ("lm", "lm_batch") else 1500
+    x0 = None if name in SEARCH else np.stack([problems.x[1] + 0.3, problems.x[1] - 0.3])
+    out = get_method(PATH_PREFIX + name, task="path").solve(
+        w, timing="free", frame="world", delta=None, rng=0, budget=budget, x0=x0, **SEARCH.get(name, {})
+    )
+    assert out["nfev"] == counter.designs
+    assert out["nfev"] <= budget
+
+
+@pytest.mark.parametrize("name", list(SEARCH))
+def test_search_is_reproducible_from_its_rng(problems, name):
+    w = problems.waypoints[2]
+    a, b = (agents.synthesize_path(w, name, rng=7, budget=600, **SEARCH[name]) for _ in range(2))
+    np.testing.assert_array_equal(a.design.to_vector(), b.design.to_vector())
+    assert a.nfev == b.nfev
+
+
+def test_search_methods_from_a_near_start(problems):
+    """cma and dual annealing started at the truth + 0.01 (a start plain lm solves): both end solved,
+    through their LM polish; they say so."""
+    w, x0 = problems.waypoints[0], problems.x[0] + 0.01
+    r = agents.synthesize_path(w, "cma", rng=0, x0=x0, sigma0=0.005, budget=3000)
+    assert r.success, r.message
+    assert r.extras["polished"]
+    assert "polished by lm" in r.message
+    r = agents.synthesize_path(w, "dual_annealing", rng=0, x0=x0, budget=1500)
+    assert r.success, r.message
+    assert r.extras["polished"]
+
+
+def test_cma_writes_no_files_and_keeps_numpy_global_state(problems, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    state = np.random.get_state()
+    agents.synthesize_path(problems.waypoints[0], "cma", rng=0, budget=600)
+    assert list(tmp_path.iterdir()) == []  # pycma's outcmaes/ stays off (verb_log=0)
+    after = np.random.get_state()
+    assert after[0] == state[0] and after[2:] == state[2:]
+    np.testing.assert_array_equal(after[1], state[1])

@@ -1,0 +1,516 @@
+"""Local refinement for path synthesis: Gate-1-safe coordinates, the LM objective, ``lm``, ``lm_batch``, ``refine``.
+
+Levenberg-Marquardt on the scorer's residuals / rho in a parametrization that never leaves Gate 1, so it never
+stalls at an infeasibility wall:
+
+    a12 = sigmoid(u),  alpha12 = asin(c sin v)  or  pi - asin(c sin v),  c = min(1, a12 / a23),
+
+which reaches every feasible (a12, alpha12) (|sin alpha12| <= a12 / a23, DESIGN.md section 2) on one of
+the two branches (the twins); the other ten coordinates are the design vector's own (log scale, coupler
+point, rotation vector, translation). The phases are projected out: at each design the scorer puts every
+waypoint at its nearest curve point, and the Jacobian is the scorer's d residuals / d design there with the
+component along each waypoint's curve tangent removed (Kaufman's variable projection: the phase terms
+vanish in the gradient at the nearest points).
+
+Two solvers on that one objective:
+
+* ``lm``: ``scipy.optimize.least_squares`` (MINPACK) from one start (:func:`solve_lm`);
+* ``lm_batch``: the same damped Gauss-Newton run on many (problem, start) rows at once in numpy
+  (:func:`lm_batch`): one batched scorer call per iteration for all active rows, normal equations with
+  Marquardt's column scaling (MINPACK's ``x_scale="jac"``), per-row damping with Nielsen's update,
+  accept/reject on the gain ratio, per-row convergence.
+
+:func:`refine` refines one or several starts of one problem with either and returns the distinct
+solutions, best first: the helper a prior calls.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ocon_env import path as P
+
+from .path_synthesis import PathSolution, distinct_solutions, make_solution
+
+_INSIDE = 1.0 - 1e-9  # relative margin inside Gate 1: covers sin(pi - x)'s rounding at a12 >= 1e-6
+_A12_MIN = 1e-6
+FREE_WORLD = np.arange(12)
+"""Coordinates that move in frame "world": all twelve."""
+FREE_BASE = np.array([0, 1, 3, 4, 5])
+"""Coordinates that move in frame "base": the shape and the coupler point (the scorer ignores the pose)."""
+
+
+def free_coordinates(frame: str) -> np.ndarray:
+    return FREE_WORLD if frame == "world" else FREE_BASE
+
+
+# -- the Gate-1-safe parametrization ----------------------------------------------------------------------
+
+
+def shape_terms(u, v) -> tuple:
+    """(a12, c, dc/da12, g = c sin v) of the Gate-1-safe coordinates, for arrays: the one formula."""
+    a12 = np.clip(1.0 / (1.0 + np.exp(-np.clip(u, -700.0, 700.0))), _A12_MIN, 1.0 - _A12_MIN)
+    a23 = 1.0 - a12
+    below = a12 < a23
+    c = np.where(below, a12 / a23, 1.0) * _INSIDE  # strictly inside Gate 1, whatever the rounding
+    dc = np.where(below, 1.0 / a23**2, 0.0) * _INSIDE
+    return a12, c, dc, np.clip(c * np.sin(v), -1.0, 1.0)
+
+
+def _alpha12(g, principal):
+    """alpha12 on the principal arc (cos >= 0) or its twin pi - alpha12."""
+    return np.where(principal, np.arcsin(g), np.pi - np.arcsin(g))
+
+
+def design_vectors(z, branch, *, jacobian: bool = False):
+    """Design vectors x (..., 12) of Gate-1-safe coordinates z (..., 12) on ``branch`` (...) (0: the
+    principal arc of alpha12, 1: its twin); with ``jacobian``, also d(a12, alpha12)/d(u, v) (..., 2, 2)
+    (the only block of dx/dz that differs from the identity)."""
+    z = np.asarray(z, dtype=np.float64)
+    principal = np.asarray(branch) == 0
+    u, v = z[..., 0], z[..., 1]
+    a12, c, dc, g = shape_terms(u, v)
+    x = z.copy()
+    x[..., 0], x[..., 1] = a12, _alpha12(g, principal)
+    if not jacobian:
+        return x
+    da = a12 * (1.0 - a12)
+    root = np.sqrt(np.maximum(1.0 - g * g, 1e-24))
+    sign = np.where(principal, 1.0, -1.0)
+    jac = np.zeros(z.shape[:-1] + (2, 2))
+    jac[..., 0, 0] = da
+    jac[..., 1, 0] = sign * np.sin(v) * dc * da / root
+    jac[..., 1, 1] = sign * c * np.cos(v) / root
+    return x, jac
+
+
+def coordinates(x) -> tuple[np.ndarray, np.ndarray]:
+    """Gate-1-safe coordinates z (..., 12) and branch (...) of design vectors x (..., 12) (inverse of
+    :func:`design_vectors`; a start outside Gate 1 lands on the nearest feasible twist)."""
+    x = np.asarray(x, dtype=np.float64)
+    a12 = np.clip(x[..., 0], 1e-9, 1.0 - 1e-9)
+    c = np.minimum(1.0, a12 / (1.0 - a12)) * _INSIDE
+    branch = (np.cos(x[..., 1]) < 0.0).astype(np.int64)
+    z = x.copy()
+    z[..., 0] = np.log(a12 / (1.0 - a12))
+    z[..., 1] = np.arcsin(np.clip(np.sin(x[..., 1]) / c, -1.0, 1.0))
+    return z, branch
+
+
+def _coordinates(x: np.ndarray) -> tuple[np.ndarray, int]:
+    """One design vector (12,) -> (z (12,), branch)."""
+    z, branch = coordinates(x)
+    return z, int(branch)
+
+
+def _design_vector(z: np.ndarray, branch: int) -> tuple[np.ndarray, np.ndarray]:
+    """One coordinate vector -> (x (12,), dx/dz (12, 12))."""
+    x, jac = design_vectors(z, branch, jacobian=True)
+    dxdz = np.eye(12)
+    dxdz[:2, :2] = jac
+    return x, dxdz
+
+
+def _projected(jx: np.ndarray, jt: np.ndarray, timing: str) -> np.ndarray:
+    """Kaufman's variable-projection Jacobian, rows (..., 3N, 12): d residual / d design with the component
+    along the phase direction removed (moving the design along it is absorbed by the phase).
+
+    ``jx`` (..., N, 3, 12) and ``jt`` (..., N, 3) from ``P.fit(..., jacobian=True)``: per waypoint its own
+    tangent, or (timed) one shared phase column over all 3N residuals."""
+    lead = jx.shape[:-3]
+    if timing == "timed":
+        col = jt.reshape(lead + (-1,))
+        col = col / np.maximum(np.linalg.norm(col, axis=-1, keepdims=True), 1e-300)
+        flat = jx.reshape(lead + (-1, 12))
+        return flat - col[..., :, None] * np.einsum("...k,...kj->...j", col, flat)[..., None, :]
+    t = jt / np.maximum(np.linalg.norm(jt, axis=-1, keepdims=True), 1e-300)
+    along = np.einsum("...ni,...nij->...nj", t, jx)
+    return (jx - t[..., :, None] * along[..., None, :]).reshape(lead + (-1, 12))
+
+
+# -- the objective (one start, scipy) -------------------------------------------------------------------
+
+
+class _CapReached(Exception):
+    """The run's evaluation cap is spent (raised inside scipy's loop, caught by :func:`lm_one`)."""
+
+
+class _Objective:
+    """Residuals / rho and their Jacobian in Gate-1-safe coordinates, with an exact evaluation count.
+
+    One evaluation gives residuals and Jacobian together; the last point and the best point so far are
+    cached (scipy's MINPACK driver asks for the Jacobian at its best point once more at the end, which
+    may not be the last one scored), and a new point past ``cap`` evaluations raises :class:`_CapReached`.
+    """
+
+    def __init__(self, waypoints, timing, frame, delta, z0, branch, free, cap: float = np.inf):
+        self.w, self.timing, self.frame, self.delta = waypoints, timing, frame, delta
+        self.z_fixed = z0.copy()  # the coordinates outside ``free`` stay at the start's values
+        self.branch, self.free = branch, free  # free: indices of z that move (base frame: shape and q)
+        self.rho = float(P.waypoint_radius(waypoints))
+        self.cap = cap
+        self.nfev = 0
+        self._key, self._out = None, None
+        self.best_cost, self.best_key, self.best_out, self.best_z = np.inf, None, None, None
+
+    def _eval(self, zf: np.ndarray):
+        key = zf.tobytes()
+        if key == self._key:
+            return self._out
+        if key == self.best_key:
+            return self.best_out
+        if self.nfev >= self.cap:
+            raise _CapReached
+        z = self.z_fixed.copy()
+        z[self.free] = zf
+        x, dxdz = _design_vector(z, self.branch)
+        with np.errstate(all="ignore"):  # LM may try absurd scales; the guard below keeps them finite
+            res = P.fit(x, self.w, self.timing, self.frame, delta=self.delta, jacobian=True)
+        finite = np.all(np.isfinite(res.residuals)) and np.all(np.isfinite(res.jacobian))
+        if not finite:
+            res.residuals = np.full_like(res.residuals, 1e6 * self.rho)  # a step LM will reject
+            res.jacobian = np.zeros_like(res.jacobian)
+            res.jacobian_theta = np.ones_like(res.jacobian_theta)
+        self.nfev += 1
+        self._key, self._out = key, (x, res, dxdz)
+        cost = float(np.sum(res.residuals**2)) if finite else np.inf
+        if cost < self.best_cost:
+            self.best_cost, self.best_key, self.best_out, self.best_z = cost, key, self._out, z
+        return self._out
+
+    def residuals(self, zf):
+        _, res, _ = self._eval(zf)
+        return res.residuals.reshape(-1) / self.rho
+
+    def jacobian(self, zf):
+        """:func:`_projected` in the Gate-1-safe coordinates that move, divided by rho."""
+        _, res, dxdz = self._eval(zf)
+        flat = _projected(res.jacobian, res.jacobian_theta, self.timing)
+        return (flat @ dxdz)[:, self.free] / self.rho
+
+
+def lm_one(w, x0, timing, frame, delta, max_nfev: int) -> tuple[np.ndarray, int]:
+    """One scipy LM run from design vector x0 (12,); returns (x (12,), evaluations <= max(max_nfev, 1)).
+
+    The end point is MINPACK's, or the best point scored when the cap stops the run inside scipy."""
+    from scipy.optimize import least_squares
+
+    z0, branch = _coordinates(np.asarray(x0, dtype=np.float64))
+    free = free_coordinates(frame)
+    cap = max(int(max_nfev), 1)
+    obj = _Objective(w, timing, frame, delta, z0, branch, free, cap)
+    m = 3 * len(w)
+    method = "lm" if m >= len(free) else "trf"
+    z = z0.copy()
+    try:
+        sol = least_squares(
+            obj.residuals, z0[free], jac=obj.jacobian, method=method, xtol=1e-15, ftol=1e-15, gtol=1e-15,
+            max_nfev=cap, x_scale="jac",
+        )  # fmt: skip
+        z[free] = sol.x
+    except _CapReached:
+        z = obj.best_z.copy()
+    except (ValueError, np.linalg.LinAlgError, FloatingPointError):
+        if obj.best_z is not None:
+            z = obj.best_z.copy()
+    return design_vectors(z, branch), obj.nfev
+
+
+# -- the batched solver ---------------------------------------------------------------------------------
+
+_STATUS = ("running", "converged: fit below fit_stop", "converged: step below xtol",
+           "converged: cost reduction below ftol", "stalled: damping above 1e16", "max_nfev reached",
+           "start not finite")  # fmt: skip
+_LAM_MAX = 1e16  # scaled normal matrix has unit diagonal: a damping this large means no step is left
+_LAM_DOWN = 1.0 / 3.0  # Nielsen: the largest cut of the damping after one accepted step
+
+
+@dataclass
+class LMBatch:
+    """:func:`lm_batch`'s answer for B problems with k starts each.
+
+    Attributes:
+        x: (B, k, 12) the end design vectors (frame "base": the pose entries are the starts').
+        fit: (B, k) their relative fit, from the last accepted evaluation (inf: the start did not score).
+        nfev: (B, k) scorer evaluations per row (each returns residuals and Jacobian together).
+        nit: (B, k) iterations (trial steps) per row.
+        status: (B, k) index into ``STATUS``.
+        best: (B,) index of each problem's best start.
+    """
+
+    x: np.ndarray
+    fit: np.ndarray
+    nfev: np.ndarray
+    nit: np.ndarray
+    status: np.ndarray
+    best: np.ndarray
+    STATUS = _STATUS
+
+    @property
+    def best_x(self) -> np.ndarray:
+        """(B, 12) each problem's best end design."""
+        return self.x[np.arange(len(self.best)), self.best]
+
+    @property
+    def best_fit(self) -> np.ndarray:
+        """(B,) each problem's best fit."""
+        return self.fit[np.arange(len(self.best)), self.best]
+
+    def messages(self) -> list[list[str]]:
+        return [[_STATUS[s] for s in row] for row in self.status]
+
+
+def lm_batch(
+    waypoints,
+    x0,
+    *,
+    timing: str = "free",
+    frame: str = "world",
+    delta=None,
+    max_nfev: int = 2000,
+    lam0: float = 1e-3,
+    xtol: float = 1e-15,
+    ftol: float = 1e-15,
+    fit_stop: float = 1e-15,
+) -> LMBatch:
+    """Levenberg-Marquardt on many (problem, start) rows at once, in the Gate-1-safe coordinates.
+
+    Args:
+        waypoints: (B, N, 3) (or (N, 3): one problem).
+        x0: starting design vectors, (B, k, 12) (or (k, 12) / (12,) with one problem, (B, 12) with k = 1).
+        timing, frame, delta: as ``ocon_env.path.fit``; delta (N,) or (B, N).
+        max_nfev: evaluations per row (the first, at the start, included).
+        lam0: initial damping relative to the scaled normal matrix (unit diagonal).
+        xtol: a row stops when its accepted scaled step is below xtol (|D z| + xtol) (MINPACK's test).
+        ftol: ... or when both the actual and predicted cost reductions are below ftol x cost.
+        fit_stop: ... or when its fit is at or below this (round-off: 1e-15 of rho).
+
+    Each iteration solves (A + lam I) y = -g for every active row at once, with A = D^-1 J^T J D^-1 and
+    g = D^-1 J^T r (D: the largest column norms of J seen so far, as MINPACK's ``x_scale="jac"``), so A
+    has a unit diagonal and lam is a relative damping; the step z += D^-1 y is scored in one batched
+    ``fit`` call. A step is accepted when the cost drops and the gain ratio (actual / predicted drop)
+    exceeds 1e-4; then lam *= max(1/3, 1 - (2 ratio - 1)^3), else lam *= nu, nu *= 2 (Nielsen).
+
+    Returns:
+        :class:`LMBatch` (end designs, fits, evaluations, statuses, the best start per problem).
+    """
+    w = np.asarray(waypoints, dtype=np.float64)
+    single = w.ndim == 2
+    w = w[None] if single else w
+    if w.ndim != 3 or w.shape[-1] != 3:
+        raise ValueError(f"waypoints must be (B, N, 3) or (N, 3), got {np.shape(waypoints)}")
+    B, n_wp = w.shape[:2]
+    x0 = P.as_vectors(x0)
+    if x0.ndim == 1 or (x0.ndim == 2 and single):
+        x0 = x0.reshape(1, -1, 12)
+    elif x0.ndim == 2:
+        x0 = x0[:, None]
+    if x0.ndim != 3 or x0.shape[0] != B:
+        raise ValueError(f"x0 must be (B, k, 12) for B = {B} problems, got {x0.shape}")
+    k = x0.shape[1]
+    R = B * k
+    prob = np.repeat(np.arange(B), k)
+    free = free_coordinates(frame)
+    n = len(free)
+    rho = P.waypoint_radius(w)[prob]
+    if timing == "timed":
+        d_rows = np.broadcast_to(np.asarray(delta, dtype=np.float64), (B, n_wp))[prob]
+    z, branch = coordinates(x0.reshape(R, 12))
+    max_nfev = max(int(max_nfev), 1)
+
+    def evaluate(rows, zr):
+        x, j2 = design_vectors(zr, branch[rows], jacobian=True)
+        with np.errstate(all="ignore"):  # absurd trial scales overflow: such rows score inf and are rejected
+            res = P.fit(
+                x, w[prob[rows]], timing, frame, delta=d_rows[rows] if timing == "timed" else None, jacobian=True
+            )
+            r = res.residuals.reshape(len(rows), -1) / rho[rows, None]
+            jac = _projected(res.jacobian, res.jacobian_theta, timing)  # (rows, 3N, 12)
+            jac[..., :2] = jac[..., :2] @ j2
+            jac = jac[..., free] / rho[rows, None, None]
+            ok = np.all(np.isfinite(r), axis=1) & np.all(np.isfinite(jac), axis=(1, 2))
+            r, jac = np.where(ok[:, None], r, 0.0), np.where(ok[:, None, None], jac, 0.0)
+            cost = np.where(ok, 0.5 * np.einsum("bk,bk->b", r, r), np.inf)
+            return cost, np.einsum("bki,bkj->bij", jac, jac), np.einsum("bki,bk->bi", jac, r)
+
+    all_rows = np.arange(R)
+    cost, A, g = evaluate(all_rows, z)
+    nfev = np.ones(R, dtype=np.int64)
+    nit = np.zeros(R, dtype=np.int64)
+    diag = np.sqrt(np.einsum("bii->bi", A))
+    D = np.where(diag > 0, diag, 1.0)
+    lam = np.full(R, float(lam0))
+    nu = np.full(R, 2.0)
+    status = np.zeros(R, dtype=np.int64)
+
+    def fit_of(c):  # cost = 0.5 |r / rho|^2 = N fit^2 / 2
+        return np.sqrt(2.0 * c / n_wp)
+
+    status[~np.isfinite(cost)] = 6
+    status[(status == 0) & (fit_of(cost) <= fit_stop)] = 1
+    status[(status == 0) & (nfev >= max_nfev)] = 5
+    eye = np.eye(n)
+    while True:
+        idx = np.flatnonzero(status == 0)
+        if idx.size == 0:
+            break
+        d = D[idx]
+        As = A[idx] / (d[:, :, None] * d[:, None, :])
+        gs = g[idx] / d
+        M = As + lam[idx, None, None] * eye
+        try:
+            y = -np.linalg.solve(M, gs[..., None])[..., 0]
+        except np.linalg.LinAlgError:  # a singular row (lam underflowed against A): solve row by row
+            y = -np.stack([np.linalg.lstsq(Mi, gi, rcond=None)[0] for Mi, gi in zip(M, gs, strict=True)])
+        zt = z[idx].copy()
+        zt[:, free] += y / d
+        finite = np.all(np.isfinite(zt), axis=1)
+        new_cost = np.full(idx.size, np.inf)
+        new_A, new_g = np.zeros((idx.size, n, n)), np.zeros((idx.size, n))
+        if finite.any():
+            c_f, A_f, g_f = evaluate(idx[finite], zt[finite])
+            new_cost[finite], new_A[finite], new_g[finite] = c_f, A_f, g_f
+            nfev[idx[finite]] += 1
+        nit[idx] += 1
+        pred = 0.5 * np.einsum("bi,bi->b", y, lam[idx, None] * y - gs)  # cost's drop predicted by the model
+        actual = cost[idx] - new_cost
+        with np.errstate(invalid="ignore", divide="ignore"):
+            gain = np.where(pred > 0, actual / pred, -1.0)
+        accept = finite & (actual > 0) & (gain > 1e-4)
+        acc, rej = idx[accept], idx[~accept]
+        z[acc] = zt[accept]
+        cost[acc], A[acc], g[acc] = new_cost[accept], new_A[accept], new_g[accept]
+        D[acc] = np.maximum(D[acc], np.sqrt(np.einsum("bii->bi", A[acc])))
+        lam[acc] *= np.maximum(_LAM_DOWN, 1.0 - (2.0 * gain[accept] - 1.0) ** 3)
+        lam[acc] = np.maximum(lam[acc], 1e-300)
+        nu[acc] = 2.0
+        lam[rej] *= nu[rej]
+        nu[rej] *= 2.0
+        # per-row stopping tests, in order of precedence
+        step = np.linalg.norm(y[accept], axis=1)
+        size = np.linalg.norm(D[acc] * z[acc][:, free], axis=1)
+        small_step = step <= xtol * (size + xtol)
+        flat = (actual[accept] <= ftol * cost[acc]) & (pred[accept] <= ftol * cost[acc])
+        st = np.zeros(idx.size, dtype=np.int64)
+        st_acc = np.where(fit_of(cost[acc]) <= fit_stop, 1, np.where(small_step, 2, np.where(flat, 3, 0)))
+        st[accept] = st_acc
+        st[(st == 0) & (lam[idx] > _LAM_MAX)] = 4
+        st[(st == 0) & (nfev[idx] >= max_nfev)] = 5
+        status[idx] = st
+    x = design_vectors(z, branch).reshape(B, k, 12)
+    fit = fit_of(cost).reshape(B, k)
+    return LMBatch(
+        x=x,
+        fit=fit,
+        nfev=nfev.reshape(B, k),
+        nit=nit.reshape(B, k),
+        status=status.reshape(B, k),
+        best=np.argmin(np.where(np.isfinite(fit), fit, np.inf), axis=1),
+    )
+
+
+def refine(
+    w,
+    x0s,
+    *,
+    timing: str = "free",
+    frame: str = "world",
+    delta=None,
+    max_nfev: int = 2000,
+    batched: bool = True,
+) -> tuple[list[PathSolution], int]:
+    """Refine starting design vectors of one problem with LM; the distinct solutions, best first.
+
+    Args:
+        w: waypoints (N, 3) in the user's frame.
+        x0s: starts, (k, 12) design vectors (or (12,), a Design, a list of Designs), in the same frame.
+        timing, frame, delta: as :func:`ocon_env.path.fit`.
+        max_nfev: evaluations per start.
+        batched: all starts in one :func:`lm_batch` (default) or one scipy ``lm`` run each.
+
+    Returns:
+        (solutions, nfev): the end designs as :class:`PathSolution` (fit recomputed on the Design object
+        the user receives), one per distinct curve (section 8's test), best first; and the evaluations.
+    """
+    w = np.asarray(w, dtype=np.float64)
+    starts = P.as_vectors(x0s).reshape(-1, 12)
+    if batched:
+        res = lm_batch(w, starts, timing=timing, frame=frame, delta=delta, max_nfev=max_nfev)
+        ends, nfev = res.x[0], int(res.nfev.sum())
+    else:
+        ends, nfev = [], 0
+        for x0 in starts:
+            x, used = lm_one(w, x0, timing, frame, delta, max_nfev)
+            ends.append(x)
+            nfev += used
+    sols = [make_solution(x, w, timing, frame, delta) for x in ends]
+    return distinct_solutions(sols, w), nfev
+
+
+# -- the registry's entries ------------------------------------------------------------------------------
+
+
+def _starts_of(x0, name: str) -> np.ndarray:
+    if x0 is None:
+        raise ValueError(f"path method {name!r} refines a start: give x0 (a Design or a (12,) design vector)")
+    return P.as_vectors(x0)
+
+
+def solve_lm(w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, max_nfev: int = 2000) -> dict:
+    """LM from ``x0`` (a Design or a (12,) vector) to convergence or ``max_nfev``; ``budget`` caps the evaluations."""
+    x0 = _starts_of(x0, "lm").reshape(-1, 12)[0]
+    cap = max_nfev if budget is None else min(max_nfev, int(budget))
+    x, nfev = lm_one(w, x0, timing, frame, delta, cap)
+    return {"solutions": [make_solution(x, w, timing, frame, delta)], "nfev": nfev, "starts": 1}
+
+
+def solve_lm_batch(w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, max_nfev: int = 2000):
+    """The vectorized LM (:func:`lm_batch`) from every start in ``x0`` ((k, 12), a Design or a list of them;
+    with waypoints (B, N, 3): (B, k, 12) or (B, 12), one set per problem, solved in one batch).
+
+    ``max_nfev``: evaluations per start; ``budget``: evaluations per problem over all its starts (each start
+    gets ``budget // k``, at least 1; with ``budget < k`` only the first ``budget`` starts run). The distinct
+    end designs come back best first."""
+    w = np.asarray(w, dtype=np.float64)
+    batch = w.ndim == 3
+    starts = _starts_of(x0, "lm_batch")
+    if batch:
+        starts = starts.reshape(len(w), -1, 12) if starts.ndim >= 2 else np.broadcast_to(starts, (len(w), 1, 12))
+        if starts.shape[0] != len(w):
+            raise ValueError(
+                f"lm_batch: x0 must be (B, k, 12) or (B, 12) for B = {len(w)} problems, got {starts.shape}"
+            )
+    else:
+        starts = starts.reshape(1, -1, 12)
+    k = starts.shape[1]
+    cap = int(max_nfev)
+    if budget is not None:
+        k = min(k, int(budget))
+        cap = min(cap, int(budget) // k)
+    res = lm_batch(w if batch else w[None], starts[:, :k], timing=timing, frame=frame, delta=delta, max_nfev=cap)
+    outs = []
+    for b in range(res.x.shape[0]):
+        wb = w[b] if batch else w
+        db = delta if delta is None or np.ndim(delta) == 1 else np.asarray(delta)[b]
+        sols = distinct_solutions([make_solution(x, wb, timing, frame, db) for x in res.x[b]], wb)
+        status = [res.STATUS[s] for s in res.status[b]]
+        outs.append({"solutions": sols, "nfev": int(res.nfev[b].sum()), "starts": k, "status": status})
+    return outs if batch else outs[0]
+
+
+__all__ = [
+    "FREE_BASE",
+    "FREE_WORLD",
+    "LMBatch",
+    "coordinates",
+    "design_vectors",
+    "free_coordinates",
+    "lm_batch",
+    "lm_one",
+    "refine",
+    "shape_terms",
+    "solve_lm",
+    "solve_lm_batch",
+]

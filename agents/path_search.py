@@ -1,0 +1,398 @@
+"""Search for path synthesis: ``multistart_lm``, ``de``, ``cma``, ``dual_annealing``, each polished by LM.
+
+``multistart_lm`` runs ``lm`` from random designs until ``n_solutions`` distinct solutions are found or
+the budget is spent. A start (:func:`random_start`) draws the shape (a12 uniform in (0.05, 0.95), v
+uniform, either branch), a coupler point q ~ N(0, 0.5^2) per axis and a uniform rotation, then sets the
+scale and translation so that the start's curve has the waypoints' centroid and RMS radius.
+
+The global methods search one box (:class:`SearchBox`): the Gate-1-safe coordinates of
+``agents.path_local`` in the waypoints' canonical frame (centroid 0, rho 1, principal axes), plus the
+branch of alpha12 as a 13th coordinate in [0, 1] (< 0.5: the principal arc):
+
+    u in [-3, 3] (a12 in [0.047, 0.953]), v in [-pi, pi], log s in [log 0.2, log 20], q in [-1.5, 1.5]^3,
+    rotation vector in [-pi, pi]^3, translation in [-5, 5]^3, branch in [0, 1]
+
+(frame "base": scale 1, no pose, 5 + 1 coordinates). Populations are scored in one batched
+``ocon_env.path.fit`` call each (``de``, ``cma``); ``dual_annealing`` is scipy's, one design per call.
+Every method then runs ``lm`` from its best point (``cma``: from each restart's best) and says so in
+``polished``. ``budget`` counts every scorer evaluation of the search and of the polish, exactly.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ocon_env import path as P
+
+from .path_local import design_vectors, lm_one
+from .path_synthesis import SUCCESS_FIT, PathSolution, add_distinct, make_solution
+
+_DEFAULT_EVALS = 50_000  # the global searches' evaluation cap when no budget is given
+
+
+def random_start(w: np.ndarray, rng: np.random.Generator, frame: str = "world") -> np.ndarray:
+    """A random design vector whose curve has the waypoints' centroid and RMS radius (module docstring)."""
+    a12 = rng.uniform(0.05, 0.95)
+    z = np.zeros(12)
+    z[0], z[1] = math.log(a12 / (1 - a12)), rng.uniform(-math.pi, math.pi)
+    z[3:6] = rng.normal(0.0, 0.5, 3)
+    x = design_vectors(z, int(rng.integers(2)))
+    if frame == "base":
+        return x
+    x[6:9] = P.quaternion_rotation_vector(rng.normal(size=4))
+    base = x.copy()
+    base[2], base[6:] = 0.0, 0.0
+    curve = P.Design.from_vector(base).trace(np.linspace(0.0, 2.0 * math.pi, 64, endpoint=False))
+    centre = curve.mean(0)
+    spread = math.sqrt(float(np.mean(np.sum((curve - centre) ** 2, -1)))) or 1.0
+    s = float(P.waypoint_radius(w)) / spread
+    x[2] = math.log(s)
+    x[9:12] = w.mean(0) - s * P.rotation_matrix(x[6:9]) @ centre
+    return x
+
+
+def solve_multistart_lm(
+    w,
+    *,
+    timing,
+    frame,
+    delta,
+    rng,
+    budget,
+    x0,
+    n_solutions=1,
+    starts: int = 200,
+    max_nfev: int = 200,
+    polish_below: float = 1e-3,
+    polish_nfev: int = 2000,
+    progress=False,
+) -> dict:
+    """LM from random starts (``starts`` at most, ``budget`` evaluations at most) until ``n_solutions``
+    distinct solved designs are found; every start's end point is kept as a candidate.
+
+    Each start runs ``max_nfev`` evaluations; one that ends below ``polish_below`` but above the success
+    fit continues for up to ``polish_nfev`` (the problem is badly conditioned: a start inside the basin
+    can need hundreds of evaluations to reach round-off, measured on generated N = 6 problems)."""
+    gen = np.random.default_rng(rng)
+    budget = math.inf if budget is None else int(budget)
+    found: list[PathSolution] = []
+    nfev = k = 0
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=starts, desc="multistart LM", unit="start")
+    try:
+        for k in range(1, int(starts) + 1):
+            if nfev >= budget:
+                break
+            x_start = random_start(w, gen, frame) if (k > 1 or x0 is None) else P.as_vectors(x0).reshape(12)
+            x, used = lm_one(w, x_start, timing, frame, delta, min(max_nfev, budget - nfev))
+            nfev += used
+            sol = make_solution(x, w, timing, frame, delta)
+            if SUCCESS_FIT < sol.fit <= polish_below and nfev < budget:
+                x, used = lm_one(w, x, timing, frame, delta, min(polish_nfev, budget - nfev))
+                nfev += used
+                sol = make_solution(x, w, timing, frame, delta)
+            found = add_distinct(found, sol, w)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(best=f"{found[0].fit:.1e}")
+            if sum(f.fit <= SUCCESS_FIT for f in found) >= n_solutions:
+                break
+    finally:
+        if bar is not None:
+            bar.close()
+    return {"solutions": found, "nfev": nfev, "starts": k}
+
+
+# -- the global searches' box ---------------------------------------------------------------------------
+
+
+class _Exhausted(Exception):
+    """The search's share of the budget is spent (raised from inside a scipy loop)."""
+
+
+class SearchBox:
+    """The canonical-frame search box (module docstring), its batched scorer with an exact evaluation
+    count and a record of the best point, and the maps between box points and the user's frame."""
+
+    def __init__(self, w: np.ndarray, timing: str, frame: str, delta):
+        self.w, self.timing, self.frame, self.delta = w, timing, frame, delta
+        lo = np.r_[-3.0, -math.pi, math.log(0.2), -1.5, -1.5, -1.5, -math.pi, -math.pi, -math.pi, -5.0, -5.0, -5.0, 0.0]
+        hi = np.r_[3.0, math.pi, math.log(20.0), 1.5, 1.5, 1.5, math.pi, math.pi, math.pi, 5.0, 5.0, 5.0, 1.0]
+        if frame == "world":
+            self.canon = P.canonicalize(w)
+            self.points = self.canon.points
+        else:  # no pose: scale 1, identity rotation, no shift (the scorer ignores them)
+            self.canon, self.points = None, w
+            lo[2:3], hi[2:3] = 0.0, 0.0
+            lo[6:12], hi[6:12] = 0.0, 0.0
+        self.lo_full = lo
+        self.keep = hi > lo
+        self.lo, self.hi = lo[self.keep], hi[self.keep]
+        self.nfev = 0
+        self.best_f, self.best = math.inf, None
+
+    @property
+    def dim(self) -> int:
+        return int(self.keep.sum())
+
+    def designs(self, zt: np.ndarray) -> np.ndarray:
+        """Box points (M, dim) -> canonical-frame design vectors (M, 12)."""
+        z = np.tile(self.lo_full, (len(zt), 1))
+        z[:, self.keep] = zt
+        return design_vectors(z[:, :12], (z[:, 12] >= 0.5).astype(np.int64))
+
+    def score(self, zt) -> np.ndarray:
+        """Fits (M,) of box points (M, dim), one batched scorer call; counted, best point kept."""
+        zt = np.clip(np.atleast_2d(np.asarray(zt, dtype=np.float64)), self.lo, self.hi)
+        self.nfev += len(zt)
+        with np.errstate(all="ignore"):
+            f = P.fit(self.designs(zt), self.points, self.timing, self.frame, delta=self.delta).fit
+        f = np.where(np.isfinite(f), f, 1e6)
+        j = int(np.argmin(f))
+        if f[j] < self.best_f:
+            self.best_f, self.best = float(f[j]), zt[j].copy()
+        return f
+
+    def to_world(self, zt: np.ndarray) -> np.ndarray:
+        """A box point (dim,) -> the design vector (12,) in the user's frame."""
+        x = self.designs(np.asarray(zt, dtype=np.float64)[None])[0]
+        return self.canon.vector_to_world(x) if self.canon is not None else x
+
+    def from_world(self, x) -> np.ndarray:
+        """A design vector (12,) (or Design) in the user's frame -> the box point (dim,) (clipped into the box)."""
+        from .path_local import coordinates
+
+        x = P.as_vectors(x).reshape(12)
+        if self.canon is not None:
+            x = self.canon.vector_to_canonical(x)
+        z, branch = coordinates(x)
+        full = np.r_[z, 0.25 if branch == 0 else 0.75]
+        return np.clip(full[self.keep], self.lo, self.hi)
+
+    def unit(self, zt) -> np.ndarray:
+        return (np.asarray(zt) - self.lo) / (self.hi - self.lo)
+
+    def from_unit(self, y) -> np.ndarray:
+        return self.lo + np.asarray(y, dtype=np.float64) * (self.hi - self.lo)
+
+
+def _limits(budget, polish_nfev: int, max_evals: int) -> tuple[float, int, float]:
+    """(total evaluations allowed, evaluations kept back for the final polish, the search's own cap)."""
+    if budget is None:
+        return math.inf, 0, float(max_evals)
+    budget = int(budget)
+    reserve = min(int(polish_nfev), budget // 10)
+    return float(budget), reserve, float(budget - reserve)
+
+
+def _polish(box: SearchBox, zt, spent: int, limit: float, polish_nfev: int) -> tuple[PathSolution | None, int]:
+    """LM from box point zt in the user's frame, within what is left of the budget; (solution, evaluations)."""
+    x = box.to_world(zt)
+    cap = int(min(polish_nfev, limit - spent))
+    if cap <= 0:
+        return make_solution(x, box.w, box.timing, box.frame, box.delta), 0
+    x, used = lm_one(box.w, x, box.timing, box.frame, box.delta, cap)
+    return make_solution(x, box.w, box.timing, box.frame, box.delta), used
+
+
+def solve_de(
+    w,
+    *,
+    timing,
+    frame,
+    delta,
+    rng,
+    budget,
+    x0,
+    n_solutions=1,
+    popsize: int = 15,
+    maxiter: int = 400,
+    polish_nfev: int = 2000,
+) -> dict:
+    """scipy's differential evolution over the search box (module docstring), the population scored in one
+    batched ``fit`` call per generation; the best member is then polished by ``lm`` (and says so in
+    ``polished``). ``budget`` counts both."""
+    from scipy.optimize import differential_evolution
+
+    box = SearchBox(w, timing, frame, delta)
+    pop = popsize * box.dim
+    gens = maxiter if budget is None else max(1, min(maxiter, int(budget) // pop - 1))
+    gen = np.random.default_rng(rng)
+    res = differential_evolution(
+        lambda zt: box.score(zt.T), list(zip(box.lo, box.hi, strict=True)), popsize=popsize, maxiter=gens,
+        tol=1e-12, polish=False, vectorized=True, updating="deferred", seed=gen,
+    )  # fmt: skip
+    nfev = box.nfev
+    rest = math.inf if budget is None else int(budget) - nfev
+    x = box.to_world(res.x)
+    if rest > 0:
+        x, used = lm_one(w, x, timing, frame, delta, int(min(polish_nfev, rest)))
+        nfev += used
+    sol = make_solution(x, w, timing, frame, delta)
+    return {"solutions": [sol], "nfev": nfev, "starts": 1, "polished": rest > 0}
+
+
+def solve_cma(
+    w,
+    *,
+    timing,
+    frame,
+    delta,
+    rng,
+    budget,
+    x0,
+    n_solutions=1,
+    sigma0: float = 0.3,
+    popsize: int | None = None,
+    restarts: int = 9,
+    incpopsize: float = 2.0,
+    max_evals: int = _DEFAULT_EVALS,
+    polish_nfev: int = 2000,
+    tolfun: float = 1e-11,
+    tolx: float = 1e-11,
+) -> dict:
+    """CMA-ES (the ``cma`` package, ask/tell) over the search box scaled to [0, 1]^d, with IPOP restarts.
+
+    Each generation is scored in one batched ``fit`` call. A restart ends on pycma's own stopping tests
+    (``tolfun``, ``tolx``, stagnation, ...) or when the budget cannot pay for another generation; its best
+    point is then polished by ``lm`` (``polish_nfev`` evaluations at most), and the next restart doubles
+    the population (``incpopsize``) from a new uniform mean, until ``restarts`` restarts, ``n_solutions``
+    distinct solved designs, or the budget. The first mean is ``x0`` mapped into the box when given.
+
+    ``sigma0``: initial step size in box units (the box is [0, 1]^d). ``popsize``: the first population
+    (default pycma's 4 + 3 ln d). ``budget``: every evaluation, search and polish (a tenth, at most
+    ``polish_nfev``, is kept back so the last restart's best is polished); without one the search stops
+    at ``max_evals``. Random numbers come from ``rng`` through pycma's ``randn`` option (its ``seed``
+    option would reseed numpy's global generator), and ``verb_log=0`` keeps it from writing ``outcmaes/``.
+    """
+    import cma
+
+    box = SearchBox(w, timing, frame, delta)
+    gen = np.random.default_rng(rng)
+    limit, reserve, search_cap = _limits(budget, polish_nfev, max_evals)
+    lam0 = int(popsize) if popsize is not None else 4 + int(3 * math.log(box.dim))
+    found: list[PathSolution] = []
+    spent = polished = 0  # polish evaluations; the search's are box.nfev
+    generations = restart = 0
+    stops: list[str] = []
+    for restart in range(int(restarts) + 1):
+        lam = int(round(lam0 * incpopsize**restart))
+        room = min(limit - spent - reserve, search_cap) - box.nfev
+        if room < lam:
+            break
+        mean = box.unit(box.from_world(x0)) if (restart == 0 and x0 is not None) else gen.random(box.dim)
+        es = cma.CMAEvolutionStrategy(
+            mean, sigma0,
+            {"bounds": [0.0, 1.0], "popsize": lam, "randn": lambda *shape: gen.standard_normal(shape),
+             "seed": np.nan, "verb_log": 0, "verbose": -9, "verb_disp": 0, "tolfun": tolfun, "tolx": tolx,
+             "maxfevals": np.inf},
+        )  # fmt: skip
+        best_f, best = math.inf, None
+        while not es.stop() and min(limit - spent - reserve, search_cap) - box.nfev >= lam:
+            ys = es.ask()
+            zt = box.from_unit(np.asarray(ys))
+            f = box.score(zt)
+            es.tell(ys, f.tolist())
+            generations += 1
+            j = int(np.argmin(f))
+            if f[j] < best_f:
+                best_f, best = float(f[j]), np.clip(zt[j], box.lo, box.hi)
+        stops.append(",".join(es.stop()) or "budget")
+        if best is None:
+            break
+        sol, used = _polish(box, best, box.nfev + spent, limit, polish_nfev)
+        spent += used
+        polished += used > 0
+        found = add_distinct(found, sol, w)
+        if sum(s.fit <= SUCCESS_FIT for s in found) >= n_solutions:
+            break
+    if not found:  # not one generation fitted in the budget: the box's centre (or x0), polished if possible
+        start = box.from_world(x0) if x0 is not None else 0.5 * (box.lo + box.hi)
+        sol, used = _polish(box, start, box.nfev + spent, limit, polish_nfev)
+        spent += used
+        polished += used > 0
+        found = [sol]
+    return {
+        "solutions": found,
+        "nfev": box.nfev + spent,
+        "starts": len(stops),
+        "polished": polished > 0,
+        "polishes": polished,
+        "generations": generations,
+        "cma_stops": stops,
+    }
+
+
+def solve_dual_annealing(
+    w,
+    *,
+    timing,
+    frame,
+    delta,
+    rng,
+    budget,
+    x0,
+    n_solutions=1,
+    maxiter: int = 1000,
+    max_evals: int = _DEFAULT_EVALS,
+    polish_nfev: int = 2000,
+    no_local_search: bool = False,
+    initial_temp: float = 5230.0,
+    restart_temp_ratio: float = 2e-5,
+    visit: float = 2.62,
+    accept: float = -5.0,
+) -> dict:
+    """scipy's dual annealing over the search box (one design per scorer call, scipy's own L-BFGS-B local
+    search with finite differences unless ``no_local_search``), then ``lm`` from its best point.
+
+    ``budget``: every evaluation, search and polish (a tenth, at most ``polish_nfev``, is kept for the
+    polish; the search is stopped exactly at its share, scipy's ``maxfun`` being a soft limit); without one
+    the search stops at ``max_evals``. ``x0`` (a design) is mapped into the box as the first point.
+    The other options are scipy's."""
+    from scipy.optimize import dual_annealing
+
+    box = SearchBox(w, timing, frame, delta)
+    gen = np.random.default_rng(rng)
+    limit, reserve, search_cap = _limits(budget, polish_nfev, max_evals)
+    cap = int(min(limit - reserve, search_cap))
+
+    def objective(zt: np.ndarray) -> float:
+        if box.nfev >= cap:
+            raise _Exhausted
+        return float(box.score(zt[None])[0])
+
+    message = "budget"
+    if cap >= 1:
+        try:
+            res = dual_annealing(
+                objective, list(zip(box.lo, box.hi, strict=True)), maxiter=maxiter, maxfun=cap,
+                initial_temp=initial_temp, restart_temp_ratio=restart_temp_ratio, visit=visit, accept=accept,
+                no_local_search=no_local_search, rng=gen, x0=None if x0 is None else box.from_world(x0),
+            )  # fmt: skip
+            message = res.message[0] if isinstance(res.message, list) else str(res.message)
+        except _Exhausted:
+            message = f"search stopped at its share of the budget ({cap} evaluations)"
+    best = box.best if box.best is not None else (box.from_world(x0) if x0 is not None else 0.5 * (box.lo + box.hi))
+    sol, used = _polish(box, best, box.nfev, limit, polish_nfev)
+    return {
+        "solutions": [sol],
+        "nfev": box.nfev + used,
+        "starts": 1,
+        "polished": used > 0,
+        "annealing": message,
+    }
+
+
+__all__ = [
+    "SearchBox",
+    "random_start",
+    "solve_cma",
+    "solve_de",
+    "solve_dual_annealing",
+    "solve_multistart_lm",
+]
