@@ -94,7 +94,7 @@ def _theta(problem: Problem) -> np.ndarray:
     return problem.theta
 
 
-def _single_rj(x, th, s1, c1, sin_t, tgt, c99: float, penalty: float):
+def single_residual_jacobian(x, th, s1, c1, sin_t, tgt, c99: float, penalty: float):
     """Residuals (3N + 1,) and Jacobian (3N + 1, 2) of one problem; scalar math, numpy over N only.
 
     The same formulas as ``residual_jacobian`` (checked against it in the tests); the last row pulls
@@ -173,7 +173,7 @@ def solve_lm(
         def rj(x, args=args, cache=cache):
             key = (float(x[0]), float(x[1]))
             if cache.get("key") != key:
-                cache["key"], cache["rj"] = key, _single_rj(x, *args)
+                cache["key"], cache["rj"] = key, single_residual_jacobian(x, *args)
             return cache["rj"]
 
         x_start = np.array([a0[i], al0[i]])

@@ -81,9 +81,10 @@ class BennettEnv(gym.Env):
     | next 1 (if H > 1)    | log10(fit + 1e-9) of the current proposal, clipped at 3    | -9    | 3    |
     | last 1 (if H > 1)    | steps left / H                                             | 0     | 1    |
 
-    so D = 7N (+2) (+3N + 6). Targets built from parameters use the exact FK features
-    (:func:`ocon_env.scoring.features`; for dataset targets, of the true parameters, not the stored
-    low-passed ones). With ``noise_std > 0`` the positions carry Gaussian noise (drawn once per episode,
+    so D = 7N (+2) (+3N + 6); ``env.obs_layout`` (:func:`observation_layout`) names each block's slice:
+    "waypoints", "phase", "proposal", "residuals", "feasible", "log_fit", "steps_left". Targets built from
+    parameters use the exact FK features (:func:`ocon_env.scoring.features`; for dataset targets, of the
+    true parameters, not the stored low-passed ones). With ``noise_std > 0`` the positions carry Gaussian noise (drawn once per episode,
     clipped into the box; the velocity and ratio columns stay clean). A target beyond the bound 10 (the
     data reach 1.22) is refused with ``ValueError``. With ``phase="free"`` the residuals are taken at
     the proposal's nearest points.
@@ -212,8 +213,8 @@ class BennettEnv(gym.Env):
         self._log_reward = reward == "neg_log10"
 
         n = self.n_waypoints
-        self._n_target = 7 * n + (2 if phase == "random" else 0)
-        dim = self._n_target + (3 * n + 6 if self.horizon > 1 else 0)
+        self.obs_layout = observation_layout(n, phase, self.horizon)
+        dim = max(block.stop for block in self.obs_layout.values())
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         self.observation_space = _observation_space(n, phase == "random", self.horizon > 1)
 
@@ -267,18 +268,18 @@ class BennettEnv(gym.Env):
 
     def _get_obs(self, a12n: float, alpha12: float, fit: float, feasible: bool) -> np.ndarray:
         """Refinement observation: target block, proposal, residuals, feasible, log fit, steps left."""
-        k = self._n_target
-        n = self.n_waypoints
+        layout = self.obs_layout
         obs = self._obs
-        obs[k : k + 3] = encode_action(a12n, alpha12, dtype=np.float64)
+        obs[layout["proposal"]] = encode_action(a12n, alpha12, dtype=np.float64)
         pa, pb = np.array([a12n]), np.array([alpha12])
         if self._scorer_phase == "free":
             theta = scoring.nearest_theta(pa, pb, self._wp, self.c99, 360)
         else:
             theta = self._theta
-        obs[k + 3 : k + 3 + 3 * n] = (scoring.joint3(pa, pb, theta, self.c99) - self._wp).ravel()
-        log_fit = min(math.log10(fit + LOG_EPS), _LOG_FIT_MAX)
-        obs[k + 3 + 3 * n :] = (float(feasible), log_fit, (self.horizon - self._t) / self.horizon)
+        obs[layout["residuals"]] = (scoring.joint3(pa, pb, theta, self.c99) - self._wp).ravel()
+        obs[layout["feasible"]] = float(feasible)
+        obs[layout["log_fit"]] = min(math.log10(fit + LOG_EPS), _LOG_FIT_MAX)
+        obs[layout["steps_left"]] = (self.horizon - self._t) / self.horizon
         return np.clip(obs, self.observation_space.low, self.observation_space.high)
 
     def _get_info(self, a12n: float, alpha12: float, fit: float, feasible: bool, success: bool) -> dict:
@@ -327,6 +328,12 @@ class BennettEnv(gym.Env):
 
     def close(self):
         self._active = False
+
+    @property
+    def targets(self) -> SplitTargets:
+        """The split's targets (read-only arrays), shared by every env of this process on the same data, split
+        and ``n_waypoints`` (:func:`ocon_env.env_targets.split_targets`)."""
+        return self._targets
 
     @property
     def target_waypoints(self) -> np.ndarray | None:
@@ -494,10 +501,11 @@ class BennettEnv(gym.Env):
                 self._tv = np.ascontiguousarray(features[:, 3:6], dtype=np.float64)
         obs = self._obs
         obs[:] = 0.0
-        obs[: 7 * n] = features.ravel()
-        obs[: 7 * n].reshape(n, 7)[:, :3] = self._wp
+        waypoints = self.obs_layout["waypoints"]
+        obs[waypoints] = features.ravel()
+        obs[waypoints].reshape(n, 7)[:, :3] = self._wp
         if self.phase == "random":
-            obs[7 * n : 7 * n + 2] = (math.cos(phi), math.sin(phi))
+            obs[self.obs_layout["phase"]] = (math.cos(phi), math.sin(phi))
         info = {"phase_offset": phi}
         if self._true is not None:
             rho = self._true[0] * self.c99
@@ -505,6 +513,25 @@ class BennettEnv(gym.Env):
         if target["index"] is not None:
             info["index"] = target["index"]
         self._info0 = info
+
+
+def observation_layout(n_waypoints: int, phase: str = "fixed", horizon: int = 1) -> dict[str, slice]:
+    """Where each block of the observation lies (the table of :class:`BennettEnv`), name -> slice, in order.
+
+    "waypoints": the (N, 7) target features (px, py, pz, vx, vy, vz, r per waypoint), flattened;
+    "phase": cos phi, sin phi (``phase="random"`` only); in refinement mode (``horizon > 1``) "proposal"
+    (the current proposal as an action, 3), "residuals" ((N, 3) proposal point - target, flattened),
+    "feasible", "log_fit" and "steps_left" (1 each).
+    """
+    n = n_waypoints
+    sizes = [("waypoints", 7 * n)] + ([("phase", 2)] if phase == "random" else [])
+    if horizon > 1:
+        sizes += [("proposal", 3), ("residuals", 3 * n), ("feasible", 1), ("log_fit", 1), ("steps_left", 1)]
+    layout, start = {}, 0
+    for name, size in sizes:
+        layout[name] = slice(start, start + size)
+        start += size
+    return layout
 
 
 def _observation_space(n: int, with_phase: bool, refine: bool) -> spaces.Box:

@@ -42,6 +42,11 @@ def _needing(artefact):
     return [n for n in agents.methods() if agents.get_method(n).needs == artefact]
 
 
+def _registry_where(**facts):
+    """The registered methods whose registry entries have every one of ``facts`` (e.g. needs=None)."""
+    return [n for n in agents.methods() if all(getattr(agents.get_method(n), k) == v for k, v in facts.items())]
+
+
 def test_registry_names():
     names = agents.methods()
     assert len(set(names)) == len(names)
@@ -78,7 +83,6 @@ def test_check_options_names_the_accepted_ones():
     with pytest.raises(ValueError, match=r"method 'atlas': unknown option\(s\) \['foo'\]; accepted: none"):
         reg.check_options(agents.get_method("atlas"), {"foo": 1})
     reg.check_options(agents.get_method("lm"), {"xtol": 1e-12})  # accepted: no error
-    assert reg._check_options is reg.check_options  # the old name, for code written against it
 
 
 def test_reference_rows_of_evaluate():
@@ -100,14 +104,17 @@ def test_method_recovers_easy_mechanism(name):
     r = agents.synthesize(W, name, c99=C99, fit_tol=tol, **opts)
     assert r.success, r.message
     assert r.method == name
-    assert abs(r.a12 - A12) < 1e3 * tol and abs(r.alpha12 - ALPHA12) < 1e3 * tol
+    assert abs(r.a12 - A12) < 1e3 * tol
+    assert abs(r.alpha12 - ALPHA12) < 1e3 * tol
     _check_fields(r, W, fit_tol=tol)
 
 
-@pytest.mark.parametrize("name", ["atlas", "atlas_cvx"])
+@pytest.mark.parametrize("name", _registry_where(kind="amortized", needs=None))  # atlas, atlas_cvx
 def test_amortized_are_close(name):
     r = agents.synthesize(W, name, c99=C99)
-    assert r.fit < 1e-2 and abs(r.a12 - A12) < 0.02 and abs(math.remainder(r.alpha12 - ALPHA12, 2 * math.pi)) < 0.05
+    assert r.fit < 1e-2
+    assert abs(r.a12 - A12) < 0.02
+    assert abs(math.remainder(r.alpha12 - ALPHA12, 2 * math.pi)) < 0.05
     _check_fields(r, W)
     assert np.all(np.asarray(r.atlas_index) >= 0)
 
@@ -115,7 +122,7 @@ def test_amortized_are_close(name):
 @pytest.mark.parametrize("name", _needing("oconnet"))
 def test_oconnet_methods(name):
     if not _available(name):
-        with pytest.raises(agents.MethodUnavailable):
+        with pytest.raises(agents.MethodUnavailable, match="method 'oconnet"):
             agents.synthesize(W, name, c99=C99)
         pytest.skip("ocon_net or its pretrained checkpoint is not there yet")
     opts = dict(rng=0, popsize=8, maxiter=100) if name.endswith("de") else {}
@@ -127,7 +134,7 @@ def test_oconnet_methods(name):
 @pytest.mark.parametrize("name", _needing("sb3"))
 def test_sb3_methods_wired(name):
     if not _available(name):
-        with pytest.raises(agents.MethodUnavailable):
+        with pytest.raises(agents.MethodUnavailable, match="method 'sb3_"):
             agents.synthesize(W, name, c99=C99)
         pytest.skip("no shipped SB3 policy yet")
     r = agents.synthesize(W, name)
@@ -142,12 +149,14 @@ def _check_fields(r, w, c99=C99, fit_tol=1e-9):
     np.testing.assert_allclose(r.a12n, S.a12_to_norm(r.a12, c99), rtol=1e-12)
     assert np.all((0 <= r.alpha12) & (r.alpha12 < 2 * np.pi))
     np.testing.assert_array_equal(r.success, feas & (fit <= fit_tol))
-    assert np.all(np.asarray(r.nfev) >= 0) and r.wall_time >= 0
+    assert np.all(np.asarray(r.nfev) >= 0)
+    assert r.wall_time >= 0
 
 
 def test_success_means_fit_within_tolerance():
     r = agents.synthesize(W, "atlas", c99=C99, fit_tol=1e-9)
-    assert not r.success and "fit_tol" in r.message
+    assert not r.success
+    assert "fit_tol" in r.message
     r = agents.synthesize(W, "atlas", c99=C99, fit_tol=1.0)
     assert r.success
 
@@ -161,11 +170,16 @@ def test_batch_matches_single():
     for name in ["analytic", "atlas+lm", "lm_batch"]:
         x0 = np.stack([a12 + 0.01, alpha12 + 0.02], 1) if name == "lm_batch" else None
         rb = agents.synthesize(X, name, c99=C99, x0=x0)
-        assert rb.a12.shape == (6,) and rb.success.shape == (6,) and len(rb.message) == 6 and len(rb) == 6
+        assert rb.a12.shape == (6,)
+        assert rb.success.shape == (6,)
+        assert len(rb.message) == 6
+        assert len(rb) == 6
         assert rb.success.all(), rb.message
         one = agents.synthesize(X[2], name, c99=C99, x0=None if x0 is None else x0[2])
-        assert isinstance(one.a12, float) and isinstance(one.success, bool)
-        assert abs(one.a12n - rb[2].a12n) < 1e-12 and rb[2].success
+        assert isinstance(one.a12, float)
+        assert isinstance(one.success, bool)
+        assert abs(one.a12n - rb[2].a12n) < 1e-12
+        assert rb[2].success
         _check_fields(rb, X)
 
 
@@ -184,7 +198,7 @@ def test_jacobian_matches_finite_differences():
     # the single-problem fast path of `lm` uses the same formulas
     for i in range(5):
         args = (th[i], np.sin(0.5 * th[i]), np.cos(0.5 * th[i]), np.sin(th[i]), tg[i], C99, 1e3)
-        r1, J1 = local._single_rj(np.array([a12n[i], alpha12[i]]), *args)
+        r1, J1 = local.single_residual_jacobian(np.array([a12n[i], alpha12[i]]), *args)
         np.testing.assert_allclose(r1[:-1], r[i].ravel(), atol=1e-15)
         np.testing.assert_allclose(J1[:-1], J[i].reshape(-1, 2), rtol=1e-10, atol=1e-13)
 
@@ -257,8 +271,10 @@ def test_lm_needs_phase():
 def test_infeasible_x0_is_projected(name):
     x0 = (0.001, 1.2)  # |sin alpha12| far above a12/a23: Gate 1 fails
     r = agents.synthesize(W, name, c99=C99, x0=x0)
-    assert "infeasible" in r.message and "projection" in r.message
-    assert np.isfinite([r.a12, r.alpha12, r.fit]).all() and r.feasible
+    assert "infeasible" in r.message
+    assert "projection" in r.message
+    assert np.isfinite([r.a12, r.alpha12, r.fit]).all()
+    assert r.feasible
 
 
 @pytest.mark.parametrize("name, budget", [("de", 30), ("dual_annealing", 20), ("direct", 15), ("nelder_mead", 10),
@@ -275,12 +291,12 @@ def test_budget_runs_out(name, budget):
 
 def test_zero_budget():
     r = agents.synthesize(W, "de", c99=C99, budget=0, rng=0)
-    assert not r.success and np.isfinite([r.a12, r.alpha12]).all() and r.nfev == 0
+    assert not r.success
+    assert np.isfinite([r.a12, r.alpha12]).all()
+    assert r.nfev == 0
 
 
-@pytest.mark.parametrize(
-    "name", ["analytic", "lm", "lm_batch", "atlas", "atlas_cvx", "atlas+lm", "nelder_mead", "multistart_lm"]
-)
+@pytest.mark.parametrize("name", _registry_where(slow=False, needs=None))  # every quick method without an artefact
 @pytest.mark.parametrize(
     "points",
     [
@@ -293,14 +309,16 @@ def test_zero_budget():
 def test_degenerate_points_never_nan(name, points):
     opts = dict(budget=200, rng=0) if name in ("nelder_mead", "multistart_lm") else {}
     r = agents.synthesize(points, name, c99=C99, **opts)
-    assert not r.success and r.message
+    assert not r.success
+    assert r.message
     assert np.isfinite([r.a12, r.alpha12, r.a12n, r.fit]).all()
     assert 0 < r.a12 < 1
 
 
 def test_result_indexing_and_repr():
     r = agents.synthesize(np.stack([W, W]), "analytic", c99=C99)
-    assert "alpha12" in repr(r) and r[1].success
+    assert "alpha12" in repr(r)
+    assert r[1].success
     with pytest.raises(AttributeError, match="SynthesisResult has no field or extra 'nonexistent'"):
         r.nonexistent  # noqa: B018
     with pytest.raises(TypeError, match="a single-problem SynthesisResult cannot be indexed"):
@@ -336,9 +354,11 @@ def test_method_policy_through_evaluate_policy(phase):
     mean, _ = evaluate_policy(policy, env, n_eval_episodes=4)
     assert -1e-6 < mean <= 0  # -fit; the observation is float32, so the fit is ~1e-8, not round-off
     act, state = policy.predict(env.observation_space.sample())
-    assert act.shape == (3,) and state is None
+    assert act.shape == (3,)
+    assert state is None
     batch, _ = policy.predict(np.stack([env.observation_space.sample()] * 2))
-    assert batch.shape == (2, 3) and np.all(np.abs(batch) <= 1)
+    assert batch.shape == (2, 3)
+    assert np.all(np.abs(batch) <= 1)
 
 
 def test_oconnet_policy():
@@ -378,7 +398,8 @@ def test_cli_synthesize(capsys, tmp_path):
     import json
 
     out = json.loads(capsys.readouterr().out)
-    assert out["success"] and abs(out["a12"] - A12) < 1e-9
+    assert out["success"]
+    assert abs(out["a12"] - A12) < 1e-9
     assert main(["synthesize", "--method", "nope", "--a12", "0.6", "--alpha12", "1.0"]) == 2
     assert main(["synthesize", "--method", "atlas_cvx", "--index", "0", "--option", "k=1"]) == 2
     assert main(["synthesize", "--list"]) == 0
@@ -394,7 +415,8 @@ class _FakeOConNet:
         self.truth = truth
 
     def predict(self, features):
-        assert features.shape[-1] == 7 and features.dtype == np.float32
+        assert features.shape[-1] == 7
+        assert features.dtype == np.float32
         a12n, alpha12 = self.truth
         n = features.shape[0]
         return dict(a12n=np.full(n, a12n * C99 / self.c99 * 1.01), alpha12=np.full(n, alpha12 + 0.01), trajectory=None)
@@ -406,12 +428,15 @@ def test_oconnet_prior_wiring(monkeypatch):
     seen = []
     monkeypatch.setattr(prior, "_oconnet_model", lambda name: seen.append(name) or _FakeOConNet((A12N, ALPHA12)))
     r = agents.synthesize(W, "oconnet", c99=C99)
-    assert abs(r.a12n - A12N * 1.01) < 1e-6 and abs(r.alpha12 - ALPHA12 - 0.01) < 1e-6  # frame rescaled back
+    assert abs(r.a12n - A12N * 1.01) < 1e-6
+    assert abs(r.alpha12 - ALPHA12 - 0.01) < 1e-6  # frame rescaled back
     for name, opts in [("oconnet+lm", {}), ("oconnet+de", dict(rng=0, popsize=8, maxiter=200))]:
         r = agents.synthesize(W, name, c99=C99, **opts)
         assert r.success, r.message
         assert abs(r.prior_a12n - A12N * 1.01) < 1e-6
     rb = agents.synthesize(np.stack([W] * 4), "oconnet+lm", c99=C99, checkpoint="mlp-reference", max_iter=50)
-    assert rb.success.all() and rb.local == "lm_batch" and seen[-1] == "mlp-reference"
+    assert rb.success.all()
+    assert rb.local == "lm_batch"
+    assert seen[-1] == "mlp-reference"
     with pytest.raises(ValueError, match=r"\(N, 7\)"):
         agents.synthesize(W[:, :3], "oconnet", c99=C99)

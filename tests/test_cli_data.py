@@ -14,9 +14,12 @@ def run(*args):
 
 def test_help_lists_commands():
     out = run("--help")
-    assert out.returncode == 0 and "data" in out.stdout
+    assert out.returncode == 0
+    assert "data" in out.stdout
     out = run("data", "generate", "--help")
-    assert out.returncode == 0 and "--grid-size" in out.stdout and "Candidates per axis" in out.stdout
+    assert out.returncode == 0
+    assert "--grid-size" in out.stdout
+    assert "Candidates per axis" in out.stdout
 
 
 def test_generate_info_plot(tmp_path, capsys):
@@ -25,7 +28,8 @@ def test_generate_info_plot(tmp_path, capsys):
     assert path.is_file()
     assert main(["data", "info", str(path)]) == 0
     text = capsys.readouterr().out
-    assert "c99" in text and "gate1_rejected_no_real_alpha23" in text
+    assert "c99" in text
+    assert "gate1_rejected_no_real_alpha23" in text
     png = tmp_path / "fig2.png"
     assert main(["data", "plot", str(path), "--out", str(png), "--n", "2"]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -41,14 +45,19 @@ def test_generate_info_plot(tmp_path, capsys):
     ],
 )
 def test_user_errors_are_one_line(args, needle, tmp_path):
-    out = subprocess.run([sys.executable, "-m", "ocon_cli", *args], capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    out = subprocess.run(
+        [sys.executable, "-m", "ocon_cli", *args], capture_output=True, text=True, cwd=tmp_path, timeout=300
+    )
     assert out.returncode == 2
     assert needle in out.stderr
-    assert "Traceback" not in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
 
 
 def test_wrong_file_type(tmp_path):
     bad = tmp_path / "bad.npz"
     bad.write_text("not a zip")
     out = run("data", "info", str(bad))
-    assert out.returncode == 2 and "not a readable dataset" in out.stderr and "Traceback" not in out.stderr
+    assert out.returncode == 2
+    assert "not a readable dataset" in out.stderr
+    assert "Traceback" not in out.stderr

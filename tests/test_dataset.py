@@ -27,12 +27,15 @@ def test_default_grid_matches_design_counts():
 def test_full_default_dataset(tmp_path):
     ds = D.generate()
     g = ds.meta["gates"]
-    assert g["candidates"] == 69_169 and g["kept"] == len(ds) == 42_516
+    assert g["candidates"] == 69_169
+    assert g["kept"] == len(ds) == 42_516
     assert g["gate1_rejected_no_real_alpha23"] == 69_169 - 42_516
     assert g["gate3_rejected_branch_jump"] == 0  # our Gate-3 reading rejects no clean sample
-    assert ds.trajectory.shape == (42_516, 64, 3) and ds.features.shape == (42_516, 3, 7)
+    assert ds.trajectory.shape == (42_516, 64, 3)
+    assert ds.features.shape == (42_516, 3, 7)
     counts = [int(np.sum(ds.split_code == i)) for i in range(3)]
-    assert abs(counts[0] / len(ds) - 0.8) < 1e-3 and abs(counts[1] - counts[2]) <= 1
+    assert abs(counts[0] / len(ds) - 0.8) < 1e-3
+    assert abs(counts[1] - counts[2]) <= 1
     tr = ds.split("train")
     inside = np.mean(np.linalg.norm(tr.trajectory, axis=-1) <= 1.0)
     assert abs(inside - 0.99) < 1e-3  # c99 is the 99th percentile of training point norms
@@ -50,7 +53,8 @@ def test_same_config_gives_identical_bytes(tmp_path, small):
 
 def test_round_trip(tmp_path, small):
     back = D.load(small.save(tmp_path / "d.npz"))
-    assert back.content_hash == small.content_hash and back.c99 == small.c99
+    assert back.content_hash == small.content_hash
+    assert back.c99 == small.c99
     assert back.config == small.config
     assert back.meta["gates"] == small.meta["gates"]
 
@@ -71,7 +75,8 @@ def test_trajectory_is_the_normalized_fk(small):
     norm = raw / (1 - small.a12)[:, None, None] / small.c99
     # the low-pass filter moves a few near-singular samples; the rest are the exact FK
     err = np.abs(norm - small.trajectory).max(axis=(1, 2))
-    assert np.median(err) < 1e-12 and err.max() < 1e-2
+    assert np.median(err) < 1e-12
+    assert err.max() < 1e-2
     exact = S.features(small.a12n, small.alpha12, small.c99)
     close = err < 1e-12
     np.testing.assert_allclose(exact[close], small.features[close], atol=1e-10)
@@ -187,10 +192,10 @@ def test_save_is_atomic(tmp_path, small, monkeypatch):
     before = path.read_bytes()
 
     def boom(*a, **k):
-        raise KeyboardInterrupt
+        raise KeyboardInterrupt("killed mid-write")
 
     monkeypatch.setattr(D, "_npy_bytes", boom)
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(KeyboardInterrupt, match="killed mid-write"):
         small.save(path)
     assert path.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["d.npz"]

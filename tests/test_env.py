@@ -12,7 +12,16 @@ import pytest
 import ocon_env
 from ocon_env import dataset as D
 from ocon_env import scoring as S
-from ocon_env.env import A12N_MAX, A12N_MIN, INFEASIBLE_FIT, BennettEnv, decode_action, encode_action
+from ocon_env.env import (
+    A12N_MAX,
+    A12N_MIN,
+    INFEASIBLE_FIT,
+    BennettEnv,
+    decode_action,
+    encode_action,
+    observation_layout,
+)
+from ocon_env.env_targets import split_targets
 
 VARIANTS = [
     {},
@@ -69,7 +78,8 @@ def assert_same(a, b):
         for k in a:
             assert_same(a[k], b[k])
     elif isinstance(a, np.ndarray):
-        assert a.dtype == b.dtype and np.array_equal(a, b)
+        assert a.dtype == b.dtype
+        assert np.array_equal(a, b)
     else:
         assert a == b
 
@@ -84,7 +94,8 @@ def truth_action(info) -> np.ndarray:
 def test_registered_under_both_ids(tiny):
     a = gym.make("Bennett-v0", dataset=tiny)
     b = gym.make("ocon_env:Bennett-v0", dataset=tiny)
-    assert isinstance(a.unwrapped, BennettEnv) and isinstance(b.unwrapped, BennettEnv)
+    assert isinstance(a.unwrapped, BennettEnv)
+    assert isinstance(b.unwrapped, BennettEnv)
     assert a.spec.entry_point == "ocon_env.env:BennettEnv"
     assert ocon_env.__version__ == "0.1.0"
 
@@ -110,10 +121,36 @@ def test_two_envs_one_seed_identical_rollouts(tiny, kw):
 
 
 def test_split_data_loaded_once_per_process(tiny):
-    assert make(tiny)._targets is make(tiny, horizon=3)._targets
-    assert make(tiny)._targets is not make(tiny, split="test")._targets
+    assert make(tiny).targets is make(tiny, horizon=3).targets
+    assert make(tiny).targets is not make(tiny, split="test").targets
     env = make(tiny, split="test")
-    assert len(env._targets.a12n) == len(D.load(tiny).split("test"))
+    assert len(env.targets.a12n) == len(D.load(tiny).split("test"))
+    assert env.targets is split_targets(tiny, "test", env.n_waypoints)  # the process-wide cache
+
+
+@pytest.mark.parametrize(
+    "kw, want",
+    [
+        ({}, {"waypoints": (0, 21)}),
+        ({"phase": "random", "n_waypoints": 2}, {"waypoints": (0, 14), "phase": (14, 16)}),
+        (
+            {"n_waypoints": 4, "horizon": 3},
+            {"waypoints": (0, 28), "proposal": (28, 31), "residuals": (31, 43), "feasible": (43, 44),
+             "log_fit": (44, 45), "steps_left": (45, 46)},
+        ),
+        (
+            {"phase": "random", "horizon": 2},
+            {"waypoints": (0, 21), "phase": (21, 23), "proposal": (23, 26), "residuals": (26, 35),
+             "feasible": (35, 36), "log_fit": (36, 37), "steps_left": (37, 38)},
+        ),
+    ],
+)  # fmt: skip
+def test_observation_layout_is_the_documented_table(tiny, kw, want):
+    """D = 7N (+2 with phase="random") (+3N + 6 with horizon > 1), blocks in the docstring table's order."""
+    env = make(tiny, **kw)
+    assert {k: (v.start, v.stop) for k, v in env.obs_layout.items()} == want
+    assert list(env.obs_layout) == list(want)
+    assert env.observation_space.shape == (max(stop for _, stop in want.values()),)
 
 
 # -- the action map ------------------------------------------------------------------------------------
@@ -124,14 +161,16 @@ def test_encode_decode_are_inverses():
     a12n = np.exp(rng.uniform(math.log(A12N_MIN), math.log(A12N_MAX), 1000))
     alpha12 = rng.uniform(0, 2 * np.pi, 1000)
     u = encode_action(a12n, alpha12, dtype=np.float64)
-    assert u.shape == (1000, 3) and np.all(np.abs(u) <= 1)
+    assert u.shape == (1000, 3)
+    assert np.all(np.abs(u) <= 1)
     a2, b2 = decode_action(u)
     np.testing.assert_allclose(a2, a12n, rtol=1e-13)
     np.testing.assert_allclose(np.abs(np.angle(np.exp(1j * (b2 - alpha12)))), 0, atol=1e-13)
     assert np.all((b2 >= 0) & (b2 < 2 * np.pi))
     # float32: in the action space, a12n to ~3e-7 relative
     u32 = encode_action(a12n, alpha12)
-    assert u32.dtype == np.float32 and all(gym.spaces.Box(-1, 1, (3,), np.float32).contains(x) for x in u32[:20])
+    assert u32.dtype == np.float32
+    assert all(gym.spaces.Box(-1, 1, (3,), np.float32).contains(x) for x in u32[:20])
     np.testing.assert_allclose(decode_action(u32)[0], a12n, rtol=1e-6)
     # the other way: actions whose angle channels lie on the unit circle
     v = rng.uniform(-1, 1, (1000, 3))
@@ -189,9 +228,14 @@ def test_true_mechanism_scores_zero(tiny, kw):
     for seed in range(3):
         _, info = env.reset(seed=seed)
         _, reward, terminated, truncated, info = env.step(truth_action(info))
-        assert info["fit"] < 1e-9 and info["feasible"] and info["is_success"]
-        assert reward == -info["fit"] and terminated and not truncated
-        assert info["a12n_error"] < 1e-12 and info["alpha12_error"] < 1e-12
+        assert info["fit"] < 1e-9
+        assert info["feasible"]
+        assert info["is_success"]
+        assert reward == -info["fit"]
+        assert terminated
+        assert not truncated
+        assert info["a12n_error"] < 1e-12
+        assert info["alpha12_error"] < 1e-12
     _, info = env.reset(seed=5)
     assert env.step(encode_action(info["true_a12n"] * 1.1, info["true_alpha12"]))[4]["fit"] > 1e-4
 
@@ -203,10 +247,13 @@ def test_observation_is_the_exact_features_of_the_truth(tiny):
     want = S.features(info["true_a12n"], info["true_alpha12"], env.c99, 4, phase=phi)
     # the observation is the float64 features cast to float32: 6e-8 relative rounding, so rtol 1e-6;
     # atol 1e-7 for components near 0 (velocities ~1e-3 carry absolute rounding ~1e-10)
-    np.testing.assert_allclose(obs[:28], want.ravel(), rtol=1e-6, atol=1e-7)
-    np.testing.assert_allclose(obs[28:], [math.cos(phi), math.sin(phi)], atol=1e-7)
+    layout = env.obs_layout
+    np.testing.assert_allclose(obs[layout["waypoints"]], want.ravel(), rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(obs[layout["phase"]], [math.cos(phi), math.sin(phi)], atol=1e-7)
+    assert layout["phase"].stop == obs.size  # nothing after the phase in one-shot mode
     ds = D.load(tiny).split("train")
-    assert info["true_a12n"] == ds.a12n[info["index"]] and info["true_alpha12"] == ds.alpha12[info["index"]]
+    assert info["true_a12n"] == ds.a12n[info["index"]]
+    assert info["true_alpha12"] == ds.alpha12[info["index"]]
 
 
 def test_infeasible_proposal_gets_the_finite_penalty(tiny):
@@ -216,9 +263,12 @@ def test_infeasible_proposal_gets_the_finite_penalty(tiny):
         u = encode_action(2e-4, np.pi / 2)  # |sin alpha12| = 1 > a12n c99
         obs, r, _, _, info = env.step(u)
         excess = 1.0 / (float(decode_action(u)[0]) * env.c99) - 1.0
-        assert not info["feasible"] and not info["is_success"]
+        assert not info["feasible"]
+        assert not info["is_success"]
         assert info["fit"] == pytest.approx(INFEASIBLE_FIT + excess)
-        assert np.isfinite(r) and np.all(np.isfinite(obs)) and env.observation_space.contains(obs)
+        assert np.isfinite(r)
+        assert np.all(np.isfinite(obs))
+        assert env.observation_space.contains(obs)
         assert r == pytest.approx(-info["fit"] if reward == "neg_fit" else -math.log10(info["fit"] + 1e-9))
 
 
@@ -232,7 +282,9 @@ def test_any_action_in_the_box_gives_finite_rewards_and_in_space_observations(ti
     env.reset(seed=0)
     for u in actions:
         obs, reward, terminated, truncated, info = env.step(u)
-        assert np.isfinite(reward) and np.isfinite(info["fit"]) and env.observation_space.contains(obs)
+        assert np.isfinite(reward)
+        assert np.isfinite(info["fit"])
+        assert env.observation_space.contains(obs)
         if terminated or truncated:
             env.reset()
 
@@ -242,14 +294,17 @@ def test_targets_from_options(tiny):
     obs, info = env.reset(options={"a12": 0.6, "alpha12": 1.2})
     a12n = 0.6 / 0.4 / env.c99
     np.testing.assert_allclose(obs, S.features(a12n, 1.2, env.c99, 3).ravel(), rtol=1e-6, atol=1e-8)
-    assert info["true_a12"] == pytest.approx(0.6) and "index" not in info
+    assert info["true_a12"] == pytest.approx(0.6)
+    assert "index" not in info
     assert env.step(encode_action(a12n, 1.2, dtype=np.float64))[4]["fit"] < 1e-12
     for cols in (7, 3):
         wp = S.features(a12n, 1.2, env.c99, 3)[:, :cols]
         obs, info = env.reset(options={"waypoints": wp})
-        assert "true_a12n" not in info and obs[:3] == pytest.approx(wp[0, :3])
+        assert "true_a12n" not in info
+        assert obs[env.obs_layout["waypoints"]].reshape(3, 7)[0, :3] == pytest.approx(wp[0, :3])
         info = env.step(encode_action(a12n, 1.2, dtype=np.float64))[4]
-        assert info["fit"] < 1e-12 and "a12n_error" not in info
+        assert info["fit"] < 1e-12
+        assert "a12n_error" not in info
     _, info = env.reset(options={"index": 7})
     assert info["index"] == 7
 
@@ -260,13 +315,15 @@ def test_free_phase_reports_the_twin_error(tiny):
     twin = encode_action(info["true_a12n"], np.pi - 1.0, dtype=np.float64)
     info = env.step(twin)[4]
     assert info["fit"] < 1e-9  # the twin traces the same circle
-    assert info["alpha12_error"] == pytest.approx(np.pi - 2.0) and info["alpha12_twin_error"] < 1e-12
+    assert info["alpha12_error"] == pytest.approx(np.pi - 2.0)
+    assert info["alpha12_twin_error"] < 1e-12
     # velocity *directions* do not tell the twins apart either (same circle, same sense of motion):
     # the twin still fits to ~1e-6, so the twin error is reported with use_velocity too
     env = make(tiny, phase="free", use_velocity=True)
     env.reset(seed=0, options={"a12": 0.6, "alpha12": 1.0, "phase": 2.0})
     info = env.step(twin)[4]
-    assert info["fit"] < 1e-4 and info["alpha12_twin_error"] < 1e-12
+    assert info["fit"] < 1e-4
+    assert info["alpha12_twin_error"] < 1e-12
     assert "alpha12_twin_error" not in make(tiny, phase="random").reset(seed=0)[1]
 
 
@@ -274,26 +331,33 @@ def test_noise_moves_the_observed_waypoints_only(tiny):
     env = make(tiny, noise_std=0.01)
     obs, info = env.reset(seed=0)
     clean = S.features(info["true_a12n"], info["true_alpha12"], env.c99, 3)
-    dev = obs.reshape(3, 7) - clean
-    assert 1e-4 < np.std(dev[:, :3]) < 0.05 and np.allclose(dev[:, 3:], 0, atol=1e-7)
+    dev = obs[env.obs_layout["waypoints"]].reshape(3, 7) - clean
+    assert 1e-4 < np.std(dev[:, :3]) < 0.05
+    assert np.allclose(dev[:, 3:], 0, atol=1e-7)
     info = env.step(truth_action(info))[4]
-    assert info["fit_clean"] < 1e-9 and info["fit"] > 1e-4
+    assert info["fit_clean"] < 1e-9
+    assert info["fit"] > 1e-4
 
 
 def test_refinement_mode(tiny):
     env = make(tiny, horizon=3, tol=1e-6)
-    n = env.n_waypoints
+    layout = env.obs_layout
     obs, info = env.reset(seed=0, options={"x0": (0.05, 1.0)})
-    k = 7 * n
-    np.testing.assert_allclose(obs[k : k + 3], encode_action(0.05, 1.0), atol=1e-7)
-    assert obs[-1] == 1.0 and info["fit"] > 0
+    np.testing.assert_allclose(obs[layout["proposal"]], encode_action(0.05, 1.0), atol=1e-7)
+    assert obs[layout["steps_left"]].item() == 1.0
+    assert info["fit"] > 0
     obs, r, terminated, truncated, info = env.step(env.action_space.sample())
-    assert not terminated and not truncated and obs[-1] == pytest.approx(2 / 3)
+    assert not terminated
+    assert not truncated
+    assert obs[layout["steps_left"]].item() == pytest.approx(2 / 3)
     a = truth_action(info)
     obs, r, terminated, truncated, info = env.step(a)
-    assert terminated and not truncated and info["is_success"]
-    assert np.allclose(obs[k + 3 : k + 3 + 3 * n], 0, atol=1e-7) and obs[-3] == 1.0  # residuals, feasible
-    assert obs[-2] == pytest.approx(math.log10(info["fit"] + 1e-9), abs=1e-5)
+    assert terminated
+    assert not truncated
+    assert info["is_success"]
+    assert np.allclose(obs[layout["residuals"]], 0, atol=1e-7)
+    assert obs[layout["feasible"]].item() == 1.0
+    assert obs[layout["log_fit"]].item() == pytest.approx(math.log10(info["fit"] + 1e-9), abs=1e-5)
     env.reset(seed=1)
     flags = [env.step(env.action_space.sample())[2:4] for _ in range(3)]
     assert flags == [(False, False), (False, False), (False, True)]  # truncated at the horizon
@@ -305,7 +369,9 @@ def test_render_rgb_array(tiny):
     before = env.render()
     env.step(env.action_space.sample())
     after = env.render()
-    assert before.shape == after.shape and before.dtype == np.uint8 and before.shape[2] == 3
+    assert before.shape == after.shape
+    assert before.dtype == np.uint8
+    assert before.shape[2] == 3
     assert not np.array_equal(before, after)  # the proposal is drawn
 
 
@@ -341,7 +407,9 @@ def test_bad_actions_raise_and_the_episode_goes_on(tiny, action, match):
     with pytest.raises(ValueError, match=match):
         env.step(action)
     _, _, terminated, truncated, info = env.step([0.0, 0.5, 0.5])  # lists are accepted
-    assert not terminated and not truncated and np.isfinite(info["fit"])
+    assert not terminated
+    assert not truncated
+    assert np.isfinite(info["fit"])
 
 
 @pytest.mark.parametrize(
@@ -370,7 +438,8 @@ def test_malformed_options_raise_and_the_env_stays_usable(tiny, options, match):
     with pytest.raises(RuntimeError, match="reset"):  # the failed reset started no episode
         env.step(env.action_space.sample())
     obs, _ = env.reset(seed=1)
-    assert env.observation_space.contains(obs) and env.step(env.action_space.sample())[2]
+    assert env.observation_space.contains(obs)
+    assert env.step(env.action_space.sample())[2]
 
 
 def test_more_bad_options(tiny):
@@ -419,11 +488,14 @@ def test_gymnasium_make_vec(tiny, mode):
     envs = gym.make_vec("Bennett-v0", num_envs=2, vectorization_mode=mode, dataset=tiny, horizon=2)
     try:
         obs, info = envs.reset(seed=3)
-        assert obs.shape == (2, envs.single_observation_space.shape[0]) and obs.dtype == np.float32
+        assert obs.shape == (2, envs.single_observation_space.shape[0])
+        assert obs.dtype == np.float32
         assert not np.array_equal(obs[0], obs[1])  # env i is seeded with seed + i
         for _ in range(3):
             obs, reward, terminated, truncated, info = envs.step(envs.action_space.sample())
-            assert reward.shape == (2,) and np.all(np.isfinite(reward)) and "fit" in info
+            assert reward.shape == (2,)
+            assert np.all(np.isfinite(reward))
+            assert "fit" in info
     finally:
         envs.close()
     single = make(tiny, horizon=2)
@@ -441,10 +513,12 @@ def test_sb3_vec_envs(tiny, cls):
     try:
         venv.seed(0)
         obs = venv.reset()
-        assert obs.shape == (2, 7 * 3 + 2)
+        assert obs.shape == (2, observation_layout(3, "random")["phase"].stop)
         for _ in range(3):
             obs, reward, done, infos = venv.step(np.stack([venv.action_space.sample() for _ in range(2)]))
-            assert np.all(done) and "terminal_observation" in infos[0] and np.all(reward <= 0)
+            assert np.all(done)
+            assert "terminal_observation" in infos[0]
+            assert np.all(reward <= 0)
     finally:
         venv.close()
 
@@ -459,7 +533,8 @@ def test_ppo_smoke_run(tiny, tmp_path):
     model.learn(total_timesteps=256)
     model.save(tmp_path / "ppo")
     mean, _ = evaluate_policy(PPO.load(tmp_path / "ppo", device="cpu"), env, n_eval_episodes=3)
-    assert np.isfinite(mean) and model.num_timesteps >= 256
+    assert np.isfinite(mean)
+    assert model.num_timesteps >= 256
 
 
 def test_docstring_example_runs():
@@ -468,7 +543,8 @@ def test_docstring_example_runs():
     import ocon_env.env
 
     result = doctest.testmod(ocon_env.env, optionflags=doctest.ELLIPSIS)
-    assert result.attempted >= 5 and result.failed == 0
+    assert result.attempted >= 5
+    assert result.failed == 0
 
 
 def test_target_accessors_are_copies(tiny):

@@ -50,27 +50,32 @@ def _actions(rng, n):
 
 
 def _bad_actions():
+    """(action, the message it raises)."""
     return [
-        np.array([np.nan, 0, 0], np.float32),
-        np.array([2.0, 0, 0], np.float32),
-        np.zeros(2, np.float32),
-        "left",
-        np.full(3, np.inf),
+        (np.array([np.nan, 0, 0], np.float32), "action must be finite"),
+        (np.array([2.0, 0, 0], np.float32), r"action must lie in the box \[-1, 1\]\^3"),
+        (np.zeros(2, np.float32), r"action must have shape \(3,\), got \(2,\)"),
+        ("left", r"action must be a numeric array of shape \(3,\), got str"),
+        (np.full(3, np.inf), "action must be finite"),
     ]
 
 
 def _bad_options(env):
+    """(reset options, the message they raise)."""
     n = env.unwrapped.n_waypoints
+    far = (
+        r"use_velocity=True needs \(N, 7\) waypoints" if env.unwrapped.use_velocity else "beyond the observation bound"
+    )
     return [
-        {"colour": 1},
-        {"a12": np.nan, "alpha12": 1.0},
-        {"a12": 0.3, "alpha12": 1.0},  # infeasible target
-        {"a12": 1.5, "alpha12": 1.0},
-        {"waypoints": np.zeros((n + 1, 7))},
-        {"waypoints": np.full((n, 7), np.nan)},
-        {"waypoints": np.full((n, 3), 1e6)},
-        {"a12": 0.7},
-        "not a dict",
+        ({"colour": 1}, r"unknown reset option\(s\) \['colour'\]"),
+        ({"a12": np.nan, "alpha12": 1.0}, "option 'a12' must be finite"),
+        ({"a12": 0.3, "alpha12": 1.0}, "is infeasible"),  # infeasible target
+        ({"a12": 1.5, "alpha12": 1.0}, r"a12 must be raw, in the open interval \(0, 1\)"),
+        ({"waypoints": np.zeros((n + 1, 7))}, rf"waypoints must have shape \({n}, 7\) or \({n}, 3\)"),
+        ({"waypoints": np.full((n, 7), np.nan)}, "option 'waypoints' must be finite"),
+        ({"waypoints": np.full((n, 3), 1e6)}, far),
+        ({"a12": 0.7}, "options need both 'a12'"),
+        ("not a dict", "options must be a dict, got str"),
     ]
 
 
@@ -86,14 +91,15 @@ def test_env_fuzz(variant):
     for i, action in enumerate(_actions(rng, n_actions)):
         obs, reward, terminated, truncated, info = env.step(action)
         tried += 1
-        assert np.all(np.isfinite(obs)) and np.isfinite(reward), (variant, action)
+        assert np.all(np.isfinite(obs)), (variant, action)
+        assert np.isfinite(reward), (variant, action)
         assert np.isfinite(info["fit"])
         assert env.observation_space.contains(obs)
         if terminated or truncated:
             obs, _ = env.reset(seed=i)
         if i % 97 == 0:  # a documented error, then the env must still work
-            bad = _bad_actions()[i % 5]
-            with pytest.raises(ValueError):
+            bad, match = _bad_actions()[i % 5]
+            with pytest.raises(ValueError, match=match):
                 env.step(bad)
             _record("env_documented_errors")
             obs, reward, terminated, truncated, _ = env.step(env.action_space.sample())
@@ -101,8 +107,8 @@ def test_env_fuzz(variant):
             if terminated or truncated:
                 obs, _ = env.reset()
         if i % 131 == 0:
-            bad_opt = _bad_options(env)[i % 9]
-            with pytest.raises(ValueError):
+            bad_opt, match = _bad_options(env)[i % 9]
+            with pytest.raises(ValueError, match=match):
                 env.reset(options=bad_opt)
             _record("env_documented_errors")
             obs, _ = env.reset()
@@ -119,7 +125,8 @@ def test_env_extreme_but_valid_options():
         assert np.all(np.isfinite(obs))
         for action in (np.array([1, 0, 1], np.float32), np.array([-1, 1, 0], np.float32)):
             obs, r, term, trunc, info = env.step(action)
-            assert np.all(np.isfinite(obs)) and np.isfinite(r)
+            assert np.all(np.isfinite(obs))
+            assert np.isfinite(r)
             if term or trunc:
                 break
         _record("env_extreme_targets")
@@ -135,14 +142,15 @@ def _problem(rng, c99, n=3):
     return S.features(np.array([S.a12_to_norm(a12, c99)]), np.array([alpha12]), c99, n)[0]
 
 
-MALFORMED = [
-    ("nan", lambda w: np.where(np.arange(w.size).reshape(w.shape) == 4, np.nan, w)),
-    ("inf", lambda w: np.where(np.arange(w.size).reshape(w.shape) == 2, np.inf, w)),
-    ("one waypoint", lambda w: w[:1]),
-    ("wrong width", lambda w: w[:, :5]),
-    ("scalar", lambda w: np.float64(1.0)),
-    ("4-d", lambda w: w[None, None]),
-    ("strings", lambda w: np.array([["a"] * 7] * 3)),
+_BAD_SHAPE = r"waypoints must have shape \(N, 7\), \(N, 6\) or \(N, 3\)"
+MALFORMED = [  # (name, make, the message synthesize raises)
+    ("nan", lambda w: np.where(np.arange(w.size).reshape(w.shape) == 4, np.nan, w), "waypoints must be finite"),
+    ("inf", lambda w: np.where(np.arange(w.size).reshape(w.shape) == 2, np.inf, w), "waypoints must be finite"),
+    ("one waypoint", lambda w: w[:1], "at least 2 waypoints are needed, got 1"),
+    ("wrong width", lambda w: w[:, :5], _BAD_SHAPE),
+    ("scalar", lambda w: np.float64(1.0), _BAD_SHAPE),
+    ("4-d", lambda w: w[None, None], _BAD_SHAPE),
+    ("strings", lambda w: np.array([["a"] * 7] * 3), "waypoints must be a numeric array"),
 ]
 DEGENERATE = [
     ("duplicate points", lambda w: np.repeat(w[:1], 3, axis=0)),
@@ -154,8 +162,14 @@ DEGENERATE = [
 
 
 def _fast_methods():
-    skip_slow = {"shgo", "dual_annealing", "basinhopping", "direct"}
-    return [m for m in agents.methods(available=True) if m not in skip_slow]
+    """Every available method but the slow global searches (registry: kind "search", slow), except DE, whose
+    vectorized population spends the 400-evaluation budget in a few generations."""
+
+    def skip(name):
+        m = agents.get_method(name)
+        return m.kind == "search" and m.slow and name != "de"
+
+    return [m for m in agents.methods(available=True) if not skip(m)]
 
 
 @pytest.mark.parametrize("method", _fast_methods())
@@ -164,8 +178,8 @@ def test_synthesize_fuzz(method):
     c99 = ocon_env.dataset.default().c99
     base = _problem(rng, c99)
     budget = 400
-    for _name, make in MALFORMED:
-        with pytest.raises(ValueError):
+    for _name, make, match in MALFORMED:
+        with pytest.raises(ValueError, match=match):
             agents.synthesize(make(base), method=method, rng=0, budget=budget)
         _record("synthesize_malformed_rejected")
     for name, make in DEGENERATE:
@@ -176,9 +190,12 @@ def test_synthesize_fuzz(method):
             except ValueError:
                 _record("synthesize_degenerate_rejected")
                 continue
-        assert np.isfinite(res.a12) and np.isfinite(res.alpha12), (method, name)
-        assert 0 < res.a12 < 1 and np.isfinite(res.fit), (method, name)
-        assert isinstance(res.message, str) and res.message
+        assert np.isfinite(res.a12), (method, name)
+        assert np.isfinite(res.alpha12), (method, name)
+        assert 0 < res.a12 < 1, (method, name)
+        assert np.isfinite(res.fit), (method, name)
+        assert isinstance(res.message, str)
+        assert res.message
         _record("synthesize_degenerate_handled")
     # and it still works on a good problem afterwards
     res = agents.synthesize(base, method=method, rng=0, budget=budget)
@@ -194,7 +211,10 @@ def test_synthesize_unknown_method_and_bad_budget():
         with pytest.raises(ValueError, match="budget must be a non-negative integer"):
             agents.synthesize(w, method="de", budget=budget)
     res = agents.synthesize(w, method="de", budget=0, rng=0)
-    assert not res.success and np.isfinite(res.a12) and res.message
+    assert not res.success
+    assert np.isfinite(res.a12)
+    assert res.message
     res = agents.synthesize(w, method="de", budget=20, rng=0)  # a budget that runs out
-    assert res.nfev <= 20 + 64 and np.isfinite(res.a12)  # at most one vectorized population over
+    assert res.nfev <= 20 + 64  # at most one vectorized population over
+    assert np.isfinite(res.a12)
     _record("synthesize_inputs", 5)

@@ -58,7 +58,8 @@ def test_every_name_builds_runs_forward_loss_backward(name):
     has_traj = model.cfg.arch in ("oconnet", "lstm-seq2seq")
     assert (out["traj"] is not None) == has_traj
     if has_traj:
-        assert out["traj"].shape == (5, 64, 3) and out["vel"].shape == (5, 64, 3)
+        assert out["traj"].shape == (5, 64, 3)
+        assert out["vel"].shape == (5, 64, 3)
     assert (out["sc"] is not None) == (model.cfg.arch == "oconnet")
     crit = OConNetLoss(model.cfg)
     loss, parts = crit(out, target)
@@ -66,7 +67,8 @@ def test_every_name_builds_runs_forward_loss_backward(name):
     loss.backward()
     grads = [p.grad for p in model.parameters() if p.requires_grad]
     assert any(g is not None and torch.any(g != 0) for g in grads)
-    assert "L_p" in parts and (("L_aux" in parts) == (model.cfg.arch == "oconnet" and model.cfg.use_aux_loss))
+    assert "L_p" in parts
+    assert ("L_aux" in parts) == (model.cfg.arch == "oconnet" and model.cfg.use_aux_loss)
     assert ("L_v" in parts) == (has_traj and model.cfg.use_vel_loss)
 
 
@@ -74,8 +76,10 @@ def test_predict_shapes_ranges_and_inputs():
     model = tiny()
     x, _ = batch(b=7)
     res = model.predict(x.numpy())
-    assert res["a12n"].shape == (7,) and res["alpha12"].shape == (7,)
-    assert res["trajectory"].shape == (7, 64, 3) and res["velocity"].shape == (7, 64, 3)
+    assert res["a12n"].shape == (7,)
+    assert res["alpha12"].shape == (7,)
+    assert res["trajectory"].shape == (7, 64, 3)
+    assert res["velocity"].shape == (7, 64, 3)
     assert np.all((res["a12n"] > 0) & (res["a12n"] < model.cfg.a_max))
     assert np.all((res["alpha12"] >= 0) & (res["alpha12"] < 2 * np.pi))
     same = model.predict(x, batch_size=3)  # tensor input, several chunks
@@ -83,7 +87,8 @@ def test_predict_shapes_ranges_and_inputs():
     # outputs carry ~10 ulps (6e-8 each) of that, so 1e-6 relative
     np.testing.assert_allclose(same["a12n"], res["a12n"], rtol=1e-6)
     one = model.predict(x[0].numpy())
-    assert one["a12n"].shape == () and one["trajectory"].shape == (64, 3)
+    assert one["a12n"].shape == ()
+    assert one["trajectory"].shape == (64, 3)
     with pytest.warns(DeprecationWarning, match=r'predict\(\)\["a12"\] is deprecated: use "a12n"'):
         old = res["a12"]
     assert old is res["a12n"]
@@ -91,7 +96,8 @@ def test_predict_shapes_ranges_and_inputs():
     with pytest.raises(ValueError, match="shape"):
         model.predict(np.zeros((2, 3, 6)))
     base = tiny("mlp-direct").predict(x)
-    assert base["trajectory"] is None and base["velocity"] is None
+    assert base["trajectory"] is None
+    assert base["velocity"] is None
 
 
 @pytest.mark.parametrize("pooling", ["attn", "max+attn", "max", "max+avg"])
@@ -110,14 +116,16 @@ def test_encoder_and_outputs_are_permutation_invariant(pooling):
 
 def test_zero_initialized_residual_gives_the_shortcut_output():
     model = tiny().eval()
-    assert torch.all(model.residual.out.weight == 0) and torch.all(model.residual.out.bias == 0)
+    assert torch.all(model.residual.out.weight == 0)
+    assert torch.all(model.residual.out.bias == 0)
     x, _ = batch()
     with torch.no_grad():
         out = model(x)
     torch.testing.assert_close(out["logits"], out["sc"], rtol=0, atol=0)
     a, alpha = decode(out["logits"], model.cfg.a_max)
     a_sc, alpha_sc = decode(out["sc"], model.cfg.a_max)
-    assert torch.equal(a, a_sc) and torch.equal(alpha, alpha_sc)
+    assert torch.equal(a, a_sc)
+    assert torch.equal(alpha, alpha_sc)
 
 
 def test_local_attention_bias_acts_in_training_only():

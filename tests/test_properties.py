@@ -63,9 +63,11 @@ def test_normalization_and_features(a12, alpha12, c99):
     an = S.a12_to_norm(a12, c99)
     assert abs(S.a12_to_raw(an, c99) - a12) <= 1e-13
     f = S.features(np.array([an]), np.array([alpha12]), c99)
-    assert f.shape == (1, 3, 7) and np.isfinite(f).all()
+    assert f.shape == (1, 3, 7)
+    assert np.isfinite(f).all()
     r = f[0, :, 6]
-    assert np.all((r >= 0) & (r <= 1)) and r.max() == 1.0
+    assert np.all((r >= 0) & (r <= 1))
+    assert r.max() == 1.0
     # stage 1 + stage 2: the normalized point is the raw one divided by a23 c99
     raw = K.trajectory(a12, alpha12)[F.traj_frame_indices()[F.waypoint_indices()]]
     np.testing.assert_allclose(f[0, :, :3], raw / (1 - a12) / c99, atol=1e-12 / c99 / (1 - a12))
@@ -76,7 +78,8 @@ def test_normalization_and_features(a12, alpha12, c99):
 def test_wrap_angle(delta, turns):
     w = M.wrap_angle(delta)
     assert -np.pi < w <= np.pi
-    assert abs(np.sin(w) - np.sin(delta)) < 1e-9 and abs(np.cos(w) - np.cos(delta)) < 1e-9
+    assert abs(np.sin(w) - np.sin(delta)) < 1e-9
+    assert abs(np.cos(w) - np.cos(delta)) < 1e-9
     assert abs(M.wrap_angle(delta + 2 * np.pi * turns) - w) < 1e-9 or abs(abs(w) - np.pi) < 1e-9
 
 
@@ -93,4 +96,5 @@ def test_scorer_never_nan(a12n, alpha12, n_wp, c99):
     fit, ok = S.waypoint_fit(np.array(a12n), np.array(alpha12), targets, c99)
     assert np.isfinite(fit)
     fit_free, _ = S.waypoint_fit(np.array(a12n), np.array(alpha12), targets, c99, phase="free")
-    assert np.isfinite(fit_free) and (not ok or fit_free <= fit + 1e-12)
+    assert np.isfinite(fit_free)
+    assert not ok or fit_free <= fit + 1e-12

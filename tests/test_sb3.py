@@ -31,7 +31,8 @@ def test_shipped_policy_acts(kind, targets):
     a, b, feats, c99 = targets
     a12n, alpha12 = A.run_policy(kind, feats, c99)
     assert a12n.shape == alpha12.shape == (len(a),)
-    assert np.all(np.isfinite(a12n)) and np.all(np.isfinite(alpha12))
+    assert np.all(np.isfinite(a12n))
+    assert np.all(np.isfinite(alpha12))
     assert np.all((a12n >= A12N_MIN * (1 - 1e-9)) & (a12n <= A12N_MAX * (1 + 1e-9)))
     assert np.all((alpha12 >= 0) & (alpha12 < 2 * np.pi))
     again = A.run_policy(kind, feats, c99)
@@ -68,9 +69,9 @@ def _float64_actions(model, obs: np.ndarray) -> np.ndarray:
 
     policy = copy.deepcopy(model.policy).double()
     keep = lambda o, space, normalize_images=True: o  # noqa: E731
-    with torch.no_grad(), mock.patch.object(sb3_policies, "preprocess_obs", keep):
-        u = policy._predict(torch.as_tensor(obs, dtype=torch.float64), deterministic=True)
-    return np.clip(u.numpy(), -1.0, 1.0)
+    with mock.patch.object(sb3_policies, "preprocess_obs", keep):
+        u, _ = policy.predict(np.asarray(obs, dtype=np.float64), deterministic=True)  # float64 in, float64 out
+    return np.clip(u, -1.0, 1.0)
 
 
 def _metric_tolerances(model, a, b, feats, c99) -> tuple[dict, dict]:
@@ -143,7 +144,8 @@ def test_evaluate_policy_in_bennett(kind):
     env = Monitor(gym.make("Bennett-v0", split="test", **kw))
     env.reset(seed=0)
     rewards, lengths = evaluate_policy(model, env, n_eval_episodes=20, return_episode_rewards=True)
-    assert len(rewards) == 20 and all(n == 1 for n in lengths)
+    assert len(rewards) == 20
+    assert all(n == 1 for n in lengths)
     assert np.all(np.isfinite(rewards))
     # the env's score of the policy's action is the batched pipeline's, target by target
     raw = gym.make("Bennett-v0", split="test", **kw)
@@ -170,7 +172,9 @@ def test_propose_for_problems_and_bad_input(targets):
     a, b, feats, c99 = targets
     problem = make_problem(feats[:4], c99=c99)
     a12n, alpha12, info = A.propose(kind, problem)
-    assert a12n.shape == (4,) and info["nit"].tolist() == [1] * 4 and info["nfev"].tolist() == [0] * 4
+    assert a12n.shape == (4,)
+    assert info["nit"].tolist() == [1] * 4
+    assert info["nfev"].tolist() == [0] * 4
     with pytest.raises(ValueError, match="unknown options"):
         A.propose(kind, problem, bogus=1)
     with pytest.raises(ValueError, match="fixed phase"):
@@ -226,7 +230,8 @@ def test_tiny_training_run(tmp_path, algo, mode, extra):
     on_disk = json.loads(zip_path.with_suffix(".json").read_text())
     assert on_disk["budget"]["timesteps_done"] >= cfg.timesteps
     assert on_disk["env_kwargs"]["horizon"] == (1 if mode == "one-shot" else 4)
-    assert on_disk["test_metrics"]["n"] == 20 and rec["eval_curve_val"]["timesteps"]
+    assert on_disk["test_metrics"]["n"] == 20
+    assert rec["eval_curve_val"]["timesteps"]
     from stable_baselines3 import PPO, SAC
 
     model = (SAC if algo == "sac" else PPO).load(zip_path, device="cpu")
@@ -248,10 +253,13 @@ def test_shipped_refinement_policy(targets):
     a12n, alpha12 = A.run_policy("ppo", feats[:20], c99, mode="refine", x0=x0, rng=0)
     fit = S.waypoint_fit(a12n, alpha12, feats[:20, :, :3], c99)[0]
     fit0 = S.waypoint_fit(x0[:, 0], x0[:, 1], feats[:20, :, :3], c99)[0]
-    assert np.all(np.isfinite(fit)) and np.all(fit <= fit0) and np.median(fit) < 0.1 * np.median(fit0)
+    assert np.all(np.isfinite(fit))
+    assert np.all(fit <= fit0)
+    assert np.median(fit) < 0.1 * np.median(fit0)
     env = Monitor(gym.make("Bennett-v0", split="test", **kw))
     env.reset(seed=0)
     rewards, lengths = evaluate_policy(
         A.load_policy("ppo", "refine"), env, n_eval_episodes=3, return_episode_rewards=True
     )
-    assert np.all(np.isfinite(rewards)) and all(1 <= n <= kw["horizon"] for n in lengths)
+    assert np.all(np.isfinite(rewards))
+    assert all(1 <= n <= kw["horizon"] for n in lengths)

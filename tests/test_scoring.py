@@ -47,7 +47,8 @@ def test_true_parameters_fit_exactly_fixed_and_free(params):
     an = S.a12_to_norm(a, C99)
     f = S.features(an, al, C99)
     fit, ok = S.waypoint_fit(an, al, f[..., :3], C99)
-    assert ok.all() and fit.max() < 1e-15
+    assert ok.all()
+    assert fit.max() < 1e-15
     fit, _ = S.waypoint_fit(an, al, f[..., :3], C99, phase="free")
     assert fit.max() < 1e-12
     fit, _ = S.waypoint_fit(an, al, f[..., :3], C99, target_velocity=f[..., 3:6], velocity_weight=1.0)
@@ -70,7 +71,8 @@ def test_free_phase_is_below_fixed_and_refined_below_grid(params):
 def test_infeasible_proposals_get_a_finite_graded_penalty():
     fit, ok = S.waypoint_fit(np.array([1e-3, 2e-3, 0.5]), np.array([1.0, 1.0, 1.0]), np.zeros((3, 3)), C99)
     assert ok.tolist() == [False, False, True]
-    assert np.isfinite(fit).all() and fit[0] > fit[1] > S.INFEASIBLE_FIT > fit[2]
+    assert np.isfinite(fit).all()
+    assert fit[0] > fit[1] > S.INFEASIBLE_FIT > fit[2]
 
 
 def test_features_match_dataset_on_clean_samples():
@@ -82,7 +84,8 @@ def test_features_match_dataset_on_clean_samples():
     moved = np.abs(D.lowpass(raw, 72) - raw).max(axis=(1, 2)) / (1 - ds.a12) / ds.c99
     untouched = moved < 1e-12  # samples the low-pass filter left alone (up to FFT round-off)
     assert untouched.mean() > 0.85
-    assert err[untouched].max() < 1e-12 and ratio_err[untouched].max() < 1e-8
+    assert err[untouched].max() < 1e-12
+    assert ratio_err[untouched].max() < 1e-8
 
 
 def test_phase_shifts_waypoints():

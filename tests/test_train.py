@@ -99,18 +99,23 @@ def test_tiny_model_overfits_one_batch(ds):
 
 def test_train_writes_checkpoints_metrics_and_config(ds, tmp_path):
     res = train(run_cfg(tmp_path, epochs=1), ds)
-    assert (tmp_path / "last.pt").is_file() and (tmp_path / "best.pt").is_file()
+    assert (tmp_path / "last.pt").is_file()
+    assert (tmp_path / "best.pt").is_file()
     rec = read_log(tmp_path)
-    assert len(rec) == 1 and rec[0]["epoch"] == 1 and len(rec[0]["step_losses"]) == 8
+    assert len(rec) == 1
+    assert rec[0]["epoch"] == 1
+    assert len(rec[0]["step_losses"]) == 8
     for key in ("param_mae", "a12_mae", "alpha12_mae", "traj_mae", "vel_mae", "kin_traj_mae"):
         assert np.isfinite(rec[0]["val"][key])
     cfg = json.loads((tmp_path / "config.json").read_text())
-    assert cfg["data_hash"] == ds.content_hash and cfg["model_name"] == "oconnet-compact"
+    assert cfg["data_hash"] == ds.content_hash
+    assert cfg["model_name"] == "oconnet-compact"
     assert res["epochs_done"] == 1
     ckpt = C.read(tmp_path / "last.pt")
     for key in ("optimizer", "scheduler", "criterion", "rng", "c99", "data_hash", "standardization", "step"):
         assert key in ckpt
-    assert ckpt["c99"] == ds.c99 and not any(p.name.endswith(".tmp") for p in tmp_path.iterdir())
+    assert ckpt["c99"] == ds.c99
+    assert not any(p.name.endswith(".tmp") for p in tmp_path.iterdir())
 
 
 def test_kill_and_resume_continues_exactly(ds, tmp_path):
@@ -168,7 +173,8 @@ def test_corrupted_checkpoint_and_pretrained_errors(ds, tmp_path):
     shipped = tmp_path / "pretrained"
     export(tmp_path / "run" / "best.pt", "tiny", directory=shipped)
     model = load_pretrained("tiny", directory=shipped)
-    assert model.c99 == ds.c99 and model.data_hash == ds.content_hash
+    assert model.c99 == ds.c99
+    assert model.data_hash == ds.content_hash
     with pytest.raises(ValueError, match="no pretrained"):
         load_pretrained("nothing", directory=shipped)
     raw = bytearray((shipped / "tiny.pt").read_bytes())
@@ -184,9 +190,11 @@ def test_shipped_compact_checkpoint_loads_and_predicts():
     if "oconnet-compact" not in available():
         pytest.skip("no shipped checkpoint yet")
     model = load_pretrained()
-    assert model.cfg.standardize and model.num_params() < 1e6
+    assert model.cfg.standardize
+    assert model.num_params() < 1e6
     res = model.predict(np.zeros((2, 3, 7)))
-    assert np.all(np.isfinite(res["a12n"])) and res["trajectory"].shape == (2, 64, 3)
+    assert np.all(np.isfinite(res["a12n"]))
+    assert res["trajectory"].shape == (2, 64, 3)
 
 
 def _float64_outputs(model, features: np.ndarray) -> dict:
