@@ -33,8 +33,8 @@ computed by the shared scorer ``ocon_env.path.fit(design, waypoints, "free", "wo
 (:data:`DENSE_SAMPLES`, each waypoint's distance the least over those sample counts: each is an upper
 bound on the exact one). The peer's designs are often a tiny linkage with the coupler point hundreds of
 link lengths away, where theta2 turns fast over part of the cycle and the default 64 samples start Newton
-in the wrong cell (measured: a design that fits to 4e-12 at 65,536 samples scores 1.7e-3 at 8,192 and
-up to 0.2 at 64). ``fit_default`` is the scorer at its default 64. ``conversion_error`` checks that the
+in the wrong cell (measured on 10 problems, seed 0: 6 of the 10 designs, each fitting to <= 4e-12 here,
+score 1.7e-3 to 0.33 at 64 samples; one of them still 1.7e-3 at 8,192). ``fit_default`` is the scorer at its default 64. ``conversion_error`` checks that the
 Design is the peer's linkage: the largest distance from 256 points of the peer's own curve (the moving
 origin at t = tan(phi / 2)) to the Design's curve, divided by rho.
 """
