@@ -6,16 +6,23 @@ import argparse
 from pathlib import Path
 
 _DESCRIPTION = """\
-Run every synthesis method of the registry (agents.methods()) on the same seeded held-out test
-problems, with the shipped checkpoints and policies, plus the reference rows (median parameters,
-zero trajectory, nearest neighbour, nearest neighbour + LM, analytic inverse), and write a run folder:
-table.md, results.csv.gz (one row per method x problem), problems.csv.gz (each problem's truth),
-results.json (aggregates over seeds and per seed), config.json (command line, versions, data and checkpoint hashes, machine) and PNG figures.
+Run every synthesis method of the registry on the same seeded problems, for both tasks, with the shipped
+checkpoints and policies and the reference rows, and write a run folder: table.md, results.csv.gz (one
+row per method x problem), problems.csv.gz (each problem's truth), results.json (aggregates over seeds
+and per seed), config.json (command line, versions, data and checkpoint hashes, machine) and PNG figures.
 
---quick (the default) finishes in about 5 minutes on 2 cores: fast (vectorized) methods on 2,000
-problems (300 outside the main case), per-problem methods on 100 (25), global searches on 10 (and outside the paper protocol
-only DE). --full uses the whole test split for every method except the global searches (200
-problems each unless --slow-problems 0) and 3 seeds; it takes hours on 2 cores.
+The paper's task (agents.methods(), protocols paper, random-phase, free-phase, noisy): held-out test
+problems, reference rows median parameters, zero trajectory, nearest neighbour, nearest neighbour + LM,
+analytic inverse. Path synthesis (agents.path_methods(), protocols path, path-noisy, path-arc,
+path-base; DESIGN.md section 10): generated problems, reference rows the true design, a random design,
+LM from one random start.
+
+--quick (the default) finishes in about 5 minutes on 2 cores: the paper's fast (vectorized) methods on
+2,000 problems (300 outside the main case), per-problem methods on 100 (25), global searches on 10 (and
+outside the paper protocol only DE); path searches on 3 problems per case (2 outside `path`) with a
+budget of 5,000 design evaluations each, other path methods on 10 (6). --full uses the whole test split
+for every method except the global searches (200 problems each unless --slow-problems 0) and 3 seeds,
+path searches on 20 problems with their own limits; it takes hours on 2 cores.
 
 Rerunning with the same --out resumes: finished shards whose configuration hash matches are reused.
 """
@@ -24,14 +31,19 @@ _EPILOG = """\
 examples:
   ocon bench                                   # quick run into runs/bench-quick
   ocon bench --protocol paper --methods analytic atlas atlas+lm de --out /tmp/b
+  ocon bench --protocols path,path-noisy --methods multistart_lm de --out /tmp/p
   ocon bench --full --workers 2 --out runs/bench-full
 """
+
+
+def _protocol_list(text: str) -> list[str]:
+    return [p for p in text.replace(",", " ").split() if p]
 
 
 def register(sub) -> None:
     from ocon_cli.args import add_dataclass
 
-    from .synthesis import PROTOCOLS, BenchConfig
+    from .suite.config import PROTOCOLS, BenchConfig
 
     p = sub.add_parser(
         "bench",
@@ -47,12 +59,13 @@ def register(sub) -> None:
     p.add_argument("--out", type=Path, default=None, help="run folder (default: runs/bench-quick or runs/bench-full)")
     p.add_argument(
         "--protocol",
+        "--protocols",
         dest="protocols",
         nargs="+",
-        choices=PROTOCOLS,
-        default=list(PROTOCOLS),
+        type=_protocol_list,
+        default=None,
         metavar="NAME",
-        help=f"protocols to run, among {', '.join(PROTOCOLS)} (default: all)",
+        help=f"protocols to run (space or comma separated), among {', '.join(PROTOCOLS)} (default: all)",
     )
     p.add_argument(
         "--n-waypoints",
@@ -60,7 +73,7 @@ def register(sub) -> None:
         type=int,
         default=[2, 3, 5],
         metavar="N",
-        help="waypoint counts (default: 2 3 5; in --quick the sweep runs on the paper protocol only)",
+        help="waypoint counts of the paper's task (default: 2 3 5; in --quick the sweep runs on the paper protocol only; path: --path-n-waypoints)",
     )
     p.add_argument(
         "--noise-levels",
@@ -92,26 +105,38 @@ def _bench(ns: argparse.Namespace) -> int:
     from ocon_cli.main import CLIError
 
     from . import methods, synthesis
+    from .suite.config import PROTOCOLS
 
     if ns.list_methods:
         names, why = methods.registry_methods()
         if why:
             raise CLIError(why)
+        print("paper's task (agents.methods()):")
         for m in names:
-            print(f"{m:16s} {methods.family(m):14s} {methods.tier(m)}")
+            print(f"  {m:16s} {methods.family(m):14s} {methods.tier(m)}")
         for v in methods.shipped_variants():
             print(
-                f"{v:16s} {methods.family(v):14s} {methods.tier(v)} "
+                f"  {v:16s} {methods.family(v):14s} {methods.tier(v)} "
                 f"(registry method {methods.base(v)} with {methods.VARIANTS[v][1]})"
             )
         for m, label in methods.REFERENCES.items():
-            print(f"{m:16s} {'reference':14s} {label}")
+            print(f"  {m:16s} {'reference':14s} {label}")
+        print("path synthesis (agents.path_methods()):")
+        for m in methods.registry_methods(task="path")[0]:
+            note = " (not run by the bench: needs a start x0)" if methods.needs_start(m, "path") else ""
+            print(f"  {m:16s} {methods.family(m, 'path'):14s} {methods.tier(m, 'path')}{note}")
+        for m, label in methods.PATH_REFERENCES.items():
+            print(f"  {m:16s} {'reference':14s} {label}")
         return 0
+    protocols = PROTOCOLS if ns.protocols is None else tuple(p for group in ns.protocols for p in group)
+    unknown = sorted(set(protocols) - set(PROTOCOLS))
+    if unknown:
+        raise CLIError(f"unknown protocol(s) {unknown}; valid: {', '.join(PROTOCOLS)}")
     try:
         config = build(
             synthesis.BenchConfig,
             ns,
-            protocols=tuple(ns.protocols),
+            protocols=protocols,
             n_waypoints=tuple(ns.n_waypoints),
             noise_levels=tuple(ns.noise_levels),
             methods=None if ns.methods is None else tuple(ns.methods),
@@ -121,11 +146,15 @@ def _bench(ns: argparse.Namespace) -> int:
     out = ns.out if ns.out is not None else Path("runs") / f"bench-{config.mode}"
     result = synthesis.run(config, out, argv=sys.argv[2:] if len(sys.argv) > 2 and sys.argv[1] == "bench" else None)
     text = (out / "table.md").read_text()
-    head = text.split("## Main table")[0]
-    main = "## Main table" + text.split("## Main table", 1)[1].split("\n## ", 1)[0] if "## Main table" in text else ""
-    print(head.rstrip())
+    head = text.split("\n## ", 2)
+    print(("\n## ".join(head[:2]) if len(head) > 1 else text).rstrip())  # the header and the targets
     print()
-    print(main.rstrip())
-    print()
+    for title, ends in (("## Main table", ("\n## ",)), ("### Across path cases", ("\n## ", "\n### "))):
+        if title in text:
+            section = title + text.split(title, 1)[1]
+            for end in ends:
+                section = section.split(end, 1)[0]
+            print(section.rstrip())
+            print()
     print(f"wrote {len(result.files) + 1} files to {out} in {result.wall_s:.1f} s (table: {out / 'table.md'})")
     return 0

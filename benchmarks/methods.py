@@ -2,9 +2,11 @@
 
 A bench row is a registry method (``agents.registry.REGISTRY``), a registry method with another shipped
 checkpoint (``oconnet@NAME``) or with options (``sb3_ppo[refine]``, :data:`VARIANTS`), or a reference
-row (``ref:...``, :data:`REFERENCES`). Every fact about a method comes from its registry entry; this
-module only adds the rows the registry does not know. ``agents`` is imported lazily, so a bench whose
-``agents`` cannot be imported still writes a table that says why.
+row (``ref:...``, :data:`REFERENCES`, :data:`PATH_REFERENCES`). Every fact about a method comes from its
+registry entry for the row's task ("bennett": ``agents.synthesize``; "path": ``agents.synthesize_path``,
+whose registry names carry the ``path:`` prefix while the rows use the short names); this module only
+adds the rows the registry does not know. ``agents`` is imported lazily, so a bench whose ``agents``
+cannot be imported still writes a table that says why.
 """
 
 from __future__ import annotations
@@ -31,6 +33,17 @@ VARIANTS = {
 DEFAULT_CHECKPOINT = "oconnet-compact"
 """The checkpoint the ``oconnet`` methods load; other shipped checkpoints get rows ``oconnet@<name>``."""
 
+PATH_REFERENCES = {
+    "ref:truth": "the true design (its own fit)",
+    "ref:random": "random design placed on the waypoints",
+    "ref:lm-random": "LM from one random start (`multistart_lm`, starts = 1)",
+}
+"""Path reference rows (issue 11): the truth's own fit (on noisy waypoints: the noise floor), a random
+design from the problems' own distribution placed on the waypoints' centroid, RMS radius and principal
+axes (what a fit is worth before any search), and LM from random starts."""
+PATH_REFERENCE_RUNS = {"ref:lm-random": ("multistart_lm", {"starts": 1})}
+"""Path reference rows that run a registry method with options."""
+
 QUICK_SECONDARY_SLOW = ("de",)
 """In --quick, the only global search run outside the main case (the fastest one, as the search representative)."""
 
@@ -41,6 +54,32 @@ def _registry() -> dict:
     except ImportError:
         return {}
     return REGISTRY
+
+
+def _path_prefix() -> str:
+    try:
+        from agents.registry import PATH_PREFIX
+    except ImportError:
+        return "path:"
+    return PATH_PREFIX
+
+
+def entry(row: str, task: str = "bennett"):
+    """The registry entry (``agents.registry.Method``) a row runs for ``task``, or None (reference rows,
+    unknown names). Path rows use the short names (``de`` runs ``path:de``)."""
+    if row.startswith("ref:"):
+        row = PATH_REFERENCE_RUNS.get(row, (row, {}))[0] if task == "path" else row
+        if row.startswith("ref:"):
+            return None
+    reg = _registry()
+    if task == "bennett":
+        return reg.get(base(row))
+    name = base(row)
+    for key in (_path_prefix() + name, name):
+        m = reg.get(key)
+        if m is not None and task in getattr(m, "tasks", ("bennett",)):
+            return m
+    return None
 
 
 def families() -> tuple[str, ...]:
@@ -63,41 +102,70 @@ def base(row: str) -> str:
     return base_name(row)
 
 
-def family(row: str) -> str:
+def family(row: str, task: str = "bennett") -> str:
     """The row's family (the registry's; "reference" for reference rows; "amortized" for unknown names)."""
     if row.startswith("ref:"):
         return REFERENCE_FAMILY
-    m = _registry().get(base(row))
+    m = entry(row, task)
     return m.family if m is not None else "amortized"
 
 
-def tier(row: str) -> str:
-    """The row's cost tier: "fast" (vectorized: one call for all problems), "medium" or "slow" (global search)."""
+def tier(row: str, task: str = "bennett") -> str:
+    """The row's cost tier: "fast" (vectorized: one call for all problems), "medium" or "slow" (global search).
+
+    Path rows: a registry entry that is a search (kind "search") or marked slow is "slow" whatever its
+    flags say otherwise (a path search takes seconds per problem); the path references that draw designs
+    are "fast", LM from random starts "medium".
+    """
     if row in VARIANTS:
         return "medium"  # the refinement policies step an env per problem: one call per problem
+    if task == "path" and row in PATH_REFERENCE_RUNS:
+        return "medium"
     if row.startswith("ref:"):
         return "fast"
-    m = _registry().get(base(row))
-    return m.tier if m is not None else "medium"
+    m = entry(row, task)
+    if m is None:
+        return "medium"
+    if task == "path" and not m.vectorized and (m.slow or m.kind == "search"):
+        return "slow"
+    return m.tier
 
 
-def display_key(row: str) -> tuple[int, int, str]:
+def needs_start(row: str, task: str = "bennett") -> bool:
+    """A local refinement (registry kind "local"): it needs a start ``x0``. The path bench does not run
+    those from nothing (its LM-from-random-starts reference row is that measurement)."""
+    m = entry(row, task)
+    return m is not None and m.kind == "local"
+
+
+def display_key(row: str, task: str = "bennett") -> tuple[int, int, str]:
     """Sort key of a row in the report: family, then the registry's display position, then the name."""
     order = families()
-    fam = family(row)
-    m = _registry().get(base(row))
+    fam = family(row, task)
+    m = entry(row, task) if not row.startswith("ref:") else None
     pos = m.display if m is not None else len(_registry())
     return (order.index(fam) if fam in order else 9, pos, row)
 
 
 def scipy_global() -> tuple[str, ...]:
     """The scipy global searches (slow "search" methods) the speed-ratio column is measured against."""
-    return tuple(n for n, m in _registry().items() if m.slow and m.kind == "search")
+    return tuple(n for n, m in _registry().items() if m.slow and m.kind == "search" and "bennett" in m.tasks)
 
 
-def registry_methods() -> tuple[list[str], str | None]:
-    """The registry's method names, or ([], why) when ``agents`` cannot be imported."""
+def path_searches() -> tuple[str, ...]:
+    """The path rows that are searches (registry kind "search"): the path speed ratio's references."""
+    names, _ = registry_methods(task="path")
+    return tuple(n for n in names if (m := entry(n, "path")) is not None and m.kind == "search")
+
+
+def registry_methods(task: str = "bennett") -> tuple[list[str], str | None]:
+    """The registry's method names of ``task`` (path: the short names of ``agents.path_methods()``),
+    or ([], why) when ``agents`` cannot be imported."""
     try:
+        if task == "path":
+            from agents import path_methods
+
+            return list(path_methods()), None
         from agents.registry import methods
     except Exception as exc:  # noqa: BLE001 - any import failure becomes a message in the table
         return [], f"agents could not be imported: {type(exc).__name__}: {exc}"

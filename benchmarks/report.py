@@ -1,6 +1,8 @@
 """The bench's outputs: table.md, results.csv.gz, problems.csv.gz, results.json and the PNG figures.
 
-matplotlib is imported inside the figure functions only.
+Reads what :func:`benchmarks.suite.run.run` returns; nothing in the suite imports this module. The path
+tables and figures are in :mod:`benchmarks.report_path`. matplotlib is imported inside the figure
+functions only.
 """
 
 from __future__ import annotations
@@ -9,14 +11,31 @@ import csv
 import gzip
 import io
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 
 from ocon_env.files import write_bytes_atomic
 
-from . import methods, synthesis
+from . import methods, report_path
+from .report_format import FAMILY_COLOURS
+from .report_format import label as _label
+from .report_format import md_table as _md
+from .report_format import num as _num
+from .report_format import pyplot as _plt
+from .report_format import short as _short
+from .report_format import sorted_rows as _sorted
+from .suite.bennett.scoring import NOISY_RECOVERED
+from .suite.plan import json_default
+
+# The paper's Table I (validation set, mean +- std over 10 runs), reported, not measured here.
+PAPER_ROWS = [
+    # method, params, Param-MAE, a12-MAE, alpha12-MAE, Traj-MAE (decoder output), Vel-MAE
+    ("O-ConNet (Full)", "5.00M", "0.276 ± 0.077", "0.0063 ± 0.0013", "0.316 ± 0.063", "0.145 ± 0.018", "0.017 ± 0.002"),
+    ("MLP-Direct", "0.11M", "0.331 ± 0.047", "0.0141 ± 0.0025", "0.550 ± 0.043", "–", "–"),
+    ("PointNet-Only", "0.48M", "0.554 ± 0.103", "0.0161 ± 0.0015", "0.719 ± 0.066", "–", "–"),
+    ("LSTM-Seq2Seq", "3.25M", "0.790 ± 0.152", "0.0234 ± 0.0084", "0.875 ± 0.043", "1.230 ± 0.138", "0.181 ± 0.032"),
+]
 
 CSV_COLUMNS = (
     "method",
@@ -40,6 +59,14 @@ and 2 x 17 digits of noise per row were most of the 11 MB the file used to take.
 
 PROBLEM_COLUMNS = ("case", "seed", "problem", "test_row", "phase", "true_a12n", "true_alpha12")
 """problems.csv.gz: one row per case x seed x problem, the problem's truth (full precision)."""
+PATH_CSV_COLUMNS = ("solved", "fit_own", "fit_clean", "n_solutions", "design")
+"""results.csv.gz columns added after :data:`CSV_COLUMNS` when a run has path cases (empty on the paper's
+rows): success by the case's rule, the method's own fit (the ``fit`` column is the bench's re-score),
+the fit against the clean waypoints (path-noisy), distinct solutions returned, and the best design as
+12 space-separated numbers at full precision (``ocon_env.path`` flat form), so anyone can re-score it."""
+PATH_PROBLEM_COLUMNS = ("set_seed", "set_index", "true_design", "truth_fit")
+"""problems.csv.gz columns added when a run has path cases: the generated set (its seed) and position the
+problem comes from, the true design (flat, full precision) and its own fit against the waypoints."""
 
 TABLE_COLUMNS = (
     "method",
@@ -60,32 +87,40 @@ TABLE_COLUMNS = (
 )
 """The main table's columns, in order."""
 
-FAMILY_COLOURS = {
-    "exact": "black",
-    "learned prior": "tab:green",
-    "amortized": "tab:blue",
-    "RL": "tab:purple",
-    "search": "tab:red",
-    "reference": "tab:gray",
-}
 PANEL_METHODS = ("oconnet", "atlas", "atlas_cvx", "sb3_sac", "de", "oconnet+lm", "ref:median")
 
 
-def write_all(result, problem_sets: dict, *, figures: bool = True) -> list[Path]:
+def bennett_cases(cfg: dict) -> list[dict]:
+    """The run's cases of the paper's task (config.json entries), the main one first."""
+    return [c for c in cfg["cases"] if c.get("task", "bennett") == "bennett"]
+
+
+def write_all(result, *, figures: bool = True) -> list[Path]:
+    """Every output file of a run (config.json is written by :func:`benchmarks.synthesis.run`)."""
     out = result.out
-    files = [write_csv(result.per_problem, out / "results.csv.gz")]
-    files.append(write_csv(result.per_problem, out / "problems.csv.gz", PROBLEM_COLUMNS))
-    files.append(write_json(result, out / "results.json"))
+    has_path = bool(report_path.path_cases(result.config))
+    csv_cols = CSV_COLUMNS + (PATH_CSV_COLUMNS if has_path else ())
+    problem_cols = PROBLEM_COLUMNS + (PATH_PROBLEM_COLUMNS if has_path else ())
+    files = [write_csv(result.per_problem, out / "results.csv.gz", csv_cols)]
+    files.append(write_csv(result.per_problem, out / "problems.csv.gz", problem_cols))
+    files.append(write_json(result, out / "results.json", csv_cols, problem_cols))
     files.append(write_table(result, out / "table.md"))
     if figures:
-        main = result.config["cases"][0]["key"]
         seed = result.config["seeds"][0]
-        files.append(plot_accuracy_time([r for r in result.summary if r["case"] == main], out / "accuracy_vs_time.png"))
-        files.append(plot_solved_fk(result.per_problem, main, seed, out / "solved_vs_fk_evals.png"))
-        files.append(plot_trajectories(result.per_problem, problem_sets[(main, seed)], out / "trajectories.png"))
-        noisy = [r for r in result.summary if r["protocol"] == "noisy"]
-        if noisy:
-            files.append(plot_noise(noisy, out / "error_vs_noise.png"))
+        paper = bennett_cases(result.config)
+        if paper:
+            main = paper[0]["key"]
+            rows = [r for r in result.summary if r["case"] == main]
+            files.append(plot_accuracy_time(rows, out / "accuracy_vs_time.png"))
+            files.append(plot_solved_fk(result.per_problem, main, seed, out / "solved_vs_fk_evals.png"))
+            files.append(
+                plot_trajectories(result.per_problem, result.problem_sets[(main, seed)], out / "trajectories.png")
+            )
+            noisy = [r for r in result.summary if r["protocol"] == "noisy"]
+            if noisy:
+                files.append(plot_noise(noisy, out / "error_vs_noise.png"))
+        if has_path:
+            files += report_path.figures(result, out)
     return [f for f in files if f is not None]
 
 
@@ -141,68 +176,39 @@ def _csv(v):
     return v
 
 
-def write_json(result, path: Path) -> Path:
-    """results.json: aggregates over seeds and per seed (per-problem rows: results.csv.gz, problems.csv.gz)."""
+def write_json(result, path: Path, csv_columns=CSV_COLUMNS, problem_columns=PROBLEM_COLUMNS) -> Path:
+    """results.json: aggregates over seeds and per seed (per-problem rows: results.csv.gz, problems.csv.gz).
+
+    Path rows carry the same fields as the paper's (None where they do not apply) plus their own
+    (``solved``, ``solved_rule``, ``fit_p90``, ``ms_median``, ``ms_p90``, ...); ``path_columns`` lists
+    the path tables' columns when the run has path cases."""
     doc = dict(
         schema="ocon-bench-v2",
         columns=list(TABLE_COLUMNS),
-        csv_columns=list(CSV_COLUMNS),
-        problem_columns=list(PROBLEM_COLUMNS),
+        csv_columns=list(csv_columns),
+        problem_columns=list(problem_columns),
         aggregates=result.summary,
         per_seed=result.rows,
     )
+    if report_path.path_cases(result.config):
+        doc["path_columns"] = list(report_path.PATH_TABLE_COLUMNS)
     text = (
-        json.dumps(doc, default=synthesis._json_default, allow_nan=False, separators=(",", ":"))
+        json.dumps(doc, default=json_default, allow_nan=False, separators=(",", ":"))
         if _finite(doc)
-        else json.dumps(doc, default=synthesis._json_default)
+        else json.dumps(doc, default=json_default)
     )
     return write_bytes_atomic(path, text.encode())
 
 
 def _finite(doc) -> bool:
     try:
-        json.dumps(doc, default=synthesis._json_default, allow_nan=False)
+        json.dumps(doc, default=json_default, allow_nan=False)
     except ValueError:
         return False
     return True
 
 
 # --- table.md ---------------------------------------------------------------------------------------
-
-
-def _num(v, std=None, kind="g") -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "–"
-    if kind == "pct":
-        s = f"{100 * v:.1f} %" if v < 0.9995 or v == 1 else f"{100 * v:.2f} %"
-        if std:
-            s += f" ± {100 * std:.1f}"
-        return s
-    if kind == "int":
-        return f"{v:,.0f}"
-    if kind == "ms":
-        s = f"{v:.3g}" if v >= 0.01 else f"{v:.2e}"
-    elif kind == "x":
-        s = f"{v:,.0f}x" if v >= 10 else f"{v:.2g}x"
-    else:
-        s = f"{v:.3g}" if (v == 0 or 1e-3 <= abs(v) < 1e4) else f"{v:.2e}"
-    if std:
-        s += f" ± {std:.2g}"
-    return s
-
-
-def _sorted(rows):
-    """Rows in the registry's display order (``benchmarks.methods.display_key``)."""
-    return sorted(rows, key=lambda r: methods.display_key(r["method"]))
-
-
-def _label(r) -> str:
-    name = f"`{r['method']}`"
-    if r["method"] in methods.REFERENCE_LABELS:
-        name += f" ({methods.REFERENCE_LABELS[r['method']]})"
-    if r["method"] in methods.REFERENCES:
-        name = methods.REFERENCES[r["method"]]
-    return name
 
 
 def main_row(r) -> list[str]:
@@ -229,22 +235,8 @@ def main_row(r) -> list[str]:
     ]
 
 
-def _short(msg: str, n: int = 140) -> str:
-    msg = " ".join(str(msg).split()).replace("|", "/")
-    return msg if len(msg) <= n else msg[: n - 1] + "…"
-
-
-def _md(header, rows) -> list[str]:
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return lines
-
-
 def write_table(result, path: Path) -> Path:
     cfg = result.config
-    summary = result.summary
-    cases = cfg["cases"]
-    main_key = cases[0]["key"]
     seeds = cfg["seeds"]
     lines = [
         "# `ocon bench`: amortized against search synthesis on the same held-out problems",
@@ -254,15 +246,36 @@ def write_table(result, path: Path) -> Path:
         f" load average at start {_load(cfg)}); workers: {cfg['config']['workers']} ({cfg['config']['executor']});"
         f" torch threads: {cfg['config'].get('threads') or 'default'}",
         f"- wall time: {cfg['wall_s']:.1f} s (shards: {cfg['shards']['run']} run, {cfg['shards']['reused']} reused)",
-        f"- data: test split of the default dataset ({cfg['dataset']['test_size']} problems), hash `{cfg['dataset']['content_hash'][:12]}`,"
-        f" c99 = {cfg['dataset']['c99']:.4f}; seeds: {', '.join(map(str, seeds))}"
-        + (" (mean ± std over seeds)" if len(seeds) > 1 else ""),
+    ]
+    if cfg.get("dataset"):
+        lines.append(
+            f"- data: test split of the default dataset ({cfg['dataset']['test_size']} problems), hash `{cfg['dataset']['content_hash'][:12]}`,"
+            f" c99 = {cfg['dataset']['c99']:.4f}; seeds: {', '.join(map(str, seeds))}"
+            + (" (mean ± std over seeds)" if len(seeds) > 1 else "")
+        )
+    if report_path.path_cases(cfg):
+        lines.append(report_path.data_line(cfg))
+    lines += [
         f"- git: `{(cfg.get('git') or {}).get('commit', '?')}`{' (dirty)' if (cfg.get('git') or {}).get('dirty') else ''}",
         "",
     ]
     if cfg.get("agents_error"):
         lines += [f"**The agents package could not be used: {cfg['agents_error']}**", ""]
     lines += _targets(result)
+    if bennett_cases(cfg):
+        lines += _bennett_tables(result)
+    lines += report_path.sections(result)
+    lines += _problem_counts(result)
+    write_bytes_atomic(path, ("\n".join(lines) + "\n").encode())
+    return path
+
+
+def _bennett_tables(result) -> list[str]:
+    """The paper's task: main table, the paper's reported rows, the cross-case grids, one table per case."""
+    summary = result.summary
+    cases = bennett_cases(result.config)
+    main_key = cases[0]["key"]
+    lines = []
     main = [r for r in summary if r["case"] == main_key]
     lines += [f"## Main table: {cases[0]['label']} (the paper's protocol)", ""]
     lines += _md(TABLE_COLUMNS, [main_row(r) for r in _sorted(main)])
@@ -278,7 +291,7 @@ def write_table(result, path: Path) -> Path:
             "Traj-MAE (decoder output)",
             "Vel-MAE",
         ),
-        [list(r) for r in synthesis.PAPER_ROWS],
+        [list(r) for r in PAPER_ROWS],
     )
     lines += [
         "",
@@ -304,7 +317,7 @@ def write_table(result, path: Path) -> Path:
         if c["protocol"] == "noisy":
             lines += [
                 "Success here is parameter recovery (solved 1e-6 / 1e-9 = parameter error below that; 'recovered' ="
-                f" parameter error <= {synthesis.NOISY_RECOVERED:g}); 'fit' is against the noisy waypoints the method saw.",
+                f" parameter error <= {NOISY_RECOVERED:g}); 'fit' is against the noisy waypoints the method saw.",
                 "",
             ]
         lines += _md(TABLE_COLUMNS, [main_row(r) for r in _sorted(rows)])
@@ -320,9 +333,7 @@ def write_table(result, path: Path) -> Path:
                 " twins apart, the fit cannot): " + ", ".join(strict) + ".",
                 "",
             ]
-    lines += _problem_counts(result)
-    write_bytes_atomic(path, ("\n".join(lines) + "\n").encode())
-    return path
+    return lines
 
 
 def _load(cfg) -> str:
@@ -364,8 +375,10 @@ def _mlp_note(result) -> str:
 
 def _targets(result) -> list[str]:
     cfg = result.config
-    main = {r["method"]: r for r in result.summary if r["case"] == cfg["cases"][0]["key"]}
-    lines = ["## Targets (DESIGN.md section 6), measured in this run", ""]
+    paper = bennett_cases(cfg)
+    main = {r["method"]: r for r in result.summary if paper and r["case"] == paper[0]["key"]}
+    source = "DESIGN.md section 6" + ("; issue 11 for paths" if report_path.path_cases(cfg) else "")
+    lines = [f"## Targets ({source}), measured in this run", ""]
     a = main.get("analytic")
     if a and not a.get("error") and a.get("ms_batched"):
         rate = 1e3 / a["ms_batched"]
@@ -393,6 +406,7 @@ def _targets(result) -> list[str]:
         ]
         lines.append(f"- `{name}`: " + "; ".join(checks) + ".")
     quick = cfg["config"]["mode"] == "quick"
+    lines += report_path.targets(result)
     est = cfg.get("full_run_estimate_s")
     if quick and est:
         lines.append(
@@ -421,7 +435,7 @@ def _case_grid(names, cases, by, cell) -> list[list[str]]:
 
 def _cross_tables(result) -> list[str]:
     """Compact views across cases: solved at 1e-9 and Param-MAE per protocol / waypoint count; error vs noise."""
-    cases = result.config["cases"]
+    cases = bennett_cases(result.config)
     by = {(r["case"], r["method"]): r for r in result.summary}
     names = [r["method"] for r in _sorted([r for r in result.summary if r["case"] == cases[0]["key"]])]
     lines = []
@@ -452,7 +466,7 @@ def _cross_tables(result) -> list[str]:
             lambda r: f"{_num(r['param_err_median'])} / {_num(r['param_mae'])} / {_num(r['recovered'], kind='pct')}",
         )
         lines += [
-            f"## Error against noise (N = {noisy[0]['n_waypoints']}): median parameter error / Param-MAE / recovered (error <= {synthesis.NOISY_RECOVERED:g})",
+            f"## Error against noise (N = {noisy[0]['n_waypoints']}): median parameter error / Param-MAE / recovered (error <= {NOISY_RECOVERED:g})",
             "",
             "Noise: Gaussian, on the waypoint positions, std = level x the problem's trajectory size (its circle radius).",
             "",
@@ -475,7 +489,12 @@ def _problem_counts(result) -> list[str]:
     lines.append(
         "Vectorized methods (one call for the whole batch) run on many problems; per-problem methods on fewer, global"
         " searches on the fewest."
-        + (" In --quick, global searches other than `de` run on the main case only." if quick else "")
+        + (
+            " In --quick, global searches other than `de` run on the main case only."
+            if quick and bennett_cases(cfg)
+            else ""
+        )
+        + report_path.counts_note(cfg)
     )
     lines.append("")
     by_n: dict = {}
@@ -489,15 +508,6 @@ def _problem_counts(result) -> list[str]:
 
 
 # --- figures -----------------------------------------------------------------------------------------
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def plot_accuracy_time(rows, path: Path) -> Path:

@@ -8,8 +8,11 @@ import json
 import numpy as np
 import pytest
 
+from benchmarks import methods as M
 from benchmarks import report as R
 from benchmarks import synthesis as B
+from benchmarks.suite import executors, plan, worker
+from benchmarks.suite.bennett import runner as bennett_runner
 
 TINY = dict(
     protocols=("paper", "free-phase", "noisy"),
@@ -52,17 +55,20 @@ def _csv(path):
 def test_tiny_bench_writes_every_output(tiny_runs):
     a, _ = tiny_runs
     for name in OUTPUTS:
-        assert (a.out / name).is_file() and (a.out / name).stat().st_size > 0, name
+        assert (a.out / name).is_file(), name
+        assert (a.out / name).stat().st_size > 0, name
     rows = _csv(a.out / "results.csv.gz")
     assert tuple(rows[0]) == R.CSV_COLUMNS
     methods = {r["method"] for r in rows}
     assert set(TINY["methods"]) | {"ref:median", "ref:zero"} <= methods
     # one row per method x case x problem, with the documented counts
     main = [r for r in rows if r["case"] == "paper-n3"]
-    assert sum(r["method"] == "analytic" for r in main) == 6 and sum(r["method"] == "de" for r in main) == 2
+    assert sum(r["method"] == "analytic" for r in main) == 6
+    assert sum(r["method"] == "de" for r in main) == 2
     # the exact inverse solves its problems to round-off
     ana = [r for r in main if r["method"] == "analytic"]
-    assert all(float(r["fit"]) < 1e-12 and float(r["param_err"]) < 1e-10 for r in ana)
+    assert all(float(r["fit"]) < 1e-12 for r in ana)
+    assert all(float(r["param_err"]) < 1e-10 for r in ana)
 
     doc = json.loads((a.out / "results.json").read_text())
     assert doc["columns"] == list(R.TABLE_COLUMNS)
@@ -83,8 +89,10 @@ def test_tiny_bench_writes_every_output(tiny_runs):
     ):
         assert key in agg[("paper-n3", "analytic")], key
     assert agg[("paper-n3", "analytic")]["solved_1e-09"] == 1.0
-    assert agg[("paper-n3", "analytic")]["ms_batched"] > 0 and agg[("paper-n3", "de")]["ms_batched"] is None
-    assert agg[("free-phase-n3", "analytic")]["twin_aware"] and not agg[("paper-n3", "analytic")]["twin_aware"]
+    assert agg[("paper-n3", "analytic")]["ms_batched"] > 0
+    assert agg[("paper-n3", "de")]["ms_batched"] is None
+    assert agg[("free-phase-n3", "analytic")]["twin_aware"]
+    assert not agg[("paper-n3", "analytic")]["twin_aware"]
     assert "problems" not in doc  # per-problem rows live in the compressed CSVs only
     truth = _csv(a.out / "problems.csv.gz")
     assert tuple(truth[0]) == R.PROBLEM_COLUMNS
@@ -93,21 +101,30 @@ def test_tiny_bench_writes_every_output(tiny_runs):
     table = (a.out / "table.md").read_text()
     header = "| " + " | ".join(R.TABLE_COLUMNS) + " |"
     assert header in table
-    assert "reported in the paper" in table and "0.276 ± 0.077" in table
-    assert "up to the twin" in table and "Error against noise" in table
-    assert "median parameters" in table and "all-zero trajectory" in table
+    for text in (
+        "reported in the paper",
+        "0.276 ± 0.077",
+        "up to the twin",
+        "Error against noise",
+        "median parameters",
+        "all-zero trajectory",
+    ):
+        assert text in table, text
+    assert "Path synthesis" not in table  # no path case in this run
 
     cfg = json.loads((a.out / "config.json").read_text())
     for key in ("command", "versions", "dataset", "artefacts", "machine", "code_hash", "problem_counts", "git"):
         assert key in cfg, key
-    assert cfg["command"] == "ocon bench --tiny" and cfg["dataset"]["content_hash"]
+    assert cfg["command"] == "ocon bench --tiny"
+    assert cfg["dataset"]["content_hash"]
 
 
 def test_two_runs_one_seed_identical_accuracy(tiny_runs):
     a, b = tiny_runs
     # full precision in memory (the proposals' parameters included), then the written files
     for ra, rb in ((a.per_problem, b.per_problem), (_csv(a.out / "results.csv.gz"), _csv(b.out / "results.csv.gz"))):
-        assert len(ra) == len(rb) > 0
+        assert len(ra) > 0
+        assert len(ra) == len(rb)
         for x, y in zip(ra, rb, strict=True):
             assert (x["method"], x["case"], x["problem"]) == (y["method"], y["case"], y["problem"])
             assert all(x[k] == y[k] for k in ACCURACY if k in x), (x["method"], x["case"])
@@ -115,16 +132,17 @@ def test_two_runs_one_seed_identical_accuracy(tiny_runs):
     keys = ("param_mae", "a12_mae", "alpha12_mae", "kin_traj_mae", "fit_median", "solved_1e-09", "nfev_median")
     sa = {(r["case"], r["method"]): r for r in a.summary}
     for r in b.summary:
-        assert all(r[k] == sa[(r["case"], r["method"])][k] for k in keys)
+        assert all(r[k] == sa[(r["case"], r["method"])][k] for k in keys), (r["case"], r["method"])
 
 
 def test_resume_reuses_shards_and_config_change_does_not(monkeypatch, tmp_path):
     # the sources are part of the shard key; pin them so that edits elsewhere cannot interfere
-    monkeypatch.setattr(B, "code_hash", lambda: "pinned")
+    monkeypatch.setattr(plan, "code_hash", lambda patterns: "pinned")
     base = TINY | dict(methods=("analytic", "de"), protocols=("paper",), figures=False)
     first = B.run(B.BenchConfig(**base), tmp_path)
     again = B.run(B.BenchConfig(**base), tmp_path)
-    assert again.config["shards"]["run"] == 0 and again.config["shards"]["reused"] == first.config["shards"]["total"]
+    assert again.config["shards"]["run"] == 0
+    assert again.config["shards"]["reused"] == first.config["shards"]["total"]
     cols = ("method", "case", "problem", "a12n", "alpha12", "fit", "nfev", "wall_ms")
     assert [tuple(r[k] for k in cols) for r in again.per_problem] == [
         tuple(r[k] for k in cols) for r in first.per_problem
@@ -139,25 +157,28 @@ def test_resume_reuses_shards_and_config_change_does_not(monkeypatch, tmp_path):
     ]
     # a changed configuration (another budget) gets new shard keys: nothing old is mixed in
     changed = B.run(B.BenchConfig(**(base | dict(budget=120))), tmp_path)
-    assert changed.config["shards"]["reused"] == 0 and changed.config["shards"]["run"] > 0
+    assert changed.config["shards"]["reused"] == 0
+    assert changed.config["shards"]["run"] > 0
     de = [r for r in changed.rows if r["method"] == "de"]
-    assert de and all(r["nfev_median"] <= 120 for r in de)
+    assert de
+    assert all(r["nfev_median"] <= 120 for r in de)
 
 
 def test_failing_and_unknown_methods_become_rows(monkeypatch, tmp_path):
-    real = B._synthesize()
+    real = bennett_runner._synthesize()
 
     def fake(waypoints, method, **kw):
         if method == "boom":
             raise RuntimeError("kaboom")
         return real(waypoints, method, **kw)
 
-    monkeypatch.setattr(B, "_synthesize", lambda: fake)
-    monkeypatch.setattr(B, "registry_methods", lambda: (["analytic", "boom"], None))
+    monkeypatch.setattr(bennett_runner, "_synthesize", lambda: fake)
+    monkeypatch.setattr(M, "registry_methods", lambda task="bennett": (["analytic", "boom"], None))
     cfg = B.BenchConfig(**(TINY | dict(methods=("analytic", "boom"), protocols=("paper",))), figures=False)
     res = B.run(cfg, tmp_path)
     rows = {r["method"]: r for r in res.summary}
-    assert "kaboom" in rows["boom"]["error"] and rows["boom"]["param_mae"] is None
+    assert "kaboom" in rows["boom"]["error"]
+    assert rows["boom"]["param_mae"] is None
     assert rows["analytic"]["solved_1e-09"] == 1.0
     assert "error: RuntimeError: kaboom" in (tmp_path / "table.md").read_text()
     with pytest.raises(ValueError, match="unknown method"):
@@ -178,10 +199,12 @@ def test_problems_match_the_env_variant():
     for i in range(3):
         obs, info = env.reset(seed=0, options={"index": int(P.rows[i]), "phase": float(P.phi[i])})
         assert np.allclose(obs[:21], P.waypoints[i].ravel().astype(np.float32), rtol=0, atol=0)
-        assert info["true_a12n"] == P.a12n[i] and info["true_alpha12"] == P.alpha12[i]
+        assert info["true_a12n"] == P.a12n[i]
+        assert info["true_alpha12"] == P.alpha12[i]
     noisy = B.make_problems(B.Case("noisy", 3, 1e-2), 0, 5, ds)
     rel = np.linalg.norm(noisy.waypoints[..., :3] - noisy.clean, axis=-1) / noisy.a12n[:, None]
-    assert 1e-4 < np.median(rel) < 0.1
+    assert np.median(rel) > 1e-4
+    assert np.median(rel) < 0.1
 
 
 def test_case_flags_match_what_the_fit_can_tell_apart():
@@ -203,7 +226,9 @@ def test_case_flags_match_what_the_fit_can_tell_apart():
         theta = None if phase == "free" else F.waypoint_angles(case.n_waypoints) + phi
         twin_fit, _ = S.waypoint_fit(a12n, np.pi - alpha12, w, c99, theta=theta, phase=phase)
         other_fit, _ = S.waypoint_fit(a12n, 0.3, w, c99, theta=theta, phase=phase)
-        assert case.twin_aware == (phase == "free") and (phase != "free" or twin_fit < 1e-12), case.key
+        assert case.twin_aware == (phase == "free"), case.key
+        if phase == "free":
+            assert twin_fit < 1e-12, case.key
         assert case.positions_fix_alpha == bool(other_fit > 1e-9), case.key
 
 
@@ -255,13 +280,13 @@ def test_ray_matches_the_process_executor(local_ray, in_process_run, tmp_path):
 def test_ray_worker_killed_mid_run_is_retried(local_ray, in_process_run, tmp_path, monkeypatch):
     """The first DE shard's worker process is SIGKILLed; Ray re-runs the shard and nothing is lost."""
     marker = tmp_path / "killed-once"
-    real = B.run_task
+    real = worker.run_task
 
     def dies_once(task):  # a closure: Ray ships it by value to its workers
         import os
         import signal
 
-        if task["method"] == "de":
+        if task.method == "de":
             try:
                 os.close(os.open(marker, os.O_CREAT | os.O_EXCL))  # exactly one process wins
             except FileExistsError:
@@ -270,7 +295,7 @@ def test_ray_worker_killed_mid_run_is_retried(local_ray, in_process_run, tmp_pat
                 os.kill(os.getpid(), signal.SIGKILL)
         return real(task)
 
-    monkeypatch.setattr(B, "run_task", dies_once)
+    monkeypatch.setattr(worker, "run_task", dies_once)
     res = B.run(B.BenchConfig(**RAY_CFG, executor="ray", workers=2), tmp_path / "out")
     assert marker.exists()  # a worker really died
     assert _accuracy(res) == _accuracy(in_process_run)
@@ -305,10 +330,13 @@ def test_ray_executor_path_with_a_stand_in(monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "ray", fake)
     cfg = dict(TINY, methods=("analytic", "de"), protocols=("paper",), references=False, figures=False)
     res = B.run(B.BenchConfig(**cfg, executor="ray", workers=2), tmp_path)
-    assert calls[0][0] == "init" and calls[0][1]["num_cpus"] == 2 and calls[-1] == ("shutdown",)
-    assert ("remote", {"max_retries": B.RAY_MAX_RETRIES, "retry_exceptions": False}) in calls
+    assert calls[0][0] == "init"
+    assert calls[0][1]["num_cpus"] == 2
+    assert calls[-1] == ("shutdown",)
+    assert ("remote", {"max_retries": executors.RAY_MAX_RETRIES, "retry_exceptions": False}) in calls
     rows = {r["method"]: r for r in res.summary}
-    assert rows["analytic"]["solved_1e-09"] == 1.0 and rows["de"]["n"] == 2
+    assert rows["analytic"]["solved_1e-09"] == 1.0
+    assert rows["de"]["n"] == 2
 
 
 def test_ray_missing_is_a_clear_error(monkeypatch):
@@ -323,13 +351,13 @@ def test_ray_missing_is_a_clear_error(monkeypatch):
 
     monkeypatch.setattr(builtins, "__import__", no_ray)
     with pytest.raises(ValueError, match="pip install ray"):
-        B._ray()
+        executors.ray_module()
 
 
 def test_cli_help_and_bad_options(capsys):
     from ocon_cli.main import main
 
-    with pytest.raises(SystemExit) as exc:
+    with pytest.raises(SystemExit, match="^0$") as exc:
         main(["bench", "--help"])
     assert exc.value.code == 0
     text = capsys.readouterr().out
@@ -343,7 +371,9 @@ def test_cli_help_and_bad_options(capsys):
         "--seed",
         "--methods",
         "--executor",
+        "--protocols",
+        "--path-budget",
     ):
-        assert flag in text
+        assert flag in text, flag
     assert main(["bench", "--n-waypoints", "1", "--no-progress", "--out", "/nonexistent/x"]) == 2
     assert "n_waypoints" in capsys.readouterr().err

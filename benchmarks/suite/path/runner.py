@@ -1,0 +1,162 @@
+"""Path synthesis on the worker side: run one bench row on one shard through ``agents.synthesize_path``.
+
+A row runs one ``synthesize_path`` call per problem after an untimed burn-in with a tiny budget (imports,
+model loading); a vectorized registry entry runs once on the whole batch instead (``ms batched``, best of
+up to three repeats when short), its first ``single_timing`` problems again one call each. What comes
+back per problem: the best design as a flat vector (12,) at full precision (the main process re-scores
+it), the method's own fit, evaluations, solutions found, message and wall time. Reference rows: the true
+designs, and random designs placed on the waypoints (see :data:`benchmarks.methods.PATH_REFERENCES`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ocon_env import path as P
+from ocon_env import path_data
+
+from ... import methods as methods_
+from ..worker import is_method_error
+
+WARMUP_BUDGET = 50
+"""Design evaluations of the burn-in call."""
+
+
+@dataclass(frozen=True, eq=False)
+class PathInputs:
+    """What a path shard's worker needs: waypoints (B, N, 3), the true designs (B, 12) (for the truth row),
+    timing and frame."""
+
+    waypoints: np.ndarray
+    truth: np.ndarray
+    timing: str
+    frame: str
+
+
+FIELDS = dict(design=None, fit_own=np.nan, nfev=0, success=False, n_solutions=0, message="", wall_ms=np.nan)
+"""Per-problem result fields of a shard and their value for the problems of a failed shard."""
+
+
+def empty_result(n: int) -> dict:
+    return dict(
+        design=[None] * n,
+        fit_own=[float("nan")] * n,
+        nfev=[0] * n,
+        success=[False] * n,
+        n_solutions=[0] * n,
+        message=[""] * n,
+        wall_ms=[float("nan")] * n,
+    )
+
+
+def _synthesize_path():
+    from agents import synthesize_path
+
+    return synthesize_path
+
+
+def run_shard(task, out: dict) -> None:
+    """Fill ``out`` (from :func:`empty_result`) with the row's designs, counts and timings."""
+    if task.method in ("ref:truth", "ref:random"):
+        _run_design_reference(task, out)
+        return
+    name, opts = methods_.PATH_REFERENCE_RUNS.get(task.method, (methods_.base(task.method), {}))
+    _, _, ckpt = task.method.partition("@")
+    if ckpt:
+        opts = dict(opts, checkpoint=ckpt)
+    if task.batched:
+        _run_batched(task, out, name, opts)
+    else:
+        _run_single(task, out, name, opts)
+
+
+def _record(out: dict, j: int, r) -> None:
+    out["design"][j] = None if r.design is None else [float(v) for v in r.design.to_vector()]
+    out["fit_own"][j] = float(r.fit)
+    out["nfev"][j] = int(r.nfev)
+    out["success"][j] = bool(r.success)
+    out["n_solutions"][j] = len(r.solutions)
+    out["message"][j] = str(r.message)
+
+
+def _call(task, name, opts, w, rng, budget):
+    inp = task.inputs
+    return _synthesize_path()(w, method=name, timing=inp.timing, frame=inp.frame, rng=rng, budget=budget, **opts)
+
+
+def _run_single(task, out, name, opts) -> None:
+    W, budget = np.asarray(task.inputs.waypoints), task.budget
+    warm = WARMUP_BUDGET if budget is None else min(budget, WARMUP_BUDGET)
+    try:  # burn-in with a tiny budget: imports, model loading
+        _call(task, name, opts, W[0], 0, warm)
+    except Exception as exc:  # noqa: BLE001 - a problem-level failure is reported by the real call below
+        if is_method_error(exc):
+            raise
+    failures = []
+    for j in range(len(W)):
+        t0 = time.perf_counter()
+        try:
+            r = _call(task, name, opts, W[j], int(task.rng[j]), budget)
+        except Exception as exc:  # noqa: BLE001 - one problem failed: recorded as unsolved
+            if is_method_error(exc):
+                raise
+            out["message"][j] = f"error: {type(exc).__name__}: {exc}"
+            failures.append(out["message"][j])
+            continue
+        out["wall_ms"][j] = 1e3 * (time.perf_counter() - t0)
+        _record(out, j, r)
+    if len(failures) == len(W):
+        raise RuntimeError(f"every problem of the shard failed; first: {failures[0]}")
+
+
+def _run_batched(task, out, name, opts) -> None:
+    W, budget, rng = np.asarray(task.inputs.waypoints), task.budget, int(task.rng[0])
+    _call(task, name, opts, W[:2], rng, budget)  # burn-in, not timed
+    walls, res = [], None
+    for rep in range(3):
+        t0 = time.perf_counter()
+        r = _call(task, name, opts, W, rng, budget)
+        walls.append(time.perf_counter() - t0)
+        res = r if res is None else res
+        if rep == 0 and walls[0] > 0.5:
+            break
+    out["batched_repeats"] = walls
+    out["ms_batched"] = 1e3 * min(walls) / len(W)
+    for j in range(len(W)):
+        _record(out, j, res[j])
+    for j in range(min(int(task.single_timing), len(W))):
+        t0 = time.perf_counter()
+        _call(task, name, opts, W[j], rng, budget)
+        out["wall_ms"][j] = 1e3 * (time.perf_counter() - t0)
+
+
+def random_designs(waypoints: np.ndarray, frame: str, seed: int) -> np.ndarray:
+    """One random design per waypoint set (B, 12): drawn from the problems' own distribution (the
+    generator), then, in the world frame, moved so that its own waypoints' canonical frame (centroid,
+    RMS radius, principal axes) lies on the target's (:func:`ocon_env.path.canonicalize`)."""
+    B, N = waypoints.shape[:2]
+    draw = path_data.generate(path_data.ProblemConfig(n_problems=B, n_waypoints=N, seed=seed))
+    if frame == "base":
+        return draw.x.copy()
+    out = np.empty_like(draw.x)
+    for j in range(B):
+        own, target = P.canonicalize(draw.waypoints[j]), P.canonicalize(waypoints[j])
+        out[j] = target.vector_to_world(own.vector_to_canonical(draw.x[j]))
+    return out
+
+
+def _run_design_reference(task, out) -> None:
+    inp, B = task.inputs, len(task.idx)
+    if task.method == "ref:truth":
+        x = np.asarray(inp.truth, dtype=np.float64)
+        msg = "the true design"
+    else:
+        x = random_designs(np.asarray(inp.waypoints), inp.frame, int(task.rng[0]))
+        msg = "random design from the generator, placed on the waypoints' canonical frame"
+    for j in range(B):
+        out["design"][j] = [float(v) for v in x[j]]
+        out["fit_own"][j] = float(P.fit(x[j], inp.waypoints[j], inp.timing, inp.frame).fit)
+        out["message"][j] = msg
