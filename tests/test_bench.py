@@ -377,3 +377,121 @@ def test_cli_help_and_bad_options(capsys):
         assert flag in text, flag
     assert main(["bench", "--n-waypoints", "1", "--no-progress", "--out", "/nonexistent/x"]) == 2
     assert "n_waypoints" in capsys.readouterr().err
+
+
+# --- path protocols ------------------------------------------------------------------------------------
+
+PATH_TINY = dict(
+    protocols=("path", "path-noisy", "path-base"),
+    path_n_waypoints=(6,),
+    path_noise_levels=(1e-2,),
+    methods=("de",),
+    path_problems=4,
+    path_medium_problems=1,
+    path_slow_problems=2,
+    path_budget=600,
+    progress=False,
+)
+PATH_CASES = ("path-n6", "path-noisy-n8-1e-02", "path-base-n3")
+
+
+@pytest.fixture(scope="module")
+def path_runs(tmp_path_factory):
+    """A tiny path bench (one fast search, the references), then the same config again into the same folder."""
+    out = tmp_path_factory.mktemp("path")
+    first = B.run(B.BenchConfig(**PATH_TINY), out)
+    again = B.run(B.BenchConfig(**PATH_TINY, figures=False), out)
+    return first, again
+
+
+def test_path_bench_writes_its_files_and_rows(path_runs, tiny_runs):
+    run, _ = path_runs
+    for name in ("table.md", "results.csv.gz", "problems.csv.gz", "results.json", "config.json"):
+        assert (run.out / name).stat().st_size > 0, name
+    for name in ("path_accuracy_vs_time.png", "path_solved_vs_evals.png"):
+        assert (run.out / name).stat().st_size > 0, name
+    assert not (run.out / "trajectories.png").exists()  # no case of the paper's task in this run
+    rows = R.read_csv(run.out / "results.csv.gz")
+    assert tuple(rows[0]) == R.CSV_COLUMNS + R.PATH_CSV_COLUMNS
+    assert {r["case"] for r in rows} == set(PATH_CASES)
+    for case in PATH_CASES:
+        counts = {m: sum(r["method"] == m and r["case"] == case for r in rows) for m in ("de", "ref:truth")}
+        assert counts == {"de": 2, "ref:truth": 4}, case
+    assert not any(r["method"] == "lm" for r in rows)  # a local refinement needs x0: not run from nothing
+    truth = R.read_csv(run.out / "problems.csv.gz")
+    assert tuple(truth[0]) == R.PROBLEM_COLUMNS + R.PATH_PROBLEM_COLUMNS
+
+    agg = {(r["case"], r["method"]): r for r in json.loads((run.out / "results.json").read_text())["aggregates"]}
+    bennett_fields = set(tiny_runs[0].summary[0])
+    for case in PATH_CASES:
+        assert bennett_fields <= set(agg[(case, "de")]), case  # the same fields as the paper's rows
+        assert agg[(case, "ref:truth")]["solved"] == 1.0, case
+        assert agg[(case, "de")]["budget"] == PATH_TINY["path_budget"], case
+        assert agg[(case, "de")]["nfev_median"] <= PATH_TINY["path_budget"], case
+    assert agg[("path-noisy-n8-1e-02", "ref:truth")]["truth_fit_median"] > 1e-4  # the noise floor
+    assert agg[("path-n6", "ref:truth")]["fit_median"] < 1e-12
+    assert agg[("path-base-n3", "ref:truth")]["fit_median"] < 1e-12
+    assert agg[("path-n6", "ref:random")]["fit_median"] > 1e-3
+
+    table = (run.out / "table.md").read_text()
+    for text in ("## Path synthesis", "### Across path cases", "### path-base, N = 3 (base frame", "budget of 600"):
+        assert text in table, text
+    assert "## Main table" not in table
+
+
+def test_path_rescored_fit_equals_the_methods_own(path_runs):
+    from ocon_env import path as P
+    from ocon_env import path_data
+
+    run, _ = path_runs
+    searched = [r for r in run.per_problem if r["method"] in ("de", "ref:lm-random")]
+    assert len(searched) == 3 * (2 + 1)
+    for r in searched:
+        assert r["fit"] == r["fit_own"], (r["method"], r["case"], r["problem"])
+    # from the files alone: regenerate a problem from its set seed, re-score the written design
+    truth = {(t["case"], t["problem"]): t for t in R.read_csv(run.out / "problems.csv.gz")}
+    for r in R.read_csv(run.out / "results.csv.gz"):
+        if r["case"] != "path-n6" or r["method"] != "de":
+            continue
+        t = truth[(r["case"], r["problem"])]
+        probs = path_data.generate(path_data.ProblemConfig(n_problems=50, n_waypoints=6, seed=int(t["set_seed"])))
+        w = probs.waypoints[int(t["set_index"])]
+        assert np.array_equal(probs.x[int(t["set_index"])], np.array(t["true_design"].split(), dtype=float))
+        design = np.array(r["design"].split(), dtype=float)
+        assert float(P.fit(design, w, "free", "world").fit) == pytest.approx(float(r["fit"]), rel=1e-4)
+
+
+def test_path_resume_reuses_every_shard(path_runs):
+    first, again = path_runs
+    assert again.config["shards"]["run"] == 0
+    assert again.config["shards"]["reused"] == first.config["shards"]["total"]
+    cols = ("method", "case", "problem", "fit", "design", "nfev", "solved")
+    assert [tuple(r[k] for k in cols) for r in again.per_problem] == [
+        tuple(r[k] for k in cols) for r in first.per_problem
+    ]
+
+
+def test_path_cases_and_problem_sets_are_seeded_and_nested():
+    cfg = B.BenchConfig(protocols=("path", "path-noisy", "path-arc", "path-base"))
+    keys = [c.key for c in B.cases(cfg)]
+    assert keys == ["path-n6", "path-n8", "path-noisy-n8-1e-03", "path-noisy-n8-1e-02", "path-arc-n8", "path-base-n3"]
+    path8, noisy, arc = (c for c in B.cases(cfg) if c.key in ("path-n8", "path-noisy-n8-1e-02", "path-arc-n8"))
+    few = B.make_path_problems(cfg, path8, 0, 3)
+    many = B.make_path_problems(cfg, path8, 0, 60)  # two generated sets
+    assert np.array_equal(few.waypoints, many.waypoints[:3])
+    assert np.array_equal(B.make_path_problems(cfg, noisy, 0, 3).clean, few.clean)  # the same designs, noisy
+    assert not np.array_equal(B.make_path_problems(cfg, arc, 0, 3).x, few.x)
+    assert not np.array_equal(B.make_path_problems(cfg, path8, 1, 3).x, few.x)  # another seed
+
+
+def test_path_options_are_checked(tmp_path, capsys):
+    from ocon_cli.main import main
+
+    with pytest.raises(ValueError, match="path_n_waypoints"):
+        B.BenchConfig(path_n_waypoints=(2,))
+    with pytest.raises(ValueError, match="path_budget"):
+        B.BenchConfig(path_budget=0)
+    with pytest.raises(ValueError, match="unknown method"):
+        B.run(B.BenchConfig(**(PATH_TINY | dict(methods=("nope",)))), tmp_path)
+    assert main(["bench", "--protocols", "path,nope", "--no-progress", "--out", str(tmp_path)]) == 2
+    assert "unknown protocol(s) ['nope']" in capsys.readouterr().err
