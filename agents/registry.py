@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import analytic, atlas, local, path_local, path_search, prior, search
+from . import analytic, atlas, local, path_local, path_prior, path_search, prior, sb3_path, search
 from .output import FALLBACK_NOTE, SolverOutput, fallback
 from .problem import TWO_PI, Problem, make_problem
 from .result import SynthesisResult
@@ -44,7 +44,8 @@ class Method:
         solve: ``solve(problem, *, rng, budget, x0, **options) -> SolverOutput``.
         kind: "exact" | "search" | "local" | "amortized" | "prior" (how it works).
         summary: one line for listings.
-        needs: "oconnet" | "sb3" when it depends on an optional trained artefact, else None.
+        needs: "oconnet" | "sb3" | "path-prior" | "sb3-path" when it depends on an optional trained
+            artefact, else None.
         family: the report's family (default: from ``kind``; the SB3 policies are "RL").
         vectorized: one call solves a whole batch at array speed (the bench runs it once on all problems).
         slow: a global search (about 0.1-2 s per problem): the bench runs it on fewer problems.
@@ -109,6 +110,10 @@ _M = [
     Method("path:cma", path_search.solve_cma, "search", "CMA-ES (pycma, IPOP) on the batched scorer (canonical frame), LM polish per restart", tasks=("path",), display=3),
     Method("path:dual_annealing", path_search.solve_dual_annealing, "search", "scipy dual_annealing (canonical frame), then LM polish", tasks=("path",), display=4),
     Method("path:lm_batch", path_local.solve_lm_batch, "local", "vectorized LM over many problems and starts at once", tasks=("path",), vectorized=True, display=5),
+    Method("path:oconnet", path_prior.solve_oconnet, "amortized", "one forward pass of the path prior: K designs ranked by fit", "path-prior", tasks=("path",), display=6),
+    Method("path:oconnet+lm", path_prior.solve_oconnet_lm, "prior", "path prior's K designs, then vectorized LM with successive halving", "path-prior", tasks=("path",), vectorized=True, display=7),
+    Method("path:sb3", sb3_path.solve_sb3, "amortized", "shipped SAC one-shot policy on BennettPath-v0", "sb3-path", family="RL", tasks=("path",), display=8),
+    Method("path:sb3+lm", sb3_path.solve_sb3_lm, "prior", "SAC path policy's design, then LM", "sb3-path", tasks=("path",), display=9),
 ]  # fmt: skip
 REGISTRY: dict[str, Method] = {m.name: m for m in _M}
 
@@ -136,6 +141,10 @@ def methods(available: bool = False, task: str | None = "bennett") -> list[str]:
         if need == "oconnet" and not prior.oconnet_available():
             continue
         if need == "sb3" and not _sb3_available("ppo" if n.startswith("sb3_ppo") else "sac"):
+            continue
+        if need == "path-prior" and not path_prior.path_prior_available():
+            continue
+        if need == "sb3-path" and not sb3_path.available():
             continue
         keep.append(n)
     return keep

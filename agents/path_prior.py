@@ -1,0 +1,152 @@
+"""The learned prior for path synthesis: ``oconnet`` (amortized) and ``oconnet+lm`` (prior, then LM).
+
+``oconnet`` is one forward pass of the shipped path prior (``ocon_net.path_prior``): K candidate designs
+from the waypoints' canonical frame, ranked by their fit to the waypoints (one batched scorer call, K
+design evaluations). ``oconnet+lm`` refines the ranked candidates with the path ``lm`` in that order
+(``k`` of them at most) and keeps the best; it stops early once ``n_solutions`` distinct solved designs are
+in hand (``exhaustive=True`` refines all k). The prior only chooses starting points: the refinement
+is the ordinary LM, and every fit is the shared scorer's.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+
+from ocon_env import path as P
+
+from .prior import MethodUnavailable
+
+DEFAULT_PRIOR = "path-prior"
+
+
+@functools.lru_cache(maxsize=4)
+def prior_model(name: str = DEFAULT_PRIOR):
+    """The shipped path prior ``name`` (loaded once per process; torch imported on first use)."""
+    try:
+        from ocon_net import path_prior
+    except ImportError as exc:
+        raise MethodUnavailable(f"path method 'oconnet' needs ocon_net and torch: {exc}") from None
+    try:
+        return path_prior.load(name)
+    except (OSError, RuntimeError, KeyError, ValueError) as exc:
+        raise MethodUnavailable(f"path method 'oconnet': no path prior could be loaded ({exc})") from None
+
+
+def ranked_starts(w: np.ndarray, timing: str, frame: str, checkpoint: str = DEFAULT_PRIOR, delta=None):
+    """The prior's K designs for waypoints (N, 3), best fit first: (designs (K, 12), fits (K,)); for a
+    batch (B, N, 3): (B, K, 12), (B, K), from one forward pass.
+
+    In the base frame the waypoints are already in base units: the shape and coupler point of each
+    hypothesis are kept and the pose is dropped (scale 1, no rotation, no shift)."""
+    from ocon_net import path_prior
+
+    w = np.asarray(w, dtype=np.float64)
+    ws = w if w.ndim == 3 else w[None]
+    x = path_prior.hypotheses(prior_model(checkpoint), ws)
+    if frame == "base":
+        x[..., 2], x[..., 6:] = 0.0, 0.0
+    fits = np.empty(x.shape[:2])
+    for b, (xb, wb) in enumerate(zip(x, ws, strict=True)):
+        db = delta if delta is None or np.ndim(delta) == 1 else np.asarray(delta)[b]
+        with np.errstate(all="ignore"):
+            fits[b] = P.fit(xb, wb, timing, frame, delta=db).fit
+    fits = np.where(np.isfinite(fits), fits, math.inf)
+    order = np.argsort(fits, axis=1, kind="stable")
+    x, fits = np.take_along_axis(x, order[..., None], 1), np.take_along_axis(fits, order, 1)
+    return (x, fits) if w.ndim == 3 else (x[0], fits[0])
+
+
+def solve_oconnet(w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, checkpoint: str = DEFAULT_PRIOR) -> dict:
+    """The prior alone: its K hypotheses as solutions, best first (K design evaluations)."""
+    from .path_synthesis import distinct_solutions, make_solution
+
+    x, _ = ranked_starts(w, timing, frame, checkpoint, delta)
+    sols = distinct_solutions([make_solution(xi, w, timing, frame, delta) for xi in x], w)
+    return {"solutions": sols, "nfev": len(x), "starts": 0, "hypotheses": len(x)}
+
+
+ROUNDS = ((8, 30), (2, 150), (1, 1500))
+"""Successive halving of the refinement: (candidates kept, LM evaluations each) per round."""
+
+
+def solve_oconnet_lm(
+    w,
+    *,
+    timing,
+    frame,
+    delta,
+    rng,
+    budget,
+    x0,
+    n_solutions=1,
+    rounds: tuple = ROUNDS,
+    exhaustive: bool = False,
+    max_nfev: int = 2000,
+    checkpoint: str = DEFAULT_PRIOR,
+):
+    """The prior's hypotheses refined by the vectorized LM with successive halving.
+
+    Round r continues the ``rounds[r][0]`` best candidates of every problem not yet done (by their fit
+    so far) for ``rounds[r][1]`` evaluations each: cheap short runs sort the K starts, the long run
+    goes to the one or two that are in a basin. A problem is done when it holds ``n_solutions``
+    distinct solved designs (fit <= 1e-9). ``exhaustive``: every hypothesis gets ``max_nfev``
+    evaluations and all distinct end designs are returned (the distinct-solutions study). Waypoints
+    (N, 3) or a batch (B, N, 3): one forward pass and one ``lm_batch`` call per round for the batch.
+    ``budget`` per problem counts the K scorings and every LM evaluation (the last round is cut to fit)."""
+    from .path_local import lm_batch
+    from .path_synthesis import SUCCESS_FIT, distinct_solutions, make_solution
+
+    w = np.asarray(w, dtype=np.float64)
+    batch = w.ndim == 3
+    ws = w if batch else w[None]
+    ds = [delta if delta is None or np.ndim(delta) == 1 else np.asarray(delta)[b] for b in range(len(ws))]
+    x, fit = ranked_starts(ws, timing, frame, checkpoint, delta)  # (B, K, 12), (B, K): one forward pass
+    n_hyp = x.shape[1]
+    plan = ((n_hyp, int(max_nfev)),) if exhaustive else tuple((min(int(k), n_hyp), int(n)) for k, n in rounds)
+    nfev = np.full(len(ws), n_hyp)
+    refined = np.zeros(len(ws), dtype=int)
+    cap = math.inf if budget is None else int(budget)
+    done = np.zeros(len(ws), dtype=bool)
+    for keep, each in plan:
+        rows = np.flatnonzero(~done & (nfev + keep <= cap))
+        if not rows.size:
+            break
+        if budget is not None:
+            each = int(max(1, min(each, np.min((cap - nfev[rows]) // keep))))
+        order = np.argsort(fit[rows], axis=1, kind="stable")[:, :keep]
+        x_in = np.take_along_axis(x[rows], order[..., None], 1)
+        for group in _same_delta(rows, ds):
+            sel = np.searchsorted(rows, group)
+            res = lm_batch(ws[group], x_in[sel], timing=timing, frame=frame, delta=ds[group[0]], max_nfev=each)
+            nfev[group] += res.nfev.sum(axis=1)
+            refined[group] = np.maximum(refined[group], keep)
+            for j, b in enumerate(group):  # the refined candidates replace their starts
+                x[b, order[sel[j]]] = res.x[j]
+                fit[b, order[sel[j]]] = res.fit[j]
+        solved = np.sum(fit <= SUCCESS_FIT, axis=1)
+        done |= solved >= n_solutions if n_solutions > 1 else solved >= 1
+    outs = []
+    for b in range(len(ws)):
+        top = np.argsort(fit[b], kind="stable")
+        top = top if exhaustive or n_solutions > 1 else top[:2]
+        sols = distinct_solutions([make_solution(x[b, i], ws[b], timing, frame, ds[b]) for i in top], ws[b])
+        outs.append({"solutions": sols, "nfev": int(nfev[b]), "starts": int(refined[b]), "hypotheses": n_hyp})
+    return outs if batch else outs[0]
+
+
+def _same_delta(rows: np.ndarray, deltas: list) -> list[np.ndarray]:
+    """Rows grouped so that each lm_batch call gets one delta (None or the same array)."""
+    if all(d is None for d in deltas):
+        return [rows]
+    return [np.array([b]) for b in rows]
+
+
+def path_prior_available(checkpoint: str = DEFAULT_PRIOR) -> bool:
+    try:
+        prior_model(checkpoint)
+    except MethodUnavailable:
+        return False
+    return True
