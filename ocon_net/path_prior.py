@@ -382,7 +382,8 @@ def train(
 ) -> Path:
     """Train until ``cpu_minutes`` of this process's CPU time (resumes from ``out/last.pt``); returns the
     path of the last checkpoint. The learning rate follows a cosine over the step count the budget is
-    expected to reach (estimated from the first 50 steps, fixed from then on for reproducibility)."""
+    expected to reach (estimated from the first 50 steps, fixed from then on for reproducibility; re-planned
+    from the CPU time per step so far when a run resumes with another budget)."""
     torch.set_num_threads(threads)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -403,9 +404,11 @@ def train(
         rng.bit_generator.state = json.loads(ck["rng"])
         torch.set_rng_state(ck["torch_rng"])
         total_steps = ck.get("total_steps")
+        if total_steps is not None and ck.get("cpu_minutes") != cpu_minutes and state.cpu_seconds > 0:
+            # a resumed run with another budget: re-plan the cosine's length from the CPU time per step so far
+            total_steps = max(state.step, int(state.step * cpu_minutes * 60 / state.cpu_seconds))
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 1.0)
     val_batch, val_probs = validation_set(256, curve_samples=cfg.curve_samples)
-    log = open(out / "metrics.jsonl", "a")  # noqa: SIM115 (closed in the finally below)
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -449,15 +452,14 @@ def train(
                     **prior_metrics(model, val_probs),
                 }
                 state.history.append(row)
-                log.write(json.dumps(row) + "\n")
-                log.flush()
+                with open(out / "metrics.jsonl", "a") as log:
+                    log.write(json.dumps(row) + "\n")
             if time.perf_counter() - t_saved > save_every_s:
-                _save(last, model, opt, sched, state, cfg, rng, {"total_steps": total_steps})
+                _save(last, model, opt, sched, state, cfg, rng, {"total_steps": total_steps, "cpu_minutes": cpu_minutes})
                 t_saved = time.perf_counter()
         state.wall_seconds = time.perf_counter() - t_wall
-        _save(last, model, opt, sched, state, cfg, rng, {"total_steps": total_steps})
+        _save(last, model, opt, sched, state, cfg, rng, {"total_steps": total_steps, "cpu_minutes": cpu_minutes})
     finally:
-        log.close()
         if bar is not None:
             bar.close()
     return last
@@ -475,10 +477,11 @@ def export(run_dir: str | Path, name: str = DEFAULT, *, card: dict) -> Path:
 
     ck = torch.load(Path(run_dir) / "last.pt", weights_only=False)
     path = PRETRAINED / f"{name}.pt"
-    save_atomic({"format": FORMAT, "config": ck["config"], "model": ck["model"], "card": card}, path)
-    from ocon_env.files import write_text_atomic
+    weights = {k: v.float() for k, v in ck["model"].items()}
+    save_atomic({"format": FORMAT, "config": ck["config"], "model": weights, "card": card}, path)
+    from ocon_env.files import write_bytes_atomic
 
-    write_text_atomic(PRETRAINED / f"{name}.json", json.dumps(card, indent=2, sort_keys=True) + "\n")
+    write_bytes_atomic(PRETRAINED / f"{name}.json", (json.dumps(card, indent=2, sort_keys=True) + "\n").encode())
     return path
 
 
@@ -497,6 +500,48 @@ def load(name_or_path: str | Path = DEFAULT) -> PathPrior:
     model.load_state_dict(ck["model"])
     model.card = ck.get("card", {})
     return model.eval()
+
+
+def card_for(run_dir: str | Path, command: str) -> dict:
+    """The shipped checkpoint's card: config, generator, training budget, and the prior-alone figures on
+    fixed held-out sets (N = 6 and 8, seed 77000, 512 problems each), measured now."""
+    import hashlib
+    import inspect
+
+    run_dir = Path(run_dir)
+    ck = torch.load(run_dir / "last.pt", weights_only=False)
+    cfg = PathPriorConfig.from_dict(ck["config"])
+    model = PathPrior(cfg)
+    model.load_state_dict(ck["model"])
+    model.eval()
+    metrics = {}
+    for n in (6, 8):
+        _, probs = validation_set(512, n_waypoints=n)
+        metrics[f"n{n}"] = {"problems": len(probs), "content_hash": probs.content_hash[:16], **prior_metrics(model, probs)}
+    state = ck["state"]
+    return {
+        "name": DEFAULT,
+        "format": FORMAT,
+        "config": cfg.to_dict(),
+        "parameters": model.num_params(),
+        "generator": {
+            "module": "ocon_env.path_data",
+            "source_sha256": hashlib.sha256(inspect.getsource(PD).encode()).hexdigest()[:16],
+            "default_problem_config": PD.ProblemConfig().to_dict(),
+            "mix": "per step: n_waypoints cycles over config.n_waypoints, arcs of 90-180 deg on 1 step in "
+            "round(1 / arc_fraction), noise_std cycles over config.noise_levels",
+        },
+        "training": {
+            "command": command,
+            "steps": state["step"],
+            "samples": state["step"] * cfg.batch_size,
+            "cpu_seconds": round(state["cpu_seconds"], 1),
+            "threads": 1,
+            "cosine_steps": ck.get("total_steps"),
+        },
+        "heldout_prior_alone": metrics,
+        "history": state["history"],
+    }
 
 
 def main(argv=None) -> int:
@@ -518,7 +563,15 @@ def main(argv=None) -> int:
     ap.add_argument("--batch-size", type=int, default=256)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--eval-every", type=int, default=250)
+    ap.add_argument("--export", metavar="NAME", help="do not train: ship OUT/last.pt as ocon_net/pretrained/NAME.pt + .json")
+    ap.add_argument("--command", default="", help="with --export: the training command to record on the card")
     a = ap.parse_args(argv)
+    if a.export:
+        card = card_for(a.out, a.command)
+        card["name"] = a.export
+        print(f"shipped: {export(a.out, a.export, card=card)}")
+        print(json.dumps(card["heldout_prior_alone"], indent=1))
+        return 0
     cfg = PathPriorConfig(
         loss=a.loss, hypotheses=a.hypotheses, blocks=a.blocks, width=a.width, batch_size=a.batch_size, seed=a.seed
     )
