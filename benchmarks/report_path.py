@@ -254,6 +254,8 @@ def _axes(plt, n: int):
 def plot_accuracy_time(summary, cases, path: Path) -> Path:
     """Median fit against median ms per problem, one panel per path case, one point per row."""
     plt = pyplot()
+    from matplotlib.ticker import NullFormatter
+
     fig, axes = _axes(plt, len(cases))
     for ax, c in zip(axes, cases, strict=True):
         pts = [
@@ -284,6 +286,7 @@ def plot_accuracy_time(summary, cases, path: Path) -> Path:
                 )
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ax.xaxis.set_minor_formatter(NullFormatter())  # a narrow log range labels its minor ticks, unreadably
         ax.set_title(c["label"], fontsize=9)
         ax.set_xlabel("ms per problem (median; batched where vectorized)", fontsize=8)
         ax.set_ylabel("median fit (relative to rho)", fontsize=8)
@@ -316,7 +319,7 @@ def plot_solved_evals(per_problem, cases, seed, path: Path) -> Path:
             n = len(rs)
             solved = np.sort([max(r["nfev"], 1) for r in rs if r["solved"]])
             fam = methods.family(m, "path")
-            ls = "-" if fam in ("learned prior", "amortized", "RL") else "--"
+            ls = "-" if fam in ("learned prior", "amortized", "RL") else ":" if fam == "reference" else "--"
             top = max(max((r["nfev"] for r in rs), default=1), solved[-1] if len(solved) else 1, 1) * 2
             xs = np.concatenate([[1], solved, [top]])
             ys = np.concatenate([[0], np.arange(1, len(solved) + 1) / n, [len(solved) / n]])
@@ -328,7 +331,7 @@ def plot_solved_evals(per_problem, cases, seed, path: Path) -> Path:
         ax.set_ylabel(f"fraction solved ({c.get('solved_rule', '')})", fontsize=7)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=6, loc="upper left")
-    fig.suptitle("Path synthesis: fraction solved against design evaluations (dashed: searches)")
+    fig.suptitle("Path synthesis: fraction solved against design evaluations (dashed: searches; dotted: reference)")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

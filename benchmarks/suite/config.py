@@ -66,7 +66,7 @@ class BenchConfig:
     path_slow_problems: int | None = None
     """Path problems for searches (multistart_lm, de, cma, ...); default 3 (path N = 6, 8) / 2 (other path cases) in quick, 20 in full."""
     path_budget: int | None = None
-    """Design-evaluation budget per problem for the path searches; default 5000 (quick) or their own limits (full; 'none')."""
+    """Design-evaluation budget per problem for the path searches; default 2500 (quick) or their own limits (full; 'none')."""
     workers: int = 1
     """Processes for the per-problem methods (1: in this process; timings are cleanest with 1)."""
     executor: str = "process"

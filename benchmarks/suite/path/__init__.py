@@ -29,7 +29,7 @@ CODE_FILES = ("agents/*.py", "ocon_env/path.py", "ocon_env/path_data.py", "ocon_
 QUICK_COUNTS = {"fast": (50, 50), "medium": (10, 6), "slow": (3, 2)}
 """--quick problem counts per tier: (path at each N, the other path cases)."""
 FULL_COUNTS = {"fast": 500, "medium": 100, "slow": 20}
-QUICK_BUDGET = 5000
+QUICK_BUDGET = 2500
 """--quick: design evaluations per problem for the path searches."""
 
 

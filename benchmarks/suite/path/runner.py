@@ -84,7 +84,8 @@ def _record(out: dict, j: int, r) -> None:
 
 def _call(task, name, opts, w, rng, budget):
     inp = task.inputs
-    return _synthesize_path()(w, method=name, timing=inp.timing, frame=inp.frame, rng=rng, budget=budget, **opts)
+    with np.errstate(all="ignore"):  # a search's overflow on a wild design is its business, not the log's
+        return _synthesize_path()(w, method=name, timing=inp.timing, frame=inp.frame, rng=rng, budget=budget, **opts)
 
 
 def _run_single(task, out, name, opts) -> None:
