@@ -11,6 +11,7 @@ cannot be imported still writes a table that says why.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 REFERENCE_FAMILY = "reference"
@@ -176,9 +177,22 @@ def _root() -> Path:
     return Path(__file__).resolve().parents[1]
 
 
+def _is_path_prior(pt: Path) -> bool:
+    """A shipped path-synthesis prior (``ocon_net.path_prior``: named ``path-*``, card format ``ocon_net-path-...``),
+    which the paper's ``oconnet`` method cannot load."""
+    if pt.stem.startswith("path-"):
+        return True
+    try:
+        card = json.loads(pt.with_suffix(".json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(card, dict) and str(card.get("format", "")).startswith("ocon_net-path")
+
+
 def shipped_checkpoints() -> list[str]:
-    """Names of the checkpoints ocon_net ships (``ocon_net/pretrained/<name>.pt``)."""
-    return sorted(f.stem for f in (_root() / "ocon_net" / "pretrained").glob("*.pt"))
+    """Names of the paper-task checkpoints ocon_net ships (``ocon_net/pretrained/<name>.pt``; path priors excluded)."""
+    pts = (_root() / "ocon_net" / "pretrained").glob("*.pt")
+    return sorted(f.stem for f in pts if not _is_path_prior(f))
 
 
 def mlp_reference_shipped() -> bool:
