@@ -175,7 +175,8 @@ class _Objective:
             res.jacobian_theta = np.ones_like(res.jacobian_theta)
         self.nfev += 1
         self._key, self._out = key, (x, res, dxdz)
-        cost = float(np.sum(res.residuals**2)) if finite else np.inf
+        with np.errstate(over="ignore"):  # finite but huge residuals: an infinite cost, never the best
+            cost = float(np.sum(res.residuals**2)) if finite else np.inf
         if cost < self.best_cost:
             self.best_cost, self.best_key, self.best_out, self.best_z = cost, key, self._out, z
         return self._out

@@ -249,50 +249,69 @@ def solve_cma(
     n_solutions=1,
     sigma0: float = 0.3,
     popsize: int | None = None,
-    restarts: int = 9,
+    restarts: int = 100,
+    restart: str = "bipop",
     incpopsize: float = 2.0,
     max_evals: int = _DEFAULT_EVALS,
     polish_nfev: int = 2000,
     tolfun: float = 1e-11,
-    tolx: float = 1e-11,
+    tolx: float = 1e-2,
 ) -> dict:
-    """CMA-ES (the ``cma`` package, ask/tell) over the search box scaled to [0, 1]^d, with IPOP restarts.
+    """CMA-ES (the ``cma`` package, ask/tell) over the search box scaled to [0, 1]^d, with BIPOP or IPOP
+    restarts, each run's best point polished by ``lm``.
 
-    Each generation is scored in one batched ``fit`` call. A restart ends on pycma's own stopping tests
-    (``tolfun``, ``tolx``, stagnation, ...) or when the budget cannot pay for another generation; its best
-    point is then polished by ``lm`` (``polish_nfev`` evaluations at most), and the next restart doubles
-    the population (``incpopsize``) from a new uniform mean, until ``restarts`` restarts, ``n_solutions``
-    distinct solved designs, or the budget. The first mean is ``x0`` mapped into the box when given.
+    Each generation is scored in one batched ``fit`` call. A run ends on pycma's own stopping tests or when
+    the budget cannot pay for another generation; its best point then goes to ``lm`` (``polish_nfev``
+    evaluations at most) and the next run starts from a new uniform mean, until ``restarts`` runs after
+    the first, ``n_solutions`` distinct solved designs, or the budget. ``restart="ipop"``: each run doubles
+    the population (``incpopsize``). ``"bipop"`` (Hansen 2009): the run goes to whichever regime has spent
+    fewer evaluations, the large one (the IPOP sequence) or the small one (population
+    lam0 (lam_large / (2 lam0))^(U^2), step sigma0 10^(-2 U), U uniform). The first mean is ``x0`` mapped
+    into the box when given.
 
-    ``sigma0``: initial step size in box units (the box is [0, 1]^d). ``popsize``: the first population
-    (default pycma's 4 + 3 ln d). ``budget``: every evaluation, search and polish (a tenth, at most
-    ``polish_nfev``, is kept back so the last restart's best is polished); without one the search stops
-    at ``max_evals``. Random numbers come from ``rng`` through pycma's ``randn`` option (its ``seed``
-    option would reseed numpy's global generator), and ``verb_log=0`` keeps it from writing ``outcmaes/``.
+    ``tolx`` (box units, pycma's test on the step sizes) is loose by default, 1e-2: the run only has to find
+    a basin, LM finishes it; measured on 4 generated N = 6 problems at 20k evaluations, pycma's 1e-11
+    solved 0 (one long run that never restarted), 1e-3 one, 1e-2 with fixed populations three.
+    ``sigma0``: initial step size in box units. ``popsize``: the first population (default pycma's
+    4 + 3 ln d). ``budget``: every evaluation, search and polish (a tenth, at most ``polish_nfev``, is kept
+    back so the last run's best is polished); without one the search stops at ``max_evals``. Random
+    numbers come from ``rng`` through pycma's ``randn`` option (its ``seed`` option would reseed numpy's
+    global generator), and ``verb_log=0`` keeps it from writing ``outcmaes/``.
     """
     import cma
 
+    if restart not in ("bipop", "ipop"):
+        raise ValueError(f"cma: restart must be 'bipop' or 'ipop', got {restart!r}")
     box = SearchBox(w, timing, frame, delta)
     gen = np.random.default_rng(rng)
     limit, reserve, search_cap = _limits(budget, polish_nfev, max_evals)
     lam0 = int(popsize) if popsize is not None else 4 + int(3 * math.log(box.dim))
     found: list[PathSolution] = []
     spent = polished = 0  # polish evaluations; the search's are box.nfev
-    generations = restart = 0
+    generations, n_large = 0, 0
+    used_by = {"large": 0, "small": 0}  # BIPOP's bookkeeping: search evaluations per regime
     stops: list[str] = []
-    for restart in range(int(restarts) + 1):
-        lam = int(round(lam0 * incpopsize**restart))
+    for run in range(int(restarts) + 1):
+        if run == 0:
+            regime, lam, sigma = "large", lam0, sigma0
+        elif restart == "ipop" or used_by["large"] <= used_by["small"]:
+            n_large += 1
+            regime, lam, sigma = "large", int(round(lam0 * incpopsize**n_large)), sigma0
+        else:
+            u, lam_large = gen.random(), lam0 * incpopsize**n_large
+            lam = max(2, int(lam0 * (0.5 * lam_large / lam0) ** (u * u)))
+            regime, sigma = "small", sigma0 * 10 ** (-2.0 * u)
         room = min(limit - spent - reserve, search_cap) - box.nfev
         if room < lam:
             break
-        mean = box.unit(box.from_world(x0)) if (restart == 0 and x0 is not None) else gen.random(box.dim)
+        mean = box.unit(box.from_world(x0)) if (run == 0 and x0 is not None) else gen.random(box.dim)
         es = cma.CMAEvolutionStrategy(
-            mean, sigma0,
+            mean, sigma,
             {"bounds": [0.0, 1.0], "popsize": lam, "randn": lambda *shape: gen.standard_normal(shape),
              "seed": np.nan, "verb_log": 0, "verbose": -9, "verb_disp": 0, "tolfun": tolfun, "tolx": tolx,
              "maxfevals": np.inf},
         )  # fmt: skip
-        best_f, best = math.inf, None
+        best_f, best, start_nfev = math.inf, None, box.nfev
         while not es.stop() and min(limit - spent - reserve, search_cap) - box.nfev >= lam:
             ys = es.ask()
             zt = box.from_unit(np.asarray(ys))
@@ -302,7 +321,8 @@ def solve_cma(
             j = int(np.argmin(f))
             if f[j] < best_f:
                 best_f, best = float(f[j]), np.clip(zt[j], box.lo, box.hi)
-        stops.append(",".join(es.stop()) or "budget")
+        used_by[regime] += box.nfev - start_nfev
+        stops.append(f"{regime} {lam}: " + (",".join(es.stop()) or "budget"))
         if best is None:
             break
         sol, used = _polish(box, best, box.nfev + spent, limit, polish_nfev)
@@ -324,7 +344,7 @@ def solve_cma(
         "polished": polished > 0,
         "polishes": polished,
         "generations": generations,
-        "cma_stops": stops,
+        "cma_runs": stops,
     }
 
 

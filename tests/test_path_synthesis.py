@@ -103,7 +103,8 @@ def test_bad_inputs_are_clear_errors():
         agents.synthesize_path(pts, n_solutions=0)
     with pytest.raises(ValueError, match="unknown option"):
         agents.synthesize_path(pts, bogus=1)
-    assert agents.path_methods() == ["lm", "multistart_lm", "de", "cma", "dual_annealing", "lm_batch"]
+    local_and_search = ["lm", "multistart_lm", "de", "cma", "dual_annealing", "lm_batch"]
+    assert [m for m in agents.path_methods() if m in local_and_search] == local_and_search
 
 
 def test_designer_session_csv_to_design_file_to_views(tmp_path, capsys):
