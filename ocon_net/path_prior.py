@@ -379,6 +379,7 @@ def train(
     eval_every: int = 500,
     save_every_s: float = 120.0,
     progress: bool = True,
+    val_problems: int = 256,
 ) -> Path:
     """Train until ``cpu_minutes`` of this process's CPU time (resumes from ``out/last.pt``); returns the
     path of the last checkpoint. The learning rate follows a cosine over the step count the budget is
@@ -408,7 +409,7 @@ def train(
             # a resumed run with another budget: re-plan the cosine's length from the CPU time per step so far
             total_steps = max(state.step, int(state.step * cpu_minutes * 60 / state.cpu_seconds))
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 1.0)
-    val_batch, val_probs = validation_set(256, curve_samples=cfg.curve_samples)
+    val_batch, val_probs = validation_set(val_problems, curve_samples=cfg.curve_samples)
     bar = None
     if progress:
         from tqdm.auto import tqdm

@@ -93,9 +93,9 @@ def test_curve_loss_is_zero_for_the_true_curve_and_positive_elsewhere():
 
 def test_training_resumes_and_refuses_another_config(tmp_path):
     out = tmp_path / "run"
-    PP.train(TINY, out, cpu_minutes=0.02, eval_every=10**9, progress=False)
+    PP.train(TINY, out, cpu_minutes=0.02, eval_every=10**9, progress=False, val_problems=8)
     first = torch.load(out / "last.pt", weights_only=False)["state"]["step"]
-    PP.train(TINY, out, cpu_minutes=0.04, eval_every=10**9, progress=False)
+    PP.train(TINY, out, cpu_minutes=0.04, eval_every=10**9, progress=False, val_problems=8)
     second = torch.load(out / "last.pt", weights_only=False)["state"]["step"]
     assert first >= 1
     assert second > first
@@ -118,3 +118,61 @@ def test_config_is_validated():
         PP.PathPriorConfig(loss="l2")
     with pytest.raises(ValueError, match="n_waypoints must be >= 3"):
         PP.PathPriorConfig(n_waypoints=(2,))
+
+
+# -- the shipped prior through agents.synthesize_path ------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def heldout():
+    return PD.generate(n_problems=6, n_waypoints=6, seed=91)
+
+
+def test_shipped_card_figures_reproduce():
+    model = PP.load()
+    for key, n in (("n6", 6), ("n8", 8)):
+        rec = model.card["heldout_prior_alone"][key]
+        _, probs = PP.validation_set(rec["problems"], n_waypoints=n)
+        assert probs.content_hash[:16] == rec["content_hash"]
+        got = PP.prior_metrics(model, probs)
+        for name in ("best_fit_median", "best_fit_p90", "worst_fit_median"):
+            # float32 forward passes differ between CPUs by ~1e-6 relative in the designs, and a fit is
+            # smooth in the design (same order of change); 1e-4 relative is 100x that, while another
+            # checkpoint or a changed decoder moves these medians by percent
+            assert got[name] == pytest.approx(rec[name], rel=1e-4), name
+
+
+def test_oconnet_returns_the_ranked_hypotheses_with_their_scored_fits(heldout):
+    from agents import synthesize_path
+
+    w = heldout.waypoints[0]
+    res = synthesize_path(w, method="oconnet")
+    k = PP.load().cfg.hypotheses
+    assert res.nfev == k
+    assert 1 <= len(res.solutions) <= k
+    fits = [s.fit for s in res.solutions]
+    assert fits == sorted(fits)
+    assert res.fit == pytest.approx(float(P.fit(res.design, w).fit), rel=1e-12)
+
+
+def test_oconnet_lm_refines_never_worsens_and_counts_its_budget(heldout):
+    from agents import synthesize_path
+
+    for w in heldout.waypoints[:3]:
+        alone = synthesize_path(w, method="oconnet")
+        refined = synthesize_path(w, method="oconnet+lm")
+        assert refined.fit <= alone.fit
+        capped = synthesize_path(w, method="oconnet+lm", budget=60)
+        assert capped.nfev <= 60
+
+
+def test_oconnet_lm_batched_matches_single_calls(heldout):
+    from agents import synthesize_path
+
+    batch = synthesize_path(heldout.waypoints, method="oconnet+lm")
+    for w, b in zip(heldout.waypoints, batch, strict=True):
+        one = synthesize_path(w, method="oconnet+lm")
+        assert one.success == b.success
+        # lm_batch rows are independent (elementwise and per-row solves), so a row computes the same
+        # in a batch of 6 as alone up to BLAS blocking round-off; both end at the same basin's bottom
+        assert one.fit == pytest.approx(b.fit, rel=1e-6, abs=1e-12)
