@@ -404,6 +404,9 @@ def path_runs(tmp_path_factory):
     return first, again
 
 
+PATH_ACCURACY = ("method", "case", "problem", "fit", "fit_own", "design", "nfev", "solved", "truth_fit")
+
+
 def test_path_bench_writes_its_files_and_rows(path_runs, tiny_runs):
     run, _ = path_runs
     for name in ("table.md", "results.csv.gz", "problems.csv.gz", "results.json", "config.json"):
@@ -465,10 +468,16 @@ def test_path_resume_reuses_every_shard(path_runs):
     first, again = path_runs
     assert again.config["shards"]["run"] == 0
     assert again.config["shards"]["reused"] == first.config["shards"]["total"]
-    cols = ("method", "case", "problem", "fit", "design", "nfev", "solved")
-    assert [tuple(r[k] for k in cols) for r in again.per_problem] == [
-        tuple(r[k] for k in cols) for r in first.per_problem
-    ]
+    rows = [tuple(r[k] for k in PATH_ACCURACY) for r in again.per_problem]
+    assert rows == [tuple(r[k] for k in PATH_ACCURACY) for r in first.per_problem]
+
+
+def test_path_two_runs_one_seed_identical(path_runs, tmp_path):
+    first, _ = path_runs
+    fresh = B.run(B.BenchConfig(**PATH_TINY, figures=False), tmp_path)
+    assert fresh.config["shards"]["reused"] == 0
+    rows = [tuple(r[k] for k in PATH_ACCURACY) for r in fresh.per_problem]
+    assert rows == [tuple(r[k] for k in PATH_ACCURACY) for r in first.per_problem]
 
 
 def test_path_cases_and_problem_sets_are_seeded_and_nested():

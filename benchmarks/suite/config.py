@@ -60,9 +60,9 @@ class BenchConfig:
     path_arc_deg: tuple[float, float] = (90.0, 180.0)
     """path-arc: the waypoints' span of theta1 ~ U[lo, hi] degrees."""
     path_problems: int | None = None
-    """Path problems for vectorized methods and the design references; default 50 (path N = 6, 8) / 20 (other path cases) in quick, 500 in full."""
+    """Path problems for vectorized methods and the design references; default 50 (path N = 6, 8) / 10 (other path cases) in quick, 500 in full."""
     path_medium_problems: int | None = None
-    """Path problems for per-problem methods that are not searches (priors, amortized, LM from one random start); default 10 (path N = 6, 8) / 6 (other path cases) in quick, 100 in full."""
+    """Path problems for per-problem methods that are not searches (priors, amortized, LM from one random start); default 10 (path N = 6, 8) / 4 (other path cases) in quick, 100 in full."""
     path_slow_problems: int | None = None
     """Path problems for searches (multistart_lm, de, cma, ...); default 3 (path N = 6, 8) / 2 (other path cases) in quick, 20 in full."""
     path_budget: int | None = None

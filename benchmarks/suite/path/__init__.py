@@ -26,7 +26,7 @@ __all__ = ["PROTOCOL", "PathProblems", "PathProtocol", "cases", "make_path_probl
 
 CODE_FILES = ("agents/*.py", "ocon_env/path.py", "ocon_env/path_data.py", "ocon_env/kinematics.py")
 """Sources outside the bench that determine this task's results (part of its shards' code hash)."""
-QUICK_COUNTS = {"fast": (50, 20), "medium": (10, 6), "slow": (3, 2)}
+QUICK_COUNTS = {"fast": (50, 10), "medium": (10, 4), "slow": (3, 2)}
 """--quick problem counts per tier: (path at each N, the other path cases)."""
 FULL_COUNTS = {"fast": 500, "medium": 100, "slow": 20}
 QUICK_BUDGET = 2500
