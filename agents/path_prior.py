@@ -1,11 +1,12 @@
-"""The learned prior for path synthesis: ``oconnet`` (amortized) and ``oconnet+lm`` (prior, then LM).
+"""The learned prior for path synthesis: ``oconnet`` (amortized), ``oconnet+lm`` and ``oconnet+cma``.
 
 ``oconnet`` is one forward pass of the shipped path prior (``ocon_net.path_prior``): K candidate designs
 from the waypoints' canonical frame, ranked by their fit to the waypoints (one batched scorer call, K
 design evaluations). ``oconnet+lm`` refines the ranked candidates with the path ``lm`` in that order
 (``k`` of them at most) and keeps the best; it stops early once ``n_solutions`` distinct solved designs are
 in hand (``exhaustive=True`` refines all k). The prior only chooses starting points: the refinement
-is the ordinary LM, and every fit is the shared scorer's.
+is the ordinary LM, and every fit is the shared scorer's. ``oconnet+cma`` starts ``path:cma`` at the
+best hypothesis with a small step.
 """
 
 from __future__ import annotations
@@ -135,6 +136,24 @@ def solve_oconnet_lm(
         sols = distinct_solutions([make_solution(x[b, i], ws[b], timing, frame, ds[b]) for i in top], ws[b])
         outs.append({"solutions": sols, "nfev": int(nfev[b]), "starts": int(refined[b]), "hypotheses": n_hyp})
     return outs if batch else outs[0]
+
+
+def solve_oconnet_cma(
+    w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, sigma0: float = 0.05,
+    checkpoint: str = DEFAULT_PRIOR, **cma_options,
+) -> dict:  # fmt: skip
+    """CMA-ES (``path:cma``, LM-polished) whose first mean is the prior's best-ranked hypothesis, with a
+    small first step (``sigma0`` in box units); restarts as ``path:cma``'s. ``budget`` counts the K scorings."""
+    from .path_search import solve_cma
+
+    x, _ = ranked_starts(w, timing, frame, checkpoint, delta)
+    k = len(x)
+    rest = None if budget is None else max(1, int(budget) - k)
+    out = solve_cma(w, timing=timing, frame=frame, delta=delta, rng=rng, budget=rest, x0=x[0],
+                    n_solutions=n_solutions, sigma0=sigma0, **cma_options)  # fmt: skip
+    out["nfev"] += k
+    out["hypotheses"] = k
+    return out
 
 
 def _same_delta(rows: np.ndarray, deltas: list) -> list[np.ndarray]:
