@@ -74,7 +74,9 @@ def _notes(cfg: dict, summary: list[dict]) -> list[str]:
     skipped = info.get("skipped") or []
     quick = cfg["config"]["mode"] == "quick"
     refs = [r for r in summary if r.get("ratio_ref")]
-    searches = [m for m in methods.path_searches() if m in (cfg.get("path_methods") or [])]
+    rows_run = cfg.get("path_methods") or []
+    searches = [m for m in methods.path_searches() if m in rows_run]
+    slow_others = [m for m in rows_run if m not in searches and methods.tier(m, "path") == "slow"]
     notes = [
         "A point fixed on the coupler must pass through N points in the user's frame; the design (shape, scale,"
         " coupler point, base pose: 12 numbers, 5 in path-base) and each waypoint's theta1 are unknown (DESIGN.md"
@@ -92,11 +94,12 @@ def _notes(cfg: dict, summary: list[dict]) -> list[str]:
     ]
     if budget is not None:
         notes.append(
-            f"Searches (registry kind 'search': `{'`, `'.join(searches) or '-'}`) run with a budget of"
-            f" {budget:,} design evaluations per problem"
+            f"Searches (registry kind 'search': `{'`, `'.join(searches) or '-'}`)"
+            + (f" and the other slow rows (`{'`, `'.join(slow_others)}`)" if slow_others else "")
+            + f" run with a budget of {budget:,} design evaluations per problem"
             + (
-                " and on few problems (see n and the counts at the end): --quick keeps the whole bench within 5 minutes"
-                " on 2 cores; `--full` runs them on more problems with their own limits."
+                " and on few problems (see n and the counts at the end): --quick is sized for about 5 minutes in all on"
+                " 2 otherwise idle cores; `--full` runs them on more problems with their own limits."
                 if quick
                 else "."
             )
