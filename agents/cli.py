@@ -67,7 +67,9 @@ def _register_path(sub) -> None:
                    "(default); ordered: visited in the file's cyclic order")  # fmt: skip
     p.add_argument("--frame", default="world", choices=("world", "base"), help="world: scale and pose unknown "
                    "(default); base: points in the base frame, units a12 + a23 = 1")  # fmt: skip
-    p.add_argument("--method", default="multistart_lm", help="path method (default multistart_lm; --list)")
+    p.add_argument("--method", default="auto", help="path method (--list); default auto: the learned prior + LM "
+                   "(oconnet+lm, milliseconds to a second), then multistart_lm from its best design if that did not "
+                   "find --solutions solved designs")  # fmt: skip
     p.add_argument("--list", action="store_true", help="list the path methods and exit")
     p.add_argument("--solutions", type=int, default=1, help="distinct solutions to look for (default 1)")
     p.add_argument("--starts", type=int, default=200, help="multistart_lm: random starts at most (default 200)")
@@ -138,12 +140,14 @@ def _synthesize_path(ns: argparse.Namespace) -> int:
         raise ValueError("--waypoints FILE is required (the points the coupler point must pass through)")
     _check_json_out(ns.out)
     pts = read_points(ns.waypoints)
-    opts = {"starts": ns.starts, "progress": sys.stderr.isatty()} if ns.method == "multistart_lm" else {}
-    res = agents.synthesize_path(
-        pts, ns.method, timing=ns.timing, frame=ns.frame, n_solutions=ns.solutions, rng=ns.seed,
-        budget=ns.budget, **opts,
-    )  # fmt: skip
-    print(f"{res.method}: {res.message} ({res.nfev} design evaluations, {res.wall_time:.2f} s)")
+    multistart = {"starts": ns.starts, "progress": sys.stderr.isatty()}
+    kw = dict(timing=ns.timing, frame=ns.frame, n_solutions=ns.solutions, rng=ns.seed, budget=ns.budget)
+    if ns.method == "auto":
+        res = _auto_path(pts, kw, multistart)
+    else:
+        opts = multistart if ns.method == "multistart_lm" else {}
+        res = agents.synthesize_path(pts, ns.method, **kw, **opts)
+        print(f"{res.method}: {res.message} ({res.nfev} design evaluations, {res.wall_time:.2f} s)")
     for k, sol in enumerate(res.solutions[: max(ns.solutions, 1)]):
         d = sol.design
         print(
@@ -158,6 +162,26 @@ def _synthesize_path(ns: argparse.Namespace) -> int:
         design_file.write(ns.out, contents)
         print(f"wrote {ns.out}")
     return 0
+
+
+def _auto_path(pts, kw: dict, multistart: dict):
+    """oconnet+lm when the path prior is shipped; multistart_lm (its first start the prior's best design)
+    when that found fewer than n_solutions solved designs. Prints each stage."""
+    import agents
+    from agents.path_prior import path_prior_available
+    from agents.path_synthesis import SUCCESS_FIT
+
+    first = None
+    if path_prior_available():
+        first = agents.synthesize_path(pts, "oconnet+lm", **kw)
+        print(f"oconnet+lm: {first.message} ({first.nfev} design evaluations, {first.wall_time:.2f} s)")
+        if sum(s.fit <= SUCCESS_FIT for s in first.solutions) >= kw["n_solutions"]:
+            return first
+    else:
+        print("oconnet+lm: the path prior is not shipped in this install; searching with multistart_lm")
+    res = agents.synthesize_path(pts, "multistart_lm", x0=None if first is None else first.design, **kw, **multistart)
+    print(f"multistart_lm: {res.message} ({res.nfev} design evaluations, {res.wall_time:.2f} s)")
+    return res if first is None or res.fit <= first.fit else first
 
 
 def _check_json_out(out: Path | None) -> None:
