@@ -130,6 +130,34 @@ def _projected(jx: np.ndarray, jt: np.ndarray, timing: str) -> np.ndarray:
     return (jx - t[..., :, None] * along[..., None, :]).reshape(lead + (-1, 12))
 
 
+def _fit_rows(x: np.ndarray, w: np.ndarray, timing: str, frame: str, delta):
+    """``P.fit(x, w, ..., jacobian=True)`` for designs x (M, 12) that LM proposed (absurd ones included):
+    (residuals (M, N, 3), jacobian (M, N, 3, 12), jacobian_theta (M, N, 3), ok (M,)). A design whose
+    scoring overflows (an arithmetic error, or non-finite output) is not ok and gets zeros; the batch
+    is retried one design at a time only when the batched call raises."""
+    with np.errstate(all="ignore"):
+        try:
+            res = P.fit(x, w, timing, frame, delta=delta, jacobian=True)
+            out = (res.residuals, res.jacobian, res.jacobian_theta)
+        except ArithmeticError:
+            if len(x) == 1:
+                n = w.shape[-2]
+                return np.zeros((1, n, 3)), np.zeros((1, n, 3, 12)), np.ones((1, n, 3)), np.zeros(1, dtype=bool)
+            rows = [_fit_rows(x[i : i + 1], w[i : i + 1], timing, frame, None if delta is None else delta[i : i + 1])
+                    for i in range(len(x))]  # fmt: skip
+            return tuple(np.concatenate(parts) for parts in zip(*rows, strict=True))
+    r, jx, jt = out
+    ok = (
+        np.all(np.isfinite(r), axis=(1, 2))
+        & np.all(np.isfinite(jx), axis=(1, 2, 3))
+        & np.all(np.isfinite(jt), axis=(1, 2))
+    )
+    if not ok.all():
+        r, jx = np.where(ok[:, None, None], r, 0.0), np.where(ok[:, None, None, None], jx, 0.0)
+        jt = np.where(ok[:, None, None], jt, 1.0)
+    return r, jx, jt, ok
+
+
 # -- the objective (one start, scipy) -------------------------------------------------------------------
 
 
@@ -166,29 +194,26 @@ class _Objective:
         z = self.z_fixed.copy()
         z[self.free] = zf
         x, dxdz = _design_vector(z, self.branch)
-        with np.errstate(all="ignore"):  # LM may try absurd scales; the guard below keeps them finite
-            res = P.fit(x, self.w, self.timing, self.frame, delta=self.delta, jacobian=True)
-        finite = np.all(np.isfinite(res.residuals)) and np.all(np.isfinite(res.jacobian))
-        if not finite:
-            res.residuals = np.full_like(res.residuals, 1e6 * self.rho)  # a step LM will reject
-            res.jacobian = np.zeros_like(res.jacobian)
-            res.jacobian_theta = np.ones_like(res.jacobian_theta)
+        delta = None if self.delta is None else np.asarray(self.delta, dtype=np.float64)[None]
+        r, jx, jt, ok = _fit_rows(x[None], self.w[None], self.timing, self.frame, delta)
+        finite = bool(ok[0])
+        if not finite:  # LM tried an absurd design: a residual it will reject
+            r = np.full_like(r, 1e6 * self.rho)
         self.nfev += 1
-        self._key, self._out = key, (x, res, dxdz)
+        self._key, self._out = key, (r[0], jx[0], jt[0], dxdz)
         with np.errstate(over="ignore"):  # finite but huge residuals: an infinite cost, never the best
-            cost = float(np.sum(res.residuals**2)) if finite else np.inf
+            cost = float(np.sum(r**2)) if finite else np.inf
         if cost < self.best_cost:
             self.best_cost, self.best_key, self.best_out, self.best_z = cost, key, self._out, z
         return self._out
 
     def residuals(self, zf):
-        _, res, _ = self._eval(zf)
-        return res.residuals.reshape(-1) / self.rho
+        return self._eval(zf)[0].reshape(-1) / self.rho
 
     def jacobian(self, zf):
         """:func:`_projected` in the Gate-1-safe coordinates that move, divided by rho."""
-        _, res, dxdz = self._eval(zf)
-        flat = _projected(res.jacobian, res.jacobian_theta, self.timing)
+        _, jx, jt, dxdz = self._eval(zf)
+        flat = _projected(jx, jt, self.timing)
         return (flat @ dxdz)[:, self.free] / self.rho
 
 
@@ -323,15 +348,16 @@ def lm_batch(
 
     def evaluate(rows, zr):
         x, j2 = design_vectors(zr, branch[rows], jacobian=True)
-        with np.errstate(all="ignore"):  # absurd trial scales overflow: such rows score inf and are rejected
-            res = P.fit(
-                x, w[prob[rows]], timing, frame, delta=d_rows[rows] if timing == "timed" else None, jacobian=True
-            )
-            r = res.residuals.reshape(len(rows), -1) / rho[rows, None]
-            jac = _projected(res.jacobian, res.jacobian_theta, timing)  # (rows, 3N, 12)
+        # absurd trial designs (overflowing scales) score inf and are rejected
+        res_r, res_j, res_t, fit_ok = _fit_rows(
+            x, w[prob[rows]], timing, frame, d_rows[rows] if timing == "timed" else None
+        )
+        with np.errstate(all="ignore"):
+            r = res_r.reshape(len(rows), -1) / rho[rows, None]
+            jac = _projected(res_j, res_t, timing)  # (rows, 3N, 12)
             jac[..., :2] = jac[..., :2] @ j2
             jac = jac[..., free] / rho[rows, None, None]
-            ok = np.all(np.isfinite(r), axis=1) & np.all(np.isfinite(jac), axis=(1, 2))
+            ok = fit_ok & np.all(np.isfinite(r), axis=1) & np.all(np.isfinite(jac), axis=(1, 2))
             r, jac = np.where(ok[:, None], r, 0.0), np.where(ok[:, None, None], jac, 0.0)
             cost = np.where(ok, 0.5 * np.einsum("bk,bk->b", r, r), np.inf)
             return cost, np.einsum("bki,bkj->bij", jac, jac), np.einsum("bki,bk->bi", jac, r)
