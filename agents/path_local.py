@@ -247,10 +247,53 @@ def lm_one(w, x0, timing, frame, delta, max_nfev: int) -> tuple[np.ndarray, int]
 # -- the batched solver ---------------------------------------------------------------------------------
 
 _STATUS = ("running", "converged: fit below fit_stop", "converged: step below xtol",
-           "converged: cost reduction below ftol", "stalled: damping above 1e16", "max_nfev reached",
+           "converged: cost reduction below ftol", "stalled: no step left (bound below xtol, or damping above 1e16)", "max_nfev reached",
            "start not finite")  # fmt: skip
 _LAM_MAX = 1e16  # scaled normal matrix has unit diagonal: a damping this large means no step is left
 _LAM_DOWN = 1.0 / 3.0  # Nielsen: the largest cut of the damping after one accepted step
+
+
+_FACTOR = 100.0  # MINPACK's initial step bound: factor x |D z0|
+
+
+def _trust_damping(sv: np.ndarray, c: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """Rows' damping lam (M,) for scaled steps y(lam) = V (s c / (s^2 + lam)) (singular values sv (M, k),
+    c = U^T (-r)): 0 (Gauss-Newton) where that step fits inside ``radius``, else the lam with
+    |y(lam)| = radius within 10 % (MINPACK's lmpar), by Newton's method on 1 / |y(lam)| - 1 / radius
+    from lam = 0 (Hebden / More: increasing and concave, so the iterates rise monotonically to the root)."""
+    e = sv * sv
+    num = (sv * c) ** 2  # |y(lam)|^2 = sum num / (e + lam)^2
+    floor = np.maximum(1e-30 * e[:, :1], 1e-300)  # a zero singular value: a finite, too-long step
+    lam = np.zeros(len(sv))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gn = np.sqrt(np.sum(np.where(sv > 0, c / np.maximum(sv, 1e-300), 0.0) ** 2, axis=1))
+    todo = ~(gn <= radius)
+    for _ in range(30):
+        if not todo.any():
+            break
+        ee = np.maximum(e[todo] + lam[todo, None], floor[todo])
+        ynorm = np.sqrt(np.sum(num[todo] / ee**2, axis=1))
+        near = np.abs(ynorm - radius[todo]) <= 0.1 * radius[todo]
+        psi = 1.0 / ynorm - 1.0 / radius[todo]
+        dpsi = np.sum(num[todo] / ee**3, axis=1) / ynorm**3
+        lam[todo] = np.where(near, lam[todo], np.maximum(lam[todo] - psi / np.maximum(dpsi, 1e-300), 0.0))
+        rows = np.flatnonzero(todo)
+        todo[rows[near]] = False
+    return lam
+
+
+def _svd_rows(Js: np.ndarray):
+    """np.linalg.svd row by row; a row LAPACK cannot decompose gets zero singular values (no step)."""
+    k = min(Js.shape[1:])
+    U = np.zeros(Js.shape[:2] + (k,))
+    sv = np.zeros((len(Js), k))
+    Vt = np.zeros((len(Js), k, Js.shape[2]))
+    for i, Ji in enumerate(Js):
+        try:
+            U[i], sv[i], Vt[i] = np.linalg.svd(Ji, full_matrices=False)
+        except np.linalg.LinAlgError:
+            pass
+    return U, sv, Vt
 
 
 @dataclass
@@ -296,6 +339,7 @@ def lm_batch(
     frame: str = "world",
     delta=None,
     max_nfev: int = 2000,
+    damping: str = "trust",
     lam0: float = 1e-3,
     xtol: float = 1e-15,
     ftol: float = 1e-15,
@@ -308,16 +352,26 @@ def lm_batch(
         x0: starting design vectors, (B, k, 12) (or (k, 12) / (12,) with one problem, (B, 12) with k = 1).
         timing, frame, delta: as ``ocon_env.path.fit``; delta (N,) or (B, N).
         max_nfev: evaluations per row (the first, at the start, included).
-        lam0: initial damping relative to the scaled normal matrix (unit diagonal).
-        xtol: a row stops when its accepted scaled step is below xtol (|D z| + xtol) (MINPACK's test).
+        damping: "trust" (default: MINPACK's rule, a bound on the scaled step, Gauss-Newton steps whenever
+            they fit inside it) or "nielsen" (a damping factor, Nielsen's update; measured slower).
+        lam0: initial damping relative to the scaled normal matrix (unit diagonal), for "nielsen".
+            (Measured on 50 generated N = 6 problems from truth + 2 % / 10 %: "trust" solved 42 / 32 with a
+            median of 13 / 199 evaluations, "nielsen" 44 / 31 with 98 / 244; ``python -m
+            agents.path_measure lm`` compares them with scipy's lm.)
+        xtol: a row stops when its step bound ("trust") or its accepted scaled step ("nielsen") is below
+            xtol |D z| (MINPACK's test).
         ftol: ... or when both the actual and predicted cost reductions are below ftol x cost.
         fit_stop: ... or when its fit is at or below this (round-off: 1e-15 of rho).
 
-    Each iteration solves (A + lam I) y = -g for every active row at once, with A = D^-1 J^T J D^-1 and
-    g = D^-1 J^T r (D: the largest column norms of J seen so far, as MINPACK's ``x_scale="jac"``), so A
-    has a unit diagonal and lam is a relative damping; the step z += D^-1 y is scored in one batched
-    ``fit`` call. A step is accepted when the cost drops and the gain ratio (actual / predicted drop)
-    exceeds 1e-4; then lam *= max(1/3, 1 - (2 ratio - 1)^3), else lam *= nu, nu *= 2 (Nielsen).
+    Each iteration takes the SVD of every active row's column-scaled Jacobian J D^-1 (D: the largest
+    column norms seen so far, MINPACK's ``x_scale="jac"``), so the damped step
+    y(lam) = V s (U^T (-r)) / (s^2 + lam) (that is (A + lam I) y = -g with A = D^-1 J^T J D^-1) costs no
+    squared condition number, and scores all the trial points z + D^-1 y in one batched ``fit`` call. A
+    step is accepted when the cost drops and the gain ratio (actual / predicted drop) exceeds 1e-4.
+    ``damping="trust"``: lam = 0 (Gauss-Newton) when that step fits inside the row's bound, else the lam
+    that puts it on the bound; the bound shrinks (x 0.5, x 0.1 on a blow-up) when the ratio is < 0.25 and
+    becomes twice the step when it is >= 0.75 or the step was Gauss-Newton (MINPACK's lmder).
+    ``"nielsen"``: lam *= max(1/3, 1 - (2 ratio - 1)^3) on acceptance, else lam *= nu, nu *= 2.
 
     Returns:
         :class:`LMBatch` (end designs, fits, evaluations, statuses, the best start per problem).
@@ -339,7 +393,6 @@ def lm_batch(
     R = B * k
     prob = np.repeat(np.arange(B), k)
     free = free_coordinates(frame)
-    n = len(free)
     rho = P.waypoint_radius(w)[prob]
     if timing == "timed":
         d_rows = np.broadcast_to(np.asarray(delta, dtype=np.float64), (B, n_wp))[prob]
@@ -360,16 +413,20 @@ def lm_batch(
             ok = fit_ok & np.all(np.isfinite(r), axis=1) & np.all(np.isfinite(jac), axis=(1, 2))
             r, jac = np.where(ok[:, None], r, 0.0), np.where(ok[:, None, None], jac, 0.0)
             cost = np.where(ok, 0.5 * np.einsum("bk,bk->b", r, r), np.inf)
-            return cost, np.einsum("bki,bkj->bij", jac, jac), np.einsum("bki,bk->bi", jac, r)
+            return cost, jac, r
 
-    all_rows = np.arange(R)
-    cost, A, g = evaluate(all_rows, z)
+    if damping not in ("trust", "nielsen"):
+        raise ValueError(f"lm_batch: damping must be 'trust' or 'nielsen', got {damping!r}")
+    trust = damping == "trust"
+    cost, J, r = evaluate(np.arange(R), z)
     nfev = np.ones(R, dtype=np.int64)
     nit = np.zeros(R, dtype=np.int64)
-    diag = np.sqrt(np.einsum("bii->bi", A))
-    D = np.where(diag > 0, diag, 1.0)
+    norms = np.linalg.norm(J, axis=1)
+    D = np.where(norms > 0, norms, 1.0)
     lam = np.full(R, float(lam0))
     nu = np.full(R, 2.0)
+    size = np.linalg.norm(D * z[:, free], axis=1)
+    radius = np.where(size > 0, _FACTOR * size, _FACTOR)  # MINPACK's initial step bound
     status = np.zeros(R, dtype=np.int64)
 
     def fit_of(c):  # cost = 0.5 |r / rho|^2 = N fit^2 / 2
@@ -378,52 +435,64 @@ def lm_batch(
     status[~np.isfinite(cost)] = 6
     status[(status == 0) & (fit_of(cost) <= fit_stop)] = 1
     status[(status == 0) & (nfev >= max_nfev)] = 5
-    eye = np.eye(n)
     while True:
         idx = np.flatnonzero(status == 0)
         if idx.size == 0:
             break
         d = D[idx]
-        As = A[idx] / (d[:, :, None] * d[:, None, :])
-        gs = g[idx] / d
-        M = As + lam[idx, None, None] * eye
+        Js = J[idx] / d[:, None, :]  # column-scaled Jacobian (rows, 3N, n)
+        gs = np.einsum("bki,bk->bi", Js, r[idx])
         try:
-            y = -np.linalg.solve(M, gs[..., None])[..., 0]
-        except np.linalg.LinAlgError:  # a singular row (lam underflowed against A): solve row by row
-            y = -np.stack([np.linalg.lstsq(Mi, gi, rcond=None)[0] for Mi, gi in zip(M, gs, strict=True)])
+            U, sv, Vt = np.linalg.svd(Js, full_matrices=False)
+        except np.linalg.LinAlgError:  # LAPACK did not converge on some row: its step is zero (rejected)
+            U, sv, Vt = _svd_rows(Js)
+        c = -np.einsum("bki,bk->bi", U, r[idx])  # U^T (-r): Gauss-Newton step V (c / s)
+        lam_i = _trust_damping(sv, c, radius[idx]) if trust else lam[idx]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            coef = np.where(sv > 0, sv * c / (sv * sv + lam_i[:, None]), 0.0)
+        y = np.einsum("bij,bi->bj", Vt, coef)
         zt = z[idx].copy()
         zt[:, free] += y / d
         finite = np.all(np.isfinite(zt), axis=1)
         new_cost = np.full(idx.size, np.inf)
-        new_A, new_g = np.zeros((idx.size, n, n)), np.zeros((idx.size, n))
+        new_J, new_r = np.zeros_like(Js), np.zeros((idx.size, Js.shape[1]))
         if finite.any():
-            c_f, A_f, g_f = evaluate(idx[finite], zt[finite])
-            new_cost[finite], new_A[finite], new_g[finite] = c_f, A_f, g_f
+            c_f, J_f, r_f = evaluate(idx[finite], zt[finite])
+            new_cost[finite], new_J[finite], new_r[finite] = c_f, J_f, r_f
             nfev[idx[finite]] += 1
         nit[idx] += 1
-        pred = 0.5 * np.einsum("bi,bi->b", y, lam[idx, None] * y - gs)  # cost's drop predicted by the model
+        pred = 0.5 * np.einsum("bi,bi->b", y, lam_i[:, None] * y - gs)  # cost's drop predicted by the model
         actual = cost[idx] - new_cost
         with np.errstate(invalid="ignore", divide="ignore"):
             gain = np.where(pred > 0, actual / pred, -1.0)
         accept = finite & (actual > 0) & (gain > 1e-4)
         acc, rej = idx[accept], idx[~accept]
         z[acc] = zt[accept]
-        cost[acc], A[acc], g[acc] = new_cost[accept], new_A[accept], new_g[accept]
-        D[acc] = np.maximum(D[acc], np.sqrt(np.einsum("bii->bi", A[acc])))
-        lam[acc] *= np.maximum(_LAM_DOWN, 1.0 - (2.0 * gain[accept] - 1.0) ** 3)
-        lam[acc] = np.maximum(lam[acc], 1e-300)
-        nu[acc] = 2.0
-        lam[rej] *= nu[rej]
-        nu[rej] *= 2.0
+        cost[acc], J[acc], r[acc] = new_cost[accept], new_J[accept], new_r[accept]
+        D[acc] = np.maximum(D[acc], np.linalg.norm(J[acc], axis=1))
+        step = np.linalg.norm(y, axis=1)
+        size = np.linalg.norm(D[idx] * z[idx][:, free], axis=1)
+        if trust:  # MINPACK's bound update: shrink on a poor model, grow on a good one or a Gauss-Newton step
+            blowup = ~(new_cost <= 100.0 * cost[idx])
+            shrink = gain < 0.25
+            grow = ~shrink & ((gain >= 0.75) | (lam_i == 0.0))
+            bound = radius[idx]
+            bound = np.where(shrink, np.where(blowup, 0.1, 0.5) * np.minimum(bound, 10.0 * step), bound)
+            radius[idx] = np.where(grow, 2.0 * step, bound)
+            stalled = radius[idx] <= xtol * size  # MINPACK's xtol test, on the bound
+            small_step = np.zeros(idx.size, dtype=bool)
+        else:
+            lam[acc] *= np.maximum(_LAM_DOWN, 1.0 - (2.0 * gain[accept] - 1.0) ** 3)
+            lam[acc] = np.maximum(lam[acc], 1e-300)
+            nu[acc] = 2.0
+            lam[rej] *= nu[rej]
+            nu[rej] *= 2.0
+            stalled = lam[idx] > _LAM_MAX
+            small_step = accept & (step <= xtol * (size + xtol))
         # per-row stopping tests, in order of precedence
-        step = np.linalg.norm(y[accept], axis=1)
-        size = np.linalg.norm(D[acc] * z[acc][:, free], axis=1)
-        small_step = step <= xtol * (size + xtol)
-        flat = (actual[accept] <= ftol * cost[acc]) & (pred[accept] <= ftol * cost[acc])
-        st = np.zeros(idx.size, dtype=np.int64)
-        st_acc = np.where(fit_of(cost[acc]) <= fit_stop, 1, np.where(small_step, 2, np.where(flat, 3, 0)))
-        st[accept] = st_acc
-        st[(st == 0) & (lam[idx] > _LAM_MAX)] = 4
+        flat = accept & (actual <= ftol * cost[idx]) & (pred <= ftol * cost[idx])
+        st = np.where(accept & (fit_of(cost[idx]) <= fit_stop), 1, np.where(small_step, 2, np.where(flat, 3, 0)))
+        st[(st == 0) & stalled] = 4
         st[(st == 0) & (nfev[idx] >= max_nfev)] = 5
         status[idx] = st
     x = design_vectors(z, branch).reshape(B, k, 12)

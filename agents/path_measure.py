@@ -53,18 +53,20 @@ def _lm(ns) -> None:
         t_single, c_single = time.perf_counter() - t0, time.process_time() - c0
         fit_single = np.array([float(P.fit(x, w[i]).fit) for i, (x, _) in enumerate(single)])
         nfev_single = np.array([n for _, n in single])
-        t0, c0 = time.perf_counter(), time.process_time()
-        res = lm_batch(w, x0[:, None], max_nfev=ns.max_nfev, lam0=ns.lam0)
-        t_batch, c_batch = time.perf_counter() - t0, time.process_time() - c0
-        fit_batch = np.array([float(P.fit(res.x[i, 0], w[i]).fit) for i in range(ns.n)])
-        ok_s, ok_b = fit_single <= SUCCESS_FIT, fit_batch <= SUCCESS_FIT
+        ok_s = fit_single <= SUCCESS_FIT
         print(f"\nstarts: truth + {frac:.0%} of each range")
-        print(f"  lm       solved {ok_s.sum():3d}/{ns.n}  {t_single / ns.n * 1e3:8.2f} ms/problem wall "
-              f"({c_single / ns.n * 1e3:8.2f} cpu)  nfev median {np.median(nfev_single):.0f}")  # fmt: skip
-        print(f"  lm_batch solved {ok_b.sum():3d}/{ns.n}  {t_batch / ns.n * 1e3:8.2f} ms/problem wall "
-              f"({c_batch / ns.n * 1e3:8.2f} cpu)  nfev median {np.median(res.nfev):.0f}")  # fmt: skip
-        print(f"  both solved {np.sum(ok_s & ok_b)}, lm only {np.sum(ok_s & ~ok_b)}, lm_batch only {np.sum(ok_b & ~ok_s)}; "
-              f"wall ratio lm / lm_batch {t_single / t_batch:.1f}x")  # fmt: skip
+        print(f"  lm                  solved {ok_s.sum():3d}/{ns.n}  {t_single / ns.n * 1e3:8.2f} ms/problem wall "
+              f"({c_single / ns.n * 1e3:8.2f} cpu)  nfev median {np.median(nfev_single):.0f} mean {nfev_single.mean():.0f}")  # fmt: skip
+        for damping in ns.damping:
+            t0, c0 = time.perf_counter(), time.process_time()
+            res = lm_batch(w, x0[:, None], max_nfev=ns.max_nfev, damping=damping, lam0=ns.lam0)
+            t_batch, c_batch = time.perf_counter() - t0, time.process_time() - c0
+            fit_batch = np.array([float(P.fit(res.x[i, 0], w[i]).fit) for i in range(ns.n)])
+            ok_b = fit_batch <= SUCCESS_FIT
+            print(f"  lm_batch ({damping:7s}) solved {ok_b.sum():3d}/{ns.n}  {t_batch / ns.n * 1e3:8.2f} ms/problem wall "
+                  f"({c_batch / ns.n * 1e3:8.2f} cpu)  nfev median {np.median(res.nfev):.0f} mean {res.nfev.mean():.0f}; "
+                  f"both {np.sum(ok_s & ok_b)}, lm only {np.sum(ok_s & ~ok_b)}, lm_batch only {np.sum(ok_b & ~ok_s)}; "
+                  f"lm / lm_batch: wall {t_single / t_batch:.1f}x, cpu {c_single / c_batch:.1f}x")  # fmt: skip
 
 
 def _search(ns) -> None:
@@ -100,6 +102,7 @@ def main(argv=None) -> None:
     a.add_argument("--seed", type=int, default=11)
     a.add_argument("--perturb", type=float, nargs="+", default=[0.02, 0.10])
     a.add_argument("--max-nfev", type=int, default=2000)
+    a.add_argument("--damping", nargs="+", default=["trust", "nielsen"])
     a.add_argument("--lam0", type=float, default=1e-3)
     b = sub.add_parser("search", help="the global methods at one budget")
     b.add_argument("--n", type=int, default=4)
