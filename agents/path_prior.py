@@ -69,8 +69,31 @@ def solve_oconnet(w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, ch
     return {"solutions": sols, "nfev": len(x), "starts": 0, "hypotheses": len(x)}
 
 
-ROUNDS = ((8, 30), (2, 150), (1, 1500))
+ROUNDS = ((24, 40), (2, 1500))
 """Successive halving of the refinement: (candidates kept, LM evaluations each) per round."""
+JITTER = (2, 8, 2.0)
+"""(best hypotheses, copies of each, step scale): perturbed copies of the best hypotheses join the starts
+(measured on 40 held-out N = 6 problems with the shipped prior: 70 % solved from the 8 hypotheses alone,
+whatever the LM budget (8 x 2,000 evaluations: also 70 %); 75-85 % with 8-16 copies at scales 1-3)."""
+_JITTER_STEP = np.array([0.3, 0.3, 0.1, 0.15, 0.15, 0.15, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1])
+"""Per-coordinate std of one jitter step in the Gate-1-safe coordinates (logit a12, v, log s, q, rotation
+angle (rad, applied in the world frame), translation in units of the scale) at scale 1."""
+
+
+def jittered(x: np.ndarray, copies: int, scale: float, gen: np.random.Generator) -> np.ndarray:
+    """``copies`` perturbed copies (B, h * copies, 12) of designs x (B, h, 12), each inside Gate 1: the
+    shape moves in the Gate-1-safe coordinates on its own branch, the rotation by a small random turn."""
+    from .path_local import coordinates, design_vectors
+
+    z, branch = coordinates(np.repeat(x, copies, axis=1))
+    step = _JITTER_STEP * scale
+    z = z + gen.normal(size=z.shape) * step
+    out = design_vectors(z, branch)
+    base = np.repeat(x, copies, axis=1)
+    out[..., 9:12] = base[..., 9:12] + gen.normal(size=base[..., 9:12].shape) * step[9:12] * np.exp(base[..., 2:3])
+    turn = P.rotation_matrix(gen.normal(size=base[..., 6:9].shape) * step[6])
+    out[..., 6:9] = P.rotation_vector(turn @ P.rotation_matrix(base[..., 6:9]))
+    return out
 
 
 def solve_oconnet_lm(
@@ -84,11 +107,14 @@ def solve_oconnet_lm(
     x0,
     n_solutions=1,
     rounds: tuple = ROUNDS,
+    jitter: tuple | None = JITTER,
     exhaustive: bool = False,
     max_nfev: int = 2000,
     checkpoint: str = DEFAULT_PRIOR,
 ):
-    """The prior's hypotheses refined by the vectorized LM with successive halving.
+    """The prior's hypotheses (and ``jitter``'s perturbed copies of the best of them) refined by the
+    vectorized LM with successive halving; ``rng`` (default 0) seeds the copies, per problem (keyed by its
+    waypoints, so a problem gets the same result alone or in a batch).
 
     Round r continues the ``rounds[r][0]`` best candidates of every problem not yet done (by their fit
     so far) for ``rounds[r][1]`` evaluations each: cheap short runs sort the K starts, the long run
@@ -106,7 +132,17 @@ def solve_oconnet_lm(
     ds = [delta if delta is None or np.ndim(delta) == 1 else np.asarray(delta)[b] for b in range(len(ws))]
     x, fit = ranked_starts(ws, timing, frame, checkpoint, delta)  # (B, K, 12), (B, K): one forward pass
     n_hyp = x.shape[1]
-    plan = ((n_hyp, int(max_nfev)),) if exhaustive else tuple((min(int(k), n_hyp), int(n)) for k, n in rounds)
+    if jitter and not exhaustive:
+        best, copies, scale = jitter
+        seed = _seed_of(rng)
+        extra = np.concatenate([
+            jittered(x[b : b + 1, : int(best)], int(copies), float(scale), _problem_rng(seed, ws[b]))
+            for b in range(len(ws))
+        ])  # fmt: skip
+        x = np.concatenate([x, extra], axis=1)
+        fit = np.concatenate([fit, np.full(extra.shape[:2], -1.0)], axis=1)  # unscored: refined first
+    n_rows = x.shape[1]
+    plan = ((n_rows, int(max_nfev)),) if exhaustive else tuple((min(int(k), n_rows), int(n)) for k, n in rounds)
     nfev = np.full(len(ws), n_hyp)
     refined = np.zeros(len(ws), dtype=int)
     cap = math.inf if budget is None else int(budget)
@@ -154,6 +190,23 @@ def solve_oconnet_cma(
     out["nfev"] += k
     out["hypotheses"] = k
     return out
+
+
+def _seed_of(rng) -> int:
+    """The jitter's base seed: ``rng`` itself (an int), 0 for None (a deterministic default), or one draw
+    from a Generator."""
+    if rng is None:
+        return 0
+    if isinstance(rng, np.random.Generator):
+        return int(rng.integers(2**32))
+    return int(rng)
+
+
+def _problem_rng(seed: int, w: np.ndarray) -> np.random.Generator:
+    """One problem's generator, keyed by its waypoints: a problem draws the same copies alone or in a batch."""
+    import zlib
+
+    return np.random.default_rng([seed, zlib.crc32(np.ascontiguousarray(w).tobytes())])
 
 
 def _same_delta(rows: np.ndarray, deltas: list) -> list[np.ndarray]:
