@@ -19,8 +19,8 @@ LM from one random start.
 
 --quick (the default) finishes in about 5 minutes on 2 cores: the paper's fast (vectorized) methods on
 2,000 problems (300 outside the main case), per-problem methods on 100 (25), global searches on 10 (and
-outside the paper protocol only DE); path searches on 3 problems per case (2 outside `path`) with a
-budget of 2,500 design evaluations each, vectorized path methods and the references on 50 (10),
+outside the paper protocol only DE); path searches on 3 problems per case of `path` (outside it only
+multistart_lm, on 2) with a budget of 2,500 design evaluations each, vectorized path methods and the references on 50 (10),
 other path methods on 10 (4). --full uses the whole test split
 for every method except the global searches (200 problems each unless --slow-problems 0) and 3 seeds,
 path searches on 20 problems with their own limits; it takes hours on 2 cores.

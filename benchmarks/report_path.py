@@ -230,7 +230,9 @@ def counts_note(cfg: dict) -> str:
         return ""
     budget = info.get("search_budget")
     b = f", each with a budget of {budget:,} design evaluations per problem" if budget else ""
-    return f" Path rows: searches on the fewest problems{b}; the design references on all of a case's problems."
+    quick = cfg["config"]["mode"] == "quick"
+    only = " (in --quick, outside `path` only `multistart_lm`)" if quick else ""
+    return f" Path rows: searches on the fewest problems{b}{only}; the design references on all of a case's problems."
 
 
 # --- figures -----------------------------------------------------------------------------------------

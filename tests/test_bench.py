@@ -385,11 +385,11 @@ PATH_TINY = dict(
     protocols=("path", "path-noisy", "path-base"),
     path_n_waypoints=(6,),
     path_noise_levels=(1e-2,),
-    methods=("de",),
+    methods=("multistart_lm", "de"),
     path_problems=4,
     path_medium_problems=1,
     path_slow_problems=2,
-    path_budget=600,
+    path_budget=300,
     progress=False,
 )
 PATH_CASES = ("path-n6", "path-noisy-n8-1e-02", "path-base-n3")
@@ -418,8 +418,10 @@ def test_path_bench_writes_its_files_and_rows(path_runs, tiny_runs):
     assert tuple(rows[0]) == R.CSV_COLUMNS + R.PATH_CSV_COLUMNS
     assert {r["case"] for r in rows} == set(PATH_CASES)
     for case in PATH_CASES:
-        counts = {m: sum(r["method"] == m and r["case"] == case for r in rows) for m in ("de", "ref:truth")}
-        assert counts == {"de": 2, "ref:truth": 4}, case
+        counts = {m: sum(r["method"] == m and r["case"] == case for r in rows) for m in ("multistart_lm", "ref:truth")}
+        assert counts == {"multistart_lm": 2, "ref:truth": 4}, case
+    # --quick: outside the main path cases the only search is the representative (multistart_lm)
+    assert {r["case"] for r in rows if r["method"] == "de"} == {"path-n6"}
     assert not any(r["method"] == "lm" for r in rows)  # a local refinement needs x0: not run from nothing
     truth = R.read_csv(run.out / "problems.csv.gz")
     assert tuple(truth[0]) == R.PROBLEM_COLUMNS + R.PATH_PROBLEM_COLUMNS
@@ -427,17 +429,17 @@ def test_path_bench_writes_its_files_and_rows(path_runs, tiny_runs):
     agg = {(r["case"], r["method"]): r for r in json.loads((run.out / "results.json").read_text())["aggregates"]}
     bennett_fields = set(tiny_runs[0].summary[0])
     for case in PATH_CASES:
-        assert bennett_fields <= set(agg[(case, "de")]), case  # the same fields as the paper's rows
+        assert bennett_fields <= set(agg[(case, "multistart_lm")]), case  # the same fields as the paper's rows
         assert agg[(case, "ref:truth")]["solved"] == 1.0, case
-        assert agg[(case, "de")]["budget"] == PATH_TINY["path_budget"], case
-        assert agg[(case, "de")]["nfev_median"] <= PATH_TINY["path_budget"], case
+        assert agg[(case, "multistart_lm")]["budget"] == PATH_TINY["path_budget"], case
+        assert agg[(case, "multistart_lm")]["nfev_median"] <= PATH_TINY["path_budget"], case
     assert agg[("path-noisy-n8-1e-02", "ref:truth")]["truth_fit_median"] > 1e-4  # the noise floor
     assert agg[("path-n6", "ref:truth")]["fit_median"] < 1e-12
     assert agg[("path-base-n3", "ref:truth")]["fit_median"] < 1e-12
     assert agg[("path-n6", "ref:random")]["fit_median"] > 1e-3
 
     table = (run.out / "table.md").read_text()
-    for text in ("## Path synthesis", "### Across path cases", "### path-base, N = 3 (base frame", "budget of 600"):
+    for text in ("## Path synthesis", "### Across path cases", "### path-base, N = 3 (base frame", "budget of 300"):
         assert text in table, text
     assert "## Main table" not in table
 
@@ -447,8 +449,8 @@ def test_path_rescored_fit_equals_the_methods_own(path_runs):
     from ocon_env import path_data
 
     run, _ = path_runs
-    searched = [r for r in run.per_problem if r["method"] in ("de", "ref:lm-random")]
-    assert len(searched) == 3 * (2 + 1)
+    searched = [r for r in run.per_problem if r["method"] in ("multistart_lm", "de", "ref:lm-random")]
+    assert len(searched) == 3 * (2 + 1) + 2
     for r in searched:
         assert r["fit"] == r["fit_own"], (r["method"], r["case"], r["problem"])
     # from the files alone: regenerate a problem from its set seed, re-score the written design

@@ -64,7 +64,7 @@ class BenchConfig:
     path_medium_problems: int | None = None
     """Path problems for per-problem methods that are not searches (priors, amortized, LM from one random start); default 10 (path N = 6, 8) / 4 (other path cases) in quick, 100 in full."""
     path_slow_problems: int | None = None
-    """Path problems for searches (multistart_lm, de, cma, ...); default 3 (path N = 6, 8) / 2 (other path cases) in quick, 20 in full."""
+    """Path problems for searches (multistart_lm, de, cma, ...); default 3 (path N = 6, 8) / 2 (other path cases, multistart_lm only) in quick, 20 in full."""
     path_budget: int | None = None
     """Design-evaluation budget per problem for the path searches; default 2500 (quick) or their own limits (full; 'none')."""
     workers: int = 1

@@ -114,6 +114,7 @@ def plan(config: BenchConfig, proto, case: Case, problems, rows: list[str], ctx:
         n = min(n, len(problems))
         batched = proto.batched(method)
         budget = proto.budget(config, method)
+        single = proto.single_timing(config)
         base = seed_sequence(problems.seed, "method", case.key, method)
         rng_all = [int(x) for x in np.random.SeedSequence(base.entropy, spawn_key=(1,)).generate_state(n, np.uint32)]
         if batched:
@@ -130,7 +131,7 @@ def plan(config: BenchConfig, proto, case: Case, problems, rows: list[str], ctx:
                 **proto.shard_spec(problems, idx),
                 budget=budget,
                 batched=batched,
-                single_timing=config.single_timing if batched else 0,
+                single_timing=single if batched else 0,
                 rng=rng,
                 data=ctx.get("data_hash"),
                 code=ctx["code_hash"],
@@ -146,7 +147,7 @@ def plan(config: BenchConfig, proto, case: Case, problems, rows: list[str], ctx:
                     idx=tuple(int(i) for i in idx),
                     rng=tuple(rng),
                     batched=batched,
-                    single_timing=config.single_timing,
+                    single_timing=single,
                     budget=budget,
                     threads=config.threads,
                     inputs=proto.inputs(config, problems, idx),

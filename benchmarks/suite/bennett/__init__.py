@@ -145,6 +145,9 @@ class BennettProtocol:
     def budget(self, config: BenchConfig, row: str) -> int | None:
         return config.budget
 
+    def single_timing(self, config: BenchConfig) -> int:
+        return config.single_timing
+
     def family(self, row: str) -> str:
         return methods_.family(row)
 

@@ -31,6 +31,11 @@ QUICK_COUNTS = {"fast": (50, 10), "medium": (10, 4), "slow": (3, 2)}
 FULL_COUNTS = {"fast": 500, "medium": 100, "slow": 20}
 QUICK_BUDGET = 2500
 """--quick: design evaluations per problem for the path searches."""
+QUICK_SECONDARY_SEARCH = ("multistart_lm",)
+"""In --quick, the only slow rows run outside the main path cases (``path`` at each N): the search
+representative (the strongest search here, and the one issue 11 compares the prior with on arcs)."""
+QUICK_SINGLE_TIMING = 10
+"""In --quick, vectorized path rows time this many problems one call each (at most ``single_timing``)."""
 
 
 def cases(config: BenchConfig) -> list[Case]:
@@ -93,6 +98,8 @@ class PathProtocol:
 
     def problem_count(self, config: BenchConfig, case: Case, row: str, ctx: dict) -> int:
         t = self.tier(row)
+        if t == "slow" and config.quick and not case.main and methods_.base(row) not in QUICK_SECONDARY_SEARCH:
+            return 0
         own = {"fast": config.path_problems, "medium": config.path_medium_problems, "slow": config.path_slow_problems}[
             t
         ]
@@ -101,6 +108,9 @@ class PathProtocol:
         if config.quick:
             return QUICK_COUNTS[t][0 if case.main else 1]
         return FULL_COUNTS[t]
+
+    def single_timing(self, config: BenchConfig) -> int:
+        return min(config.single_timing, QUICK_SINGLE_TIMING) if config.quick else config.single_timing
 
     def batched(self, row: str) -> bool:
         return self.tier(row) == "fast"
