@@ -16,9 +16,9 @@ Two solvers on that one objective:
 
 * ``lm``: ``scipy.optimize.least_squares`` (MINPACK) from one start (:func:`solve_lm`);
 * ``lm_batch``: the same damped Gauss-Newton run on many (problem, start) rows at once in numpy
-  (:func:`lm_batch`): one batched scorer call per iteration for all active rows, normal equations with
-  Marquardt's column scaling (MINPACK's ``x_scale="jac"``), per-row damping with Nielsen's update,
-  accept/reject on the gain ratio, per-row convergence.
+  (:func:`lm_batch`): one batched scorer call per iteration for all active rows, damped steps from the
+  SVD of each row's column-scaled Jacobian (MINPACK's ``x_scale="jac"``), per-row damping (Nielsen's
+  update, or MINPACK's step bound), accept/reject on the gain ratio, per-row convergence.
 
 :func:`refine` refines one or several starts of one problem with either and returns the distinct
 solutions, best first: the helper a prior calls.
@@ -339,7 +339,7 @@ def lm_batch(
     frame: str = "world",
     delta=None,
     max_nfev: int = 2000,
-    damping: str = "trust",
+    damping: str = "nielsen",
     lam0: float = 1e-3,
     xtol: float = 1e-15,
     ftol: float = 1e-15,
@@ -352,12 +352,13 @@ def lm_batch(
         x0: starting design vectors, (B, k, 12) (or (k, 12) / (12,) with one problem, (B, 12) with k = 1).
         timing, frame, delta: as ``ocon_env.path.fit``; delta (N,) or (B, N).
         max_nfev: evaluations per row (the first, at the start, included).
-        damping: "trust" (default: MINPACK's rule, a bound on the scaled step, Gauss-Newton steps whenever
-            they fit inside it) or "nielsen" (a damping factor, Nielsen's update; measured slower).
+        damping: "nielsen" (default: a damping factor, Nielsen's update) or "trust" (MINPACK's rule: a bound
+            on the scaled step, Gauss-Newton steps whenever they fit inside it).
         lam0: initial damping relative to the scaled normal matrix (unit diagonal), for "nielsen".
-            (Measured on 50 generated N = 6 problems from truth + 2 % / 10 %: "trust" solved 42 / 32 with a
-            median of 13 / 199 evaluations, "nielsen" 44 / 31 with 98 / 244; ``python -m
-            agents.path_measure lm`` compares them with scipy's lm.)
+            Measured (``python -m agents.path_measure lm``: 200 generated N = 6 problems from the truth +
+            2 % / 10 % of each range, scipy's lm solving 179 / 118): "nielsen" solved 183 / 108 (median
+            51 / 178 evaluations), "trust" 175 / 102 (median 15 / 122: faster where it converges, lost
+            more in curved valleys, where bound-limited steps keep a gain near 0.6 for hundreds of steps).
         xtol: a row stops when its step bound ("trust") or its accepted scaled step ("nielsen") is below
             xtol |D z| (MINPACK's test).
         ftol: ... or when both the actual and predicted cost reductions are below ftol x cost.
