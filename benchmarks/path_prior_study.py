@@ -116,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     for n in (int(v) for v in a.n_waypoints.split(",")):
         _, probs = validation_set(a.problems, n_waypoints=n)
         for spec in a.run:
-            label, _, path = spec.partition("=")
+            label, _, path = spec.rpartition("=")
             rows.append(study_checkpoint(label, path, probs, n))
             print(json.dumps(rows[-1]), flush=True)
         rows += references(probs, n)
