@@ -44,7 +44,7 @@ def _protocol_list(text: str) -> list[str]:
 def register(sub) -> None:
     from ocon_cli.args import add_dataclass
 
-    from .suite.config import PROTOCOLS, BenchConfig
+    from .suite.config import OPT_IN_PROTOCOLS, PROTOCOLS, BenchConfig
 
     p = sub.add_parser(
         "bench",
@@ -66,7 +66,7 @@ def register(sub) -> None:
         type=_protocol_list,
         default=None,
         metavar="NAME",
-        help=f"protocols to run (space or comma separated), among {', '.join(PROTOCOLS)} (default: all)",
+        help=f"protocols to run (space or comma separated), among {', '.join(PROTOCOLS)} (default: all but the opt-in {', '.join(OPT_IN_PROTOCOLS)})",
     )
     p.add_argument(
         "--n-waypoints",
@@ -106,7 +106,7 @@ def _bench(ns: argparse.Namespace) -> int:
     from ocon_cli.main import CLIError
 
     from . import methods, synthesis
-    from .suite.config import PROTOCOLS
+    from .suite.config import DEFAULT_PROTOCOLS, PROTOCOLS
 
     if ns.list_methods:
         names, why = methods.registry_methods()
@@ -129,7 +129,7 @@ def _bench(ns: argparse.Namespace) -> int:
         for m, label in methods.PATH_REFERENCES.items():
             print(f"  {m:16s} {'reference':14s} {label}")
         return 0
-    protocols = PROTOCOLS if ns.protocols is None else tuple(p for group in ns.protocols for p in group)
+    protocols = DEFAULT_PROTOCOLS if ns.protocols is None else tuple(p for group in ns.protocols for p in group)
     unknown = sorted(set(protocols) - set(PROTOCOLS))
     if unknown:
         raise CLIError(f"unknown protocol(s) {unknown}; valid: {', '.join(PROTOCOLS)}")

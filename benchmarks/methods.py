@@ -15,6 +15,7 @@ import json
 from pathlib import Path
 
 REFERENCE_FAMILY = "reference"
+PEER_FAMILY = "peer"
 
 REFERENCES = {
     "ref:median": "median parameters (training split)",
@@ -44,6 +45,14 @@ design from the problems' own distribution placed on the waypoints' centroid, RM
 axes (what a fit is worth before any search), and LM from random starts."""
 PATH_REFERENCE_RUNS = {"ref:lm-random": ("multistart_lm", {"starts": 1})}
 """Path reference rows that run a registry method with options."""
+
+PEER_ROWS = {
+    "peer:rational-linkages": "rational-linkages' 5-point interpolation (quadratic motion, factorized; GPL-3 peer)",
+}
+"""Peer rows (issue 11): another library's method, run by the bench where it is installed
+(:mod:`benchmarks.peers`; the optional extra ``peers``), never imported by the package."""
+PEER_NOT_INSTALLED = "GPL-3 peer, optional extra `peers`, not installed"
+"""A peer row's message when its library is missing."""
 
 QUICK_SECONDARY_SLOW = ("de",)
 """In --quick, the only global search run outside the main case (the fastest one, as the search representative)."""
@@ -88,8 +97,8 @@ def families() -> tuple[str, ...]:
     try:
         from agents.registry import FAMILIES
     except ImportError:
-        return (REFERENCE_FAMILY,)
-    return (*FAMILIES, REFERENCE_FAMILY)
+        return (PEER_FAMILY, REFERENCE_FAMILY)
+    return (*FAMILIES, PEER_FAMILY, REFERENCE_FAMILY)
 
 
 def base(row: str) -> str:
@@ -104,7 +113,10 @@ def base(row: str) -> str:
 
 
 def family(row: str, task: str = "bennett") -> str:
-    """The row's family (the registry's; "reference" for reference rows; "amortized" for unknown names)."""
+    """The row's family (the registry's; "reference" for reference rows, "peer" for peer rows; "amortized"
+    for unknown names)."""
+    if row in PEER_ROWS:
+        return PEER_FAMILY
     if row.startswith("ref:"):
         return REFERENCE_FAMILY
     m = entry(row, task)

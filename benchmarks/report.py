@@ -59,10 +59,11 @@ and 2 x 17 digits of noise per row were most of the 11 MB the file used to take.
 
 PROBLEM_COLUMNS = ("case", "seed", "problem", "test_row", "phase", "true_a12n", "true_alpha12")
 """problems.csv.gz: one row per case x seed x problem, the problem's truth (full precision)."""
-PATH_CSV_COLUMNS = ("solved", "fit_own", "fit_clean", "n_solutions", "design")
+PATH_CSV_COLUMNS = ("solved", "fit_own", "fit_clean", "fit_default", "sized_budget", "target", "n_solutions", "design")
 """results.csv.gz columns added after :data:`CSV_COLUMNS` when a run has path cases (empty on the paper's
 rows): success by the case's rule, the method's own fit (the ``fit`` column is the bench's re-score),
-the fit against the clean waypoints (path-noisy), distinct solutions returned, and the best design as
+the fit against the clean waypoints (path-noisy), the shared scorer's fit where the row is scored otherwise
+(peers), the budget sized to the wall time (path-shapes), the target's name (path-shapes), distinct solutions returned, and the best design as
 12 space-separated numbers at full precision (``ocon_env.path`` flat form), so anyone can re-score it."""
 PATH_PROBLEM_COLUMNS = ("set_seed", "set_index", "true_design", "truth_fit")
 """problems.csv.gz columns added when a run has path cases: the generated set (its seed) and position the

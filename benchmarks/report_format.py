@@ -13,6 +13,7 @@ FAMILY_COLOURS = {
     "amortized": "tab:blue",
     "RL": "tab:purple",
     "search": "tab:red",
+    "peer": "tab:orange",
     "reference": "tab:gray",
 }
 
@@ -46,7 +47,7 @@ def sorted_rows(rows, task: str = "bennett"):
 def label(r, task: str = "bennett") -> str:
     name = f"`{r['method']}`"
     if task == "path":
-        return methods.PATH_REFERENCES.get(r["method"], name)
+        return methods.PATH_REFERENCES.get(r["method"], methods.PEER_ROWS.get(r["method"], name))
     if r["method"] in methods.REFERENCE_LABELS:
         name += f" ({methods.REFERENCE_LABELS[r['method']]})"
     if r["method"] in methods.REFERENCES:

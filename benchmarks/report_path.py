@@ -38,6 +38,16 @@ def path_cases(cfg: dict) -> list[dict]:
     return [c for c in cfg["cases"] if c.get("task") == "path"]
 
 
+def shape_cases(cfg: dict) -> list[dict]:
+    """The run's path-shapes cases (one per wall time)."""
+    return [c for c in path_cases(cfg) if c["protocol"] == "path-shapes"]
+
+
+def solved_cases(cfg: dict) -> list[dict]:
+    """The path cases with a true design (solved is defined): all but path-shapes."""
+    return [c for c in path_cases(cfg) if c["protocol"] != "path-shapes"]
+
+
 def data_line(cfg: dict) -> str:
     info = cfg.get("path") or {}
     counts = ", ".join(f"{c['key']}" for c in path_cases(cfg))
@@ -74,7 +84,8 @@ def _notes(cfg: dict, summary: list[dict]) -> list[str]:
     skipped = info.get("skipped") or []
     quick = cfg["config"]["mode"] == "quick"
     refs = [r for r in summary if r.get("ratio_ref")]
-    rows_run = cfg.get("path_methods") or []
+    in_cases = {r["method"] for r in summary}
+    rows_run = [m for m in cfg.get("path_methods") or [] if m in in_cases]
     searches = [m for m in methods.path_searches() if m in rows_run]
     slow_others = [m for m in rows_run if m not in searches and methods.tier(m, "path") == "slow"]
     notes = [
@@ -92,7 +103,7 @@ def _notes(cfg: dict, summary: list[dict]) -> list[str]:
         " distribution placed on the waypoints' centroid, RMS radius and principal axes (what a fit is worth before"
         " any search); LM from one random start (`multistart_lm` with starts = 1, no budget).",
     ]
-    if budget is not None:
+    if budget is not None and (searches or slow_others):
         notes.append(
             f"Searches (registry kind 'search': `{'`, `'.join(searches) or '-'}`)"
             + (f" and the other slow rows (`{'`, `'.join(slow_others)}`)" if slow_others else "")
@@ -143,9 +154,9 @@ def _grid(cases: list[dict], summary: list[dict]) -> list[str]:
 def sections(result) -> list[str]:
     """table.md's path part: notes, the grid across path cases, one table per case."""
     cfg = result.config
-    cases = path_cases(cfg)
+    cases = solved_cases(cfg)
     if not cases:
-        return []
+        return shape_sections(result)
     keys = {c["key"] for c in cases}
     summary = [r for r in result.summary if r["case"] in keys]
     lines = ["## Path synthesis (DESIGN.md sections 8 and 10): your points, design and pose unknown", ""]
@@ -170,7 +181,166 @@ def sections(result) -> list[str]:
                 "Median fit against the clean waypoints (the method saw the noisy ones): " + ", ".join(clean) + ".",
                 "",
             ]
+        if c["protocol"] == "path-peer":
+            lines += peer_notes(cfg, rows) + [""]
+    return lines + shape_sections(result)
+
+
+def peer_notes(cfg: dict, rows: list[dict]) -> list[str]:
+    """The path-peer table's note: what the peer is, how it is scored, and the shared scorer's figure."""
+    out = []
+    for peer, desc in methods.PEER_ROWS.items():
+        r = next((r for r in rows if r["method"] == peer), None)
+        installed = ((cfg.get("path") or {}).get("peers") or {}).get(peer, {}).get("installed")
+        if r is None or r.get("error") or not installed:
+            out.append(f"- `{peer}`: {methods.PEER_NOT_INSTALLED} (`pip install -e .[peers]`); no row measured.")
+            continue
+        out.append(
+            f"- `{peer}` ({desc}): called through `benchmarks.peers.peer_rational_linkages`, only where installed (the"
+            " package never imports it). Its fit column is its own dense-sampling fit (up to 262,144 theta1 samples):"
+            " the shared scorer's 64-sample search misjudges some of its designs, whose traced point lies far from the"
+            f" links; the shared scorer's median fit on the same designs, for transparency: {num(r.get('fit_default_median'))}."
+            " Its time is the interpolation, factorization and conversion to our Design (not the import); 5 points leave"
+            " a 2-parameter family of Bennett solutions, and it returns one member."
+        )
+    return out
+
+
+# --- path-shapes ---------------------------------------------------------------------------------------
+
+
+def _shape_targets(cfg: dict) -> list[str]:
+    return list(((cfg.get("path") or {}).get("shapes") or {}).get("targets") or [])
+
+
+def _shape_cells(per_problem, case_key: str, seed) -> dict:
+    """(method, problem) -> per-problem row of a path-shapes case."""
+    return {(r["method"], int(r["problem"])): r for r in per_problem if r["case"] == case_key and r["seed"] == seed}
+
+
+def shape_sections(result) -> list[str]:
+    """table.md's path-shapes section: per target the fit (wall s), and the median over targets, per wall time."""
+    cfg = result.config
+    cases = shape_cases(cfg)
+    if not cases:
+        return []
+    info = (cfg.get("path") or {}).get("shapes") or {}
+    targets = _shape_targets(cfg)
+    seed = cfg["seeds"][0]
+    sized = info.get("sized_rows") or []
+    lines = ["## path-shapes: targets no Bennett linkage traces exactly (best fit at equal wall time)", ""]
+    lines += [
+        f"- Targets: {', '.join(targets)}, {cases[0]['n_waypoints']} points each (`{info.get('source')}`: capital"
+        " letters of DejaVu Sans wrapped onto a cylinder, a helix arc); world frame, free timing. No true design, so"
+        " the measure is each row's fit (RMS distance to the design's curve / rho, the shared scorer) at equal wall"
+        " time per target.",
+        f"- Equal-time rule for `{'`, `'.join(sized)}`: {info.get('sizing')}. The other rows run once with their own"
+        " limits (`oconnet+lm`, LM from one random start) or draw a design (random, placed on the points); their own"
+        " wall time is shown.",
+        "- Cells: fit (wall s of that call). Seed " + str(seed) + "; one call per target and row.",
+        "",
+    ]
+    for c in cases:
+        cells = _shape_cells(result.per_problem, c["key"], seed)
+        rows = [r for r in result.summary if r["case"] == c["key"]]
+        lines += [f"### {c['label']}", ""]
+        header = ["method", "family", *targets, "fit median", "wall s median", "design evals median", "budget"]
+        body = []
+        for r in sorted_rows(rows, "path"):
+            if r.get("error"):
+                body.append(
+                    [label(r, "path"), r["family"], f"error: {short(r['error'], 80)}"] + [""] * (len(header) - 3)
+                )
+                continue
+            row = [label(r, "path"), r["family"]]
+            for k in range(len(targets)):
+                p = cells.get((r["method"], k))
+                if p is None or p.get("fit") is None:
+                    row.append("–")
+                    continue
+                w = p.get("wall_ms")
+                row.append(num(p["fit"]) + ("" if w is None else f" ({num(w / 1e3)} s)"))
+            walls = [cells[(r["method"], k)].get("wall_ms") for k in range(len(targets)) if (r["method"], k) in cells]
+            walls = [w for w in walls if w is not None]
+            row.append(num(r.get("fit_median")))
+            row.append(num(float(np.median(walls)) / 1e3) if walls else "–")
+            row.append(num(r.get("nfev_median"), None, "int"))
+            row.append(
+                f"sized to {c['seconds']:g} s (median {num(r.get('sized_budget_median'), None, 'int')})"
+                if r["method"] in sized
+                else "design only"
+                if r["method"] == "ref:random"
+                else "runs once"
+            )
+            body.append(row)
+        lines += md_table(header, body) + [""]
     return lines
+
+
+def shape_headline(result) -> list[str]:
+    """One line per path-shapes case: the best row by median fit, and `oconnet+lm`'s fit and time."""
+    out = []
+    for c in shape_cases(result.config):
+        rows = [r for r in result.summary if r["case"] == c["key"] and not r.get("error") and r.get("fit_median")]
+        if not rows:
+            continue
+        best = min(rows, key=lambda r: r["fit_median"])
+        prior = next((r for r in rows if r["method"] == TARGET_ROW), None)
+        rand = next((r for r in rows if r["method"] == "ref:random"), None)
+        text = f"- {c['label']}: best median fit {num(best['fit_median'])} (`{best['method']}`)"
+        if prior:
+            text += f"; `{TARGET_ROW}` {num(prior['fit_median'])} in {num(prior.get('ms_median'), kind='ms')} ms"
+        if rand:
+            text += f"; random design {num(rand['fit_median'])}"
+        out.append(text + ".")
+    return out
+
+
+def plot_shapes(result, path: Path) -> Path:
+    """For each target, the best design found (lowest fit over rows and wall times) traced over the cycle,
+    against the target points, in 3D (one panel per target)."""
+    from ocon_env import path as P
+
+    cfg = result.config
+    targets = _shape_targets(cfg)
+    cases = shape_cases(cfg)
+    seed = cfg["seeds"][0]
+    keys = {c["key"]: c for c in cases}
+    probs = result.problem_sets[(cases[0]["key"], seed)]
+    plt = pyplot()
+    fig = plt.figure(figsize=(4.2 * len(targets), 4.4))
+    theta = np.linspace(0.0, 2.0 * np.pi, 721)
+    for k, name in enumerate(targets):
+        ax = fig.add_subplot(1, len(targets), k + 1, projection="3d")
+        w = probs.waypoints[k]
+        best = None
+        for r in result.per_problem:
+            if r["case"] in keys and r["seed"] == seed and int(r["problem"]) == k and r.get("fit") is not None:
+                if r.get("design") and (best is None or r["fit"] < best["fit"]):
+                    best = r
+        ax.scatter(*w.T, color="black", s=14, label="target points", depthshade=False)
+        if best is not None:
+            d = P.Design.from_vector(np.array([float(v) for v in best["design"].split()]))
+            curve = d.trace(theta)
+            ax.plot(*curve.T, color="tab:green", lw=1.3, label="best design's curve")
+            wall = "" if best.get("wall_ms") is None else f", {best['wall_ms'] / 1e3:.2g} s"
+            ax.set_title(f"{name}: {best['method']}\nfit {best['fit']:.3g}{wall} ({best['case']})", fontsize=8)
+            pts = np.vstack([w, curve])
+        else:
+            ax.set_title(f"{name}: no design", fontsize=9)
+            pts = w
+        centre, half = pts.mean(axis=0), 0.5 * np.ptp(w, axis=0).max() * 1.6
+        ax.set_xlim(centre[0] - half, centre[0] + half)
+        ax.set_ylim(centre[1] - half, centre[1] + half)
+        ax.set_zlim(centre[2] - half, centre[2] + half)
+        ax.tick_params(labelsize=6)
+        if k == 0:
+            ax.legend(fontsize=7, loc="upper left")
+    fig.suptitle("path-shapes: each target's best design (lowest fit over rows and wall times) against its points")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
 
 
 def targets(result) -> list[str]:
@@ -221,7 +391,26 @@ def targets(result) -> list[str]:
                     f" against {num(ms, kind='ms')} ms"
                 )
         lines.append(f"- `{TARGET_ROW}` on {c['key']}: " + "; ".join(checks) + ".")
-    return lines
+    return lines + peer_headline(result) + shape_headline(result)
+
+
+def peer_headline(result) -> list[str]:
+    """path-peer: each row's solved fraction, median fit and time, the peer's beside ours (one line)."""
+    out = []
+    for c in path_cases(result.config):
+        if c["protocol"] != "path-peer":
+            continue
+        rows = [r for r in result.summary if r["case"] == c["key"] and not r.get("error")]
+        bits = [
+            f"`{r['method']}` {num(r['solved'], kind='pct')} solved, fit {num(r['fit_median'])},"
+            f" {num(r.get('ms_median'), kind='ms')} ms"
+            for r in sorted_rows(rows, "path")
+            if r["method"] in methods.PEER_ROWS or r["method"] == TARGET_ROW
+        ]
+        if not any(m in {r["method"] for r in rows} for m in methods.PEER_ROWS):
+            bits.append(f"peer: {methods.PEER_NOT_INSTALLED}")
+        out.append(f"- {c['label']} (n = {max((r['n'] for r in rows), default=0)}): " + "; ".join(bits) + ".")
+    return out
 
 
 def counts_note(cfg: dict) -> str:
@@ -239,12 +428,17 @@ def counts_note(cfg: dict) -> str:
 
 
 def figures(result, out: Path) -> list[Path]:
-    cases = path_cases(result.config)
+    cases = solved_cases(result.config)
     seed = result.config["seeds"][0]
-    return [
-        plot_accuracy_time(result.summary, cases, out / "path_accuracy_vs_time.png"),
-        plot_solved_evals(result.per_problem, cases, seed, out / "path_solved_vs_evals.png"),
-    ]
+    files = []
+    if cases:
+        files += [
+            plot_accuracy_time(result.summary, cases, out / "path_accuracy_vs_time.png"),
+            plot_solved_evals(result.per_problem, cases, seed, out / "path_solved_vs_evals.png"),
+        ]
+    if shape_cases(result.config):
+        files.append(plot_shapes(result, out / "path_shapes.png"))
+    return files
 
 
 def _axes(plt, n: int):

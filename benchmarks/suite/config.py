@@ -15,10 +15,15 @@ import numpy as np
 
 BENNETT_PROTOCOLS = ("paper", "random-phase", "free-phase", "noisy")
 """The paper's task: fixed phase, a known random phase, an unknown phase, noisy waypoints."""
-PATH_PROTOCOLS = ("path", "path-noisy", "path-arc", "path-base")
+PATH_PROTOCOLS = ("path", "path-noisy", "path-arc", "path-base", "path-shapes", "path-peer")
 """Path synthesis (DESIGN.md section 10): world frame and free timing at N = 6 and 8; noisy waypoints;
-waypoints on an arc of the cycle; the base frame at N = 3."""
+waypoints on an arc of the cycle; the base frame at N = 3; targets no Bennett traces exactly (letters
+and a helix arc, best fit at equal wall time); N = 5 beside the rational-linkages peer (issue 11)."""
 PROTOCOLS = BENNETT_PROTOCOLS + PATH_PROTOCOLS
+OPT_IN_PROTOCOLS = ("path-shapes", "path-peer")
+"""Protocols run only when asked for (``--protocols``): they would push --quick past its 5 minutes."""
+DEFAULT_PROTOCOLS = tuple(p for p in PROTOCOLS if p not in OPT_IN_PROTOCOLS)
+"""What a run without ``--protocols`` runs."""
 
 
 @dataclass
@@ -27,8 +32,8 @@ class BenchConfig:
 
     mode: str = "quick"
     """'quick' (the default: <= 5 minutes on 2 cores) or 'full' (whole test split, several seeds)."""
-    protocols: tuple[str, ...] = PROTOCOLS
-    """Protocols to run: paper, random-phase, free-phase, noisy (the paper's task); path, path-noisy, path-arc, path-base (path synthesis)."""
+    protocols: tuple[str, ...] = DEFAULT_PROTOCOLS
+    """Protocols to run: paper, random-phase, free-phase, noisy (the paper's task); path, path-noisy, path-arc, path-base (path synthesis); opt-in: path-shapes, path-peer."""
     n_waypoints: tuple[int, ...] = (2, 3, 5)
     """Waypoint counts of the paper's task. quick: the sweep runs on the paper protocol, the other protocols at 3 (or the first given); full: every protocol x every count."""
     noise_levels: tuple[float, ...] = (1e-4, 1e-3, 1e-2)
@@ -65,6 +70,10 @@ class BenchConfig:
     """Path problems for per-problem methods that are not searches (priors, amortized, LM from one random start); default 10 (path N = 6, 8) / 4 (other path cases) in quick, 100 in full."""
     path_slow_problems: int | None = None
     """Path problems for searches (multistart_lm, de, cma, ...); default 3 (path N = 6, 8) / 2 (other path cases, multistart_lm only) in quick, 20 in full."""
+    path_shapes: tuple[str, ...] = ("A", "C", "S", "L", "helix")
+    """path-shapes: the targets (capital letters wrapped on a cylinder, "helix": a helix arc; ``ocon_env.path_shapes``)."""
+    path_shapes_seconds: tuple[float, ...] | None = None
+    """path-shapes: wall time per target each search is sized to; default 1 (quick) or 1 and 10 (full)."""
     path_budget: int | None = None
     """Design-evaluation budget per problem for the path searches; default 2500 (quick) or their own limits (full; 'none')."""
     workers: int = 1
@@ -117,6 +126,12 @@ class BenchConfig:
             v = getattr(self, name)
             if v is not None and v < 0:
                 raise ValueError(f"{name} must be >= 0, got {v}")
+        if not self.path_shapes:
+            raise ValueError("path_shapes must name at least one target")
+        if self.path_shapes_seconds is not None and (
+            not self.path_shapes_seconds or any(not (np.isfinite(x) and x > 0) for x in self.path_shapes_seconds)
+        ):
+            raise ValueError(f"path_shapes_seconds must be positive, got {list(self.path_shapes_seconds)}")
         if self.path_budget is not None and self.path_budget < 1:
             raise ValueError(f"path_budget must be >= 1 design evaluation, got {self.path_budget}")
         if self.threads is not None and self.threads < 1:
@@ -129,6 +144,9 @@ class BenchConfig:
         self.path_n_waypoints = tuple(dict.fromkeys(int(n) for n in self.path_n_waypoints))
         self.path_noise_levels = tuple(float(x) for x in self.path_noise_levels)
         self.path_arc_deg = (float(self.path_arc_deg[0]), float(self.path_arc_deg[1]))
+        self.path_shapes = tuple(dict.fromkeys(str(s) for s in self.path_shapes))
+        if self.path_shapes_seconds is not None:
+            self.path_shapes_seconds = tuple(dict.fromkeys(float(x) for x in self.path_shapes_seconds))
 
     @property
     def n_seeds(self) -> int:
@@ -137,6 +155,13 @@ class BenchConfig:
     @property
     def quick(self) -> bool:
         return self.mode == "quick"
+
+    @property
+    def shapes_seconds(self) -> tuple[float, ...]:
+        """path-shapes: the wall times per target of its cases."""
+        if self.path_shapes_seconds is not None:
+            return self.path_shapes_seconds
+        return (1.0,) if self.quick else (1.0, 10.0)
 
 
 def task_of(protocol: str) -> str:
@@ -153,13 +178,15 @@ class Case:
     """One protocol at one waypoint count (and noise level).
 
     ``main`` marks the case a task's headline table is about (the paper's protocol at N = 3; the path
-    protocol at each of its waypoint counts).
+    protocol at each of its waypoint counts). ``seconds``: path-shapes only, the wall time per target the
+    searches are sized to.
     """
 
     protocol: str
     n_waypoints: int
     noise: float = 0.0
     main: bool = False
+    seconds: float | None = None
 
     @property
     def task(self) -> str:
@@ -168,6 +195,8 @@ class Case:
     @property
     def key(self) -> str:
         k = f"{self.protocol}-n{self.n_waypoints}"
+        if self.seconds is not None:
+            k += f"-{self.seconds:g}s"
         return k + (f"-{self.noise:.0e}" if self.protocol in ("noisy", "path-noisy") else "")
 
     @property
@@ -176,6 +205,8 @@ class Case:
             extra = f", noise {self.noise:g} x size"
         elif self.protocol == "path-noisy":
             extra = f", noise {self.noise:g} rho"
+        elif self.seconds is not None:
+            extra = f", {self.seconds:g} s per target"
         else:
             extra = ""
         return f"{self.protocol}, N = {self.n_waypoints}{extra}"

@@ -10,6 +10,13 @@ a start (``x0``; the LM-from-random-starts reference row measures LM), plus the 
 methods that are not searches (priors, amortized ones, LM from one random start) on
 ``path_medium_problems``; searches on ``path_slow_problems``, with a design-evaluation budget in quick mode
 (``path_budget``). The tables print the counts and the budget.
+
+Opt-in protocols (not in a run without ``--protocols``): ``path-shapes`` runs :data:`SHAPES_ROWS` on
+targets no Bennett linkage traces exactly, one case per wall time of ``BenchConfig.shapes_seconds``; its
+searches get a design-evaluation budget sized in the worker from their own evaluation rate measured
+there, so that each call takes about that time (:func:`.runner.sized_budget`), and the rest run once.
+``path-peer`` runs, at N = 5, the fast rows, the references and the peer rows of
+:data:`benchmarks.methods.PEER_ROWS` (where their library is installed).
 """
 
 from __future__ import annotations
@@ -36,6 +43,20 @@ QUICK_SECONDARY_SEARCH = ("multistart_lm",)
 representative (the strongest search here, and the one issue 11 compares the prior with on arcs)."""
 QUICK_SINGLE_TIMING = 10
 """In --quick, vectorized path rows time this many problems one call each (at most ``single_timing``)."""
+SHAPES_ROWS = (
+    "oconnet+lm",
+    "multistart_lm",
+    "cma",
+    "de",
+    "dual_annealing",
+    "oconnet+cma",
+    "ref:random",
+    "ref:lm-random",
+)
+"""path-shapes rows (issue 11): the prior and every search, a random design placed on the points, LM from
+one random start. No true design, so no ``ref:truth``."""
+PEER_COUNTS = (10, 50)
+"""path-peer problems per row: (--quick, --full); ``path_problems`` overrides both."""
 
 
 def cases(config: BenchConfig) -> list[Case]:
@@ -46,6 +67,8 @@ def cases(config: BenchConfig) -> list[Case]:
             out += [Case(proto, n, main=True) for n in config.path_n_waypoints]
         elif proto == "path-noisy":
             out += [Case(proto, CASE_N[proto], lvl) for lvl in config.path_noise_levels]
+        elif proto == "path-shapes":
+            out += [Case(proto, CASE_N[proto], seconds=t) for t in config.shapes_seconds]
         elif proto in PATH_PROTOCOLS:
             out.append(Case(proto, CASE_N[proto]))
     return out
@@ -72,20 +95,23 @@ class PathProtocol:
     def knows(self, name: str) -> bool:
         """Whether ``name`` is a row of this task (a registry path method or a path reference)."""
         registered, _ = methods_.registry_methods(task="path")
-        return name in methods_.PATH_REFERENCES or methods_.base(name) in registered
+        return name in methods_.PATH_REFERENCES or name in methods_.PEER_ROWS or methods_.base(name) in registered
 
     def valid_names(self) -> list[str]:
         registered, _ = methods_.registry_methods(task="path")
-        return registered + list(methods_.PATH_REFERENCES)
+        return registered + list(methods_.PATH_REFERENCES) + list(methods_.PEER_ROWS)
 
     def rows(self, config: BenchConfig) -> tuple[list[str], str | None]:
         """Registry path methods (or those of ``config.methods`` that are path rows), minus local
-        refinements, then the references; with the reason when ``agents`` cannot be imported."""
+        refinements, then the references (and the peers when path-peer runs); with the reason when ``agents``
+        cannot be imported."""
         registered, why = methods_.registry_methods(task="path")
         wanted = list(registered) if config.methods is None else [m for m in config.methods if self.knows(m)]
-        wanted = [m for m in wanted if not methods_.needs_start(m, "path")]
+        wanted = [m for m in wanted if not methods_.needs_start(m, "path") and m not in methods_.PEER_ROWS]
         if config.references:
             wanted += [r for r in methods_.PATH_REFERENCES if r not in wanted]
+        if "path-peer" in config.protocols:
+            wanted += [p for p in methods_.PEER_ROWS if config.methods is None or p in config.methods]
         return wanted, why
 
     def skipped(self, config: BenchConfig) -> list[str]:
@@ -97,6 +123,16 @@ class PathProtocol:
         return make_path_problems(config, case, seed, n)
 
     def problem_count(self, config: BenchConfig, case: Case, row: str, ctx: dict) -> int:
+        if case.protocol == "path-shapes":
+            return len(config.path_shapes) if row in SHAPES_ROWS else 0
+        peer = row in methods_.PEER_ROWS
+        if case.protocol == "path-peer":
+            if not (peer or row.startswith("ref:") or self.tier(row) == "fast"):
+                return 0
+            own = config.path_problems
+            return max(int(own), 1) if own is not None else PEER_COUNTS[0 if config.quick else 1]
+        if peer:
+            return 0
         t = self.tier(row)
         if t == "slow" and config.quick and not case.main and methods_.base(row) not in QUICK_SECONDARY_SEARCH:
             return 0
@@ -137,7 +173,11 @@ class PathProtocol:
 
     def inputs(self, config: BenchConfig, problems: PathProblems, idx) -> runner.PathInputs:
         return runner.PathInputs(
-            waypoints=problems.waypoints[idx], truth=problems.x[idx], timing=problems.timing, frame=problems.frame
+            waypoints=problems.waypoints[idx],
+            truth=problems.x[idx],
+            timing=problems.timing,
+            frame=problems.frame,
+            seconds=problems.case.seconds,
         )
 
     def empty_result(self, n: int) -> dict:
@@ -173,19 +213,34 @@ class PathProtocol:
 
     def run_info(self, config: BenchConfig, rows: list[dict], ctx: dict) -> dict:
         """Entries of config.json that only this task has."""
+        from ... import peers
         from .problems import CHUNK, generator_config
 
+        generated = [c for c in cases(config) if c.protocol != "path-shapes"]
+        extra = {}
+        if "path-shapes" in config.protocols:
+            extra["shapes"] = dict(
+                targets=list(config.path_shapes),
+                source="ocon_env.path_shapes.shape_targets",
+                seconds=list(config.shapes_seconds),
+                rows=list(SHAPES_ROWS),
+                sized_rows=[m for m in SHAPES_ROWS if runner.is_sized(m)],
+                sizing=runner.SIZING_RULE,
+            )
+        if "path-peer" in config.protocols:
+            extra["peers"] = {p: dict(installed=peers.available()) for p in methods_.PEER_ROWS}
         return dict(
             path=dict(
                 generator="ocon_env.path_data.generate",
                 set_size=CHUNK,
                 generator_configs={
                     c.key: generator_config(config, c, 0).to_dict() | {"seed": "per set (problems.csv.gz)"}
-                    for c in cases(config)
+                    for c in generated
                 },
                 skipped=self.skipped(config),
                 search_budget=config.path_budget or (QUICK_BUDGET if config.quick else None),
                 counts=QUICK_COUNTS if config.quick else FULL_COUNTS,
+                **extra,
             )
         )
 

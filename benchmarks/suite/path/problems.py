@@ -15,7 +15,11 @@ Gaussian draws scaled by each level).
 * ``path-arc``: N = 8 waypoints on an arc of theta1 spanning 90-180 degrees (a designer's points rarely
   go round the whole cycle);
 * ``path-base``: N = 3 waypoints in the base frame (units a12 + a23 = 1; only shape and coupler point
-  unknown): the generated designs' base-frame positions at their own theta1.
+  unknown): the generated designs' base-frame positions at their own theta1;
+* ``path-peer``: N = 5 (the rational-linkages peer's 5-point interpolation beside our methods);
+* ``path-shapes``: not generated: problem i is the i-th target of ``BenchConfig.path_shapes``
+  (:func:`ocon_env.path_shapes.shape_targets`, 20 points each: capital letters wrapped on a cylinder, a
+  helix arc). No Bennett linkage traces them exactly and there is no true design (``x`` is nan).
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ CHUNK = 50
 """Problems per generated set (problem i is in set i // CHUNK)."""
 TIMING = "free"
 """Every path protocol leaves each waypoint's theta1 unknown (DESIGN.md section 10)."""
-CASE_N = {"path-noisy": 8, "path-arc": 8, "path-base": 3}
+CASE_N = {"path-noisy": 8, "path-arc": 8, "path-base": 3, "path-peer": 5, "path-shapes": 20}
 """Waypoint counts of the path protocols other than ``path`` (``BenchConfig.path_n_waypoints``)."""
 
 
@@ -59,6 +63,8 @@ class PathProblems:
     truth_fit: np.ndarray
     set_seed: np.ndarray
     set_index: np.ndarray
+    names: tuple[str, ...] = ()
+    """path-shapes: each problem's target name (empty for generated problems)."""
 
     def __len__(self) -> int:
         return len(self.x)
@@ -96,6 +102,8 @@ def set_seed(seed: int, case: Case, k: int) -> int:
 def make_path_problems(config: BenchConfig, case: Case, seed: int, n: int) -> PathProblems:
     """The first ``n`` problems of ``case`` for run seed ``seed`` (module docstring)."""
     n = max(int(n), 1)
+    if case.protocol == "path-shapes":
+        return shape_problems(config, case, seed)
     parts = []
     for k in range(-(-n // CHUNK)):
         s = set_seed(seed, case, k)
@@ -112,3 +120,25 @@ def make_path_problems(config: BenchConfig, case: Case, seed: int, n: int) -> Pa
     probs = PathProblems(case, seed, x, theta, waypoints, clean, np.zeros(n), seeds, index)
     probs.truth_fit = np.array([probs.fit(x[i], i)[0] for i in range(n)])
     return probs
+
+
+def shape_problems(config: BenchConfig, case: Case, seed: int) -> PathProblems:
+    """path-shapes: the targets of ``config.path_shapes``, one problem each, no true design."""
+    from ocon_env.path_shapes import shape_targets
+
+    targets = shape_targets(names=config.path_shapes, n_points=case.n_waypoints)
+    w = np.stack([targets[k] for k in config.path_shapes]).astype(np.float64)
+    n = len(w)
+    nan = np.full((n, 12), np.nan)
+    return PathProblems(
+        case,
+        seed,
+        nan,
+        np.full(w.shape[:2], np.nan),
+        w,
+        w.copy(),
+        np.full(n, np.nan),
+        np.zeros(n, dtype=np.int64),
+        np.arange(n),
+        names=tuple(config.path_shapes),
+    )

@@ -6,6 +6,10 @@ up to three repeats when short), its first ``single_timing`` problems again one 
 back per problem: the best design as a flat vector (12,) at full precision (the main process re-scores
 it), the method's own fit, evaluations, solutions found, message and wall time. Reference rows: the true
 designs, and random designs placed on the waypoints (see :data:`benchmarks.methods.PATH_REFERENCES`).
+
+path-shapes (a case with ``seconds``): each slow row (the searches and ``oconnet+cma``) gets, per target,
+the budget :func:`sized_budget` measures for that wall time (:data:`SIZING_RULE`); the other rows run once.
+Peer rows (:data:`benchmarks.methods.PEER_ROWS`) call :func:`benchmarks.peers.peer_rational_linkages`.
 """
 
 from __future__ import annotations
@@ -23,6 +27,17 @@ from ..worker import is_method_error
 
 WARMUP_BUDGET = 50
 """Design evaluations of the burn-in call."""
+CALIBRATION_BUDGETS = (200, 800)
+"""path-shapes: the two budgets whose timed calls give a row's overhead and time per evaluation."""
+MAX_SIZED_BUDGET = 5_000_000
+"""path-shapes: a sized budget's ceiling (a method whose calibration calls stop early reads as free)."""
+SIZING_RULE = (
+    "budget sized from the row's own evaluation rate, measured in the same run on the same target: two timed"
+    f" calls at {CALIBRATION_BUDGETS[0]} and {CALIBRATION_BUDGETS[1]} design evaluations give its overhead c and"
+    " seconds per evaluation r (wall = c + r x nfev), and the row then runs once with budget (T - c) / r;"
+    " the wall time reported is that run's own"
+)
+"""How path-shapes gives each search the same wall time (tables and config.json)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -34,9 +49,21 @@ class PathInputs:
     truth: np.ndarray
     timing: str
     frame: str
+    seconds: float | None = None
+    """path-shapes: the wall time per target the slow rows are sized to (None elsewhere)."""
 
 
-FIELDS = dict(design=None, fit_own=np.nan, nfev=0, success=False, n_solutions=0, message="", wall_ms=np.nan)
+FIELDS = dict(
+    design=None,
+    fit_own=np.nan,
+    nfev=0,
+    success=False,
+    n_solutions=0,
+    message="",
+    wall_ms=np.nan,
+    fit_default=np.nan,
+    sized_budget=0,
+)
 """Per-problem result fields of a shard and their value for the problems of a failed shard."""
 
 
@@ -49,7 +76,14 @@ def empty_result(n: int) -> dict:
         n_solutions=[0] * n,
         message=[""] * n,
         wall_ms=[float("nan")] * n,
+        fit_default=[float("nan")] * n,
+        sized_budget=[0] * n,
     )
+
+
+def is_sized(row: str) -> bool:
+    """Whether a path-shapes row gets a budget sized to the wall time (the slow rows: searches, oconnet+cma)."""
+    return methods_.tier(row, "path") == "slow"
 
 
 def _synthesize_path():
@@ -63,12 +97,17 @@ def run_shard(task, out: dict) -> None:
     if task.method in ("ref:truth", "ref:random"):
         _run_design_reference(task, out)
         return
+    if task.method in methods_.PEER_ROWS:
+        _run_peer(task, out)
+        return
     name, opts = methods_.PATH_REFERENCE_RUNS.get(task.method, (methods_.base(task.method), {}))
     _, _, ckpt = task.method.partition("@")
     if ckpt:
         opts = dict(opts, checkpoint=ckpt)
     if task.batched:
         _run_batched(task, out, name, opts)
+    elif task.inputs.seconds is not None and is_sized(task.method):
+        _run_sized(task, out, name, opts)
     else:
         _run_single(task, out, name, opts)
 
@@ -111,6 +150,57 @@ def _run_single(task, out, name, opts) -> None:
         _record(out, j, r)
     if len(failures) == len(W):
         raise RuntimeError(f"every problem of the shard failed; first: {failures[0]}")
+
+
+def sized_budget(call, seconds: float) -> int:
+    """The design-evaluation budget that makes ``call(budget)`` take about ``seconds`` (:data:`SIZING_RULE`).
+
+    ``call(budget)`` runs the method and returns its result (``.nfev``); it is timed here twice."""
+    walls, used = [], []
+    for b in CALIBRATION_BUDGETS:
+        t0 = time.perf_counter()
+        r = call(b)
+        walls.append(time.perf_counter() - t0)
+        used.append(max(int(r.nfev), 1))
+    if used[1] > used[0] and walls[1] > walls[0]:
+        per = (walls[1] - walls[0]) / (used[1] - used[0])
+        overhead = max(walls[0] - per * used[0], 0.0)
+    else:  # stopped early or timing noise: the larger call's mean rate, no overhead
+        per, overhead = walls[1] / used[1], 0.0
+    budget = (seconds - overhead) / max(per, 1e-9)
+    return int(min(max(budget, CALIBRATION_BUDGETS[0]), MAX_SIZED_BUDGET))
+
+
+def _run_sized(task, out, name, opts) -> None:
+    W, seconds = np.asarray(task.inputs.waypoints), float(task.inputs.seconds)
+    _call(task, name, opts, W[0], 0, WARMUP_BUDGET)  # burn-in, not timed
+    for j in range(len(W)):
+        seed = int(task.rng[j])
+        budget = sized_budget(lambda b, w=W[j], s=seed: _call(task, name, opts, w, s, b), seconds)
+        t0 = time.perf_counter()
+        r = _call(task, name, opts, W[j], seed, budget)
+        out["wall_ms"][j] = 1e3 * (time.perf_counter() - t0)
+        out["sized_budget"][j] = budget
+        _record(out, j, r)
+
+
+def _run_peer(task, out) -> None:
+    from ... import peers
+
+    if not peers.available():
+        raise RuntimeError(methods_.PEER_NOT_INSTALLED)
+    import rational_linkages  # noqa: F401 - the import (about 1 s: sympy) is not the peer's per-problem time
+
+    for j, w in enumerate(np.asarray(task.inputs.waypoints)):
+        r = peers.peer_rational_linkages(w)
+        d = r["design"]
+        out["design"][j] = None if d is None else [float(v) for v in d.to_vector()]
+        out["fit_own"][j] = float(r["fit"])
+        out["fit_default"][j] = float(r.get("fit_default", np.nan))
+        out["wall_ms"][j] = 1e3 * float(r["wall_s"])
+        out["success"][j] = bool(np.isfinite(r["fit"]) and r["fit"] <= 1e-9)
+        out["n_solutions"][j] = int(d is not None)
+        out["message"][j] = r["message"] or "quadratic motion through the 5 points, factorized (fit: dense sampling)"
 
 
 def _run_batched(task, out, name, opts) -> None:

@@ -4,12 +4,18 @@
 Solved: fit <= :data:`SUCCESS_FIT` on noise-free waypoints (DESIGN.md section 8); on noisy waypoints,
 fit no worse than the true design's own fit there: fit <= truth fit x (1 + :data:`NOISY_SLACK`) (issue 11's
 target; the least-squares optimum usually lies below the truth's fit).
+
+Peer rows are scored with their own dense-sampling fit (:func:`benchmarks.peers.dense_fit`): the shared
+scorer's 64 samples misjudge some peer designs (a tiny linkage whose traced point is far from its links,
+:mod:`benchmarks.peers`); the shared scorer's fit is kept beside it (``fit_default``). path-shapes has no
+true design: ``solved`` means nothing there, the fit is the measure.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ... import methods as methods_
 from ..aggregate import finite, quantile
 from ..bennett.scoring import NUMERIC as BENNETT_NUMERIC
 from ..config import Case
@@ -30,6 +36,8 @@ PATH_NUMERIC = (
     "ms_median",
     "ms_p90",
     "n_solutions_median",
+    "fit_default_median",
+    "sized_budget_median",
 )
 NUMERIC = BENNETT_NUMERIC + PATH_NUMERIC
 """Aggregate columns averaged over seeds: the paper's task's (None where they do not apply) and the path ones."""
@@ -51,20 +59,28 @@ def score(problems: PathProblems, method: str, res: dict) -> dict:
     fit = np.full(len(idx), np.nan)
     fit_clean = np.full(len(idx), np.nan)
     feasible = np.zeros(len(idx), bool)
+    shared = np.full(len(idx), np.nan)
     for j, i in enumerate(idx):
         d = res["design"][j]
         if d is None or not np.all(np.isfinite(d)):
             continue
-        fit[j], feasible[j] = problems.fit(d, i)
+        shared[j], feasible[j] = problems.fit(d, i)
         if noisy:
             fit_clean[j] = problems.fit(d, i, clean=True)[0]
+    if method in methods_.PEER_ROWS:  # its own dense-sampling fit (module docstring)
+        fit = np.asarray(res["fit_own"], dtype=np.float64).copy()
+        fit[~feasible] = np.nan
+    else:
+        fit = shared
     truth = problems.truth_fit[idx]
     ok = feasible & np.isfinite(fit)
     if noisy:
         solved = ok & (fit <= truth * (1.0 + NOISY_SLACK))
     else:
         solved = ok & (fit <= SUCCESS_FIT)
-    return dict(idx=idx, fit=fit, fit_clean=fit_clean, feasible=feasible, solved=solved, truth_fit=truth)
+    return dict(
+        idx=idx, fit=fit, fit_clean=fit_clean, fit_default=shared, feasible=feasible, solved=solved, truth_fit=truth
+    )
 
 
 def aggregate(case: Case, method: str, per: dict, res: dict, family: str, budget: int | None) -> dict:
@@ -111,6 +127,10 @@ def aggregate(case: Case, method: str, per: dict, res: dict, family: str, budget
     sols = np.asarray(res.get("n_solutions") or [0] * n)
     row["n_solutions_median"] = float(np.median(sols)) if n else None
     row["budget"] = budget
+    row["seconds"] = case.seconds
+    sized = np.asarray(res.get("sized_budget") or [0] * n, dtype=np.float64)
+    row["sized_budget_median"] = float(np.median(sized)) if n and np.any(sized > 0) else None
+    row["fit_default_median"] = quantile(per["fit_default"], 0.5) if method in methods_.PEER_ROWS and n else None
     t = row["ms_batched"] if row["ms_batched"] is not None else row["ms_median"]
     if method in DESIGN_REFERENCES:  # no synthesis happened: no time per problem to compare
         row["ms_batched"] = t = None
@@ -131,6 +151,7 @@ def _vector(x) -> str:
 def per_problem(problems: PathProblems, method: str, per: dict, m: dict, family: str) -> list[dict]:
     """The per-problem rows of one (case, seed, method) for results.csv.gz and problems.csv.gz."""
     out = []
+    names = problems.names
     for j, i in enumerate(per["idx"]):
         out.append(
             dict(
@@ -148,6 +169,9 @@ def per_problem(problems: PathProblems, method: str, per: dict, m: dict, family:
                 solved=bool(per["solved"][j]),
                 fit_own=finite(m["fit_own"][j]),
                 fit_clean=finite(per["fit_clean"][j]),
+                fit_default=finite(per["fit_default"][j]),
+                sized_budget=int(m["sized_budget"][j]),
+                target=names[i] if names else "",
                 n_solutions=int(m["n_solutions"][j]),
                 design=_vector(m["design"][j]),
                 nfev=int(m["nfev"][j]),
