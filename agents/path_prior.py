@@ -155,16 +155,14 @@ def solve_oconnet_lm(
             each = int(max(1, min(each, np.min((cap - nfev[rows]) // keep))))
         order = np.argsort(fit[rows], axis=1, kind="stable")[:, :keep]
         x_in = np.take_along_axis(x[rows], order[..., None], 1)
-        for group in _same_delta(rows, ds):
-            sel = np.searchsorted(rows, group)
-            res = lm_batch(ws[group], x_in[sel], timing=timing, frame=frame, delta=ds[group[0]], max_nfev=each)
-            nfev[group] += res.nfev.sum(axis=1)
-            refined[group] = np.maximum(refined[group], keep)
-            for j, b in enumerate(group):  # the refined candidates replace their starts
-                x[b, order[sel[j]]] = res.x[j]
-                fit[b, order[sel[j]]] = res.fit[j]
-        solved = np.sum(fit <= SUCCESS_FIT, axis=1)
-        done |= solved >= n_solutions if n_solutions > 1 else solved >= 1
+        d_rows = delta if delta is None or np.ndim(delta) == 1 else np.asarray(delta)[rows]
+        res = lm_batch(ws[rows], x_in, timing=timing, frame=frame, delta=d_rows, max_nfev=each)
+        nfev[rows] += res.nfev.sum(axis=1)
+        refined[rows] = np.maximum(refined[rows], keep)
+        for j, b in enumerate(rows):  # the refined candidates replace their starts
+            x[b, order[j]] = res.x[j]
+            fit[b, order[j]] = res.fit[j]
+        done |= np.sum(fit <= SUCCESS_FIT, axis=1) >= n_solutions  # solved candidates (distinct at the end)
     outs = []
     for b in range(len(ws)):
         top = np.argsort(fit[b], kind="stable")
@@ -207,13 +205,6 @@ def _problem_rng(seed: int, w: np.ndarray) -> np.random.Generator:
     import zlib
 
     return np.random.default_rng([seed, zlib.crc32(np.ascontiguousarray(w).tobytes())])
-
-
-def _same_delta(rows: np.ndarray, deltas: list) -> list[np.ndarray]:
-    """Rows grouped so that each lm_batch call gets one delta (None or the same array)."""
-    if all(d is None for d in deltas):
-        return [rows]
-    return [np.array([b]) for b in rows]
 
 
 def path_prior_available(checkpoint: str = DEFAULT_PRIOR) -> bool:
