@@ -19,6 +19,10 @@ steps on theta1, each phase kept within one sample spacing of that start and wra
 the relative RMS fit (RMS distance divided by the RMS radius rho of the waypoints about their
 centroid: scale-free), the phases, the residual vectors and, on request, their analytic Jacobian.
 :func:`fit_one` is the same algorithm for one design in scalar arithmetic (the environment's step).
+On the small batches of a least-squares solver the cost is the count of numpy calls, not their size,
+so :func:`fit` scores a batch with B (N + 10) <= 48 (free or ordered timing) design by design in that
+scalar arithmetic, and larger ones with every per-phase quantity one flat array over the B N phases
+(the per-design constants expanded to it once); the two agree to round-off (tests/test_path.py).
 
 Parameters are not comparable directly: :meth:`Design.reversed`, :meth:`Design.axes_flipped` and
 :func:`equivalent_designs` give the other designs with the identical curve.
@@ -67,19 +71,6 @@ _DUMMY_SHAPE = (0.3, 0.3)  # evaluated in place of an infeasible design (finite,
 # -- rotations -------------------------------------------------------------------------------------
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    """[v]x, shape (..., 3, 3)."""
-    z = np.zeros_like(v[..., 0])
-    return np.stack(
-        [
-            np.stack([z, -v[..., 2], v[..., 1]], -1),
-            np.stack([v[..., 2], z, -v[..., 0]], -1),
-            np.stack([-v[..., 1], v[..., 0], z], -1),
-        ],
-        -2,
-    )
-
-
 def _rot_coeffs(r: np.ndarray):
     """(A, B, C) = (sin t / t, (1 - cos t) / t^2, (t - sin t) / t^3), t = |r|, without cancellation."""
     t2 = np.einsum("...i,...i->...", r, r)
@@ -112,13 +103,6 @@ def rotation_matrix(rotvec) -> np.ndarray:
     out[..., 0, 2], out[..., 2, 0] = br0 * r2 + ar1, br0 * r2 - ar1
     out[..., 1, 2], out[..., 2, 1] = br1 * r2 - ar0, br1 * r2 + ar0
     return out
-
-
-def _right_jacobian(r: np.ndarray) -> np.ndarray:
-    """J_r(r) with exp([r + dr]x) = exp([r]x) exp([J_r dr]x) + O(dr^2), shape (..., 3, 3)."""
-    _, b, c = _rot_coeffs(r)
-    k = _skew(r)
-    return np.eye(3) - b[..., None, None] * k + c[..., None, None] * (k @ k)
 
 
 def quaternion_rotation_vector(quat) -> np.ndarray:
@@ -521,64 +505,57 @@ def equivalent_designs(design: Design) -> list[Design]:
 # -- the curve in closed form ----------------------------------------------------------------------
 
 
-class _Shape:
-    """Per-design constants of the base-frame curve, as (B, 1) columns (module docstring)."""
+class _Rows:
+    """Named rows of one array: ``r.d2`` is ``r.rows[0]`` and so on. Per-design constants and per-phase
+    state live this way so that one fancy index expands or gathers all of them (:meth:`take`): on the
+    small batches of a least-squares solver, the count of numpy calls, not their size, is the cost."""
 
-    def __init__(self, a12, alpha12, q):
-        self.a12 = a12
-        self.a23 = 1.0 - a12
-        self.ca, self.sa = np.cos(alpha12), np.sin(alpha12)
-        ratio = self.a23 / a12 * self.sa
-        b = np.arcsin(np.clip(ratio, -1.0, 1.0))
-        self.cb, self.sb = np.cos(b), np.sin(b)
-        self.d = self.a23 * self.ca - a12 * self.cb
-        self.u0 = q[..., 0:1]
-        self.u1 = self.cb * q[..., 1:2] - self.sb * q[..., 2:3]
-        self.u2 = self.sb * q[..., 1:2] + self.cb * q[..., 2:3]
-        self.big_a = self.a23 + self.u0
-        self.d2 = self.d * self.d
-        self.omd2 = 1.0 - self.d2
-        self.k1 = -self.sa * self.u2  # m = k + M (cos theta2, sin theta2), k = (a12, k1, k2)
-        self.k2 = self.ca * self.u2
-        self.nu2 = self.big_a * self.big_a + self.u1 * self.u1  # |each column of M|^2 (they are orthogonal)
-        u22, a2 = self.u2 * self.u2, a12 * a12
-        self.k0 = self.nu2 + u22 - a2  # |m|^2 = k0 + 2 a12 m0
-        self.kk = self.nu2 + u22 + a2  # scale of |m|^2, for round-off bounds
+    def __init__(self, names: tuple, rows: np.ndarray):
+        self.names, self.rows = names, rows
+        self.__dict__.update(zip(names, rows, strict=True))
 
-    def _map(self, fn) -> _Shape:
-        out = _Shape.__new__(_Shape)
-        out.__dict__ = {k: fn(v) for k, v in self.__dict__.items()}
-        return out
+    def take(self, idx) -> _Rows:
+        """The same rows at columns ``idx`` (an index array, or a mask)."""
+        return _Rows(self.names, self.rows[:, idx])
 
-    def rows(self, sl, dtype=np.float64) -> _Shape:
-        """The constants of some designs (a slice or an index array), in ``dtype``."""
-        return self._map(lambda v: v[sl].astype(dtype, copy=False))
-
-    def take(self, rows) -> _Shape:
-        """The constants of designs ``rows`` as flat (M,) arrays (to broadcast against (M,) phases)."""
-        return self._map(lambda v: v[rows, 0])
-
-    def expanded(self) -> _Shape:
-        """Constants (B, 1, 1), to broadcast against (B, G, N)."""
-        return self._map(lambda v: v[:, :, None])
-
-    def theta2(self, s1, ch, sh):
-        """(cos theta2, sin theta2, 1 / g)."""
-        dsh2 = self.d2 * sh * sh
-        ch2 = ch * ch
-        inv = 1.0 / np.maximum(dsh2 + ch2, _TINY)
-        return (dsh2 - ch2) * inv, self.d * s1 * inv, inv
-
-    def local(self, c2, s2):
-        """(e, f, m0, m1, m2): m = Rz(theta1)^T p."""
-        e = self.big_a * c2 - self.u1 * s2
-        f = self.big_a * s2 + self.u1 * c2
-        return e, f, self.a12 + e, self.ca * f - self.sa * self.u2, self.sa * f + self.ca * self.u2
+    def broadcast(self, extra: int) -> _Rows:
+        """Views with ``extra`` unit axes appended, to broadcast against arrays of that many more dimensions."""
+        return _Rows(self.names, self.rows[(...,) + (None,) * extra])
 
 
-def _split(x: np.ndarray):
-    """Columns of flat designs (B, 12): a12, alpha12 (B, 1), s (B, 1), q (B, 3), R (B, 3, 3), t (B, 3)."""
-    return x[:, 0:1], x[:, 1:2], np.exp(x[:, 2:3]), x[:, 3:6], rotation_matrix(x[:, 6:9]), x[:, 9:12]
+_SHAPE_ROWS = ("d2", "d", "omd2", "big_a", "u1", "a12", "ca", "sa", "k1", "k2", "nu2")  # what a curve point reads
+_SHAPE_ROWS += ("cb", "sb", "u2", "a23", "k0", "kk")
+_N_CURVE = 11  # the first rows: what a curve point and a Newton step read
+_PHASE_ROWS = _SHAPE_ROWS[:_N_CURVE] + ("y0", "y1", "y2", "start")
+
+
+def _shape(a12, alpha12, q) -> _Rows:
+    """Per-design constants of the base-frame curve (module docstring), rows (17, B) from feasible a12,
+    alpha12 (B,) and q (B, 3): m = k + M (cos theta2, sin theta2) with k = (a12, k1, k2) and the columns of M of
+    squared length nu2; |m|^2 = k0 + 2 a12 m0, and kk bounds its round-off."""
+    rows = np.empty((len(_SHAPE_ROWS), len(a12)))
+    d2, d, omd2, big_a, u1, a12_, ca, sa, k1, k2, nu2, cb, sb, u2, a23, k0, kk = rows
+    a12_[...] = a12
+    np.subtract(1.0, a12, out=a23)
+    np.cos(alpha12, out=ca)
+    np.sin(alpha12, out=sa)
+    beta = np.arcsin(a23 / a12 * sa)  # |.| <= 1: the designs are feasible
+    np.cos(beta, out=cb)
+    np.sin(beta, out=sb)
+    np.subtract(a23 * ca, a12 * cb, out=d)
+    q0, q1, q2 = q[:, 0], q[:, 1], q[:, 2]
+    np.subtract(cb * q1, sb * q2, out=u1)
+    np.add(sb * q1, cb * q2, out=u2)
+    np.add(a23, q0, out=big_a)
+    np.multiply(d, d, out=d2)
+    np.subtract(1.0, d2, out=omd2)
+    np.multiply(-sa, u2, out=k1)
+    np.multiply(ca, u2, out=k2)
+    np.add(big_a * big_a, u1 * u1, out=nu2)
+    u22, a2 = u2 * u2, a12 * a12
+    np.subtract(nu2 + u22, a2, out=k0)
+    np.add(nu2 + u22, a2, out=kk)
+    return _Rows(_SHAPE_ROWS, rows)
 
 
 def feasibility(x) -> tuple[np.ndarray, np.ndarray]:
@@ -597,6 +574,15 @@ def feasibility(x) -> tuple[np.ndarray, np.ndarray]:
         inside, np.minimum(np.maximum(ratio - 1.0, 0.0), _EXCESS_CAP), _OUT_OF_DOMAIN + np.abs(a12 - np.clip(a12, 0, 1))
     )
     return excess == 0.0, excess
+
+
+def _all_feasible(x: np.ndarray) -> bool:
+    """Whether every flat design (B, 12) is feasible (:func:`feasibility`'s excess is 0 exactly when
+    0 < a12 < 1 and |(a23/a12) sin alpha12| <= 1), in a few calls."""
+    a12 = x[:, 0]
+    if not ((a12 > 0.0) & (a12 < 1.0)).all():
+        return False
+    return bool((np.abs((1.0 - a12) / a12 * np.sin(x[:, 1])) <= 1.0).all())
 
 
 # -- the scorer ------------------------------------------------------------------------------------
@@ -629,7 +615,8 @@ class PathFit:
 
 
 def waypoint_radius(waypoints) -> np.ndarray:
-    """rho (...): RMS distance of the waypoints (..., N, 3) to their centroid."""
+    """rho (...): RMS distance of the waypoints (..., N, 3) to their centroid (its bits enter the
+    generated problem sets, :mod:`ocon_env.path_data`, whose content hashes are recorded)."""
     w = np.asarray(waypoints, dtype=np.float64)
     d = w - w.mean(axis=-2, keepdims=True)
     return np.sqrt(np.einsum("...ni,...ni->...", d, d) / w.shape[-2])
@@ -682,8 +669,8 @@ def fit(
     n_samples = int(n_samples)
     if n_samples < 4 or newton_steps < 0:
         raise ValueError(f"n_samples must be >= 4 and newton_steps >= 0, got {n_samples}, {newton_steps}")
-    x = as_vectors(designs)
-    w = as_finite("waypoints", waypoints)
+    x = designs if _ready(designs, 12) else as_vectors(designs)
+    w = waypoints if _ready(waypoints, 3) else as_finite("waypoints", waypoints)
     last_dim("waypoints", w, 3)
     if w.ndim < 2:
         raise ValueError(f"waypoints must have shape (..., N, 3), got {w.shape}")
@@ -692,16 +679,20 @@ def fit(
         raise ValueError("ordered timing needs at least 2 waypoints")
     if (delta is not None) != (timing == "timed"):
         raise ValueError("delta (the prescribed theta1 offsets) is required for timing='timed' and only then")
-    try:
-        batch = np.broadcast_shapes(x.shape[:-1], w.shape[:-2])
-    except ValueError:
-        raise ValueError(f"designs {x.shape} and waypoints {w.shape} do not broadcast") from None
+    x_batch, w_batch = x.shape[:-1], w.shape[:-2]
+    if x_batch == w_batch:
+        batch = x_batch
+    else:
+        try:
+            batch = np.broadcast_shapes(x_batch, w_batch)
+        except ValueError:
+            raise ValueError(f"designs {x.shape} and waypoints {w.shape} do not broadcast") from None
     rho = waypoint_radius(w)
-    if np.any(rho <= 0.0):
+    if not (rho > 0.0).all():
         raise ValueError("waypoints must not all coincide (rho = 0): the relative fit is undefined")
-    xb = np.broadcast_to(x, batch + (12,)).reshape(-1, 12)
-    wb = np.broadcast_to(w, batch + (n, 3)).reshape(-1, n, 3)
-    rho = np.broadcast_to(rho, batch).reshape(-1)
+    xb = (x if x_batch == batch else np.broadcast_to(x, batch + (12,))).reshape(-1, 12)
+    wb = (w if w_batch == batch else np.broadcast_to(w, batch + (n, 3))).reshape(-1, n, 3)
+    rho = (rho if w_batch == batch else np.broadcast_to(rho, batch)).reshape(-1)
     if timing == "timed":
         delta = as_finite("delta", delta)
         if delta.shape[-1:] != (n,):
@@ -720,52 +711,75 @@ def fit(
     )
 
 
+def _ready(value, size: int) -> bool:
+    """Whether ``value`` is already a finite float64 array (..., size) (the solvers' case: no conversion)."""
+    return (
+        type(value) is np.ndarray
+        and value.dtype == np.float64
+        and value.ndim > 0
+        and value.shape[-1] == size
+        and bool(np.isfinite(value).all())
+    )
+
+
 _CHUNK = 256  # designs per block of the dense search: its (B, 64, N) temporaries stay in L2
 
 
 def _fit_flat(x, w, rho, timing, frame, delta, want_jac, n_samples, newton_steps) -> dict:
-    """The scorer on flat inputs: x (B, 12), w (B, N, 3), rho (B,)."""
-    feasible, excess = feasibility(x)
-    if not feasible.all():  # evaluate a harmless shape in place of infeasible ones, overwritten below
+    """The scorer on flat inputs: x (B, 12), w (B, N, 3), rho (B,).
+
+    Every per-phase array is flat (M = B N,) and the per-design constants are expanded to it once
+    (:class:`_Rows`): elementwise calls on equal shapes cost a third of broadcast ones on small arrays.
+    """
+    b, n = w.shape[:2]
+    if timing != "timed" and n_samples == N_SAMPLES and newton_steps == NEWTON_STEPS and b * (n + 10) <= _SCALAR_SIZE:
+        return _fit_small(x, w, rho, timing == "ordered", frame, want_jac)
+    feasible = excess = None
+    if not _all_feasible(x):  # evaluate a harmless shape in place of infeasible ones, overwritten below
+        feasible, excess = feasibility(x)
         x = x.copy()
         x[~feasible, 0:2] = _DUMMY_SHAPE
-    a12, alpha12, s, q, rot, t = _split(x)
-    if frame == "base":
-        s = np.ones_like(s)
-        rot = np.broadcast_to(np.eye(3), rot.shape)
-        t = np.zeros_like(t)
-    # waypoints in the base frame, normalized units: y = R^T (w - t) / s (components (B, N), contiguous)
-    rs = rot / s[:, :, None]
-    dw = [w[..., j] - t[:, j : j + 1] for j in range(3)]
-    y = tuple(dw[0] * rs[:, 0, i : i + 1] + dw[1] * rs[:, 1, i : i + 1] + dw[2] * rs[:, 2, i : i + 1] for i in range(3))
-    shape = _Shape(a12, alpha12, q)
+    shape = _shape(x[:, 0], x[:, 1], x[:, 3:6])
+    world = frame == "world"
+    # waypoints in the base frame, normalized units, y = R^T (w - t) / s, with a 1 appended (the dense search's input)
+    y4 = np.empty((b, n, 4))
+    y4[..., 3] = 1.0
+    if world:
+        s = np.exp(x[:, 2])
+        rot, jl = _rotations(x[:, 6:9], want_jac)
+        np.matmul(w - x[:, None, 9:12], rot / s[:, None, None], out=y4[..., :3])
+        sr = rot * s[:, None, None]
+    else:
+        y4[..., :3] = w
+        sr = jl = None
+    ph = np.empty((len(_PHASE_ROWS), b * n))
+    ph[:_N_CURVE].reshape(_N_CURVE, b, n)[...] = shape.rows[:_N_CURVE, :, None]  # each design's, per phase
+    ph[_N_CURVE : _N_CURVE + 3] = y4[..., :3].reshape(-1, 3).T
+    ph = _Rows(_PHASE_ROWS, ph)
     phase = None
     if timing == "timed":
-        theta, phase, p = _timed_phases(shape, np.stack(y, -1), delta, n_samples, newton_steps)
-        p = (p[..., 0], p[..., 1], p[..., 2])
+        theta, phase, pts = _timed_phases(shape, ph, y4, delta, n_samples, newton_steps)
     else:
-        theta, p = _free_phases(shape, y, n_samples, newton_steps, ordered=timing == "ordered")
+        theta, pts = _free_phases(shape, ph, y4, n_samples, newton_steps, ordered=timing == "ordered")
     # residuals in the world: s R (p - y); distances scale by s
-    r = [p[j] - y[j] for j in range(3)]
-    sr = s[:, :, None] * rot
-    residuals = np.empty(theta.shape + (3,))
-    for i in range(3):
-        np.multiply(r[0], sr[:, i, 0:1], out=residuals[..., i])
-        residuals[..., i] += r[1] * sr[:, i, 1:2]
-        residuals[..., i] += r[2] * sr[:, i, 2:3]
-    d2 = np.einsum("bni,bni->bn", residuals, residuals)
-    fit_value = np.sqrt(np.mean(d2, axis=-1)) / rho
-    fit_value = np.where(feasible, fit_value, INFEASIBLE_FIT + excess)
-    out = {"fit": fit_value, "feasible": feasible, "phase": phase}
-    if not feasible.all():
+    r = (pts[:3] - ph.rows[_N_CURVE : _N_CURVE + 3]).T.reshape(b, n, 3)
+    residuals = np.matmul(r, sr.transpose(0, 2, 1)) if world else np.ascontiguousarray(r)
+    sq = residuals * residuals
+    fit_value = np.sqrt(sq.reshape(b, -1).sum(axis=1) / n) / rho
+    theta = theta.reshape(b, n)
+    if feasible is None:
+        feasible = np.ones(b, dtype=bool)
+    else:
         bad = ~feasible
+        fit_value = np.where(feasible, fit_value, INFEASIBLE_FIT + excess)
         theta = np.where(bad[:, None], 0.0, theta)
         residuals = np.where(bad[:, None, None], 0.0, residuals)
         if phase is not None:
-            out["phase"] = np.where(bad, 0.0, phase)
-    out["theta"], out["residuals"] = theta, residuals
+            phase = np.where(bad, 0.0, phase)
+    out = {"fit": fit_value, "feasible": feasible, "phase": phase, "theta": theta, "residuals": residuals}
     if want_jac:
-        jac, jac_theta = _jacobian(shape, theta, s, rot, x[:, 6:9], np.stack(p, -1), frame)
+        jac, jac_theta = _jacobian(shape, n, pts, sr, jl)
+        jac, jac_theta = jac.reshape(b, n, 3, 12), jac_theta.reshape(b, n, 3)
         if not feasible.all():
             jac[~feasible] = 0.0
             jac_theta[~feasible] = 0.0
@@ -773,24 +787,120 @@ def _fit_flat(x, w, rho, timing, frame, delta, want_jac, n_samples, newton_steps
     return out
 
 
+_SCALAR_SIZE = 48
+"""Batches with B (N + 10) at most this (free or ordered timing, the default samples and steps) are scored
+one design at a time in scalar arithmetic (:func:`_fit_one`), where that beats numpy's per-call cost
+(measured: up to 3 designs at N = 3 or 6, 2 at N = 12, 1 at N = 20, with or without the Jacobian)."""
+
+
+def _fit_small(x, w, rho, ordered, frame, want_jac) -> dict:
+    """:func:`_fit_flat` by :func:`_fit_one` per design."""
+    outs = [_fit_one(x[i], w[i], float(rho[i]), ordered, frame, want_jac) for i in range(len(x))]
+    if len(outs) == 1:
+        value, feasible, theta, residuals, jac, jac_theta = outs[0]
+        out = {"fit": np.array([value]), "feasible": np.array([feasible]), "theta": theta[None]}
+        out.update(residuals=residuals[None], jacobian=None if jac is None else jac[None])
+        out["jacobian_theta"] = None if jac is None else jac_theta[None]
+    else:
+        cols = list(zip(*outs, strict=True))
+        out = {"fit": np.array(cols[0]), "feasible": np.array(cols[1]), "theta": np.stack(cols[2])}
+        out["residuals"] = np.stack(cols[3])
+        out["jacobian"] = np.stack(cols[4]) if want_jac else None
+        out["jacobian_theta"] = np.stack(cols[5]) if want_jac else None
+    out["phase"] = None
+    return out
+
+
+_SKEW_AT = np.array([1, 2, 3, 5, 6, 7])  # the off-diagonal entries of a row-major 3 x 3 matrix
+_SKEW_OF = np.array([2, 1, 2, 0, 1, 0])  # [r]x there is sign * r[_SKEW_OF]
+_SKEW_SIGN = np.array([-1.0, 1.0, 1.0, -1.0, -1.0, 1.0])
+
+
+def _rotations(r: np.ndarray, want_jl: bool):
+    """(R, J_l) of rotation vectors r (B, 3): R = I + A [r]x + B [r]x^2 (:func:`rotation_matrix`'s
+    formula) and, when asked, the left Jacobian J_l = R J_r = I + B [r]x + C [r]x^2 (else None), with
+    [r]x^2 = r r^T - |r|^2 I. The coefficients are :func:`_rot_coeffs`' (its series only if some |r| < 0.1)."""
+    t2 = (r * r).sum(axis=1)
+    t = np.sqrt(t2)
+    if (t < 0.1).any():
+        a, b, c = _rot_coeffs(r)
+    else:
+        sin = np.sin(t)
+        a = sin / t
+        half = 0.5 * t
+        b = np.sin(half)
+        b /= half
+        b *= b
+        b *= 0.5
+        c = (t - sin) / (t2 * t) if want_jl else None
+    br = b[:, None] * r
+    rot = br[:, :, None] * r[:, None, :]
+    flat = rot.reshape(-1, 9)
+    flat[:, ::4] += (1.0 - b * t2)[:, None]
+    flat[:, _SKEW_AT] += (a[:, None] * r)[:, _SKEW_OF] * _SKEW_SIGN
+    if not want_jl:
+        return rot, None
+    jl = (c[:, None] * r)[:, :, None] * r[:, None, :]
+    flat = jl.reshape(-1, 9)
+    flat[:, ::4] += (1.0 - c * t2)[:, None]
+    flat[:, _SKEW_AT] += br[:, _SKEW_OF] * _SKEW_SIGN
+    return rot, jl
+
+
 def base_positions(x: np.ndarray, theta: np.ndarray) -> np.ndarray:
     """Base-frame curve points (B, N, 3) of feasible flat designs x (B, 12) at theta (B, N), vectorized
     over per-design coupler points (the closed form of the module docstring; no validation)."""
-    return _positions(_Shape(x[:, 0:1], x[:, 1:2], x[:, 3:6]), theta)
+    theta = np.asarray(theta, dtype=np.float64)
+    pts = _curve(theta, _shape(x[:, 0], x[:, 1], x[:, 3:6]).broadcast(theta.ndim - 1))
+    return np.ascontiguousarray(np.moveaxis(pts[:3], 0, -1))
 
 
-def _trig(theta: np.ndarray):
-    """(cos, sin) of theta and of theta / 2, from two transcendental calls."""
-    ch, sh = np.cos(0.5 * theta), np.sin(0.5 * theta)
-    return ch * ch - sh * sh, 2.0 * sh * ch, ch, sh
+_CURVE_OUT = ("p0", "p1", "p2", "c1", "s1", "c2", "s2", "inv", "e", "f", "m0", "m1")
 
 
-def _positions(shape: _Shape, theta: np.ndarray, trig=None) -> np.ndarray:
-    """Base-frame curve points (..., 3) at phases theta (B, N) (or (B, G, N) with expanded constants)."""
-    c1, s1, ch, sh = _trig(theta) if trig is None else trig
-    c2, s2, _ = shape.theta2(s1, ch, sh)
-    _, _, m0, m1, m2 = shape.local(c2, s2)
-    return np.stack([c1 * m0 - s1 * m1, s1 * m0 + c1 * m1, m2], -1)
+def _curve(theta, c, trig=None) -> np.ndarray:
+    """Base-frame curve points and their intermediates at phases theta, rows (12, ...) named by _CURVE_OUT
+    (p = (p0, p1, p2); m2 = p2), the constants ``c`` broadcasting against theta; in place of theta,
+    ``trig`` = (c1, s1, ch, sh) (the grid's tables) or (ch, sh) (cos and sin of theta1 / 2).
+    g = D^2 sin^2(theta1/2) + cos^2(theta1/2) is at least cos^2(theta1/2) > 1e-33 for every double
+    theta1 (cos is never 0 there): no floor is needed."""
+    shape = np.broadcast_shapes(np.shape(trig[0]) if theta is None else theta.shape, np.shape(c.d))
+    out = np.empty((len(_CURVE_OUT),) + shape)
+    p0, p1, p2, c1, s1, c2, s2, inv, e, f, m0, m1 = out
+    if trig is not None and len(trig) == 4:
+        c1[...], s1[...] = trig[0], trig[1]
+        ch, sh = trig[2], trig[3]
+    else:
+        if trig is None:
+            half = 0.5 * theta
+            ch, sh = np.cos(half), np.sin(half)
+        else:
+            ch, sh = trig
+        np.subtract(ch * ch, sh * sh, out=c1)
+        np.multiply(2.0 * sh, ch, out=s1)
+    chh = ch * ch
+    dsh2 = c.d2 * sh  # (D^2 sh) sh, as base_positions has always rounded it: path_data's bytes depend on it
+    dsh2 *= sh
+    np.add(dsh2, chh, out=inv)
+    np.reciprocal(inv, out=inv)
+    np.subtract(dsh2, chh, out=c2)
+    c2 *= inv
+    np.multiply(c.d, s1, out=s2)
+    s2 *= inv
+    np.multiply(c.big_a, c2, out=e)
+    e -= c.u1 * s2
+    np.multiply(c.big_a, s2, out=f)
+    f += c.u1 * c2
+    np.add(e, c.a12, out=m0)
+    np.multiply(c.ca, f, out=m1)
+    m1 += c.k1
+    np.multiply(c.sa, f, out=p2)
+    p2 += c.k2
+    np.multiply(c1, m0, out=p0)
+    p0 -= s1 * m1
+    np.multiply(s1, m0, out=p1)
+    p1 += c1 * m1
+    return out
 
 
 @dataclass(frozen=True)
@@ -831,85 +941,129 @@ def _grid_features(grid: _Grid) -> tuple[np.ndarray, np.ndarray]:
 
 _GRID_FEATURES: dict = {}
 
+# The sample matrix of a design (:func:`_dense`) from its 12 coefficient numbers
+# v = [al0, al1, al2, al0 a12 | A, ca u1, sa u1, A a12, u1 D, ca A D, sa A D, u1 D a12]: entries
+# (v index, row, feature, factor), rows [y0, y1, y2, 1], features [c1, s1, 1 | inv h] (the 1 adds the
+# constant C = al0 a12 - al2 y2). One nonzero entry per (v, row), so the tables below are exact.
+_WEIGHTS = (
+    (0, 0, 0, -1.0), (0, 1, 1, -1.0), (1, 1, 0, -1.0), (1, 0, 1, 1.0), (2, 2, 2, -1.0), (3, 3, 2, 1.0),
+    (4, 0, 4, 2.0), (4, 1, 5, 2.0), (5, 1, 4, 2.0), (5, 0, 5, -2.0), (6, 2, 3, 2.0), (7, 3, 3, -2.0),
+    (8, 0, 7, 1.0), (8, 1, 8, 1.0), (9, 1, 7, -1.0), (9, 0, 8, 1.0), (10, 2, 6, -1.0), (11, 3, 6, -1.0),
+)  # fmt: skip
+_TABLES: dict = {}
 
-def _sample_coefficients(shape: _Shape, y: tuple):
-    """Coefficients (B, 4, 8) of the per-waypoint feature weights, weights = [y0, y1, y2, 1] @ coef,
-    and the constant C (B, N) of :func:`_dense`.
+
+def _sample_tables(grid: _Grid) -> tuple[np.ndarray, np.ndarray]:
+    """(T_cs (4, 4 G), T_h (8, 4 G)): the design's 4 x G sample matrix is v[:4] @ T_cs + inv * (v[4:] @ T_h)."""
+    g = grid.theta.size
+    if g not in _TABLES:
+        cs, h = _grid_features(grid)
+        feats = np.concatenate([cs, np.ones((1, g)), h])
+        tab = np.zeros((12, 4, g))
+        for v, row, k, factor in _WEIGHTS:
+            tab[v, row] += factor * feats[k]
+        _TABLES[g] = (tab[:4].reshape(4, 4 * g), tab[4:].reshape(8, 4 * g))
+    return _TABLES[g]
+
+
+_GATHER: dict = {}
+
+
+def _gather_offsets(m: int, g: int) -> tuple[np.ndarray, np.ndarray]:
+    """(flat offsets of rows (m, 1), shifts -2 .. 2): the samples k - 2 .. k + 2 of m rows of G samples."""
+    key = (m, g)
+    if key not in _GATHER:
+        if len(_GATHER) > 256:
+            _GATHER.clear()
+        _GATHER[key] = ((np.arange(m) * g)[:, None], np.arange(-2, 3))
+    return _GATHER[key]
+
+
+# The samples k - 2 .. k + 2 -> the curvature, half the slope, and the derivatives q', q'', q''' of the
+# quartic through them, q''''/2, q'''/2 and q''''/6, at k (the interpolant of :func:`_vertex`): one matmul
+_VERTEX = np.array(
+    [
+        [0.0, 1.0, -2.0, 1.0, 0.0],
+        [0.0, 0.5, 0.0, -0.5, 0.0],
+        [1.0 / 12.0, -8.0 / 12.0, 0.0, 8.0 / 12.0, -1.0 / 12.0],
+        [-1.0 / 12.0, 16.0 / 12.0, -30.0 / 12.0, 16.0 / 12.0, -1.0 / 12.0],
+        [-0.5, 1.0, 0.0, -1.0, 0.5],
+        [0.5, -2.0, 3.0, -2.0, 0.5],
+        [-0.25, 0.5, 0.0, -0.5, 0.25],
+        [1.0 / 6.0, -4.0 / 6.0, 1.0, -4.0 / 6.0, 1.0 / 6.0],
+    ]
+).T
+
+
+def _dense(shape: _Rows, y4: np.ndarray, ph: _Rows, n_samples: int, ordered: bool):
+    """Sample index k (M,), offset (cells) of the interpolated minimum, and the bound above which a
+    Newton phase's squared distance is checked against its sample's (M,).
 
     The curve point is m = alpha + beta b1 + gamma b2 in the rotating frame (cos theta2 = 1 - 2 b1,
     sin theta2 = D b2 in m = k + M (cos theta2, sin theta2)), p = Rz(theta1) m, and
     |p - y|^2 - |y|^2 - K0 = 2 (-y.p + a12 m0) = 2 (C + weights . features) with
-    -y.p + a12 m0 = (a12 - y0 c1 - y1 s1) m0 + (y0 s1 - y1 c1) m1 - y2 m2.
-    """
-    y0, y1, y2 = y
-    a12, ca, sa, big_a, u1, d = shape.a12, shape.ca, shape.sa, shape.big_a, shape.u1, shape.d
-    al = (a12 + big_a, ca * u1 + shape.k1, sa * u1 + shape.k2)
-    be = (-2.0 * big_a, -2.0 * ca * u1, -2.0 * sa * u1)
-    ga = (-u1 * d, ca * big_a * d, sa * big_a * d)
-    # columns: [R1, R2] of the features
-    # c1, s1 (from alpha), [P0, P1, P2] (beta), [Q0, Q1, Q2] (gamma), then the constant C
-    coef = np.zeros((len(a12), 4, 8))
-    for lo, v in ((0, al), (2, be), (5, ga)):
-        if lo:
-            coef[:, 2, lo], coef[:, 3, lo] = -v[2][:, 0], (v[0] * a12)[:, 0]
-            lo += 1
-        coef[:, 0, lo], coef[:, 1, lo] = -v[0][:, 0], -v[1][:, 0]
-        coef[:, 0, lo + 1], coef[:, 1, lo + 1] = v[1][:, 0], -v[0][:, 0]
-    return coef, al[0] * a12 - al[2] * y2
-
-
-def _dense(shape: _Shape, y: tuple, n_samples: int, ordered: bool):
-    """Sample index k (B, N), offset (cells) of the interpolated minimum and the estimated squared distance at k.
-
-    The G sample distances of every waypoint are batched matmuls of [y, 1] with the design's
-    coefficients and its 8 sample features (:func:`_sample_coefficients`, :func:`_sample_features`), in blocks of
-    _CHUNK designs; argmin (or the ordered dynamic program), then :func:`_sample_vertex` on k - 2 .. k + 2.
+    -y.p + a12 m0 = (a12 - y0 c1 - y1 s1) m0 + (y0 s1 - y1 c1) m1 - y2 m2 and C = al0 a12 - al2 y2.
+    C and the weights are linear in [y, 1], so the G shifted distances of every waypoint are
+    [y, 1] @ (the design's 4 x G sample matrix), itself two 2-D products with exact tables
+    (:func:`_sample_tables`) in blocks of _CHUNK designs (blocks keep them small: a whole-batch product is
+    15x slower, as BLAS threads it on a busy machine); argmin (or the ordered dynamic program), then the
+    vertex of the interpolant through k - 2 .. k + 2 (:func:`_vertex`).
     """
     grid = _grid(n_samples)
-    b, n = y[0].shape
-    coef, const = _sample_coefficients(shape, y)
-    y4 = np.empty((b, n, 4))
-    y4[..., 0], y4[..., 1], y4[..., 2], y4[..., 3] = y[0], y[1], y[2], 1.0
-    k_best = np.empty((b, n), dtype=np.intp)
-    near = np.empty((b, n, 5))
-    cs, h = _grid_features(grid)
-    # the design's 4 x G sample matrix coef @ features = coef[:2] @ cs + inv * (coef[2:] @ h), two
-    # 2-D products per block (blocks keep them small: a whole-batch product is 15x slower here, as
-    # BLAS threads it on a busy machine), then [y, 1] @ it: the shifted distances (m, N, G)
-    coef_h = np.ascontiguousarray(coef[:, :, 2:])
-    coef_cs = np.ascontiguousarray(coef[:, :, :2])
-    base = (np.arange(min(b, _CHUNK) * n) * n_samples)[:, None]
-    shifts = np.arange(-2, 3)
+    t_cs, t_h = _sample_tables(grid)
+    b, n = y4.shape[:2]
+    a12, big_a, u1, d, ca, sa = shape.a12, shape.big_a, shape.u1, shape.d, shape.ca, shape.sa
+    v = np.empty((12, b))
+    al0, al1, al2, al0a, big_a_, cu, su, aa, ud, cad, sad, uda = v
+    np.add(a12, big_a, out=al0)
+    np.multiply(ca, u1, out=cu)
+    np.add(cu, shape.k1, out=al1)
+    np.multiply(sa, u1, out=su)
+    np.add(su, shape.k2, out=al2)
+    np.multiply(al0, a12, out=al0a)
+    big_a_[...] = big_a
+    np.multiply(big_a, a12, out=aa)
+    np.multiply(u1, d, out=ud)
+    np.multiply(ca * big_a, d, out=cad)
+    np.multiply(sa * big_a, d, out=sad)
+    np.multiply(ud, a12, out=uda)
+    vt = v.T
+    base, shifts = _gather_offsets(min(b, _CHUNK) * n, n_samples)
+    parts = []
     for lo in range(0, b, _CHUNK):
         sl = slice(lo, lo + _CHUNK)
-        d2 = shape.d2[sl]
-        m = len(d2)
-        inv = d2 * grid.sh2  # (m, G)
-        inv += grid.ch2
-        np.maximum(inv, _TINY, out=inv)
+        inv = np.multiply.outer(shape.d2[sl], grid.sh2)  # (m, G)
+        inv += grid.ch2  # >= cos^2(theta1 / 2) > 1e-33 on the grid
         np.reciprocal(inv, out=inv)
-        mat = np.matmul(coef_h[sl].reshape(4 * m, 6), h).reshape(m, 4, n_samples)
+        m = len(inv)
+        mat = np.matmul(vt[sl, 4:], t_h).reshape(m, 4, n_samples)
         mat *= inv[:, None, :]
-        mat += np.matmul(coef_cs[sl].reshape(4 * m, 2), cs).reshape(m, 4, n_samples)
-        sc = np.matmul(y4[sl], mat)
+        mat += np.matmul(vt[sl, :4], t_cs).reshape(m, 4, n_samples)
+        sc = np.matmul(y4[sl], mat)  # (m, N, G): the shifted distances plus C
         k = _ordered_indices(sc) if ordered else np.argmin(sc, axis=-1)
-        k_best[sl] = k
         idx = k.reshape(-1, 1) + shifts
         if n_samples & (n_samples - 1):
             idx %= n_samples
         else:  # a power of two: the wrap is a mask
             idx &= n_samples - 1
         idx += base[: m * n]
-        near[sl] = np.take(sc, idx).reshape(m, n, 5)
-    fm2, fm1, f0, fp1, fp2 = np.moveaxis(near, -1, 0)
-    off = _sample_vertex(fm2, fm1, f0, fp1, fp2)
-    y0, y1, y2 = y
-    d_sample = 2.0 * (f0 + const) + (y0 * y0 + y1 * y1 + y2 * y2) + shape.k0
-    return k_best, off, d_sample
+        parts.append((k.reshape(-1), sc.reshape(-1)[idx]))
+    k, near = parts[0] if len(parts) == 1 else (np.concatenate(p) for p in zip(*parts, strict=True))
+    # the sample's squared distance 2 (f0 + C) + |y|^2 + K0 is exact to a few ulps of |y|^2 + |p|^2 (a
+    # sum of terms of that size): a Newton phase is checked against its sample only where it is not
+    # nearer by far more, lim = that - 1e-12 (1 + |y|^2 + kk)
+    lim = ph.y0 * ph.y0
+    lim += ph.y1 * ph.y1
+    lim += ph.y2 * ph.y2
+    lim *= 1.0 - 1e-12
+    lim += 2.0 * near[:, 2]
+    kc = shape.k0 - 1e-12 * (1.0 + shape.kk)
+    lim += kc if b == 1 else np.repeat(kc, n)
+    return k, _vertex(near), lim
 
 
-def _sample_vertex(fm2, fm1, f0, fp1, fp2):
-    """Offset (in sample cells, |.| <= 1/2) of the minimum near sample k, from the samples k - 2 .. k + 2.
+def _vertex(near: np.ndarray) -> np.ndarray:
+    """Offset (in sample cells, |.| <= 1/2) of the minimum near sample k, from the samples (M, 5) at k - 2 .. k + 2.
 
     The vertex of the parabola through k - 1, k, k + 1 (0 where it opens downward), then one
     Newton step on the quartic through all five (where it is convex): the start then lies about
@@ -917,32 +1071,44 @@ def _sample_vertex(fm2, fm1, f0, fp1, fp2):
     Newton steps on theta1 end in the quadratic regime and 4 % of the phases need a third, not 48 %
     (a second step on the quartic gains nothing measurable).
     """
-    curv = fm1 - 2.0 * f0 + fp1
-    x = 0.5 * (fm1 - fp1) / np.maximum(curv, 1e-30)
-    np.clip(x, -0.5, 0.5, out=x)
-    x = np.where(curv > 0.0, x, 0.0)
     # q(x) = f0 + a x + b x^2 / 2 + c x^3 / 6 + d x^4 / 24 interpolates the five samples
-    a = (fm2 - fp2 + 8.0 * (fp1 - fm1)) / 12.0
-    b = (16.0 * (fm1 + fp1) - 30.0 * f0 - fm2 - fp2) / 12.0
-    c = 0.5 * (fp2 - fm2) + (fm1 - fp1)
-    d = fm2 + fp2 - 4.0 * (fm1 + fp1) + 6.0 * f0
-    qpp = b + x * (c + 0.5 * d * x)
-    qp = a + x * (b + x * (0.5 * c + d * x / 6.0))
+    curv, half_slope, qa, qb, qc, qd2, qc2, qd6 = np.matmul(_VERTEX.T, near.T)  # (8, M): contiguous rows
+    x = np.maximum(curv, 1e-30)
+    np.divide(half_slope, x, out=x)
+    np.minimum(x, 0.5, out=x)
+    np.maximum(x, -0.5, out=x)
+    x[curv <= 0.0] = 0.0
+    qpp = qd2 * x
+    qpp += qc
+    qpp *= x
+    qpp += qb
+    qp = qd6 * x
+    qp += qc2
+    qp *= x
+    qp += qb
+    qp *= x
+    qp += qa
     convex = qpp > 0.0
-    step = qp / np.where(convex, qpp, 1.0)
-    return np.where(convex, np.clip(x - step, -0.5, 0.5), x)
+    qpp[~convex] = 1.0
+    np.divide(qp, qpp, out=qp)
+    np.subtract(x, qp, out=qp)
+    np.minimum(qp, 0.5, out=qp)
+    np.maximum(qp, -0.5, out=qp)
+    return np.where(convex, qp, x)
 
 
-def _newton_sums(sh: _Shape, theta, y0, y1, y2):
-    """(r.p', p'.p' + r.p'', p'.p') at phases theta, r = p - y, derivatives in theta1 (:func:`_newton_terms`).
+def _newton_sums(theta, c: _Rows, out=None):
+    """(r.p', p'.p' + r.p'', p'.p') at phases theta (M,), r = p - y, derivatives in theta1; ``c``: the
+    per-phase rows (_PHASE_ROWS) or constants that broadcast against theta.
 
-    The same quantities in fewer passes: in the rotating frame m = Rz^T p, z = Rz^T y, r = m - z,
-    with m = k + M (cos theta2, sin theta2) (:class:`_Shape`), m_theta2 = (-f, ca e, sa e),
-    J = Rz'(0), t1 = theta2', t2 = theta2'' and w = ca r1 + sa r2:
-    r.p' = r.Jm + t1 r.m_theta2, r.p'' = r.JJm + 2 t1 r.J m_theta2 + t1^2 r.m_theta2theta2 + t2 r.m_theta2,
+    In the rotating frame m = Rz^T p, z = Rz^T y, r = m - z, with m = k + M (cos theta2, sin theta2)
+    (:func:`_shape`), m_theta2 = (-f, ca e, sa e), J = Rz'(0), t1 = theta2', t2 = theta2'' and
+    w = ca r1 + sa r2: r.p' = r.Jm + t1 r.m_theta2,
+    r.p'' = r.JJm + 2 t1 r.J m_theta2 + t1^2 r.m_theta2theta2 + t2 r.m_theta2,
     |p'|^2 = |m0, m1|^2 + 2 t1 (f m1 + ca e m0) + t1^2 (A^2 + u1^2) (e^2 + f^2 = A^2 + u1^2).
-    Constants broadcast against theta: (B, 1) columns with (B, N) phases, or (M,) rows with (M,).
+    ``out``: rows (3, M) to hold the three (timed: summed in one call).
     """
+    y0, y1, y2 = c.y0, c.y1, c.y2
     half = 0.5 * theta
     ch, sn = np.cos(half), np.sin(half)
     chh = ch * ch
@@ -950,27 +1116,26 @@ def _newton_sums(sh: _Shape, theta, y0, y1, y2):
     sc = sn * ch
     c1 = chh - shh
     s1 = 2.0 * sc
-    dsh2 = sh.d2 * shh
-    inv = dsh2 + chh
-    np.maximum(inv, _TINY, out=inv)
+    dsh2 = c.d2 * shh
+    inv = dsh2 + chh  # >= cos^2(theta / 2) > 0 (see _curve)
     np.reciprocal(inv, out=inv)
     c2 = dsh2 - chh
     c2 *= inv
-    t1 = sh.d * inv  # -theta2'
+    t1 = c.d * inv  # -theta2'
     s2 = t1 * s1
     np.negative(t1, out=t1)
-    t2 = sh.omd2 * sc
+    t2 = c.omd2 * sc
     t2 *= inv
     t2 *= t1  # theta2'' = d (d^2 - 1) sh ch / g^2
-    e = sh.big_a * c2
-    e -= sh.u1 * s2
-    f = sh.big_a * s2
-    f += sh.u1 * c2
-    m0 = e + sh.a12
-    m1 = sh.ca * f
-    m1 += sh.k1
-    r2 = sh.sa * f
-    r2 += sh.k2
+    e = c.big_a * c2
+    e -= c.u1 * s2
+    f = c.big_a * s2
+    f += c.u1 * c2
+    m0 = e + c.a12
+    m1 = c.ca * f
+    m1 += c.k1
+    r2 = c.sa * f
+    r2 += c.k2
     r2 -= y2
     r0 = c1 * y0
     r0 += s1 * y1
@@ -978,17 +1143,17 @@ def _newton_sums(sh: _Shape, theta, y0, y1, y2):
     r1 = c1 * y1
     r1 -= s1 * y0
     np.subtract(m1, r1, out=r1)
-    w = sh.ca * r1
-    w += sh.sa * r2
-    cae = sh.ca * e
+    w = c.ca * r1
+    w += c.sa * r2
+    cae = c.ca * e
     b_ = e * w
     b_ -= f * r0  # r.m_theta2
-    grad = r1 * m0
+    grad = np.multiply(r1, m0, out=None if out is None else out[0])
     grad -= r0 * m1
     grad += t1 * b_
     # r.p'' = -(r0 m0 + r1 m1) - 2 t1 (ca e r0 + f r1) - t1^2 (e r0 + f w) + t2 r.m_theta2
     tt = t1 * t1
-    hess = t2 * b_
+    hess = np.multiply(t2, b_, out=None if out is None else out[1])
     hess -= r0 * m0
     hess -= r1 * m1
     x = cae * r0
@@ -999,76 +1164,45 @@ def _newton_sums(sh: _Shape, theta, y0, y1, y2):
     x += f * w
     x *= tt
     hess -= x
-    gn = m0 * m0
+    gn = np.multiply(m0, m0, out=None if out is None else out[2])
     gn += m1 * m1
     x = f * m1
     x += cae * m0
     x *= 2.0 * t1
     gn += x
-    gn += tt * sh.nu2
+    gn += tt * c.nu2
     hess += gn
     return grad, hess, gn
 
 
-def _points(sh: _Shape, theta):
-    """Base-frame curve points (p0, p1, p2) at phases theta (constants broadcast as in :func:`_newton_sums`)."""
-    half = 0.5 * theta
-    ch, sn = np.cos(half), np.sin(half)
-    return _points_trig(sh, ch * ch - sn * sn, 2.0 * sn * ch, ch, sn)
-
-
-def _points_trig(sh: _Shape, c1, s1, ch, sn):
-    chh = ch * ch
-    dsh2 = sh.d2 * (sn * sn)
-    inv = dsh2 + chh
-    np.maximum(inv, _TINY, out=inv)
-    np.reciprocal(inv, out=inv)
-    c2 = dsh2 - chh
-    c2 *= inv
-    s2 = sh.d * s1
-    s2 *= inv
-    e = sh.big_a * c2
-    e -= sh.u1 * s2
-    f = sh.big_a * s2
-    f += sh.u1 * c2
-    m0 = e + sh.a12
-    m1 = sh.ca * f
-    m1 += sh.k1
-    m2 = sh.sa * f
-    m2 += sh.k2
-    p0 = c1 * m0
-    p0 -= s1 * m1
-    p1 = s1 * m0
-    p1 += c1 * m1
-    return p0, p1, m2
-
-
 def _newton_step(grad, hess, gn):
-    """Newton step, or Gauss-Newton where the Hessian is not positive (not at a minimum yet)."""
-    h = np.where(hess > 1e-3 * gn, hess, gn)
+    """grad / h with h the Hessian, or the Gauss-Newton term where the Hessian is not positive (not at a
+    minimum yet); also whether it was the Hessian (a pure Newton step)."""
+    pure = hess > 1e-3 * gn
+    h = np.where(pure, hess, gn)
     np.maximum(h, _TINY, out=h)
-    step = np.divide(grad, h, out=h)
-    return np.negative(step, out=step)
+    return np.divide(grad, h, out=h), pure
 
 
 _POLISH = 6  # extra Newton steps at most, only where the phase has not converged
 _CONVERGED = 1e-12  # rad: a Newton step below this leaves a distance error of ~ |p'| 1e-12
 _PREDICTED = 1e-15  # rad: a predicted next step below this (the round-off of theta, 2 pi eps) is not taken
 _CONTRACTION = 1e-3  # |last step| / |step before| at most, for the prediction to be trusted
-_GATHER = 0.5  # step the whole batch while more phases than this fraction still move
 
 
-def _newton_update(shape, theta, y0, y1, y2, start, cell):
+def _newton_update(c: _Rows, theta, cell):
     """One clipped Newton step: (new theta, |step|, pure) with pure = a Newton (not Gauss-Newton) step
     that the cell did not clip (only such steps converge quadratically)."""
-    grad, hess, gn = _newton_sums(shape, theta, y0, y1, y2)
-    pure = hess > 1e-3 * gn
-    new = theta + _newton_step(grad, hess, gn)
-    new -= start
+    grad, hess, gn = _newton_sums(theta, c)
+    new, pure = _newton_step(grad, hess, gn)
+    np.subtract(theta, new, out=new)
+    new -= c.start
     pure &= np.abs(new) < cell
-    np.clip(new, -cell, cell, out=new)
-    new += start
-    step = np.abs(new - theta)
+    np.minimum(new, cell, out=new)
+    np.maximum(new, -cell, out=new)
+    new += c.start
+    step = new - theta
+    np.abs(step, out=step)
     return new, step, pure
 
 
@@ -1080,196 +1214,196 @@ def _moving(step, prev, pure):
     <= 2e-14 rad, the round-off of evaluating the step; own-waypoint fits stay <= 1.3e-14)."""
     moving = step > _CONVERGED
     if prev is not None:
-        s3 = step * step * step
-        moving &= ~(pure & (step <= _CONTRACTION * prev) & (s3 <= _PREDICTED * prev * prev))
+        s3 = step * step
+        s3 *= step
+        predicted = step <= _CONTRACTION * prev
+        predicted &= s3 <= _PREDICTED * prev * prev
+        predicted &= pure
+        moving &= ~predicted
     return moving
 
 
-def _free_phases(shape: _Shape, y: tuple, n_samples: int, newton_steps: int, ordered: bool):
-    """(theta (B, N) in [0, 2 pi), base-frame points (p0, p1, p2), each (B, N)) nearest each waypoint.
+_SCALAR_POLISH = 8  # phases still moving at most, to finish them in scalar arithmetic (:func:`_newton_one`)
 
-    Dense samples (:func:`_dense`), the vertex of the interpolant through the best sample and its neighbours,
-    then ``newton_steps`` Newton steps on every phase, each phase kept within one sample cell of its
-    start, then up to ``_POLISH`` more for the phases still moving (:func:`_moving`; the whole batch
-    while they are many, gathered once they are few). The sample wins where it is nearer.
-    """
-    y0, y1, y2 = y
-    k, off, d_sample = _dense(shape, y, n_samples, ordered)
-    grid = _grid(n_samples)
-    cell = _TWO_PI / n_samples
-    start = grid.theta[k] + off * cell
-    theta, step, prev, pure, pure_last = start, None, None, None, None
-    for _ in range(newton_steps):
-        theta, new_step, new_pure = _newton_update(shape, theta, y0, y1, y2, start, cell)
+
+def _newton(ph: _Rows, newton_steps: int, cell: float) -> np.ndarray:
+    """Phases (M,) from ``ph.start``: ``newton_steps`` Newton steps on every phase, each phase kept within
+    one sample cell of its start, then up to ``_POLISH`` more on the phases still moving (:func:`_moving`),
+    gathered (all their rows in one call) each time some converge, and the last few finished one by one."""
+    theta = ph.start
+    cur, idx = ph, None
+    step = prev = pure = pure_last = None
+    for i in range(newton_steps + _POLISH):
+        if i >= newton_steps:
+            if step is None:  # newton_steps = 0: the dense result as it is
+                break
+            todo = _moving(step, prev, pure)
+            count = np.count_nonzero(todo)
+            if count == 0:
+                break
+            if count <= _SCALAR_POLISH:  # the last few one by one, in scalar arithmetic
+                sel = np.flatnonzero(todo)
+                at = (sel if idx is None else idx[sel]).tolist()
+                rows = cur.rows[:, sel].T.tolist()
+                th = theta[at].tolist()
+                st, pu, pl = step[sel].tolist(), pure[sel].tolist(), pure_last[sel].tolist()
+                pv = [None] * count if prev is None else prev[sel].tolist()
+                left = newton_steps + _POLISH - i
+                for j, r in enumerate(rows):
+                    c, (y0, y1, y2, start) = r[:_N_CURVE], r[_N_CURVE:]
+                    theta[at[j]] = _newton_one(c, y0, y1, y2, start, cell, th[j], st[j], pv[j], pu[j], pl[j], left, 0)
+                break
+            if count < todo.size:
+                sel = np.flatnonzero(todo)
+                idx = sel if idx is None else idx[sel]
+                cur = cur.take(sel)
+                step, pure_last = step[sel], pure_last[sel]
+        th = cur.start if i == 0 else (theta if idx is None else theta[idx])
+        new, new_step, new_pure = _newton_update(cur, th, cell)
         prev, step = step, new_step
         pure = new_pure if pure_last is None else new_pure & pure_last
         pure_last = new_pure
-    if step is not None:
-        theta = _polish(shape, y, start, theta, step, prev, pure, pure_last, cell)
-    p0, p1, p2 = _points(shape, theta)
-    d = (p0 - y0) ** 2 + (p1 - y1) ** 2 + (p2 - y2) ** 2
-    # the sample's distance from the matmul is exact to a few ulps of |y|^2 + |p|^2 (a sum of
-    # terms of that size); only where Newton is not nearer by far more is the sample recomputed exactly
-    cand = d > d_sample - 1e-12 * (1.0 + y0 * y0 + y1 * y1 + y2 * y2 + shape.kk)
+        if idx is None:
+            theta = new
+        else:
+            theta[idx] = new
+    return theta if theta is not ph.start else theta.copy()
+
+
+def _free_phases(shape: _Rows, ph: _Rows, y4, n_samples: int, newton_steps: int, ordered: bool):
+    """(theta (M,) in [0, 2 pi), the curve rows at theta (:func:`_curve`)) nearest each waypoint.
+
+    Dense samples (:func:`_dense`), the vertex of the interpolant through the best sample and its neighbours,
+    then Newton (:func:`_newton`). The sample wins where it is nearer.
+    """
+    k, off, lim = _dense(shape, y4, ph, n_samples, ordered)
+    grid = _grid(n_samples)
+    cell = _TWO_PI / n_samples
+    np.multiply(off, cell, out=ph.start)
+    ph.start += grid.theta[k]
+    theta = _newton(ph, newton_steps, cell)
+    pts = _curve(theta, ph)
+    r = pts[:3] - ph.rows[_N_CURVE : _N_CURVE + 3]
+    r *= r
+    dist = r.sum(axis=0)
+    cand = dist > lim
     if cand.any():
-        rows, cols = np.nonzero(cand)
-        kc = k[rows, cols]
-        sub = shape.take(rows)
-        q0, q1, q2 = _points_trig(sub, grid.c1[kc], grid.s1[kc], grid.ch[kc], grid.sh[kc])
-        yc0, yc1, yc2 = y0[rows, cols], y1[rows, cols], y2[rows, cols]
-        worse = d[rows, cols] > (q0 - yc0) ** 2 + (q1 - yc1) ** 2 + (q2 - yc2) ** 2
+        idx = np.flatnonzero(cand)
+        kc = k[idx]
+        sub = ph.take(idx)
+        q = _curve(None, sub, trig=(grid.c1[kc], grid.s1[kc], grid.ch[kc], grid.sh[kc]))
+        worse = dist[idx] > (q[0] - sub.y0) ** 2 + (q[1] - sub.y1) ** 2 + (q[2] - sub.y2) ** 2
         if worse.any():
-            r, c = rows[worse], cols[worse]
-            theta = theta.copy()
-            theta[r, c] = grid.theta[kc[worse]]
-            p0[r, c], p1[r, c], p2[r, c] = q0[worse], q1[worse], q2[worse]
-    return np.mod(theta, _TWO_PI), (p0, p1, p2)
-
-
-def _polish(shape, y, start, theta, step, prev, pure, pure_last, cell):
-    """Up to ``_POLISH`` more steps on the phases still moving; ``pure``: the last two steps were pure.
-
-    While most phases move, the whole batch steps (the converged ones keep their value); then the
-    moving ones are gathered once into flat arrays that shrink as phases converge, and scattered back.
-    """
-    y0, y1, y2 = y
-    theta = theta.copy()
-    todo, done = None, 0
-    for done in range(_POLISH):  # noqa: B007  (the count carries on below)
-        todo = _moving(step, prev, pure)
-        if np.count_nonzero(todo) <= _GATHER * todo.size:
-            break
-        new, new_step, new_pure = _newton_update(shape, theta, y0, y1, y2, start, cell)
-        np.copyto(theta, new, where=todo)
-        prev = np.where(todo, step, 0.0)
-        step = np.where(todo, new_step, 0.0)
-        pure = np.where(todo, new_pure & pure_last, pure)
-        pure_last = np.where(todo, new_pure, pure_last)
-    else:
-        return theta
-    rows, cols = np.nonzero(todo)
-    if not len(rows):
-        return theta
-    sub = shape.take(rows)
-    th, st = theta[rows, cols], start[rows, cols]
-    z0, z1, z2 = y0[rows, cols], y1[rows, cols], y2[rows, cols]
-    last, pl = step[rows, cols], pure_last[rows, cols]
-    active = np.arange(len(rows))  # positions in the gathered arrays that still move
-    for _ in range(done, _POLISH):
-        new, new_step, new_pure = _newton_update(sub, th[active], z0, z1, z2, st[active], cell)
-        th[active] = new
-        keep = _moving(new_step, last, new_pure & pl)
-        if not keep.any():
-            break
-        active, last, pl = active[keep], new_step[keep], new_pure[keep]
-        sub = sub._map(lambda v, keep=keep: v[keep])
-        z0, z1, z2 = z0[keep], z1[keep], z2[keep]
-    theta[rows, cols] = th
-    return theta
-
-
-def _newton_terms(shape: _Shape, theta: np.ndarray, y: np.ndarray):
-    """(r.p', p'.p' + r.p'', p'.p') at phases theta (B, N), r = p - y, derivatives in theta1.
-
-    Works in the rotating frame: with m = Rz^T p and z = Rz^T y, r.p' = (m - z).L1 and
-    r.p'' = (m - z).L2, where L1 = J m + m_theta2 theta2', L2 = J J m + 2 J m_theta2 theta2' +
-    m_theta2theta2 theta2'^2 + m_theta2 theta2'' and J = Rz'(0).
-    """
-    c1, s1, ch, sh = _trig(theta)
-    c2, s2, inv = shape.theta2(s1, ch, sh)
-    e, f, m0, m1, m2 = shape.local(c2, s2)
-    d = shape.d
-    t1 = -d * inv  # dtheta2 / dtheta1
-    t2 = d * (shape.d2 - 1.0) * sh * ch * inv * inv  # d2theta2 / dtheta1^2
-    ca, sa = shape.ca, shape.sa
-    y0, y1, y2 = y[..., 0], y[..., 1], y[..., 2]
-    r0 = m0 - (c1 * y0 + s1 * y1)
-    r1 = m1 - (c1 * y1 - s1 * y0)
-    r2 = m2 - y2
-    l10 = -m1 - f * t1
-    l11 = m0 + ca * e * t1
-    l12 = sa * e * t1
-    tt = t1 * t1
-    l20 = -m0 - 2.0 * ca * e * t1 - e * tt - f * t2
-    l21 = -m1 - 2.0 * f * t1 - ca * f * tt + ca * e * t2
-    l22 = sa * (e * t2 - f * tt)
-    grad = r0 * l10 + r1 * l11 + r2 * l12
-    hess = l10 * l10 + l11 * l11 + l12 * l12 + r0 * l20 + r1 * l21 + r2 * l22
-    gn = l10 * l10 + l11 * l11 + l12 * l12
-    return grad, hess, gn
+            j = idx[worse]
+            theta[j] = grid.theta[kc[worse]]
+            pts[:, j] = q[:, worse]
+    return np.mod(theta, _TWO_PI), pts
 
 
 def _ordered_indices(d2: np.ndarray) -> np.ndarray:
-    """Sample indices (B, N) minimizing sum_j d2[j, k_j] over cyclically monotone k (either direction).
+    """Sample indices (B, N) minimizing sum_j d2[:, j, k_j] over cyclically monotone k (either direction).
 
-    Forward: unwrapped k_0 <= k_1 <= ... <= k_{N-1} < k_0 + G; backward: the same on the reversed
-    waypoint order. Dynamic programming over (start, offset) with prefix minima, O(N G^2) per design.
+    Forward: unwrapped k_0 <= k_1 <= ... <= k_{N-1} < k_0 + G. Equivalently some rotation of the
+    waypoint order, r, r + 1, ..., N - 1, 0, ..., r - 1, has non-decreasing k, strictly increasing
+    from waypoint N - 1 to waypoint 0 (the wrap of the unwrapped sequence falls before waypoint r).
+    Backward: the same on the reversed waypoint order. Dynamic programming with prefix minima over
+    all N rotations and both directions at once, O(N^2 G) per design.
     """
     b, n, g = d2.shape
-    best_cost, best_k = None, None
-    for direction in (1, -1):
-        order = np.arange(n) if direction == 1 else np.arange(n)[::-1]
-        idx = (np.arange(g)[:, None] + np.arange(g)[None, :]) % g  # (start, offset) -> sample index
-        costs = []
-        c = np.full((b, g, g), np.inf)
-        c[:, :, 0] = d2[:, order[0], :]
+    pos = (np.arange(n)[:, None] + np.arange(n)) % n  # (rotation, step) -> position in the visiting order
+    dd = np.concatenate([d2, d2[:, ::-1]])  # (2B, N, G): forward, then backward, in visiting order
+    rows = np.arange(2 * b)
+    c = dd[:, pos[:, 0]]  # (2B, rotation, G)
+    costs = [c]
+    for t in range(1, n):
+        pm = np.minimum.accumulate(c, axis=-1)
+        r = n - t  # the rotation whose step t reaches position 0 again: strictly after the last one
+        pm[:, r, 1:] = pm[:, r, :-1].copy()
+        pm[:, r, 0] = np.inf
+        c = dd[:, pos[:, t]] + pm
         costs.append(c)
-        for j in order[1:]:
-            c = d2[:, j, :][:, idx] + np.minimum.accumulate(c, axis=2)
-            costs.append(c)
-        flat = c.reshape(b, -1)
-        arg = np.argmin(flat, axis=1)
-        cost = flat[np.arange(b), arg]
-        start, off = np.divmod(arg, g)
-        ks = np.empty((b, n), dtype=np.intp)
-        for pos in range(n - 1, -1, -1):
-            ks[:, order[pos]] = (start + off) % g
-            if pos:
-                prev = costs[pos - 1][np.arange(b), start]  # (b, g)
-                prev = np.where(np.arange(g)[None, :] <= off[:, None], prev, np.inf)
-                off = np.argmin(prev, axis=1)
-        if best_cost is None:
-            best_cost, best_k = cost, ks
-        else:
-            better = cost < best_cost
-            best_cost = np.where(better, cost, best_cost)
-            best_k = np.where(better[:, None], ks, best_k)
-    return best_k
+    flat = c.reshape(2 * b, -1)
+    arg = np.argmin(flat, axis=1)
+    cost = flat[rows, arg]
+    rot, k = np.divmod(arg, g)
+    visit = np.empty((2 * b, n), dtype=np.intp)  # the sample of each position in the visiting order
+    samples = np.arange(g)
+    for t in range(n - 1, -1, -1):
+        visit[rows, pos[rot, t]] = k
+        if t:
+            last = k - (rot == n - t)  # the predecessor's sample is at most this
+            prev = np.where(samples <= last[:, None], costs[t - 1][rows, rot], np.inf)
+            k = np.argmin(prev, axis=1)
+    better = cost[b:] < cost[:b]  # the backward direction where strictly cheaper
+    return np.where(better[:, None], visit[b:, ::-1], visit[:b])
 
 
-def _timed_phases(shape, y, delta, n_samples, newton_steps):
-    """(theta (B, N) = phase + delta, phase (B,), points (B, N, 3)), the phase minimizing the summed distance."""
+def _timed_phases(shape: _Rows, ph: _Rows, y4, delta, n_samples, newton_steps):
+    """(theta (M,) = phase + delta, phase (B,), the curve rows at theta), the phase minimizing the summed
+    squared distance: dense samples of the phase, the parabola's vertex, then Newton on the phase."""
     grid = _grid(n_samples)
-    b = len(y)
-    th = grid.theta[None, :, None] + delta[:, None, :]  # (B, G, N)
-    p = _positions(shape.expanded(), th)  # (B, G, N, 3)
-    d = np.sum((p - y[:, None]) ** 2, axis=-1).sum(-1)  # (B, G)
+    b, n = delta.shape
+    # the samples theta1 = theta_g + delta_j, (B, N, G), their half-angle cos and sin by the addition rule
+    half = 0.5 * delta
+    cd, sd = np.cos(half)[..., None], np.sin(half)[..., None]
+    ch = grid.ch * cd
+    ch -= grid.sh * sd
+    sh = grid.sh * cd
+    sh += grid.ch * sd
+    dense = _curve(None, shape.broadcast(2), trig=(ch, sh))  # (12, B, N, G)
+    d = (dense[0] - y4[..., 0:1]) ** 2
+    d += (dense[1] - y4[..., 1:2]) ** 2
+    d += (dense[2] - y4[..., 2:3]) ** 2
+    d = np.add.reduce(d, axis=1)  # (B, G)
     kbest = np.argmin(d, axis=1)
-    rows = np.arange(b)
     cell = _TWO_PI / n_samples
-    k3 = np.stack([(kbest - 1) % n_samples, kbest, (kbest + 1) % n_samples], -1)
-    dm, d0, dp = d[rows[:, None], k3].T
+    idx = kbest + np.arange(0, b * n_samples, n_samples)
+    d = d.reshape(-1)
+    d0 = d[idx]
+    dm = d[idx + np.where(kbest == 0, n_samples - 1, -1)]
+    dp = d[idx + np.where(kbest == n_samples - 1, 1 - n_samples, 1)]
     curv = dm - 2.0 * d0 + dp
-    offset = np.where(curv > 0.0, np.clip(0.5 * (dm - dp) / np.maximum(curv, 1e-30), -0.5, 0.5), 0.0)
-    start = grid.theta[kbest] + offset * cell
+    # the parabola's vertex, 0 where it opens downward
+    offset = np.maximum(curv, 1e-30)
+    np.divide(0.5 * (dm - dp), offset, out=offset)
+    np.minimum(offset, 0.5, out=offset)
+    np.maximum(offset, -0.5, out=offset)
+    offset[curv <= 0.0] = 0.0
+    start = offset * cell
+    start += grid.theta[kbest]
     phase = start
+    dflat = delta.reshape(-1)
+    sums = np.empty((3, b * n))
     for i in range(newton_steps + _POLISH):  # the polish steps only while some phase still moves
-        grad, hess, gn = _newton_terms(shape, phase[:, None] + delta, y)
-        new = start + np.clip(phase + _newton_step(grad.sum(1), hess.sum(1), gn.sum(1)) - start, -cell, cell)
+        theta = phase.repeat(n)
+        theta += dflat
+        _newton_sums(theta, ph, out=sums)
+        grad, hess, gn = np.add.reduce(sums.reshape(3, b, n), axis=2)
+        step, _ = _newton_step(grad, hess, gn)
+        new = phase - step
+        new -= start
+        np.minimum(new, cell, out=new)
+        np.maximum(new, -cell, out=new)
+        new += start
         moved = np.abs(new - phase).max()
         phase = new
         if i + 1 >= newton_steps and moved <= _CONVERGED:
             break
-    pts = _positions(shape, phase[:, None] + delta)
-    worse = np.sum((pts - y) ** 2, axis=(-1, -2)) > d0
-    if worse.any():
+    theta = phase.repeat(n)
+    theta += dflat
+    pts = _curve(theta, ph)
+    r = pts[:3] - ph.rows[_N_CURVE : _N_CURVE + 3]
+    r *= r
+    worse = r.reshape(3, b, n).sum(axis=(0, 2)) > d0
+    if worse.any():  # the sample's phase and points
         phase = np.where(worse, grid.theta[kbest], phase)
-        pts = np.where(worse[:, None, None], p[rows, kbest], pts)
+        rows_w = np.flatnonzero(worse)
+        pts.reshape(-1, b, n)[:, rows_w] = dense[:, rows_w, :, kbest[rows_w]].transpose(1, 0, 2)
     phase = np.mod(phase, _TWO_PI)
-    return np.mod(phase[:, None] + delta, _TWO_PI), phase, pts
+    return np.mod(phase.repeat(n) + dflat, _TWO_PI), phase, pts
 
 
-# -- one design, lean (the environment's hot path) ---------------------------------------------------
+# -- one design, lean (the environment's hot path, and fit's for the smallest batches) ----------------
 
 
 def _rotation_one(r0: float, r1: float, r2: float) -> tuple:
@@ -1307,36 +1441,70 @@ def _penalty_one(a12: float, alpha12: float) -> float:
     return min(max(ratio - 1.0, 0.0), _EXCESS_CAP)
 
 
+def _left_jacobian_one(r0: float, r1: float, r2: float) -> tuple:
+    """J_l = I + B [r]x + C [r]x^2 of one rotation vector (:func:`_rotations`), a row-major 9-tuple."""
+    t2 = r0 * r0 + r1 * r1 + r2 * r2
+    t = math.sqrt(t2)
+    if t < 0.1:
+        b = 0.5 * (1 - t2 / 12 * (1 - t2 / 30 * (1 - t2 / 56 * (1 - t2 / 90))))
+        c = (1 - t2 / 20 * (1 - t2 / 42 * (1 - t2 / 72 * (1 - t2 / 110)))) / 6
+    else:
+        half = 0.5 * t
+        b = 0.5 * (math.sin(half) / half) ** 2
+        c = (t - math.sin(t)) / (t2 * t)
+    diag = 1.0 - c * t2
+    cr0, cr1, cr2 = c * r0, c * r1, c * r2
+    br0, br1, br2 = b * r0, b * r1, b * r2
+    return (
+        diag + cr0 * r0,
+        cr0 * r1 - br2,
+        cr0 * r2 + br1,
+        cr1 * r0 + br2,
+        diag + cr1 * r1,
+        cr1 * r2 - br0,
+        cr2 * r0 - br1,
+        cr2 * r1 + br0,
+        diag + cr2 * r2,
+    )
+
+
 def fit_one(x, waypoints, timing: str = "free", frame: str = "world", *, delta=None, rho=None) -> PathFit:
     """:func:`fit` of one flat design (12,) against one waypoint set (N, 3): the same numbers, faster.
 
-    ``timing="free"`` runs a lean single-design path (the dense samples as one small matmul, the Newton
-    steps and the stopping rule of :func:`fit` per waypoint in scalar arithmetic, no re-validation of
-    the design); the other timings call :func:`fit`. Fits agree with :func:`fit` to round-off
-    (tests/test_path.py checks 1e-12 relative over random designs). ``rho`` (the waypoints' RMS
-    radius, :func:`waypoint_radius`) may be passed to skip recomputing it. Inputs are trusted to be
-    finite and of the right shapes (this is the hot path; :func:`fit` validates).
+    ``timing="free"`` and ``"ordered"`` run a lean single-design path (the dense samples as one small
+    matmul, the Newton steps and the stopping rule of :func:`fit` per waypoint in scalar arithmetic, no
+    re-validation of the design; :func:`fit` itself takes it for the smallest batches); ``"timed"`` calls
+    :func:`fit`.
+    Fits agree with :func:`fit`'s vectorized path to round-off (tests/test_path.py checks 1e-12
+    relative over random designs). ``rho`` (the waypoints' RMS radius, :func:`waypoint_radius`) may be
+    passed to skip recomputing it. Inputs are trusted to be finite and of the right shapes (this is
+    the hot path; :func:`fit` validates).
     """
-    if timing != "free" or frame not in FRAMES:
+    w = np.asarray(waypoints, dtype=np.float64)
+    if timing not in ("free", "ordered") or frame not in FRAMES or len(w) < 2:
         kw = {} if delta is None else {"delta": delta}
         return fit(x, waypoints, timing, frame, **kw)
     x = np.asarray(x, dtype=np.float64)
-    w = np.asarray(waypoints, dtype=np.float64)
-    n = len(w)
     rho = float(waypoint_radius(w)) if rho is None else float(rho)
     if not rho > 0.0:
         raise ValueError("waypoints must not all coincide (rho = 0): the relative fit is undefined")
+    value, feasible, theta, residuals, _, _ = _fit_one(x, w, rho, timing == "ordered", frame, False)
+    return PathFit(
+        fit=np.float64(value), feasible=np.bool_(feasible), theta=theta, residuals=residuals, rho=np.float64(rho)
+    )
+
+
+def _fit_one(x: np.ndarray, w: np.ndarray, rho: float, ordered: bool, frame: str, want_jac: bool) -> tuple:
+    """The scorer of one flat design (12,) against waypoints (N, 3), timing free (or ordered), in scalar
+    arithmetic, with the default samples and Newton steps: (fit, feasible, theta (N,), residuals (N, 3),
+    and with ``want_jac`` the Jacobians (N, 3, 12) and (N, 3), else None)."""
+    n = len(w)
     a12, alpha12 = float(x[0]), float(x[1])
     excess = _penalty_one(a12, alpha12)
     if excess != 0.0:
-        return PathFit(
-            fit=np.float64(INFEASIBLE_FIT + excess),
-            feasible=np.bool_(False),
-            theta=np.zeros(n),
-            residuals=np.zeros((n, 3)),
-            rho=np.float64(rho),
-        )
-    # the constants of _Shape, as floats
+        jac = (np.zeros((n, 3, 12)), np.zeros((n, 3))) if want_jac else (None, None)
+        return (INFEASIBLE_FIT + excess, False, np.zeros(n), np.zeros((n, 3))) + jac
+    # the constants of _shape, as floats
     a23 = 1.0 - a12
     ca, sa = math.cos(alpha12), math.sin(alpha12)
     beta = math.asin(min(max(a23 / a12 * sa, -1.0), 1.0))
@@ -1352,15 +1520,16 @@ def fit_one(x, waypoints, timing: str = "free", frame: str = "world", *, delta=N
     nu2 = big_a * big_a + u1 * u1
     k0 = nu2 + u2 * u2 - a12 * a12
     kk = nu2 + u2 * u2 + a12 * a12
+    consts = (d2, d, omd2, big_a, u1, a12, ca, sa, k1, k2, nu2)  # _SHAPE_ROWS[:_N_CURVE]
     if frame == "world":
         s = math.exp(float(x[2]))
-        rot = _rotation_one(float(x[6]), float(x[7]), float(x[8]))
-        t = x[9:12]
+        rv = (float(x[6]), float(x[7]), float(x[8]))
+        rot = _rotation_one(*rv)
+        rot_m = np.array(rot).reshape(3, 3)
+        ys = ((w - x[9:12]) @ (rot_m / s)).tolist()  # y_i = sum_j (w - t)_j R_ji / s
+        sr = [s * v for v in rot]
     else:
-        s, rot, t = 1.0, (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0), np.zeros(3)
-    rot_m = np.array(rot).reshape(3, 3)
-    ys = ((w - t) @ (rot_m / s)).tolist()  # y_i = sum_j (w - t)_j R_ji / s
-    sr = [s * v for v in rot]
+        ys, sr = w.tolist(), None
     # dense samples: the 4 x G sample matrix of _dense, then [y, 1] @ it
     grid = _grid(N_SAMPLES)
     cs, h = _grid_features(grid)
@@ -1382,14 +1551,13 @@ def fit_one(x, waypoints, timing: str = "free", frame: str = "world", *, delta=N
     mat += coef_cs @ cs
     sc = np.array(ys) @ mat[:3]
     sc += mat[3]
-    ks = np.argmin(sc, axis=1).tolist()
+    ks = (_ordered_indices(sc[None])[0] if ordered else np.argmin(sc, axis=1)).tolist()
     scl = sc.tolist()
     g = N_SAMPLES
     mask = g - 1 if not g & (g - 1) else None
     thetas, tabs = grid.theta, (grid.c1, grid.s1, grid.ch, grid.sh)
     cell = _TWO_PI / g
-    cos, sin = math.cos, math.sin
-    theta_out, res, sq = [], [], 0.0
+    theta_out, res, sq, curve = [], [], 0.0, []
     for j in range(n):
         y0, y1, y2 = ys[j]
         kj = ks[j]
@@ -1404,7 +1572,7 @@ def fit_one(x, waypoints, timing: str = "free", frame: str = "world", *, delta=N
                 row[(kj + 1) & mask],
                 row[(kj + 2) & mask],
             )
-        # _sample_vertex
+        # _vertex
         curv = fm1 - 2.0 * f0 + fp1
         xo = 0.0
         if curv > 0.0:
@@ -1420,80 +1588,102 @@ def fit_one(x, waypoints, timing: str = "free", frame: str = "world", *, delta=N
             xo -= qp / qpp
             xo = -0.5 if xo < -0.5 else (0.5 if xo > 0.5 else xo)
         start = float(thetas[kj]) + xo * cell
-        th = start
-        step = prev = None
-        pure = pure_last = True
-        for i in range(NEWTON_STEPS + _POLISH):
-            if i >= NEWTON_STEPS and not _moving_one(step, prev, pure):
-                break
-            # _newton_sums / _newton_update, one phase
-            half = 0.5 * th
-            ch, sn = cos(half), sin(half)
-            chh, shh, scs = ch * ch, sn * sn, sn * ch
-            c1, s1 = chh - shh, 2.0 * scs
-            dsh2 = d2 * shh
-            ginv = 1.0 / (dsh2 + chh)  # >= cos^2(theta / 2) > 0 (no double makes it 0): the floor is moot
-            c2 = (dsh2 - chh) * ginv
-            t1 = d * ginv
-            s2 = t1 * s1
-            t1 = -t1
-            t2 = omd2 * scs * ginv * t1
-            e = big_a * c2 - u1 * s2
-            f = big_a * s2 + u1 * c2
-            m0 = e + a12
-            m1 = ca * f + k1
-            r2 = sa * f + k2 - y2
-            r0 = m0 - (c1 * y0 + s1 * y1)
-            r1 = m1 - (c1 * y1 - s1 * y0)
-            wv = ca * r1 + sa * r2
-            cae = ca * e
-            bm = e * wv - f * r0
-            grad = r1 * m0 - r0 * m1 + t1 * bm
-            tt = t1 * t1
-            t12 = 2.0 * t1
-            hess = t2 * bm - r0 * m0 - r1 * m1 - (cae * r0 + f * r1) * t12 - (e * r0 + f * wv) * tt
-            gn = m0 * m0 + m1 * m1 + (f * m1 + cae * m0) * t12 + tt * nu2
-            hess += gn
-            ok = hess > 1e-3 * gn
-            hh = hess if ok else gn
-            new = th + -(grad / (hh if hh > _TINY else _TINY)) - start
-            if new < -cell:
-                new, ok = -cell, False
-            elif new > cell:
-                new, ok = cell, False
-            elif new == -cell or new == cell:
-                ok = False
-            new += start
-            prev, step = step, abs(new - th)
-            pure, pure_last = ok and pure_last, ok
-            th = new
-        # the curve point (_points_trig) and the sample check of _free_phases
-        p0, p1, p2 = _point_one(th, a12, big_a, u1, ca, sa, k1, k2, d, d2)
+        th = _newton_one(
+            consts, y0, y1, y2, start, cell, start, None, None, True, True, NEWTON_STEPS + _POLISH, NEWTON_STEPS
+        )
+        # the curve point (_curve) and the sample check of _free_phases
+        pt = _point_one(th, consts)
+        p0, p1, p2 = pt[0], pt[1], pt[2]
         dd = (p0 - y0) ** 2 + (p1 - y1) ** 2 + (p2 - y2) ** 2
         yy = y0 * y0 + y1 * y1 + y2 * y2
         if dd > 2.0 * (f0 + (al0 * a12 - al2 * y2)) + yy + k0 - 1e-12 * (1.0 + yy + kk):
             trig = tuple(float(tab[kj]) for tab in tabs)
-            q = _point_one(None, a12, big_a, u1, ca, sa, k1, k2, d, d2, trig)
+            q = _point_one(None, consts, trig)
             if dd > (q[0] - y0) ** 2 + (q[1] - y1) ** 2 + (q[2] - y2) ** 2:
-                th, (p0, p1, p2) = float(thetas[kj]), q
+                th, pt = float(thetas[kj]), q
+                p0, p1, p2 = q[0], q[1], q[2]
         theta_out.append(th % _TWO_PI)
-        # the world residual s R (p - y), as _fit_flat sums it
         r0, r1, r2 = p0 - y0, p1 - y1, p2 - y2
-        e0 = r0 * sr[0] + r1 * sr[1] + r2 * sr[2]
-        e1 = r0 * sr[3] + r1 * sr[4] + r2 * sr[5]
-        e2 = r0 * sr[6] + r1 * sr[7] + r2 * sr[8]
+        if sr is None:
+            e0, e1, e2 = r0, r1, r2
+        else:  # the world residual s R (p - y), as _fit_flat sums it
+            e0 = r0 * sr[0] + r1 * sr[1] + r2 * sr[2]
+            e1 = r0 * sr[3] + r1 * sr[4] + r2 * sr[5]
+            e2 = r0 * sr[6] + r1 * sr[7] + r2 * sr[8]
         res.append((e0, e1, e2))
         sq += e0 * e0 + e1 * e1 + e2 * e2
-    return PathFit(
-        fit=np.float64(math.sqrt(sq / n) / rho),
-        feasible=np.bool_(True),
-        theta=np.array(theta_out),
-        residuals=np.array(res),
-        rho=np.float64(rho),
-    )
+        curve.append(pt)
+    out = (math.sqrt(sq / n) / rho, True, np.array(theta_out), np.array(res))
+    if not want_jac:
+        return out + (None, None)
+    # the Jacobian (_jacobian's formulas): the columns in the base frame per waypoint, then s R once
+    cbs = cb if cb > _COS_MIN else _COS_MIN
+    dba = -(sa / (a12 * a12)) / cbs
+    dbl = (a23 / a12) * ca / cbs
+    a12sb = a12 * sb
+    ndda = (ca + cb) - a12sb * dba
+    nddl = a23 * sa - a12sb * dbl
+    sau, cau = sa * u1, ca * u1
+    jc = (ca, sa, cb, sb, u2, d, dba, dbl, ndda, nddl, sau * dba, cau * dba, sau * dbl, cau * dbl)
+    jc += (ca * cb, sa * sb, sa * cb, ca * sb)
+    world = np.array([_columns_one(pt, jc) for pt in curve]).reshape(n, 3, 7)
+    if sr is None:
+        return out + _assemble(world, None)
+    world = np.matmul(np.array(sr).reshape(3, 3), world)
+    return out + _assemble(world, np.array(_left_jacobian_one(*rv)).reshape(3, 3))
 
 
-_SHIFTS5 = np.arange(-2, 3)
+def _newton_one(c, y0, y1, y2, start, cell, th, step, prev, pure, pure_last, todo, must):
+    """:func:`_newton` on one phase in scalar arithmetic (``c``: its constants, _SHAPE_ROWS[:_N_CURVE]),
+    from the state (th, |last step|, |the one before|, pure, pure_last): up to ``todo`` more steps,
+    the first ``must`` of them always, the others while :func:`_moving` holds. Returns theta."""
+    d2, d, omd2, big_a, u1, a12, ca, sa, k1, k2, nu2 = c
+    cos, sin = math.cos, math.sin
+    for i in range(todo):
+        if i >= must and not _moving_one(step, prev, pure):
+            break
+        # _newton_sums / _newton_update, one phase
+        half = 0.5 * th
+        ch, sn = cos(half), sin(half)
+        chh, shh, scs = ch * ch, sn * sn, sn * ch
+        c1, s1 = chh - shh, 2.0 * scs
+        dsh2 = d2 * shh
+        ginv = 1.0 / (dsh2 + chh)  # >= cos^2(theta / 2) > 0 (no double makes it 0): the floor is moot
+        c2 = (dsh2 - chh) * ginv
+        t1 = d * ginv
+        s2 = t1 * s1
+        t1 = -t1
+        t2 = omd2 * scs * ginv * t1
+        e = big_a * c2 - u1 * s2
+        f = big_a * s2 + u1 * c2
+        m0 = e + a12
+        m1 = ca * f + k1
+        r2 = sa * f + k2 - y2
+        r0 = m0 - (c1 * y0 + s1 * y1)
+        r1 = m1 - (c1 * y1 - s1 * y0)
+        wv = ca * r1 + sa * r2
+        cae = ca * e
+        bm = e * wv - f * r0
+        grad = r1 * m0 - r0 * m1 + t1 * bm
+        tt = t1 * t1
+        t12 = 2.0 * t1
+        hess = t2 * bm - r0 * m0 - r1 * m1 - (cae * r0 + f * r1) * t12 - (e * r0 + f * wv) * tt
+        gn = m0 * m0 + m1 * m1 + (f * m1 + cae * m0) * t12 + tt * nu2
+        hess += gn
+        ok = hess > 1e-3 * gn
+        hh = hess if ok else gn
+        new = th - grad / (hh if hh > _TINY else _TINY) - start
+        if new < -cell:
+            new, ok = -cell, False
+        elif new > cell:
+            new, ok = cell, False
+        elif new == -cell or new == cell:
+            ok = False
+        new += start
+        prev, step = step, abs(new - th)
+        pure, pure_last = ok and pure_last, ok
+        th = new
+    return th
 
 
 def _moving_one(step, prev, pure) -> bool:
@@ -1505,8 +1695,9 @@ def _moving_one(step, prev, pure) -> bool:
     return prev is None or not (pure and step <= _CONTRACTION * prev and step * step * step <= _PREDICTED * prev * prev)
 
 
-def _point_one(th, a12, big_a, u1, ca, sa, k1, k2, d, d2, trig=None):
-    """:func:`_points_trig` of one phase (or of the tables ``trig`` = (c1, s1, ch, sh))."""
+def _point_one(th, c, trig=None) -> tuple:
+    """:func:`_curve` of one phase (or of the tables ``trig`` = (c1, s1, ch, sh)): the 12 values of _CURVE_OUT."""
+    d2, d, _, big_a, u1, a12, ca, sa, k1, k2, _ = c
     if trig is None:
         half = 0.5 * th
         ch, sn = math.cos(half), math.sin(half)
@@ -1515,90 +1706,186 @@ def _point_one(th, a12, big_a, u1, ca, sa, k1, k2, d, d2, trig=None):
         c1, s1, ch, sn = trig
     chh = ch * ch
     dsh2 = d2 * (sn * sn)
-    inv = 1.0 / max(dsh2 + chh, _TINY)
+    inv = 1.0 / (dsh2 + chh)
     c2 = (dsh2 - chh) * inv
     s2 = d * s1 * inv
     e = big_a * c2 - u1 * s2
     f = big_a * s2 + u1 * c2
     m0 = e + a12
     m1 = ca * f + k1
-    return (c1 * m0 - s1 * m1, s1 * m0 + c1 * m1, sa * f + k2)
+    m2 = sa * f + k2
+    return (c1 * m0 - s1 * m1, s1 * m0 + c1 * m1, m2, c1, s1, c2, s2, inv, e, f, m0, m1)
+
+
+def _columns_one(pt: tuple, jc: tuple) -> tuple:
+    """The seven columns of :func:`_jacobian` (a12, alpha12, log s, q0, q1, q2, theta1) at one curve point
+    ``pt`` (:func:`_point_one`), rotated into the base frame: (x of each, y of each, z of each)."""
+    _, _, m2, c1, s1, c2, s2, inv, e, f, m0, m1 = pt
+    ca, sa, cb, sb, u2, d, dba, dbl, ndda, nddl, sua, cua, sul, cul, cacb, sasb, sacb, casb = jc
+    ndth = d * inv
+    en = e * ndth
+    si = s1 * inv
+    u2s2, u2c2 = u2 * s2, u2 * c2
+    ga, gl = si * ndda, si * nddl
+    pa = e * ga - s2 - u2c2 * dba
+    pl = e * gl - u2c2 * dbl
+    c2cb, c2sb = c2 * cb, c2 * sb
+    xa, ya = 1.0 - c2 - f * ga + u2s2 * dba, ca * pa - sua
+    xl, yl = u2s2 * dbl - f * gl, ca * pl - m2 - sul
+    x1, y1 = -s2 * cb, ca * c2cb - sasb
+    x2, y2 = s2 * sb, -ca * c2sb - sacb
+    xt, yt = f * ndth - m1, m0 - ca * en
+    y0 = ca * s2
+    return (
+        c1 * xa - s1 * ya, c1 * xl - s1 * yl, c1 * m0 - s1 * m1, c1 * c2 - s1 * y0,
+        c1 * x1 - s1 * y1, c1 * x2 - s1 * y2, c1 * xt - s1 * yt,
+        s1 * xa + c1 * ya, s1 * xl + c1 * yl, s1 * m0 + c1 * m1, s1 * c2 + c1 * y0,
+        s1 * x1 + c1 * y1, s1 * x2 + c1 * y2, s1 * xt + c1 * yt,
+        sa * pa + cua, sa * pl + m1 + cul, m2, sa * s2, sa * c2cb + casb, cacb - sa * c2sb, -sa * en,
+    )  # fmt: skip
 
 
 # -- the Jacobian ----------------------------------------------------------------------------------
 
+_JAC_ROWS = ("ca", "sa", "cb", "sb", "u2", "d", "nsa", "nca", "ncb", "dba", "dbl", "ndda", "nddl")
+_JAC_ROWS += ("sua", "cua", "sul", "cul", "cacb", "sasb", "sacb", "casb")
+_JAC_FROM_SHAPE = [_SHAPE_ROWS.index(k) for k in _JAC_ROWS[:6]]
+_DIAG3 = [0, 1, 2]
+_EYE3 = np.eye(3)
+_EYES = np.broadcast_to(_EYE3, (1 << 40, 3, 3))  # s R of the base frame, for any count of phases
 
-def _jacobian(shape: _Shape, theta, s, rot, rotvec, p, frame):
-    """d residual / d x (B, N, 3, 12) and d residual_j / d theta_j (B, N, 3), world frame.
+
+def _jacobian(shape: _Rows, n: int, pts: np.ndarray, sr, jl):
+    """d residual / d x (M, 3, 12) and d residual_j / d theta_j (M, 3), world frame, from the curve rows
+    at the phases (:func:`_curve`) of N = ``n`` per design; sr = s R and jl = J_l = R J_r (B, 3, 3), None
+    in the base frame.
 
     Base-frame partials of p = Rz(theta1) m(theta2(theta1, D), a12, alpha12, alpha23, q), with
     D = a23 cos alpha12 - a12 cos alpha23 and alpha23 = asin((a23/a12) sin alpha12), then
-    w = s R p + t: dw/dlog s = s R p, dw/dr = -s R [p]x J_r(r), dw/dt = I.
+    w = s R p + t: dw/dlog s = s R p = v, dw/dr = -s R [p]x J_r(r) = -[v]x J_l (R [p]x = [R p]x R),
+    dw/dt = I. The columns are formed in the rotating frame, then one 3 x 3 product per phase with
+    G = s R Rz(theta1) takes all seven (five design columns, v and d/dtheta1) into the world.
     """
-    c1, s1, ch, sh = _trig(theta)
-    c2, s2, inv = shape.theta2(s1, ch, sh)
-    e, f, m0, m1, m2 = shape.local(c2, s2)
-    ca, sa, cb, sb = shape.ca, shape.sa, shape.cb, shape.sb
-    a12, a23, u1, u2 = shape.a12, shape.a23, shape.u1, shape.u2
+    ca, sa, cb, sb, a12, a23, u1 = shape.ca, shape.sa, shape.cb, shape.sb, shape.a12, shape.a23, shape.u1
+    k = np.empty((len(_JAC_ROWS), len(a12)))
+    k[:6] = shape.rows[_JAC_FROM_SHAPE]
+    _, _, _, _, _, _, nsa, nca, ncb, dba, dbl, ndda, nddl, sua, cua, sul, cul, cacb, sasb, sacb, casb = k
+    np.negative(sa, out=nsa)
+    np.negative(ca, out=nca)
+    np.negative(cb, out=ncb)
     cbs = np.maximum(cb, _COS_MIN)
-    db_da = -(sa / (a12 * a12)) / cbs  # d alpha23 / d a12
-    db_dal = (a23 / a12) * ca / cbs  # d alpha23 / d alpha12
-    dd_da = -ca - cb + a12 * sb * db_da
-    dd_dal = -a23 * sa + a12 * sb * db_dal
-    dth2_dd = -s1 * inv  # d theta2 / d D
-    zero = np.zeros_like(m0)
-    m_t2 = (-f, ca * e, sa * e)
-    m_a = (1.0 - c2, -ca * s2, -sa * s2)
-    m_al = (zero, -m2, m1)
-    m_b = (u2 * s2, -ca * u2 * c2 - sa * u1, -sa * u2 * c2 + ca * u1)
-    dth = -shape.d * inv
-    cols = [
-        (-m1 + m_t2[0] * dth, m0 + m_t2[1] * dth, m_t2[2] * dth),  # d/dtheta1 (J m + m_theta2 theta2')
-        tuple(m_a[i] + m_t2[i] * dth2_dd * dd_da + m_b[i] * db_da for i in range(3)),
-        tuple(m_al[i] + m_t2[i] * dth2_dd * dd_dal + m_b[i] * db_dal for i in range(3)),
-        (c2, ca * s2, sa * s2),  # d m / d u0, then d u / d q = Rx(alpha23)
-        (-s2, ca * c2, sa * c2),
-        (zero, -sa + zero, ca + zero),
-    ]
-    b, n = theta.shape
-    loc = np.empty((b, 3, 6, n))  # (design, xyz, column, waypoint) in the rotating frame
-    for c, col in enumerate(cols[:3]):
-        for i in range(3):
-            loc[:, i, c] = col[i]
-    # d m / d q = (d m / d u) Rx(alpha23): u = Rx(alpha23) q
-    du0, du1, du2 = cols[3:]
-    for i in range(3):
-        loc[:, i, 3] = du0[i]
-        loc[:, i, 4] = du1[i] * cb + du2[i] * sb
-        loc[:, i, 5] = du2[i] * cb - du1[i] * sb
-    # rotate by Rz(theta1) into the base frame, then by s R into the world: one matmul per design
+    np.divide(-(sa / (a12 * a12)), cbs, out=dba)  # d alpha23 / d a12
+    np.divide((a23 / a12) * ca, cbs, out=dbl)  # d alpha23 / d alpha12
+    a12sb = a12 * sb
+    np.subtract(ca + cb, a12sb * dba, out=ndda)  # -dD / d a12
+    np.subtract(a23 * sa, a12sb * dbl, out=nddl)  # -dD / d alpha12
+    sau, cau = sa * u1, ca * u1
+    np.multiply(sau, dba, out=sua)
+    np.multiply(cau, dba, out=cua)
+    np.multiply(sau, dbl, out=sul)
+    np.multiply(cau, dbl, out=cul)
+    np.multiply(ca, cb, out=cacb)
+    np.multiply(sa, sb, out=sasb)
+    np.multiply(sa, cb, out=sacb)
+    np.multiply(ca, sb, out=casb)
+    b = len(a12)
+    m = b * n
+    ke = np.empty((len(_JAC_ROWS), m))
+    ke.reshape(len(_JAC_ROWS), b, n)[...] = k[:, :, None]
+    c = _Rows(_JAC_ROWS, ke)
+    _, _, m2, c1, s1, c2, s2, inv, e, f, m0, m1 = pts
+    # (xyz, column, phase) in the rotating frame; columns a12, alpha12, log s, q0, q1, q2, theta1
+    loc = np.empty((3, 7, m))
+    (xa, xl, _, x0, x1, x2, xt), (ya, yl, _, y0, y1, y2, yt), (za, zl, _, z0, z1, z2, zt) = loc
+    # d/dtheta1 = J m + m_theta2 theta2', m_theta2 = (-f, ca e, sa e), theta2' = -D inv
+    ndth = c.d * inv
+    np.multiply(f, ndth, out=xt)
+    xt -= m1
+    en = e * ndth
+    np.multiply(c.ca, en, out=yt)
+    np.subtract(m0, yt, out=yt)
+    np.multiply(c.nsa, en, out=zt)
+    # d/da12 = m_a + m_theta2 (dtheta2/dD) (dD/da12) + m_b dalpha23/da12, dtheta2/dD = -s1 inv, with
+    # m_a = (1 - c2, -ca s2, -sa s2) and m_b = (u2 s2, -ca u2 c2 - sa u1, -sa u2 c2 + ca u1); d/dalpha12
+    # the same with m_al = (0, -m2, m1) for m_a
+    si = s1 * inv
+    u2s2 = c.u2 * s2
+    u2c2 = c.u2 * c2
+    ga = si * c.ndda
+    np.subtract(1.0, c2, out=xa)
+    xa -= f * ga
+    xa += u2s2 * c.dba
+    pa = e * ga
+    pa -= s2
+    pa -= u2c2 * c.dba
+    np.multiply(c.ca, pa, out=ya)
+    ya -= c.sua
+    np.multiply(c.sa, pa, out=za)
+    za += c.cua
+    gl = si * c.nddl
+    np.multiply(u2s2, c.dbl, out=xl)
+    xl -= f * gl
+    pl = e * gl
+    pl -= u2c2 * c.dbl
+    np.multiply(c.ca, pl, out=yl)
+    yl -= m2
+    yl -= c.sul
+    np.multiply(c.sa, pl, out=zl)
+    zl += m1
+    zl += c.cul
+    # d/dq = (d m / d u) Rx(alpha23) (u = Rx(alpha23) q): d m / d u0 = (c2, ca s2, sa s2),
+    # d m / d u1 = (-s2, ca c2, sa c2), d m / d u2 = (0, -sa, ca)
+    x0[...] = c2
+    np.multiply(c.ca, s2, out=y0)
+    np.multiply(c.sa, s2, out=z0)
+    c2cb = c2 * c.cb
+    np.multiply(s2, c.ncb, out=x1)
+    np.multiply(c.ca, c2cb, out=y1)
+    y1 -= c.sasb
+    np.multiply(c.sa, c2cb, out=z1)
+    z1 += c.casb
+    c2sb = c2 * c.sb
+    np.multiply(s2, c.sb, out=x2)
+    np.multiply(c.nca, c2sb, out=y2)
+    y2 -= c.sacb
+    np.multiply(c.sa, c2sb, out=z2)
+    np.subtract(c.cacb, z2, out=z2)
+    # d/dlog s: the point m itself (G m = s R p; dropped in the base frame)
+    loc[0, 2], loc[1, 2], loc[2, 2] = m0, m1, m2
+    srr = _EYES[:m] if sr is None else np.repeat(sr, n, axis=0)
+    g = np.empty((m, 3, 3))  # G = s R Rz(theta1)
     c1e, s1e = c1[:, None], s1[:, None]
-    lx, ly = loc[:, 0], loc[:, 1]
-    base = np.empty_like(loc)
-    np.multiply(c1e, lx, out=base[:, 0])
-    base[:, 0] -= s1e * ly
-    np.multiply(s1e, lx, out=base[:, 1])
-    base[:, 1] += c1e * ly
-    base[:, 2] = loc[:, 2]
-    sr = s[:, :, None] * rot  # (B, 3, 3)
-    world = np.matmul(sr, base.reshape(b, 3, 6 * n)).reshape(b, 3, 6, n)
-    jac = np.empty((b, n, 3, 12)) if frame == "world" else np.zeros((b, n, 3, 12))  # world: every entry written
-    jt = jac.transpose(0, 2, 3, 1)  # (design, xyz, column, waypoint) view
-    jt[:, :, 0:2] = world[:, :, 1:3]
-    jt[:, :, 3:6] = world[:, :, 3:6]
-    if frame == "world":
-        # dw/dlog s = v = s R p; dw/dr = -s R [p]x J_r = -[v]x Q with Q = R J_r (R [p]x = [R p]x R)
-        v = np.matmul(p, sr.transpose(0, 2, 1))  # (B, N, 3)
-        jac[..., 2] = v
-        qm = np.matmul(rot, _right_jacobian(rotvec))
-        v0, v1, v2 = v[..., 0], v[..., 1], v[..., 2]
-        for j in range(3):
-            q0, q1, q2 = qm[:, 0, j : j + 1], qm[:, 1, j : j + 1], qm[:, 2, j : j + 1]
-            jac[..., 0, 6 + j] = q1 * v2 - q2 * v1  # (Q_j x v)
-            jac[..., 1, 6 + j] = q2 * v0 - q0 * v2
-            jac[..., 2, 6 + j] = q0 * v1 - q1 * v0
-        jac[..., 9:12] = np.eye(3)
-    return jac, np.ascontiguousarray(world[:, :, 0].transpose(0, 2, 1))
+    np.multiply(srr[:, :, 0], c1e, out=g[:, :, 0])
+    g[:, :, 0] += srr[:, :, 1] * s1e
+    np.multiply(srr[:, :, 1], c1e, out=g[:, :, 1])
+    g[:, :, 1] -= srr[:, :, 0] * s1e
+    g[:, :, 2] = srr[:, :, 2]
+    world = np.matmul(g, loc.transpose(2, 0, 1))  # (M, 3, 7)
+    return _assemble(world, None if jl is None else np.repeat(jl, n, axis=0))
+
+
+def _assemble(world: np.ndarray, jl):
+    """(jacobian (M, 3, 12), jacobian_theta (M, 3)) from the world columns (M, 3, 7) of :func:`_jacobian`
+    (a12, alpha12, v = s R p, q0, q1, q2, theta1) and J_l ((M, 3, 3) or (3, 3); None in the base frame:
+    no pose columns)."""
+    m = len(world)
+    if jl is None:
+        jac = np.zeros((m, 3, 12))
+        jac[:, :, :2] = world[:, :, :2]
+        jac[:, :, 3:6] = world[:, :, 3:6]
+    else:
+        jac = np.empty((m, 3, 12))
+        jac[:, :, :6] = world[:, :, :6]
+        v0, v1, v2 = world[:, 0, 2], world[:, 1, 2], world[:, 2, 2]
+        vx = np.empty((m, 3, 3))  # -[v]x
+        vx[:, _DIAG3, _DIAG3] = 0.0
+        vx[:, 0, 1], vx[:, 1, 2], vx[:, 2, 0] = v2, v0, v1
+        np.negative(v2, out=vx[:, 1, 0])
+        np.negative(v0, out=vx[:, 2, 1])
+        np.negative(v1, out=vx[:, 0, 2])
+        np.matmul(vx, jl, out=jac[:, :, 6:9])
+        jac[:, :, 9:12] = _EYE3
+    return jac, world[:, :, 6].copy()
 
 
 # -- canonical frame -------------------------------------------------------------------------------

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 
@@ -11,6 +12,7 @@ import torch
 
 from ocon_env import kinematics as K
 from ocon_env import path as P
+from ocon_env import path_data as PD
 from ocon_env import path_torch as PT
 
 torch.set_num_threads(1)
@@ -255,9 +257,12 @@ def test_batching_broadcasts_designs_against_waypoint_sets():
     np.testing.assert_allclose(P.fit(designs, w[0, 0]).fit, r.fit[0], rtol=1e-13)
 
 
+@pytest.mark.parametrize("timing", ["free", "ordered"])
 @pytest.mark.parametrize("frame", P.FRAMES)
-def test_fit_one_gives_the_batched_numbers(frame):
-    """The lean single-design scorer (the environment's hot path) against the batched one."""
+def test_fit_one_gives_the_batched_numbers(frame, timing, monkeypatch):
+    """The lean single-design scorer (the environment's hot path, and fit's for the smallest batches)
+    against the vectorized one."""
+    monkeypatch.setattr(P, "_SCALAR_SIZE", 0)  # fit: always the vectorized path
     rng = np.random.default_rng(21)
     x = random_vectors(rng, 300)
     x[:20, 0] = rng.choice([-0.2, 0.0, 1.0, 1.3], 20)  # out of (0, 1): the penalty branch
@@ -273,7 +278,7 @@ def test_fit_one_gives_the_batched_numbers(frame):
                 if frame == "world"
                 else K.coupler_positions(rng.uniform(0, 2 * np.pi, n[i]), d.a12, d.alpha12, d.point)
             )
-        a, b = P.fit(v, w, "free", frame), P.fit_one(v, w, "free", frame)
+        a, b = P.fit(v, w, timing, frame), P.fit_one(v, w, timing, frame)
         assert bool(a.feasible) == bool(b.feasible)
         # the same algorithm in scalar arithmetic: phases equal to round-off of theta (a few 1e-15;
         # the dense argmin could differ only on an exact tie), fits to round-off of the residuals
@@ -281,9 +286,138 @@ def test_fit_one_gives_the_batched_numbers(frame):
         np.testing.assert_allclose(b.residuals, a.residuals, rtol=0, atol=1e-12 * max(1.0, np.abs(w).max()))
         dth = np.abs(np.angle(np.exp(1j * (b.theta - a.theta))))
         assert dth.max() <= 1e-12
-    # the other timings go through fit itself
+    # timed goes through fit itself
     r = P.fit_one(x[50], w[:3], "timed", delta=np.array([0.0, 1.0, 2.0]))
     assert r.fit == P.fit(x[50], w[:3], "timed", delta=np.array([0.0, 1.0, 2.0])).fit
+
+
+def _generated(rng, n_problems: int, n_waypoints: int, seed: int, frame: str):
+    """Proposals for generated problems (path_data): the truth on a quarter, else 0.2 %, 2 % or 20 % off
+    it (some then fail Gate 1); world waypoints, or the truth's base-frame points plus 1 % noise; the
+    timed offsets (with 0.01 rad of noise on the proposals that are off)."""
+    probs = PD.generate(n_problems=n_problems, n_waypoints=n_waypoints, seed=seed)
+    off = rng.choice([0.0, 0.002, 0.02, 0.2], (n_problems, 1))
+    x = probs.x + rng.normal(size=probs.x.shape) * off
+    x[:, 0] = np.clip(x[:, 0], 0.02, 0.98)
+    w = probs.waypoints
+    if frame == "base":
+        w = P.base_positions(probs.x, probs.theta) + 0.01 * rng.normal(size=w.shape) * (off > 0)[..., None]
+    delta = probs.theta - probs.theta[:, :1] + 0.01 * rng.normal(size=probs.theta.shape) * (off > 0)
+    return x, w, delta
+
+
+@pytest.mark.parametrize("timing", ["free", "ordered"])
+@pytest.mark.parametrize("frame", P.FRAMES)
+def test_scalar_and_vectorized_scorers_agree_on_generated_problems(frame, timing, monkeypatch):
+    """1500 generated problems, N = 3 to 20: the vectorized scorer (one batch) against fit_one's scalar
+    arithmetic, design by design: fits to 1e-12 relative (or the round-off of the residuals, eps |w|),
+    residuals to round-off of |w|, phases to 1e-12 rad."""
+    monkeypatch.setattr(P, "_SCALAR_SIZE", 0)
+    rng = np.random.default_rng(31)
+    for n in (3, 6, 8, 12, 20):
+        x, w, _ = _generated(rng, 300, n, 200 + n, frame)
+        batched = P.fit(x, w, timing, frame)
+        one = [P.fit_one(x[i], w[i], timing, frame) for i in range(len(x))]
+        assert np.array_equal([bool(r.feasible) for r in one], batched.feasible)
+        fits = np.array([float(r.fit) for r in one])
+        size = np.abs(w).max(axis=(1, 2))
+        assert np.all(np.abs(fits - batched.fit) <= 1e-12 * batched.fit + 1e-14 * size / batched.rho)
+        residuals = np.stack([r.residuals for r in one])
+        assert np.all(np.abs(residuals - batched.residuals) <= 1e-13 * size[:, None, None])
+        dth = np.abs(np.angle(np.exp(1j * (np.stack([r.theta for r in one]) - batched.theta))))
+        assert dth.max() <= 1e-12
+
+
+def _autograd_jacobians(x: np.ndarray, theta: np.ndarray):
+    """d trace / d x (B, N, 3, 12) and d trace / d theta1 (B, N, 3) by torch autograd on the twin."""
+    xt = torch.tensor(x, requires_grad=True)
+    tt = torch.tensor(theta, requires_grad=True)
+    out = PT.trace(tt, xt[:, None, :])
+    b, n = theta.shape
+    jx, jt = np.empty((b, n, 3, 12)), np.empty((b, n, 3))
+    for j in range(n):
+        for i in range(3):
+            gx, gt = torch.autograd.grad(out[:, j, i].sum(), (xt, tt), retain_graph=True)
+            jx[:, j, i], jt[:, j, i] = gx.numpy(), gt.numpy()[:, j]
+    return jx, jt
+
+
+@pytest.mark.parametrize("timing", P.TIMINGS)
+@pytest.mark.parametrize("frame", P.FRAMES)
+def test_jacobian_matches_autograd_on_generated_problems(frame, timing):
+    """The analytic Jacobians at the scorer's phases against torch autograd of the twin (another
+    factoring of the kinematics), generated problems at N = 3, 8 and 20, in one batch (the vectorized
+    path) and design by design (fit's scalar path for free and ordered): 1e-12 of each column's size,
+    plus the round-off of theta2, which grows like 1 / g (g = D^2 sin^2(theta1/2) + cos^2(theta1/2),
+    theta2' = -D / g: near D = 0 theta2 turns fast at theta1 = pi; measured 1.3e-11 at 1 / g = 6e5)."""
+    rng = np.random.default_rng(32)
+    for n in (3, 8, 20):
+        x, w, delta = _generated(rng, 120, n, 300 + n, frame)
+        keep = P.feasibility(x)[0]  # the twin takes feasible designs only
+        x, w, delta = x[keep], w[keep], delta[keep]
+        kw = {"delta": delta} if timing == "timed" else {}
+        batched = P.fit(x, w, timing, frame, jacobian=True, **kw)
+        singles = [
+            P.fit(x[i], w[i], timing, frame, jacobian=True, **({"delta": delta[i]} if kw else {})) for i in range(10)
+        ]
+        for res, sl in [(batched, slice(None))] + [(r, slice(i, i + 1)) for i, r in enumerate(singles)]:
+            jac, jac_theta, theta = (res.jacobian, res.jacobian_theta, res.theta)
+            if jac.ndim == 3:
+                jac, jac_theta, theta = jac[None], jac_theta[None], theta[None]
+            xr = x[sl].copy()
+            if frame == "base":  # the base frame: no pose
+                xr[:, 2], xr[:, 6:12] = 0.0, 0.0
+            ref, ref_theta = _autograd_jacobians(xr, theta)
+            if frame == "base":
+                ref[..., 2], ref[..., 6:] = 0.0, 0.0
+            a12, alpha12 = xr[:, 0:1], xr[:, 1:2]
+            d = (1 - a12) * np.cos(alpha12) - a12 * np.cos(K.alpha23(a12, alpha12)[0])
+            g = d**2 * np.sin(theta / 2) ** 2 + np.cos(theta / 2) ** 2
+            rel = (1e-12 + 1e-14 / g)[..., None]  # (B, N, 1)
+            scale = np.abs(ref).max(axis=(1, 2), keepdims=True)  # per design and column
+            assert np.all(np.abs(jac - ref) <= rel[..., None] * scale)
+            scale_theta = np.abs(ref_theta).max(axis=(1, 2), keepdims=True)
+            assert np.all(np.abs(jac_theta - ref_theta) <= rel * scale_theta)
+
+
+def test_ordered_samples_are_the_brute_force_optimum():
+    """The ordered dynamic program against every sample assignment: the cheapest cyclically monotone
+    one, in either direction (offsets from the first visited waypoint's sample non-decreasing)."""
+    rng = np.random.default_rng(33)
+    for trial in range(60):
+        n, g = int(rng.integers(2, 5)), int(rng.integers(3, 8))
+        d2 = rng.normal(size=(4, n, g))
+        if trial % 3 == 0:
+            d2 = np.round(d2, 1)  # ties
+        got = P._ordered_indices(d2)
+        for b in range(4):
+            best = min(
+                d2[b, np.arange(n), ks].sum()
+                for ks in map(np.array, itertools.product(range(g), repeat=n))
+                if any(np.all(np.diff((o - o[0]) % g) >= 0) for o in (ks, ks[::-1]))
+            )
+            ks = got[b]
+            assert any(np.all(np.diff((o - o[0]) % g) >= 0) for o in (ks, ks[::-1]))
+            assert abs(d2[b, np.arange(n), ks].sum() - best) <= 1e-12
+
+
+def test_timed_phase_is_the_best_over_the_cycle():
+    """Generated problems with offsets 0.01 rad off: the timed fit against the best of 8192 phases
+    traced by Design.trace. Never worse, and better by at most the samples' resolution (the RMS fit
+    changes by at most its RMS speed / rho per radian of phase, the samples lie 2 pi / 8192 apart)."""
+    rng = np.random.default_rng(34)
+    x, w, delta = _generated(rng, 40, 6, 400, "world")
+    keep = P.feasibility(x)[0]
+    x, w, delta = x[keep], w[keep], delta[keep]
+    r = P.fit(x, w, "timed", delta=delta)
+    phases = np.linspace(0, 2 * np.pi, 8192, endpoint=False)
+    for i in range(len(x)):
+        design = P.Design.from_vector(x[i])
+        curve = design.trace(phases[:, None] + delta[i])  # (8192, N, 3)
+        brute = np.sqrt(np.mean(np.sum((curve - w[i]) ** 2, -1), -1)).min() / r.rho[i]
+        speed = np.sqrt(np.mean(np.sum(design.velocity(phases[:, None] + delta[i]) ** 2, -1), -1)).max()
+        assert r.fit[i] <= brute + 1e-12
+        assert r.fit[i] >= brute - 1.01 * speed / r.rho[i] * np.pi / len(phases)
 
 
 def test_infeasible_designs_get_a_finite_graded_penalty():
@@ -481,3 +615,16 @@ def test_a_twist_shift_by_pi_alone_is_another_mechanism():
         e = d.replace(alpha12=d.alpha12 + np.pi)
         theta = np.linspace(0, 2 * np.pi, 90, endpoint=False)
         assert all(float(P.fit(g, e.trace(theta), n_samples=1024).fit) > 1e-3 for g in P.equivalent_designs(d))
+
+
+def test_generated_problem_sets_keep_their_bytes():
+    """base_positions and waypoint_radius enter path_data's arrays bit for bit (the gates and the noise
+    scale), and stored sets and the prior's card record their content hashes: these were generated
+    before the scorer's flat rewrite, and must not move."""
+    cases = [
+        (dict(n_problems=300, n_waypoints=6, seed=1), "d4b01c05e991"),
+        (dict(n_problems=200, n_waypoints=8, seed=2, noise_std=0.01), "1f72a0b0576f"),
+        (dict(n_problems=200, n_waypoints=5, seed=3, arc_deg=(90.0, 360.0)), "b0a2b8f0133b"),
+    ]
+    for config, digest in cases:
+        assert PD.generate(**config).content_hash[:12] == digest
