@@ -1047,8 +1047,9 @@ def _dense(shape: _Rows, y4: np.ndarray, ph: _Rows, n_samples: int, ordered: boo
         else:  # a power of two: the wrap is a mask
             idx &= n_samples - 1
         idx += base[: m * n]
-        parts.append((k.reshape(-1), sc.reshape(-1)[idx]))
-    k, near = parts[0] if len(parts) == 1 else (np.concatenate(p) for p in zip(*parts, strict=True))
+        near = sc.reshape(-1)[idx]
+        parts.append((k.reshape(-1), near[:, 2], _vertex(near)))  # per block: no matmul big enough to thread
+    k, f0, off = parts[0] if len(parts) == 1 else (np.concatenate(p) for p in zip(*parts, strict=True))
     # the sample's squared distance 2 (f0 + C) + |y|^2 + K0 is exact to a few ulps of |y|^2 + |p|^2 (a
     # sum of terms of that size): a Newton phase is checked against its sample only where it is not
     # nearer by far more, lim = that - 1e-12 (1 + |y|^2 + kk)
@@ -1056,10 +1057,10 @@ def _dense(shape: _Rows, y4: np.ndarray, ph: _Rows, n_samples: int, ordered: boo
     lim += ph.y1 * ph.y1
     lim += ph.y2 * ph.y2
     lim *= 1.0 - 1e-12
-    lim += 2.0 * near[:, 2]
+    lim += 2.0 * f0
     kc = shape.k0 - 1e-12 * (1.0 + shape.kk)
     lim += kc if b == 1 else np.repeat(kc, n)
-    return k, _vertex(near), lim
+    return k, off, lim
 
 
 def _vertex(near: np.ndarray) -> np.ndarray:
