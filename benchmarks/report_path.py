@@ -237,7 +237,11 @@ def shape_sections(result) -> list[str]:
         f"- Equal-time rule for `{'`, `'.join(sized)}`: {info.get('sizing')}. The other rows run once with their own"
         " limits (`oconnet+lm`, LM from one random start) or draw a design (random, placed on the points); their own"
         " wall time is shown.",
-        "- Cells: fit (wall s of that call). Seed " + str(seed) + "; one call per target and row.",
+        "- Wall times per target: 1 s in --quick, 1 s and 10 s in --full (`--path-shapes-seconds`); this run: "
+        + ", ".join(f"{c['seconds']:g} s" for c in cases)
+        + ". Cells: fit (wall s of that call); seed "
+        + str(seed)
+        + ", one call per target and row. The figure `path_shapes.png` draws each target's best design.",
         "",
     ]
     for c in cases:

@@ -506,3 +506,74 @@ def test_path_options_are_checked(tmp_path, capsys):
         B.run(B.BenchConfig(**(PATH_TINY | dict(methods=("nope",)))), tmp_path)
     assert main(["bench", "--protocols", "path,nope", "--no-progress", "--out", str(tmp_path)]) == 2
     assert "unknown protocol(s) ['nope']" in capsys.readouterr().err
+
+
+# --- path-shapes and the path-peer row (opt-in protocols) -----------------------------------------------
+
+SHAPES_TINY = dict(
+    protocols=("path-shapes",),
+    path_shapes=("L",),
+    path_shapes_seconds=(0.05,),
+    methods=("de",),
+    references=False,
+    progress=False,
+)
+PEER_TINY = dict(
+    protocols=("path-peer",),
+    methods=("peer:rational-linkages",),
+    references=False,
+    path_problems=1,
+    progress=False,
+    figures=False,
+)
+
+
+def test_opt_in_protocols_are_not_in_the_default_run():
+    assert not {"path-shapes", "path-peer"} & set(B.BenchConfig().protocols)
+    assert {"path-shapes", "path-peer"} <= set(B.PROTOCOLS)
+
+
+def test_path_shapes_run_writes_its_rows_and_figure(tmp_path):
+    from benchmarks.suite.path import runner as path_runner
+
+    B.run(B.BenchConfig(**SHAPES_TINY), tmp_path)
+    assert (tmp_path / "path_shapes.png").stat().st_size > 0
+    rows = R.read_csv(tmp_path / "results.csv.gz")
+    assert [(r["method"], r["case"], r["target"]) for r in rows] == [("de", "path-shapes-n20-0.05s", "L")]
+    assert int(rows[0]["sized_budget"]) >= path_runner.CALIBRATION_BUDGETS[0]  # sized from its measured rate
+    assert 0.0 < float(rows[0]["fit"]) < 10.0  # no Bennett linkage traces a letter exactly
+    table = (tmp_path / "table.md").read_text()
+    for text in (
+        "## path-shapes",
+        "### path-shapes, N = 20, 0.05 s per target",
+        "| `de` | search |",
+        "sized to 0.05 s",
+    ):
+        assert text in table, text
+    assert "### Across path cases" not in table  # no case with a true design in this run
+
+
+def test_peer_row_says_so_when_rational_linkages_is_missing(monkeypatch, tmp_path):
+    from benchmarks import peers
+
+    monkeypatch.setattr(peers, "available", lambda: False)
+    run = B.run(B.BenchConfig(**PEER_TINY), tmp_path)
+    (row,) = run.summary
+    assert M.PEER_NOT_INSTALLED in row["error"]
+    assert M.PEER_NOT_INSTALLED in (tmp_path / "table.md").read_text()
+
+
+def test_peer_row_scores_a_problem(tmp_path):
+    pytest.importorskip("rational_linkages", reason="rational-linkages (GPL-3, optional extra `peers`) not installed")
+    run = B.run(B.BenchConfig(**PEER_TINY), tmp_path)
+    (row,) = run.summary
+    assert row["error"] is None
+    assert (row["method"], row["case"], row["n"], row["family"]) == (
+        "peer:rational-linkages",
+        "path-peer-n5",
+        1,
+        "peer",
+    )
+    assert row["fit_median"] < 1e-9  # its own dense-sampling fit
+    assert row["fit_default_median"] is not None  # the shared scorer's, shown beside it
+    assert "misjudges" in (tmp_path / "table.md").read_text()
