@@ -121,7 +121,8 @@ def aggregate(case: Case, method: str, per: dict, res: dict, family: str, budget
     row["solved"] = float(np.mean(per["solved"])) if has_fit else None
     row["solved_rule"] = solved_rule(case)
     row["fit_p90"] = quantile(fit, 0.9) if has_fit else None
-    row["truth_fit_median"] = quantile(per["truth_fit"], 0.5) if n else None
+    has_truth = bool(np.any(np.isfinite(per["truth_fit"])))  # path-shapes: no true design
+    row["truth_fit_median"] = quantile(per["truth_fit"], 0.5) if has_truth else None
     row["ms_median"] = float(np.median(walls)) if walls.size else None
     row["ms_p90"] = float(np.quantile(walls, 0.9)) if walls.size else None
     sols = np.asarray(res.get("n_solutions") or [0] * n)
