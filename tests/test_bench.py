@@ -478,8 +478,20 @@ def test_path_two_runs_one_seed_identical(path_runs, tmp_path):
     first, _ = path_runs
     fresh = B.run(B.BenchConfig(**PATH_TINY, figures=False), tmp_path)
     assert fresh.config["shards"]["reused"] == 0
-    rows = [tuple(r[k] for k in PATH_ACCURACY) for r in fresh.per_problem]
-    assert rows == [tuple(r[k] for k in PATH_ACCURACY) for r in first.per_problem]
+    exact = ("method", "case", "problem", "nfev", "solved")
+    assert [tuple(r[k] for k in exact) for r in fresh.per_problem] == [
+        tuple(r[k] for k in exact) for r in first.per_problem
+    ]
+    # Fits and designs agree to round-off, not bit for bit (likely cause: numpy SIMD reductions depend on where an
+    # array sits in memory; measured: 4 runs in 7 differ in the 13th digit of a fit), and an unsolved LM
+    # run on these problems (conditioning 1e-5..1e-7, DESIGN.md section 8) amplifies a last-bit change
+    # up to ~1e7: 1e-16 x 1e7 = 1e-9 relative. A changed seed or method moves these fits by percent.
+    for a, b in zip(fresh.per_problem, first.per_problem, strict=True):
+        for k in ("fit", "fit_own", "truth_fit"):
+            assert a[k] == pytest.approx(b[k], rel=1e-9, abs=1e-15), (a["method"], a["problem"], k)
+        da = np.array(a["design"].split(), dtype=float)
+        db = np.array(b["design"].split(), dtype=float)
+        np.testing.assert_allclose(da, db, rtol=1e-9, atol=1e-12)
 
 
 def test_path_cases_and_problem_sets_are_seeded_and_nested():
