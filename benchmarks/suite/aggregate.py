@@ -33,6 +33,24 @@ def merge_shards(shards: list[tuple], fields: dict) -> dict:
     return m
 
 
+def row_header(case, method: str, family: str, n: int, res: dict, twin_aware: bool) -> dict:
+    """The fields every table row starts with, for either task: what ran, on which case, how many
+    problems, how many of them raised (messages starting "error:"), and a whole-method error."""
+    msgs = res.get("message") or []
+    return dict(
+        method=method,
+        family=family,
+        case=case.key,
+        protocol=case.protocol,
+        n_waypoints=case.n_waypoints,
+        noise=case.noise,
+        twin_aware=twin_aware,
+        n=n,
+        n_errors=sum(1 for m in msgs if str(m).startswith("error:")),
+        error=res.get("error"),
+    )
+
+
 def nanmean(x) -> float | None:
     """Mean over the finite values (all of them when all are finite); None when none is."""
     x = np.asarray(x, dtype=np.float64)

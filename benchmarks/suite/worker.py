@@ -49,3 +49,33 @@ def is_method_error(exc: Exception) -> bool:
         or "unknown option" in str(exc)
         or "unknown path method" in str(exc)
     )
+
+
+def run_each(n: int, call, out: dict, record, warmup=None) -> None:
+    """The per-problem loop both tasks' runners share: an optional burn-in call (imports, model loading;
+    its problem-level failure is left to the real call), then ``call(j)`` for each problem j, timed into
+    ``out["wall_ms"]`` and passed to ``record(out, j, result)``. A problem that raises is recorded as an
+    error message (unsolved); a method that cannot run at all re-raises; every problem failing raises."""
+    import time
+
+    if warmup is not None:
+        try:
+            warmup()
+        except Exception as exc:  # noqa: BLE001 - a problem-level failure is reported by the real call below
+            if is_method_error(exc):
+                raise
+    failures = []
+    for j in range(n):
+        t0 = time.perf_counter()
+        try:
+            r = call(j)
+        except Exception as exc:  # noqa: BLE001 - one problem failed: recorded as unsolved
+            if is_method_error(exc):
+                raise
+            out["message"][j] = f"error: {type(exc).__name__}: {exc}"
+            failures.append(out["message"][j])
+            continue
+        out["wall_ms"][j] = 1e3 * (time.perf_counter() - t0)
+        record(out, j, r)
+    if n and len(failures) == n:
+        raise RuntimeError(f"every problem of the shard failed; first: {failures[0]}")

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ... import methods as methods_
-from ..worker import is_method_error
+from ..worker import run_each
 from .problems import dataset
 
 WARMUP_BUDGET = 50
@@ -124,26 +124,12 @@ def _run_single(task, out, W, kw_all) -> None:
     method, c99, budget = methods_.base(task.method), task.inputs.c99, task.budget
     opts = _options(task)
     warm = WARMUP_BUDGET if budget is None else min(budget, WARMUP_BUDGET)
-    try:  # burn-in with a tiny budget: imports, model loading
-        synthesize(W[0], method, rng=0, budget=warm, c99=c99, **_kw_for(kw_all, 0), **opts)
-    except Exception as exc:  # noqa: BLE001 - a problem-level failure is reported by the real call below
-        if is_method_error(exc):
-            raise
-    failures = []
-    for j in range(len(W)):
-        t0 = time.perf_counter()
-        try:
-            r = synthesize(W[j], method, rng=int(task.rng[j]), budget=budget, c99=c99, **_kw_for(kw_all, j), **opts)
-        except Exception as exc:  # noqa: BLE001 - one problem failed: recorded as unsolved
-            if is_method_error(exc):
-                raise
-            out["message"][j] = f"error: {type(exc).__name__}: {exc}"
-            failures.append(out["message"][j])
-            continue
-        out["wall_ms"][j] = 1e3 * (time.perf_counter() - t0)
-        _record(out, j, r)
-    if len(failures) == len(W):
-        raise RuntimeError(f"every problem of the shard failed; first: {failures[0]}")
+    run_each(
+        len(W),
+        lambda j: synthesize(W[j], method, rng=int(task.rng[j]), budget=budget, c99=c99, **_kw_for(kw_all, j), **opts),
+        out, _record,
+        warmup=lambda: synthesize(W[0], method, rng=0, budget=warm, c99=c99, **_kw_for(kw_all, 0), **opts),
+    )  # fmt: skip
 
 
 def _run_reference(task, out) -> None:

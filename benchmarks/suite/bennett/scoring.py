@@ -8,7 +8,7 @@ import numpy as np
 
 from ocon_env import features, metrics, scoring
 
-from ..aggregate import finite, nanmean, quantile
+from ..aggregate import finite, nanmean, quantile, row_header
 from ..config import Case
 from .problems import Problems
 
@@ -88,21 +88,8 @@ def score(problems: Problems, method: str, res: dict) -> dict:
 def aggregate(case: Case, method: str, per: dict, res: dict, family: str) -> dict:
     """One row of the table (one method, one case, one seed)."""
     n = len(per["idx"])
-    msgs = res.get("message") or []
-    n_err = sum(1 for m in msgs if str(m).startswith("error:"))
     fit = per["fit"]
-    row = dict(
-        method=method,
-        family=family,
-        case=case.key,
-        protocol=case.protocol,
-        n_waypoints=case.n_waypoints,
-        noise=case.noise,
-        twin_aware=case.twin_aware,
-        n=n,
-        n_errors=n_err,
-        error=res.get("error"),
-    )
+    row = row_header(case, method, family, n, res, case.twin_aware)
     row["a12_mae"] = nanmean(per["a12_err"])
     row["alpha12_mae"] = nanmean(per["alpha_err"])
     if case.twin_aware and "alpha_err_strict" in per:

@@ -23,7 +23,7 @@ from ocon_env import path as P
 from ocon_env import path_data
 
 from ... import methods as methods_
-from ..worker import is_method_error
+from ..worker import run_each
 
 WARMUP_BUDGET = 50
 """Design evaluations of the burn-in call."""
@@ -130,26 +130,10 @@ def _call(task, name, opts, w, rng, budget):
 def _run_single(task, out, name, opts) -> None:
     W, budget = np.asarray(task.inputs.waypoints), task.budget
     warm = WARMUP_BUDGET if budget is None else min(budget, WARMUP_BUDGET)
-    try:  # burn-in with a tiny budget: imports, model loading
-        _call(task, name, opts, W[0], 0, warm)
-    except Exception as exc:  # noqa: BLE001 - a problem-level failure is reported by the real call below
-        if is_method_error(exc):
-            raise
-    failures = []
-    for j in range(len(W)):
-        t0 = time.perf_counter()
-        try:
-            r = _call(task, name, opts, W[j], int(task.rng[j]), budget)
-        except Exception as exc:  # noqa: BLE001 - one problem failed: recorded as unsolved
-            if is_method_error(exc):
-                raise
-            out["message"][j] = f"error: {type(exc).__name__}: {exc}"
-            failures.append(out["message"][j])
-            continue
-        out["wall_ms"][j] = 1e3 * (time.perf_counter() - t0)
-        _record(out, j, r)
-    if len(failures) == len(W):
-        raise RuntimeError(f"every problem of the shard failed; first: {failures[0]}")
+    run_each(
+        len(W), lambda j: _call(task, name, opts, W[j], int(task.rng[j]), budget), out, _record,
+        warmup=lambda: _call(task, name, opts, W[0], 0, warm),
+    )  # fmt: skip
 
 
 def sized_budget(call, seconds: float) -> int:

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from ... import methods as methods_
-from ..aggregate import finite, quantile
+from ..aggregate import finite, quantile, row_header
 from ..bennett.scoring import NUMERIC as BENNETT_NUMERIC
 from ..config import Case
 from .problems import PathProblems
@@ -87,20 +87,8 @@ def aggregate(case: Case, method: str, per: dict, res: dict, family: str, budget
     """One row of a path table (one method, one case, one seed), with the paper task's fields (None where
     they do not apply: parameters are not comparable across the symmetry group) and the path ones."""
     n = len(per["idx"])
-    msgs = res.get("message") or []
     fit = per["fit"]
-    row = dict(
-        method=method,
-        family=family,
-        case=case.key,
-        protocol=case.protocol,
-        n_waypoints=case.n_waypoints,
-        noise=case.noise,
-        twin_aware=False,
-        n=n,
-        n_errors=sum(1 for m in msgs if str(m).startswith("error:")),
-        error=res.get("error"),
-    )
+    row = row_header(case, method, family, n, res, twin_aware=False)
     row.update(a12_mae=None, alpha12_mae=None, param_mae=None, param_err_median=None, kin_traj_mae=None)
     has_fit = bool(np.any(np.isfinite(fit)))
     row["fit_median"] = quantile(fit, 0.5) if has_fit else None
