@@ -12,12 +12,13 @@ rate), and, when the environment exists, env steps/s and scorer proposals/s.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 import numpy as np
 
 from ocon_env import dataset, kinematics
+
+from .figure_table import report
 
 
 def _best_time(fn, repeats: int) -> float:
@@ -159,13 +160,7 @@ def main(argv=None) -> int:
     ):
         if key in fig:
             rows.append((label, f"{fig[key]:12,.0f} /s", target))
-    width = max(len(r[0]) for r in rows)
-    print(f"{'measure':<{width}}  {'figure':>24}  target")
-    for name, value, target in rows:
-        print(f"{name:<{width}}  {value:>24}  {target}")
-    if ns.json:
-        with open(ns.json, "w") as fh:
-            json.dump(fig, fh, indent=1)
+    report(rows, fig, ns.json)
     return 0
 
 

@@ -13,7 +13,6 @@ the machine is shared.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 import gymnasium as gym
@@ -22,6 +21,8 @@ import numpy as np
 import ocon_env  # noqa: F401  (registers Bennett-v0)
 from ocon_env import scoring
 from ocon_env.env import decode_action
+
+from .figure_table import report
 
 
 def _best_rate(fn, count: int, repeats: int) -> float:
@@ -155,11 +156,7 @@ def main(argv=None) -> int:
             ">= 1,000,000",
         ),
     ]
-    for label, value, target in rows:
-        print(f"{label:<50} {value:>24}   {target}")
-    if ns.json:
-        with open(ns.json, "w") as f:
-            json.dump(fig, f, indent=2)
+    report(rows, fig, ns.json)
     return 0
 
 
