@@ -115,7 +115,8 @@ def test_noisy_waypoints_least_squares():
     X = S.features(a12n, alpha12, C99, n_waypoints=8)[..., :3]
     noise = 1e-6 * np.random.default_rng(1).standard_normal(X.shape)
     r = agents.synthesize(X + noise, "analytic", c99=C99, fit_tol=1e-4)
-    assert np.isfinite(r.a12n).all() and np.isfinite(r.alpha12).all()
+    assert np.isfinite(r.a12n).all()
+    assert np.isfinite(r.alpha12).all()
     assert np.median(np.abs(r.a12n - a12n)) < 1e-5
     assert np.median(np.abs(wrap_angle(r.alpha12 - alpha12))) < 1e-3
     assert np.median(r.fit) < 1e-5
@@ -124,11 +125,14 @@ def test_noisy_waypoints_least_squares():
 def test_degenerate_waypoints_fail_cleanly():
     on_axis = np.array([[0.1, 0, 0], [-0.1, 0, 0], [0.05, 0, 0]])
     r = agents.synthesize(on_axis, "analytic", c99=C99)
-    assert not r.success and "undetermined" in r.message
+    assert not r.success
+    assert "undetermined" in r.message
     assert np.isfinite([r.a12, r.alpha12, r.fit]).all()
     at_centre = np.tile([-1.0 / C99, 0.0, 0.0], (3, 1))
     r = agents.synthesize(at_centre, "analytic", c99=C99)
-    assert not r.success and np.isfinite([r.a12, r.alpha12, r.fit]).all()
+    assert not r.success
+    assert np.isfinite([r.a12, r.alpha12, r.fit]).all()
     collinear = np.array([[0.0, 0.1, 0.1], [0.0, 0.2, 0.2], [0.0, 0.3, 0.3]])
     r = agents.synthesize(collinear, "analytic", c99=C99)
-    assert not r.success and np.isfinite([r.a12, r.alpha12, r.fit]).all()
+    assert not r.success
+    assert np.isfinite([r.a12, r.alpha12, r.fit]).all()

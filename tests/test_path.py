@@ -72,7 +72,9 @@ def test_json_round_trip_is_exact(tmp_path):
     assert np.array_equal(e.to_vector(), d.to_vector())  # repr floats round-trip exactly
     assert np.array_equal(e.rotation, d.rotation)
     doc = json.loads(text)
-    assert doc["schema"] == "ocon.design" and doc["task"] == "path" and len(doc["dh"]) == 4
+    assert doc["schema"] == "ocon.design"
+    assert doc["task"] == "path"
+    assert len(doc["dh"]) == 4
     path = tmp_path / "d.json"
     path.write_text(text)
     assert np.array_equal(P.Design.from_json(path).translation, d.translation)
@@ -184,7 +186,8 @@ def test_own_waypoints_fit_to_round_off(timing, frame):
         w = np.stack([K.coupler_positions(t, d.a12, d.alpha12, d.point) for d, t in zip(designs, theta, strict=True)])
     kw = {"delta": theta - theta[:, :1]} if timing == "timed" else {}
     r = P.fit(x, w, timing, frame, **kw)
-    assert r.fit.shape == (64,) and r.feasible.all()
+    assert r.fit.shape == (64,)
+    assert r.feasible.all()
     # a converged Newton phase leaves ~ eps |w| / rho; rho is >= 1e-2 |w| on these sets
     assert r.fit.max() <= 1e-12
     np.testing.assert_allclose(np.abs(r.residuals).max(), 0, atol=1e-12 * np.abs(w).max())
@@ -215,7 +218,8 @@ def test_fit_is_relative_and_scale_free():
     d = P.Design.from_vector(x[0])
     r = P.fit(d, w[0])
     manual = np.sqrt(np.mean(np.sum(r.residuals**2, -1))) / P.waypoint_radius(w[0])
-    assert r.fit.shape == () and abs(float(r.fit) - manual) <= 1e-15 * manual
+    assert r.fit.shape == ()
+    assert abs(float(r.fit) - manual) <= 1e-15 * manual
 
 
 def test_fit_is_the_nearest_curve_point():
@@ -249,7 +253,9 @@ def test_batching_broadcasts_designs_against_waypoint_sets():
     x = random_vectors(rng, 5)
     w = rng.normal(size=(3, 1, 7, 3))
     r = P.fit(x, w)
-    assert r.fit.shape == (3, 5) and r.theta.shape == (3, 5, 7) and r.residuals.shape == (3, 5, 7, 3)
+    assert r.fit.shape == (3, 5)
+    assert r.theta.shape == (3, 5, 7)
+    assert r.residuals.shape == (3, 5, 7, 3)
     one = P.fit(x[2], w[1, 0])
     # the same formulas on differently shaped blocks (einsum may sum in another order): round-off
     np.testing.assert_allclose(r.fit[1, 2], one.fit, rtol=1e-13)
@@ -428,10 +434,13 @@ def test_infeasible_designs_get_a_finite_graded_penalty():
     x[:, 1] = [1.2, 1.0, 0.9, 1.0, 1.0, 1.0]  # excess shrinks toward the Gate-1 boundary in rows 0-2
     r = P.fit(x, w, jacobian=True)
     assert not r.feasible.any()
-    assert np.all(np.isfinite(r.fit)) and np.all(r.fit > P.INFEASIBLE_FIT)
+    assert np.all(np.isfinite(r.fit))
+    assert np.all(r.fit > P.INFEASIBLE_FIT)
     assert r.fit[0] > r.fit[1] > r.fit[2]
     assert r.fit[4] > r.fit[5] > P.INFEASIBLE_FIT + 1e6  # outside (0, 1): farther is worse
-    assert np.all(r.residuals == 0) and np.all(r.jacobian == 0) and np.all(r.theta == 0)
+    assert np.all(r.residuals == 0)
+    assert np.all(r.jacobian == 0)
+    assert np.all(r.theta == 0)
 
 
 @pytest.mark.parametrize(
@@ -584,7 +593,8 @@ def test_equivalent_designs_are_the_symmetry_group():
     for v in random_vectors(rng, 20):
         d = P.Design.from_vector(v)
         orbit = P.equivalent_designs(d)
-        assert len(orbit) == 4 and orbit[0] is d
+        assert len(orbit) == 4
+        assert orbit[0] is d
         theta = rng.uniform(0, 2 * np.pi, 30)
         theta2 = K.joint_angles(theta, d.a12, d.alpha12)[..., 1]
         w = d.trace(theta)

@@ -30,7 +30,8 @@ def test_canonical_frame_properties():
     np.testing.assert_allclose(cov - np.diag(np.diag(cov)), 0, atol=1e-14)  # principal axes
     assert np.all(np.diff(np.diag(cov)) < 0)
     assert np.all(np.mean(c.points[:, :2] ** 3, 0) > 0)  # signs fixed by the third moments
-    assert abs(np.linalg.det(c.axes) - 1) <= 1e-14 and not c.degenerate
+    assert abs(np.linalg.det(c.axes) - 1) <= 1e-14
+    assert not c.degenerate
 
 
 def test_canonical_round_trip_is_exact():
@@ -127,10 +128,13 @@ def test_generic_rank_is_min_of_equations_and_unknowns(frame, timing, n):
 
 def test_generator_is_seeded_and_counts_its_gates():
     a, b = PD.generate(n_problems=40, seed=3), PD.generate(n_problems=40, seed=3)
-    assert a.content_hash == b.content_hash and np.array_equal(a.waypoints, b.waypoints)
+    assert a.content_hash == b.content_hash
+    assert np.array_equal(a.waypoints, b.waypoints)
     assert PD.generate(n_problems=40, seed=4).content_hash != a.content_hash
     g = a.meta["gates"]
-    assert g["kept"] == 40 and g["gate1_rejected_no_real_alpha23"] > 0 and g["near_circular"] > 0
+    assert g["kept"] == 40
+    assert g["gate1_rejected_no_real_alpha23"] > 0
+    assert g["near_circular"] > 0
     assert g["drawn"] >= 40 + g["gate1_rejected_no_real_alpha23"] + g["near_circular"] + g["waypoints_too_close"]
     assert np.all(K.alpha23(a.x[:, 0], a.x[:, 1])[1])
     assert float(P.fit(a.x, a.waypoints).fit.max()) <= 1e-12
@@ -142,7 +146,8 @@ def test_generator_distribution_edges():
     assert np.all(((a12 >= 0.02) & (a12 <= 0.48)) | ((a12 >= 0.52) & (a12 <= 0.98)))
     assert np.all(((deg >= 5) & (deg <= 178)) | ((deg >= 185) & (deg <= 355)))
     s = np.exp(p.x[:, 2])
-    assert s.min() >= 0.1 and s.max() <= 10
+    assert s.min() >= 0.1
+    assert s.max() <= 10
     assert np.all(np.diff(p.theta, axis=1) >= 0)  # ascending: the driving order
     assert np.all(PD._circularity(p.x) > 1e-2)
 
@@ -206,7 +211,8 @@ def test_files_are_byte_identical_and_validated(tmp_path):
 def test_fixed_sets_are_cached(tmp_path, monkeypatch):
     monkeypatch.setenv("OCON_CACHE_DIR", str(tmp_path))
     v = PD.problem_set("val", n_problems=20)
-    assert len(v) == 20 and v.config.seed == PD.SETS["val"].seed
+    assert len(v) == 20
+    assert v.config.seed == PD.SETS["val"].seed
     assert len(list(tmp_path.glob("path-val-*.npz"))) == 1
     assert PD.problem_set("val", n_problems=20).content_hash == v.content_hash
     assert PD.problem_set("test", n_problems=20).content_hash != v.content_hash
@@ -222,7 +228,8 @@ def test_cli_generate_task_path(tmp_path, capsys):
     assert PD.load(out).config == PD.ProblemConfig(**{**PD.SETS["test"].to_dict(), "n_problems": 25})
     assert main(["data", "info", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "near_circular" in text and "path problems" in text
+    assert "near_circular" in text
+    assert "path problems" in text
 
 
 # The fixed sets' first designs and the sum of |waypoints| over each set, recorded when the sets were fixed

@@ -50,10 +50,13 @@ def test_the_true_design_solves_its_problem(kw):
         _, reward, *_, info = env.step(u)
         if env.noise_std == 0:
             # float64 action channels: decode(encode(x)) to ~1e-15, then a fit at round-off
-            assert info["fit"] <= 1e-9 and info["is_success"]
+            assert info["fit"] <= 1e-9
+            assert info["is_success"]
         else:
-            assert info["fit_clean"] <= 1e-9 and info["fit"] > 1e-4  # scored against the noisy points
-        assert info["feasible"] and isinstance(info["design"], P.Design)
+            assert info["fit_clean"] <= 1e-9
+            assert info["fit"] > 1e-4  # scored against the noisy points
+        assert info["feasible"]
+        assert isinstance(info["design"], P.Design)
         assert info["theta"].shape == (env.n_waypoints,)
         assert np.isfinite(reward)
 
@@ -111,9 +114,12 @@ def test_free_timing_hides_the_order():
 def test_vector_env():
     envs = gym.make_vec("BennettPath-v0", num_envs=3, vectorization_mode="sync")
     obs, _ = envs.reset(seed=0)
-    assert obs.shape == (3, 18) and len({o.tobytes() for o in obs}) == 3  # env i gets seed + i
+    assert obs.shape == (3, 18)
+    assert len({o.tobytes() for o in obs}) == 3  # env i gets seed + i
     obs, reward, term, trunc, _ = envs.step(envs.action_space.sample())
-    assert reward.shape == (3,) and term.all() and np.all(np.isfinite(reward))
+    assert reward.shape == (3,)
+    assert term.all()
+    assert np.all(np.isfinite(reward))
     envs.close()
 
 
@@ -213,7 +219,9 @@ def test_render_rgb_array():
     _, info = env.reset(seed=0)
     env.step(encode_action(info["true_x_canonical"], dtype=np.float64))
     frame = env.render()
-    assert frame.dtype == np.uint8 and frame.shape == (480, 480, 3) and frame.std() > 0
+    assert frame.dtype == np.uint8
+    assert frame.shape == (480, 480, 3)
+    assert frame.std() > 0
 
 
 # -- fuzzing ------------------------------------------------------------------------------------
@@ -248,7 +256,8 @@ def test_step_scores_like_the_batched_scorer(kw):
         x = info["x"] if env.frame == "world" else np.concatenate([info["x"][:2], [0.0], info["x"][3:6], np.zeros(6)])
         ref = P.fit(x, env._wp, "free", env.frame)
         # the lean single-design scorer: the batched numbers to round-off
-        assert abs(info["fit"] - float(ref.fit)) <= 1e-12 * float(ref.fit) and reward == -info["fit"]
+        assert abs(info["fit"] - float(ref.fit)) <= 1e-12 * float(ref.fit)
+        assert reward == -info["fit"]
         assert info["feasible"] == bool(ref.feasible)
         if info["feasible"]:
             d, dw = info["design"], info["design_world"]
@@ -277,7 +286,9 @@ def test_scorer_fuzz_ten_thousand_actions():
             r = P.fit(x[i::4], c.points, timing, jacobian=timing == "free", **kw)
             for arr in (r.fit, r.theta, r.residuals) + ((r.jacobian, r.jacobian_theta) if timing == "free" else ()):
                 assert np.all(np.isfinite(arr))
-            assert np.all(r.fit[~r.feasible] > P.INFEASIBLE_FIT) and r.feasible.any() and not r.feasible.all()
+            assert np.all(r.fit[~r.feasible] > P.INFEASIBLE_FIT)
+            assert r.feasible.any()
+            assert not r.feasible.all()
 
 
 @pytest.mark.parametrize("kw", [{}, {"timing": "timed", "horizon": 4}, {"frame": "base", "noise_std": 0.5}])
@@ -290,7 +301,9 @@ def test_env_fuzz(kw):
         if i % 7 == 0:
             u = np.sign(u)  # box corners
         obs, reward, term, trunc, info = env.step(u.astype(np.float32))
-        assert np.all(np.isfinite(obs)) and np.isfinite(reward) and np.isfinite(info["fit"])
+        assert np.all(np.isfinite(obs))
+        assert np.isfinite(reward)
+        assert np.isfinite(info["fit"])
         assert env.observation_space.contains(obs)
         if term or trunc:
             env.reset()

@@ -183,7 +183,8 @@ def test_lm_batch_agrees_with_lm_from_the_same_start(problems):
     idx = [0, 1, 3, 4]
     w, x0 = problems.waypoints[idx], problems.x[idx] + 0.01
     res = L.lm_batch(w, x0[:, None])
-    assert res.x.shape == (4, 1, 12) and res.fit.shape == (4, 1)
+    assert res.x.shape == (4, 1, 12)
+    assert res.fit.shape == (4, 1)
     for j, i in enumerate(idx):
         x, nfev = L.lm_one(w[j], x0[j], "free", "world", None, 2000)
         a, b = S.make_solution(x, w[j]), S.make_solution(res.x[j, 0], w[j])
@@ -294,5 +295,6 @@ def test_cma_writes_no_files_and_keeps_numpy_global_state(problems, tmp_path, mo
     agents.synthesize_path(problems.waypoints[0], "cma", rng=0, budget=600)
     assert list(tmp_path.iterdir()) == []  # pycma's outcmaes/ stays off (verb_log=0)
     after = np.random.get_state()
-    assert after[0] == state[0] and after[2:] == state[2:]
+    assert after[0] == state[0]
+    assert after[2:] == state[2:]
     np.testing.assert_array_equal(after[1], state[1])
