@@ -198,7 +198,8 @@ def test_problems_match_the_env_variant():
     env = gym.make("Bennett-v0", **case.env_kwargs)
     for i in range(3):
         obs, info = env.reset(seed=0, options={"index": int(P.rows[i]), "phase": float(P.phi[i])})
-        assert np.allclose(obs[:21], P.waypoints[i].ravel().astype(np.float32), rtol=0, atol=0)
+        waypoints = obs[env.unwrapped.obs_layout["waypoints"]]
+        assert np.allclose(waypoints, P.waypoints[i].ravel().astype(np.float32), rtol=0, atol=0)
         assert info["true_a12n"] == P.a12n[i]
         assert info["true_alpha12"] == P.alpha12[i]
     noisy = B.make_problems(B.Case("noisy", 3, 1e-2), 0, 5, ds)
