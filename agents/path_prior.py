@@ -2,10 +2,10 @@
 
 ``oconnet`` is one forward pass of the shipped path prior (``ocon_net.path_prior``): K candidate designs
 from the waypoints' canonical frame, ranked by their fit to the waypoints (one batched scorer call, K
-design evaluations). ``oconnet+lm`` refines the ranked candidates with the path ``lm`` in that order
-(``k`` of them at most) and keeps the best; it stops early once ``n_solutions`` distinct solved designs are
-in hand (``exhaustive=True`` refines all k). The prior only chooses starting points: the refinement
-is the ordinary LM, and every fit is the shared scorer's. ``oconnet+cma`` starts ``path:cma`` at the
+design evaluations). ``oconnet+lm`` refines them, with perturbed copies of the best two, by the
+vectorized ``lm_batch`` in rounds of successive halving (:data:`ROUNDS`), a problem stopping once it
+holds ``n_solutions`` solved designs (``exhaustive=True``: every hypothesis, to the end). The prior only
+chooses starting points: the refinement is the ordinary LM, and every fit is the shared scorer's. ``oconnet+cma`` starts ``path:cma`` at the
 best hypothesis with a small step.
 """
 
@@ -21,6 +21,11 @@ from ocon_env import path as P
 from .prior import MethodUnavailable
 
 DEFAULT_PRIOR = "path-prior"
+
+
+def _delta_of(delta, rows):
+    """The prescribed offsets of problem(s) ``rows``: ``delta`` itself when shared (None or (N,)), else its rows."""
+    return delta if delta is None or np.ndim(delta) == 1 else np.asarray(delta)[rows]
 
 
 @functools.lru_cache(maxsize=4)
@@ -51,9 +56,8 @@ def ranked_starts(w: np.ndarray, timing: str, frame: str, checkpoint: str = DEFA
         x[..., 2], x[..., 6:] = 0.0, 0.0
     fits = np.empty(x.shape[:2])
     for b, (xb, wb) in enumerate(zip(x, ws, strict=True)):
-        db = delta if delta is None or np.ndim(delta) == 1 else np.asarray(delta)[b]
         with np.errstate(all="ignore"):
-            fits[b] = P.fit(xb, wb, timing, frame, delta=db).fit
+            fits[b] = P.fit(xb, wb, timing, frame, delta=_delta_of(delta, b)).fit
     fits = np.where(np.isfinite(fits), fits, math.inf)
     order = np.argsort(fits, axis=1, kind="stable")
     x, fits = np.take_along_axis(x, order[..., None], 1), np.take_along_axis(fits, order, 1)
@@ -85,11 +89,11 @@ def jittered(x: np.ndarray, copies: int, scale: float, gen: np.random.Generator)
     shape moves in the Gate-1-safe coordinates on its own branch, the rotation by a small random turn."""
     from .path_local import coordinates, design_vectors
 
-    z, branch = coordinates(np.repeat(x, copies, axis=1))
+    base = np.repeat(x, copies, axis=1)
+    z, branch = coordinates(base)
     step = _JITTER_STEP * scale
     z = z + gen.normal(size=z.shape) * step
     out = design_vectors(z, branch)
-    base = np.repeat(x, copies, axis=1)
     out[..., 9:12] = base[..., 9:12] + gen.normal(size=base[..., 9:12].shape) * step[9:12] * np.exp(base[..., 2:3])
     turn = P.rotation_matrix(gen.normal(size=base[..., 6:9].shape) * step[6])
     out[..., 6:9] = P.rotation_vector(turn @ P.rotation_matrix(base[..., 6:9]))
@@ -129,7 +133,6 @@ def solve_oconnet_lm(
     w = np.asarray(w, dtype=np.float64)
     batch = w.ndim == 3
     ws = w if batch else w[None]
-    ds = [delta if delta is None or np.ndim(delta) == 1 else np.asarray(delta)[b] for b in range(len(ws))]
     x, fit = ranked_starts(ws, timing, frame, checkpoint, delta)  # (B, K, 12), (B, K): one forward pass
     n_hyp = x.shape[1]
     if jitter and not exhaustive:
@@ -155,8 +158,7 @@ def solve_oconnet_lm(
             each = int(max(1, min(each, np.min((cap - nfev[rows]) // keep))))
         order = np.argsort(fit[rows], axis=1, kind="stable")[:, :keep]
         x_in = np.take_along_axis(x[rows], order[..., None], 1)
-        d_rows = delta if delta is None or np.ndim(delta) == 1 else np.asarray(delta)[rows]
-        res = lm_batch(ws[rows], x_in, timing=timing, frame=frame, delta=d_rows, max_nfev=each)
+        res = lm_batch(ws[rows], x_in, timing=timing, frame=frame, delta=_delta_of(delta, rows), max_nfev=each)
         nfev[rows] += res.nfev.sum(axis=1)
         refined[rows] = np.maximum(refined[rows], keep)
         for j, b in enumerate(rows):  # the refined candidates replace their starts
@@ -167,7 +169,9 @@ def solve_oconnet_lm(
     for b in range(len(ws)):
         top = np.argsort(fit[b], kind="stable")
         top = top if exhaustive or n_solutions > 1 else top[:2]
-        sols = distinct_solutions([make_solution(x[b, i], ws[b], timing, frame, ds[b]) for i in top], ws[b])
+        sols = distinct_solutions(
+            [make_solution(x[b, i], ws[b], timing, frame, _delta_of(delta, b)) for i in top], ws[b]
+        )
         outs.append({"solutions": sols, "nfev": int(nfev[b]), "starts": int(refined[b]), "hypotheses": n_hyp})
     return outs if batch else outs[0]
 

@@ -351,7 +351,7 @@ class TrainState:
     history: list = dataclasses.field(default_factory=list)
 
 
-def _save(path: Path, model, opt, sched, state: TrainState, cfg: PathPriorConfig, rng, extra: dict) -> None:
+def _save(path: Path, model, opt, state: TrainState, cfg: PathPriorConfig, rng, extra: dict) -> None:
     from .checkpoint import save_atomic
 
     save_atomic(
@@ -360,7 +360,6 @@ def _save(path: Path, model, opt, sched, state: TrainState, cfg: PathPriorConfig
             "config": cfg.to_dict(),
             "model": model.state_dict(),
             "optimizer": opt.state_dict(),
-            "scheduler": sched.state_dict(),
             "state": dataclasses.asdict(state),
             "rng": json.dumps(rng.bit_generator.state),
             "torch_rng": torch.get_rng_state(),
@@ -408,7 +407,6 @@ def train(
         if total_steps is not None and ck.get("cpu_minutes") != cpu_minutes and state.cpu_seconds > 0:
             # a resumed run with another budget: re-plan the cosine's length from the CPU time per step so far
             total_steps = max(state.step, int(state.step * cpu_minutes * 60 / state.cpu_seconds))
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 1.0)
     val_batch, val_probs = validation_set(val_problems, curve_samples=cfg.curve_samples)
     bar = None
     if progress:
@@ -420,7 +418,7 @@ def train(
         )  # fmt: skip
     try:
         t_cpu, t_wall, t_saved = time.process_time(), time.perf_counter(), time.perf_counter()
-        base_cpu = state.cpu_seconds
+        base_cpu, base_wall = state.cpu_seconds, state.wall_seconds
         while state.cpu_seconds < cpu_minutes * 60:
             if total_steps is not None:
                 frac = min(1.0, state.step / total_steps)
@@ -435,7 +433,6 @@ def train(
             opt.step()
             state.step += 1
             state.cpu_seconds = base_cpu + time.process_time() - t_cpu
-            state.wall_seconds += 0.0
             if total_steps is None and state.step == 50:
                 total_steps = int(50 * cpu_minutes * 60 / max(state.cpu_seconds, 1e-3))
             if bar is not None:
@@ -456,10 +453,10 @@ def train(
                 with open(out / "metrics.jsonl", "a") as log:
                     log.write(json.dumps(row) + "\n")
             if time.perf_counter() - t_saved > save_every_s:
-                _save(last, model, opt, sched, state, cfg, rng, {"total_steps": total_steps, "cpu_minutes": cpu_minutes})
+                _save(last, model, opt, state, cfg, rng, {"total_steps": total_steps, "cpu_minutes": cpu_minutes})
                 t_saved = time.perf_counter()
-        state.wall_seconds = time.perf_counter() - t_wall
-        _save(last, model, opt, sched, state, cfg, rng, {"total_steps": total_steps, "cpu_minutes": cpu_minutes})
+        state.wall_seconds = base_wall + time.perf_counter() - t_wall  # summed over resumed runs
+        _save(last, model, opt, state, cfg, rng, {"total_steps": total_steps, "cpu_minutes": cpu_minutes})
     finally:
         if bar is not None:
             bar.close()
@@ -518,7 +515,11 @@ def card_for(run_dir: str | Path, command: str) -> dict:
     metrics = {}
     for n in (6, 8):
         _, probs = validation_set(512, n_waypoints=n)
-        metrics[f"n{n}"] = {"problems": len(probs), "content_hash": probs.content_hash[:16], **prior_metrics(model, probs)}
+        metrics[f"n{n}"] = {
+            "problems": len(probs),
+            "content_hash": probs.content_hash[:16],
+            **prior_metrics(model, probs),
+        }
     state = ck["state"]
     return {
         "name": DEFAULT,
@@ -564,7 +565,9 @@ def main(argv=None) -> int:
     ap.add_argument("--batch-size", type=int, default=256)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--eval-every", type=int, default=250)
-    ap.add_argument("--export", metavar="NAME", help="do not train: ship OUT/last.pt as ocon_net/pretrained/NAME.pt + .json")
+    ap.add_argument(
+        "--export", metavar="NAME", help="do not train: ship OUT/last.pt as ocon_net/pretrained/NAME.pt + .json"
+    )
     ap.add_argument("--command", default="", help="with --export: the training command to record on the card")
     a = ap.parse_args(argv)
     if a.export:
