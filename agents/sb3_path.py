@@ -76,16 +76,14 @@ def solve_sb3(w, *, timing, frame, delta, rng, budget, x0, n_solutions=1) -> dic
 
 
 def solve_sb3_lm(w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, max_nfev: int = 2000) -> dict:
-    """The policy's proposal refined by LM (``max_nfev`` evaluations at most, within ``budget``)."""
-    from .path_local import lm_one as _lm
-    from .path_synthesis import make_solution as _solution
+    """The policy's proposal refined by the path ``lm`` (``max_nfev`` evaluations at most, within ``budget``;
+    LM's first evaluation scores the proposal, so nothing else is counted)."""
+    from .path_local import solve_lm
 
     if frame != "world":
         raise MethodUnavailable("path method 'sb3+lm' was trained in the world frame")
     x = propose(load_policy(), w)
-    cap = max_nfev if budget is None else max(1, min(max_nfev, int(budget) - 1))
-    x, used = _lm(w, x, timing, frame, delta, cap)
-    return {"solutions": [_solution(x, w, timing, frame, delta)], "nfev": 1 + used, "starts": 1}
+    return solve_lm(w, timing=timing, frame=frame, delta=delta, rng=rng, budget=budget, x0=x, max_nfev=max_nfev)
 
 
 def evaluate(model, n: int = 200) -> dict:
