@@ -263,3 +263,17 @@ def test_shipped_refinement_policy(targets):
     )
     assert np.all(np.isfinite(rewards))
     assert all(1 <= n <= kw["horizon"] for n in lengths)
+
+
+def test_path_policy_proposes_and_lm_refines_within_budget():
+    from agents import synthesize_path
+    from ocon_env import path as P
+    from ocon_env import path_data as PD
+
+    w = PD.generate(n_problems=1, n_waypoints=6, seed=3).waypoints[0]
+    alone = synthesize_path(w, method="sb3")
+    assert alone.nfev == 1
+    assert alone.fit == pytest.approx(float(P.fit(alone.design, w).fit), rel=1e-12)
+    refined = synthesize_path(w, method="sb3+lm", budget=50)
+    assert refined.nfev <= 50
+    assert refined.fit <= alone.fit
