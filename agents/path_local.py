@@ -6,7 +6,9 @@ stalls at an infeasibility wall:
     a12 = sigmoid(u),  alpha12 = asin(c sin v)  or  pi - asin(c sin v),  c = min(1, a12 / a23),
 
 which reaches every feasible (a12, alpha12) (|sin alpha12| <= a12 / a23, DESIGN.md section 2) on one of
-the two branches (the twins); the other ten coordinates are the design vector's own (log scale, coupler
+the two branches (the twins). For a12 >= a23 the two arcs meet at alpha12 = +-pi/2, where each branch
+folds (d alpha12 / dv = 0): ``lm_batch`` lets a row cross there to the twin branch (:func:`_cross_fold`);
+scipy's ``lm`` keeps its start's branch. The other ten coordinates are the design vector's own (log scale, coupler
 point, rotation vector, translation). The phases are projected out: at each design the scorer puts every
 waypoint at its nearest curve point, and the Jacobian is the scorer's d residuals / d design there with the
 component along each waypoint's curve tangent removed (Kaufman's variable projection: the phase terms
@@ -248,7 +250,7 @@ def lm_one(w, x0, timing, frame, delta, max_nfev: int) -> tuple[np.ndarray, int]
 
 _STATUS = ("running", "converged: fit below fit_stop", "converged: step below xtol",
            "converged: cost reduction below ftol", "stalled: no step left (bound below xtol, or damping above 1e16)", "max_nfev reached",
-           "start not finite")  # fmt: skip
+           "start not finite", "stopped: its problem holds enough solved rows")  # fmt: skip
 _LAM_MAX = 1e16  # scaled normal matrix has unit diagonal: a damping this large means no step is left
 _LAM_DOWN = 1.0 / 3.0  # Nielsen: the largest cut of the damping after one accepted step
 
@@ -331,6 +333,39 @@ class LMBatch:
         return [[_STATUS[s] for s in row] for row in self.status]
 
 
+_FOLD = 1e-2
+"""|cos v| below which a row with a12 >= a23 sits at the fold of its alpha12 arc (alpha12 within about
+0.01 rad of +-pi/2), where it may cross to the twin arc."""
+
+
+def _cross_fold(rows, z, branch, cost, J, r, D, status, nfev, max_nfev, evaluate, tried) -> None:
+    """Rows at an artificial fold cross to the twin branch when that lowers their cost (in place).
+
+    For a12 >= a23 every alpha12 is feasible, but each branch covers half the circle and folds at
+    alpha12 = +-pi/2 (d alpha12 / dv = 0 there): a row whose solution lies past the fold crawls towards it
+    and never gets through (measured: a third of the unsolved N = 6 problems of the prior + LM ended at
+    alpha12 = +-1.57 with fits 1e-5-5e-4 after 10,000 evaluations). The same z on the twin branch is
+    alpha12's mirror about +-pi/2, 2 |pi/2 - |alpha12|| away: one evaluation, kept only if it scores lower
+    (so a row whose optimum sits just inside the fold is not moved; a stopped row that crosses runs on).
+    ``tried`` (rows,) holds the |cos v| of each row's last try: a row tries again only once it is twice as
+    close to the fold, so a row held there costs a few evaluations, not one per iteration."""
+    near = np.abs(np.cos(z[rows, 1]))
+    pick = (z[rows, 0] >= 0.0) & (near < tried[rows]) & (nfev[rows] < max_nfev)
+    at_fold = rows[pick]
+    if not at_fold.size:
+        return
+    tried[at_fold] = 0.5 * near[pick]
+    flipped = 1 - branch[at_fold]
+    c_f, J_f, r_f = evaluate(at_fold, z[at_fold], flipped)
+    nfev[at_fold] += 1
+    better = c_f < cost[at_fold]
+    moved = at_fold[better]
+    branch[moved] = flipped[better]
+    cost[moved], J[moved], r[moved] = c_f[better], J_f[better], r_f[better]
+    D[moved] = np.maximum(D[moved], np.linalg.norm(J[moved], axis=1))
+    status[moved] = np.where(nfev[moved] >= max_nfev, 5, 0)
+
+
 def lm_batch(
     waypoints,
     x0,
@@ -344,6 +379,8 @@ def lm_batch(
     xtol: float = 1e-15,
     ftol: float = 1e-15,
     fit_stop: float = 1e-15,
+    solved_fit: float = 1e-9,
+    stop_after: int | None = None,
 ) -> LMBatch:
     """Levenberg-Marquardt on many (problem, start) rows at once, in the Gate-1-safe coordinates.
 
@@ -363,6 +400,9 @@ def lm_batch(
             xtol |D z| (MINPACK's test).
         ftol: ... or when both the actual and predicted cost reductions are below ftol x cost.
         fit_stop: ... or when its fit is at or below this (round-off: 1e-15 of rho).
+        stop_after: with a count n, a problem's other rows stop as soon as n of its rows reach a fit of
+            ``solved_fit`` (a solver that needs one solution per problem wastes no evaluations on the
+            rest of its starts); the solved rows themselves run on to their own stop.
 
     Each iteration takes the SVD of every active row's column-scaled Jacobian J D^-1 (D: the largest
     column norms seen so far, MINPACK's ``x_scale="jac"``), so the damped step
@@ -400,8 +440,8 @@ def lm_batch(
     z, branch = coordinates(x0.reshape(R, 12))
     max_nfev = max(int(max_nfev), 1)
 
-    def evaluate(rows, zr):
-        x, j2 = design_vectors(zr, branch[rows], jacobian=True)
+    def evaluate(rows, zr, br=None):
+        x, j2 = design_vectors(zr, branch[rows] if br is None else br, jacobian=True)
         # absurd trial designs (overflowing scales) score inf and are rejected
         res_r, res_j, res_t, fit_ok = _fit_rows(
             x, w[prob[rows]], timing, frame, d_rows[rows] if timing == "timed" else None
@@ -429,6 +469,7 @@ def lm_batch(
     size = np.linalg.norm(D * z[:, free], axis=1)
     radius = np.where(size > 0, _FACTOR * size, _FACTOR)  # MINPACK's initial step bound
     status = np.zeros(R, dtype=np.int64)
+    tried = np.full(R, _FOLD)  # |cos v| of each row's last fold crossing try
 
     def fit_of(c):  # cost = 0.5 |r / rho|^2 = N fit^2 / 2
         return np.sqrt(2.0 * c / n_wp)
@@ -496,6 +537,24 @@ def lm_batch(
         st[(st == 0) & stalled] = 4
         st[(st == 0) & (nfev[idx] >= max_nfev)] = 5
         status[idx] = st
+        if stop_after is not None:
+            solved = (fit_of(cost) <= solved_fit).reshape(B, k).sum(axis=1) >= stop_after
+            status[(status == 0) & solved[prob] & ~(fit_of(cost) <= solved_fit)] = 7
+        live = status[idx]
+        _cross_fold(
+            idx[(live == 0) | ((live >= 2) & (live <= 4))],
+            z,
+            branch,
+            cost,
+            J,
+            r,
+            D,
+            status,
+            nfev,
+            max_nfev,
+            evaluate,
+            tried,
+        )
     x = design_vectors(z, branch).reshape(B, k, 12)
     fit = fit_of(cost).reshape(B, k)
     return LMBatch(

@@ -158,7 +158,8 @@ def solve_oconnet_lm(
             each = int(max(1, min(each, np.min((cap - nfev[rows]) // keep))))
         order = np.argsort(fit[rows], axis=1, kind="stable")[:, :keep]
         x_in = np.take_along_axis(x[rows], order[..., None], 1)
-        res = lm_batch(ws[rows], x_in, timing=timing, frame=frame, delta=_delta_of(delta, rows), max_nfev=each)
+        res = lm_batch(ws[rows], x_in, timing=timing, frame=frame, delta=_delta_of(delta, rows), max_nfev=each,
+                       solved_fit=SUCCESS_FIT, stop_after=None if exhaustive else n_solutions)  # fmt: skip
         nfev[rows] += res.nfev.sum(axis=1)
         refined[rows] = np.maximum(refined[rows], keep)
         for j, b in enumerate(rows):  # the refined candidates replace their starts

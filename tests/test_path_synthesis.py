@@ -219,6 +219,44 @@ def test_lm_batch_front_door_batched_and_per_problem_starts(problems):
         agents.synthesize_path(w[0], "lm_batch")
 
 
+def test_lm_batch_crosses_the_artificial_fold_at_right_angle_twists():
+    """For a12 > a23 every alpha12 is feasible but each branch of the coordinates folds at +-pi/2: a start
+    on the principal arc whose solution lies past the fold (alpha12 = 1.75) must cross to the twin arc and
+    solve; rows with a12 < a23 (a real Gate-1 gap at the fold) never switch branch."""
+    x_true = np.array([0.7, 1.75, 0.2, 0.3, -0.4, 0.5, 0.1, -0.2, 0.3, 0.0, 0.1, -0.1])
+    theta = np.linspace(0.3, 5.9, 6)
+    w = P.Design.from_vector(x_true).trace(theta)
+    start = x_true.copy()
+    start[1] = 1.40  # principal arc, 0.35 rad short of the truth, on the other side of the fold
+    z, branch = L.coordinates(start)
+    assert int(branch) == 0
+    res = L.lm_batch(w, start[None], max_nfev=400)
+    assert res.fit[0, 0] <= S.SUCCESS_FIT  # crossed: the principal arc alone stops at alpha12 <= pi/2
+    assert np.cos(res.x[0, 0, 1]) < 0.0  # ended on the twin arc
+    low = start.copy()
+    low[0] = 0.45  # a12 < a23: |sin alpha12| <= a12 / a23 < 1 splits the arcs, no crossing exists
+    res_low = L.lm_batch(w, low[None], max_nfev=400)
+    assert np.cos(res_low.x[0, 0, 1]) > 0.0
+
+
+def test_lm_batch_stop_after_stops_a_solved_problems_other_rows(problems):
+    """stop_after=1: once a row of a problem is solved its other rows stop (status 7) with fewer
+    evaluations than they would have used; the solved row is the same as without the option."""
+    w, x = problems.waypoints[0], problems.x[0]
+    gen = np.random.default_rng(1)
+    from agents.path_search import random_start
+
+    starts = np.stack([x + 0.01, *[random_start(w, gen) for _ in range(3)]])
+    free = L.lm_batch(w, starts, max_nfev=600)
+    stop = L.lm_batch(w, starts, max_nfev=600, stop_after=1)
+    assert stop.fit[0, 0] <= S.SUCCESS_FIT
+    np.testing.assert_array_equal(stop.x[0, 0], free.x[0, 0])  # the solved row runs exactly as before
+    others = stop.status[0, 1:]
+    assert np.all((others == 7) | (stop.fit[0, 1:] <= S.SUCCESS_FIT))
+    assert stop.nfev.sum() < free.nfev.sum()
+    assert L.LMBatch.STATUS[7].startswith("stopped")
+
+
 def test_refine_returns_distinct_solutions_best_first(problems):
     w, x = problems.waypoints[0], problems.x[0]
     starts = np.stack([x + 0.01, x + 0.01, x - 0.01])  # one basin: one distinct solution
