@@ -7,7 +7,7 @@ stalls at an infeasibility wall:
 
 which reaches every feasible (a12, alpha12) (|sin alpha12| <= a12 / a23, DESIGN.md section 2) on one of
 the two branches (the twins). For a12 >= a23 the two arcs meet at alpha12 = +-pi/2, where each branch
-folds (d alpha12 / dv = 0): ``lm_batch`` lets a row cross there to the twin branch (:func:`_cross_fold`);
+folds (d alpha12 / dv = 0): ``lm_batch`` lets a row cross there to the twin branch (:class:`_FoldCrossing`);
 scipy's ``lm`` keeps its start's branch. The other ten coordinates are the design vector's own (log scale, coupler
 point, rotation vector, translation). The phases are projected out: at each design the scorer puts every
 waypoint at its nearest curve point, and the Jacobian is the scorer's d residuals / d design there with the
@@ -34,7 +34,7 @@ import numpy as np
 
 from ocon_env import path as P
 
-from .path_synthesis import PathSolution, distinct_solutions, make_solution
+from .path_synthesis import SUCCESS_FIT, PathSolution, distinct_solutions, make_solution
 
 _INSIDE = 1.0 - 1e-9  # relative margin inside Gate 1: covers sin(pi - x)'s rounding at a12 >= 1e-6
 _A12_MIN = 1e-6
@@ -56,8 +56,10 @@ def shape_terms(u, v) -> tuple:
     a12 = np.clip(1.0 / (1.0 + np.exp(-np.clip(u, -700.0, 700.0))), _A12_MIN, 1.0 - _A12_MIN)
     a23 = 1.0 - a12
     below = a12 < a23
-    c = np.where(below, a12 / a23, 1.0) * _INSIDE  # strictly inside Gate 1, whatever the rounding
-    dc = np.where(below, 1.0 / a23**2, 0.0) * _INSIDE
+    # strictly inside Gate 1 where it binds (a12 < a23), whatever the rounding; for a12 >= a23 every alpha12
+    # is feasible, and c = 1 lets the two arcs meet at +-pi/2 with no gap to cross (see _FoldCrossing)
+    c = np.where(below, a12 / a23 * _INSIDE, 1.0)
+    dc = np.where(below, _INSIDE / a23**2, 0.0)
     return a12, c, dc, np.clip(c * np.sin(v), -1.0, 1.0)
 
 
@@ -93,7 +95,7 @@ def coordinates(x) -> tuple[np.ndarray, np.ndarray]:
     :func:`design_vectors`; a start outside Gate 1 lands on the nearest feasible twist)."""
     x = np.asarray(x, dtype=np.float64)
     a12 = np.clip(x[..., 0], 1e-9, 1.0 - 1e-9)
-    c = np.minimum(1.0, a12 / (1.0 - a12)) * _INSIDE
+    c = np.where(a12 < 1.0 - a12, a12 / (1.0 - a12) * _INSIDE, 1.0)
     branch = (np.cos(x[..., 1]) < 0.0).astype(np.int64)
     z = x.copy()
     z[..., 0] = np.log(a12 / (1.0 - a12))
@@ -338,32 +340,50 @@ _FOLD = 1e-2
 0.01 rad of +-pi/2), where it may cross to the twin arc."""
 
 
-def _cross_fold(rows, z, branch, cost, J, r, D, status, nfev, max_nfev, evaluate, tried) -> None:
-    """Rows at an artificial fold cross to the twin branch when that lowers their cost (in place).
+_FOLD_LOSS = 4.0
+"""A row stopped at the fold crosses when the twin point's cost is at most this factor higher (its fit at
+most doubled): the two points are only 2 |pi/2 - |alpha12|| apart, a stuck row has no other move, and
+only the twin branch can carry alpha12 on past pi/2 (measured: a row stuck at fit 3.5e-7 whose twin
+point scored 3.9e-7, with the solution on the twin side)."""
+
+
+class _FoldCrossing:
+    """Rows at an artificial fold cross to the twin branch (``lm_batch``'s rows, updated in place).
 
     For a12 >= a23 every alpha12 is feasible, but each branch covers half the circle and folds at
     alpha12 = +-pi/2 (d alpha12 / dv = 0 there): a row whose solution lies past the fold crawls towards it
     and never gets through (measured: a third of the unsolved N = 6 problems of the prior + LM ended at
     alpha12 = +-1.57 with fits 1e-5-5e-4 after 10,000 evaluations). The same z on the twin branch is
-    alpha12's mirror about +-pi/2, 2 |pi/2 - |alpha12|| away: one evaluation, kept only if it scores lower
-    (so a row whose optimum sits just inside the fold is not moved; a stopped row that crosses runs on).
-    ``tried`` (rows,) holds the |cos v| of each row's last try: a row tries again only once it is twice as
-    close to the fold, so a row held there costs a few evaluations, not one per iteration."""
-    near = np.abs(np.cos(z[rows, 1]))
-    pick = (z[rows, 0] >= 0.0) & (near < tried[rows]) & (nfev[rows] < max_nfev)
-    at_fold = rows[pick]
-    if not at_fold.size:
-        return
-    tried[at_fold] = 0.5 * near[pick]
-    flipped = 1 - branch[at_fold]
-    c_f, J_f, r_f = evaluate(at_fold, z[at_fold], flipped)
-    nfev[at_fold] += 1
-    better = c_f < cost[at_fold]
-    moved = at_fold[better]
-    branch[moved] = flipped[better]
-    cost[moved], J[moved], r[moved] = c_f[better], J_f[better], r_f[better]
-    D[moved] = np.maximum(D[moved], np.linalg.norm(J[moved], axis=1))
-    status[moved] = np.where(nfev[moved] >= max_nfev, 5, 0)
+    alpha12's mirror about +-pi/2, 2 |pi/2 - |alpha12|| away: one evaluation, kept if it scores lower, or,
+    for a row that stopped there, at most :data:`_FOLD_LOSS` times higher (a stopped row that crosses runs
+    on). A running row tries again only once it is twice as close to the fold as at its last try (``tried``:
+    |cos v| then), and a stopped row at most twice (``stuck``), so a row held at the fold costs a few
+    evaluations, not one per iteration, and cannot swing between the branches."""
+
+    def __init__(self, rows: int, max_nfev: int, evaluate):
+        self.tried = np.full(rows, _FOLD)
+        self.stuck = np.zeros(rows, dtype=np.int64)
+        self.max_nfev, self.evaluate = max_nfev, evaluate
+
+    def __call__(self, rows, z, branch, cost, J, r, D, status, nfev) -> None:
+        near = np.abs(np.cos(z[rows, 1]))
+        stopped = status[rows] != 0
+        again = np.where(stopped, (near < _FOLD) & (self.stuck[rows] < 2), near < self.tried[rows])
+        pick = (z[rows, 0] >= 0.0) & again & (nfev[rows] < self.max_nfev)
+        at_fold, stopped = rows[pick], stopped[pick]
+        if not at_fold.size:
+            return
+        self.tried[at_fold] = np.where(stopped, self.tried[at_fold], 0.5 * near[pick])
+        self.stuck[at_fold] += stopped
+        flipped = 1 - branch[at_fold]
+        c_f, J_f, r_f = self.evaluate(at_fold, z[at_fold], flipped)
+        nfev[at_fold] += 1
+        better = (c_f < cost[at_fold]) | (stopped & (c_f <= _FOLD_LOSS * cost[at_fold]))
+        moved = at_fold[better]
+        branch[moved] = flipped[better]
+        cost[moved], J[moved], r[moved] = c_f[better], J_f[better], r_f[better]
+        D[moved] = np.maximum(D[moved], np.linalg.norm(J[moved], axis=1))
+        status[moved] = np.where(nfev[moved] >= self.max_nfev, 5, 0)
 
 
 def lm_batch(
@@ -459,6 +479,7 @@ def lm_batch(
     if damping not in ("trust", "nielsen"):
         raise ValueError(f"lm_batch: damping must be 'trust' or 'nielsen', got {damping!r}")
     trust = damping == "trust"
+    cross_fold = _FoldCrossing(R, max_nfev, evaluate)
     cost, J, r = evaluate(np.arange(R), z)
     nfev = np.ones(R, dtype=np.int64)
     nit = np.zeros(R, dtype=np.int64)
@@ -469,7 +490,6 @@ def lm_batch(
     size = np.linalg.norm(D * z[:, free], axis=1)
     radius = np.where(size > 0, _FACTOR * size, _FACTOR)  # MINPACK's initial step bound
     status = np.zeros(R, dtype=np.int64)
-    tried = np.full(R, _FOLD)  # |cos v| of each row's last fold crossing try
 
     def fit_of(c):  # cost = 0.5 |r / rho|^2 = N fit^2 / 2
         return np.sqrt(2.0 * c / n_wp)
@@ -541,20 +561,7 @@ def lm_batch(
             solved = (fit_of(cost) <= solved_fit).reshape(B, k).sum(axis=1) >= stop_after
             status[(status == 0) & solved[prob] & ~(fit_of(cost) <= solved_fit)] = 7
         live = status[idx]
-        _cross_fold(
-            idx[(live == 0) | ((live >= 2) & (live <= 4))],
-            z,
-            branch,
-            cost,
-            J,
-            r,
-            D,
-            status,
-            nfev,
-            max_nfev,
-            evaluate,
-            tried,
-        )
+        cross_fold(idx[(live == 0) | ((live >= 2) & (live <= 4))], z, branch, cost, J, r, D, status, nfev)
     x = design_vectors(z, branch).reshape(B, k, 12)
     fit = fit_of(cost).reshape(B, k)
     return LMBatch(
@@ -565,6 +572,60 @@ def lm_batch(
         status=status.reshape(B, k),
         best=np.argmin(np.where(np.isfinite(fit), fit, np.inf), axis=1),
     )
+
+
+def delta_of(delta, rows):
+    """The prescribed offsets of problem(s) ``rows``: ``delta`` itself when shared (None or (N,)), else its rows."""
+    return delta if delta is None or np.ndim(delta) == 1 else np.asarray(delta)[rows]
+
+
+def refine_rounds(
+    ws, x, fit, *, timing, frame, delta, budget, n_solutions, rounds, exhaustive=False, max_nfev=2000, scored=0
+) -> list[dict]:
+    """Starts (B, k, 12) of B problems refined by ``lm_batch`` in rounds of successive halving: the learned
+    priors' (``oconnet+lm``, ``atlas+lm``) one refinement.
+
+    Round r continues the ``rounds[r][0]`` best candidates of every problem not yet done (by ``fit`` (B, k)
+    so far; -1 marks unscored starts, refined first) for ``rounds[r][1]`` evaluations each: cheap short runs
+    sort the starts, the long run goes to the one or two that are in a basin. A problem is done when it
+    holds ``n_solutions`` solved designs (fit <= 1e-9), and inside a round its other rows stop as soon as
+    it does. ``exhaustive``: one round, every start ``max_nfev`` evaluations, all distinct end designs
+    returned. ``budget`` per problem counts ``scored`` (the evaluations spent ranking the starts) and every LM
+    evaluation (the last round is cut to fit). ``x`` and ``fit`` are overwritten by the refined candidates.
+
+    Returns, per problem: {"solutions": distinct, best first, "nfev", "starts": the most candidates refined}.
+    """
+    n_rows = x.shape[1]
+    plan = ((n_rows, int(max_nfev)),) if exhaustive else tuple((min(int(k), n_rows), int(n)) for k, n in rounds)
+    nfev = np.full(len(ws), int(scored))
+    refined = np.zeros(len(ws), dtype=int)
+    cap = np.inf if budget is None else int(budget)
+    done = np.zeros(len(ws), dtype=bool)
+    for keep, each in plan:
+        rows = np.flatnonzero(~done & (nfev + keep <= cap))
+        if not rows.size:
+            break
+        if budget is not None:
+            each = int(max(1, min(each, np.min((cap - nfev[rows]) // keep))))
+        order = np.argsort(fit[rows], axis=1, kind="stable")[:, :keep]
+        x_in = np.take_along_axis(x[rows], order[..., None], 1)
+        res = lm_batch(ws[rows], x_in, timing=timing, frame=frame, delta=delta_of(delta, rows), max_nfev=each,
+                       solved_fit=SUCCESS_FIT, stop_after=None if exhaustive else n_solutions)  # fmt: skip
+        nfev[rows] += res.nfev.sum(axis=1)
+        refined[rows] = np.maximum(refined[rows], keep)
+        for j, b in enumerate(rows):  # the refined candidates replace their starts
+            x[b, order[j]] = res.x[j]
+            fit[b, order[j]] = res.fit[j]
+        done |= np.sum(fit <= SUCCESS_FIT, axis=1) >= n_solutions  # solved candidates (distinct at the end)
+    outs = []
+    for b in range(len(ws)):
+        top = np.argsort(fit[b], kind="stable")
+        top = top if exhaustive or n_solutions > 1 else top[:2]
+        sols = distinct_solutions(
+            [make_solution(x[b, i], ws[b], timing, frame, delta_of(delta, b)) for i in top], ws[b]
+        )
+        outs.append({"solutions": sols, "nfev": int(nfev[b]), "starts": int(refined[b])})
+    return outs
 
 
 def refine(

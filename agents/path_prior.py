@@ -18,14 +18,10 @@ import numpy as np
 
 from ocon_env import path as P
 
+from .path_local import delta_of as _delta_of
 from .prior import MethodUnavailable
 
 DEFAULT_PRIOR = "path-prior"
-
-
-def _delta_of(delta, rows):
-    """The prescribed offsets of problem(s) ``rows``: ``delta`` itself when shared (None or (N,)), else its rows."""
-    return delta if delta is None or np.ndim(delta) == 1 else np.asarray(delta)[rows]
 
 
 @functools.lru_cache(maxsize=4)
@@ -41,6 +37,14 @@ def prior_model(name: str = DEFAULT_PRIOR):
         raise MethodUnavailable(f"path method 'oconnet': no path prior could be loaded ({exc})") from None
 
 
+def rank_designs(x: np.ndarray, w: np.ndarray, timing: str, frame: str, delta=None) -> np.ndarray:
+    """The fits (k,) of candidate designs x (k, 12) to one problem's waypoints (one batched scorer call, k
+    evaluations); a design that does not score reads as inf."""
+    with np.errstate(all="ignore"):
+        fits = P.fit(x, w, timing, frame, delta=delta).fit
+    return np.where(np.isfinite(fits), fits, math.inf)
+
+
 def ranked_starts(w: np.ndarray, timing: str, frame: str, checkpoint: str = DEFAULT_PRIOR, delta=None):
     """The prior's K designs for waypoints (N, 3), best fit first: (designs (K, 12), fits (K,)); for a
     batch (B, N, 3): (B, K, 12), (B, K), from one forward pass.
@@ -54,11 +58,9 @@ def ranked_starts(w: np.ndarray, timing: str, frame: str, checkpoint: str = DEFA
     x = path_prior.hypotheses(prior_model(checkpoint), ws)
     if frame == "base":
         x[..., 2], x[..., 6:] = 0.0, 0.0
-    fits = np.empty(x.shape[:2])
-    for b, (xb, wb) in enumerate(zip(x, ws, strict=True)):
-        with np.errstate(all="ignore"):
-            fits[b] = P.fit(xb, wb, timing, frame, delta=_delta_of(delta, b)).fit
-    fits = np.where(np.isfinite(fits), fits, math.inf)
+    fits = np.stack(
+        [rank_designs(xb, wb, timing, frame, _delta_of(delta, b)) for b, (xb, wb) in enumerate(zip(x, ws, strict=True))]
+    )
     order = np.argsort(fits, axis=1, kind="stable")
     x, fits = np.take_along_axis(x, order[..., None], 1), np.take_along_axis(fits, order, 1)
     return (x, fits) if w.ndim == 3 else (x[0], fits[0])
@@ -73,8 +75,11 @@ def solve_oconnet(w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, ch
     return {"solutions": sols, "nfev": len(x), "starts": 0, "hypotheses": len(x)}
 
 
-ROUNDS = ((24, 40), (2, 1500))
-"""Successive halving of the refinement: (candidates kept, LM evaluations each) per round."""
+ROUNDS = ((24, 20), (8, 200), (2, 3000))
+"""Successive halving of the refinement: (candidates kept, LM evaluations each) per round (see
+:func:`agents.path_local.refine_rounds`). Measured on 100 held-out problems (seed 77000) after the fold
+crossing of ``lm_batch``: 78 % / 83 % solved at N = 6 / 8 in 95 / 84 ms per problem batched, against
+76 % / 76 % in 64 / 61 ms for ((24, 40), (2, 1500))."""
 JITTER = (2, 8, 2.0)
 """(best hypotheses, copies of each, step scale): perturbed copies of the best hypotheses join the starts
 (measured on 40 held-out N = 6 problems with the shipped prior: 70 % solved from the 8 hypotheses alone,
@@ -100,6 +105,23 @@ def jittered(x: np.ndarray, copies: int, scale: float, gen: np.random.Generator)
     return out
 
 
+def prior_starts(ws, timing, frame, delta, rng, jitter=JITTER, checkpoint: str = DEFAULT_PRIOR):
+    """``oconnet+lm``'s starts for a batch (B, N, 3): the K hypotheses ranked by fit, then ``jitter``'s perturbed
+    copies of the best of them (unscored: fit -1, refined first); (x (B, k, 12), fit (B, k), K)."""
+    x, fit = ranked_starts(ws, timing, frame, checkpoint, delta)  # (B, K, 12), (B, K): one forward pass
+    n_hyp = x.shape[1]
+    if jitter:
+        best, copies, scale = jitter
+        seed = _seed_of(rng)
+        extra = np.concatenate([
+            jittered(x[b : b + 1, : int(best)], int(copies), float(scale), _problem_rng(seed, ws[b]))
+            for b in range(len(ws))
+        ])  # fmt: skip
+        x = np.concatenate([x, extra], axis=1)
+        fit = np.concatenate([fit, np.full(extra.shape[:2], -1.0)], axis=1)
+    return x, fit, n_hyp
+
+
 def solve_oconnet_lm(
     w,
     *,
@@ -117,63 +139,22 @@ def solve_oconnet_lm(
     checkpoint: str = DEFAULT_PRIOR,
 ):
     """The prior's hypotheses (and ``jitter``'s perturbed copies of the best of them) refined by the
-    vectorized LM with successive halving; ``rng`` (default 0) seeds the copies, per problem (keyed by its
-    waypoints, so a problem gets the same result alone or in a batch).
-
-    Round r continues the ``rounds[r][0]`` best candidates of every problem not yet done (by their fit
-    so far) for ``rounds[r][1]`` evaluations each: cheap short runs sort the K starts, the long run
-    goes to the one or two that are in a basin. A problem is done when it holds ``n_solutions``
-    distinct solved designs (fit <= 1e-9). ``exhaustive``: every hypothesis gets ``max_nfev``
-    evaluations and all distinct end designs are returned (the distinct-solutions study). Waypoints
-    (N, 3) or a batch (B, N, 3): one forward pass and one ``lm_batch`` call per round for the batch.
-    ``budget`` per problem counts the K scorings and every LM evaluation (the last round is cut to fit)."""
-    from .path_local import lm_batch
-    from .path_synthesis import SUCCESS_FIT, distinct_solutions, make_solution
+    vectorized LM with successive halving (:func:`agents.path_local.refine_rounds`, ``rounds``); ``rng``
+    (default 0) seeds the copies, per problem (keyed by its waypoints, so a problem gets the same result
+    alone or in a batch). ``exhaustive``: every hypothesis gets ``max_nfev`` evaluations and all distinct
+    end designs are returned (the distinct-solutions study). Waypoints (N, 3) or a batch (B, N, 3): one
+    forward pass and one ``lm_batch`` call per round for the batch. ``budget`` per problem counts the K
+    scorings and every LM evaluation."""
+    from .path_local import refine_rounds
 
     w = np.asarray(w, dtype=np.float64)
     batch = w.ndim == 3
     ws = w if batch else w[None]
-    x, fit = ranked_starts(ws, timing, frame, checkpoint, delta)  # (B, K, 12), (B, K): one forward pass
-    n_hyp = x.shape[1]
-    if jitter and not exhaustive:
-        best, copies, scale = jitter
-        seed = _seed_of(rng)
-        extra = np.concatenate([
-            jittered(x[b : b + 1, : int(best)], int(copies), float(scale), _problem_rng(seed, ws[b]))
-            for b in range(len(ws))
-        ])  # fmt: skip
-        x = np.concatenate([x, extra], axis=1)
-        fit = np.concatenate([fit, np.full(extra.shape[:2], -1.0)], axis=1)  # unscored: refined first
-    n_rows = x.shape[1]
-    plan = ((n_rows, int(max_nfev)),) if exhaustive else tuple((min(int(k), n_rows), int(n)) for k, n in rounds)
-    nfev = np.full(len(ws), n_hyp)
-    refined = np.zeros(len(ws), dtype=int)
-    cap = math.inf if budget is None else int(budget)
-    done = np.zeros(len(ws), dtype=bool)
-    for keep, each in plan:
-        rows = np.flatnonzero(~done & (nfev + keep <= cap))
-        if not rows.size:
-            break
-        if budget is not None:
-            each = int(max(1, min(each, np.min((cap - nfev[rows]) // keep))))
-        order = np.argsort(fit[rows], axis=1, kind="stable")[:, :keep]
-        x_in = np.take_along_axis(x[rows], order[..., None], 1)
-        res = lm_batch(ws[rows], x_in, timing=timing, frame=frame, delta=_delta_of(delta, rows), max_nfev=each,
-                       solved_fit=SUCCESS_FIT, stop_after=None if exhaustive else n_solutions)  # fmt: skip
-        nfev[rows] += res.nfev.sum(axis=1)
-        refined[rows] = np.maximum(refined[rows], keep)
-        for j, b in enumerate(rows):  # the refined candidates replace their starts
-            x[b, order[j]] = res.x[j]
-            fit[b, order[j]] = res.fit[j]
-        done |= np.sum(fit <= SUCCESS_FIT, axis=1) >= n_solutions  # solved candidates (distinct at the end)
-    outs = []
-    for b in range(len(ws)):
-        top = np.argsort(fit[b], kind="stable")
-        top = top if exhaustive or n_solutions > 1 else top[:2]
-        sols = distinct_solutions(
-            [make_solution(x[b, i], ws[b], timing, frame, _delta_of(delta, b)) for i in top], ws[b]
-        )
-        outs.append({"solutions": sols, "nfev": int(nfev[b]), "starts": int(refined[b]), "hypotheses": n_hyp})
+    x, fit, n_hyp = prior_starts(ws, timing, frame, delta, rng, None if exhaustive else jitter, checkpoint)
+    outs = refine_rounds(ws, x, fit, timing=timing, frame=frame, delta=delta, budget=budget, n_solutions=n_solutions,
+                         rounds=rounds, exhaustive=exhaustive, max_nfev=max_nfev, scored=n_hyp)  # fmt: skip
+    for o in outs:
+        o["hypotheses"] = n_hyp
     return outs if batch else outs[0]
 
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import analytic, atlas, local, path_local, path_prior, path_search, prior, sb3_path, search
+from . import analytic, atlas, local, path_atlas, path_local, path_prior, path_search, prior, sb3_path, search
 from .output import FALLBACK_NOTE, SolverOutput, fallback
 from .problem import TWO_PI, Problem, make_problem
 from .result import SynthesisResult
@@ -112,6 +112,9 @@ _M = [
     Method("path:lm_batch", path_local.solve_lm_batch, "local", "vectorized LM over many problems and starts at once", tasks=("path",), vectorized=True, display=5),
     Method("path:oconnet", path_prior.solve_oconnet, "amortized", "one forward pass of the path prior: K designs ranked by fit", "path-prior", tasks=("path",), display=6),
     Method("path:oconnet+lm", path_prior.solve_oconnet_lm, "prior", "path prior's K designs, then vectorized LM with successive halving", "path-prior", tasks=("path",), vectorized=True, display=7),
+    Method("path:atlas", path_atlas.solve_atlas, "amortized", "nearest of 1 M generated designs by the path prior's set embedding", "path-prior", tasks=("path",), vectorized=True, display=11),
+    Method("path:atlas+lm", path_atlas.solve_atlas_lm, "prior", "path atlas's nearest designs, then vectorized LM with successive halving", "path-prior", tasks=("path",), vectorized=True, display=12),
+    Method("path:oconnet+atlas+lm", path_atlas.solve_oconnet_atlas_lm, "prior", "path prior's designs and the atlas's nearest together, then vectorized LM", "path-prior", tasks=("path",), vectorized=True, display=13),
     Method("path:oconnet+cma", path_prior.solve_oconnet_cma, "prior", "CMA-ES started at the path prior's best design, LM polish", "path-prior", tasks=("path",), slow=True, display=10),
     Method("path:sb3", sb3_path.solve_sb3, "amortized", "shipped SAC one-shot policy on BennettPath-v0", "sb3-path", family="RL", tasks=("path",), display=8),
     Method("path:sb3+lm", sb3_path.solve_sb3_lm, "prior", "SAC path policy's design, then LM", "sb3-path", tasks=("path",), display=9),

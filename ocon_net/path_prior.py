@@ -122,11 +122,15 @@ class PathPrior(nn.Module):
             nn.Linear(2 * d, cfg.hypotheses * OUT_PER_HYPOTHESIS),
         )  # fmt: skip
 
-    def forward(self, y: torch.Tensor) -> torch.Tensor:
+    def encode(self, y: torch.Tensor) -> torch.Tensor:
+        """The pooled set embedding (B, pool.out_dim) of canonical waypoints (B, N, 3): order-free."""
         f = self.point(y)
         for block in self.blocks:
             f = block(f)
-        out = self.head(self.pool(f))
+        return self.pool(f)
+
+    def forward(self, y: torch.Tensor) -> torch.Tensor:
+        out = self.head(self.encode(y))
         return out.view(y.shape[0], self.cfg.hypotheses, OUT_PER_HYPOTHESIS)
 
     def num_params(self) -> int:
@@ -322,6 +326,15 @@ def hypotheses(model: PathPrior, waypoints: np.ndarray) -> np.ndarray:
     with torch.no_grad():
         xc = design_vectors(decode(model(batch.y).double()))
     return np.stack([f.vector_to_world(x) for f, x in zip(batch.frames, xc, strict=True)])
+
+
+def embeddings(model: PathPrior, waypoints: np.ndarray, chunk: int = 8192) -> tuple[np.ndarray, list]:
+    """The encoder's set embeddings (B, D) (float32) of waypoint sets (B, N, 3), each in its canonical
+    frame, and those frames (the descriptor of ``agents.path_atlas``)."""
+    batch = canonical_batch(np.asarray(waypoints, dtype=np.float64), None, model.cfg.curve_samples)
+    with torch.no_grad():
+        parts = [model.encode(batch.y[i : i + chunk]).numpy() for i in range(0, len(batch.y), chunk)]
+    return np.concatenate(parts).astype(np.float32, copy=False), batch.frames
 
 
 def ranked_hypotheses(model: PathPrior, waypoints: np.ndarray, timing: str = "free", frame: str = "world"):

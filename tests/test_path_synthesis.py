@@ -241,7 +241,7 @@ def test_lm_batch_crosses_the_artificial_fold_at_right_angle_twists():
 
 def test_lm_batch_stop_after_stops_a_solved_problems_other_rows(problems):
     """stop_after=1: once a row of a problem is solved its other rows stop (status 7) with fewer
-    evaluations than they would have used; the solved row is the same as without the option."""
+    evaluations than they would have used; the solved row ends at the same solution as without the option."""
     w, x = problems.waypoints[0], problems.x[0]
     gen = np.random.default_rng(1)
     from agents.path_search import random_start
@@ -250,7 +250,10 @@ def test_lm_batch_stop_after_stops_a_solved_problems_other_rows(problems):
     free = L.lm_batch(w, starts, max_nfev=600)
     stop = L.lm_batch(w, starts, max_nfev=600, stop_after=1)
     assert stop.fit[0, 0] <= S.SUCCESS_FIT
-    np.testing.assert_array_equal(stop.x[0, 0], free.x[0, 0])  # the solved row runs exactly as before
+    # the solved row ends at the same solution (section 8's curve test; not bit for bit: alone in a call it
+    # goes through the scorer's one-design path, whose rounding differs)
+    same = S.curve_distance(P.Design.from_vector(stop.x[0, 0]), P.Design.from_vector(free.x[0, 0]))
+    assert same <= S.SAME_CURVE * float(P.waypoint_radius(w))
     others = stop.status[0, 1:]
     assert np.all((others == 7) | (stop.fit[0, 1:] <= S.SUCCESS_FIT))
     assert stop.nfev.sum() < free.nfev.sum()

@@ -1,0 +1,287 @@
+"""The path atlas: nearest neighbours among a million generated designs, by the path prior's set embedding.
+
+``atlas`` answers a waypoint set with the designs of its nearest atlas entries; ``atlas+lm`` refines them
+with the same successive-halving LM as ``oconnet+lm`` (:func:`agents.path_local.refine_rounds`).
+
+An entry is a generated problem (``ocon_env.path_data``: N waypoints of a random design's curve): its
+**design in the canonical frame of its own waypoints** (``ocon_env.path.canonicalize``) and its **key**,
+the shipped path prior's pooled set embedding of those canonical waypoints (``PathPrior.encode``),
+projected on its first :data:`KEY_DIMS` principal components. The key needs no order and no phases (the
+encoder has no positions; its attention and pooling are order-free), so it is defined under free timing;
+it is not a curve index, though: another sampling of the same curve has another canonical frame, so its
+key (and its canonical design) differ. A query is canonicalized the same way, its key's nearest entries
+(squared Euclidean, exact, brute force) are entries whose waypoints looked like the query's in their own
+canonical frames; their designs are mapped from the canonical frame to the query's frame and ranked by the
+shared scorer. How good that is, is measured by the bench (``atlas`` alone, ``atlas+lm``).
+
+The entries mix what the prior was trained on: N = 6, 7, 8 in turn per chunk, a quarter of the chunks on
+arcs of 90-180 degrees, no noise. The atlas is built on first use (about two minutes for a million entries
+on two cores) and cached under ``$OCON_CACHE_DIR/path-atlas``, keyed by its size, seed and the prior's
+weights; a file lock keeps concurrent bench workers from building it twice.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ocon_env import path as P
+
+from .path_local import delta_of
+from .path_prior import DEFAULT_PRIOR, prior_model, rank_designs
+
+ATLAS_SIZE = 1_000_000
+"""Entries of the default atlas."""
+KEY_DIMS = 32
+"""Principal components of the embedding kept in a key."""
+CHUNK = 50_000
+"""Entries generated and embedded at a time (one waypoint count and span per chunk)."""
+FORMAT = 2
+ATLAS_ROUNDS = ((64, 20), (8, 200), (2, 3000))
+"""``atlas+lm``'s successive halving (its 64 neighbours all get the short run)."""
+COMBINED_ROUNDS = ((72, 20), (12, 200), (3, 3000))
+"""``oconnet+atlas+lm``'s successive halving: every start of both sources (8 + 16 + 48) gets the short run."""
+
+
+@dataclass(frozen=True, eq=False)
+class PathAtlas:
+    """Entries' canonical designs and keys, and the projection that makes a key of an embedding.
+
+    Attributes:
+        designs: (M, 12) float32, each entry's design in the canonical frame of its own waypoints.
+        keys: (M, KEY_DIMS) float32, the projected embeddings.
+        mean, basis: (E,), (E, KEY_DIMS): key = (embedding - mean) @ basis.
+        meta: size, seed, mix, the prior's weights hash, build seconds.
+    """
+
+    designs: np.ndarray
+    keys: np.ndarray
+    mean: np.ndarray
+    basis: np.ndarray
+    meta: dict
+
+    def __len__(self) -> int:
+        return len(self.designs)
+
+    def key_of(self, embeddings: np.ndarray) -> np.ndarray:
+        return (np.asarray(embeddings, dtype=np.float32) - self.mean) @ self.basis
+
+    def nearest(self, keys: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(indices (B, k), squared distances (B, k)) of each key's k nearest entries, nearest first."""
+        keys = np.asarray(keys, dtype=np.float32)
+        k = int(min(max(k, 1), len(self)))
+        norms = np.einsum("md,md->m", self.keys, self.keys)
+        idx = np.empty((len(keys), k), dtype=np.int64)
+        d2 = np.empty((len(keys), k), dtype=np.float32)
+        for s in range(0, len(keys), 16):  # 16 x M distances at a time (64 MB at a million entries)
+            q = keys[s : s + 16]
+            d = norms[None] - 2.0 * (q @ self.keys.T) + np.einsum("bd,bd->b", q, q)[:, None]
+            part = np.argpartition(d, k - 1, axis=1)[:, :k]
+            pd = np.take_along_axis(d, part, 1)
+            order = np.argsort(pd, axis=1, kind="stable")
+            idx[s : s + 16] = np.take_along_axis(part, order, 1)
+            d2[s : s + 16] = np.take_along_axis(pd, order, 1)
+        return idx, d2
+
+
+def _mix(chunk: int) -> tuple[int, bool]:
+    """(waypoints, on an arc) of chunk ``chunk``."""
+    return (6, 7, 8)[chunk % 3], chunk % 4 == 3
+
+
+def chunk_problems(chunk: int, size: int, seed: int):
+    """The generated problems of entries ``chunk * CHUNK ...`` of an atlas of ``size`` (``ocon_env.path_data``)."""
+    from ocon_env import path_data as PD
+
+    n, arc = _mix(chunk)
+    m = min(CHUNK, size - chunk * CHUNK)
+    cfg = PD.ProblemConfig(n_problems=m, n_waypoints=n, arc_deg=(90.0, 180.0) if arc else None)
+    ss = np.random.SeedSequence([seed, 31_337, chunk])
+    return PD.generate(cfg, rng=np.random.default_rng(ss))
+
+
+def _canonical_designs(x: np.ndarray, frames: list) -> np.ndarray:
+    """World designs (M, 12) -> each in its own waypoints' canonical frame (vectorized vector_to_canonical)."""
+    axes = np.stack([f.axes for f in frames])
+    centroid = np.stack([f.centroid for f in frames])
+    rho = np.array([f.rho for f in frames])
+    xc = x.copy()
+    xc[:, 2] -= np.log(rho)
+    xc[:, 6:9] = P.rotation_vector(np.einsum("mji,mjk->mik", axes, P.rotation_matrix(x[:, 6:9])))
+    xc[:, 9:12] = np.einsum("mj,mjk->mk", x[:, 9:12] - centroid, axes) / rho[:, None]
+    return xc
+
+
+def build(size: int = ATLAS_SIZE, seed: int = 0, checkpoint: str = DEFAULT_PRIOR, progress: bool = True) -> PathAtlas:
+    """Generate, canonicalize and embed ``size`` entries (module docstring); not cached (see :func:`get_atlas`)."""
+    import time
+
+    import torch
+
+    from ocon_net import path_prior
+
+    if size < KEY_DIMS:
+        raise ValueError(f"an atlas needs at least {KEY_DIMS} entries, got {size}")
+    t0 = time.perf_counter()
+    model = prior_model(checkpoint)
+    designs, embs = [], []
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=size, desc="path atlas", unit="entry", unit_scale=True, leave=False)
+    with torch.inference_mode():
+        for i in range(math.ceil(size / CHUNK)):
+            probs = chunk_problems(i, size, seed)
+            m = len(probs)
+            emb, frames = path_prior.embeddings(model, probs.waypoints)
+            designs.append(_canonical_designs(probs.x, frames).astype(np.float32))
+            embs.append(emb)
+            if bar is not None:
+                bar.update(m)
+    if bar is not None:
+        bar.close()
+    emb = np.concatenate(embs)
+    sample = emb[np.random.default_rng(seed).choice(len(emb), min(len(emb), 100_000), replace=False)]
+    mean = sample.mean(axis=0)
+    _, sv, vt = np.linalg.svd(sample - mean, full_matrices=False)
+    basis = np.ascontiguousarray(vt[:KEY_DIMS].T).astype(np.float32)
+    keys = ((emb - mean) @ basis).astype(np.float32)
+    kept = float(np.sum(sv[:KEY_DIMS] ** 2) / np.sum(sv**2))
+    meta = {
+        "format": FORMAT, "size": int(size), "seed": int(seed), "checkpoint": checkpoint,
+        "prior_sha256": _prior_hash(checkpoint), "key_dims": KEY_DIMS, "variance_kept": kept,
+        "mix": "N = 6, 7, 8 by turns per chunk of 50,000; every fourth chunk on arcs of 90-180 deg; no noise",
+        "build_seconds": time.perf_counter() - t0,
+    }  # fmt: skip
+    return PathAtlas(np.concatenate(designs), keys, mean.astype(np.float32), basis, meta)
+
+
+def _prior_hash(checkpoint: str) -> str:
+    from ocon_net import path_prior
+
+    path = Path(checkpoint) if Path(checkpoint).suffix else path_prior.PRETRAINED / f"{checkpoint}.pt"
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+
+
+def cache_path(size: int, seed: int, checkpoint: str) -> Path:
+    from ocon_env.dataset import cache_dir
+
+    return cache_dir() / "path-atlas" / f"atlas-{size}-{seed}-{_prior_hash(checkpoint)}.npz"
+
+
+@functools.lru_cache(maxsize=2)
+def get_atlas(size: int = ATLAS_SIZE, seed: int = 0, checkpoint: str = DEFAULT_PRIOR) -> PathAtlas:
+    """The atlas of ``size`` entries: from the cache, else built (under a lock) and cached."""
+    import fcntl
+    import json
+
+    from ocon_env.files import write_atomic
+
+    path = cache_path(int(size), int(seed), checkpoint)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_suffix(".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # a second process waits here, then loads what the first wrote
+        if path.is_file():
+            with np.load(path) as z:
+                meta = json.loads(str(z["meta"]))
+                if meta.get("format") == FORMAT:
+                    return PathAtlas(z["designs"], z["keys"], z["mean"], z["basis"], meta)
+        atlas = build(int(size), int(seed), checkpoint)
+        arrays = dict(designs=atlas.designs, keys=atlas.keys, mean=atlas.mean, basis=atlas.basis)
+        write_atomic(path, lambda tmp: np.savez(tmp, meta=json.dumps(atlas.meta), **arrays), keep_suffix=True)
+        return atlas
+
+
+def neighbour_designs(atlas: PathAtlas, ws: np.ndarray, k: int, frame: str, checkpoint: str = DEFAULT_PRIOR):
+    """The designs (B, k, 12) of each waypoint set's k nearest entries, in the waypoints' frame, nearest first,
+    and the squared key distances (B, k)."""
+    from ocon_net import path_prior
+
+    emb, frames = path_prior.embeddings(prior_model(checkpoint), ws)
+    idx, d2 = atlas.nearest(atlas.key_of(emb), k)
+    x = np.stack([f.vector_to_world(atlas.designs[i].astype(np.float64)) for f, i in zip(frames, idx, strict=True)])
+    if frame == "base":  # base units already: the entry's shape and coupler point, no pose
+        x[..., 2], x[..., 6:] = 0.0, 0.0
+    return x, d2
+
+
+def _within(neighbours: int, budget) -> int:
+    """Neighbours to look up: ``neighbours``, at most the budget (each is one scorer evaluation), at least one."""
+    k = int(neighbours) if budget is None else min(int(neighbours), int(budget))
+    return max(k, 1)
+
+
+def _ranked(x, ws, timing, frame, delta):
+    fits = np.stack([rank_designs(x[b], ws[b], timing, frame, delta_of(delta, b)) for b in range(len(ws))])
+    order = np.argsort(fits, axis=1, kind="stable")
+    return np.take_along_axis(x, order[..., None], 1), np.take_along_axis(fits, order, 1)
+
+
+def solve_atlas(
+    w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, neighbours: int = 8, size: int = ATLAS_SIZE,
+    checkpoint: str = DEFAULT_PRIOR,
+):  # fmt: skip
+    """The ``neighbours`` nearest entries' designs as solutions, best fit first (``neighbours`` evaluations)."""
+    from .path_synthesis import distinct_solutions, make_solution
+
+    w = np.asarray(w, dtype=np.float64)
+    ws = w if w.ndim == 3 else w[None]
+    k = _within(neighbours, budget)
+    x, _ = neighbour_designs(get_atlas(size, checkpoint=checkpoint), ws, k, frame, checkpoint)
+    x, _ = _ranked(x, ws, timing, frame, delta)
+    outs = [
+        {"solutions": distinct_solutions([make_solution(xi, ws[b], timing, frame, delta_of(delta, b)) for xi in x[b]], ws[b]),
+         "nfev": x.shape[1], "starts": 0, "neighbours": x.shape[1]}
+        for b in range(len(ws))
+    ]  # fmt: skip
+    return outs if w.ndim == 3 else outs[0]
+
+
+def solve_atlas_lm(
+    w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, neighbours: int = 64, rounds: tuple = ATLAS_ROUNDS,
+    size: int = ATLAS_SIZE, checkpoint: str = DEFAULT_PRIOR,
+):  # fmt: skip
+    """The ``neighbours`` nearest entries' designs, ranked by fit, refined as ``oconnet+lm`` refines its
+    hypotheses (:func:`agents.path_local.refine_rounds`, ``rounds``); ``budget`` counts the rankings."""
+    from .path_local import refine_rounds
+
+    w = np.asarray(w, dtype=np.float64)
+    ws = w if w.ndim == 3 else w[None]
+    k = _within(neighbours, budget)
+    x, _ = neighbour_designs(get_atlas(size, checkpoint=checkpoint), ws, k, frame, checkpoint)
+    x, fit = _ranked(x, ws, timing, frame, delta)
+    outs = refine_rounds(ws, x, fit, timing=timing, frame=frame, delta=delta, budget=budget, n_solutions=n_solutions,
+                         rounds=rounds, scored=x.shape[1])  # fmt: skip
+    for o in outs:
+        o["neighbours"] = x.shape[1]
+    return outs if w.ndim == 3 else outs[0]
+
+
+def solve_oconnet_atlas_lm(
+    w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, neighbours: int = 48, rounds: tuple = COMBINED_ROUNDS,
+    size: int = ATLAS_SIZE, checkpoint: str = DEFAULT_PRIOR,
+):  # fmt: skip
+    """Both learned starts in one refinement: ``oconnet+lm``'s (the prior's K hypotheses and the jittered
+    copies of its best two) and ``atlas+lm``'s ``neighbours`` nearest entries, refined together by
+    :func:`agents.path_local.refine_rounds` (``rounds``); ``budget`` counts both rankings."""
+    from .path_local import refine_rounds
+    from .path_prior import prior_starts
+
+    w = np.asarray(w, dtype=np.float64)
+    ws = w if w.ndim == 3 else w[None]
+    xp, fp, n_hyp = prior_starts(ws, timing, frame, delta, rng, checkpoint=checkpoint)
+    k = _within(neighbours, None if budget is None else int(budget) - n_hyp)
+    xa, _ = neighbour_designs(get_atlas(size, checkpoint=checkpoint), ws, k, frame, checkpoint)
+    xa, fa = _ranked(xa, ws, timing, frame, delta)
+    x, fit = np.concatenate([xp, xa], axis=1), np.concatenate([fp, fa], axis=1)
+    outs = refine_rounds(ws, x, fit, timing=timing, frame=frame, delta=delta, budget=budget, n_solutions=n_solutions,
+                         rounds=rounds, scored=n_hyp + xa.shape[1])  # fmt: skip
+    for o in outs:
+        o.update(hypotheses=n_hyp, neighbours=xa.shape[1])
+    return outs if w.ndim == 3 else outs[0]

@@ -1,0 +1,93 @@
+"""agents.path_atlas: the exact neighbour search, the canonical designs, an entry found from its own
+waypoints, the cache, and the three atlas methods through ``synthesize_path`` (on a small atlas)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import agents
+from agents import path_atlas as A
+from agents import path_synthesis as S
+from ocon_env import path as P
+
+pytest.importorskip("torch")
+pytestmark = pytest.mark.skipif(not agents.path_prior.path_prior_available(), reason="no shipped path prior")
+
+SIZE = 6_000  # two chunks (N = 6, then N = 7): a second build of it costs about a second
+
+
+@pytest.fixture(scope="module")
+def atlas():
+    A.get_atlas.cache_clear()
+    return A.get_atlas(SIZE)
+
+
+def test_nearest_is_the_exact_brute_force_answer():
+    """Against a full argsort on random keys; 40 queries cross the 16-query chunks."""
+    gen = np.random.default_rng(0)
+    keys = gen.normal(size=(500, A.KEY_DIMS)).astype(np.float32)
+    at = A.PathAtlas(np.zeros((500, 12), np.float32), keys, np.zeros(4, np.float32), np.zeros((4, A.KEY_DIMS)), {})
+    q = gen.normal(size=(40, A.KEY_DIMS)).astype(np.float32)
+    idx, d2 = at.nearest(q, 7)
+    full = ((q[:, None, :].astype(np.float64) - keys[None]) ** 2).sum(-1)
+    np.testing.assert_array_equal(idx, np.argsort(full, axis=1)[:, :7])
+    # float32 distances of O(64): the expanded |a|^2 - 2ab + |b|^2 loses ~64 x 1e-7 absolute
+    np.testing.assert_allclose(d2, np.sort(full, axis=1)[:, :7], rtol=0, atol=1e-4)
+
+
+def test_canonical_designs_equal_each_frames_own_map():
+    probs = A.chunk_problems(0, 40, seed=3)
+    frames = [P.canonicalize(w) for w in probs.waypoints]
+    xc = A._canonical_designs(probs.x, frames)
+    for f, x, c in zip(frames, probs.x, xc, strict=True):
+        np.testing.assert_allclose(c, f.vector_to_canonical(x), rtol=0, atol=1e-12)  # float64 round-off
+
+
+def test_an_entry_is_found_from_its_own_waypoints_and_solved(atlas):
+    """Entry j's own waypoints key exactly to entry j (distance ~0, nearest); its stored design (float32)
+    mapped back to their frame fits them to float32 round-off, and atlas+lm solves them."""
+    probs = A.chunk_problems(0, SIZE, seed=0)
+    j = [3, 11, 100]
+    w = probs.waypoints[j]
+    x, d2 = A.neighbour_designs(atlas, w, 4, "world")
+    # the same float32 forward pass on the same points: distance 0 up to the matmul's rounding
+    assert np.all(d2[:, 0] <= 1e-6 * max(1.0, float(np.max(d2[:, 1]))))
+    # float32 storage of a design: relative 6e-8 per number, amplified by the curve's sensitivity (~100)
+    fits = [float(P.fit(x[b, 0], w[b]).fit) for b in range(len(j))]
+    assert max(fits) <= 1e-4, fits
+    rs = agents.synthesize_path(w, method="atlas+lm", size=SIZE)
+    assert all(r.fit <= S.SUCCESS_FIT for r in rs), [r.fit for r in rs]
+
+
+def test_cache_round_trip_and_keys(atlas, tmp_path, monkeypatch):
+    path = A.cache_path(SIZE, 0, A.DEFAULT_PRIOR)
+    assert path.is_file()
+    A.get_atlas.cache_clear()
+    again = A.get_atlas(SIZE)
+    for name in ("designs", "keys", "mean", "basis"):
+        np.testing.assert_array_equal(getattr(again, name), getattr(atlas, name))
+    assert again.meta["size"] == SIZE
+    assert len(again) == SIZE
+    assert A.cache_path(SIZE + 1, 0, A.DEFAULT_PRIOR) != path
+    assert A.cache_path(SIZE, 1, A.DEFAULT_PRIOR) != path
+    with pytest.raises(ValueError, match="at least"):
+        A.build(8)
+
+
+@pytest.mark.parametrize("method", ["atlas", "atlas+lm", "oconnet+atlas+lm"])
+def test_atlas_methods_batched_equal_single_calls_and_keep_the_budget(method, atlas):
+    from ocon_env import path_data
+
+    w = path_data.generate(n_problems=3, n_waypoints=6, seed=12).waypoints
+    batch = agents.synthesize_path(w, method=method, size=SIZE)
+    for b in range(3):
+        one = agents.synthesize_path(w[b], method=method, size=SIZE)
+        assert one.success == batch[b].success
+        # the lookup is per query and lm_batch's rows are independent, so a problem computes the same in a
+        # batch as alone up to round-off (BLAS blocking, the scorer's one-design path): both end at the same
+        # basin's bottom, or at the same unrefined neighbour for ``atlas``
+        assert one.fit == pytest.approx(batch[b].fit, rel=1e-6, abs=1e-12)
+    capped = agents.synthesize_path(w[0], method=method, size=SIZE, budget=60)
+    assert capped.nfev <= 60
+    assert [s.fit for s in batch[0].solutions] == sorted(s.fit for s in batch[0].solutions)
