@@ -68,8 +68,9 @@ def _register_path(sub) -> None:
     p.add_argument("--frame", default="world", choices=("world", "base"), help="world: scale and pose unknown "
                    "(default); base: points in the base frame, units a12 + a23 = 1")  # fmt: skip
     p.add_argument("--method", default="auto", help="path method (--list); default auto: the learned prior + LM "
-                   "(oconnet+lm, milliseconds to a second), then multistart_lm from its best design if that did not "
-                   "find --solutions solved designs")  # fmt: skip
+                   "(oconnet+lm, a tenth of a second to a second), then, while fewer than --solutions designs are "
+                   "solved, the path atlas + LM (atlas+lm; its million entries are built once, about 3 minutes, "
+                   "and cached) and multistart_lm from the best design so far")  # fmt: skip
     p.add_argument("--list", action="store_true", help="list the path methods and exit")
     p.add_argument("--solutions", type=int, default=1, help="distinct solutions to look for (default 1)")
     p.add_argument("--starts", type=int, default=200, help="multistart_lm: random starts at most (default 200)")
@@ -165,23 +166,34 @@ def _synthesize_path(ns: argparse.Namespace) -> int:
 
 
 def _auto_path(pts, kw: dict, multistart: dict):
-    """oconnet+lm when the path prior is shipped; multistart_lm (its first start the prior's best design)
-    when that found fewer than n_solutions solved designs. Prints each stage."""
+    """oconnet+lm, then atlas+lm, when the path prior is shipped; then multistart_lm (its first start the best
+    design so far); each stage only while fewer than n_solutions designs are solved. Prints each stage."""
     import agents
+    from agents import path_atlas
     from agents.path_prior import path_prior_available
     from agents.path_synthesis import SUCCESS_FIT
 
-    first = None
+    def enough(r) -> bool:
+        return sum(s.fit <= SUCCESS_FIT for s in r.solutions) >= kw["n_solutions"]
+
+    best = None
     if path_prior_available():
-        first = agents.synthesize_path(pts, "oconnet+lm", **kw)
-        print(f"oconnet+lm: {first.message} ({first.nfev} design evaluations, {first.wall_time:.2f} s)")
-        if sum(s.fit <= SUCCESS_FIT for s in first.solutions) >= kw["n_solutions"]:
-            return first
+        for method in ("oconnet+lm", "atlas+lm"):
+            if (
+                method == "atlas+lm"
+                and not path_atlas.cache_path(path_atlas.ATLAS_SIZE, 0, path_atlas.DEFAULT_PRIOR).is_file()
+            ):
+                print("atlas+lm: building the path atlas (a million designs, about 3 minutes, once; then cached)")
+            res = agents.synthesize_path(pts, method, **kw)
+            print(f"{method}: {res.message} ({res.nfev} design evaluations, {res.wall_time:.2f} s)")
+            best = res if best is None or res.fit < best.fit else best
+            if enough(res):
+                return res
     else:
         print("oconnet+lm: the path prior is not shipped in this install; searching with multistart_lm")
-    res = agents.synthesize_path(pts, "multistart_lm", x0=None if first is None else first.design, **kw, **multistart)
+    res = agents.synthesize_path(pts, "multistart_lm", x0=None if best is None else best.design, **kw, **multistart)
     print(f"multistart_lm: {res.message} ({res.nfev} design evaluations, {res.wall_time:.2f} s)")
-    return res if first is None or res.fit <= first.fit else first
+    return res if best is None or res.fit <= best.fit else best
 
 
 def _check_json_out(out: Path | None) -> None:

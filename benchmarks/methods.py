@@ -45,6 +45,24 @@ design from the problems' own distribution placed on the waypoints' centroid, RM
 axes (what a fit is worth before any search), and LM from random starts."""
 PATH_REFERENCE_RUNS = {"ref:lm-random": ("multistart_lm", {"starts": 1})}
 """Path reference rows that run a registry method with options."""
+QUICK_ATLAS_SIZE = 100_000
+PATH_VARIANTS = {f"{m}[100k]": (m, {"size": QUICK_ATLAS_SIZE}) for m in ("atlas", "atlas+lm", "oconnet+atlas+lm")}
+"""Path rows that run a registry method with options: --quick's atlas rows look up a 100,000-entry atlas
+(built in about 20 s on first use; the default million takes about 3 minutes, once per machine). Measured
+on 100 held-out problems: ``atlas+lm`` solves 92 % / 98 % (N = 6 / 8) with 100,000 entries, 90 % / 96 %
+with a million; alone, the nearest of a million fits a little closer (median 0.039 against 0.045)."""
+QUICK_PATH_ROWS = {base: row for row, (base, _) in PATH_VARIANTS.items()}
+"""--quick's stand-ins: registry row -> its variant."""
+
+
+def path_run(row: str) -> tuple[str, dict]:
+    """(registry method, options) a path row runs: a reference run or variant's, else the row's base name."""
+    if row in PATH_REFERENCE_RUNS:
+        return PATH_REFERENCE_RUNS[row]
+    if row in PATH_VARIANTS:
+        return PATH_VARIANTS[row]
+    return base(row), {}
+
 
 PEER_ROWS = {
     "peer:rational-linkages": "rational-linkages' 5-point interpolation (quadratic motion, factorized; GPL-3 peer)",

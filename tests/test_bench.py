@@ -590,3 +590,19 @@ def test_peer_row_scores_a_problem(tmp_path):
     assert row["fit_median"] < 1e-9  # its own dense-sampling fit
     assert row["fit_default_median"] is not None  # the shared scorer's, shown beside it
     assert "misjudges" in (tmp_path / "table.md").read_text()
+
+
+def test_quick_path_rows_use_the_small_atlas():
+    """--quick swaps the atlas rows for their 100,000-entry variants (named so in every table); --full runs
+    the registry's rows (a million entries); both resolve to the registry's method and family."""
+    from benchmarks.suite.path import PROTOCOL as PATH
+
+    cfg = dict(protocols=("path",), methods=("atlas", "atlas+lm", "oconnet+atlas+lm", "oconnet+lm"), progress=False)
+    quick, _ = PATH.rows(B.BenchConfig(**cfg))
+    full, _ = PATH.rows(B.BenchConfig(**cfg, mode="full"))
+    assert quick[:4] == ["atlas[100k]", "atlas+lm[100k]", "oconnet+atlas+lm[100k]", "oconnet+lm"]
+    assert full[:4] == ["atlas", "atlas+lm", "oconnet+atlas+lm", "oconnet+lm"]
+    assert M.path_run("atlas+lm[100k]") == ("atlas+lm", {"size": M.QUICK_ATLAS_SIZE})
+    assert M.path_run("atlas+lm") == ("atlas+lm", {})
+    assert M.tier("atlas+lm[100k]", "path") == M.tier("atlas+lm", "path") == "fast"
+    assert M.family("atlas+lm[100k]", "path") == M.family("atlas+lm", "path") == "learned prior"

@@ -41,7 +41,7 @@ QUICK_BUDGET = 2500
 QUICK_SECONDARY_SEARCH = ("multistart_lm",)
 """In --quick, the only slow rows run outside the main path cases (``path`` at each N): the search
 representative (the strongest search here, and the one issue 11 compares the prior with on arcs)."""
-QUICK_SINGLE_TIMING = 10
+QUICK_SINGLE_TIMING = 5
 """In --quick, vectorized path rows time this many problems one call each (at most ``single_timing``)."""
 SHAPES_ROWS = (
     "oconnet+lm",
@@ -108,6 +108,8 @@ class PathProtocol:
         registered, why = methods_.registry_methods(task="path")
         wanted = list(registered) if config.methods is None else [m for m in config.methods if self.knows(m)]
         wanted = [m for m in wanted if not methods_.needs_start(m, "path") and m not in methods_.PEER_ROWS]
+        if config.quick:  # the atlas rows on a 100,000-entry atlas (methods_.PATH_VARIANTS)
+            wanted = [methods_.QUICK_PATH_ROWS.get(m, m) for m in wanted]
         if config.references:
             wanted += [r for r in methods_.PATH_REFERENCES if r not in wanted]
         if "path-peer" in config.protocols:

@@ -100,7 +100,7 @@ def run_shard(task, out: dict) -> None:
     if task.method in methods_.PEER_ROWS:
         _run_peer(task, out)
         return
-    name, opts = methods_.PATH_REFERENCE_RUNS.get(task.method, (methods_.base(task.method), {}))
+    name, opts = methods_.path_run(task.method)
     _, _, ckpt = task.method.partition("@")
     if ckpt:
         opts = dict(opts, checkpoint=ckpt)
