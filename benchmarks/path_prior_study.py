@@ -11,6 +11,9 @@ For each trained run (its ``last.pt``) or shipped checkpoint, on the same fixed 
 * prior + LM: ``agents.synthesize_path(method="oconnet+lm")`` on the batch (all K hypotheses, successive
   halving), solved fraction and wall ms per problem (batched).
 
+With ``--atlas SIZE``, nearest-neighbour rows (``agents.path_atlas``) on the same problems: the atlas alone
+(the best of its 8 nearest entries), LM from its best-ranked neighbour, ``atlas+lm`` and ``oconnet+atlas+lm``.
+
 Reference rows, measured in the same run on the same problems: LM from one random start (the design
 notes' 2-7 % at N = 8), and the median fit of a random design (``agents.path_search.random_start``).
 Writes ``study.json`` and ``study.md`` into ``--out``.
@@ -56,6 +59,30 @@ def study_checkpoint(label: str, path: str, problems, n: int) -> dict:
         prior_lm_ms=1e3 * wall,
         prior_lm_nfev_median=float(np.median([o["nfev"] for o in outs])),
     )  # fmt: skip
+
+
+def study_atlas(size: int, problems, n: int) -> list[dict]:
+    """The nearest-neighbour rows beside the priors: the path atlas of ``size`` entries alone (best of its 8
+    nearest), LM from its best-ranked neighbour, ``atlas+lm``, and ``oconnet+atlas+lm`` (both sources)."""
+    from agents import path_atlas as A
+    from agents.path_local import lm_batch
+    from agents.path_synthesis import SUCCESS_FIT
+
+    w = problems.waypoints
+    atlas = A.get_atlas(size)
+    x, _ = A.neighbour_designs(atlas, w, 8, "world")
+    x, fits = A._ranked(x, w, "free", "world", None)
+    top1 = lm_batch(w, x[:, :1], max_nfev=LM_EVALS)
+    rows = [_row(f"nearest neighbour: path atlas, {size:,} entries", n, prior_fit_median=float(np.median(fits[:, 0])),
+                 basin_top1=float(np.mean(top1.fit[:, 0] <= SUCCESS_FIT)))]  # fmt: skip
+    for label, solve in (("atlas+lm", A.solve_atlas_lm), ("oconnet+atlas+lm", A.solve_oconnet_atlas_lm)):
+        t0 = time.perf_counter()
+        outs = solve(w, timing="free", frame="world", delta=None, rng=None, budget=None, x0=None, size=size)
+        wall = (time.perf_counter() - t0) / len(w)
+        rows.append(_row(f"`{label}`, {size:,} entries", n,
+                         prior_lm_solved=float(np.mean([o["solutions"][0].fit <= SUCCESS_FIT for o in outs])),
+                         prior_lm_ms=1e3 * wall, prior_lm_nfev_median=float(np.median([o["nfev"] for o in outs]))))  # fmt: skip
+    return rows
 
 
 def references(problems, n: int, seed: int = 0) -> list[dict]:
@@ -106,6 +133,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n-waypoints", default="6,8")
     ap.add_argument("--out", default="benchmarks/results/path_prior")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--atlas", type=int, action="append", default=[], metavar="SIZE",
+                    help="add the nearest-neighbour rows for a path atlas of SIZE entries; repeat")  # fmt: skip
     a = ap.parse_args(argv)
     import torch
 
@@ -119,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
             label, _, path = spec.rpartition("=")
             rows.append(study_checkpoint(label, path, probs, n))
             print(json.dumps(rows[-1]), flush=True)
+        for size in a.atlas:
+            rows += study_atlas(size, probs, n)
         rows += references(probs, n)
     command = "python -m benchmarks.path_prior_study " + shlex.join(sys.argv[1:] if argv is None else argv)
     out = Path(a.out)
