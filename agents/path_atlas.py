@@ -245,10 +245,11 @@ def solve_atlas(
 
 def solve_atlas_lm(
     w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, neighbours: int = 64, rounds: tuple = ATLAS_ROUNDS,
-    size: int = ATLAS_SIZE, checkpoint: str = DEFAULT_PRIOR,
+    size: int = ATLAS_SIZE, checkpoint: str = DEFAULT_PRIOR, exhaustive: bool = False, max_nfev: int = 2000,
 ):  # fmt: skip
     """The ``neighbours`` nearest entries' designs, ranked by fit, refined as ``oconnet+lm`` refines its
-    hypotheses (:func:`agents.path_local.refine_rounds`, ``rounds``); ``budget`` counts the rankings."""
+    hypotheses (:func:`agents.path_local.refine_rounds`, ``rounds``; ``exhaustive``: every neighbour
+    ``max_nfev`` evaluations, every distinct end design returned); ``budget`` counts the rankings."""
     from .path_local import refine_rounds
 
     w = np.asarray(w, dtype=np.float64)
@@ -257,7 +258,7 @@ def solve_atlas_lm(
     x, _ = neighbour_designs(get_atlas(size, checkpoint=checkpoint), ws, k, frame, checkpoint)
     x, fit = _ranked(x, ws, timing, frame, delta)
     outs = refine_rounds(ws, x, fit, timing=timing, frame=frame, delta=delta, budget=budget, n_solutions=n_solutions,
-                         rounds=rounds, scored=x.shape[1])  # fmt: skip
+                         rounds=rounds, exhaustive=exhaustive, max_nfev=max_nfev, scored=x.shape[1])  # fmt: skip
     for o in outs:
         o["neighbours"] = x.shape[1]
     return outs if w.ndim == 3 else outs[0]
@@ -265,23 +266,25 @@ def solve_atlas_lm(
 
 def solve_oconnet_atlas_lm(
     w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, neighbours: int = 48, rounds: tuple = COMBINED_ROUNDS,
-    size: int = ATLAS_SIZE, checkpoint: str = DEFAULT_PRIOR,
+    size: int = ATLAS_SIZE, checkpoint: str = DEFAULT_PRIOR, exhaustive: bool = False, max_nfev: int = 2000,
 ):  # fmt: skip
     """Both learned starts in one refinement: ``oconnet+lm``'s (the prior's K hypotheses and the jittered
     copies of its best two) and ``atlas+lm``'s ``neighbours`` nearest entries, refined together by
-    :func:`agents.path_local.refine_rounds` (``rounds``); ``budget`` counts both rankings."""
+    :func:`agents.path_local.refine_rounds` (``rounds``; ``exhaustive``: the hypotheses and neighbours,
+    no jittered copies, each ``max_nfev`` evaluations, every distinct end design returned); ``budget``
+    counts both rankings."""
     from .path_local import refine_rounds
-    from .path_prior import prior_starts
+    from .path_prior import JITTER, prior_starts
 
     w = np.asarray(w, dtype=np.float64)
     ws = w if w.ndim == 3 else w[None]
-    xp, fp, n_hyp = prior_starts(ws, timing, frame, delta, rng, checkpoint=checkpoint)
+    xp, fp, n_hyp = prior_starts(ws, timing, frame, delta, rng, None if exhaustive else JITTER, checkpoint)
     k = _within(neighbours, None if budget is None else int(budget) - n_hyp)
     xa, _ = neighbour_designs(get_atlas(size, checkpoint=checkpoint), ws, k, frame, checkpoint)
     xa, fa = _ranked(xa, ws, timing, frame, delta)
     x, fit = np.concatenate([xp, xa], axis=1), np.concatenate([fp, fa], axis=1)
     outs = refine_rounds(ws, x, fit, timing=timing, frame=frame, delta=delta, budget=budget, n_solutions=n_solutions,
-                         rounds=rounds, scored=n_hyp + xa.shape[1])  # fmt: skip
+                         rounds=rounds, exhaustive=exhaustive, max_nfev=max_nfev, scored=n_hyp + xa.shape[1])  # fmt: skip
     for o in outs:
         o.update(hypotheses=n_hyp, neighbours=xa.shape[1])
     return outs if w.ndim == 3 else outs[0]
