@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 # (module, description) of every package's sub-command module, in data-flow order
@@ -45,7 +46,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0 if ns.command is None else 2
     try:
-        return int(ns.handler(ns) or 0)
+        code = int(ns.handler(ns) or 0)
+        sys.stdout.flush()  # a closed pipe shows up here, not in the interpreter's exit
+        return code
     except (CLIError, ValueError, FileNotFoundError, PermissionError, IsADirectoryError, NotADirectoryError) as exc:
         message = " ".join(str(exc).split()) or type(exc).__name__  # one line, whatever the library wrote
         print(f"ocon {ns.command}: error: {message}", file=sys.stderr)
@@ -53,6 +56,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"ocon {ns.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away (`ocon ... | head`): stop quietly, as a pipeline expects
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # the interpreter's last flush would raise again
+        return 141  # 128 + SIGPIPE, what a shell reports for a writer killed by a closed pipe
 
 
 if __name__ == "__main__":

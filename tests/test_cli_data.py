@@ -61,3 +61,14 @@ def test_wrong_file_type(tmp_path):
     assert out.returncode == 2
     assert "not a readable dataset" in out.stderr
     assert "Traceback" not in out.stderr
+
+
+def test_a_closed_pipe_ends_the_command_quietly():
+    """`ocon ... | head`: the reader closes the pipe before the command writes; the command exits with 141
+    (128 + SIGPIPE, as a shell reports it) and no traceback."""
+    p = subprocess.Popen([sys.executable, "-m", "ocon_cli", "synthesize-path", "--list"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
+    p.stdout.close()  # nobody reads: the first write meets a closed pipe
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=120) == 141, err
+    assert "Traceback" not in err
