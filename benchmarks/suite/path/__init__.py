@@ -44,6 +44,7 @@ representative (the strongest search here, and the one issue 11 compares the pri
 QUICK_SINGLE_TIMING = 5
 """In --quick, vectorized path rows time this many problems one call each (at most ``single_timing``)."""
 SHAPES_ROWS = (
+    "oconnet+atlas+lm",
     "oconnet+lm",
     "multistart_lm",
     "cma",
@@ -53,8 +54,8 @@ SHAPES_ROWS = (
     "ref:random",
     "ref:lm-random",
 )
-"""path-shapes rows (issue 11): the prior and every search, a random design placed on the points, LM from
-one random start. No true design, so no ``ref:truth``."""
+"""path-shapes rows (issue 11): the learned priors (with and without the atlas) and every search, a random
+design placed on the points, LM from one random start. No true design, so no ``ref:truth``."""
 PEER_COUNTS = (10, 50)
 """path-peer problems per row: (--quick, --full); ``path_problems`` overrides both."""
 
@@ -126,7 +127,7 @@ class PathProtocol:
 
     def problem_count(self, config: BenchConfig, case: Case, row: str, ctx: dict) -> int:
         if case.protocol == "path-shapes":
-            return len(config.path_shapes) if row in SHAPES_ROWS else 0
+            return len(config.path_shapes) if row in SHAPES_ROWS or methods_.base(row) in SHAPES_ROWS else 0
         peer = row in methods_.PEER_ROWS
         if case.protocol == "path-peer":
             if not (peer or row.startswith("ref:") or self.tier(row) == "fast"):
