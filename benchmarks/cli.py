@@ -21,9 +21,11 @@ LM from one random start.
 2,000 problems (300 outside the main case), per-problem methods on 100 (25), global searches on 10 (and
 outside the paper protocol only DE); path searches on 3 problems per case of `path` (outside it only
 multistart_lm, on 2) with a budget of 2,500 design evaluations each, vectorized path methods and the references on 50 (10),
-other path methods on 10 (4). --full uses the whole test split
+other path methods on 10 (4), the path atlas rows on a 100,000-entry atlas (atlas[100k], built once in
+about 20 s). --full uses the whole test split
 for every method except the global searches (200 problems each unless --slow-problems 0) and 3 seeds,
-path searches on 20 problems with their own limits; it takes hours on 2 cores.
+path searches on 20 problems with their own limits, the million-entry atlas (built once in about 3
+minutes, then cached); it takes hours on 2 cores.
 
 Rerunning with the same --out resumes: finished shards whose configuration hash matches are reused.
 """
