@@ -340,8 +340,8 @@ def plot_shapes(result, path: Path) -> Path:
         ax.tick_params(labelsize=6)
         if k == 0:
             ax.legend(fontsize=7, loc="upper left")
-    fig.suptitle("path-shapes: each target's best design (lowest fit over rows and wall times) against its points")
-    fig.tight_layout()
+    fig.suptitle("path-shapes: each target's best design (lowest fit over rows and wall times) against its points", y=0.99)
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.9))  # the top tenth for the suptitle, above the panels' titles
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
