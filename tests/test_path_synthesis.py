@@ -121,6 +121,38 @@ def test_designer_session_csv_to_design_file_to_views(tmp_path, capsys):
     assert ocon(["export", str(out), "--mjcf", str(tmp_path / "d.xml")]) == 0
 
 
+def test_auto_runs_each_stage_only_while_unsolved(monkeypatch, capsys):
+    """`--method auto`: oconnet+lm, then atlas+lm, then multistart_lm seeded with the best design so far,
+    each only while fewer than --solutions designs are solved; the best result wins. The stages are
+    stand-ins (no atlas is built here): what is checked is the order, the stopping and the seeding."""
+    from types import SimpleNamespace
+
+    from agents import cli
+
+    def fake(fits):
+        def synthesize_path(pts, method, **kw):
+            calls.append((method, kw.get("x0")))
+            fit = fits[method]
+            sol = SimpleNamespace(fit=fit, design=f"design of {method}")
+            return SimpleNamespace(solutions=[sol], fit=fit, design=sol.design, message="m", nfev=1, wall_time=0.0)
+
+        return synthesize_path
+
+    kw = dict(timing="free", frame="world", n_solutions=1, rng=0, budget=None)
+    for fits, stages in (
+        ({"oconnet+lm": 1e-15, "atlas+lm": 1e-15, "multistart_lm": 1e-15}, ["oconnet+lm"]),
+        ({"oconnet+lm": 1e-3, "atlas+lm": 1e-15, "multistart_lm": 1e-15}, ["oconnet+lm", "atlas+lm"]),
+        ({"oconnet+lm": 1e-3, "atlas+lm": 1e-4, "multistart_lm": 1e-2}, ["oconnet+lm", "atlas+lm", "multistart_lm"]),
+    ):
+        calls = []
+        monkeypatch.setattr(agents, "synthesize_path", fake(fits))
+        res = cli._auto_path(np.zeros((6, 3)), kw, {"starts": 5, "progress": False})
+        assert [m for m, _ in calls] == stages
+        assert res.fit == min(fits[m] for m in stages)  # multistart's worse 1e-2 does not replace atlas+lm's
+    assert calls[-1] == ("multistart_lm", "design of atlas+lm")  # seeded with the best design so far
+    assert "atlas+lm" in capsys.readouterr().out
+
+
 def test_points_files(tmp_path, capsys):
     from agents.cli import read_points
 
