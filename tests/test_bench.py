@@ -606,3 +606,23 @@ def test_quick_path_rows_use_the_small_atlas():
     assert M.path_run("atlas+lm") == ("atlas+lm", {})
     assert M.tier("atlas+lm[100k]", "path") == M.tier("atlas+lm", "path") == "fast"
     assert M.family("atlas+lm[100k]", "path") == M.family("atlas+lm", "path") == "learned prior"
+
+
+def test_quantile_counts_failures_as_infinite_not_nan():
+    """A failed problem (nan or inf) is the worst result: a quantile whose bracket reaches it is +inf (numpy
+    alone interpolates inf - inf into nan, with a RuntimeWarning); elsewhere it is numpy's own figure."""
+    import warnings
+
+    from benchmarks.suite.aggregate import quantile
+
+    inf, nan = float("inf"), float("nan")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert quantile([1.0, inf], 0.5) == inf
+        assert quantile([1.0, 2.0, nan], 0.9) == inf
+        assert quantile([nan, nan], 0.5) == inf
+        assert quantile([1.0, 2.0, inf], 0.5) == 2.0  # the bracket [2, 2] does not reach the failure
+        assert quantile([1.0, 2.0, 3.0, nan], 0.5) == 2.5  # the bracket [2, 3] is finite
+        assert quantile([3.0, 1.0, 2.0], 0.9) == float(np.quantile([3.0, 1.0, 2.0], 0.9))  # all finite: numpy's
+        assert quantile([1.0, inf], 0.0) == 1.0
+    assert quantile([], 0.5) is None

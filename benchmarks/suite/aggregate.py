@@ -60,10 +60,24 @@ def nanmean(x) -> float | None:
 
 
 def quantile(x, p: float) -> float | None:
-    """The ``p`` quantile, non-finite values counted as +inf (a failure is the worst result); None if empty."""
-    x = np.asarray(x, dtype=np.float64)
-    x = np.where(np.isfinite(x), x, np.inf)
-    return float(np.quantile(x, p)) if x.size else None
+    """The ``p`` quantile (numpy's linear rule), non-finite values counted as +inf (a failure is the worst
+    result); None if empty.
+
+    numpy interpolates inf - inf into NaN (``np.quantile([1, inf], 0.5)`` is nan), so: +inf when the
+    quantile's bracket reaches an infinite value with a non-zero weight, else numpy's own figure (with the
+    infinite values standing at the largest finite one, which the bracket does not touch)."""
+    x = np.asarray(x, dtype=np.float64).ravel()
+    if not x.size:
+        return None
+    bad = ~np.isfinite(x)
+    if not bad.any():
+        return float(np.quantile(x, p))
+    n_ok = int(x.size - bad.sum())
+    pos = p * (x.size - 1)  # numpy's virtual index: the sorted values at floor(pos) and ceil(pos)
+    lo, hi = int(np.floor(pos)), int(np.ceil(pos))
+    if lo >= n_ok or (hi >= n_ok and pos > lo):
+        return float("inf")
+    return float(np.quantile(np.where(bad, np.max(x[~bad]), x), p))
 
 
 def finite(x) -> float | None:
