@@ -25,6 +25,8 @@ from __future__ import annotations
 import functools
 import hashlib
 import math
+import warnings
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -188,10 +190,15 @@ def get_atlas(size: int = ATLAS_SIZE, seed: int = 0, checkpoint: str = DEFAULT_P
     with open(path.with_suffix(".lock"), "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # a second process waits here, then loads what the first wrote
         if path.is_file():
-            with np.load(path) as z:
-                meta = json.loads(str(z["meta"]))
-                if meta.get("format") == FORMAT:
-                    return PathAtlas(z["designs"], z["keys"], z["mean"], z["basis"], meta)
+            try:
+                with np.load(path) as z:
+                    meta = json.loads(str(z["meta"]))
+                    if meta.get("format") == FORMAT:
+                        return PathAtlas(z["designs"], z["keys"], z["mean"], z["basis"], meta)
+            except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:  # damaged: build it again
+                warnings.warn(
+                    f"path atlas cache {path} is unreadable ({type(exc).__name__}); rebuilding it", stacklevel=2
+                )
         atlas = build(int(size), int(seed), checkpoint)
         arrays = dict(designs=atlas.designs, keys=atlas.keys, mean=atlas.mean, basis=atlas.basis)
         write_atomic(path, lambda tmp: np.savez(tmp, meta=json.dumps(atlas.meta), **arrays), keep_suffix=True)

@@ -75,6 +75,19 @@ def test_cache_round_trip_and_keys(atlas, tmp_path, monkeypatch):
         A.build(8)
 
 
+def test_a_damaged_cache_file_is_rebuilt(atlas, tmp_path, monkeypatch):
+    monkeypatch.setenv("OCON_CACHE_DIR", str(tmp_path))
+    path = A.cache_path(SIZE, 0, A.DEFAULT_PRIOR)
+    path.parent.mkdir(parents=True)
+    path.write_bytes(b"PK\x03\x04 not an npz")  # a truncated or foreign file under the atlas's name
+    A.get_atlas.cache_clear()
+    with pytest.warns(UserWarning, match="unreadable"):
+        again = A.get_atlas(SIZE)
+    np.testing.assert_array_equal(again.designs, atlas.designs)  # the same seeded build
+    assert path.stat().st_size > 1000  # and written back
+    A.get_atlas.cache_clear()
+
+
 @pytest.mark.parametrize("method", ["atlas", "atlas+lm", "oconnet+atlas+lm"])
 def test_atlas_methods_batched_equal_single_calls_and_keep_the_budget(method, atlas):
     from ocon_env import path_data
