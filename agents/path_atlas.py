@@ -48,6 +48,10 @@ ATLAS_ROUNDS = ((64, 20), (8, 200), (2, 3000))
 """``atlas+lm``'s successive halving (its 64 neighbours all get the short run)."""
 COMBINED_ROUNDS = ((72, 20), (12, 200), (3, 3000))
 """``oconnet+atlas+lm``'s successive halving: every start of both sources (8 + 16 + 48) gets the short run."""
+SECOND_PASS = 256
+"""``oconnet+atlas+lm``: the last entry rank a problem left unsolved by the first pass gets to refine."""
+SECOND_ROUNDS = ((208, 20), (8, 200), (2, 3000))
+"""The second pass's successive halving (all 208 further entries get the short run)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -273,25 +277,61 @@ def solve_atlas_lm(
 
 def solve_oconnet_atlas_lm(
     w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, neighbours: int = 48, rounds: tuple = COMBINED_ROUNDS,
-    size: int = ATLAS_SIZE, checkpoint: str = DEFAULT_PRIOR, exhaustive: bool = False, max_nfev: int = 2000,
+    second_pass: int = SECOND_PASS, size: int = ATLAS_SIZE, checkpoint: str = DEFAULT_PRIOR, exhaustive: bool = False,
+    max_nfev: int = 2000,
 ):  # fmt: skip
     """Both learned starts in one refinement: ``oconnet+lm``'s (the prior's K hypotheses and the jittered
     copies of its best two) and ``atlas+lm``'s ``neighbours`` nearest entries, refined together by
     :func:`agents.path_local.refine_rounds` (``rounds``; ``exhaustive``: the hypotheses and neighbours,
-    no jittered copies, each ``max_nfev`` evaluations, every distinct end design returned); ``budget``
-    counts both rankings."""
+    no jittered copies, each ``max_nfev`` evaluations, every distinct end design returned). A problem
+    still short of ``n_solutions`` solved designs then gets a second pass (:func:`_second_pass`) over the
+    next nearest entries, up to rank ``second_pass`` (0: none). ``budget`` counts every ranking and
+    evaluation of both passes."""
     from .path_local import refine_rounds
     from .path_prior import JITTER, prior_starts
 
     w = np.asarray(w, dtype=np.float64)
     ws = w if w.ndim == 3 else w[None]
+    atlas = get_atlas(size, checkpoint=checkpoint)
     xp, fp, n_hyp = prior_starts(ws, timing, frame, delta, rng, None if exhaustive else JITTER, checkpoint)
     k = _within(neighbours, None if budget is None else int(budget) - n_hyp)
-    xa, _ = neighbour_designs(get_atlas(size, checkpoint=checkpoint), ws, k, frame, checkpoint)
+    xa, _ = neighbour_designs(atlas, ws, k, frame, checkpoint)
     xa, fa = _ranked(xa, ws, timing, frame, delta)
     x, fit = np.concatenate([xp, xa], axis=1), np.concatenate([fp, fa], axis=1)
     outs = refine_rounds(ws, x, fit, timing=timing, frame=frame, delta=delta, budget=budget, n_solutions=n_solutions,
                          rounds=rounds, exhaustive=exhaustive, max_nfev=max_nfev, scored=n_hyp + xa.shape[1])  # fmt: skip
-    for o in outs:
-        o.update(hypotheses=n_hyp, neighbours=xa.shape[1])
+    for b, o in enumerate(outs):
+        o.update(hypotheses=n_hyp, neighbours=xa.shape[1], second_pass=0)
+        if not exhaustive and int(second_pass) > k:
+            _second_pass(
+                o, atlas, ws[b], k, int(second_pass), timing, frame, delta_of(delta, b), budget, n_solutions, checkpoint
+            )
     return outs if w.ndim == 3 else outs[0]
+
+
+def _second_pass(out, atlas, w, first, last, timing, frame, delta, budget, n_solutions, checkpoint) -> None:
+    """One problem's second pass (``out`` updated in place): when fewer than ``n_solutions`` of its
+    solutions are solved, the entries ranked ``first`` to ``last`` by key distance are ranked by fit and
+    refined by :data:`SECOND_ROUNDS`, within what is left of ``budget``; the solutions of both passes are
+    merged (distinct, best first). Measured on 100 held-out problems per N (seed 77000): with a million
+    entries, 90 % -> 94 % solved at N = 6 and 98 % -> 99 % at N = 8 (100,000 entries: 93 % -> 95 %, 100 %
+    stays), at about 2 s per problem that gets the pass (the median problem is solved before it)."""
+    from .path_local import refine_rounds
+    from .path_synthesis import SUCCESS_FIT, distinct_solutions
+
+    if sum(s.fit <= SUCCESS_FIT for s in out["solutions"]) >= n_solutions:
+        return
+    left = None if budget is None else int(budget) - out["nfev"]
+    short = 1 + SECOND_ROUNDS[0][1]  # an entry's ranking and its short run
+    count = (last - first) if left is None else min(last - first, left // short)
+    if count < 1:  # no room left to rank the entries and give each a short run
+        return
+    x, _ = neighbour_designs(atlas, w[None], first + count, frame, checkpoint)
+    x, fit = _ranked(x[:, first:], w[None], timing, frame, delta)
+    more = refine_rounds(w[None], x, fit, timing=timing, frame=frame, delta=delta,
+                         budget=None if left is None else left, n_solutions=n_solutions,
+                         rounds=SECOND_ROUNDS, scored=count)[0]  # fmt: skip
+    out["solutions"] = distinct_solutions(out["solutions"] + more["solutions"], w)
+    out["nfev"] += more["nfev"]
+    out["starts"] = max(out["starts"], more["starts"])
+    out["second_pass"] = count

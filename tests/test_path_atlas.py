@@ -104,3 +104,27 @@ def test_atlas_methods_batched_equal_single_calls_and_keep_the_budget(method, at
     capped = agents.synthesize_path(w[0], method=method, size=SIZE, budget=60)
     assert capped.nfev <= 60
     assert [s.fit for s in batch[0].solutions] == sorted(s.fit for s in batch[0].solutions)
+
+
+def test_second_pass_runs_only_for_unsolved_problems_and_keeps_the_budget(atlas):
+    """oconnet+atlas+lm's second pass: skipped for a problem the first pass solved; for one it left unsolved
+    (here forced: a first pass of one evaluation), the next entries (ranks 1-30 of 31 here) are ranked and
+    refined, the evaluations add up, and a budget caps both passes together."""
+    from ocon_env import path_data
+
+    w = path_data.generate(n_problems=1, n_waypoints=6, seed=12).waypoints[0]
+    solved = agents.synthesize_path(w, method="oconnet+atlas+lm", size=SIZE, neighbours=1, second_pass=31)
+    if solved.success:
+        assert solved.extras["second_pass"] == 0
+    starved = dict(size=SIZE, neighbours=1, rounds=((1, 1),), second_pass=31)
+    first_only = agents.synthesize_path(w, method="oconnet+atlas+lm", **(starved | {"second_pass": 0}))
+    assert not first_only.success
+    assert first_only.extras["second_pass"] == 0
+    both = agents.synthesize_path(w, method="oconnet+atlas+lm", **starved)
+    assert both.extras["second_pass"] == 30  # ranks 1..30: the first pass took rank 0
+    assert both.nfev > first_only.nfev + 30  # the 30 rankings and their refinement
+    assert both.fit <= first_only.fit
+    assert [s.fit for s in both.solutions] == sorted(s.fit for s in both.solutions)
+    capped = agents.synthesize_path(w, method="oconnet+atlas+lm", **starved, budget=first_only.nfev + 5 * 21)
+    assert capped.extras["second_pass"] == 5  # what is left pays for 5 rankings and their short runs
+    assert capped.nfev <= first_only.nfev + 5 * 21
