@@ -35,7 +35,7 @@ import numpy as np
 from ocon_env import path as P
 
 from .path_local import delta_of
-from .path_prior import DEFAULT_PRIOR, prior_model, rank_designs
+from .path_prior import DEFAULT_PRIOR, prior_model, ranked_by_fit
 
 ATLAS_SIZE = 1_000_000
 """Entries of the default atlas."""
@@ -228,10 +228,13 @@ def _within(neighbours: int, budget) -> int:
     return max(k, 1)
 
 
-def _ranked(x, ws, timing, frame, delta):
-    fits = np.stack([rank_designs(x[b], ws[b], timing, frame, delta_of(delta, b)) for b in range(len(ws))])
-    order = np.argsort(fits, axis=1, kind="stable")
-    return np.take_along_axis(x, order[..., None], 1), np.take_along_axis(fits, order, 1)
+def nearest_starts(ws, k: int, timing, frame, delta, size: int, checkpoint: str, spare: int = 0):
+    """Each problem's ``k`` nearest entries' designs ranked by fit (x (B, k, 12), fits (B, k): k
+    evaluations), and the next ``spare`` entries' designs by key distance, unscored (B, spare, 12): one
+    embedding and one neighbour search for both."""
+    x, _ = neighbour_designs(get_atlas(size, checkpoint=checkpoint), ws, k + spare, frame, checkpoint)
+    ranked, fits = ranked_by_fit(x[:, :k], ws, timing, frame, delta)
+    return ranked, fits, x[:, k:]
 
 
 def solve_atlas(
@@ -243,9 +246,7 @@ def solve_atlas(
 
     w = np.asarray(w, dtype=np.float64)
     ws = w if w.ndim == 3 else w[None]
-    k = _within(neighbours, budget)
-    x, _ = neighbour_designs(get_atlas(size, checkpoint=checkpoint), ws, k, frame, checkpoint)
-    x, _ = _ranked(x, ws, timing, frame, delta)
+    x, _, _ = nearest_starts(ws, _within(neighbours, budget), timing, frame, delta, size, checkpoint)
     outs = [
         {"solutions": distinct_solutions([make_solution(xi, ws[b], timing, frame, delta_of(delta, b)) for xi in x[b]], ws[b]),
          "nfev": x.shape[1], "starts": 0, "neighbours": x.shape[1]}
@@ -265,9 +266,7 @@ def solve_atlas_lm(
 
     w = np.asarray(w, dtype=np.float64)
     ws = w if w.ndim == 3 else w[None]
-    k = _within(neighbours, budget)
-    x, _ = neighbour_designs(get_atlas(size, checkpoint=checkpoint), ws, k, frame, checkpoint)
-    x, fit = _ranked(x, ws, timing, frame, delta)
+    x, fit, _ = nearest_starts(ws, _within(neighbours, budget), timing, frame, delta, size, checkpoint)
     outs = refine_rounds(ws, x, fit, timing=timing, frame=frame, delta=delta, budget=budget, n_solutions=n_solutions,
                          rounds=rounds, exhaustive=exhaustive, max_nfev=max_nfev, scored=x.shape[1])  # fmt: skip
     for o in outs:
@@ -292,30 +291,28 @@ def solve_oconnet_atlas_lm(
 
     w = np.asarray(w, dtype=np.float64)
     ws = w if w.ndim == 3 else w[None]
-    atlas = get_atlas(size, checkpoint=checkpoint)
     xp, fp, n_hyp = prior_starts(ws, timing, frame, delta, rng, None if exhaustive else JITTER, checkpoint)
     k = _within(neighbours, None if budget is None else int(budget) - n_hyp)
-    xa, _ = neighbour_designs(atlas, ws, k, frame, checkpoint)
-    xa, fa = _ranked(xa, ws, timing, frame, delta)
+    spare = 0 if exhaustive else max(int(second_pass) - k, 0)
+    xa, fa, later = nearest_starts(ws, k, timing, frame, delta, size, checkpoint, spare)
     x, fit = np.concatenate([xp, xa], axis=1), np.concatenate([fp, fa], axis=1)
     outs = refine_rounds(ws, x, fit, timing=timing, frame=frame, delta=delta, budget=budget, n_solutions=n_solutions,
                          rounds=rounds, exhaustive=exhaustive, max_nfev=max_nfev, scored=n_hyp + xa.shape[1])  # fmt: skip
     for b, o in enumerate(outs):
         o.update(hypotheses=n_hyp, neighbours=xa.shape[1], second_pass=0)
-        if not exhaustive and int(second_pass) > k:
-            _second_pass(
-                o, atlas, ws[b], k, int(second_pass), timing, frame, delta_of(delta, b), budget, n_solutions, checkpoint
-            )
+        if spare:
+            _second_pass(o, later[b], ws[b], timing, frame, delta_of(delta, b), budget, n_solutions)
     return outs if w.ndim == 3 else outs[0]
 
 
-def _second_pass(out, atlas, w, first, last, timing, frame, delta, budget, n_solutions, checkpoint) -> None:
+def _second_pass(out, later, w, timing, frame, delta, budget, n_solutions) -> None:
     """One problem's second pass (``out`` updated in place): when fewer than ``n_solutions`` of its
-    solutions are solved, the entries ranked ``first`` to ``last`` by key distance are ranked by fit and
-    refined by :data:`SECOND_ROUNDS`, within what is left of ``budget``; the solutions of both passes are
-    merged (distinct, best first). Measured on 100 held-out problems per N (seed 77000): with a million
-    entries, 90 % -> 94 % solved at N = 6 and 98 % -> 99 % at N = 8 (100,000 entries: 93 % -> 95 %, 100 %
-    stays), at about 2 s per problem that gets the pass (the median problem is solved before it)."""
+    solutions are solved, the further entries ``later`` (S, 12) (by key distance, after those of the first
+    pass) are ranked by fit and refined by :data:`SECOND_ROUNDS`, as many as what is left of ``budget`` pays
+    for; the solutions of both passes are merged (distinct, best first). Measured on 100 held-out problems
+    per N (seed 77000): with a million entries, 90 % -> 94 % solved at N = 6 and 98 % -> 99 % at N = 8
+    (100,000 entries: 93 % -> 95 %, 100 % stays), at about 2 s per problem that gets the pass (the median
+    problem is solved before it)."""
     from .path_local import refine_rounds
     from .path_synthesis import SUCCESS_FIT, distinct_solutions
 
@@ -323,14 +320,12 @@ def _second_pass(out, atlas, w, first, last, timing, frame, delta, budget, n_sol
         return
     left = None if budget is None else int(budget) - out["nfev"]
     short = 1 + SECOND_ROUNDS[0][1]  # an entry's ranking and its short run
-    count = (last - first) if left is None else min(last - first, left // short)
+    count = len(later) if left is None else min(len(later), left // short)
     if count < 1:  # no room left to rank the entries and give each a short run
         return
-    x, _ = neighbour_designs(atlas, w[None], first + count, frame, checkpoint)
-    x, fit = _ranked(x[:, first:], w[None], timing, frame, delta)
-    more = refine_rounds(w[None], x, fit, timing=timing, frame=frame, delta=delta,
-                         budget=None if left is None else left, n_solutions=n_solutions,
-                         rounds=SECOND_ROUNDS, scored=count)[0]  # fmt: skip
+    x, fit = ranked_by_fit(later[None, :count], w[None], timing, frame, delta)
+    more = refine_rounds(w[None], x, fit, timing=timing, frame=frame, delta=delta, budget=left,
+                         n_solutions=n_solutions, rounds=SECOND_ROUNDS, scored=count)[0]  # fmt: skip
     out["solutions"] = distinct_solutions(out["solutions"] + more["solutions"], w)
     out["nfev"] += more["nfev"]
     out["starts"] = max(out["starts"], more["starts"])

@@ -37,12 +37,17 @@ def prior_model(name: str = DEFAULT_PRIOR):
         raise MethodUnavailable(f"path method 'oconnet': no path prior could be loaded ({exc})") from None
 
 
-def rank_designs(x: np.ndarray, w: np.ndarray, timing: str, frame: str, delta=None) -> np.ndarray:
-    """The fits (k,) of candidate designs x (k, 12) to one problem's waypoints (one batched scorer call, k
-    evaluations); a design that does not score reads as inf."""
-    with np.errstate(all="ignore"):
-        fits = P.fit(x, w, timing, frame, delta=delta).fit
-    return np.where(np.isfinite(fits), fits, math.inf)
+def ranked_by_fit(x: np.ndarray, ws: np.ndarray, timing: str, frame: str, delta=None):
+    """Candidate designs x (B, k, 12) of B problems (waypoints ws (B, N, 3)) sorted by their fit, best first:
+    (designs (B, k, 12), fits (B, k)); one batched scorer call per problem (k evaluations), and a design
+    that does not score reads as inf."""
+    fits = np.empty(x.shape[:2])
+    for b in range(len(ws)):
+        with np.errstate(all="ignore"):
+            fits[b] = P.fit(x[b], ws[b], timing, frame, delta=_delta_of(delta, b)).fit
+    fits = np.where(np.isfinite(fits), fits, math.inf)
+    order = np.argsort(fits, axis=1, kind="stable")
+    return np.take_along_axis(x, order[..., None], 1), np.take_along_axis(fits, order, 1)
 
 
 def ranked_starts(w: np.ndarray, timing: str, frame: str, checkpoint: str = DEFAULT_PRIOR, delta=None):
@@ -58,11 +63,7 @@ def ranked_starts(w: np.ndarray, timing: str, frame: str, checkpoint: str = DEFA
     x = path_prior.hypotheses(prior_model(checkpoint), ws)
     if frame == "base":
         x[..., 2], x[..., 6:] = 0.0, 0.0
-    fits = np.stack(
-        [rank_designs(xb, wb, timing, frame, _delta_of(delta, b)) for b, (xb, wb) in enumerate(zip(x, ws, strict=True))]
-    )
-    order = np.argsort(fits, axis=1, kind="stable")
-    x, fits = np.take_along_axis(x, order[..., None], 1), np.take_along_axis(fits, order, 1)
+    x, fits = ranked_by_fit(x, ws, timing, frame, delta)
     return (x, fits) if w.ndim == 3 else (x[0], fits[0])
 
 

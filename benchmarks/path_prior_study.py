@@ -69,9 +69,7 @@ def study_atlas(size: int, problems, n: int) -> list[dict]:
     from agents.path_synthesis import SUCCESS_FIT
 
     w = problems.waypoints
-    atlas = A.get_atlas(size)
-    x, _ = A.neighbour_designs(atlas, w, 8, "world")
-    x, fits = A._ranked(x, w, "free", "world", None)
+    x, fits, _ = A.nearest_starts(w, 8, "free", "world", None, size, A.DEFAULT_PRIOR)
     top1 = lm_batch(w, x[:, :1], max_nfev=LM_EVALS)
     rows = [_row(f"nearest neighbour: path atlas, {size:,} entries", n, prior_fit_median=float(np.median(fits[:, 0])),
                  basin_top1=float(np.mean(top1.fit[:, 0] <= SUCCESS_FIT)))]  # fmt: skip

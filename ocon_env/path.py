@@ -1407,6 +1407,25 @@ def _timed_phases(shape: _Rows, ph: _Rows, y4, delta, n_samples, newton_steps):
 # -- one design, lean (the environment's hot path, and fit's for the smallest batches) ----------------
 
 
+def _skew_series_one(r0: float, r1: float, r2: float, t2: float, p: float, q: float) -> tuple:
+    """I + p [r]x + q [r]x^2 of one rotation vector r (|r|^2 = t2) as a row-major 9-tuple, with
+    [r]x^2 = r r^T - t2 I; each product in :func:`_rotations`' order ((q r_i) r_j)."""
+    diag = 1.0 - q * t2
+    qr0, qr1, qr2 = q * r0, q * r1, q * r2
+    pr0, pr1, pr2 = p * r0, p * r1, p * r2
+    return (
+        diag + qr0 * r0,
+        qr0 * r1 - pr2,
+        qr0 * r2 + pr1,
+        qr1 * r0 + pr2,
+        diag + qr1 * r1,
+        qr1 * r2 - pr0,
+        qr2 * r0 - pr1,
+        qr2 * r1 + pr0,
+        diag + qr2 * r2,
+    )
+
+
 def _rotation_one(r0: float, r1: float, r2: float) -> tuple:
     """:func:`rotation_matrix` of one rotation vector, as a row-major 9-tuple of floats (same formulas)."""
     t2 = r0 * r0 + r1 * r1 + r2 * r2
@@ -1418,20 +1437,7 @@ def _rotation_one(r0: float, r1: float, r2: float) -> tuple:
         half = 0.5 * t
         a = math.sin(t) / t
         b = 0.5 * (math.sin(half) / half) ** 2
-    diag = 1.0 - b * (r0 * r0 + r1 * r1 + r2 * r2)
-    br0, br1, br2 = b * r0, b * r1, b * r2
-    ar0, ar1, ar2 = a * r0, a * r1, a * r2
-    return (
-        diag + br0 * r0,
-        br0 * r1 - ar2,
-        br0 * r2 + ar1,
-        br0 * r1 + ar2,
-        diag + br1 * r1,
-        br1 * r2 - ar0,
-        br0 * r2 - ar1,
-        br1 * r2 + ar0,
-        diag + br2 * r2,
-    )
+    return _skew_series_one(r0, r1, r2, t2, a, b)
 
 
 def _penalty_one(a12: float, alpha12: float) -> float:
@@ -1453,20 +1459,7 @@ def _left_jacobian_one(r0: float, r1: float, r2: float) -> tuple:
         half = 0.5 * t
         b = 0.5 * (math.sin(half) / half) ** 2
         c = (t - math.sin(t)) / (t2 * t)
-    diag = 1.0 - c * t2
-    cr0, cr1, cr2 = c * r0, c * r1, c * r2
-    br0, br1, br2 = b * r0, b * r1, b * r2
-    return (
-        diag + cr0 * r0,
-        cr0 * r1 - br2,
-        cr0 * r2 + br1,
-        cr1 * r0 + br2,
-        diag + cr1 * r1,
-        cr1 * r2 - br0,
-        cr2 * r0 - br1,
-        cr2 * r1 + br0,
-        diag + cr2 * r2,
-    )
+    return _skew_series_one(r0, r1, r2, t2, b, c)
 
 
 def fit_one(x, waypoints, timing: str = "free", frame: str = "world", *, delta=None, rho=None) -> PathFit:
