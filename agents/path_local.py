@@ -7,7 +7,7 @@ stalls at an infeasibility wall:
 
 which reaches every feasible (a12, alpha12) (|sin alpha12| <= a12 / a23, DESIGN.md section 2) on one of
 the two branches (the twins). For a12 >= a23 the two arcs meet at alpha12 = +-pi/2, where each branch
-folds (d alpha12 / dv = 0): ``lm_batch`` lets a row cross there to the twin branch (:class:`_FoldCrossing`);
+folds back (alpha12 = asin(sin v) turns round at v = +-pi/2): ``lm_batch`` lets a row cross there to the twin branch (:class:`_FoldCrossing`);
 scipy's ``lm`` keeps its start's branch. The other ten coordinates are the design vector's own (log scale, coupler
 point, rotation vector, translation). The phases are projected out: at each design the scorer puts every
 waypoint at its nearest curve point, and the Jacobian is the scorer's d residuals / d design there with the
@@ -350,9 +350,10 @@ point scored 3.9e-7, with the solution on the twin side)."""
 class _FoldCrossing:
     """Rows at an artificial fold cross to the twin branch (``lm_batch``'s rows, updated in place).
 
-    For a12 >= a23 every alpha12 is feasible, but each branch covers half the circle and folds at
-    alpha12 = +-pi/2 (d alpha12 / dv = 0 there): a row whose solution lies past the fold crawls towards it
-    and never gets through (measured: a third of the unsolved N = 6 problems of the prior + LM ended at
+    For a12 >= a23 every alpha12 is feasible, but each branch covers half the circle and folds back at
+    alpha12 = +-pi/2 (alpha12 = asin(sin v) turns round at v = +-pi/2: a step past it lowers alpha12 again;
+    before c = 1 there, a margin also left a 9e-5 rad gap): a row whose solution lies past the fold crawls
+    towards it and never gets through (measured: a third of the unsolved N = 6 problems of the prior + LM ended at
     alpha12 = +-1.57 with fits 1e-5-5e-4 after 10,000 evaluations). The same z on the twin branch is
     alpha12's mirror about +-pi/2, 2 |pi/2 - |alpha12|| away: one evaluation, kept if it scores lower, or,
     for a row that stopped there, at most :data:`_FOLD_LOSS` times higher (a stopped row that crosses runs
@@ -399,7 +400,7 @@ def lm_batch(
     xtol: float = 1e-15,
     ftol: float = 1e-15,
     fit_stop: float = 1e-15,
-    solved_fit: float = 1e-9,
+    solved_fit: float = SUCCESS_FIT,
     stop_after: int | None = None,
 ) -> LMBatch:
     """Levenberg-Marquardt on many (problem, start) rows at once, in the Gate-1-safe coordinates.
@@ -558,8 +559,9 @@ def lm_batch(
         st[(st == 0) & (nfev[idx] >= max_nfev)] = 5
         status[idx] = st
         if stop_after is not None:
-            solved = (fit_of(cost) <= solved_fit).reshape(B, k).sum(axis=1) >= stop_after
-            status[(status == 0) & solved[prob] & ~(fit_of(cost) <= solved_fit)] = 7
+            row_solved = fit_of(cost) <= solved_fit
+            solved = row_solved.reshape(B, k).sum(axis=1) >= stop_after
+            status[(status == 0) & solved[prob] & ~row_solved] = 7
         live = status[idx]
         cross_fold(idx[(live == 0) | ((live >= 2) & (live <= 4))], z, branch, cost, J, r, D, status, nfev)
     x = design_vectors(z, branch).reshape(B, k, 12)
@@ -610,7 +612,7 @@ def refine_rounds(
         order = np.argsort(fit[rows], axis=1, kind="stable")[:, :keep]
         x_in = np.take_along_axis(x[rows], order[..., None], 1)
         res = lm_batch(ws[rows], x_in, timing=timing, frame=frame, delta=delta_of(delta, rows), max_nfev=each,
-                       solved_fit=SUCCESS_FIT, stop_after=None if exhaustive else n_solutions)  # fmt: skip
+                       stop_after=None if exhaustive else n_solutions)  # fmt: skip
         nfev[rows] += res.nfev.sum(axis=1)
         refined[rows] = np.maximum(refined[rows], keep)
         for j, b in enumerate(rows):  # the refined candidates replace their starts
