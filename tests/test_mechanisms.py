@@ -1,0 +1,126 @@
+"""Every member of ocon_env.mechanisms against an independent oracle: a textbook D-H product.
+
+Tolerances: a loop of n link transforms with O(1) entries accumulates a few ulps per product, so
+closure and frame agreement are ~1e-15 on a generic shape; 1e-12 (the issue's bound) leaves room for
+shapes near a family's singular set while a wrong angle or sign (errors of order 1e-2 and up) fails.
+Central differences with step h: truncation h^2 |f'''| / 6 ~ 1e-13 plus round-off eps / h ~ 2e-10 at
+h = 1e-6, so 1e-7 relative to the value's size.
+"""
+
+import numpy as np
+import pytest
+
+from ocon_env import kinematics as K
+from ocon_env import mechanisms
+
+FAMILIES = mechanisms.names()
+THETA = np.linspace(-np.pi, np.pi, 13)
+
+
+def textbook_dh(theta, d, a, alpha):
+    ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
+    return np.array(
+        [[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0.0, sa, ca, d], [0.0, 0.0, 0.0, 1.0]]
+    )
+
+
+def textbook_frames(joints, rows):
+    out = [np.eye(4)]
+    for th, (a, al, d) in zip(joints, rows, strict=True):
+        out.append(out[-1] @ textbook_dh(th, d, a, al))
+    return out
+
+
+@pytest.fixture(params=FAMILIES)
+def family(request):
+    m = mechanisms.get(request.param)
+    return m, m.sample(np.random.default_rng(7), 24)
+
+
+def test_registry_names_and_errors():
+    assert "bennett" in FAMILIES
+    assert mechanisms.get(mechanisms.get("bennett")) is mechanisms.get("bennett")
+    with pytest.raises(ValueError, match="unknown mechanism 'nope'; choose one of"):
+        mechanisms.get("nope")
+
+
+def test_joint_angles_close_the_loop_under_a_plain_dh_product(family):
+    m, xs = family
+    worst = 0.0
+    for x in xs:
+        rows = m.dh(x)
+        assert rows.shape == (m.n_joints, 3)
+        for th in THETA:
+            q = m.joint_angles(x, th)
+            assert q.shape == (m.n_joints,) and q[0] == pytest.approx(th)
+            end = textbook_frames(q, rows)[-1]
+            worst = max(worst, np.abs(end - np.eye(4)).max())
+    assert worst <= 1e-12, worst
+    assert m.loop_residual(xs[:, None, :], THETA).max() <= 1e-12
+
+
+def test_link_frames_reproduce_the_traced_points(family):
+    m, xs = family
+    q = np.array([0.3, -0.2, 0.5])
+    for x in xs[:8]:
+        frames = m.link_frames(x, THETA)  # (F, n + 1, 4, 4)
+        for i, th in enumerate(THETA):
+            ref = textbook_frames(m.joint_angles(x, th), m.dh(x))
+            np.testing.assert_allclose(frames[i], np.array(ref), atol=1e-12, rtol=0)
+            for link in range(1, m.n_joints):
+                want = (ref[link] @ np.r_[q, 1.0])[:3]
+                np.testing.assert_allclose(m.trace(x, th, q, link=link), want, atol=1e-12, rtol=0)
+
+
+def test_joint_rates_and_velocity_match_central_differences(family):
+    m, xs = family
+    h = 1e-6
+    q = np.array([0.1, 0.4, -0.3])
+    for x in xs[:8]:
+        th = THETA[1:-1]
+        fd = (m.joint_angles(x, th + h) - m.joint_angles(x, th - h)) / (2 * h)
+        fd = (fd + np.pi / h) % (2 * np.pi / h) - np.pi / h  # a joint wrapping by 2 pi inside the step
+        np.testing.assert_allclose(m.joint_rates(x, th), fd, atol=1e-7 * (1 + np.abs(fd).max()), rtol=0)
+        fdv = (m.trace(x, th + h, q) - m.trace(x, th - h, q)) / (2 * h)
+        np.testing.assert_allclose(m.trace_velocity(x, th, q), fdv, atol=1e-7 * (1 + np.abs(fdv).max()), rtol=0)
+
+
+def test_symmetries_trace_the_identical_curve(family):
+    m, xs = family
+    q = np.array([0.25, 0.1, -0.4])
+    for x in xs[:8]:
+        group = m.symmetries(x)
+        assert group[0].name == "identity"
+        for s in group:
+            q_new = (np.linalg.inv(s.coupler) @ np.r_[q, 1.0])[:3]
+            th_new = s.input_sign * m.joint_angles(x, THETA)[:, s.input_joint]
+            got = (s.base[:3, :3] @ m.trace(s.shape, th_new, q_new).T).T + s.base[:3, 3]
+            np.testing.assert_allclose(got, m.trace(x, THETA, q), atol=1e-12, rtol=0, err_msg=s.name)
+
+
+def test_sampler_and_feasibility_mask(family):
+    m, xs = family
+    assert xs.shape == (24, m.shape_space.size) and m.feasible(xs).all()
+    again = m.sample(np.random.default_rng(7), 24)
+    np.testing.assert_array_equal(again, xs)  # same seed, same draws: the sampler owns no global state
+
+
+def test_bennett_member_is_the_paper_kinematics():
+    m = mechanisms.get("bennett")
+    xs = m.sample(3, 16)
+    theta = K.driving_angles(64)
+    traj = K.trajectory(xs[:, 0], xs[:, 1], n_frames=64)
+    np.testing.assert_allclose(m.trace(xs[:, None, :], theta), traj, atol=1e-13, rtol=0)
+    q = np.array([0.2, -0.1, 0.3])
+    np.testing.assert_allclose(
+        m.trace(xs[:, None, :], theta, q), K.coupler_positions(theta, xs[:, :1], xs[:, 1:], q), atol=1e-13, rtol=0
+    )
+    np.testing.assert_allclose(
+        m.trace_velocity(xs[:, None, :], theta, q),
+        K.velocity(theta, xs[:, :1], xs[:, 1:], q),
+        atol=1e-12,
+        rtol=0,
+    )
+    assert not m.feasible(np.array([[0.1, 1.2], [0.0, 0.3], [1.0, 0.3]])).any()
+    with pytest.raises(ValueError, match="Gate 1"):
+        m.dh(np.array([0.1, 1.5]))
