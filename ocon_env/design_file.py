@@ -5,20 +5,31 @@ show``, ``ocon export``). Both tasks use the same document: a Bennett-v0 result 
 traced point at joint 3, base frame = world frame, and the scale that puts it in the normalized units
 its waypoints were given in (``scale = 1 / (a23 c99)``, DESIGN.md section 3).
 
-Schema ``ocon.design-file``, version 1 (a JSON object; unknown keys are kept in ``extra``)::
+Schema ``ocon.design-file``, version 2 (DESIGN.md section 13; a JSON object; unknown keys are kept in
+``extra``). Anyone can check a version-2 file with a plain D-H product and nothing of this project
+(``../shared/tools/check_design_file.py``)::
 
     schema      "ocon.design-file"
-    version     1                      files of a newer version are refused, not guessed at
+    version     2                      files of a newer version are refused, not guessed at
+    mechanism   "bennett"              a name of ocon_env.mechanisms
     task        "bennett" | "path"
-    design      ocon.design v1 object (ocon_env.path.Design.to_dict): a12, alpha12 (rad), scale,
-                point (3,) in the coupler frame (normalized units), rotation (3 x 3), translation (3,),
-                dh: [[a, alpha, d], ...] of links 12, 23, 34, 41 in world units (d = 0)
-    units       free text naming the world unit ("mm", "normalized (a23 c99 = 1)"), or null
+    design      dh: [[a_j, alpha_j, d_j], ...] one row per link in loop order, world units
+                    (T_j = Rz(theta_j) Tz(d_j) Tx(a_j) Rx(alpha_j), T_1 ... T_n = I; the ground is link n)
+                base: {rotation (3 x 3), translation (3,)}: frame 0 (z along axis 1) in the world
+                coupler: {link: k, point: (3,)}: the traced point, fixed in frame k, world units
+                shape: the family's own parameters (Bennett: a12, alpha12 (rad), scale, point (3,) in
+                    normalized units), the source the design is rebuilt from; the fields above must agree
+    joints      (N, n): every joint angle at each waypoint, or null without waypoints
+    units       free text naming the world unit ("mm", "normalized (a23 c99 = 1)"), or null; a unit of
+                UNITS (m, cm, mm, um, in, ft) lets ``ocon export`` write the model in metres
     waypoints   (N, 3) world positions the design was fitted to, or null
-    theta       (N,) driving angle theta1 of each waypoint on the design's curve (rad), or null
+    theta       (N,) input angle theta1 of each waypoint on the design's curve (rad), or null
     fit         relative RMS fit (path: / rho; bennett: the scorer's normalized fit), or null
     method      the synthesis method's name, or null
     created_by  "ocon <version>"
+
+Version 1 files (the Bennett design of ``ocon_env.path.Design.to_dict`` under ``design``, no
+``mechanism`` and no ``joints``) still load.
 
 Loading validates everything (the design through :class:`ocon_env.path.Design`, so an infeasible
 linkage is refused) and raises ``ValueError`` with a one-line message naming what is wrong.
@@ -33,14 +44,23 @@ from pathlib import Path
 
 import numpy as np
 
+from . import mechanisms
 from ._checks import as_finite
 from .files import write_bytes_atomic
 from .path import Design
+from .path import fit as path_fit
 
 SCHEMA = "ocon.design-file"
-VERSION = 1
+VERSION = 2
 TASKS = ("bennett", "path")
-_KNOWN = ("schema", "version", "task", "design", "units", "waypoints", "theta", "fit", "method", "created_by")
+UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6, "in": 0.0254, "ft": 0.3048}  # metres per unit
+_AGREE = 1e-9  # relative disagreement allowed between a v2 file's D-H rows / coupler point and its shape:
+# both are written from the same float64 design (products of a few O(1) factors, ~1e-16 apart), so
+# anything near 1e-9 is a hand edit or another writer's bug, not round-off
+_KNOWN = (
+    "schema", "version", "mechanism", "task", "design", "units", "waypoints", "theta", "joints", "fit", "method",
+    "created_by",
+)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -55,6 +75,7 @@ class DesignFile:
     method: str | None = None
     units: str | None = None
     extra: dict = field(default_factory=dict)
+    mechanism: str = "bennett"
 
     def __post_init__(self):
         if self.task not in TASKS:
@@ -67,20 +88,49 @@ class DesignFile:
             raise ValueError("theta needs waypoints and one angle per waypoint")
         if self.fit is not None and not (isinstance(self.fit, int | float) and math.isfinite(self.fit)):
             raise ValueError(f"fit must be a finite number or null, got {self.fit!r}")
+        mechanisms.get(self.mechanism)  # a known family, or ValueError listing them
         object.__setattr__(self, "waypoints", w)
         object.__setattr__(self, "theta", t)
+
+    @property
+    def metres_per_unit(self) -> float | None:
+        """Metres per world unit when ``units`` names one of :data:`UNITS`, else None."""
+        return UNITS.get((self.units or "").strip().lower())
+
+    def phases(self) -> np.ndarray | None:
+        """theta1 at each waypoint: the stored angles, else each waypoint's nearest point on the curve."""
+        if self.theta is not None or self.waypoints is None:
+            return self.theta
+        return np.ravel(path_fit(self.design, self.waypoints).theta)
+
+    def joints(self) -> np.ndarray | None:
+        """(N, n): every joint angle at each waypoint (:meth:`phases`), or None without waypoints."""
+        theta = self.phases()
+        if theta is None:
+            return None
+        mech = mechanisms.get(self.mechanism)
+        return mech.joint_angles(np.array([self.design.a12, self.design.alpha12]), theta[:, None])[:, 0, :]
 
     def to_dict(self) -> dict:
         from . import __version__
 
+        d = self.design
+        joints = self.joints()
         return {
             "schema": SCHEMA,
             "version": VERSION,
+            "mechanism": self.mechanism,
             "task": self.task,
-            "design": self.design.to_dict(),
+            "design": {
+                "dh": d.dh_table(),
+                "base": {"rotation": d.rotation.tolist(), "translation": d.translation.tolist()},
+                "coupler": {"link": mechanisms.get(self.mechanism).coupler_link, "point": (d.scale * d.point).tolist()},
+                "shape": {"a12": d.a12, "alpha12": d.alpha12, "scale": d.scale, "point": d.point.tolist()},
+            },
             "units": self.units,
             "waypoints": None if self.waypoints is None else self.waypoints.tolist(),
             "theta": None if self.theta is None else self.theta.tolist(),
+            "joints": None if joints is None else joints.tolist(),
             "fit": None if self.fit is None else float(self.fit),
             "method": self.method,
             "created_by": f"ocon {__version__}",
@@ -153,9 +203,11 @@ def from_dict(doc, source: str = "design file") -> DesignFile:
         if key not in doc:
             raise ValueError(f"{source}: missing field {key!r}")
     try:
-        design = Design.from_json(doc["design"])
+        mechanism = doc.get("mechanism", "bennett") if version >= 2 else "bennett"
+        design = _design_v2(doc["design"]) if version >= 2 else Design.from_json(doc["design"])
         return DesignFile(
             design=design,
+            mechanism=mechanism,
             task=doc["task"],
             waypoints=doc.get("waypoints"),
             theta=doc.get("theta"),
@@ -168,3 +220,34 @@ def from_dict(doc, source: str = "design file") -> DesignFile:
         raise ValueError(f"{source}: malformed design: {exc}") from None
     except ValueError as exc:
         raise ValueError(f"{source}: {exc}") from None
+
+
+def _design_v2(block) -> Design:
+    """The Bennett design of a version-2 ``design`` block, rebuilt from its ``shape`` and checked
+    against its D-H rows, base and coupler point (a file that disagrees with itself is refused)."""
+    if not isinstance(block, dict):
+        raise ValueError(f"design must be an object, got {type(block).__name__}")
+    shape, base, coupler = block["shape"], block["base"], block["coupler"]
+    design = Design(
+        a12=shape["a12"],
+        alpha12=shape["alpha12"],
+        scale=shape["scale"],
+        point=shape["point"],
+        rotation=base["rotation"],
+        translation=base["translation"],
+    )
+    size = design.scale
+    dh = as_finite("design.dh", block["dh"])
+    if dh.shape != (4, 3):
+        raise ValueError(f"design.dh must hold 4 rows [a, alpha, d] for a Bennett linkage, got shape {dh.shape}")
+    want = np.asarray(design.dh_table())
+    lengths = np.abs(dh[:, [0, 2]] - want[:, [0, 2]]).max() / size
+    twists = np.abs(np.angle(np.exp(1j * (dh[:, 1] - want[:, 1])))).max()
+    if max(lengths, twists) > _AGREE:
+        raise ValueError(f"design.dh disagrees with design.shape (by {max(lengths, twists):.2e}): edit one, not both")
+    if coupler.get("link") != mechanisms.get("bennett").coupler_link:
+        raise ValueError(f"design.coupler.link must be 2 (the Bennett coupler, link 23), got {coupler.get('link')!r}")
+    point = as_finite("design.coupler.point", coupler["point"])
+    if point.shape != (3,) or np.abs(point - design.scale * design.point).max() / size > _AGREE:
+        raise ValueError("design.coupler.point disagrees with design.shape's point times its scale")
+    return design

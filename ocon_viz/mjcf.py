@@ -1,15 +1,16 @@
-"""MuJoCo model (MJCF) of a design's closed loop (DESIGN.md section 9).
+"""MuJoCo model (MJCF) of a design's closed loop (DESIGN.md sections 9 and 13), for any family.
 
-A chain world -> base -> J1 -> J2 -> J3 -> J4 of hinge joints, each body's frame offset from its parent
-by the D-H link (pos (a, 0, 0), quat Rx(alpha)) and turned by its hinge about its own z; the loop is
-closed back onto the base. With our closed-form joint angles the chain's end frame is the base frame, so
+A chain world -> base -> J1 -> ... -> J_n of hinge joints, each body's frame offset from its parent
+by the D-H link (pos (a, 0, d), quat Rx(alpha)) and turned by its hinge about its own z; the loop is
+closed back onto the base. Lengths are metres: world units times ``unit_scale`` (``ocon export``
+takes it from the design file's unit, so a design in millimetres is not an 842-metre model). With our closed-form joint angles the chain's end frame is the base frame, so
 the model is exact: ``mj_forward`` puts the coupler site on our FK curve (tests/test_viz.py).
 
 Closures (``closure=``):
 - ``"weld"``: the end frame welded to the base, ``relpose`` the identity (without it MuJoCo keeps the
   relative pose of qpos0 = all zeros, which is not an assembled configuration);
-- ``"connect"``: two ball-joint ``connect`` constraints at two points of the J4 axis of the last link
-  against the base's J4 axis (together a revolute), as MuJoCo's maintainers advise for four-bar loops;
+- ``"connect"``: two ball-joint ``connect`` constraints at two points of the J_n axis of link n - 1
+  against the base's J_n axis (together a revolute), as MuJoCo's maintainers advise for four-bar loops;
   the model is written in an assembled pose (``qpos0`` = the closed-form angles at theta1 = 0), since
   a ``connect`` anchored in a body assumes that.
 Both close the loop statically to round-off; ``benchmarks``-style measurements in the README say which
@@ -22,12 +23,14 @@ Tx(a23) Rx(alpha23). A site named ``coupler`` marks it; a position actuator ``dr
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ocon_env import kinematics
 from ocon_env.files import write_bytes_atomic
+from ocon_env.mechanisms.base import dh_transform
+from ocon_env.mechanisms.bennett import BENNETT
 from ocon_env.path import Design
 
 CLOSURES = ("weld", "connect")
@@ -65,34 +68,74 @@ def _v(x) -> str:
 
 
 def assembled_angles(design: Design, theta1: float = 0.0) -> np.ndarray:
-    """(theta1, theta2, theta3, theta4): the closed-form joint angles, MuJoCo's qpos for that theta1."""
-    return kinematics.joint_angles(np.array([theta1]), design.a12, design.alpha12)[0]
+    """Every joint angle at input angle theta1 (the mechanism's closure): MuJoCo's qpos there."""
+    return BENNETT.joint_angles(np.array([design.a12, design.alpha12]), np.array([theta1]))[0]
 
 
-def _dynamics(design: Design) -> dict:
+@dataclass(frozen=True)
+class Loop:
+    """What the MJCF writer reads of any family's design: the closed chain, placed and assembled.
+
+    Attributes:
+        dh: (n, 3) rows [a_j, alpha_j, d_j] in metres (T_j = Rz(theta_j) Tz(d_j) Tx(a_j) Rx(alpha_j)).
+        base: (4, 4) frame 0 in the world (metres).
+        coupler_link: k, the frame that carries the coupler point.
+        point: (3,) the coupler point in frame k (metres).
+        joints: (n,) the assembled joint angles the model is written at (its qpos0 and refs).
+    """
+
+    dh: np.ndarray
+    base: np.ndarray
+    coupler_link: int
+    point: np.ndarray
+    joints: np.ndarray
+
+    @classmethod
+    def of(cls, design: Design, unit_scale: float = 1.0) -> Loop:
+        """A Bennett design's loop, its world units times ``unit_scale`` (metres per unit)."""
+        dh = np.asarray(design.dh_table()) * [unit_scale, 1.0, unit_scale]
+        base = np.eye(4)
+        base[:3, :3], base[:3, 3] = design.rotation, unit_scale * design.translation
+        point = unit_scale * design.scale * design.point
+        return cls(dh, base, BENNETT.coupler_link, point, assembled_angles(design, 0.0))
+
+
+def _dynamics(loop: Loop) -> dict:
     """Drive and damping gains from the model's own inertia scale, so the drive behaves alike at any
-    size: the links are capsules of density 1000 (SI, lengths read as metres), so their inertia about a
-    joint grows as scale^5; a 10 Hz, critically damped position servo on J1 over that inertia."""
-    s = design.scale
-    r = 0.04 * min(design.a12, design.a23) * s
-    lengths = s * np.array([design.a12, design.a23, design.a12, design.a23])
+    size: the links are capsules of density 1000 (SI, lengths in metres), so their inertia about a
+    joint grows as size^5; a 10 Hz, critically damped position servo on J1 over that inertia."""
+    lengths = np.hypot(loop.dh[:, 0], loop.dh[:, 2])
+    r = 0.04 * lengths[lengths > 0].min()
     inertia = float(np.sum(1000.0 * math.pi * r**2 * lengths * lengths**2 / 3.0))  # rods about an end
     omega = 2.0 * math.pi * 10.0
     return {"kp": inertia * omega**2, "kv": 2.0 * inertia * omega, "damping": 0.02 * inertia * omega}
 
 
-def to_mjcf(design: Design, closure: str = DEFAULT_CLOSURE, name: str = "bennett", timestep: float = 0.0002) -> str:
-    """The MJCF text of ``design`` (lengths in the design's world units; see the module docstring)."""
+_COLOURS = (".12 .47 .71 1", ".84 .15 .16 1", ".17 .63 .17 1", ".58 .4 .74 1", ".55 .34 .29 1", ".89 .47 .76 1")
+
+
+def to_mjcf(
+    design: Design | Loop,
+    closure: str = DEFAULT_CLOSURE,
+    name: str = "bennett",
+    timestep: float = 0.0002,
+    unit_scale: float = 1.0,
+) -> str:
+    """The MJCF text of ``design``, in metres: world units times ``unit_scale`` (see the module docstring).
+
+    Any family: bodies L1 .. L(n-1) in a chain from the base (L_n too with a weld), each turned by its
+    hinge J_j about its own z and offset from its parent by the parent's D-H link.
+    """
     if closure not in CLOSURES:
         raise ValueError(f"closure must be one of {CLOSURES}, got {closure!r}")
-    s = design.scale
-    a12, a23 = design.a12 * s, design.a23 * s
-    al12, al23 = design.alpha12, design.alpha23
-    q = np.array([a23, 0.0, 0.0]) + kinematics.dh_transform(0.0, 0.0, al23)[:3, :3] @ (s * design.point)
-    r_link = 0.04 * min(a12, a23)  # link bar radius: thin against the shorter link
-    r_axis, h_axis = 1.6 * r_link, 0.25 * min(a12, a23)
-    gains = _dynamics(design)
-    th = assembled_angles(design, 0.0)  # written assembled: the bodies at theta1 = 0, ref = those angles
+    if not (math.isfinite(unit_scale) and unit_scale > 0):
+        raise ValueError(f"unit_scale must be a positive number (metres per world unit), got {unit_scale!r}")
+    loop = design if isinstance(design, Loop) else Loop.of(design, unit_scale)
+    n, th, dh = len(loop.dh), loop.joints, loop.dh
+    lengths = np.hypot(dh[:, 0], dh[:, 2])
+    r_link = 0.04 * lengths[lengths > 0].min()  # link bar radius: thin against the shortest link
+    r_axis, h_axis = 1.6 * r_link, 0.25 * lengths[lengths > 0].min()
+    gains = _dynamics(loop)
 
     def hinge(k: int) -> str:
         return (
@@ -100,39 +143,49 @@ def to_mjcf(design: Design, closure: str = DEFAULT_CLOSURE, name: str = "bennett
             f'<geom type="cylinder" fromto="0 0 {-h_axis:.17g} 0 0 {h_axis:.17g}" size="{r_axis:.17g}" rgba=".5 .5 .5 1"/>'
         )
 
-    def bar(a: float, rgba: str) -> str:
-        return f'<geom type="capsule" fromto="0 0 0 {a:.17g} 0 0" size="{r_link:.17g}" rgba="{rgba}"/>'
+    def bar(j: int) -> str:  # link j drawn in body L_j: along its offset d_j on z, then a_j on x
+        a, d = dh[j - 1, 0], dh[j - 1, 2]
+        return f'<geom type="capsule" fromto="0 0 0 {a:.17g} 0 {d:.17g}" size="{r_link:.17g}" rgba="{_COLOURS[(j - 1) % 6]}"/>'
 
-    # each body: its hinge about its own z, its link bar along its x, the child at the link's far end
-    if closure == "weld":  # J4 and link 41 in the chain; the frame after link 41 is welded to the base
-        end = f'<body name="end" pos="{a23:.17g} 0 0" quat="{_quat_rx_rz(al23, 0.0)}"><site name="end" size="0.001"/></body>'
-        tail = (
-            f'<body name="L4" pos="{a12:.17g} 0 0" quat="{_quat_rx_rz(al12, th[3])}">{hinge(4)}'
-            f"{bar(a23, '.58 .4 .74 1')}{end}</body>"
+    def child_pose(j: int, theta: float) -> str:  # body j+1 in body j: Tz(d_j) Tx(a_j) Rx(alpha_j) Rz(theta)
+        a, alpha, d = dh[j - 1]
+        return f'pos="{a:.17g} 0 {d:.17g}" quat="{_quat_rx_rz(alpha, theta)}"'
+
+    def coupler(j: int) -> str:  # the coupler point of frame j, in body L_j: frame j = L_j Tz Tx Rx
+        if j != loop.coupler_link:
+            return ""
+        a, alpha, d = dh[j - 1]
+        q = np.array([a, 0.0, d]) + dh_transform(0.0, 0.0, alpha)[:3, :3] @ loop.point
+        return (
+            f'<geom type="sphere" pos="{_v(q)}" size="{1.5 * r_link:.17g}" rgba="1 .5 .05 1"/>'
+            f'<site name="coupler" pos="{_v(q)}" size="{r_link:.17g}"/>'
         )
+
+    last = n - 1  # the connect closure: the chain stops at link n - 1, whose far axis is J_n
+    if closure == "weld":  # J_n and link n in the chain too; the frame after link n is welded to the base
+        last = n
+        inner = f'<body name="end" {child_pose(n, 0.0)}><site name="end" size="0.001"/></body>'
         eq = '<weld name="loop" body1="end" body2="base" relpose="0 0 0 1 0 0 0"/>'
-    else:  # the chain stops at link 34; two points of its far joint axis (J4) are held on the base's J4 axis
-        tail = f'<site name="J4" pos="{a12:.17g} 0 0" size="0.001"/>'
-        axis4 = np.array([a12, 0.0, 0.0]) + h_axis * np.array([0.0, -math.sin(al12), math.cos(al12)])
+    else:
+        a, alpha, d = dh[n - 2]
+        foot = np.array([a, 0.0, d])
+        axis = foot + h_axis * np.array([0.0, -math.sin(alpha), math.cos(alpha)])
+        inner = f'<site name="J{n}" pos="{_v(foot)}" size="0.001"/>'
         eq = (
-            f'<connect name="J4_a" body1="L3" body2="base" anchor="{a12:.17g} 0 0"/>'
-            f'<connect name="J4_b" body1="L3" body2="base" anchor="{_v(axis4)}"/>'
+            f'<connect name="J{n}_a" body1="L{n - 1}" body2="base" anchor="{_v(foot)}"/>'
+            f'<connect name="J{n}_b" body1="L{n - 1}" body2="base" anchor="{_v(axis)}"/>'
         )
-    b3 = (
-        f'<body name="L3" pos="{a23:.17g} 0 0" quat="{_quat_rx_rz(al23, th[2])}">{hinge(3)}'
-        f"{bar(a12, '.17 .63 .17 1')}{tail}</body>"
-    )
-    b2 = (
-        f'<body name="L2" pos="{a12:.17g} 0 0" quat="{_quat_rx_rz(al12, th[1])}">{hinge(2)}{bar(a23, ".84 .15 .16 1")}'
-        f'<geom type="sphere" pos="{_v(q)}" size="{1.5 * r_link:.17g}" rgba="1 .5 .05 1"/>'
-        f'<site name="coupler" pos="{_v(q)}" size="{r_link:.17g}"/>{b3}</body>'
-    )
-    b1 = f'<body name="L1" quat="{_quat_rx_rz(0.0, th[0])}">{hinge(1)}{bar(a12, ".12 .47 .71 1")}{b2}</body>'
-    ground = f'<geom type="capsule" fromto="0 0 0 {-a23:.17g} 0 0" size="{r_link:.17g}" rgba=".3 .3 .3 1"/>'
+    for j in range(last, 0, -1):  # innermost body first
+        pose = f'quat="{_quat_rx_rz(0.0, th[0])}"' if j == 1 else child_pose(j - 1, th[j - 1])
+        inner = f'<body name="L{j}" {pose}>{hinge(j)}{bar(j)}{coupler(j)}{inner}</body>'
+    # the ground link n, drawn in the base frame: from its axis J_n (frame n-1 = inv(T_n)) to J1
+    t_n = dh_transform(th[n - 1], dh[n - 1, 0], dh[n - 1, 1], dh[n - 1, 2])
+    j_n = -t_n[:3, :3].T @ t_n[:3, 3]
+    ground = f'<geom type="capsule" fromto="0 0 0 {_v(j_n)}" size="{r_link:.17g}" rgba=".3 .3 .3 1"/>'
     base = (
-        f'<body name="base" pos="{_v(design.translation)}" quat="{_v(_quat(design.rotation))}">'
+        f'<body name="base" pos="{_v(loop.base[:3, 3])}" quat="{_v(_quat(loop.base[:3, :3]))}">'
         f'<geom type="cylinder" fromto="0 0 {-h_axis:.17g} 0 0 {h_axis:.17g}" size="{r_axis:.17g}" rgba=".3 .3 .3 1"/>'
-        f"{ground}{b1}</body>"
+        f"{ground}{inner}</body>"
     )
     return (
         f'<mujoco model="{name}">\n'
@@ -147,8 +200,10 @@ def to_mjcf(design: Design, closure: str = DEFAULT_CLOSURE, name: str = "bennett
     )
 
 
-def write_mjcf(design: Design, path, closure: str = DEFAULT_CLOSURE) -> Path:
+def write_mjcf(design: Design | Loop, path, closure: str = DEFAULT_CLOSURE, unit_scale: float = 1.0) -> Path:
+    """Write the model of ``design`` to ``path`` (.xml); ``unit_scale``: metres per world unit."""
     path = Path(path)
     if path.suffix.lower() != ".xml":
         raise ValueError(f"MJCF files end in .xml, got {path.name}")
-    return write_bytes_atomic(path, to_mjcf(design, closure, name=path.stem or "bennett").encode())
+    text = to_mjcf(design, closure, name=path.stem or "bennett", unit_scale=unit_scale)
+    return write_bytes_atomic(path, text.encode())

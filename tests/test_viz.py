@@ -79,11 +79,14 @@ def test_bennett_results_are_designs_in_the_normalized_frame():
 @pytest.mark.parametrize(
     "edit, message",
     [
-        (lambda d: d.update(version=2), "newer ocon"),
+        (lambda d: d.update(version=3), "newer ocon"),
         (lambda d: d.update(schema="other"), "not an ocon.design-file"),
         (lambda d: d.pop("design"), "missing field 'design'"),
-        (lambda d: d["design"].update(a12=0.1, alpha12=1.5), "Gate 1"),
-        (lambda d: d["design"].update(scale=-1.0), "scale must be > 0"),
+        (lambda d: d["design"]["shape"].update(a12=0.1, alpha12=1.5), "Gate 1"),
+        (lambda d: d["design"]["shape"].update(scale=-1.0), "scale must be > 0"),
+        (lambda d: d["design"]["dh"][1].__setitem__(0, 0.5), "disagrees with design.shape"),
+        (lambda d: d["design"]["coupler"].update(link=3), "coupler.link must be 2"),
+        (lambda d: d.update(mechanism="watt"), "unknown mechanism 'watt'"),
         (lambda d: d.update(waypoints=[[0.0, 1.0]]), r"shape \(N, 3\)"),
         (lambda d: d.update(task="planar"), "task must be one of"),
         (lambda d: d.update(fit="good"), "fit must be a finite number"),
@@ -99,6 +102,47 @@ def test_bad_design_files_are_one_line_errors(design_path, capsys, edit, message
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
     assert err.startswith("ocon show: error:")
+
+
+def test_version_1_files_still_load(tmp_path):
+    want = _contents()
+    doc = want.to_dict()
+    doc.update(version=1, design=want.design.to_dict())  # the version-1 layout: ocon.design v1 under design
+    for key in ("mechanism", "joints"):
+        doc.pop(key)
+    path = tmp_path / "v1.json"
+    path.write_text(json.dumps(doc))
+    back = design_file.read(path)
+    assert back.design == want.design and back.mechanism == "bennett"
+    np.testing.assert_array_equal(back.theta, want.theta)
+
+
+def _plain_dh(theta, d, a, alpha):
+    ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
+    return np.array([[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0, sa, ca, d], [0, 0, 0, 1.0]])
+
+
+@pytest.mark.parametrize("scale", [1.0, 250.0])
+def test_version_2_file_checks_with_a_plain_dh_product(tmp_path, scale):
+    """The facts shared/tools/check_design_file.py checks, recomputed here from the JSON alone: the loop
+    closes at every waypoint's joints and base @ F_k @ point lands on the waypoint. Bounds: float64
+    products of four transforms, relative to the design's size: ~1e-15; 1e-12 fails any wrong angle."""
+    path = design_file.write(tmp_path / "v2.json", _contents(scale))
+    doc = json.loads(path.read_text())
+    assert doc["version"] == 2 and doc["mechanism"] == "bennett"
+    rows = np.asarray(doc["design"]["dh"])
+    base = np.eye(4)
+    base[:3, :3], base[:3, 3] = doc["design"]["base"]["rotation"], doc["design"]["base"]["translation"]
+    link, point = doc["design"]["coupler"]["link"], np.r_[doc["design"]["coupler"]["point"], 1.0]
+    joints, waypoints = np.asarray(doc["joints"]), np.asarray(doc["waypoints"])
+    assert joints.shape == (len(waypoints), 4)
+    for q, w in zip(joints, waypoints, strict=True):
+        frames = [base]
+        for th, (a, al, d) in zip(q, rows, strict=True):
+            frames.append(frames[-1] @ _plain_dh(th, d, a, al))
+        loop = np.linalg.inv(base) @ frames[-1]
+        assert np.abs(loop - np.eye(4)).max() <= 1e-12 * max(1.0, scale)
+        assert np.linalg.norm((frames[link] @ point)[:3] - w) <= 1e-12 * scale
 
 
 def test_not_json_and_missing_file(tmp_path):
@@ -148,17 +192,20 @@ def _loop_residual(mujoco, data) -> float:
 
 
 @pytest.mark.parametrize("closure", ["connect", "weld"])
-def test_mjcf_puts_the_coupler_site_on_our_fk(tmp_path, closure):
+@pytest.mark.parametrize("unit_scale", [1.0, 1e-3])
+def test_mjcf_puts_the_coupler_site_on_our_fk(tmp_path, closure, unit_scale):
     """With our closed-form joint angles MuJoCo's forward kinematics is ours: site on the curve, loop closed.
 
     Both are the same D-H product evaluated twice in float64 (MuJoCo's quaternions against our matrices):
-    a few ulps of the design's size (scale 120 here), so 1e-12 relative; the issue asks <= 1e-9.
+    a few ulps of the design's size (scale 120 here), so 1e-12 relative; the issue asks <= 1e-9. With
+    unit_scale 1e-3 (a design in millimetres) the model is in metres: every length times 1e-3.
     """
     mujoco = pytest.importorskip("mujoco")
     from ocon_viz.mjcf import write_mjcf
 
     d = _design(scale=120.0)
-    model = mujoco.MjModel.from_xml_path(str(write_mjcf(d, tmp_path / "m.xml", closure=closure)))
+    path = write_mjcf(d, tmp_path / "m.xml", closure=closure, unit_scale=unit_scale)
+    model = mujoco.MjModel.from_xml_path(str(path))
     data = mujoco.MjData(model)
     site = model.site("coupler").id
     theta = np.linspace(0.0, 2.0 * np.pi, 37)
@@ -166,8 +213,8 @@ def test_mjcf_puts_the_coupler_site_on_our_fk(tmp_path, closure):
     for i, t in enumerate(theta):
         data.qpos[:] = q[i, : model.nq]
         mujoco.mj_forward(model, data)
-        assert np.abs(data.site_xpos[site] - d.trace(t)).max() <= 1e-12 * d.scale
-        assert _loop_residual(mujoco, data) <= 1e-12 * d.scale
+        assert np.abs(data.site_xpos[site] - unit_scale * d.trace(t)).max() <= 1e-12 * d.scale * unit_scale
+        assert _loop_residual(mujoco, data) <= 1e-12 * d.scale * unit_scale
 
 
 def test_driven_simulation_keeps_the_loop_closed(tmp_path):
