@@ -22,14 +22,29 @@ everything); ``waypoints_too_close`` rejects a set whose closest two waypoints a
 
 Fixed sets: :data:`SETS` (``val``, ``test``: 500 problems each, N = 6, fixed seeds), written by
 :func:`save` (atomic, byte-identical for one config) and checked by :func:`load` (content hash).
+
+Shipped sets. The generator's floats go through numpy's vectorized sin, cos, exp and arctan2, which
+are within 1 ulp of the exact value on every CPU but not the same ulp on all (AVX-512 and AVX2
+builds differ), so a set generated on two machines can differ in its last bits. The sets that
+something evaluates on and records (:data:`SHIPPED`: ``val``, ``test``, the path prior's held-out
+sets, its study's) are therefore data files in ``ocon_env/data/`` (:data:`DATA_DIR`), written once
+from what :func:`generate` gave (``python -c "from ocon_env import path_data; path_data.write_shipped()"``)
+and hashed once over their stored bytes (``path_sets.json``: each file's sha256 and config).
+:func:`shipped` returns the stored set of a config (``None`` if none ships), :func:`problem_set` and
+the prior's card load them; :func:`read_shipped_file` refuses a file whose bytes' sha256 is not the
+manifest's, and never recomputes floats to check one.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import io
 import json
 import math
+import zipfile
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -91,6 +106,22 @@ SETS = {
     "test": ProblemConfig(n_problems=500, n_waypoints=6, seed=20_002),
 }
 """The fixed validation and test sets (world frame, whole cycle, no noise)."""
+
+SHIPPED = {
+    "val": SETS["val"],
+    "test": SETS["test"],
+    # ocon_net.path_prior.validation_set(512, N): the held-out sets of the path prior's card
+    "prior-heldout-n6": ProblemConfig(n_problems=512, n_waypoints=6, seed=77_000),
+    "prior-heldout-n8": ProblemConfig(n_problems=512, n_waypoints=8, seed=77_000),
+    # validation_set(100, N): benchmarks.path_prior_study --problems 100 (benchmarks/results/path_prior)
+    "prior-study-n6": ProblemConfig(n_problems=100, n_waypoints=6, seed=77_000),
+    "prior-study-n8": ProblemConfig(n_problems=100, n_waypoints=8, seed=77_000),
+}
+"""The sets that ship as data files (module docstring), by file stem."""
+DATA_DIR = Path(__file__).resolve().parent / "data"
+"""Where the shipped sets and their manifest live (package data)."""
+MANIFEST = "path_sets.json"
+"""The manifest's file name in :data:`DATA_DIR` (and in the bench's data folder)."""
 
 
 @dataclass
@@ -281,10 +312,14 @@ def load(path) -> Problems:
 
 
 def problem_set(split: str = "val", **overrides) -> Problems:
-    """A fixed set of :data:`SETS` (or a variant by overrides), generated and cached on first use."""
+    """A fixed set of :data:`SETS`: the shipped file; a variant by overrides is generated and cached on
+    first use."""
     if split not in SETS:
         raise ValueError(f"split must be one of {sorted(SETS)}, got {split!r}")
     config = dataclasses.replace(SETS[split], **overrides)
+    stored = shipped(config)
+    if stored is not None:
+        return stored
     path = D.cache_dir() / f"path-{split}-v{FORMAT_VERSION}-{config.key()}.npz"
     if path.is_file():
         try:
@@ -297,3 +332,143 @@ def problem_set(split: str = "val", **overrides) -> Problems:
     except OSError:
         pass
     return probs
+
+
+# -- shipped sets ----------------------------------------------------------------------------------
+
+_ZIP_STAMP = (1980, 1, 1, 0, 0, 0)
+
+
+def shipped(config: ProblemConfig, directory=None) -> Problems | None:
+    """The shipped set generated from ``config`` (:data:`SHIPPED`), read from its file after a sha256
+    check of the stored bytes; ``None`` when no shipped set has this config. A shipped file that is
+    missing or fails its check is a ``ValueError`` (never silently regenerated)."""
+    directory = Path(directory) if directory is not None else DATA_DIR
+    want = config_json(config)
+    for name, entry in read_manifest(directory).items():
+        if entry.get("config") == want:
+            return problems_from_file(directory / name, entry["sha256"])
+    return None
+
+
+def config_json(config: ProblemConfig) -> dict:
+    """``config.to_dict()`` as a manifest stores it (JSON: tuples become lists), for comparing with one."""
+    return json.loads(json.dumps(config.to_dict()))
+
+
+def problems_from_file(path, sha256: str) -> Problems:
+    """A :class:`Problems` from a shipped file (:func:`write_problems_file`) whose bytes hash to ``sha256``;
+    ``meta`` gains ``file`` and ``sha256`` (the stored bytes' hash: what a card or a result records)."""
+    arrays, meta = read_shipped_file(path, sha256, ("x", "theta", "waypoints"), optional=("clean",))
+    if meta.get("format_version") != FORMAT_VERSION or meta.get("task") != "path":
+        raise ValueError(f"{path} is not a shipped path problem set of format {FORMAT_VERSION}")
+    ProblemConfig.from_dict(meta["config"])
+    if "clean" not in arrays:  # noise-free: stored once (module docstring)
+        arrays["clean"] = arrays["waypoints"].copy()
+    meta = dict(meta, file=Path(path).name, sha256=sha256)
+    return Problems(**arrays, meta=meta)
+
+
+def write_problems_file(probs: Problems, path, **extra_meta) -> str:
+    """Write ``probs`` as a shipped file (``clean`` only where it differs from ``waypoints``); its sha256."""
+    arrays = {"x": probs.x, "theta": probs.theta, "waypoints": probs.waypoints}
+    if not np.array_equal(probs.clean, probs.waypoints):
+        arrays["clean"] = probs.clean
+    meta = {k: v for k, v in probs.meta.items() if k in ("format_version", "task", "config", "gates")}
+    return write_shipped_file(path, arrays, dict(meta, **extra_meta))
+
+
+def write_shipped_file(path, arrays: dict, meta: dict) -> str:
+    """Arrays + ``meta.json`` as one compressed ``.npz`` (fixed timestamps: the same content gives the same
+    bytes), written atomically; returns the sha256 of the bytes written."""
+    from .files import write_bytes_atomic
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        for name, arr in arrays.items():
+            npy = io.BytesIO()
+            np.lib.format.write_array(npy, np.ascontiguousarray(arr), allow_pickle=False)
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_STAMP)
+            zf.writestr(info, npy.getvalue(), compress_type=zipfile.ZIP_DEFLATED, compresslevel=9)
+        info = zipfile.ZipInfo("meta.json", date_time=_ZIP_STAMP)
+        text = json.dumps(meta, sort_keys=True, indent=1)
+        zf.writestr(info, text, compress_type=zipfile.ZIP_DEFLATED, compresslevel=9)
+    data = buf.getvalue()
+    write_bytes_atomic(path, data)
+    return hashlib.sha256(data).hexdigest()
+
+
+def read_shipped_file(path, sha256: str, names, optional=()) -> tuple[dict, dict]:
+    """(arrays, meta) of a :func:`write_shipped_file` file, parsed from the very bytes whose sha256 must be
+    ``sha256`` (a ``ValueError`` otherwise, or when it is missing or lacks one of ``names``)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"shipped data file {path} is missing (a broken checkout or install?)")
+    data = path.read_bytes()
+    digest = hashlib.sha256(data).hexdigest()
+    if digest != sha256:
+        raise ValueError(
+            f"{path} failed its sha256 check (file {digest[:16]}, manifest {sha256[:16]}): corrupted or replaced"
+        )
+    with zipfile.ZipFile(io.BytesIO(data)) as zf:
+        present = set(zf.namelist())
+        missing = [n for n in (*[f"{a}.npy" for a in names], "meta.json") if n not in present]
+        if missing:
+            raise ValueError(f"{path} lacks {missing}")
+        meta = json.loads(zf.read("meta.json"))
+        arrays = {
+            a: np.lib.format.read_array(io.BytesIO(zf.read(f"{a}.npy")), allow_pickle=False)
+            for a in (*names, *optional)
+            if f"{a}.npy" in present
+        }
+    return arrays, meta
+
+
+def read_manifest(directory) -> dict:
+    """``{file name: entry}`` of a data folder's manifest (entries hold ``sha256``, ``config``, ...); empty
+    when the folder has none."""
+    path = Path(directory) / MANIFEST
+    if not path.is_file():
+        return {}
+    return json.loads(path.read_text())["files"]
+
+
+def write_manifest(directory, files: dict, note: str) -> Path:
+    """Write a data folder's manifest: ``files`` (name -> entry with ``sha256``), a note, and the machine
+    that wrote the files (their last bits are that machine's, module docstring)."""
+    import platform
+
+    from .files import write_bytes_atomic
+
+    doc = {
+        "note": note,
+        "written_on": {"cpu": _cpu_name() or platform.processor(), "numpy": np.__version__},
+        "files": files,
+    }
+    return write_bytes_atomic(Path(directory) / MANIFEST, (json.dumps(doc, indent=1, sort_keys=True) + "\n").encode())
+
+
+def write_shipped(directory=None) -> dict:
+    """(Re)write every set of :data:`SHIPPED` from :func:`generate` and the manifest; ``{file: sha256}``.
+
+    Only for a deliberate change of the shipped sets: their sha256 is recorded by the path prior's card
+    and by committed results."""
+    directory = Path(directory) if directory is not None else DATA_DIR
+    files = {}
+    for stem, config in SHIPPED.items():
+        name = f"{stem}.npz"
+        digest = write_problems_file(generate(config), directory / name)
+        files[name] = {"sha256": digest, "config": config_json(config), "bytes": (directory / name).stat().st_size}
+    write_manifest(directory, files, "path problem sets: ocon_env.path_data.SHIPPED, written by write_shipped()")
+    return {k: v["sha256"] for k, v in files.items()}
+
+
+def _cpu_name() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return ""

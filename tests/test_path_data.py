@@ -249,3 +249,164 @@ def test_fixed_sets_are_the_recorded_ones(split):
     assert len(s) == 500
     np.testing.assert_allclose(s.x[0, :3], head, rtol=1e-12)
     np.testing.assert_allclose(np.abs(s.waypoints).sum(), total, rtol=1e-12)
+
+
+# -- shipped sets: stored bytes, and the generator against them to round-off ---------------------------------
+
+EPS = np.finfo(np.float64).eps
+# How far the generator may be from a shipped set written on another CPU. numpy's float64 sin, cos, exp
+# and arctan2 are within 1 ulp of the exact value on every SIMD target (numpy's accuracy tables,
+# umath-validation-set-*.csv), so two CPUs can differ by 2 ulp in each; the rest is the same IEEE
+# arithmetic on those. Emulated here (every such result moved by a random -2..2 ulp, 8 draws over all
+# shipped sets: test_tolerances_cover_another_cpus_last_bits), the rotation vector and translation moved by
+# at most 3.3 eps max(1, |x|), the waypoints by at most 23 eps times their problem's largest coordinate:
+X_TOL = 16  # eps max(1, |x|): about 5x the emulated worst
+W_TOL = 128  # eps max|w| of the problem (noisy: of its clean points): about 5x the emulated worst
+# A real change (another formula, frame, gate, seed or order of draws) moves them by far more than 1e-12
+# relative (4,500 eps): test_tolerances_catch_a_real_change.
+
+
+def _within(diff, tol, what):
+    worst = float(np.max(diff / tol))
+    assert worst <= 1.0, f"{what}: {worst:.3g} x its tolerance"
+
+
+def assert_same_problems(stored, fresh):
+    """``fresh`` is ``stored`` up to another CPU's last bits (the tolerances above)."""
+    assert fresh.meta["gates"] == stored.meta["gates"]  # the same draws kept: integer decisions
+    assert fresh.config == stored.config
+    for name in ("x", "theta", "waypoints", "clean"):
+        assert getattr(fresh, name).shape == getattr(stored, name).shape, name
+    # a12, alpha12 and theta are uniform draws times constants (and a sort): IEEE arithmetic on the
+    # generator's integers, no libm, so exact on every CPU
+    assert np.array_equal(fresh.x[:, :2], stored.x[:, :2])
+    assert np.array_equal(fresh.theta, stored.theta)
+    _within(np.abs(fresh.x[:, 2:] - stored.x[:, 2:]), X_TOL * EPS * np.maximum(1.0, np.abs(stored.x[:, 2:])), "x")
+    scale = W_TOL * EPS * np.abs(stored.clean).max(axis=(1, 2))[:, None, None]
+    for name in ("waypoints", "clean"):
+        _within(np.abs(getattr(fresh, name) - getattr(stored, name)), scale, name)
+
+
+def _other_libm(monkeypatch, seed):
+    """numpy's transcendental functions moved by a random -2..2 ulp: what another CPU may give."""
+    rng = np.random.default_rng(seed)
+
+    def nudged(f):
+        def g(*args, out=None, **kw):
+            r = np.asarray(f(*args, **kw))
+            r = r + rng.integers(-2, 3, r.shape) * np.spacing(np.abs(r))
+            if out is not None:
+                out[...] = r
+                return out
+            return r if r.shape else r[()]
+
+        return g
+
+    for name in ("sin", "cos", "tan", "exp", "log", "arctan2", "arcsin", "arccos", "arctan"):
+        monkeypatch.setattr(np, name, nudged(getattr(np, name)))
+
+
+def _shipped_configs():
+    return [(name, PD.ProblemConfig.from_dict(e["config"])) for name, e in PD.read_manifest(PD.DATA_DIR).items()]
+
+
+def test_every_fixed_set_ships_and_is_read_from_its_file():
+    names = {name for name, _ in _shipped_configs()}
+    assert names == {f"{stem}.npz" for stem in PD.SHIPPED}
+    for stem, config in PD.SHIPPED.items():
+        probs = PD.shipped(config)
+        assert probs.meta["file"] == f"{stem}.npz"
+        assert len(probs) == config.n_problems
+    assert PD.problem_set("test").meta["file"] == "test.npz"
+    assert PD.shipped(PD.ProblemConfig(n_problems=7, seed=1)) is None
+
+
+def test_generator_reproduces_every_shipped_set():
+    for name, config in _shipped_configs():
+        assert_same_problems(PD.shipped(config), PD.generate(config)), name
+
+
+def test_bench_evaluates_its_shipped_sets_and_the_generator_reproduces_them():
+    from benchmarks.suite.config import PATH_PROTOCOLS, BenchConfig
+    from benchmarks.suite.path import cases
+    from benchmarks.suite.path import problems as BP
+
+    cfg = BenchConfig(protocols=PATH_PROTOCOLS)
+    by_key = {c.key: c for c in cases(cfg)}
+    entries = PD.read_manifest(BP.DATA_DIR)
+    generated = [k for k, c in by_key.items() if c.protocol != "path-shapes"]
+    assert sorted(e["case"] for e in entries.values() if "case" in e) == sorted(generated)
+    for name, e in entries.items():
+        if "case" not in e:
+            continue
+        case, s = by_key[e["case"]], BP.set_seed(0, by_key[e["case"]], 0)
+        stored = BP.case_set(cfg, case, s)
+        assert stored.meta["file"] == name
+        run = BP.make_path_problems(cfg, case, 0, BP.CHUNK)  # what the bench evaluates: the file's bytes
+        assert np.array_equal(run.waypoints, stored.waypoints) and np.array_equal(run.x, stored.x)
+        assert_same_problems(stored, BP.generated_set(cfg, case, s))
+        assert "file" not in BP.case_set(cfg, case, BP.set_seed(0, case, 1)).meta  # later sets: generated
+        assert "file" not in BP.case_set(cfg, case, BP.set_seed(1, case, 0)).meta  # other seeds: generated
+    from ocon_env.path_shapes import shape_targets
+
+    stored = BP.shape_set(cfg.path_shapes, 20)
+    fresh = shape_targets(names=cfg.path_shapes, n_points=20)
+    for k in cfg.path_shapes:
+        # letters and a helix on a cylinder: r sin(phi), r cos(phi), emulated worst 1.5 eps max|w|
+        _within(np.abs(fresh[k] - stored[k]), W_TOL * EPS * np.abs(stored[k]).max(), k)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_tolerances_cover_another_cpus_last_bits(monkeypatch, seed):
+    from benchmarks.suite.config import PATH_PROTOCOLS, BenchConfig
+    from benchmarks.suite.path import cases
+    from benchmarks.suite.path import problems as BP
+
+    stored = [PD.shipped(config) for _, config in _shipped_configs()]
+    cfg = BenchConfig(protocols=PATH_PROTOCOLS)
+    bench = [(c, BP.set_seed(0, c, 0)) for c in cases(cfg) if c.protocol != "path-shapes"]
+    bench_stored = [BP.case_set(cfg, c, s) for c, s in bench]
+    _other_libm(monkeypatch, seed)
+    for probs in stored:
+        assert_same_problems(probs, PD.generate(probs.config))
+    for probs, (c, s) in zip(bench_stored, bench, strict=True):
+        assert_same_problems(probs, BP.generated_set(cfg, c, s))
+
+
+def test_tolerances_catch_a_real_change():
+    import dataclasses
+
+    config = PD.SHIPPED["prior-study-n8"]
+    stored = PD.shipped(config)
+    fresh = PD.generate(config)
+    moved = fresh.waypoints.copy()
+    moved[17] *= 1.0 + 1e-12  # one problem's points, 1e-12 relative
+    with pytest.raises(AssertionError):
+        assert_same_problems(stored, dataclasses.replace(fresh, waypoints=moved))
+    x = fresh.x.copy()
+    x[3, 9] += 1e-12 * max(1.0, abs(x[3, 9]))  # one translation entry
+    with pytest.raises(AssertionError):
+        assert_same_problems(stored, dataclasses.replace(fresh, x=x))
+    with pytest.raises(AssertionError):  # another seed, same shapes
+        assert_same_problems(stored, PD.generate(config, seed=config.seed + 1))
+
+
+def test_shipped_files_are_checked_over_their_stored_bytes(tmp_path):
+    import hashlib
+    import shutil
+
+    for name, entry in PD.read_manifest(PD.DATA_DIR).items():  # the one pin on bytes: the stored ones
+        assert hashlib.sha256((PD.DATA_DIR / name).read_bytes()).hexdigest() == entry["sha256"], name
+    copy = tmp_path / "data"
+    shutil.copytree(PD.DATA_DIR, copy)
+    config = PD.SHIPPED["prior-study-n6"]
+    assert PD.shipped(config, directory=copy).meta["sha256"] == PD.read_manifest(copy)["prior-study-n6.npz"]["sha256"]
+    f = copy / "prior-study-n6.npz"
+    data = bytearray(f.read_bytes())
+    data[len(data) // 2] ^= 1  # one bit of the stored (compressed) waypoints
+    f.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="sha256"):
+        PD.shipped(config, directory=copy)
+    f.unlink()
+    with pytest.raises(ValueError, match="missing"):
+        PD.shipped(config, directory=copy)

@@ -20,11 +20,23 @@ Gaussian draws scaled by each level).
 * ``path-shapes``: not generated: problem i is the i-th target of ``BenchConfig.path_shapes``
   (:func:`ocon_env.path_shapes.shape_targets`, 20 points each: capital letters wrapped on a cylinder, a
   helix arc). No Bennett linkage traces them exactly and there is no true design (``x`` is nan).
+
+Shipped sets. The generator's (and ``shape_targets``') last bits depend on the CPU's vector sin, cos and
+exp (:mod:`ocon_env.path_data`), so the sets the committed results evaluate are data files in
+``benchmarks/suite/path/data/`` (:data:`DATA_DIR`): the first set (problems 0-49) of every generated case
+of the default config at run seed 0, as the methods see it (path-base: the base-frame points), and the
+default shape targets; each hashed once over its stored bytes in ``path_sets.json`` and read only after
+that check (:func:`ocon_env.path_data.read_shipped_file`). A set whose case, set seed and generator config
+match a shipped file is that file; any other set (later sets of a longer run, other seeds, other noise
+levels or arcs) is generated. Rewritten only deliberately, by :func:`write_shipped`.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -39,6 +51,10 @@ TIMING = "free"
 """Every path protocol leaves each waypoint's theta1 unknown (DESIGN.md section 10)."""
 CASE_N = {"path-noisy": 8, "path-arc": 8, "path-base": 3, "path-peer": 5, "path-shapes": 20}
 """Waypoint counts of the path protocols other than ``path`` (``BenchConfig.path_n_waypoints``)."""
+DATA_DIR = Path(__file__).resolve().parent / "data"
+"""The shipped sets (module docstring) and their manifest (``ocon_env.path_data.MANIFEST``)."""
+SHAPES_FILE = "path-shapes-n{n}.npz"
+"""The shipped shape targets at ``n`` points (one array per target name)."""
 
 
 @dataclass
@@ -107,26 +123,47 @@ def make_path_problems(config: BenchConfig, case: Case, seed: int, n: int) -> Pa
     parts = []
     for k in range(-(-n // CHUNK)):
         s = set_seed(seed, case, k)
-        parts.append((s, path_data.generate(generator_config(config, case, s))))
+        parts.append((s, case_set(config, case, s)))
     x = np.concatenate([p.x for _, p in parts])[:n]
     theta = np.concatenate([p.theta for _, p in parts])[:n]
     waypoints = np.concatenate([p.waypoints for _, p in parts])[:n]
     clean = np.concatenate([p.clean for _, p in parts])[:n]
     seeds = np.concatenate([np.full(CHUNK, s, dtype=np.int64) for s, _ in parts])[:n]
     index = np.tile(np.arange(CHUNK), len(parts))[:n]
-    if case.frame == "base":  # the same designs' points in their base frame (units a12 + a23 = 1)
-        clean = P.base_positions(x, theta)
-        waypoints = clean.copy()
     probs = PathProblems(case, seed, x, theta, waypoints, clean, np.zeros(n), seeds, index)
     probs.truth_fit = np.array([probs.fit(x[i], i)[0] for i in range(n)])
     return probs
 
 
+def case_set(config: BenchConfig, case: Case, seed: int) -> path_data.Problems:
+    """The set of ``case`` with set seed ``seed`` as the methods see it: the shipped file where one matches
+    (module docstring), else :func:`generated_set`."""
+    name = f"{case.key}-set{seed}.npz"
+    entry = _manifest().get(name)
+    want = path_data.config_json(generator_config(config, case, seed))
+    if entry is not None and entry["config"] == want and entry["frame"] == case.frame:
+        return path_data.problems_from_file(DATA_DIR / name, entry["sha256"])
+    return generated_set(config, case, seed)
+
+
+def generated_set(config: BenchConfig, case: Case, seed: int) -> path_data.Problems:
+    """The generator's set of ``case`` with set seed ``seed``; path-base: the same designs' points in their
+    base frame (units a12 + a23 = 1) as ``waypoints`` and ``clean``."""
+    probs = path_data.generate(generator_config(config, case, seed))
+    if case.frame == "base":
+        base = P.base_positions(probs.x, probs.theta)
+        probs = dataclasses.replace(probs, waypoints=base, clean=base.copy())
+    return probs
+
+
+@functools.lru_cache(maxsize=1)
+def _manifest() -> dict:
+    return path_data.read_manifest(DATA_DIR)
+
+
 def shape_problems(config: BenchConfig, case: Case, seed: int) -> PathProblems:
     """path-shapes: the targets of ``config.path_shapes``, one problem each, no true design."""
-    from ocon_env.path_shapes import shape_targets
-
-    targets = shape_targets(names=config.path_shapes, n_points=case.n_waypoints)
+    targets = shape_set(config.path_shapes, case.n_waypoints)
     w = np.stack([targets[k] for k in config.path_shapes]).astype(np.float64)
     n = len(w)
     nan = np.full((n, 12), np.nan)
@@ -142,3 +179,56 @@ def shape_problems(config: BenchConfig, case: Case, seed: int) -> PathProblems:
         np.arange(n),
         names=tuple(config.path_shapes),
     )
+
+
+def shape_set(names, n_points: int) -> dict[str, np.ndarray]:
+    """The targets ``names`` at ``n_points``: the shipped ones (module docstring), the others from
+    :func:`ocon_env.path_shapes.shape_targets`."""
+    from ocon_env.path_shapes import shape_targets
+
+    name = SHAPES_FILE.format(n=n_points)
+    entry = _manifest().get(name)
+    stored = {}
+    if entry is not None:
+        have = [k for k in names if k in entry["shapes"]]
+        if have:
+            stored, _ = path_data.read_shipped_file(DATA_DIR / name, entry["sha256"], have)
+    rest = [k for k in names if k not in stored]
+    return stored | (shape_targets(names=rest, n_points=n_points) if rest else {})
+
+
+def write_shipped(config: BenchConfig, path_cases: list[Case], directory=None) -> dict:
+    """(Re)write the shipped sets (module docstring: ``path_cases`` of ``config`` at run seed 0, set 0, and
+    ``config.path_shapes``) from the generator and ``shape_targets``, and their manifest; ``{file: sha256}``.
+    Only for a deliberate change: committed results evaluate these sets. The shipped ones were written by
+    ``python -c "from benchmarks.suite.config import BenchConfig, PATH_PROTOCOLS as P; from benchmarks.suite.path
+    import cases, problems; c = BenchConfig(protocols=P); problems.write_shipped(c, cases(c))"``."""
+    from ocon_env.path_shapes import shape_targets
+
+    directory = Path(directory) if directory is not None else DATA_DIR
+    files = {}
+    for case in path_cases:
+        if case.protocol == "path-shapes":
+            continue
+        s = set_seed(0, case, 0)
+        name = f"{case.key}-set{s}.npz"
+        digest = path_data.write_problems_file(generated_set(config, case, s), directory / name, frame=case.frame)
+        files[name] = dict(
+            sha256=digest,
+            case=case.key,
+            frame=case.frame,
+            run_seed=0,
+            set_index=0,
+            config=path_data.config_json(generator_config(config, case, s)),
+            bytes=(directory / name).stat().st_size,
+        )
+    n = CASE_N["path-shapes"]
+    name = SHAPES_FILE.format(n=n)
+    targets = shape_targets(names=config.path_shapes, n_points=n)
+    digest = path_data.write_shipped_file(directory / name, targets, {"n_points": n, "source": "shape_targets"})
+    files[name] = dict(sha256=digest, shapes=list(targets), n_points=n, bytes=(directory / name).stat().st_size)
+    path_data.write_manifest(
+        directory, files, "bench path sets: benchmarks.suite.path.problems.write_shipped() (run seed 0, set 0)"
+    )
+    _manifest.cache_clear()
+    return {k: v["sha256"] for k, v in files.items()}
