@@ -315,8 +315,13 @@ def batch_loss(model: PathPrior, batch: Batch) -> tuple[torch.Tensor, torch.Tens
 def validation_set(
     n_problems: int = 512, n_waypoints: int = 6, seed: int = 77_000, curve_samples: int = 64
 ) -> tuple[Batch, PD.Problems]:
-    """A fixed held-out set from another seed than any training stream (whole cycle, no noise)."""
-    probs = PD.generate(n_problems=n_problems, n_waypoints=n_waypoints, seed=seed)
+    """A fixed held-out set from another seed than any training stream (whole cycle, no noise): the shipped
+    file where one ships (``ocon_env.path_data.SHIPPED``: 512 and 100 problems at N = 6 and 8, what the card
+    and the study evaluate; identical on every CPU), else generated."""
+    config = PD.ProblemConfig(n_problems=n_problems, n_waypoints=n_waypoints, seed=seed)
+    probs = PD.shipped(config)
+    if probs is None:
+        probs = PD.generate(config)
     return canonical_batch(probs.waypoints, probs.x, curve_samples), probs
 
 
@@ -515,7 +520,8 @@ def load(name_or_path: str | Path = DEFAULT) -> PathPrior:
 
 def card_for(run_dir: str | Path, command: str) -> dict:
     """The shipped checkpoint's card: config, generator, training budget, and the prior-alone figures on
-    fixed held-out sets (N = 6 and 8, seed 77000, 512 problems each), measured now."""
+    fixed held-out sets (N = 6 and 8, seed 77000, 512 problems each: shipped data files, recorded by name
+    and the sha256 of their stored bytes), measured now."""
     import hashlib
     import inspect
 
@@ -530,7 +536,8 @@ def card_for(run_dir: str | Path, command: str) -> dict:
         _, probs = validation_set(512, n_waypoints=n)
         metrics[f"n{n}"] = {
             "problems": len(probs),
-            "content_hash": probs.content_hash[:16],
+            "problems_file": probs.meta["file"],
+            "problems_sha256": probs.meta["sha256"][:16],
             **prior_metrics(model, probs),
         }
     state = ck["state"]

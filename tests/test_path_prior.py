@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -129,16 +130,25 @@ def heldout():
 
 
 def test_shipped_card_figures_reproduce():
+    """The card's figures from its held-out sets, which ship as data files (ocon_env/data): the card names
+    each file and the sha256 of its stored bytes (ocon_net/pretrained/path-prior.json; the checkpoint's own
+    copy of the card keeps the figures and the older content_hash of the Intel run's generated arrays, so
+    that the weights file keeps the sha256 that atlas caches and committed results record)."""
     model = PP.load()
+    card = json.loads((PP.PRETRAINED / "path-prior.json").read_text())
     for key, n in (("n6", 6), ("n8", 8)):
-        rec = model.card["heldout_prior_alone"][key]
+        rec = card["heldout_prior_alone"][key]
         _, probs = PP.validation_set(rec["problems"], n_waypoints=n)
-        assert probs.content_hash[:16] == rec["content_hash"]
+        assert probs.meta["file"] == rec["problems_file"]
+        assert probs.meta["sha256"][:16] == rec["problems_sha256"]  # stored bytes, checked on reading
         got = PP.prior_metrics(model, probs)
         for name in ("best_fit_median", "best_fit_p90", "worst_fit_median"):
-            # float32 forward passes differ between CPUs by ~1e-6 relative in the designs, and a fit is
-            # smooth in the design (same order of change); 1e-4 relative is 100x that, while another
-            # checkpoint or a changed decoder moves these medians by percent
+            assert model.card["heldout_prior_alone"][key][name] == rec[name]  # the two copies of the card
+            # float32 forward passes differ between CPUs (kernel blocking, FMA): measured 1.2e-6 relative at
+            # most between the Intel machine that wrote the card and an AMD EPYC (AVX2), on the same stored
+            # waypoints; the waypoints' own last bits move these by 4e-15 (fits are smooth in them).
+            # 1e-4 relative is ~100x the CPU spread, while another checkpoint or a changed decoder or
+            # canonical frame moves these medians by percent
             assert got[name] == pytest.approx(rec[name], rel=1e-4), name
 
 
