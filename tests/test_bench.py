@@ -446,21 +446,24 @@ def test_path_bench_writes_its_files_and_rows(path_runs, tiny_runs):
 
 
 def test_path_rescored_fit_equals_the_methods_own(path_runs):
+    from benchmarks.suite.path import problems as path_problems
     from ocon_env import path as P
-    from ocon_env import path_data
 
     run, _ = path_runs
     searched = [r for r in run.per_problem if r["method"] in ("multistart_lm", "de", "ref:lm-random")]
     assert len(searched) == 3 * (2 + 1) + 2
     for r in searched:
         assert r["fit"] == r["fit_own"], (r["method"], r["case"], r["problem"])
-    # from the files alone: regenerate a problem from its set seed, re-score the written design
+    # from the files alone: the problem's set from its set seed (the shipped file, else the generator, as
+    # the bench reads it), re-score the written design
+    config = B.BenchConfig(**PATH_TINY)
+    case = next(c for c in B.cases(config) if c.key == "path-n6")
     truth = {(t["case"], t["problem"]): t for t in R.read_csv(run.out / "problems.csv.gz")}
     for r in R.read_csv(run.out / "results.csv.gz"):
         if r["case"] != "path-n6" or r["method"] != "de":
             continue
         t = truth[(r["case"], r["problem"])]
-        probs = path_data.generate(path_data.ProblemConfig(n_problems=50, n_waypoints=6, seed=int(t["set_seed"])))
+        probs = path_problems.case_set(config, case, int(t["set_seed"]))
         w = probs.waypoints[int(t["set_index"])]
         assert np.array_equal(probs.x[int(t["set_index"])], np.array(t["true_design"].split(), dtype=float))
         design = np.array(r["design"].split(), dtype=float)

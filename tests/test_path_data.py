@@ -232,9 +232,11 @@ def test_cli_generate_task_path(tmp_path, capsys):
     assert "path problems" in text
 
 
-# The fixed sets' first designs and the sum of |waypoints| over each set, recorded when the sets were fixed
-# (2026-12-15). The generator is float64 numpy; another CPU's libm may differ in the last ulp, which moves
-# these by ~1e-15 relative, so they are compared at 1e-12: any change to the distribution, the seeds, the
+# The fixed sets' first designs and the sum of |waypoints| over each set, recorded from the generator when
+# the sets were fixed (2026-12-15, on an Intel Xeon). problem_set now reads the shipped files (written from
+# the generator on an AMD EPYC), so this also checks that the files hold the recorded sets: another CPU's
+# libm differs in the last ulp, which moves these by ~1e-15 relative (measured: the heads equal, the sums
+# 2e-16 relative apart), so they are compared at 1e-12; any change to the distribution, the seeds, the
 # gates or the order of draws moves them by O(1).
 FIXED = {
     "val": ([0.7176219093085477, 0.4481434946722143, -1.6083198801202538], 18331.752479989456),
