@@ -16,6 +16,7 @@ import numpy as np
 
 from . import kinematics
 from ._checks import bennett_params, positive_int
+from .mechanisms.base import chain_frames
 
 # Fixed first-frame guesses (theta2, theta3, theta4): deterministic, spread over the torus.
 _FIRST_GUESSES = np.array(
@@ -116,3 +117,50 @@ def solve_many(a12, alpha12, n_frames: int = 360, *, tol: float = 1e-6, workers:
     pos = np.stack([r[0] for r in results])
     n_ok = np.array([r[1] for r in results])
     return pos, n_ok
+
+
+def _loop_residuals(q, theta, dh, input_joint):
+    joints = np.insert(q, input_joint, theta)
+    return (chain_frames(dh, joints)[-1] - np.eye(4))[:3, :].ravel()
+
+
+def solve_loop(mechanism, x, thetas, *, tol: float = 1e-6, start=None) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's LM closure generalized to any family of :mod:`ocon_env.mechanisms`, frame by frame.
+
+    For each input angle the unknowns are the other n - 1 joint angles and the residuals the 12
+    non-trivial entries of T_1 ... T_n - I; frame k starts from frame k - 1's solution. The first
+    frame starts from ``start`` (the other n - 1 angles), else from the best of a fixed, seeded spread
+    of guesses: an n-link loop has several assembly branches, so without ``start`` the branch found
+    is the nearest to a guess, not necessarily the closed form's.
+
+    Returns:
+        (joints (F, n) with the input angles in place, converged mask (F,)).
+    """
+    from scipy.optimize import least_squares
+
+    from .mechanisms import get
+
+    mech = get(mechanism)
+    x = mech.check_shape(x)
+    if x.ndim != 1:
+        raise ValueError(f"solve_loop takes one shape ({mech.shape_space.size},), got {x.shape}")
+    dh = mech.dh(x)
+    thetas = np.atleast_1d(np.asarray(thetas, dtype=np.float64))
+    kw = dict(method="lm", xtol=tol * 1e-3, ftol=tol * 1e-3, gtol=tol * 1e-3)
+    args = (dh, mech.input_joint)
+    if start is None:
+        guesses = np.random.default_rng(0).uniform(-np.pi, np.pi, (24, mech.n_joints - 1))
+    else:
+        guesses = np.asarray(start, dtype=np.float64).reshape(1, mech.n_joints - 1)
+    best = min(
+        (least_squares(_loop_residuals, g, args=(thetas[0], *args), **kw) for g in guesses), key=lambda s: s.cost
+    )
+    joints = np.empty((len(thetas), mech.n_joints))
+    ok = np.zeros(len(thetas), dtype=bool)
+    prev = best.x
+    for k, th in enumerate(thetas):
+        sol = best if k == 0 else least_squares(_loop_residuals, prev, args=(th, *args), **kw)
+        joints[k] = np.insert(sol.x, mech.input_joint, th)
+        ok[k] = bool(sol.success) and float(np.abs(sol.fun).max()) < tol
+        prev = sol.x
+    return joints, ok

@@ -2,7 +2,7 @@
 
     >>> from ocon_env import mechanisms
     >>> mechanisms.names()
-    ['bennett']
+    ['bennett', 'goldberg5r']
     >>> m = mechanisms.get("bennett")
     >>> x = m.sample(0, 5)                      # (5, 2) feasible shapes
     >>> m.loop_residual(x, 0.3).max() < 1e-12   # a plain D-H product closes
@@ -17,8 +17,9 @@ from __future__ import annotations
 
 from .base import Mechanism, ShapeSpace, Symmetry, chain_frames, dh_transform, loop_residual_of
 from .bennett import BENNETT
+from .goldberg5r import GOLDBERG5R
 
-_FAMILIES: dict[str, Mechanism] = {m.name: m for m in (BENNETT,)}
+_FAMILIES: dict[str, Mechanism] = {m.name: m for m in (BENNETT, GOLDBERG5R)}
 
 
 def names() -> list[str]:

@@ -3,7 +3,8 @@
 Convention for any closed nR loop (DESIGN.md section 11): link transform
 ``T_j = Rz(theta_j) Tz(d_j) Tx(a_j) Rx(alpha_j)``, loop closure ``T_1 ... T_n = I``; link j runs from
 axis j to axis j + 1 and frame j = T_1 ... T_j rides on link j (z along axis j + 1, x along common
-normal j). Frame 0 = frame n rides on the ground, the last link. The input angle is theta_1.
+normal j). Frame 0 = frame n rides on the ground, the last link. The input angle is that of one joint
+(``input_joint``; theta_1 for Bennett).
 
 A family supplies only what is particular to it: its shape parameters, feasibility, D-H table, joint
 angles and their rates against the input, a sampler and its symmetry group. Link frames, traced
@@ -111,6 +112,7 @@ class Mechanism(ABC):
     name: str
     n_joints: int
     shape_space: ShapeSpace
+    input_joint: int = 0  # the driven joint (0-based): joint_angles(x, t)[..., input_joint] == t
     coupler_link: int  # the link whose frame carries the traced point (frame index, 1..n-1)
     protocol_point: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the paper's tracked point, in that frame
 
@@ -126,11 +128,11 @@ class Mechanism(ABC):
 
     @abstractmethod
     def joint_angles(self, x, theta) -> np.ndarray:
-        """Every joint angle (..., n) of the closed loop at input angle theta (theta_1)."""
+        """Every joint angle (..., n) of the closed loop at input angle theta (of joint ``input_joint``)."""
 
     @abstractmethod
     def joint_rates(self, x, theta) -> np.ndarray:
-        """d theta_j / d theta_1 (..., n) along the motion (the first entry is 1)."""
+        """d theta_j / d theta (..., n) along the motion, theta the input angle (its own entry is 1)."""
 
     @abstractmethod
     def sample(self, rng, n: int) -> np.ndarray:
@@ -139,7 +141,7 @@ class Mechanism(ABC):
     def symmetries(self, x) -> list[Symmetry]:
         """The group of relabelings with identical curves, identity first (default: identity only)."""
         eye = np.eye(4)
-        return [Symmetry("identity", np.asarray(x, dtype=np.float64), eye, eye, 0, 1.0)]
+        return [Symmetry("identity", np.asarray(x, dtype=np.float64), eye, eye, self.input_joint, 1.0)]
 
     # -- what follows for every family -------------------------------------------------------------
 
@@ -166,7 +168,7 @@ class Mechanism(ABC):
         return f[..., :3, :3] @ q + f[..., :3, 3]
 
     def trace_velocity(self, x, theta, point=None, link: int | None = None) -> np.ndarray:
-        """d position / d theta_1 (..., 3) of the point of :meth:`trace`.
+        """d position / d theta (..., 3) of the point of :meth:`trace`, theta the input angle.
 
         Joint j turns everything from frame j on about axis j (the z of frame j - 1, through its
         origin), so v = sum_{j <= link} rate_j z_{j-1} x (p - o_{j-1}).

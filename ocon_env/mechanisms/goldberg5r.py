@@ -1,0 +1,129 @@
+"""Goldberg 5R (classical, fusing angle pi; DESIGN.md section 11): two Bennett linkages sharing a link.
+
+Bennett A has links (a, alpha), (b, beta) and Bennett B (c, gamma), (b, beta), with Bennett ratios
+sin(alpha) / a = sin(beta) / b = sin(gamma) / c. Sharing the (b, beta) link, deleting it and fusing the
+two links that meet at one shared axis gives five links in loop order
+
+    (b, beta), (a, alpha), (c, gamma), (b, beta), (a + c, alpha + gamma),   all d_j = 0,
+
+the fused link last, so it is the ground (frame 0 = frame 5 rides on it). One degree of freedom.
+
+Shape (our normalization): x = (beta, alpha, gamma), three angles, with b = 1 the scale, so
+a = sin(alpha) / sin(beta) and c = sin(gamma) / sin(beta). Both twist branches of each Bennett
+(alpha or pi - alpha for the same a) are points of this box, so no branch bit is needed, and every
+entry is an angle: the paper's sin/cos angle representation applies to all three.
+
+Closed form with theta the shared Bennett's input and c, s = cos, sin(theta / 2):
+theta_1 = 2 atan2(nA c, dA s), theta_2 = -theta, phi = 2 atan2(-nB s, dB c), theta_3 = phi - theta_1 - pi,
+theta_4 = theta - pi, theta_5 = -phi, where K_A = nA / dA = sin((beta + alpha)/2) / sin((beta - alpha)/2)
+and K_B = nB / dB likewise with gamma (section 11's tan-half form, written without a division so it is
+continuous over the whole cycle; negating both atan2 arguments moves an angle by 2 pi only). The input
+of this member is theta_2 itself (theta = -theta_2), so ``joint_angles(x, t)[..., 1] == t``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._checks import as_finite, positive_int
+from .base import Mechanism, ShapeSpace
+
+TWO_PI = 2.0 * np.pi
+_PARALLEL = 1e-3  # |sin| of a twist below this: two axes (nearly) parallel, the loop degenerates
+_LENGTHS = (0.1, 3.0)  # the sampler's range of a and c (b = 1): keeps the drawn linkages well proportioned
+
+
+class Goldberg5R(Mechanism):
+    """The classical Goldberg 5R; shape x = (beta, alpha, gamma), b = 1 (see the module docstring)."""
+
+    name = "goldberg5r"
+    n_joints = 5
+    input_joint = 1
+    shape_space = ShapeSpace(
+        names=("beta", "alpha", "gamma"),
+        low=(0.0, 0.0, 0.0),
+        high=(TWO_PI, TWO_PI, TWO_PI),
+        is_angle=(True, True, True),
+        scale="b = 1",
+    )
+    coupler_link = 2  # the joint on axis 3, on two moving links: traces a planar circle (section 11)
+    protocol_point = (0.0, 0.0, 0.0)
+
+    @staticmethod
+    def lengths(x) -> tuple[np.ndarray, np.ndarray]:
+        """(a, c) = (sin alpha, sin gamma) / sin beta: the Bennett ratios with b = 1."""
+        sb = np.sin(x[..., 0])
+        return np.sin(x[..., 1]) / sb, np.sin(x[..., 2]) / sb
+
+    def feasible(self, x) -> np.ndarray:
+        """Positive lengths a, c (so both Bennett twists exist), no parallel axes, neither Bennett folded
+        (beta = +-alpha or +-gamma makes K infinite or zero) and a mobile fused link."""
+        x = self.check_shape(x)
+        beta, alpha, gamma = x[..., 0], x[..., 1], x[..., 2]
+        ok = np.abs(np.sin(beta)) > _PARALLEL
+        a, c = self.lengths(np.where(ok[..., None], x, 1.0))
+        for twist in (alpha, gamma, alpha + gamma, beta - alpha, beta + alpha, beta - gamma, beta + gamma):
+            ok &= np.abs(np.sin(twist)) > _PARALLEL
+        return ok & (a > 0) & (c > 0)
+
+    def _require(self, x) -> np.ndarray:
+        x = self.check_shape(x)
+        ok = self.feasible(x)
+        if not np.all(ok):
+            bad = np.atleast_2d(x)[~np.atleast_1d(ok)][0]
+            raise ValueError(
+                f"{int(np.size(ok) - np.count_nonzero(ok))} infeasible Goldberg shape(s) (beta, alpha, gamma), first "
+                f"{tuple(float(v) for v in bad)}: lengths must be positive and no two axes parallel"
+            )
+        return x
+
+    def dh(self, x) -> np.ndarray:
+        x = self._require(x)
+        beta, alpha, gamma = x[..., 0], x[..., 1], x[..., 2]
+        a, c = self.lengths(x)
+        one, zero = np.ones_like(a), np.zeros_like(a)
+        links = [(one, beta), (a, alpha), (c, gamma), (one, beta), (a + c, alpha + gamma)]
+        return np.stack([np.stack([ln, tw, zero], -1) for ln, tw in links], -2)
+
+    @staticmethod
+    def _constants(x):
+        beta, alpha, gamma = x[..., 0], x[..., 1], x[..., 2]
+        return (np.sin(0.5 * (beta + alpha)), np.sin(0.5 * (beta - alpha)), np.sin(0.5 * (beta + gamma)),
+                np.sin(0.5 * (beta - gamma)))  # fmt: skip
+
+    def joint_angles(self, x, theta) -> np.ndarray:
+        x = self._require(x)
+        t = as_finite("theta", theta)
+        na, da, nb, db = self._constants(x)
+        c, s = np.cos(-0.5 * t), np.sin(-0.5 * t)  # theta = -theta_2
+        th1 = 2.0 * np.arctan2(na * c, da * s)
+        phi = 2.0 * np.arctan2(-nb * s, db * c)
+        th1, phi, t = np.broadcast_arrays(th1, phi, t)
+        return np.stack([th1, t, phi - th1 - np.pi, -t - np.pi, -phi], -1)
+
+    def joint_rates(self, x, theta) -> np.ndarray:
+        """d theta_j / d theta_2: the two Bennett half-angle derivatives, times d theta / d theta_2 = -1."""
+        x = self._require(x)
+        t = as_finite("theta", theta)
+        na, da, nb, db = self._constants(x)
+        c2, s2 = np.cos(0.5 * t) ** 2, np.sin(0.5 * t) ** 2
+        r1 = na * da / (da * da * s2 + na * na * c2)  # -(d theta_1 / d theta)
+        rp = nb * db / (db * db * c2 + nb * nb * s2)  # -(d phi / d theta)
+        r1, rp, one = np.broadcast_arrays(r1, rp, np.ones_like(t))
+        return np.stack([r1, one, rp - r1, -one, -rp], -1)
+
+    def sample(self, rng, n: int) -> np.ndarray:
+        """Uniform angles in [0, 2 pi)^3, kept where feasible with a and c in [0.1, 3] (b = 1)."""
+        rng = np.random.default_rng(rng)
+        n = positive_int("n", n)
+        out = np.empty((0, 3))
+        while len(out) < n:
+            x = rng.uniform(0.0, TWO_PI, (4 * n, 3))
+            ok = self.feasible(x)
+            a, c = self.lengths(np.where(ok[:, None], x, 1.0))
+            ok &= (a >= _LENGTHS[0]) & (a <= _LENGTHS[1]) & (c >= _LENGTHS[0]) & (c <= _LENGTHS[1])
+            out = np.concatenate([out, x[ok]])
+        return out[:n]
+
+
+GOLDBERG5R = Goldberg5R()
