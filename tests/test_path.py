@@ -268,7 +268,7 @@ def test_batching_broadcasts_designs_against_waypoint_sets():
 def test_fit_one_gives_the_batched_numbers(frame, timing, monkeypatch):
     """The lean single-design scorer (the environment's hot path, and fit's for the smallest batches)
     against the vectorized one."""
-    monkeypatch.setattr(P, "_SCALAR_SIZE", 0)  # fit: always the vectorized path
+    monkeypatch.setattr(P.scorer, "_SCALAR_SIZE", 0)  # fit: always the vectorized path
     rng = np.random.default_rng(21)
     x = random_vectors(rng, 300)
     x[:20, 0] = rng.choice([-0.2, 0.0, 1.0, 1.3], 20)  # out of (0, 1): the penalty branch
@@ -318,7 +318,7 @@ def test_scalar_and_vectorized_scorers_agree_on_generated_problems(frame, timing
     """1500 generated problems, N = 3 to 20: the vectorized scorer (one batch) against fit_one's scalar
     arithmetic, design by design: fits to 1e-12 relative (or the round-off of the residuals, eps |w|),
     residuals to round-off of |w|, phases to 1e-12 rad."""
-    monkeypatch.setattr(P, "_SCALAR_SIZE", 0)
+    monkeypatch.setattr(P.scorer, "_SCALAR_SIZE", 0)
     rng = np.random.default_rng(31)
     for n in (3, 6, 8, 12, 20):
         x, w, _ = _generated(rng, 300, n, 200 + n, frame)
