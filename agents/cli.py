@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from ocon_cli.args import CLIError
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -207,7 +209,6 @@ def _write_design(ns: argparse.Namespace, res, waypoints, c99) -> None:
     import numpy as np
 
     from agents.problem import default_c99
-    from ocon_cli.main import CLIError
     from ocon_env import design_file
     from ocon_env.features import waypoint_angles
 
@@ -230,8 +231,6 @@ def _write_design(ns: argparse.Namespace, res, waypoints, c99) -> None:
 
 
 def _options(items: list[str]) -> dict:
-    from ocon_cli.main import CLIError
-
     out = {}
     for item in items:
         if "=" not in item:
@@ -246,7 +245,6 @@ def _options(items: list[str]) -> dict:
 
 def _target(ns):
 
-    from ocon_cli.main import CLIError
     from ocon_env import scoring
 
     if ns.waypoints is not None:

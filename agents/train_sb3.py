@@ -409,7 +409,7 @@ def train(cfg: TrainConfig, argv: list[str] | None = None) -> dict:
 def main(argv: list[str] | None = None) -> int:
     import argparse
 
-    from ocon_cli.args import add_dataclass, build
+    from ocon_env.config_args import add_dataclass, build
 
     parser = argparse.ArgumentParser(prog="python -m agents.train_sb3", description=__doc__.split("\n\n")[0])
     add_dataclass(parser, TrainConfig)

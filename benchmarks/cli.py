@@ -5,6 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ocon_cli.args import CLIError
+from ocon_env.config_args import add_dataclass, build
+
 _DESCRIPTION = """\
 Run every synthesis method of the registry on the same seeded problems, for both tasks, with the shipped
 checkpoints and policies and the reference rows, and write a run folder: table.md, results.csv.gz (one
@@ -44,8 +47,6 @@ def _protocol_list(text: str) -> list[str]:
 
 
 def register(sub) -> None:
-    from ocon_cli.args import add_dataclass
-
     from .suite.config import OPT_IN_PROTOCOLS, PROTOCOLS, BenchConfig
 
     p = sub.add_parser(
@@ -103,9 +104,6 @@ def register(sub) -> None:
 
 def _bench(ns: argparse.Namespace) -> int:
     import sys
-
-    from ocon_cli.args import build
-    from ocon_cli.main import CLIError
 
     from . import methods, synthesis
     from .suite.config import DEFAULT_PROTOCOLS, PROTOCOLS

@@ -256,7 +256,7 @@ def _json_default(v):
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ocon_cli.args import add_dataclass, build
+    from ocon_env.config_args import add_dataclass, build
 
     ap = argparse.ArgumentParser(
         description=__doc__.splitlines()[0], epilog=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter

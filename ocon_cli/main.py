@@ -11,12 +11,10 @@ import importlib
 import os
 import sys
 
+from .args import CLIError
+
 # (module, description) of every package's sub-command module, in data-flow order
 _COMMAND_MODULES = ("ocon_env.cli", "ocon_net.cli", "agents.cli", "benchmarks.cli", "ocon_viz.cli")
-
-
-class CLIError(Exception):
-    """An error the user can fix; printed as one line, exit code 2."""
 
 
 def build_parser() -> argparse.ArgumentParser:

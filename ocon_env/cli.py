@@ -5,10 +5,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ocon_cli.args import CLIError
+
+from .config_args import add_dataclass, build
+
 
 def register(sub) -> None:
-    from ocon_cli.args import add_dataclass
-
     from .dataset import DatasetConfig
 
     data = sub.add_parser(
@@ -56,9 +58,6 @@ def register(sub) -> None:
 def _generate(ns: argparse.Namespace) -> int:
     import time
 
-    from ocon_cli.args import build
-    from ocon_cli.main import CLIError
-
     from .dataset import DatasetConfig, generate
 
     if ns.out.suffix != ".npz":
@@ -81,8 +80,6 @@ def _generate(ns: argparse.Namespace) -> int:
 def _generate_path(ns: argparse.Namespace) -> int:
     import dataclasses
     import time
-
-    from ocon_cli.main import CLIError
 
     from . import path_data
 

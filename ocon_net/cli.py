@@ -6,10 +6,10 @@ import argparse
 import json
 from pathlib import Path
 
+from ocon_env.config_args import add_dataclass, build
+
 
 def register(sub) -> None:
-    from ocon_cli.args import add_dataclass
-
     from .table import TableConfig
     from .train import TrainConfig
 
@@ -59,8 +59,6 @@ def register(sub) -> None:
 
 
 def _train(ns: argparse.Namespace) -> int:
-    from ocon_cli.args import build
-
     from .train import TrainConfig, train
 
     res = train(build(TrainConfig, ns))
@@ -98,8 +96,6 @@ def _evaluate(ns: argparse.Namespace) -> int:
 
 
 def _table(ns: argparse.Namespace) -> int:
-    from ocon_cli.args import build
-
     from .table import TableConfig, run_table
 
     run_table(build(TableConfig, ns), synthesis_rows=synthesis_rows())

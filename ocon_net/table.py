@@ -3,7 +3,8 @@ switch) trained briefly for several seeds by the same training code, evaluated o
 beside the reference rows measured in the same run and the paper's reported numbers.
 
 On a 2-core CPU this is necessarily a *short-budget* table (state the budget with it): the defaults
-train each row for ``epochs`` epochs on ``subset`` training samples. ``python -m ocon_net.table --help``.
+train each row for ``epochs`` epochs on ``subset`` training samples. ``ocon table --help``;
+``python -m ocon_net.table`` runs the same table without the synthesis methods' reference rows.
 """
 
 from __future__ import annotations
@@ -155,15 +156,15 @@ def run_table(cfg: TableConfig, ds=None, *, synthesis_rows: Callable[..., dict[s
 
 
 def main(argv=None) -> int:
+    """``python -m ocon_net.table``: the table without the synthesis methods' rows (``ocon table`` adds
+    them: ``agents`` sits above ``ocon_net``)."""
     import argparse
 
-    from ocon_cli.args import add_dataclass, build
-
-    from .cli import synthesis_rows
+    from ocon_env.config_args import add_dataclass, build
 
     parser = argparse.ArgumentParser(prog="python -m ocon_net.table", description=__doc__.splitlines()[0])
     add_dataclass(parser, TableConfig)
-    run_table(build(TableConfig, parser.parse_args(argv)), synthesis_rows=synthesis_rows())
+    run_table(build(TableConfig, parser.parse_args(argv)))
     return 0
 
 

@@ -431,7 +431,7 @@ def _progress(it, enabled: bool, desc: str):
 def main(argv=None) -> int:
     import argparse
 
-    from ocon_cli.args import add_dataclass, build
+    from ocon_env.config_args import add_dataclass, build
 
     parser = argparse.ArgumentParser(prog="python -m ocon_net.train", description=__doc__.splitlines()[0])
     add_dataclass(parser, TrainConfig)
