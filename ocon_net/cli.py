@@ -11,7 +11,7 @@ from ocon_env.config_args import add_dataclass, build
 
 def register(sub) -> None:
     from .table import TableConfig
-    from .train import TrainConfig
+    from .train_config import TrainConfig
 
     tr = sub.add_parser(
         "train",
