@@ -488,8 +488,9 @@ DEFAULT = "path-prior"
 
 
 def export(run_dir: str | Path, name: str = DEFAULT, *, card: dict) -> Path:
-    """Write a shipped checkpoint (weights and config only, float32) and its card JSON from a run."""
-    from .checkpoint import save_atomic
+    """Write a shipped checkpoint (weights and config only, float32) and its card JSON from a run; the JSON
+    card also records the checkpoint file's sha256 (which the copy inside the checkpoint cannot)."""
+    from .checkpoint import file_sha256, save_atomic
 
     ck = torch.load(Path(run_dir) / "last.pt", weights_only=False)
     path = PRETRAINED / f"{name}.pt"
@@ -497,6 +498,7 @@ def export(run_dir: str | Path, name: str = DEFAULT, *, card: dict) -> Path:
     save_atomic({"format": FORMAT, "config": ck["config"], "model": weights, "card": card}, path)
     from ocon_env.files import write_bytes_atomic
 
+    card = dict(card, sha256=file_sha256(path))
     write_bytes_atomic(PRETRAINED / f"{name}.json", (json.dumps(card, indent=2, sort_keys=True) + "\n").encode())
     return path
 

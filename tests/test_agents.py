@@ -34,10 +34,6 @@ EASY = {
 SEARCH_TOL = {"dual_annealing": 1e-6, "shgo": 1e-6, "direct": 1e-6, "basinhopping": 1e-6}
 
 
-def _available(name):
-    return name in agents.methods(available=True)
-
-
 def _needing(artefact):
     return [n for n in agents.methods() if agents.get_method(n).needs == artefact]
 
@@ -121,10 +117,7 @@ def test_amortized_are_close(name):
 
 @pytest.mark.parametrize("name", _needing("oconnet"))
 def test_oconnet_methods(name):
-    if not _available(name):
-        with pytest.raises(agents.MethodUnavailable, match="method 'oconnet"):
-            agents.synthesize(W, name, c99=C99)
-        pytest.skip("ocon_net or its pretrained checkpoint is not there yet")
+    # the checkpoint ships: a MethodUnavailable here is a failure, never a skip
     opts = dict(rng=0, popsize=8, maxiter=100) if name.endswith("de") else {}
     r = agents.synthesize(W, name, c99=C99, **opts)
     _check_fields(r, W)
@@ -133,10 +126,7 @@ def test_oconnet_methods(name):
 
 @pytest.mark.parametrize("name", _needing("sb3"))
 def test_sb3_methods_wired(name):
-    if not _available(name):
-        with pytest.raises(agents.MethodUnavailable, match="method 'sb3_"):
-            agents.synthesize(W, name, c99=C99)
-        pytest.skip("no shipped SB3 policy yet")
+    # the policies ship: a MethodUnavailable here is a failure, never a skip
     r = agents.synthesize(W, name)
     assert np.isfinite([r.a12, r.alpha12, r.fit]).all()
 
@@ -334,11 +324,10 @@ def test_make_problem_theta_default():
 
 
 def _env(**kw):
-    gym = pytest.importorskip("gymnasium")
-    try:
-        import ocon_env.env  # noqa: F401
-    except ImportError:
-        pytest.skip("Bennett-v0 is not there yet")
+    import gymnasium as gym
+
+    import ocon_env.env  # noqa: F401  (registers Bennett-v0)
+
     return gym.make("Bennett-v0", split="test", **kw)
 
 
@@ -366,8 +355,6 @@ def test_oconnet_policy():
     from stable_baselines3.common.monitor import Monitor
 
     env = Monitor(_env())
-    if not _available("oconnet"):
-        pytest.skip("ocon_net or its pretrained checkpoint is not there yet")
     policy = agents.OConNetPolicy.for_env(env)
     mean, _ = evaluate_policy(policy, env, n_eval_episodes=4)
     assert -0.1 < mean <= 0

@@ -162,14 +162,15 @@ DEGENERATE = [
 
 
 def _fast_methods():
-    """Every available method but the slow global searches (registry: kind "search", slow), except DE, whose
-    vectorized population spends the 400-evaluation budget in a few generations."""
+    """Every registered method but the slow global searches (registry: kind "search", slow), except DE, whose
+    vectorized population spends the 400-evaluation budget in a few generations. Not only the available
+    ones: every method's artefact ships (tests/test_shipped_artifacts.py), so one that cannot load fails."""
 
     def skip(name):
         m = agents.get_method(name)
         return m.kind == "search" and m.slow and name != "de"
 
-    return [m for m in agents.methods(available=True) if not skip(m)]
+    return [m for m in agents.methods() if not skip(m)]
 
 
 @pytest.mark.parametrize("method", _fast_methods())

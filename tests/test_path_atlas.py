@@ -11,9 +11,6 @@ from agents import path_atlas as A
 from agents import path_synthesis as S
 from ocon_env import path as P
 
-pytest.importorskip("torch")
-pytestmark = pytest.mark.skipif(not agents.path_prior.path_prior_available(), reason="no shipped path prior")
-
 SIZE = 6_000  # two chunks (N = 6, then N = 7): a second build of it costs about a second
 
 

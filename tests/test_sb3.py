@@ -190,9 +190,8 @@ def test_propose_for_problems_and_bad_input(targets):
 
 
 def test_synthesize_registry_runs_sb3_methods(targets):
-    agents = pytest.importorskip("agents")
-    if not hasattr(agents, "synthesize") or "sb3_sac" not in agents.methods():
-        pytest.skip("the agents registry is not installed")
+    import agents
+
     a, b, feats, c99 = targets
     res = agents.synthesize(feats[:3], method="sb3_sac")
     fit = S.waypoint_fit(res.a12n, res.alpha12, feats[:3, :, :3], c99)[0]
@@ -241,7 +240,6 @@ def test_tiny_training_run(tmp_path, algo, mode, extra):
     assert env.action_space.contains(np.clip(action, -1, 1).astype(np.float32))
 
 
-@pytest.mark.skipif(not A.available("ppo", "refine"), reason="no shipped refinement policy")
 def test_shipped_refinement_policy(targets):
     from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.monitor import Monitor

@@ -185,10 +185,6 @@ def test_corrupted_checkpoint_and_pretrained_errors(ds, tmp_path):
 
 
 def test_shipped_compact_checkpoint_loads_and_predicts():
-    from ocon_net.pretrained import available
-
-    if "oconnet-compact" not in available():
-        pytest.skip("no shipped checkpoint yet")
     model = load_pretrained()
     assert model.cfg.standardize
     assert model.num_params() < 1e6
