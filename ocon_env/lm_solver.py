@@ -17,6 +17,7 @@ import numpy as np
 from . import kinematics
 from ._checks import bennett_params, positive_int
 from .mechanisms.base import chain_frames
+from .mechanisms.bennett import BENNETT
 
 # Fixed first-frame guesses (theta2, theta3, theta4): deterministic, spread over the torus.
 _FIRST_GUESSES = np.array(
@@ -53,9 +54,8 @@ def solve_trajectory(a12: float, alpha12: float, n_frames: int = 360, tol: float
     if a12_arr.ndim:
         raise ValueError("solve_trajectory takes one mechanism; use solve_many for a batch")
     n_frames = positive_int("n_frames", n_frames)
-    twist23 = float(kinematics.require_feasible(a12, alpha12))
-    a = np.array([a12, 1.0 - a12, a12, 1.0 - a12], dtype=float)
-    al = np.array([alpha12, twist23, alpha12, twist23], dtype=float)
+    dh = BENNETT.dh(np.array([a12, alpha12], dtype=float))  # links 12, 23, 34, 41 (Gate 1 checked there)
+    a, al = dh[:, 0], dh[:, 1]
     thetas = kinematics.driving_angles(n_frames, phase)
     q = np.zeros((n_frames, 3))
     ok = np.zeros(n_frames, dtype=bool)
@@ -74,8 +74,8 @@ def solve_trajectory(a12: float, alpha12: float, n_frames: int = 360, tol: float
         prev = sol.x
     angles = np.column_stack([thetas, q])
     # joint 3 = origin of T1 T2
-    t1 = kinematics.dh_transform(thetas, a12, alpha12)
-    t2 = kinematics.dh_transform(q[:, 0], 1.0 - a12, twist23)
+    t1 = kinematics.dh_transform(thetas, a[0], al[0])
+    t2 = kinematics.dh_transform(q[:, 0], a[1], al[1])
     pos = (t1 @ t2)[:, :3, 3]
     return pos, angles, ok
 
