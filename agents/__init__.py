@@ -11,11 +11,12 @@
 from __future__ import annotations
 
 from .output import SolverOutput
-from .path_synthesis import PathResult, PathSolution, path_methods, synthesize_path
+from .path_solutions import PathSolution
+from .path_synthesis import path_methods, synthesize_path
 from .prior import MethodUnavailable
 from .problem import Problem, make_problem
 from .registry import DEFAULT_FIT_TOL, describe, get_method, methods, synthesize
-from .result import SynthesisResult
+from .result import PathResult, SynthesisResult
 
 __all__ = [
     "DEFAULT_FIT_TOL",

@@ -13,8 +13,9 @@ p = c + a12n (-cos theta2, -cos b sin theta2, sin b sin theta2):
 Two solvers:
 
 * ``lm``: ``scipy.optimize.least_squares`` (MINPACK ``method="lm"`` by default) from x0, one problem;
-* ``lm_batch``: the same damped Gauss-Newton vectorized over many problems at once (2 x 2 normal
-  equations in closed form); trial steps that leave Gate 1 are rejected, so iterates stay feasible.
+* ``lm_batch``: the same damped Gauss-Newton vectorized over many problems at once, on the one LM engine
+  (``agents.lm_engine``, Marquardt's 2 x 2 normal equations in closed form); trial steps that leave
+  Gate 1 are rejected, so iterates stay feasible.
 
 Without ``x0`` both start from the domain's centre (a12 = 0.5, alpha12 = pi/2), which converges only
 for easy targets: give a prior (``atlas+lm``, ``oconnet+lm``) or use ``multistart_lm``.
@@ -29,6 +30,7 @@ import numpy as np
 
 from ocon_env import scoring
 
+from . import lm_engine as E
 from .output import SolverOutput, join_note
 from .problem import TWO_PI, Problem, as_x0, feasible_projection, to_norm
 
@@ -200,6 +202,40 @@ def _starts(problem: Problem, x0, a0, alpha0) -> tuple[np.ndarray, np.ndarray, l
     return a0, np.mod(alpha0, TWO_PI), notes
 
 
+class _Residuals:
+    """The engine's residuals (``agents.lm_engine.Residuals``) of B paper-task problems, one row each:
+    waypoint position differences at x = (a12n, alpha12), cost |r|^2. The starts (feasible projections
+    already) are scored as given; a trial point outside Gate 1 (or at a12n <= 0) is not scored (cost inf:
+    the step is rejected, so iterates stay feasible)."""
+
+    def __init__(self, theta, positions, c99: float):
+        self.theta, self.positions, self.c99 = theta, positions, c99
+        self.started = False
+
+    def evaluate(self, rows, z):
+        a, al = z[:, 0], z[:, 1]
+        if self.started:
+            _, ok, _ = scoring.alpha23(a, al, self.c99)
+            ok &= np.isfinite(a) & np.isfinite(al) & (a > 0)
+        else:  # the engine's first call: the starts
+            ok, self.started = np.ones(len(rows), dtype=bool), True
+        m = self.positions.shape[1] * self.positions.shape[2]
+        cost, J, r = np.full(len(rows), np.inf), np.zeros((len(rows), m, 2)), np.zeros((len(rows), m))
+        if ok.any():
+            k = rows[ok]
+            rk, Jk = residual_jacobian(a[ok], al[ok], self.theta[k], self.positions[k], self.c99)
+            cost[ok] = np.sum(rk * rk, axis=(-1, -2))
+            J[ok], r[ok] = Jk.reshape(len(k), -1, 2), rk.reshape(len(k), -1)
+        return cost, J, r
+
+    def fit(self, cost):
+        """RMS waypoint distance of rows of cost |r|^2."""
+        return np.sqrt(cost / self.positions.shape[1])
+
+
+_CONVERGED = (E.Status.FIT_STOP, E.Status.XTOL, E.Status.STALLED)  # this solver's "converged" (its old rule)
+
+
 def solve_lm_batch(
     problem: Problem,
     *,
@@ -213,74 +249,37 @@ def solve_lm_batch(
     a0=None,
     alpha0=None,
 ) -> SolverOutput:
-    """Vectorized damped Gauss-Newton (Levenberg-Marquardt with diagonal scaling) over all problems.
+    """Vectorized damped Gauss-Newton (Levenberg-Marquardt with diagonal scaling) over all problems: the
+    LM engine (``agents.lm_engine``) with Marquardt's normal equations (:class:`agents.lm_engine.Marquardt`).
 
     Options: ``max_iter``, ``lam0`` (initial damping), ``xtol`` (relative step), ``fit_stop`` (stop
     when the RMS fit is below). ``budget``: evaluations (one residual + Jacobian each) per problem.
     ``a0``/``alpha0``: normalized starts (internal, used by the prior methods); else ``x0`` (raw).
+    A step is kept whenever the fit drops (no gain-ratio test); trial points outside Gate 1 are rejected.
     """
     theta = _theta(problem)
-    c99 = problem.c99
     a0, alpha0, notes = _starts(problem, x0, a0, alpha0)
     iters = max_iter if budget is None else max(int(budget) - 1, 0)
-    T, th = problem.positions, theta
-    n_wp = T.shape[1]
-    a, al = a0.copy(), alpha0.copy()
-    r, J = residual_jacobian(a, al, th, T, c99)
-    cost = np.sum(r * r, axis=(-1, -2))
-    lam = np.full(a.shape, lam0)
-    active = cost > n_wp * fit_stop**2
-    nfev = np.ones(a.shape, int)
-    nit = np.zeros(a.shape, int)
-    converged = ~active
-    for _ in range(iters):
-        if not active.any():
-            break
-        idx = np.flatnonzero(active)
-        Ji, ri = J[idx].reshape(len(idx), -1, 2), r[idx].reshape(len(idx), -1)
-        g = np.einsum("bki,bk->bi", Ji, ri)
-        H = np.einsum("bki,bkj->bij", Ji, Ji)
-        h00 = H[:, 0, 0] * (1.0 + lam[idx]) + 1e-300
-        h11 = H[:, 1, 1] * (1.0 + lam[idx]) + 1e-300
-        h01 = H[:, 0, 1]
-        det = h00 * h11 - h01 * h01
-        det = np.where(np.abs(det) > 1e-300, det, 1e-300)
-        da = -(h11 * g[:, 0] - h01 * g[:, 1]) / det
-        dal = -(h00 * g[:, 1] - h01 * g[:, 0]) / det
-        ta, tal = a[idx] + da, al[idx] + dal
-        _, ok, _ = scoring.alpha23(ta, tal, c99)
-        ok &= np.isfinite(ta) & np.isfinite(tal) & (ta > 0)
-        ta = np.where(ok, ta, a[idx])
-        tal = np.where(ok, tal, al[idx])
-        tr, tJ = residual_jacobian(ta, tal, th[idx], T[idx], c99)
-        tcost = np.sum(tr * tr, axis=(-1, -2))
-        nfev[idx] += 1
-        nit[idx] += 1
-        better = ok & (tcost < cost[idx])
-        acc = idx[better]
-        a[acc], al[acc], r[acc], J[acc], cost[acc] = ta[better], tal[better], tr[better], tJ[better], tcost[better]
-        lam[acc] = np.maximum(lam[acc] / 3.0, 1e-12)
-        rej = idx[~better]
-        lam[rej] = lam[rej] * 4.0
-        step = np.hypot(da, dal)
-        small = step <= xtol * (np.hypot(a[idx], al[idx]) + xtol)
-        done = (cost[idx] <= n_wp * fit_stop**2) | (better & small) | (lam[idx] > 1e16)
-        converged[idx[done]] = True
-        active[idx[done]] = False
+    residuals = _Residuals(theta, problem.positions, problem.c99)
+    state = E.solve(
+        residuals, np.stack([a0, alpha0], -1), max_nfev=iters + 1, strategy=E.Marquardt(lam0), xtol=xtol,
+        ftol=0.0, fit_stop=fit_stop, min_gain=None,
+    )  # fmt: skip
+    converged = np.isin(state.status, np.array(_CONVERGED, dtype=np.int64))
     messages = []
-    for i in range(a.size):
+    for i in range(len(state.z)):
         if converged[i]:
             m = "converged"
-        elif budget is not None and nfev[i] >= int(budget):
+        elif budget is not None and state.nfev[i] >= int(budget):
             m = f"budget of {budget} evaluations exhausted"
         else:
             m = f"iteration limit {max_iter} reached"
         messages.append(join_note(notes[i], m))
     return SolverOutput(
-        a12n=a,
-        alpha12=np.mod(al, TWO_PI),
-        nfev=nfev,
-        nit=nit,
+        a12n=state.z[:, 0].copy(),
+        alpha12=np.mod(state.z[:, 1], TWO_PI),
+        nfev=state.nfev,
+        nit=state.nit,
         messages=messages,
         converged=converged,
         extras={},

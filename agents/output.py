@@ -1,8 +1,12 @@
-"""``SolverOutput``: what every solver returns to ``synthesize()``, built in one place.
+"""The solver contract: what every solver returns to its front door, which builds the result in one place.
 
-A solver proposes parameters for B problems in normalized units; the registry then wraps alpha12,
-replaces non-finite proposals (:func:`fallback`), re-scores them with the shared scorer and returns a
-``SynthesisResult``. Solvers never build a ``SynthesisResult`` themselves.
+* :class:`SolverOutput` (the paper's task): a solver proposes parameters for B problems in normalized
+  units; the registry then wraps alpha12, replaces non-finite proposals (:func:`fallback`), re-scores
+  them with the shared scorer and returns a ``SynthesisResult``.
+* :class:`PathSolverOutput` (path synthesis): a solver hands back one problem's distinct solutions
+  (``agents.path_solutions``), its evaluations and starts; ``synthesize_path`` builds the ``PathResult``.
+
+Solvers never build a result themselves.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .problem import TWO_PI
+from .result import PathSolution
 
 FALLBACK_NOTE = "non-finite parameters replaced by a12 = 0.5, alpha12 = pi/2"
 
@@ -77,3 +82,21 @@ class SolverOutput:
         """Problem ``i``'s proposal and counts (alpha12 wrapped into [0, 2 pi))."""
         self.a12n[i], self.alpha12[i] = a12n, np.mod(alpha12, TWO_PI)
         self.nfev[i], self.nit[i], self.messages[i], self.converged[i] = nfev, nit, message, converged
+
+
+@dataclass
+class PathSolverOutput:
+    """What a path solver returns for one problem, before ``synthesize_path`` builds the ``PathResult``.
+
+    Attributes:
+        solutions: the distinct solutions found, best first (built by ``agents.path_solutions``).
+        nfev: design evaluations, counted exactly (rankings, searches and LM together).
+        starts: the starting points refined (0 for a method that only proposes).
+        extras: per-method additions (``polished``, ``hypotheses``, ``status``, ...), copied into
+            ``PathResult.extras`` after ``starts``.
+    """
+
+    solutions: list[PathSolution]
+    nfev: int
+    starts: int
+    extras: dict = field(default_factory=dict)

@@ -1,7 +1,7 @@
 """The path atlas: nearest neighbours among a million generated designs, by the path prior's set embedding.
 
 ``atlas`` answers a waypoint set with the designs of its nearest atlas entries; ``atlas+lm`` refines them
-with the same successive-halving LM as ``oconnet+lm`` (:func:`agents.path_local.refine_rounds`).
+with the same successive-halving LM as ``oconnet+lm`` (:func:`agents.path_refine.refine_rounds`).
 
 An entry is a generated problem (``ocon_env.path_data``: N waypoints of a random design's curve): its
 **design in the canonical frame of its own waypoints** (``ocon_env.path.canonicalize``) and its **key**,
@@ -22,9 +22,12 @@ weights; a file lock keeps concurrent bench workers from building it twice.
 
 from __future__ import annotations
 
+import fcntl
 import functools
 import hashlib
+import json
 import math
+import time
 import warnings
 import zipfile
 from dataclasses import dataclass
@@ -33,9 +36,15 @@ from pathlib import Path
 import numpy as np
 
 from ocon_env import path as P
+from ocon_env import path_data as PD
+from ocon_env.dataset import cache_dir
+from ocon_env.files import write_atomic
 
+from .output import PathSolverOutput
 from .path_local import delta_of
-from .path_prior import DEFAULT_PRIOR, prior_model, ranked_by_fit
+from .path_prior import DEFAULT_PRIOR, JITTER, prior_model, prior_starts, ranked_by_fit
+from .path_refine import refine_rounds
+from .path_solutions import distinct_solutions, n_solved, solutions_of
 
 ATLAS_SIZE = 1_000_000
 """Entries of the default atlas."""
@@ -102,8 +111,6 @@ def _mix(chunk: int) -> tuple[int, bool]:
 
 def chunk_problems(chunk: int, size: int, seed: int):
     """The generated problems of entries ``chunk * CHUNK ...`` of an atlas of ``size`` (``ocon_env.path_data``)."""
-    from ocon_env import path_data as PD
-
     n, arc = _mix(chunk)
     m = min(CHUNK, size - chunk * CHUNK)
     cfg = PD.ProblemConfig(n_problems=m, n_waypoints=n, arc_deg=(90.0, 180.0) if arc else None)
@@ -125,8 +132,6 @@ def _canonical_designs(x: np.ndarray, frames: list) -> np.ndarray:
 
 def build(size: int = ATLAS_SIZE, seed: int = 0, checkpoint: str = DEFAULT_PRIOR, progress: bool = True) -> PathAtlas:
     """Generate, canonicalize and embed ``size`` entries (module docstring); not cached (see :func:`get_atlas`)."""
-    import time
-
     import torch
 
     from ocon_net import path_prior
@@ -176,19 +181,12 @@ def _prior_hash(checkpoint: str) -> str:
 
 
 def cache_path(size: int, seed: int, checkpoint: str) -> Path:
-    from ocon_env.dataset import cache_dir
-
     return cache_dir() / "path-atlas" / f"atlas-{size}-{seed}-{_prior_hash(checkpoint)}.npz"
 
 
 @functools.lru_cache(maxsize=2)
 def get_atlas(size: int = ATLAS_SIZE, seed: int = 0, checkpoint: str = DEFAULT_PRIOR) -> PathAtlas:
     """The atlas of ``size`` entries: from the cache, else built (under a lock) and cached."""
-    import fcntl
-    import json
-
-    from ocon_env.files import write_atomic
-
     path = cache_path(int(size), int(seed), checkpoint)
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path.with_suffix(".lock"), "w") as lock:
@@ -242,14 +240,12 @@ def solve_atlas(
     checkpoint: str = DEFAULT_PRIOR,
 ):  # fmt: skip
     """The ``neighbours`` nearest entries' designs as solutions, best fit first (``neighbours`` evaluations)."""
-    from .path_synthesis import distinct_solutions, make_solution
-
     w = np.asarray(w, dtype=np.float64)
     ws = w if w.ndim == 3 else w[None]
     x, _, _ = nearest_starts(ws, _within(neighbours, budget), timing, frame, delta, size, checkpoint)
     outs = [
-        {"solutions": distinct_solutions([make_solution(xi, ws[b], timing, frame, delta_of(delta, b)) for xi in x[b]], ws[b]),
-         "nfev": x.shape[1], "starts": 0, "neighbours": x.shape[1]}
+        PathSolverOutput(solutions_of(x[b], ws[b], timing, frame, delta_of(delta, b)), nfev=x.shape[1], starts=0,
+                         extras={"neighbours": x.shape[1]})
         for b in range(len(ws))
     ]  # fmt: skip
     return outs if w.ndim == 3 else outs[0]
@@ -260,17 +256,15 @@ def solve_atlas_lm(
     size: int = ATLAS_SIZE, checkpoint: str = DEFAULT_PRIOR, exhaustive: bool = False, max_nfev: int = 2000,
 ):  # fmt: skip
     """The ``neighbours`` nearest entries' designs, ranked by fit, refined as ``oconnet+lm`` refines its
-    hypotheses (:func:`agents.path_local.refine_rounds`, ``rounds``; ``exhaustive``: every neighbour
+    hypotheses (:func:`agents.path_refine.refine_rounds`, ``rounds``; ``exhaustive``: every neighbour
     ``max_nfev`` evaluations, every distinct end design returned); ``budget`` counts the rankings."""
-    from .path_local import refine_rounds
-
     w = np.asarray(w, dtype=np.float64)
     ws = w if w.ndim == 3 else w[None]
     x, fit, _ = nearest_starts(ws, _within(neighbours, budget), timing, frame, delta, size, checkpoint)
     outs = refine_rounds(ws, x, fit, timing=timing, frame=frame, delta=delta, budget=budget, n_solutions=n_solutions,
                          rounds=rounds, exhaustive=exhaustive, max_nfev=max_nfev, scored=x.shape[1])  # fmt: skip
     for o in outs:
-        o["neighbours"] = x.shape[1]
+        o.extras["neighbours"] = x.shape[1]
     return outs if w.ndim == 3 else outs[0]
 
 
@@ -281,14 +275,11 @@ def solve_oconnet_atlas_lm(
 ):  # fmt: skip
     """Both learned starts in one refinement: ``oconnet+lm``'s (the prior's K hypotheses and the jittered
     copies of its best two) and ``atlas+lm``'s ``neighbours`` nearest entries, refined together by
-    :func:`agents.path_local.refine_rounds` (``rounds``; ``exhaustive``: the hypotheses and neighbours,
+    :func:`agents.path_refine.refine_rounds` (``rounds``; ``exhaustive``: the hypotheses and neighbours,
     no jittered copies, each ``max_nfev`` evaluations, every distinct end design returned). A problem
     still short of ``n_solutions`` solved designs then gets a second pass (:func:`_second_pass`) over the
     next nearest entries, up to rank ``second_pass`` (0: none). ``budget`` counts every ranking and
     evaluation of both passes."""
-    from .path_local import refine_rounds
-    from .path_prior import JITTER, prior_starts
-
     w = np.asarray(w, dtype=np.float64)
     ws = w if w.ndim == 3 else w[None]
     xp, fp, n_hyp = prior_starts(ws, timing, frame, delta, rng, None if exhaustive else JITTER, checkpoint)
@@ -299,7 +290,7 @@ def solve_oconnet_atlas_lm(
     outs = refine_rounds(ws, x, fit, timing=timing, frame=frame, delta=delta, budget=budget, n_solutions=n_solutions,
                          rounds=rounds, exhaustive=exhaustive, max_nfev=max_nfev, scored=n_hyp + xa.shape[1])  # fmt: skip
     for b, o in enumerate(outs):
-        o.update(hypotheses=n_hyp, neighbours=xa.shape[1], second_pass=0)
+        o.extras.update(hypotheses=n_hyp, neighbours=xa.shape[1], second_pass=0)
         if spare:
             _second_pass(o, later[b], ws[b], timing, frame, delta_of(delta, b), budget, n_solutions)
     return outs if w.ndim == 3 else outs[0]
@@ -313,12 +304,9 @@ def _second_pass(out, later, w, timing, frame, delta, budget, n_solutions) -> No
     per N (seed 77000): with a million entries, 90 % -> 94 % solved at N = 6 and 98 % -> 99 % at N = 8
     (100,000 entries: 93 % -> 95 %, 100 % stays), at about 2 s per problem that gets the pass (the median
     problem is solved before it)."""
-    from .path_local import refine_rounds
-    from .path_synthesis import SUCCESS_FIT, distinct_solutions
-
-    if sum(s.fit <= SUCCESS_FIT for s in out["solutions"]) >= n_solutions:
+    if n_solved(out.solutions) >= n_solutions:
         return
-    left = None if budget is None else int(budget) - out["nfev"]
+    left = None if budget is None else int(budget) - out.nfev
     short = 1 + SECOND_ROUNDS[0][1]  # an entry's ranking and its short run
     count = len(later) if left is None else min(len(later), left // short)
     if count < 1:  # no room left to rank the entries and give each a short run
@@ -326,7 +314,7 @@ def _second_pass(out, later, w, timing, frame, delta, budget, n_solutions) -> No
     x, fit = ranked_by_fit(later[None, :count], w[None], timing, frame, delta)
     more = refine_rounds(w[None], x, fit, timing=timing, frame=frame, delta=delta, budget=left,
                          n_solutions=n_solutions, rounds=SECOND_ROUNDS, scored=count)[0]  # fmt: skip
-    out["solutions"] = distinct_solutions(out["solutions"] + more["solutions"], w)
-    out["nfev"] += more["nfev"]
-    out["starts"] = max(out["starts"], more["starts"])
-    out["second_pass"] = count
+    out.solutions = distinct_solutions(out.solutions + more.solutions, w)
+    out.nfev += more.nfev
+    out.starts = max(out.starts, more.starts)
+    out.extras["second_pass"] = count

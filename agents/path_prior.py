@@ -13,12 +13,18 @@ from __future__ import annotations
 
 import functools
 import math
+import zlib
 
 import numpy as np
 
 from ocon_env import path as P
 
-from .path_local import delta_of as _delta_of
+from .output import PathSolverOutput
+from .path_coordinates import coordinates, design_vectors
+from .path_local import delta_of
+from .path_refine import refine_rounds
+from .path_search import solve_cma
+from .path_solutions import solutions_of
 from .prior import MethodUnavailable
 
 DEFAULT_PRIOR = "path-prior"
@@ -44,7 +50,7 @@ def ranked_by_fit(x: np.ndarray, ws: np.ndarray, timing: str, frame: str, delta=
     fits = np.empty(x.shape[:2])
     for b in range(len(ws)):
         with np.errstate(all="ignore"):
-            fits[b] = P.fit(x[b], ws[b], timing, frame, delta=_delta_of(delta, b)).fit
+            fits[b] = P.fit(x[b], ws[b], timing, frame, delta=delta_of(delta, b)).fit
     fits = np.where(np.isfinite(fits), fits, math.inf)
     order = np.argsort(fits, axis=1, kind="stable")
     return np.take_along_axis(x, order[..., None], 1), np.take_along_axis(fits, order, 1)
@@ -67,18 +73,18 @@ def ranked_starts(w: np.ndarray, timing: str, frame: str, checkpoint: str = DEFA
     return (x, fits) if w.ndim == 3 else (x[0], fits[0])
 
 
-def solve_oconnet(w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, checkpoint: str = DEFAULT_PRIOR) -> dict:
+def solve_oconnet(
+    w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, checkpoint: str = DEFAULT_PRIOR
+) -> PathSolverOutput:
     """The prior alone: its K hypotheses as solutions, best first (K design evaluations)."""
-    from .path_synthesis import distinct_solutions, make_solution
-
     x, _ = ranked_starts(w, timing, frame, checkpoint, delta)
-    sols = distinct_solutions([make_solution(xi, w, timing, frame, delta) for xi in x], w)
-    return {"solutions": sols, "nfev": len(x), "starts": 0, "hypotheses": len(x)}
+    sols = solutions_of(x, w, timing, frame, delta)
+    return PathSolverOutput(sols, nfev=len(x), starts=0, extras={"hypotheses": len(x)})
 
 
 ROUNDS = ((24, 20), (8, 200), (2, 3000))
 """Successive halving of the refinement: (candidates kept, LM evaluations each) per round (see
-:func:`agents.path_local.refine_rounds`). Measured on 100 held-out problems (seed 77000) after the fold
+:func:`agents.path_refine.refine_rounds`). Measured on 100 held-out problems (seed 77000) after the fold
 crossing of ``lm_batch``: 78 % / 83 % solved at N = 6 / 8 in 95 / 84 ms per problem batched, against
 76 % / 76 % in 64 / 61 ms for ((24, 40), (2, 1500))."""
 JITTER = (2, 8, 2.0)
@@ -93,8 +99,6 @@ angle (rad, applied in the world frame), translation in units of the scale) at s
 def jittered(x: np.ndarray, copies: int, scale: float, gen: np.random.Generator) -> np.ndarray:
     """``copies`` perturbed copies (B, h * copies, 12) of designs x (B, h, 12), each inside Gate 1: the
     shape moves in the Gate-1-safe coordinates on its own branch, the rotation by a small random turn."""
-    from .path_local import coordinates, design_vectors
-
     base = np.repeat(x, copies, axis=1)
     z, branch = coordinates(base)
     step = _JITTER_STEP * scale
@@ -140,14 +144,12 @@ def solve_oconnet_lm(
     checkpoint: str = DEFAULT_PRIOR,
 ):
     """The prior's hypotheses (and ``jitter``'s perturbed copies of the best of them) refined by the
-    vectorized LM with successive halving (:func:`agents.path_local.refine_rounds`, ``rounds``); ``rng``
+    vectorized LM with successive halving (:func:`agents.path_refine.refine_rounds`, ``rounds``); ``rng``
     (default 0) seeds the copies, per problem (keyed by its waypoints, so a problem gets the same result
     alone or in a batch). ``exhaustive``: every hypothesis gets ``max_nfev`` evaluations and all distinct
     end designs are returned (the distinct-solutions study). Waypoints (N, 3) or a batch (B, N, 3): one
     forward pass and one ``lm_batch`` call per round for the batch. ``budget`` per problem counts the K
     scorings and every LM evaluation."""
-    from .path_local import refine_rounds
-
     w = np.asarray(w, dtype=np.float64)
     batch = w.ndim == 3
     ws = w if batch else w[None]
@@ -155,25 +157,23 @@ def solve_oconnet_lm(
     outs = refine_rounds(ws, x, fit, timing=timing, frame=frame, delta=delta, budget=budget, n_solutions=n_solutions,
                          rounds=rounds, exhaustive=exhaustive, max_nfev=max_nfev, scored=n_hyp)  # fmt: skip
     for o in outs:
-        o["hypotheses"] = n_hyp
+        o.extras["hypotheses"] = n_hyp
     return outs if batch else outs[0]
 
 
 def solve_oconnet_cma(
     w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, sigma0: float = 0.05,
     checkpoint: str = DEFAULT_PRIOR, **cma_options,
-) -> dict:  # fmt: skip
+) -> PathSolverOutput:  # fmt: skip
     """CMA-ES (``path:cma``, LM-polished) whose first mean is the prior's best-ranked hypothesis, with a
     small first step (``sigma0`` in box units); restarts as ``path:cma``'s. ``budget`` counts the K scorings."""
-    from .path_search import solve_cma
-
     x, _ = ranked_starts(w, timing, frame, checkpoint, delta)
     k = len(x)
     rest = None if budget is None else max(1, int(budget) - k)
     out = solve_cma(w, timing=timing, frame=frame, delta=delta, rng=rng, budget=rest, x0=x[0],
                     n_solutions=n_solutions, sigma0=sigma0, **cma_options)  # fmt: skip
-    out["nfev"] += k
-    out["hypotheses"] = k
+    out.nfev += k
+    out.extras["hypotheses"] = k
     return out
 
 
@@ -189,8 +189,6 @@ def _seed_of(rng) -> int:
 
 def _problem_rng(seed: int, w: np.ndarray) -> np.random.Generator:
     """One problem's generator, keyed by its waypoints: a problem draws the same copies alone or in a batch."""
-    import zlib
-
     return np.random.default_rng([seed, zlib.crc32(np.ascontiguousarray(w).tobytes())])
 
 

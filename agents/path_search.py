@@ -26,8 +26,13 @@ import numpy as np
 
 from ocon_env import path as P
 
-from .path_local import design_vectors, lm_one
-from .path_synthesis import SUCCESS_FIT, PathSolution, add_distinct, make_solution
+from . import cmaes
+from .budget import BudgetExhausted, Evaluations
+from .output import PathSolverOutput
+from .path_coordinates import coordinates, design_vectors
+from .path_local import lm_one
+from .path_solutions import PathSolution, add_distinct, make_solution, n_solved
+from .result import SUCCESS_FIT
 
 _DEFAULT_EVALS = 50_000  # the global searches' evaluation cap when no budget is given
 
@@ -68,7 +73,7 @@ def solve_multistart_lm(
     polish_below: float = 1e-3,
     polish_nfev: int = 2000,
     progress=False,
-) -> dict:
+) -> PathSolverOutput:
     """LM from random starts (``starts`` at most, ``budget`` evaluations at most) until ``n_solutions``
     distinct solved designs are found; every start's end point is kept as a candidate.
 
@@ -100,26 +105,24 @@ def solve_multistart_lm(
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(best=f"{found[0].fit:.1e}")
-            if sum(f.fit <= SUCCESS_FIT for f in found) >= n_solutions:
+            if n_solved(found) >= n_solutions:
                 break
     finally:
         if bar is not None:
             bar.close()
-    return {"solutions": found, "nfev": nfev, "starts": k}
+    return PathSolverOutput(found, nfev=nfev, starts=k)
 
 
 # -- the global searches' box ---------------------------------------------------------------------------
 
 
-class _Exhausted(Exception):
-    """The search's share of the budget is spent (raised from inside a scipy loop)."""
-
-
-class SearchBox:
+class SearchBox(Evaluations):
     """The canonical-frame search box (module docstring), its batched scorer with an exact evaluation
-    count and a record of the best point, and the maps between box points and the user's frame."""
+    count (``cap``: past it, :class:`agents.budget.BudgetExhausted`) and a record of the best point, and
+    the maps between box points and the user's frame."""
 
-    def __init__(self, w: np.ndarray, timing: str, frame: str, delta):
+    def __init__(self, w: np.ndarray, timing: str, frame: str, delta, cap: float | None = None):
+        super().__init__(cap)
         self.w, self.timing, self.frame, self.delta = w, timing, frame, delta
         lo = np.r_[-3.0, -math.pi, math.log(0.2), -1.5, -1.5, -1.5, -math.pi, -math.pi, -math.pi, -5.0, -5.0, -5.0, 0.0]
         hi = np.r_[3.0, math.pi, math.log(20.0), 1.5, 1.5, 1.5, math.pi, math.pi, math.pi, 5.0, 5.0, 5.0, 1.0]
@@ -133,8 +136,6 @@ class SearchBox:
         self.lo_full = lo
         self.keep = hi > lo
         self.lo, self.hi = lo[self.keep], hi[self.keep]
-        self.nfev = 0
-        self.best_f, self.best = math.inf, None
 
     @property
     def dim(self) -> int:
@@ -149,13 +150,12 @@ class SearchBox:
     def score(self, zt) -> np.ndarray:
         """Fits (M,) of box points (M, dim), one batched scorer call; counted, best point kept."""
         zt = np.clip(np.atleast_2d(np.asarray(zt, dtype=np.float64)), self.lo, self.hi)
-        self.nfev += len(zt)
+        zt = zt[: self.take(len(zt))]
         with np.errstate(all="ignore"):
             f = P.fit(self.designs(zt), self.points, self.timing, self.frame, delta=self.delta).fit
         f = np.where(np.isfinite(f), f, 1e6)
         j = int(np.argmin(f))
-        if f[j] < self.best_f:
-            self.best_f, self.best = float(f[j]), zt[j].copy()
+        self.offer(f[j], zt[j])
         return f
 
     def to_world(self, zt: np.ndarray) -> np.ndarray:
@@ -165,8 +165,6 @@ class SearchBox:
 
     def from_world(self, x) -> np.ndarray:
         """A design vector (12,) (or Design) in the user's frame -> the box point (dim,) (clipped into the box)."""
-        from .path_local import coordinates
-
         x = P.as_vectors(x).reshape(12)
         if self.canon is not None:
             x = self.canon.vector_to_canonical(x)
@@ -213,7 +211,7 @@ def solve_de(
     popsize: int = 15,
     maxiter: int = 400,
     polish_nfev: int = 2000,
-) -> dict:
+) -> PathSolverOutput:
     """scipy's differential evolution over the search box (module docstring), the population scored in one
     batched ``fit`` call per generation; the best member is then polished by ``lm`` (and says so in
     ``polished``). ``budget`` counts both."""
@@ -234,7 +232,7 @@ def solve_de(
         x, used = lm_one(w, x, timing, frame, delta, int(min(polish_nfev, rest)))
         nfev += used
     sol = make_solution(x, w, timing, frame, delta)
-    return {"solutions": [sol], "nfev": nfev, "starts": 1, "polished": rest > 0}
+    return PathSolverOutput([sol], nfev=nfev, starts=1, extras={"polished": rest > 0})
 
 
 def solve_cma(
@@ -256,7 +254,7 @@ def solve_cma(
     polish_nfev: int = 2000,
     tolfun: float = 1e-11,
     tolx: float = 1e-2,
-) -> dict:
+) -> PathSolverOutput:
     """CMA-ES (the ``cma`` package, ask/tell) over the search box scaled to [0, 1]^d, with BIPOP or IPOP
     restarts, each run's best point polished by ``lm``.
 
@@ -278,74 +276,39 @@ def solve_cma(
     numbers come from ``rng`` through pycma's ``randn`` option (its ``seed`` option would reseed numpy's
     global generator), and ``verb_log=0`` keeps it from writing ``outcmaes/``.
     """
-    import cma
-
-    if restart not in ("bipop", "ipop"):
-        raise ValueError(f"cma: restart must be 'bipop' or 'ipop', got {restart!r}")
     box = SearchBox(w, timing, frame, delta)
     gen = np.random.default_rng(rng)
     limit, reserve, search_cap = _limits(budget, polish_nfev, max_evals)
-    lam0 = int(popsize) if popsize is not None else 4 + int(3 * math.log(box.dim))
     found: list[PathSolution] = []
     spent = polished = 0  # polish evaluations; the search's are box.nfev
-    generations, n_large = 0, 0
-    used_by = {"large": 0, "small": 0}  # BIPOP's bookkeeping: search evaluations per regime
-    stops: list[str] = []
-    for run in range(int(restarts) + 1):
-        if run == 0:
-            regime, lam, sigma = "large", lam0, sigma0
-        elif restart == "ipop" or used_by["large"] <= used_by["small"]:
-            n_large += 1
-            regime, lam, sigma = "large", int(round(lam0 * incpopsize**n_large)), sigma0
-        else:
-            u, lam_large = gen.random(), lam0 * incpopsize**n_large
-            lam = max(2, int(lam0 * (0.5 * lam_large / lam0) ** (u * u)))
-            regime, sigma = "small", sigma0 * 10 ** (-2.0 * u)
-        room = min(limit - spent - reserve, search_cap) - box.nfev
-        if room < lam:
-            break
-        mean = box.unit(box.from_world(x0)) if (run == 0 and x0 is not None) else gen.random(box.dim)
-        es = cma.CMAEvolutionStrategy(
-            mean, sigma,
-            {"bounds": [0.0, 1.0], "popsize": lam, "randn": lambda *shape: gen.standard_normal(shape),
-             "seed": np.nan, "verb_log": 0, "verbose": -9, "verb_disp": 0, "tolfun": tolfun, "tolx": tolx,
-             "maxfevals": np.inf},
-        )  # fmt: skip
-        best_f, best, start_nfev = math.inf, None, box.nfev
-        while not es.stop() and min(limit - spent - reserve, search_cap) - box.nfev >= lam:
-            ys = es.ask()
-            zt = box.from_unit(np.asarray(ys))
-            f = box.score(zt)
-            es.tell(ys, f.tolist())
-            generations += 1
-            j = int(np.argmin(f))
-            if f[j] < best_f:
-                best_f, best = float(f[j]), np.clip(zt[j], box.lo, box.hi)
-        used_by[regime] += box.nfev - start_nfev
-        stops.append(f"{regime} {lam}: " + (",".join(es.stop()) or "budget"))
-        if best is None:
-            break
-        sol, used = _polish(box, best, box.nfev + spent, limit, polish_nfev)
+
+    def room() -> float:
+        return min(limit - spent - reserve, search_cap) - box.nfev
+
+    def after_run(run: cmaes.Run) -> bool:  # each run's best point polished by LM; enough solved: stop
+        nonlocal found, spent, polished
+        if run.best is None:
+            return True
+        sol, used = _polish(box, np.clip(box.from_unit(run.best), box.lo, box.hi), box.nfev + spent, limit, polish_nfev)
         spent += used
         polished += used > 0
         found = add_distinct(found, sol, w)
-        if sum(s.fit <= SUCCESS_FIT for s in found) >= n_solutions:
-            break
+        return n_solved(found) >= n_solutions
+
+    runs, generations = cmaes.restarts(
+        lambda ys: box.score(box.from_unit(ys)), box.dim, gen, room=room, after_run=after_run,
+        first_mean=None if x0 is None else box.unit(box.from_world(x0)), sigma0=sigma0, popsize=popsize,
+        restarts=restarts, restart=restart, incpopsize=incpopsize, tolfun=tolfun, tolx=tolx,
+    )  # fmt: skip
     if not found:  # not one generation fitted in the budget: the box's centre (or x0), polished if possible
         start = box.from_world(x0) if x0 is not None else 0.5 * (box.lo + box.hi)
         sol, used = _polish(box, start, box.nfev + spent, limit, polish_nfev)
         spent += used
         polished += used > 0
         found = [sol]
-    return {
-        "solutions": found,
-        "nfev": box.nfev + spent,
-        "starts": len(stops),
-        "polished": polished > 0,
-        "polishes": polished,
-        "generations": generations,
-        "cma_runs": stops,
-    }
+    stops = [f"{run.regime} {run.popsize}: {run.stop}" for run in runs]
+    extras = {"polished": polished > 0, "polishes": polished, "generations": generations, "cma_runs": stops}
+    return PathSolverOutput(found, nfev=box.nfev + spent, starts=len(stops), extras=extras)
 
 
 def solve_dual_annealing(
@@ -366,7 +329,7 @@ def solve_dual_annealing(
     restart_temp_ratio: float = 2e-5,
     visit: float = 2.62,
     accept: float = -5.0,
-) -> dict:
+) -> PathSolverOutput:
     """scipy's dual annealing over the search box (one design per scorer call, scipy's own L-BFGS-B local
     search with finite differences unless ``no_local_search``), then ``lm`` from its best point.
 
@@ -376,14 +339,12 @@ def solve_dual_annealing(
     The other options are scipy's."""
     from scipy.optimize import dual_annealing
 
-    box = SearchBox(w, timing, frame, delta)
-    gen = np.random.default_rng(rng)
     limit, reserve, search_cap = _limits(budget, polish_nfev, max_evals)
     cap = int(min(limit - reserve, search_cap))
+    box = SearchBox(w, timing, frame, delta, cap=cap)
+    gen = np.random.default_rng(rng)
 
     def objective(zt: np.ndarray) -> float:
-        if box.nfev >= cap:
-            raise _Exhausted
         return float(box.score(zt[None])[0])
 
     message = "budget"
@@ -395,17 +356,11 @@ def solve_dual_annealing(
                 no_local_search=no_local_search, rng=gen, x0=None if x0 is None else box.from_world(x0),
             )  # fmt: skip
             message = res.message[0] if isinstance(res.message, list) else str(res.message)
-        except _Exhausted:
+        except BudgetExhausted:
             message = f"search stopped at its share of the budget ({cap} evaluations)"
     best = box.best if box.best is not None else (box.from_world(x0) if x0 is not None else 0.5 * (box.lo + box.hi))
     sol, used = _polish(box, best, box.nfev, limit, polish_nfev)
-    return {
-        "solutions": [sol],
-        "nfev": box.nfev + used,
-        "starts": 1,
-        "polished": used > 0,
-        "annealing": message,
-    }
+    return PathSolverOutput([sol], nfev=box.nfev + used, starts=1, extras={"polished": used > 0, "annealing": message})
 
 
 __all__ = [

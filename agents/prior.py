@@ -16,8 +16,10 @@ import weakref
 
 import numpy as np
 
+from .local import solve_lm, solve_lm_batch
 from .output import SolverOutput, fallback
 from .problem import TWO_PI, Problem
+from .search import solve_de_prior
 
 
 class MethodUnavailable(ValueError):
@@ -181,8 +183,6 @@ def then_local(first):
     def solve(
         problem: Problem, *, rng=None, budget=None, x0=None, local: str | None = None, prior_options=None, **options
     ) -> SolverOutput:
-        from .local import solve_lm, solve_lm_batch
-
         popts, options = _split_options(first, options, prior_options)
         prior = first(problem, rng=rng, **popts)
         local = local or ("lm_batch" if problem.batched else "lm")
@@ -203,8 +203,6 @@ def then_de(first):
     """``first`` then differential evolution with its initial population around the proposal."""
 
     def solve(problem: Problem, *, rng=None, budget=None, x0=None, prior_options=None, **options) -> SolverOutput:
-        from .search import solve_de_prior
-
         popts, options = _split_options(first, options, prior_options)
         prior = first(problem, rng=rng, **popts)
         res = solve_de_prior(problem, prior.a12n, prior.alpha12, rng=rng, budget=budget, **options)

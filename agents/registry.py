@@ -13,9 +13,10 @@ import numpy as np
 from . import analytic, atlas, local, path_atlas, path_local, path_prior, path_search, prior, sb3_path, search
 from .output import FALLBACK_NOTE, SolverOutput, fallback
 from .problem import TWO_PI, Problem, make_problem
-from .result import SynthesisResult
+from .result import SUCCESS_FIT, SynthesisResult
 
-DEFAULT_FIT_TOL = 1e-9
+DEFAULT_FIT_TOL = SUCCESS_FIT
+"""``synthesize``'s default success threshold: a fit <= this (:data:`agents.result.SUCCESS_FIT`)."""
 
 
 TASKS = ("bennett", "path")
@@ -201,9 +202,6 @@ def check_options(m: Method, options: dict) -> None:
     bad = sorted(set(options) - allowed)
     if bad:
         raise ValueError(f"method {m.name!r}: unknown option(s) {bad}; accepted: {sorted(allowed) or 'none'}")
-
-
-_check_options = check_options  # the old name, for code written against it
 
 
 def synthesize(

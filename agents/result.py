@@ -1,4 +1,10 @@
-"""``SynthesisResult``: what every synthesis method returns, shaped like scipy's ``OptimizeResult``."""
+"""What every synthesis method returns, for both tasks, shaped like scipy's ``OptimizeResult``.
+
+:class:`Result` is the base: the per-method ``extras`` read as attributes, ``keys()``, and the success
+threshold :data:`SUCCESS_FIT`. :class:`SynthesisResult` answers the paper's task (``agents.synthesize``),
+:class:`PathResult` path synthesis (``agents.synthesize_path``); each front door builds its result in one
+place from what the solver returned (``agents.output``).
+"""
 
 from __future__ import annotations
 
@@ -7,11 +13,34 @@ from typing import Any
 
 import numpy as np
 
+from ocon_env.path import Design
+
+SUCCESS_FIT = 1e-9
+"""A noise-free problem is solved at a fit <= this, in either task (the paper's task: ``synthesize``'s
+default ``fit_tol``; path synthesis: relative fit, DESIGN.md section 8)."""
+
 _CORE = ("a12", "alpha12", "a12n", "fit", "success", "message", "nfev", "nit")
 
 
+class Result:
+    """The base of both result types: ``fit``, ``success``, ``message``, ``nfev``, ``wall_time`` and
+    ``method`` are fields of every result, and ``extras`` (per-method additions) read as attributes."""
+
+    extras: dict
+
+    def __getattr__(self, name: str):
+        # only reached for names that are not fields: read them from extras
+        extras = self.__dict__.get("extras", {})
+        if name in extras:
+            return extras[name]
+        raise AttributeError(f"{type(self).__name__} has no field or extra {name!r}")
+
+    def keys(self) -> list[str]:
+        return [f.name for f in fields(self) if f.name != "extras"] + list(self.extras)
+
+
 @dataclass
-class SynthesisResult:
+class SynthesisResult(Result):
     """The mechanism a method proposes for a waypoint problem, verified by forward kinematics.
 
     For one problem every field is a scalar; for a batch of B problems (``waypoints`` of shape
@@ -25,7 +54,7 @@ class SynthesisResult:
         fit: waypoint fit of the returned mechanism (RMS distance, normalized units), recomputed
             by ``ocon_env.scoring.waypoint_fit`` after the method returned; infeasible mechanisms
             score ``INFEASIBLE_FIT + excess``.
-        success: the mechanism is feasible and ``fit <= fit_tol`` (default 1e-9).
+        success: the mechanism is feasible and ``fit <= fit_tol`` (default :data:`SUCCESS_FIT`).
         message: why the method stopped, and whether the fit tolerance was met.
         nfev: FK evaluations (one proposal scored on all waypoints counts once), summed over stages.
         nit: iterations (method-specific: generations, LM steps, ...).
@@ -47,13 +76,6 @@ class SynthesisResult:
     method: str
     extras: dict = field(default_factory=dict)
 
-    def __getattr__(self, name: str):
-        # only reached for names that are not fields: read them from extras
-        extras = self.__dict__.get("extras", {})
-        if name in extras:
-            return extras[name]
-        raise AttributeError(f"SynthesisResult has no field or extra {name!r}")
-
     @property
     def batched(self) -> bool:
         return np.ndim(self.a12) > 0
@@ -71,9 +93,6 @@ class SynthesisResult:
         extras = {k: _item(v, i, len(self)) for k, v in self.extras.items()}
         return SynthesisResult(**values, wall_time=self.wall_time, method=self.method, extras=extras)
 
-    def keys(self) -> list[str]:
-        return [f.name for f in fields(self) if f.name != "extras"] + list(self.extras)
-
     def __repr__(self) -> str:
         width = max(len(k) for k in self.keys())
         lines = []
@@ -84,6 +103,57 @@ class SynthesisResult:
                 text = repr(v[:3])[:-1] + f", ... ({len(v)} items)]"
             lines.append(f"{k.rjust(width)}: {text}")
         return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class PathSolution:
+    """One distinct solution of a path problem: the design, its relative fit, the theta1 of each waypoint,
+    and its compactness (largest link length / rho: how big the linkage is against the task)."""
+
+    design: Design
+    fit: float
+    theta: np.ndarray
+    compactness: float
+
+
+@dataclass
+class PathResult(Result):
+    """``synthesize_path``'s answer for one waypoint set (DESIGN.md section 10), the best solution first.
+
+    Attributes:
+        design: the best design (None when the method returned none).
+        fit: its relative fit (section 8), recomputed on the Design object itself.
+        success: ``fit <= SUCCESS_FIT``.
+        theta: each waypoint's theta1 on the best design's curve.
+        solutions: the distinct solutions found, best first (:class:`PathSolution`).
+        nfev: design evaluations, counted exactly.
+        wall_time: seconds (a batch solved in one call: the batch's time / B).
+        message: whether it was solved, how many starts and evaluations it took.
+        method: the path method's name; timing, frame: the problem's.
+        extras: ``starts`` and the method's own additions (``polished``, ``hypotheses``, ``batch``, ...).
+    """
+
+    design: Design | None
+    fit: float
+    success: bool
+    theta: np.ndarray | None
+    solutions: list[PathSolution]
+    nfev: int
+    wall_time: float
+    message: str
+    method: str
+    timing: str
+    frame: str
+    extras: dict = field(default_factory=dict)
+
+    def __repr__(self) -> str:
+        d = self.design
+        shape = "none" if d is None else f"a12={d.a12:.6g}, alpha12={d.alpha12:.6g}, scale={d.scale:.6g}"
+        return (
+            f"PathResult(method={self.method!r}, fit={self.fit:.3g}, success={self.success}, {shape}, "
+            f"solutions={len(self.solutions)}, nfev={self.nfev}, wall_time={self.wall_time:.3g} s, "
+            f"message={self.message!r})"
+        )
 
 
 def _item(value, i: int, n: int | None = None):

@@ -20,7 +20,11 @@ from pathlib import Path
 import numpy as np
 
 from ocon_env import path as P
+from ocon_env import path_data as PD
 
+from .output import PathSolverOutput
+from .path_local import solve_lm
+from .path_solutions import make_solution
 from .prior import MethodUnavailable
 
 POLICY = Path(__file__).parent / "policies" / "sac-path.zip"
@@ -65,21 +69,17 @@ def propose(model, waypoints: np.ndarray) -> np.ndarray:
     return canon.vector_to_world(decode_action(np.asarray(action, dtype=np.float64)))
 
 
-def solve_sb3(w, *, timing, frame, delta, rng, budget, x0, n_solutions=1) -> dict:
+def solve_sb3(w, *, timing, frame, delta, rng, budget, x0, n_solutions=1) -> PathSolverOutput:
     """The policy's proposal alone (one design evaluation: its fit)."""
-    from .path_synthesis import make_solution as _solution
-
     if frame != "world":
         raise MethodUnavailable("path method 'sb3' was trained in the world frame")
     x = propose(load_policy(), w)
-    return {"solutions": [_solution(x, w, timing, frame, delta)], "nfev": 1, "starts": 0}
+    return PathSolverOutput([make_solution(x, w, timing, frame, delta)], nfev=1, starts=0)
 
 
-def solve_sb3_lm(w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, max_nfev: int = 2000) -> dict:
+def solve_sb3_lm(w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, max_nfev: int = 2000) -> PathSolverOutput:
     """The policy's proposal refined by the path ``lm`` (``max_nfev`` evaluations at most, within ``budget``;
     LM's first evaluation scores the proposal, so nothing else is counted)."""
-    from .path_local import solve_lm
-
     if frame != "world":
         raise MethodUnavailable("path method 'sb3+lm' was trained in the world frame")
     x = propose(load_policy(), w)
@@ -88,8 +88,6 @@ def solve_sb3_lm(w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, max
 
 def evaluate(model, n: int = 200) -> dict:
     """The policy alone on the first ``n`` problems of the fixed val set: fit median and fractions."""
-    from ocon_env import path_data as PD
-
     probs = PD.problem_set("val")
     fits = np.array([float(P.fit(propose(model, w), w).fit) for w in probs.waypoints[:n]])
     return {

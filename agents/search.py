@@ -16,48 +16,41 @@ import numpy as np
 
 from ocon_env import scoring
 
+from . import cmaes
+from .budget import BudgetExhausted, Evaluations
 from .local import solve_lm_batch
 from .output import SolverOutput
 from .problem import A12_BOUNDS, ALPHA12_BOUNDS, TWO_PI, Problem, as_x0
+from .result import SUCCESS_FIT
 
 
-class _BudgetExhausted(Exception):
-    pass
-
-
-class Objective:
+class Objective(Evaluations):
     """Waypoint fit of one problem as a function of raw x = (a12, alpha12), counting evaluations.
 
-    Accepts x of shape (2,) or (2, S) (scipy's vectorized convention); remembers the best proposal.
+    Accepts x of shape (2,) or (2, S) (scipy's vectorized convention); remembers the best proposal
+    (``best``); past ``budget`` evaluations it scores what still fits and raises
+    :class:`agents.budget.BudgetExhausted`.
     """
 
     def __init__(self, problem: Problem, budget: int | None):
+        super().__init__(budget)
         self.problem = problem
         self.budget = None if budget is None else int(budget)
-        self.nfev = 0
-        self.best_f = np.inf
-        self.best_x = None
 
     def __call__(self, x):
         x = np.asarray(x, dtype=np.float64)
         single = x.ndim == 1
         xs = x[:, None] if single else x
-        count = xs.shape[1]
-        if self.budget is not None and self.nfev + count > self.budget:
-            count = self.budget - self.nfev
-            if count <= 0:
-                raise _BudgetExhausted
-            xs = xs[:, :count]
+        count = self.take(xs.shape[1])
+        xs = xs[:, :count]
         a12 = np.clip(xs[0], 1e-12, 1 - 1e-12)
         fit, _ = self.problem.fit(scoring.a12_to_norm(a12, self.problem.c99)[None], xs[1][None])
         fit = fit[0]
         fit = np.where(np.isfinite(fit), fit, 1e300)
-        self.nfev += count
         j = int(np.argmin(fit))
-        if fit[j] < self.best_f:
-            self.best_f, self.best_x = float(fit[j]), xs[:, j].copy()
+        self.offer(fit[j], xs[:, j])
         if count < (1 if single else x.shape[1]):
-            raise _BudgetExhausted
+            raise BudgetExhausted
         return float(fit[0]) if single else fit
 
 
@@ -89,13 +82,13 @@ def _run_each(problem: Problem, rng, x0, runner, budget, options) -> SolverOutpu
             warnings.simplefilter("ignore")
             try:
                 nit, msg, conv = runner(obj, box, np.random.default_rng(seeds[i]), x_i, **options)
-            except _BudgetExhausted:
+            except BudgetExhausted:
                 nit, msg, conv = -1, f"budget of {budget} FK evaluations exhausted", False
-        if obj.best_x is None:  # not a single evaluation fitted in the budget
+        if obj.best is None:  # not a single evaluation fitted in the budget
             x_best = x_i if x_i is not None else box.mean(axis=1)
             msg = f"budget of {budget} FK evaluations allows no evaluation"
         else:
-            x_best = obj.best_x
+            x_best = obj.best
         a12n = scoring.a12_to_norm(np.clip(x_best[0], 1e-12, 1 - 1e-12), problem.c99)
         out.set(i, a12n, x_best[1], obj.nfev, max(nit, 0), msg, conv)
     return out
@@ -205,46 +198,30 @@ def _cma(
     tolx: float = 1e-13,
     polish: bool = True,
 ):
-    """CMA-ES (the ``cma`` package, ask/tell) over the box scaled to [0, 1]^2, IPOP restarts, then L-BFGS-B.
+    """CMA-ES (``agents.cmaes``, pycma ask/tell) over the box scaled to [0, 1]^2, IPOP restarts, then L-BFGS-B.
 
     Each generation is scored in one vectorized call. Restarts double the population (``incpopsize``) from
     a new uniform mean (the first from ``x0`` when given) until ``restarts``, a fit at ``ftarget``, or the
     budget (``max_evals`` without one); the best point is then polished by L-BFGS-B in the box, DE's
-    ``polish`` step. ``sigma0``: initial step in box units. Random numbers come from ``rng`` through pycma's
-    ``randn`` option (its ``seed`` option would reseed numpy's global generator); ``verb_log=0`` keeps it
-    from writing ``outcmaes/``.
+    ``polish`` step. ``sigma0``: initial step in box units.
     """
-    import cma
     from scipy.optimize import minimize
 
     lo, span = box[:, 0], box[:, 1] - box[:, 0]
     cap = obj.budget if obj.budget is not None else int(max_evals)
-    lam0 = int(popsize) if popsize is not None else 6  # pycma's default 4 + int(3 ln 2)
-    nit, stops = 0, []
-    for restart in range(int(restarts) + 1):
-        lam = int(round(lam0 * incpopsize**restart))
-        if cap - obj.nfev < lam:
-            break
-        mean = (x0 - lo) / span if (restart == 0 and x0 is not None) else rng.random(2)
-        es = cma.CMAEvolutionStrategy(
-            mean, sigma0,
-            {"bounds": [0.0, 1.0], "popsize": lam, "randn": lambda *shape: rng.standard_normal(shape),
-             "seed": np.nan, "verb_log": 0, "verbose": -9, "verb_disp": 0, "tolfun": tolfun, "tolx": tolx,
-             "ftarget": ftarget, "maxfevals": np.inf},
-        )  # fmt: skip
-        while not es.stop() and cap - obj.nfev >= lam:
-            ys = es.ask()
-            es.tell(ys, obj((lo + span * np.asarray(ys)).T).tolist())
-            nit += 1
-        stops.append(",".join(es.stop()) or "budget")
-        if obj.best_f <= ftarget:
-            break
+    runs, nit = cmaes.restarts(
+        lambda ys: obj((lo + span * ys).T), 2, rng, room=lambda: cap - obj.nfev,
+        after_run=lambda run: obj.best_f <= ftarget, first_mean=None if x0 is None else (x0 - lo) / span,
+        sigma0=sigma0, popsize=6 if popsize is None else popsize, restarts=restarts, restart="ipop",
+        incpopsize=incpopsize, tolfun=tolfun, tolx=tolx, ftarget=ftarget,
+    )  # fmt: skip
+    stops = [run.stop for run in runs]
     msg = f"CMA-ES: {len(stops)} run(s) ({'; '.join(stops)})"
-    if polish and obj.best_x is not None and (obj.budget is None or obj.nfev < obj.budget):
+    if polish and obj.best is not None and (obj.budget is None or obj.nfev < obj.budget):
         try:
-            res = minimize(obj, obj.best_x, method="L-BFGS-B", bounds=box)
+            res = minimize(obj, obj.best, method="L-BFGS-B", bounds=box)
             msg += f"; polished by L-BFGS-B: {res.message}"
-        except _BudgetExhausted:
+        except BudgetExhausted:
             msg += f"; L-BFGS-B polish stopped at the budget of {obj.budget} FK evaluations"
     return nit, msg, bool(obj.best_f <= ftarget or (stops and "budget" not in stops[-1]))
 
@@ -291,9 +268,9 @@ def solve_de_prior(
                 nit, msg, conv = _de(
                     obj, box, np.random.default_rng(gen.integers(2**63 - 1)), None, init=pop, **options
                 )
-            except _BudgetExhausted:
+            except BudgetExhausted:
                 nit, msg, conv = 0, f"budget of {budget} FK evaluations exhausted", False
-        x_best = obj.best_x if obj.best_x is not None else prior
+        x_best = obj.best if obj.best is not None else prior
         out.set(
             i,
             scoring.a12_to_norm(np.clip(x_best[0], 1e-12, 1 - 1e-12), problem.c99),
@@ -344,7 +321,7 @@ def solve_multistart_lm(
         nit=res.nit.reshape(B, K).sum(1),
         messages=msgs,
         converged=res.converged[flat],
-        extras=dict(starts_solved=np.sum(fit < 1e-9, axis=1)),
+        extras=dict(starts_solved=np.sum(fit < SUCCESS_FIT, axis=1)),
     )
 
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import agents
+from agents import path_coordinates as C
 from agents import path_local as L
 from agents import path_synthesis as S
 from ocon_cli.main import main as ocon
@@ -25,7 +26,7 @@ def test_gate1_safe_coordinates_never_leave_gate1():
     for _ in range(2000):
         z = gen.normal(0.0, 3.0, 12)
         z[0] = gen.uniform(-16.0, 16.0)  # a12 from 1e-7 to 1 - 1e-7, clipped to [1e-6, 1 - 1e-6]
-        x, _ = L._design_vector(z, int(gen.integers(2)))
+        x, _ = C.design_vector_and_jacobian(z, int(gen.integers(2)))
         P.Design.from_vector(x)  # raises ValueError on a Gate-1 failure
 
 
@@ -37,8 +38,8 @@ def test_coordinates_round_trip_and_jacobian():
         alpha = np.arcsin(gen.uniform(-c, c) * 0.999)
         alpha = alpha if gen.random() < 0.5 else np.pi - alpha
         x = np.r_[a12, alpha, gen.normal(size=10)]
-        z, branch = L._coordinates(x)
-        back, dxdz = L._design_vector(z, branch)
+        z, branch = C.coordinates(x)
+        back, dxdz = C.design_vector_and_jacobian(z, branch)
         # a12 through log/exp, alpha12 through asin/sin: a few ulps each, amplified by 1/cos near the fold
         np.testing.assert_allclose(back[0], x[0], rtol=1e-12)
         np.testing.assert_allclose(np.sin(back[1]), np.sin(x[1]), atol=1e-9)
@@ -47,7 +48,9 @@ def test_coordinates_round_trip_and_jacobian():
         for k in (0, 1):
             e = np.zeros(12)
             e[k] = h
-            fd = (L._design_vector(z + e, branch)[0][:2] - L._design_vector(z - e, branch)[0][:2]) / (2 * h)
+            fd = (
+                C.design_vector_and_jacobian(z + e, branch)[0][:2] - C.design_vector_and_jacobian(z - e, branch)[0][:2]
+            ) / (2 * h)
             # central differences: O(h^2) truncation plus 1e-16 / h rounding, relative to the derivative's size
             np.testing.assert_allclose(dxdz[:2, k], fd, rtol=1e-5, atol=1e-8)
 
@@ -55,7 +58,7 @@ def test_coordinates_round_trip_and_jacobian():
 def test_variable_projection_gradient_is_exact(problems):
     """J^T r of the projected Jacobian is the exact gradient of 0.5 |r|^2 (the phases at their nearest points)."""
     w, x = problems.waypoints[0], problems.x[0] + 0.02
-    z0, branch = L._coordinates(x)
+    z0, branch = C.coordinates(x)
     obj = L._Objective(w, "free", "world", None, z0, branch, np.arange(12))
     g = obj.jacobian(z0).T @ obj.residuals(z0)
     h, fd = 1e-6, np.zeros(12)
@@ -196,7 +199,7 @@ def test_de_counts_its_budget_and_polishes(problems):
 
 def _scaled_condition(w, x) -> tuple[float, float]:
     """(smallest, largest) singular value of the column-scaled projected Jacobian at design x."""
-    z, branch = L._coordinates(x)
+    z, branch = C.coordinates(x)
     jac = L._Objective(w, "free", "world", None, z, branch, np.arange(12)).jacobian(z)
     sv = np.linalg.svd(jac / np.linalg.norm(jac, axis=0), compute_uv=False)
     return float(sv[-1]), float(sv[0])
@@ -337,8 +340,8 @@ def test_budget_is_counted_exactly(problems, monkeypatch, name):
     out = get_method(PATH_PREFIX + name, task="path").solve(
         w, timing="free", frame="world", delta=None, rng=0, budget=budget, x0=x0, **SEARCH.get(name, {})
     )
-    assert out["nfev"] == counter.designs
-    assert out["nfev"] <= budget
+    assert out.nfev == counter.designs
+    assert out.nfev <= budget
 
 
 @pytest.mark.parametrize("name", list(SEARCH))
