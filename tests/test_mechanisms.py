@@ -166,3 +166,24 @@ def test_mujoco_forward_kinematics_matches_every_family(tmp_path):
             assert np.abs(data.site_xpos[site] - m.trace(x, th, q)).max() <= 1e-9, name
             assert np.abs(data.xpos[end]).max() <= 1e-9, name
             assert np.abs(data.xmat[end].reshape(3, 3) - np.eye(3)).max() <= 1e-9, name
+
+
+def test_torch_twin_matches_numpy_and_has_finite_gradients(family):
+    """float64 torch against numpy: the same formulas in another library's sin/cos, ~1e-15; 1e-12 fails a
+    wrong term. Gradients flow to every shape parameter and agree with central differences (1e-6)."""
+    torch = pytest.importorskip("torch")
+    m, xs = family
+    theta = np.linspace(0.0, 2.0 * np.pi, 16, endpoint=False)
+    q = np.array([0.2, -0.1, 0.3])
+    xt = torch.tensor(xs[:6], dtype=torch.float64, requires_grad=True)
+    got = m.torch_trace(xt, torch.tensor(theta), q)
+    np.testing.assert_allclose(got.detach().numpy(), m.trace(xs[:6, None, :], theta, q), atol=1e-12, rtol=0)
+    got.sum().backward()
+    grad = xt.grad.numpy()
+    h, fd = 1e-6, np.zeros_like(grad)
+    for k in range(xs.shape[1]):
+        e = np.zeros(xs.shape[1])
+        e[k] = h
+        plus, minus = m.trace((xs[:6] + e)[:, None, :], theta, q), m.trace((xs[:6] - e)[:, None, :], theta, q)
+        fd[:, k] = (plus - minus).sum(axis=(-1, -2)) / (2 * h)
+    np.testing.assert_allclose(grad, fd, atol=1e-6 * (1 + np.abs(fd).max()), rtol=0)

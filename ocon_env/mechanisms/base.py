@@ -143,6 +143,10 @@ class Mechanism(ABC):
         eye = np.eye(4)
         return [Symmetry("identity", np.asarray(x, dtype=np.float64), eye, eye, self.input_joint, 1.0)]
 
+    def torch_trace(self, x, theta, point=None):
+        """Differentiable twin of :meth:`trace` at the coupler link: torch x (..., k), theta (F,) -> (..., F, 3)."""
+        raise NotImplementedError(f"{self.name} has no torch twin yet")
+
     # -- what follows for every family -------------------------------------------------------------
 
     def check_shape(self, x) -> np.ndarray:

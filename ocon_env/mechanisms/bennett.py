@@ -351,14 +351,15 @@ class BennettMechanism(Mechanism):
         ]
 
     def torch_trace(self, x, theta, point=None):
-        """Differentiable twin of :meth:`trace` (torch tensors, gradients to the shape)."""
+        """Differentiable twin of :meth:`trace`: x (..., 2) and theta (F,) torch tensors -> (..., F, 3)."""
         from . import bennett_torch
 
-        a12, alpha12 = x[..., 0], x[..., 1]
+        a12, alpha12 = x[..., :1], x[..., 1:]
         twist23, _ = bennett_torch.alpha23(a12, alpha12)
         if point is None:
             return bennett_torch.joint3_at(theta, a12, alpha12, twist23)
-        return bennett_torch.coupler_at(theta, a12, alpha12, twist23, point)
+        q = bennett_torch._as_tensor("point", point, like=a12)
+        return bennett_torch.coupler_at(theta, a12, alpha12, twist23, q)
 
 
 BENNETT = BennettMechanism()

@@ -49,6 +49,10 @@ class Goldberg5R(Mechanism):
     coupler_link = 2  # the joint on axis 3, on two moving links: traces a planar circle (section 11)
     protocol_point = (0.0, 0.0, 0.0)
 
+    def torch_trace(self, x, theta, point=None):
+        """Differentiable twin of :meth:`trace`: x (..., 3) and theta (F,) torch tensors -> (..., F, 3)."""
+        return torch_trace(x, theta, point)
+
     @staticmethod
     def lengths(x) -> tuple[np.ndarray, np.ndarray]:
         """(a, c) = (sin alpha, sin gamma) / sin beta: the Bennett ratios with b = 1."""
@@ -127,3 +131,39 @@ class Goldberg5R(Mechanism):
 
 
 GOLDBERG5R = Goldberg5R()
+
+
+def _torch_joint_angles(x, theta):
+    """Torch twin of :meth:`Goldberg5R.joint_angles` (same formulas, differentiable in x)."""
+    import torch
+
+    beta, alpha, gamma = x[..., 0], x[..., 1], x[..., 2]
+    na, da = torch.sin(0.5 * (beta + alpha)), torch.sin(0.5 * (beta - alpha))
+    nb, db = torch.sin(0.5 * (beta + gamma)), torch.sin(0.5 * (beta - gamma))
+    c, s = torch.cos(-0.5 * theta), torch.sin(-0.5 * theta)
+    th1 = 2.0 * torch.atan2(na * c, da * s)
+    phi = 2.0 * torch.atan2(-nb * s, db * c)
+    th1, phi, t = torch.broadcast_tensors(th1, phi, theta)
+    return torch.stack([th1, t, phi - th1 - torch.pi, -t - torch.pi, -phi], -1)
+
+
+def _torch_dh(x):
+    import torch
+
+    beta, alpha, gamma = x[..., 0], x[..., 1], x[..., 2]
+    a, c = torch.sin(alpha) / torch.sin(beta), torch.sin(gamma) / torch.sin(beta)
+    one, zero = torch.ones_like(a), torch.zeros_like(a)
+    links = [(one, beta), (a, alpha), (c, gamma), (one, beta), (a + c, alpha + gamma)]
+    return torch.stack([torch.stack([ln, tw, zero], -1) for ln, tw in links], -2)
+
+
+def torch_trace(x, theta, point=None):
+    """Differentiable twin of ``GOLDBERG5R.trace`` (the coupler link, protocol point by default)."""
+    import torch
+
+    from .torch_chain import trace
+
+    point = torch.zeros(3, dtype=x.dtype) if point is None else torch.as_tensor(point, dtype=x.dtype)
+    return trace(
+        _torch_dh(x).unsqueeze(-3), _torch_joint_angles(x.unsqueeze(-2), theta), point, Goldberg5R.coupler_link
+    )
