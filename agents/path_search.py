@@ -28,6 +28,7 @@ from ocon_env import path as P
 
 from . import cmaes
 from .budget import BudgetExhausted, Evaluations
+from .multistart import multistart
 from .output import PathSolverOutput
 from .path_coordinates import coordinates, design_vectors
 from .path_local import lm_one
@@ -75,38 +76,42 @@ def solve_multistart_lm(
     progress=False,
 ) -> PathSolverOutput:
     """LM from random starts (``starts`` at most, ``budget`` evaluations at most) until ``n_solutions``
-    distinct solved designs are found; every start's end point is kept as a candidate.
+    distinct solved designs are found (``agents.multistart``, one start a block); every start's end point
+    is kept as a candidate.
 
     Each start runs ``max_nfev`` evaluations; one that ends below ``polish_below`` but above the success
     fit continues for up to ``polish_nfev`` (the problem is badly conditioned: a start inside the basin
     can need hundreds of evaluations to reach round-off, measured on generated N = 6 problems)."""
     gen = np.random.default_rng(rng)
-    budget = math.inf if budget is None else int(budget)
     found: list[PathSolution] = []
-    nfev = k = 0
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
         bar = tqdm(total=starts, desc="multistart LM", unit="start")
-    try:
-        for k in range(1, int(starts) + 1):
-            if nfev >= budget:
-                break
-            x_start = random_start(w, gen, frame) if (k > 1 or x0 is None) else P.as_vectors(x0).reshape(12)
-            x, used = lm_one(w, x_start, timing, frame, delta, min(max_nfev, budget - nfev))
-            nfev += used
+
+    def draw(k: int, first: bool) -> np.ndarray:  # one start a block: x0 first when given
+        return P.as_vectors(x0).reshape(12) if (first and x0 is not None) else random_start(w, gen, frame)
+
+    def refine(x_start: np.ndarray, left: float) -> int:
+        nonlocal found
+        x, used = lm_one(w, x_start, timing, frame, delta, min(max_nfev, left))
+        sol = make_solution(x, w, timing, frame, delta)
+        if SUCCESS_FIT < sol.fit <= polish_below and used < left:
+            x, more = lm_one(w, x, timing, frame, delta, min(polish_nfev, left - used))
+            used += more
             sol = make_solution(x, w, timing, frame, delta)
-            if SUCCESS_FIT < sol.fit <= polish_below and nfev < budget:
-                x, used = lm_one(w, x, timing, frame, delta, min(polish_nfev, budget - nfev))
-                nfev += used
-                sol = make_solution(x, w, timing, frame, delta)
-            found = add_distinct(found, sol, w)
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix(best=f"{found[0].fit:.1e}")
-            if n_solved(found) >= n_solutions:
-                break
+        found = add_distinct(found, sol, w)
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(best=f"{found[0].fit:.1e}")
+        return used
+
+    try:
+        k, nfev = multistart(
+            draw, refine, starts=int(starts), block=1, budget=math.inf if budget is None else int(budget),
+            enough=lambda: n_solved(found) >= n_solutions,
+        )  # fmt: skip
     finally:
         if bar is not None:
             bar.close()

@@ -37,6 +37,9 @@ import numpy as np
 import torch
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
+from .local import solve_lm, solve_lm_batch
+from .problem import make_problem
+
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
 """Where the shipped policies (``<algo>-<mode>.zip`` and ``.json``) live."""
 KINDS = ("sac", "ppo")
@@ -320,7 +323,8 @@ def evaluate_split(kind: str, split: str = "test", *, mode: str = "one-shot", n:
 
 
 def evaluate_with_lm(kind: str, split: str = "test", *, n: int | None = 2000, local: str = "lm", rng=0) -> dict:
-    """The shipped one-shot policy, then ``agents.synthesize(..., method=local, x0=proposal)`` per problem.
+    """The shipped one-shot policy, then the paper task's ``lm`` / ``lm_batch`` from its proposal (the solvers
+    ``agents.synthesize(..., method=local, x0=proposal)`` runs, called directly).
 
     ``local="lm"`` (scipy least squares, one problem at a time, as ``sb3_sac+lm`` does for a single
     problem) or ``"lm_batch"`` (the vectorized LM over the whole batch). Returns the policy's own
@@ -329,7 +333,6 @@ def evaluate_with_lm(kind: str, split: str = "test", *, n: int | None = 2000, lo
     """
     import time
 
-    import agents
     from ocon_env import scoring
 
     a, b, feats, c99 = split_targets(split, n, 3, rng)
@@ -338,13 +341,13 @@ def evaluate_with_lm(kind: str, split: str = "test", *, n: int | None = 2000, lo
     x0 = np.stack([scoring.a12_to_raw(a12n, c99), alpha12], axis=-1)
     t0 = time.perf_counter()
     if local == "lm_batch":
-        res = agents.synthesize(feats, method="lm_batch", x0=x0, c99=c99)
+        res = solve_lm_batch(make_problem(feats, c99=c99), x0=x0)
         ra, rb, nfev = np.asarray(res.a12n), np.asarray(res.alpha12), np.asarray(res.nfev)
     else:
-        rs = [agents.synthesize(feats[i], method="lm", x0=x0[i], c99=c99) for i in range(len(feats))]
-        ra = np.array([r.a12n for r in rs], dtype=float)
-        rb = np.array([r.alpha12 for r in rs], dtype=float)
-        nfev = np.array([r.nfev for r in rs])
+        rs = [solve_lm(make_problem(feats[i], c99=c99), x0=x0[i]) for i in range(len(feats))]
+        ra = np.array([r.a12n[0] for r in rs], dtype=float)
+        rb = np.array([r.alpha12[0] for r in rs], dtype=float)
+        nfev = np.array([r.nfev[0] for r in rs])
     wall = time.perf_counter() - t0
     q = quality(ra, rb, a, b, feats[..., :3], c99)
     fit = scoring.waypoint_fit(ra, rb, feats[..., :3], c99)[0]

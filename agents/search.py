@@ -19,6 +19,7 @@ from ocon_env import scoring
 from . import cmaes
 from .budget import BudgetExhausted, Evaluations
 from .local import solve_lm_batch
+from .multistart import multistart
 from .output import SolverOutput
 from .problem import A12_BOUNDS, ALPHA12_BOUNDS, TWO_PI, Problem, as_x0
 from .result import SUCCESS_FIT
@@ -286,7 +287,8 @@ def solve_de_prior(
 def solve_multistart_lm(
     problem: Problem, *, rng=None, budget=None, x0=None, starts: int = 32, **options
 ) -> SolverOutput:
-    """Random restarts of the batched LM: ``starts`` uniform starts per problem, all solved at once.
+    """Random restarts of the batched LM: ``starts`` uniform starts per problem, all solved at once (one block
+    of ``agents.multistart``).
 
     ``budget``: FK evaluations per problem over all starts (each start gets ``budget // starts``).
     ``x0`` (optional) is added as one more start.
@@ -300,15 +302,22 @@ def solve_multistart_lm(
     B = problem.size
     if budget is not None:  # every start costs at least one evaluation
         starts = max(min(starts, int(budget) - (xs is not None)), 1)
-    raw = box[:, 0] + gen.random((B, starts, 2)) * (box[:, 1] - box[:, 0])
-    if xs is not None:
-        raw = np.concatenate([xs[:, None], raw], axis=1)
-    K = raw.shape[1]
-    per = None if budget is None else max(int(budget) // K, 1)
+    K = starts + (xs is not None)
     big = problem.take(np.repeat(np.arange(B), K))
-    res = solve_lm_batch(
-        big, budget=per, a0=scoring.a12_to_norm(raw[..., 0].ravel(), problem.c99), alpha0=raw[..., 1].ravel(), **options
-    )
+    out: dict = {}
+
+    def draw(k: int, first: bool) -> np.ndarray:  # every start of every problem in one block, x0 first
+        raw = box[:, 0] + gen.random((B, starts, 2)) * (box[:, 1] - box[:, 0])
+        return raw if xs is None else np.concatenate([xs[:, None], raw], axis=1)
+
+    def refine(raw: np.ndarray, left: float) -> int:  # one batched LM over all of them
+        per = None if budget is None else max(int(budget) // K, 1)
+        a0 = scoring.a12_to_norm(raw[..., 0].ravel(), problem.c99)
+        out["res"] = solve_lm_batch(big, budget=per, a0=a0, alpha0=raw[..., 1].ravel(), **options)
+        return int(out["res"].nfev.sum())
+
+    multistart(draw, refine, starts=K, block=K)
+    res = out["res"]
     fit, _ = big.fit(res.a12n, res.alpha12)
     fit = fit.reshape(B, K)
     best = np.argmin(fit, axis=1)
