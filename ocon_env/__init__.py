@@ -1,6 +1,6 @@
 """Exact Bennett 4R kinematics, the O-ConNet dataset pipeline, metrics and the Bennett-v0 environment."""
 
-__version__ = "0.1.0"
+from ._version import __version__  # noqa: E402
 
 from . import dataset, features, kinematics, metrics, scoring  # noqa: E402  (numpy only: cheap)
 

@@ -260,7 +260,7 @@ def generate(config: DatasetConfig | None = None, *, progress: bool = False, **o
     traj /= c99  # stage 2: 99 % of training points inside the unit ball
     vel = F.periodic_velocity(traj)
     feats = F.waypoint_features(traj, vel, config.n_waypoints)
-    from . import __version__
+    from ._version import __version__
 
     meta = {
         "format_version": FORMAT_VERSION,

@@ -112,7 +112,7 @@ class DesignFile:
         return mech.joint_angles(np.array([self.design.a12, self.design.alpha12]), theta[:, None])[:, 0, :]
 
     def to_dict(self) -> dict:
-        from . import __version__
+        from ._version import __version__
 
         d = self.design
         joints = self.joints()

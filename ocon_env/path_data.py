@@ -196,7 +196,7 @@ def generate(config: ProblemConfig | None = None, *, rng=None, **overrides) -> P
         waypoints = clean + rng.normal(0.0, 1.0, clean.shape) * (config.noise_std * rho)[:, None, None]
     else:
         waypoints = clean.copy()
-    from . import __version__
+    from ._version import __version__
 
     meta = {
         "format_version": FORMAT_VERSION,
