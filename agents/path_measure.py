@@ -24,7 +24,7 @@ import numpy as np
 
 import agents
 from agents.path_local import lm_batch, lm_one
-from agents.path_synthesis import SUCCESS_FIT
+from agents.result import SUCCESS_FIT
 from ocon_env import path as P
 from ocon_env import path_data
 

@@ -24,6 +24,7 @@ from ocon_env import path_data
 
 from ... import methods as methods_
 from ..worker import run_each
+from .scoring import SUCCESS_FIT
 
 WARMUP_BUDGET = 50
 """Design evaluations of the burn-in call."""
@@ -182,7 +183,7 @@ def _run_peer(task, out) -> None:
         out["fit_own"][j] = float(r["fit"])
         out["fit_default"][j] = float(r.get("fit_default", np.nan))
         out["wall_ms"][j] = 1e3 * float(r["wall_s"])
-        out["success"][j] = bool(np.isfinite(r["fit"]) and r["fit"] <= 1e-9)
+        out["success"][j] = bool(np.isfinite(r["fit"]) and r["fit"] <= SUCCESS_FIT)
         out["n_solutions"][j] = int(d is not None)
         out["message"][j] = r["message"] or "quadratic motion through the 5 points, factorized (fit: dense sampling)"
 

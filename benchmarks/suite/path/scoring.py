@@ -15,14 +15,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from agents.result import SUCCESS_FIT
+
 from ... import methods as methods_
 from ..aggregate import finite, quantile, row_header
 from ..bennett.scoring import NUMERIC as BENNETT_NUMERIC
 from ..config import Case
 from .problems import PathProblems
 
-SUCCESS_FIT = 1e-9
-"""A noise-free problem is solved at relative fit <= this."""
+# SUCCESS_FIT (agents.result): a noise-free problem is solved at relative fit <= this
 NOISY_SLACK = 1e-6
 """path-noisy: solved when fit <= truth's fit x (1 + this) (the truth's fit is the noise floor)."""
 SOLVE_TOLS = (1e-6, 1e-9)
