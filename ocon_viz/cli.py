@@ -26,14 +26,21 @@ def register(sub) -> None:
     e = sub.add_parser(
         "export",
         help="export a design file as a MuJoCo model (MJCF) of the closed loop",
-        description="Write a MuJoCo model of the design's closed loop: hinges J1..J4 in a chain from the base, "
-        "the loop closed by two `connect` constraints on the J4 axis (default) or a weld of the last body, a "
-        "site `coupler` at the coupler point and a position actuator `drive` on J1. Lengths are the design's "
-        "world units, read by MuJoCo as metres. Open it with `python -m mujoco.viewer --mjcf FILE.xml`.",
+        description="Write a MuJoCo model of the design's closed loop: hinges J1..Jn in a chain from the base, "
+        "the loop closed by two `connect` constraints on the last joint's axis (default) or a weld of the last "
+        "body, a site `coupler` at the coupler point and a position actuator `drive` on J1. The model is in "
+        "metres: the design's world units times the file's unit when it names one (m, cm, mm, um, in, ft), or "
+        "--unit-scale. Open it with `python -m mujoco.viewer --mjcf FILE.xml`.",
     )
     e.add_argument("design", help="design file (.json)")
     e.add_argument("--mjcf", required=True, help="output MJCF file (.xml)")
     e.add_argument("--closure", choices=("connect", "weld"), default="connect", help="how the loop is closed")
+    e.add_argument(
+        "--unit-scale",
+        type=float,
+        default=0.0,
+        help="metres per world unit (default: from the design file's units; 1 when they name none)",
+    )
     e.set_defaults(handler=_export)
 
 
@@ -69,6 +76,12 @@ def _export(ns: argparse.Namespace) -> int:
     from .mjcf import write_mjcf
 
     contents = design_file.read(ns.design)
-    path = write_mjcf(contents.design, ns.mjcf, closure=ns.closure)
-    print(f"wrote {path} (open it: python -m mujoco.viewer --mjcf {path})")
+    if not ns.unit_scale >= 0.0:  # negative or NaN; 0 means "from the file"
+        raise ValueError(f"--unit-scale must be > 0 (metres per world unit), got {ns.unit_scale}")
+    scale, why = ns.unit_scale, "--unit-scale"
+    if scale == 0.0:
+        per_unit = contents.metres_per_unit
+        scale, why = (per_unit, f"units {contents.units!r}") if per_unit else (1.0, "no known unit in the file")
+    path = write_mjcf(contents.design, ns.mjcf, closure=ns.closure, unit_scale=scale)
+    print(f"wrote {path} ({scale:g} m per world unit: {why}; open it: python -m mujoco.viewer --mjcf {path})")
     return 0

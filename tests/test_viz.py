@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -252,6 +253,26 @@ def test_export_cli(design_path, tmp_path, capsys):
     assert "mujoco.viewer" in capsys.readouterr().out
     assert '<site name="coupler"' in out.read_text()
     assert ocon(["export", str(design_path), "--mjcf", str(tmp_path / "m.txt")]) == 2
+
+
+def _base_pos(xml: str) -> np.ndarray:
+    import re
+
+    return np.array([float(v) for v in re.search(r'<body name="base" pos="([^"]+)"', xml).group(1).split()])
+
+
+def test_export_takes_the_unit_from_the_file_or_the_option(tmp_path, capsys):
+    """A design in millimetres becomes a model in metres (the issue's 842-metre model): every length times
+    1e-3 from the file's unit, or --unit-scale when given; a file without a known unit stays at 1."""
+    contents = _contents(scale=250.0)
+    want = contents.design.translation
+    for units, option, factor in (("mm", [], 1e-3), ("mm", ["--unit-scale", "0.01"], 1e-2), (None, [], 1.0)):
+        path = design_file.write(tmp_path / "d.json", dataclasses.replace(contents, units=units))
+        out = tmp_path / "m.xml"
+        assert ocon(["export", str(path), "--mjcf", str(out), *option]) == 0
+        assert f"{factor:g} m per world unit" in capsys.readouterr().out
+        np.testing.assert_allclose(_base_pos(out.read_text()), factor * want, rtol=1e-15, atol=0)
+    assert ocon(["export", str(path), "--mjcf", str(out), "--unit-scale", "-1"]) == 2
 
 
 # -- the page in a browser -----------------------------------------------------------------------------------
