@@ -6,12 +6,10 @@ rows, the per-problem rows). Same style as the paper's tables (:mod:`benchmarks.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from . import methods
-from .report_format import FAMILY_COLOURS, label, md_table, num, pyplot, short, sorted_rows
+from .report_format import label, md_table, num, short, sorted_rows
 from .suite.path.scoring import NOISY_SLACK, SUCCESS_FIT
 
 PATH_TABLE_COLUMNS = (
@@ -209,7 +207,7 @@ def peer_notes(cfg: dict, rows: list[dict]) -> list[str]:
 # --- path-shapes ---------------------------------------------------------------------------------------
 
 
-def _shape_targets(cfg: dict) -> list[str]:
+def shape_targets(cfg: dict) -> list[str]:
     return list(((cfg.get("path") or {}).get("shapes") or {}).get("targets") or [])
 
 
@@ -225,7 +223,7 @@ def shape_sections(result) -> list[str]:
     if not cases:
         return []
     info = (cfg.get("path") or {}).get("shapes") or {}
-    targets = _shape_targets(cfg)
+    targets = shape_targets(cfg)
     seed = cfg["seeds"][0]
     sized = info.get("sized_rows") or []
     lines = ["## path-shapes: targets no Bennett linkage traces exactly (best fit at equal wall time)", ""]
@@ -298,53 +296,6 @@ def shape_headline(result) -> list[str]:
             text += f"; random design {num(rand['fit_median'])}"
         out.append(text + ".")
     return out
-
-
-def plot_shapes(result, path: Path) -> Path:
-    """For each target, the best design found (lowest fit over rows and wall times) traced over the cycle,
-    against the target points, in 3D (one panel per target)."""
-    from ocon_env import path as P
-
-    cfg = result.config
-    targets = _shape_targets(cfg)
-    cases = shape_cases(cfg)
-    seed = cfg["seeds"][0]
-    keys = {c["key"]: c for c in cases}
-    probs = result.problem_sets[(cases[0]["key"], seed)]
-    plt = pyplot()
-    fig = plt.figure(figsize=(4.2 * len(targets), 4.4))
-    theta = np.linspace(0.0, 2.0 * np.pi, 721)
-    for k, name in enumerate(targets):
-        ax = fig.add_subplot(1, len(targets), k + 1, projection="3d")
-        w = probs.waypoints[k]
-        best = None
-        for r in result.per_problem:
-            if r["case"] in keys and r["seed"] == seed and int(r["problem"]) == k and r.get("fit") is not None:
-                if r.get("design") and (best is None or r["fit"] < best["fit"]):
-                    best = r
-        ax.scatter(*w.T, color="black", s=14, label="target points", depthshade=False)
-        if best is not None:
-            d = P.Design.from_vector(np.array([float(v) for v in best["design"].split()]))
-            curve = d.trace(theta)
-            ax.plot(*curve.T, color="tab:green", lw=1.3, label="best design's curve")
-            wall = "" if best.get("wall_ms") is None else f", {best['wall_ms'] / 1e3:.2g} s"
-            ax.set_title(f"{name}: {best['method']}\nfit {best['fit']:.3g}{wall} ({best['case']})", fontsize=8)
-            pts = np.vstack([w, curve])
-        else:
-            ax.set_title(f"{name}: no design", fontsize=9)
-            pts = w
-        centre, half = pts.mean(axis=0), 0.5 * np.ptp(w, axis=0).max() * 1.6
-        ax.set_xlim(centre[0] - half, centre[0] + half)
-        ax.set_ylim(centre[1] - half, centre[1] + half)
-        ax.set_zlim(centre[2] - half, centre[2] + half)
-        ax.tick_params(labelsize=6)
-        if k == 0:
-            ax.legend(fontsize=7, loc="upper left")
-    fig.suptitle("path-shapes: each target's best design (lowest fit over rows and wall times) against its points", y=0.99)
-    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.9))  # the top tenth for the suptitle, above the panels' titles
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
 
 
 def targets(result) -> list[str]:
@@ -426,116 +377,3 @@ def counts_note(cfg: dict) -> str:
     quick = cfg["config"]["mode"] == "quick"
     only = " (in --quick, outside `path` only `multistart_lm`)" if quick else ""
     return f" Path rows: searches on the fewest problems{b}{only}; the design references on all of a case's problems."
-
-
-# --- figures -----------------------------------------------------------------------------------------
-
-
-def figures(result, out: Path) -> list[Path]:
-    cases = solved_cases(result.config)
-    seed = result.config["seeds"][0]
-    files = []
-    if cases:
-        files += [
-            plot_accuracy_time(result.summary, cases, out / "path_accuracy_vs_time.png"),
-            plot_solved_evals(result.per_problem, cases, seed, out / "path_solved_vs_evals.png"),
-        ]
-    if shape_cases(result.config):
-        files.append(plot_shapes(result, out / "path_shapes.png"))
-    return files
-
-
-def _axes(plt, n: int):
-    cols = min(3, n)
-    rows = -(-n // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.3 * rows), squeeze=False)
-    for ax in axes.flat[n:]:
-        ax.set_visible(False)
-    return fig, list(axes.flat[:n])
-
-
-def plot_accuracy_time(summary, cases, path: Path) -> Path:
-    """Median fit against median ms per problem, one panel per path case, one point per row."""
-    plt = pyplot()
-    from matplotlib.ticker import NullFormatter
-
-    fig, axes = _axes(plt, len(cases))
-    for ax, c in zip(axes, cases, strict=True):
-        pts = [
-            r
-            for r in summary
-            if r["case"] == c["key"] and not r.get("error") and r.get("fit_median") is not None and r.get("ms")
-        ]
-        pts.sort(key=lambda r: (r["ms"], r["fit_median"]))
-        for k, r in enumerate(pts):
-            x, y = max(r["ms"], 1e-6), max(r["fit_median"], 1e-18)
-            ax.scatter(x, y, color=FAMILY_COLOURS.get(r["family"], "k"), s=40, zorder=3)
-            dy = (4, -10, 12)[k % 3]
-            ax.annotate(r["method"].replace("ref:", ""), (x, y), fontsize=7, xytext=(3, dy), textcoords="offset points")
-        ax.axhline(SUCCESS_FIT, color="grey", lw=0.8, ls=":")
-        for ref, ls in (("ref:truth", "--"), ("ref:random", "-.")):
-            r = next((r for r in summary if r["case"] == c["key"] and r["method"] == ref), None)
-            if r is not None and r.get("fit_median") is not None:
-                y = max(r["fit_median"], 1e-18)
-                ax.axhline(y, color=FAMILY_COLOURS["reference"], lw=1.0, ls=ls)
-                ax.annotate(
-                    ref.replace("ref:", ""),
-                    (1.0, y),
-                    xycoords=("axes fraction", "data"),
-                    fontsize=7,
-                    ha="right",
-                    va="bottom",
-                    color=FAMILY_COLOURS["reference"],
-                )
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.xaxis.set_minor_formatter(NullFormatter())  # a narrow log range labels its minor ticks, unreadably
-        ax.set_title(c["label"], fontsize=9)
-        ax.set_xlabel("ms per problem (median; batched where vectorized)", fontsize=8)
-        ax.set_ylabel("median fit (relative to rho)", fontsize=8)
-        ax.grid(True, which="major", alpha=0.3)
-    for fam, col in FAMILY_COLOURS.items():
-        axes[0].scatter([], [], color=col, label=fam)
-    axes[0].legend(fontsize=7, loc="best")
-    fig.suptitle(
-        f"Path synthesis: median fit against time per problem (dotted: solved at {SUCCESS_FIT:g}; dashed: the true"
-        " design's own fit; dash-dot: a random design; floor 1e-18)",
-        fontsize=10,
-    )
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
-
-
-def plot_solved_evals(per_problem, cases, seed, path: Path) -> Path:
-    """Fraction of problems solved (the case's rule) within x design evaluations, one panel per path case."""
-    plt = pyplot()
-    fig, axes = _axes(plt, len(cases))
-    cmap = plt.get_cmap("tab10")
-    for ax, c in zip(axes, cases, strict=True):
-        groups: dict = {}
-        for r in per_problem:
-            if r["case"] == c["key"] and r["seed"] == seed and r["method"] not in ("ref:truth", "ref:random"):
-                groups.setdefault(r["method"], []).append(r)
-        for k, (m, rs) in enumerate(sorted(groups.items(), key=lambda kv: methods.display_key(kv[0], "path"))):
-            n = len(rs)
-            solved = np.sort([max(r["nfev"], 1) for r in rs if r["solved"]])
-            fam = methods.family(m, "path")
-            ls = "-" if fam in ("learned prior", "amortized", "RL") else ":" if fam == "reference" else "--"
-            top = max(max((r["nfev"] for r in rs), default=1), solved[-1] if len(solved) else 1, 1) * 2
-            xs = np.concatenate([[1], solved, [top]])
-            ys = np.concatenate([[0], np.arange(1, len(solved) + 1) / n, [len(solved) / n]])
-            ax.step(xs, ys, where="post", label=f"{m} (n={n})", color=cmap(k % 10), ls=ls, lw=1.5)
-        ax.set_xscale("log")
-        ax.set_ylim(-0.02, 1.02)
-        ax.set_title(c["label"], fontsize=9)
-        ax.set_xlabel("design evaluations (the method's count)", fontsize=8)
-        ax.set_ylabel(f"fraction solved ({c.get('solved_rule', '')})", fontsize=7)
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=6, loc="upper left")
-    fig.suptitle("Path synthesis: fraction solved against design evaluations (dashed: searches; dotted: reference)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
