@@ -2,8 +2,8 @@
 
 Everything here lives in the dataset's normalized frame (DESIGN.md section 3): a proposal is
 (a12n, alpha12) with a12n = a12 / a23 / c99, and the normalized joint-3 position is
-p = (-1/c99 - a12n cos theta2, -a12n cos(alpha23) sin theta2, a12n sin(alpha23) sin theta2),
-the circle of :mod:`ocon_env.kinematics` divided by a23 c99. Gate 1 reads |sin alpha12| <= a12n c99.
+and the normalized joint-3 positions are those of the Bennett member in the paper's units
+(:mod:`ocon_env.mechanisms.bennett_protocol`, where the formulas live).
 
 Waypoint fit (the quantity every method minimizes and every table reports) is the RMS over the
 waypoints of the Euclidean distance between each target waypoint and the proposal's point:
@@ -26,33 +26,10 @@ import numpy as np
 
 from . import features as F
 from ._checks import as_finite, last_dim
+from .mechanisms.bennett_protocol import _TINY, a12_to_norm, a12_to_raw, alpha23, joint3, joint3_sum_sq_one
 
 INFEASIBLE_FIT = 10.0
-_TINY = np.finfo(float).tiny
-
-
-def a12_to_norm(a12, c99: float) -> np.ndarray:
-    """Raw a12 (a12 + a23 = 1) -> normalized a12n = a12 / a23 / c99."""
-    a12 = np.asarray(a12, dtype=np.float64)
-    return a12 / (1.0 - a12) / c99
-
-
-def a12_to_raw(a12n, c99: float) -> np.ndarray:
-    """Normalized a12n -> raw a12 = rho / (1 + rho), rho = a12n c99."""
-    rho = np.asarray(a12n, dtype=np.float64) * c99
-    return rho / (1.0 + rho)
-
-
-def alpha23(a12n, alpha12, c99: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(alpha23, feasible, excess) for normalized proposals; alpha23 is finite everywhere.
-
-    The normalized-units twin of ``ocon_env.kinematics.alpha23`` (raw a12), plus Gate 1's excess.
-    """
-    rho = np.maximum(np.asarray(a12n, dtype=np.float64) * c99, _TINY)
-    ratio = np.sin(alpha12) / rho
-    excess = np.maximum(np.abs(ratio) - 1.0, 0.0)
-    feasible = (excess == 0.0) & (np.asarray(a12n) > 0)
-    return np.arcsin(np.clip(ratio, -1.0, 1.0)), feasible, excess
+__all__ = ["INFEASIBLE_FIT", "a12_to_norm", "a12_to_raw", "alpha23", "features", "fit_one", "joint3", "waypoint_fit"]
 
 
 def twist23(a12n, alpha12, c99: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -61,33 +38,6 @@ def twist23(a12n, alpha12, c99: float) -> tuple[np.ndarray, np.ndarray, np.ndarr
         "ocon_env.scoring.twist23 is deprecated: use ocon_env.scoring.alpha23", DeprecationWarning, stacklevel=2
     )
     return alpha23(a12n, alpha12, c99)
-
-
-def joint3(a12n, alpha12, theta, c99: float, *, derivative: bool = False):
-    """Normalized joint-3 positions (..., 3) at driving angles ``theta`` (all broadcast).
-
-    With ``derivative=True`` also returns dp/dtheta1 (..., 3), exact.
-    Where a proposal is infeasible the values are those of the clipped ratio (finite, meaningless).
-    """
-    a12n = np.asarray(a12n, dtype=np.float64)
-    alpha12 = np.asarray(alpha12, dtype=np.float64)
-    b, _, _ = alpha23(a12n, alpha12, c99)
-    # K = N / D, here divided by a23 c99: N = 1 + rho, D = cos(alpha12) - rho cos(alpha23), rho = a12n c99
-    rho = a12n * c99
-    n = 1.0 + rho
-    d = np.cos(alpha12) - rho * np.cos(b)
-    a = d * np.sin(0.5 * theta)
-    c = n * np.cos(0.5 * theta)
-    inv = 1.0 / np.maximum(a * a + c * c, _TINY)
-    cos2 = (a * a - c * c) * inv
-    sin2 = 2.0 * a * c * inv
-    cb, sb = np.cos(b), np.sin(b)
-    p = np.stack([-1.0 / c99 - a12n * cos2, -a12n * cb * sin2, a12n * sb * sin2], axis=-1)
-    if not derivative:
-        return p
-    dtheta2 = -n * d * inv  # d theta2 / d theta1
-    dp = np.stack([a12n * sin2, -a12n * cb * cos2, a12n * sb * cos2], axis=-1) * dtheta2[..., None]
-    return p, dp
 
 
 def features(a12n, alpha12, c99: float, n_waypoints: int = F.N_IN, phase=0.0) -> np.ndarray:
@@ -251,26 +201,7 @@ def fit_one(a12n: float, alpha12: float, targets: np.ndarray, c99: float, theta=
 
 
 def _fit_one(a12n: float, alpha12: float, targets: np.ndarray, c99: float, half_angles: tuple) -> tuple[float, bool]:
-    rho = a12n * c99
-    sa = math.sin(alpha12)
-    ratio = sa / rho if rho > _TINY else math.copysign(math.inf, sa) if sa else 0.0
-    excess = abs(ratio) - 1.0
-    if excess > 0.0 or not a12n > 0:
+    total, excess = joint3_sum_sq_one(a12n, alpha12, targets.tolist(), c99, half_angles)
+    if total is None:
         return INFEASIBLE_FIT + (excess if math.isfinite(excess) else 1e300), False
-    b = math.asin(ratio)
-    cb, sb = math.cos(b), math.sin(b)
-    n = 1.0 + rho
-    d = math.cos(alpha12) - rho * cb
-    x0 = -1.0 / c99
-    total = 0.0
-    for (sh, ch), (tx, ty, tz) in zip(half_angles, targets.tolist(), strict=True):
-        a = d * sh
-        c = n * ch
-        inv = 1.0 / max(a * a + c * c, _TINY)
-        cos2 = (a * a - c * c) * inv
-        sin2 = 2.0 * a * c * inv
-        dx = x0 - a12n * cos2 - tx
-        dy = -a12n * cb * sin2 - ty
-        dz = a12n * sb * sin2 - tz
-        total += dx * dx + dy * dy + dz * dz
     return math.sqrt(total / len(half_angles)), True
