@@ -17,6 +17,16 @@ trajectory's extent (``tests/test_dataset.py``, ``benchmarks/bench_gate3.py``).
 Splits: train/val/test 80/10/10 (the paper's 8:2 train/rest, with the rest halved so a test split
 exists that model selection never touches), seeded; optionally an alpha12 band is held out of all
 three into an ``ood`` split.
+
+Identity. A dataset file carries two hashes. ``content_hash`` is the sha256 of its stored arrays and c99:
+it identifies the bytes of one file and is checked on every load. It is not an identity across machines:
+numpy's vectorized sin/cos differ in the last bit between CPUs (an Intel Xeon and an AMD EPYC give two
+content hashes for the default config). ``config_hash`` is the sha256 of what generate() was asked to do:
+every field of :class:`DatasetConfig` that can move a value (all but ``workers``) and
+:data:`GENERATOR_VERSION`, the version of the algorithm; it is the same on every CPU. Two datasets are
+the same data when their config hashes are equal and their values agree within :data:`VALUE_RTOL`
+(:func:`fingerprint`, :func:`compare_values`); ``ocon_net.checkpoint.check_data`` applies that rule to a
+checkpoint and the data it is evaluated or resumed on.
 """
 
 from __future__ import annotations
@@ -39,6 +49,27 @@ from .config_io import DictConfig
 from .files import write_atomic
 
 FORMAT_VERSION = 1
+GENERATOR_VERSION = 1
+"""Version of generate()'s algorithm (gates and their reading, low-pass, frame and waypoint indices, both
+normalization stages, velocities, features, split rule). It enters :func:`config_hash`: bump it with any
+change that moves the values one config gives. Files that predate it record none and are version 1."""
+_NOT_IDENTITY = ("workers",)
+"""Config fields that change how a dataset is computed, never its values (each LM solve is independent of
+the process it runs in): left out of the config hash."""
+VALUE_RTOL = 2.0**-40
+"""Two generations of one config agree within this, relative to max(1, |value|) (normalized values are
+O(1) by construction; c99 and alpha12 are compared relatively). Derivation: the CPUs' sin/cos differ by
+at most 1 ulp (eps = 2**-52). Moving every sin/cos/arcsin/arctan2 output of generate() by a random +-1 ulp
+moves trajectory and velocity entries by at most 6 eps, the speed ratios by at most 109 eps (a ratio of
+small speeds is the most sensitive value), c99 by 0 and every mean / rms / std by at most 0.5 eps. The
+bound taken is a sensitivity of 2**12 = 4096 eps (9.1e-13): 37 x the worst element measured, and above the
+pairwise-summation error of the moments (log2(8e6) = 23 eps); the whole :func:`fingerprint` of such a
+perturbed generation moves by 2 eps. A real change of data moves it by far more: harmonic cutoff 72 -> 71
+moves a moment by 5e-6 (6e6 x the tolerance); another grid, seed or split fraction changes the sampled rows."""
+LEGACY_DEFAULT_CONFIG_HASH = "f235bcb214da97f5dbbdb82d5170477c7c9044a5af92143e7241af20a10ff89c"
+"""config_hash of ``DatasetConfig()`` at generator version 1: the data of a checkpoint that predates config
+hashes and was trained on the default dataset (its train config says ``data: ""``). Fixed here, not
+recomputed, so that a later change of the defaults does not move it (tests check it still equals today's)."""
 SPLITS = ("train", "val", "test", "ood")
 _ARRAYS = ("a12", "alpha12", "a12_norm", "trajectory", "velocity", "features", "split_code")
 """The arrays of a dataset file, by their archive names (fixed: they enter the content hash)."""
@@ -155,14 +186,26 @@ class Dataset:
 
     @property
     def content_hash(self) -> str:
+        """sha256 of the arrays and c99: the bytes of one generation (it differs between CPUs)."""
         return _content_hash(_arrays(self), self.c99)
+
+    @property
+    def generator_version(self) -> int:
+        return int(self.meta.get("generator_version", 1))
+
+    @property
+    def config_hash(self) -> str:
+        """sha256 of the generation config and the generator version: the same on every CPU."""
+        return config_hash(self.meta["config"], self.generator_version)
 
     def save(self, path) -> Path:
         """Write one ``.npz`` atomically (temporary name, then rename); byte-identical for one config."""
         return save(self, path)
 
     def summary(self) -> str:
-        lines = [f"samples: {len(self)} (c99 = {self.c99:.4f}, hash {self.content_hash[:16]})"]
+        lines = [
+            f"samples: {len(self)} (c99 = {self.c99:.4f}, hash {self.content_hash[:16]}, config {self.config_hash[:16]})"
+        ]
         for name in SPLITS:
             n = int(np.sum(self.split_code == SPLITS.index(name)))
             if n:
@@ -264,8 +307,10 @@ def generate(config: DatasetConfig | None = None, *, progress: bool = False, **o
 
     meta = {
         "format_version": FORMAT_VERSION,
+        "generator_version": GENERATOR_VERSION,
         "package_version": __version__,
         "config": config.to_dict(),
+        "config_hash": config_hash(config),
         "gates": gates,
     }
     ds = Dataset(
@@ -310,6 +355,104 @@ def _content_hash(arrays: dict, c99: float) -> str:
     return h.hexdigest()
 
 
+def config_hash(config: DatasetConfig | dict, generator_version: int = GENERATOR_VERSION) -> str:
+    """sha256 of a generation config (every field but :data:`_NOT_IDENTITY`, as sorted JSON) and the
+    generator version: a dataset's identity independent of the CPU that computed it."""
+    if not isinstance(config, DatasetConfig):
+        config = DatasetConfig.from_dict(config)  # normalizes lists / tuples; unknown fields fail
+    fields = {k: v for k, v in config.to_dict().items() if k not in _NOT_IDENTITY}
+    text = json.dumps({"generator_version": int(generator_version), "config": fields}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def config_differences(a: DatasetConfig | dict, b: DatasetConfig | dict) -> list[str]:
+    """'field a != b' for every identity field in which two configs differ."""
+    a = a if isinstance(a, DatasetConfig) else DatasetConfig.from_dict(a)
+    b = b if isinstance(b, DatasetConfig) else DatasetConfig.from_dict(b)
+    da, db = a.to_dict(), b.to_dict()
+    return [f"{k} {da[k]!r} != {db[k]!r}" for k in da if k not in _NOT_IDENTITY and da[k] != db[k]]
+
+
+N_SAMPLE_ROWS = 8
+"""Rows of a dataset that :func:`fingerprint` records (evenly spaced over the file order)."""
+
+
+def fingerprint(ds: Dataset) -> dict:
+    """Values that identify a dataset's contents up to round-off, small enough for a checkpoint (JSON):
+    c99, the size of every split, mean and root-mean-square of every array per split, and a fixed sample of
+    :data:`N_SAMPLE_ROWS` rows (a12, alpha12, split, waypoint positions and velocities). Compare two with
+    :func:`compare_values`; the speed ratios enter only through the moments (their round-off is the
+    largest, see :data:`VALUE_RTOL`)."""
+    n = len(ds)
+    rows = np.unique(np.round(np.linspace(0, n - 1, N_SAMPLE_ROWS)).astype(int)) if n else np.zeros(0, int)
+    counts = {s: int(np.sum(ds.split_code == i)) for i, s in enumerate(SPLITS)}
+    moments = {}
+    for i, split in enumerate(SPLITS):
+        if not counts[split]:
+            continue
+        part = ds.split_code == i
+        moments[split] = {}
+        for name, arr in _arrays(ds).items():
+            if name != "split_code":
+                a = np.asarray(arr[part], dtype=np.float64).ravel()
+                moments[split][name] = [float(np.mean(a)), float(np.sqrt(np.dot(a, a) / a.size))]
+    return {
+        "c99": float(ds.c99),
+        "n": counts,
+        "moments": moments,
+        "rows": {
+            "index": rows.tolist(),
+            "a12": ds.a12[rows].tolist(),
+            "alpha12": ds.alpha12[rows].tolist(),
+            "split": ds.split_code[rows].tolist(),
+            "waypoints": ds.features[rows, :, :6].tolist(),
+        },
+    }
+
+
+def identity(ds: Dataset) -> dict:
+    """What a checkpoint records about its training data: both hashes, the config and the fingerprint."""
+    return {
+        "content_hash": ds.content_hash,
+        "config_hash": ds.config_hash,
+        "generator_version": ds.generator_version,
+        "config": dict(ds.meta["config"]),
+        "fingerprint": fingerprint(ds),
+    }
+
+
+def compare_values(recorded, measured, rtol: float = VALUE_RTOL) -> tuple[float, str, int]:
+    """Compare two nested structures of numbers (dicts, lists): (worst deviation in units of the tolerance
+    ``rtol * max(1, |recorded|)``, where it is, numbers compared). A structural difference (keys, lengths)
+    is deviation ``inf``. The values agree when the worst deviation is <= 1."""
+    worst, where, count = 0.0, "", 0
+
+    def walk(a, b, path):
+        nonlocal worst, where, count
+        if isinstance(a, dict) and isinstance(b, dict):
+            if set(a) != set(b):
+                worst, where = float("inf"), f"{path or 'top'}: keys {sorted(set(a) ^ set(b))} differ"
+                return
+            for k in a:
+                walk(a[k], b[k], f"{path}.{k}" if path else str(k))
+        elif isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+            if len(a) != len(b):
+                worst, where = float("inf"), f"{path}: {len(a)} values recorded, {len(b)} here"
+                return
+            for i, (x, y) in enumerate(zip(a, b, strict=True)):
+                walk(x, y, f"{path}[{i}]")
+        elif isinstance(a, (int, float)) and isinstance(b, (int, float)):
+            count += 1
+            dev = abs(float(a) - float(b)) / (rtol * max(1.0, abs(float(a))))
+            if not dev <= worst:  # also catches nan
+                worst, where = (dev if dev == dev else float("inf")), f"{path}: recorded {a!r}, here {b!r}"
+        else:
+            worst, where = float("inf"), f"{path}: recorded {type(a).__name__}, here {type(b).__name__}"
+
+    walk(recorded, measured, "")
+    return worst, where, count
+
+
 def _npy_bytes(arr: np.ndarray) -> bytes:
     buf = io.BytesIO()
     np.lib.format.write_array(buf, np.ascontiguousarray(arr), allow_pickle=False)
@@ -321,7 +464,13 @@ def save(ds: Dataset, path) -> Path:
     path = Path(path)
     if path.suffix != ".npz":
         raise ValueError(f"dataset files end in .npz, got {path}")
-    meta = dict(ds.meta, content_hash=ds.content_hash, c99=ds.c99)
+    meta = dict(
+        ds.meta,
+        content_hash=ds.content_hash,
+        c99=ds.c99,
+        generator_version=ds.generator_version,
+        config_hash=ds.config_hash,
+    )
     return write_archive(path, _arrays(ds), meta)
 
 
@@ -340,6 +489,8 @@ def load(path) -> Dataset:
         raise ValueError(f"{path} failed its content-hash check: the file is corrupted or was edited")
     ds = _from_arrays(arrays, c99, meta)
     DatasetConfig.from_dict(meta["config"])  # a config from another version fails here
+    if "config_hash" in meta and meta["config_hash"] != ds.config_hash:  # files before it: computed
+        raise ValueError(f"{path} failed its config-hash check: its metadata was edited or is inconsistent")
     return ds
 
 
@@ -354,9 +505,11 @@ def default(**overrides) -> Dataset:
     path = cache_dir() / f"bennett-v{FORMAT_VERSION}-{config.key()}.npz"
     if path.is_file():
         try:
-            return load(path)
+            cached = load(path)
+            if cached.generator_version == GENERATOR_VERSION:
+                return cached
         except ValueError:
-            pass  # stale or corrupted cache: regenerate below
+            pass  # stale or corrupted cache (or an older generator's): regenerate below
     ds = generate(config)
     try:
         save(ds, path)
@@ -386,11 +539,16 @@ def write_archive(path, arrays: dict, meta: dict) -> Path:
         raise ValueError(f"archive files end in .npz, got {path}")
     stamp = (1980, 1, 1, 0, 0, 0)
 
+    def member(name: str) -> zipfile.ZipInfo:
+        info = zipfile.ZipInfo(name, date_time=stamp)
+        info.compress_type = zipfile.ZIP_DEFLATED  # writestr(ZipInfo) ignores the archive's compression
+        return info
+
     def write(tmp: Path) -> None:
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
             for name, arr in arrays.items():
-                zf.writestr(zipfile.ZipInfo(f"{name}.npy", date_time=stamp), _npy_bytes(arr))
-            zf.writestr(zipfile.ZipInfo("meta.json", date_time=stamp), json.dumps(meta, sort_keys=True, indent=1))
+                zf.writestr(member(f"{name}.npy"), _npy_bytes(arr))
+            zf.writestr(member("meta.json"), json.dumps(meta, sort_keys=True, indent=1))
 
     return write_atomic(path, write)
 

@@ -1,4 +1,6 @@
-"""Checkpoint files: written atomically, loaded strictly, every failure a clear ``ValueError``."""
+"""Checkpoint files: written atomically, loaded strictly, every failure a clear ``ValueError``; and the
+rule that decides whether a checkpoint's training data is the data at hand (:func:`check_data`).
+"""
 
 from __future__ import annotations
 
@@ -71,3 +73,113 @@ def load_model(path, map_location="cpu") -> tuple[BennettNet, dict]:
     model = model_from_checkpoint(ckpt, path)
     model.eval()
     return model, ckpt
+
+
+# --- the data a checkpoint was trained on -----------------------------------------------------------
+
+
+def data_identity(ds) -> dict:
+    """What a checkpoint records about its training data (``ocon_env.dataset.identity``): content hash,
+    config hash, config and fingerprint."""
+    from ocon_env import dataset as D
+
+    return D.identity(ds)
+
+
+def data_record(ckpt: dict, train_config: dict | None = None) -> dict:
+    """What a checkpoint says about its data, in one shape for every checkpoint version: ``content_hash``,
+    ``config_hash`` (None: unknown), ``config`` (None: unknown), ``values`` and how to measure them
+    (``kind``: "fingerprint", or "standardization" for older checkpoints).
+
+    Checkpoints that predate ``data_identity`` (the shipped ones among them) record the content hash,
+    c99 and the standardization statistics of the training split. Their config is known when their train
+    config (``train_config``, from the checkpoint or a pretrained card) says ``data: ""``: the default
+    dataset, whose config hash at generator version 1 is ``ocon_env.dataset.LEGACY_DEFAULT_CONFIG_HASH``;
+    their values are c99 and those statistics. Trained on a file, their config is unknown and only the
+    identical file (the same content hash) is their data.
+    """
+    from ocon_env import dataset as D
+
+    ident = ckpt.get("data_identity")
+    if ident:
+        return {
+            "content_hash": ident["content_hash"],
+            "config_hash": ident["config_hash"],
+            "config": ident.get("config"),
+            "kind": "fingerprint",
+            "values": ident["fingerprint"],
+        }
+    tc = train_config if train_config is not None else ckpt.get("train_config")
+    default = isinstance(tc, dict) and tc.get("data") == ""
+    values = {"c99": ckpt.get("c99")}
+    if ckpt.get("standardization") is not None:
+        values["standardization"] = ckpt["standardization"]
+    return {
+        "content_hash": ckpt.get("data_hash"),
+        "config_hash": D.LEGACY_DEFAULT_CONFIG_HASH if default else None,
+        "config": None,
+        "kind": "standardization",
+        "values": values,
+    }
+
+
+def _measure(record: dict, ds):
+    from ocon_env import dataset as D
+
+    if record["kind"] == "fingerprint":
+        return D.fingerprint(ds)
+    from .model import standardization_stats
+
+    measured = {"c99": float(ds.c99)}
+    if "standardization" in record["values"]:
+        measured["standardization"] = standardization_stats(ds.split("train"))
+    return measured
+
+
+def check_data(record: dict, ds, source: str = "the checkpoint") -> str | None:
+    """Whether ``ds`` is the data a checkpoint was trained on (``record``: :func:`data_record`).
+
+    The rule: the same content hash is the same data (None returned). Otherwise the config hashes must
+    be equal (another config: ``ValueError``, one line naming the fields that differ where they are
+    known), and the recorded values must agree with the same values measured on ``ds`` within
+    ``ocon_env.dataset.VALUE_RTOL`` (derived there): the data were regenerated on another CPU, whose
+    sin/cos differ in the last bit; the one line returned says so, for the caller to print. Values that
+    disagree beyond it, or an unknown config, are a ``ValueError``.
+    """
+    from ocon_env import dataset as D
+
+    have, want = ds.content_hash, record.get("content_hash")
+    if want == have:
+        return None
+    if want is None and record.get("config_hash") is None:
+        return None  # a checkpoint that records nothing about its data (none of this project's)
+    ours = ds.config_hash
+    theirs = record.get("config_hash")
+    if theirs is None:
+        raise ValueError(
+            f"{source} was trained on data {str(want)[:12]} and records no dataset config (an older checkpoint "
+            f"trained on a file); this dataset is {have[:12]}: only that file can be used with it"
+        )
+    if theirs != ours:
+        why = ""
+        if record.get("config"):
+            diff = D.config_differences(record["config"], ds.meta["config"])
+            why = (
+                f": {', '.join(diff[:4])}{', ...' if len(diff) > 4 else ''}" if diff else ": another generator version"
+            )
+        elif theirs == D.LEGACY_DEFAULT_CONFIG_HASH:
+            why = ": it was trained on the default dataset"
+        raise ValueError(
+            f"{source} was trained on another dataset (config {theirs[:12]}, data {str(want)[:12]}), this one has "
+            f"config {ours[:12]} (data {have[:12]}){why}; use the data it was trained on (--data FILE) or retrain"
+        )
+    worst, where, count = D.compare_values(record["values"], _measure(record, ds))
+    if not worst <= 1.0:
+        raise ValueError(
+            f"{source} was trained on data {str(want)[:12]}, this dataset is {have[:12]}: the same config "
+            f"{ours[:12]}, but the values differ beyond round-off (tolerance {D.VALUE_RTOL:.1e}; {where}); regenerate it"
+        )
+    return (
+        f"data {have[:12]} is {str(want)[:12]} regenerated on another CPU: the same config {ours[:12]}, "
+        f"{count} recorded values agree to {worst * D.VALUE_RTOL:.1e} (tolerance {D.VALUE_RTOL:.1e})"
+    )

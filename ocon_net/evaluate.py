@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -101,32 +102,46 @@ def nearest_neighbour(train, ds) -> dict:
 def reference_mlp(
     ds, *, cache: str | Path = "runs/reference-mlp", minutes: float = 4.0, epochs: int = 40, lr: float = 1e-3
 ) -> tuple:
-    """The plain standardized MLP 21 -> 512 x 3 -> (a12, sin, cos), MSE loss: loaded from ``cache``/best.pt if
-    it was trained there by this code on the same data, else trained now (``epochs`` at peak ``lr``, batch
-    256, stopping early at ``minutes``; about 2 min on an idle core)."""
+    """The plain standardized MLP 21 -> 512 x 3 -> (a12, sin, cos), MSE loss: the shipped one, or the one in
+    ``cache``/best.pt, if it was trained by this code on the same data (``checkpoint.check_data``: on data
+    regenerated on another CPU too), else trained now (``epochs`` at peak ``lr``, batch 256, stopping early
+    at ``minutes``; about 2 min on an idle core)."""
     from . import checkpoint as C
-    from .pretrained import PRETRAINED_DIR
+    from .pretrained import PRETRAINED_DIR, load_pretrained
     from .train import TrainConfig, train
 
-    shipped = PRETRAINED_DIR / "mlp-reference.pt"
-    if shipped.is_file():  # the shipped reference, trained by this code (its card says how)
-        model, ckpt = C.load_model(shipped)
-        if ckpt["data_hash"] == ds.content_hash:
+    if (PRETRAINED_DIR / "mlp-reference.pt").is_file():  # the shipped reference (its card says how it was trained)
+        model = load_pretrained("mlp-reference")
+        if _same_data(model.data_record, ds, "the shipped reference MLP"):
             return model, {
                 "trained": "shipped ocon_net/pretrained/mlp-reference.pt",
-                **ckpt.get("train_config", {}),
-                "epoch": ckpt["epoch"],
+                **(model.card.get("train_config") or {}),
+                "epoch": model.card.get("epoch"),
             }
     path = Path(cache) / "best.pt"
     if path.is_file():
         model, ckpt = C.load_model(path)
-        if ckpt["data_hash"] == ds.content_hash:
+        if _same_data(C.data_record(ckpt), ds, f"the reference MLP in {path}"):
             return model, {"trained": "cached", **ckpt["train_config"], "epoch": ckpt["epoch"]}
     cfg = TrainConfig(model="mlp-reference", epochs=epochs, lr=lr, out=str(cache), max_minutes=minutes, progress=False)
     t0 = time.perf_counter()
     train(cfg, ds)
     model, ckpt = C.load_model(path)
     return model, {"trained": f"now, {time.perf_counter() - t0:.0f} s", **dataclasses.asdict(cfg)}
+
+
+def _same_data(record: dict, ds, source: str) -> bool:
+    """``checkpoint.check_data`` as a yes / no (a candidate that is not, is passed over); its one line on
+    data regenerated on another CPU is printed."""
+    from . import checkpoint as C
+
+    try:
+        note = C.check_data(record, ds, source)
+    except ValueError:
+        return False
+    if note:
+        print(f"{source}: {note}", file=sys.stderr)
+    return True
 
 
 def evaluate_model(model, ds, batch_size: int = 1024) -> dict:
@@ -174,15 +189,22 @@ def run(
     if checkpoint is None:
         model = load_pretrained()
         label = "oconnet-compact (shipped checkpoint)"
-        ckpt_hash = getattr(model, "data_hash", None)
+        record = model.data_record
     else:
         model, ckpt = C.load_model(checkpoint)
         label = f"{ckpt['model_name']} ({checkpoint}, epoch {ckpt.get('epoch')})"
-        ckpt_hash = ckpt.get("data_hash")
-    if ckpt_hash is not None and ckpt_hash != ds.content_hash:
-        raise ValueError(f"the checkpoint was trained on data {ckpt_hash[:12]}, this dataset is {ds.content_hash[:12]}")
+        record = C.data_record(ckpt)
+    note = C.check_data(record, ds, "the checkpoint")  # another dataset: ValueError, one line
     train = ds.split("train")
-    result = {"model": label, "num_params": model.num_params(), "data_hash": ds.content_hash, "splits": {}}
+    result = {
+        "model": label,
+        "num_params": model.num_params(),
+        "data_hash": ds.content_hash,
+        "data_config_hash": ds.config_hash,
+        "splits": {},
+    }
+    if note:  # data regenerated on another CPU: one line of the report
+        result["data_note"] = note
     ref_model = ref_info = None
     if references:
         ref_model, ref_info = reference_mlp(ds, cache=ref_cache, minutes=ref_minutes)
@@ -236,7 +258,10 @@ def _fmt(v, std=None) -> str:
 def report(result: dict) -> str:
     out = [
         f"model: {result['model']}  ({result['num_params'] / 1e6:.3f} M parameters), data {result['data_hash'][:12]}"
+        + (f" (config {result['data_config_hash'][:12]})" if "data_config_hash" in result else "")
     ]
+    if "data_note" in result:
+        out.append(f"note: {result['data_note']}")
     if "reference_mlp" in result:
         out.append(f"reference MLP: {json.dumps(result['reference_mlp'])}")
     for split, rows in result["splits"].items():

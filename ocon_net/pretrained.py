@@ -12,7 +12,18 @@ import torch
 from . import checkpoint as C
 
 PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
-KEEP = ("format", "model_name", "model_config", "model", "epoch", "step", "c99", "data_hash", "standardization")
+KEEP = (
+    "format",
+    "model_name",
+    "model_config",
+    "model",
+    "epoch",
+    "step",
+    "c99",
+    "data_hash",
+    "data_identity",
+    "standardization",
+)
 
 
 def available() -> list[str]:
@@ -22,7 +33,9 @@ def available() -> list[str]:
 def load_pretrained(name: str = "oconnet-compact", *, directory=None, map_location="cpu"):
     """The shipped model ``name`` in eval mode, loaded strictly after a sha256 check against its JSON.
 
-    The returned model carries ``.name``, ``.c99``, ``.data_hash`` and ``.card`` (the JSON).
+    The returned model carries ``.name``, ``.c99``, ``.data_hash``, ``.card`` (the JSON) and ``.data_record``
+    (``checkpoint.data_record``: what :func:`ocon_net.checkpoint.check_data` compares with a dataset; the
+    card's train config says which dataset a checkpoint without ``data_identity`` was trained on).
     """
     directory = Path(directory) if directory is not None else PRETRAINED_DIR
     pt, card_path = directory / f"{name}.pt", directory / f"{name}.json"
@@ -41,11 +54,16 @@ def load_pretrained(name: str = "oconnet-compact", *, directory=None, map_locati
             f"{pt} failed its sha256 check (file {digest[:12]}, card {str(card.get('sha256'))[:12]}): corrupted or replaced"
         )
     ckpt = C.read(pt, map_location=map_location)
-    if _plain(ckpt["model_config"]) != card.get("model_config") or ckpt.get("data_hash") != card.get("data_hash"):
+    if (
+        _plain(ckpt["model_config"]) != card.get("model_config")
+        or ckpt.get("data_hash") != card.get("data_hash")
+        or (ckpt.get("data_identity") or {}).get("config_hash") != card.get("data_config_hash")
+    ):
         raise ValueError(f"{pt} does not match its card {card_path.name} (config or data hash differ)")
     model = C.model_from_checkpoint(ckpt, pt)
     model.eval()
     model.c99, model.data_hash, model.card = ckpt["c99"], ckpt["data_hash"], card
+    model.data_record = C.data_record(ckpt, ckpt.get("train_config", card.get("train_config")))
     return model
 
 
@@ -71,6 +89,7 @@ def export(checkpoint, name: str, *, metrics: dict | None = None, directory=None
         "train_config": ckpt.get("train_config"),
         "c99": ckpt["c99"],
         "data_hash": ckpt["data_hash"],
+        **({"data_config_hash": ckpt["data_identity"]["config_hash"]} if ckpt.get("data_identity") else {}),
         "model_config": ckpt["model_config"],
         "standardization": ckpt.get("standardization"),
         "metrics": metrics or {"val": ckpt.get("val")},

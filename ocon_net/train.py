@@ -179,12 +179,13 @@ def train(cfg: TrainConfig, ds=None) -> dict:
         "train_config": dataclasses.asdict(cfg),
         "c99": float(ds.c99),
         "data_hash": data_hash,
+        "data_identity": checkpoint.data_identity(ds),
         "standardization": stats,
     }
 
     start_epoch, step, best = 0, 0, {"epoch": -1, "param_mae": float("inf")}
     if cfg.resume and last_path.is_file():
-        start_epoch, step, best = _resume(last_path, parts, device, data_hash, run["model_config"])
+        start_epoch, step, best = _resume(last_path, parts, device, ds, run["model_config"])
     elif cfg.resume:
         print(f"--resume: no {last_path} yet, starting fresh", file=sys.stderr)
     _write_run_config(out / "config.json", run, model.num_params(), ds.c99, n_train, len(val_ds))
@@ -296,7 +297,7 @@ def _train_epoch(parts: dict, tensors: dict, order: torch.Tensor, bar, cfg: Trai
     return sums, step_losses
 
 
-def _resume(path: Path, parts: dict, device: torch.device, data_hash: str, model_config: dict) -> tuple[int, int, dict]:
+def _resume(path: Path, parts: dict, device: torch.device, ds, model_config: dict) -> tuple[int, int, dict]:
     """Load ``path`` (last.pt) into the run's model, loss, optimizer and scheduler and restore the RNG states;
     returns (epochs done, optimizer steps done, best validation so far).
 
@@ -304,8 +305,9 @@ def _resume(path: Path, parts: dict, device: torch.device, data_hash: str, model
         ValueError: the checkpoint was trained on other data or with another model config.
     """
     ckpt = checkpoint.read(path, map_location=device)
-    if ckpt["data_hash"] != data_hash:
-        raise ValueError(f"{path} was trained on data {ckpt['data_hash'][:12]}, not {data_hash[:12]}")
+    note = checkpoint.check_data(checkpoint.data_record(ckpt), ds, str(path))  # other data: ValueError
+    if note:
+        print(f"{path}: {note}", file=sys.stderr)
     if ckpt["model_config"] != model_config:
         raise ValueError(f"{path} has another model config; use a fresh --out or the same options")
     parts["model"].load_state_dict(ckpt["model"], strict=True)
@@ -342,6 +344,7 @@ def _checkpoint(run: dict, parts: dict, epoch: int, step: int, val: dict, best: 
         "train_config": run["train_config"],
         "c99": run["c99"],
         "data_hash": run["data_hash"],
+        "data_identity": run["data_identity"],
         "standardization": run["standardization"],
         "val": val,
         "best": best,

@@ -254,3 +254,103 @@ def test_stale_temporaries_with_the_target_suffix_are_swept(tmp_path):
     write_bytes_atomic(target, b"GIF89a")
     assert not stale.exists()
     assert target.read_bytes() == b"GIF89a"
+
+
+# -- identity: the config hash (CPU-independent) beside the content hash (one file's bytes) ----------
+
+
+def regenerated_elsewhere(ds, seed: int = 0):
+    """``ds`` as another CPU computes it: the same config, the last bit of about half the stored floats of
+    every computed array moved (the sin/cos of two CPUs differ by 1 ulp), so the content hash differs."""
+    import dataclasses
+
+    rng = np.random.default_rng(seed)
+
+    def nudge(a):
+        up = rng.random(a.shape) < 0.5
+        return np.where(up, np.nextafter(a, np.inf), a)
+
+    return dataclasses.replace(
+        ds,
+        a12n=nudge(ds.a12n),
+        trajectory=nudge(ds.trajectory),
+        velocity=nudge(ds.velocity),
+        features=nudge(ds.features),
+        meta={k: v for k, v in ds.meta.items() if k != "content_hash"},
+    )
+
+
+def test_config_hash_is_the_generation_config_not_its_bits(tmp_path, small):
+    h = small.config_hash
+    assert small.meta["config_hash"] == h == D.config_hash(D.DatasetConfig(grid_size=41))
+    assert D.config_hash(D.DatasetConfig(grid_size=41, workers=3)) == h  # how it is computed, not what
+    for kw in (
+        dict(grid_size=42),
+        dict(seed=1),
+        dict(fractions=(0.7, 0.2, 0.1)),
+        dict(cutoff=71),
+        dict(n_frames=720),
+        dict(jump_ratio=4.0),
+        dict(solver="lm"),
+        dict(ood_band_deg=(90.0, 100.0)),
+    ):
+        assert D.config_hash(D.DatasetConfig(**{"grid_size": 41, **kw})) != h, kw
+    assert D.config_hash(D.DatasetConfig(grid_size=41), generator_version=2) != h
+    # the shipped checkpoints' default dataset (fixed in dataset.py): still today's default config
+    assert D.LEGACY_DEFAULT_CONFIG_HASH == D.config_hash(D.DatasetConfig())
+    # stored beside the content hash, and the same for data regenerated on another CPU
+    other = regenerated_elsewhere(small)
+    assert other.content_hash != small.content_hash
+    assert other.config_hash == h
+    back = D.load(other.save(tmp_path / "other.npz"))
+    meta = json.loads(zipfile.ZipFile(tmp_path / "other.npz").read("meta.json"))
+    assert meta["config_hash"] == h and meta["content_hash"] == other.content_hash
+    assert meta["generator_version"] == D.GENERATOR_VERSION
+    assert back.config_hash == h and back.content_hash == other.content_hash
+    assert f"config {h[:16]}" in back.summary()
+
+
+def test_files_before_the_config_hash_load_and_an_edited_one_is_refused(tmp_path, small):
+    good = small.save(tmp_path / "good.npz")
+
+    def strip(m):
+        del m["config_hash"], m["generator_version"]
+
+    _rewrite(good, tmp_path / "old.npz", meta_edit=strip)
+    old = D.load(tmp_path / "old.npz")
+    assert old.generator_version == 1 and old.config_hash == small.config_hash
+    _rewrite(good, tmp_path / "edited.npz", meta_edit=lambda m: m.update(config_hash="0" * 64))
+    with pytest.raises(ValueError, match="config-hash"):
+        D.load(tmp_path / "edited.npz")
+
+
+def test_fingerprint_agrees_across_cpus_and_not_across_configs(small):
+    fp = D.fingerprint(small)
+    assert json.loads(json.dumps(fp)) == fp  # plain JSON (a checkpoint stores it)
+    worst, where, count = D.compare_values(fp, D.fingerprint(regenerated_elsewhere(small)))
+    assert worst <= 1.0, where
+    assert count > 100
+    assert D.compare_values(fp, fp)[0] == 0.0
+    moved = small.subset(slice(None))
+    moved.trajectory = small.trajectory * (1 + 1e-9)  # far below any real change of data, far above round-off
+    assert D.compare_values(fp, D.fingerprint(moved))[0] > 1.0
+    for kw in (dict(seed=1), dict(cutoff=71)):
+        assert D.compare_values(fp, D.fingerprint(D.generate(grid_size=41, **kw)))[0] > 1e3, kw
+    assert D.compare_values({"a": [1.0, 2.0]}, {"a": [1.0]})[0] == float("inf")
+    assert D.compare_values({"a": 1.0}, {"b": 1.0})[0] == float("inf")
+    assert D.compare_values({"a": 1.0}, {"a": float("nan")})[0] == float("inf")
+
+
+def test_archives_are_compressed_and_stored_files_still_load(tmp_path, small):
+    path = small.save(tmp_path / "d.npz")
+    with zipfile.ZipFile(path) as zf:
+        infos = zf.infolist()
+    assert {i.compress_type for i in infos} == {zipfile.ZIP_DEFLATED}
+    assert sum(i.compress_size for i in infos) < 0.9 * sum(i.file_size for i in infos)
+    # a file written before the fix (members stored uncompressed) reads the same
+    stored = tmp_path / "stored.npz"
+    with zipfile.ZipFile(path) as zin, zipfile.ZipFile(stored, "w", compression=zipfile.ZIP_STORED) as zout:
+        for item in zin.infolist():
+            zout.writestr(zipfile.ZipInfo(item.filename, date_time=item.date_time), zin.read(item.filename))
+    assert {i.compress_type for i in zipfile.ZipFile(stored).infolist()} == {zipfile.ZIP_STORED}
+    assert D.load(stored).content_hash == small.content_hash

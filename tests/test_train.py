@@ -241,3 +241,104 @@ def test_shipped_card_metrics_reproduce():
     assert abs(other["param_mae"] - rec["param_mae"]) > band["param_mae"]
     nudged = summary(model.predict(test.features * (1 + 1e-4)), test, with_kin=False)
     assert abs(nudged["param_mae"] - rec["param_mae"]) > band["param_mae"]
+
+
+# -- the data a checkpoint was trained on: config hash + values, not the bits of one CPU ---------------
+
+
+def _regenerated_elsewhere(ds):
+    from test_dataset import regenerated_elsewhere
+
+    return regenerated_elsewhere(ds)
+
+
+def test_checkpoint_loads_on_data_regenerated_on_another_cpu(ds, tmp_path, capsys):
+    """Content hash differs (last bits of the stored arrays moved, hash recomputed), config and values
+    agree: evaluation and resume go on, with one line saying so."""
+    from ocon_env import dataset as D
+    from ocon_net import evaluate
+
+    train(run_cfg(tmp_path / "run", epochs=1), ds)
+    ckpt = C.read(tmp_path / "run" / "best.pt")
+    assert ckpt["data_identity"]["content_hash"] == ckpt["data_hash"] == ds.content_hash
+    assert ckpt["data_identity"]["config_hash"] == ds.config_hash
+    other = _regenerated_elsewhere(ds)
+    assert other.content_hash != ds.content_hash and other.config_hash == ds.config_hash
+    note = C.check_data(C.data_record(ckpt), other)
+    assert "regenerated on another CPU" in note and "\n" not in note
+    assert C.check_data(C.data_record(ckpt), ds) is None  # the very data: silent
+    path = D.save(other, tmp_path / "elsewhere.npz")
+    capsys.readouterr()
+    res = evaluate.run(tmp_path / "run" / "best.pt", ("val",), data=str(path), references=False, speed=False)
+    assert res["data_hash"] == other.content_hash and "regenerated on another CPU" in res["data_note"]
+    noted = [line for line in evaluate.report(res).splitlines() if "another CPU" in line]
+    assert noted == [f"note: {res['data_note']}"]
+    assert np.isfinite(res["splits"]["val"][next(iter(res["splits"]["val"]))]["param_mae"])
+    train(run_cfg(tmp_path / "run", epochs=2, resume=True), other)  # resume too
+    assert "regenerated on another CPU" in capsys.readouterr().err
+    # exported: the card and the slim .pt keep the identity
+    export(tmp_path / "run" / "best.pt", "tiny", directory=tmp_path / "pretrained")
+    model = load_pretrained("tiny", directory=tmp_path / "pretrained")
+    assert model.card["data_config_hash"] == ds.config_hash
+    assert "regenerated on another CPU" in C.check_data(model.data_record, other)
+
+
+def test_checkpoint_from_another_dataset_config_is_refused(ds, tmp_path):
+    from ocon_env.dataset import generate
+    from ocon_net import evaluate
+
+    train(run_cfg(tmp_path / "run", epochs=1), ds)
+    path = generate(grid_size=31).save(tmp_path / "other.npz")
+    with pytest.raises(ValueError, match="trained on another dataset") as err:
+        evaluate.run(tmp_path / "run" / "best.pt", ("val",), data=str(path), references=False, speed=False)
+    message = str(err.value)
+    assert "\n" not in message and "grid_size 30 != 31" in message and "--data FILE" in message
+    # the same config, values moved beyond round-off (a generator change nobody versioned): refused too
+    ckpt = C.read(tmp_path / "run" / "best.pt")
+    moved = _regenerated_elsewhere(ds)
+    moved.trajectory = moved.trajectory * (1 + 1e-9)
+    with pytest.raises(ValueError, match="differ beyond round-off"):
+        C.check_data(C.data_record(ckpt), moved)
+
+
+def test_checkpoints_before_the_config_hash(ds, tmp_path):
+    """A checkpoint that records only the content hash (the shipped ones): trained on the default dataset
+    (train config ``data: ""``), it is the default config's at generator version 1 and its c99 and
+    standardization statistics must agree; trained on a file, only that very file is its data."""
+    from ocon_env import dataset as D
+
+    train(run_cfg(tmp_path / "run", epochs=1), ds)
+    ckpt = C.read(tmp_path / "run" / "best.pt")
+    old = {k: v for k, v in ckpt.items() if k != "data_identity"}
+    other = _regenerated_elsewhere(ds)
+    assert C.check_data(C.data_record(old), ds) is None  # the same bytes
+    # trained on data "" = the default dataset, which this small one is not
+    with pytest.raises(ValueError, match="trained on the default dataset"):
+        C.check_data(C.data_record(old), other)
+    # trained on a file: no config recorded, only the identical file
+    on_file = dict(old, train_config=dict(old["train_config"], data="some.npz"))
+    with pytest.raises(ValueError, match="records no dataset config"):
+        C.check_data(C.data_record(on_file), other)
+    # the rule for the default dataset, on this small one: a legacy record whose config is ds's
+    record = dict(C.data_record(old), config_hash=ds.config_hash)
+    assert "regenerated on another CPU" in C.check_data(record, other)
+    bad = dict(record, values=dict(record["values"], c99=ds.c99 * (1 + 1e-9)))
+    with pytest.raises(ValueError, match="differ beyond round-off"):
+        C.check_data(bad, other)
+    assert D.LEGACY_DEFAULT_CONFIG_HASH == D.config_hash(D.DatasetConfig())
+
+
+def test_shipped_checkpoints_accept_the_default_dataset_of_this_cpu():
+    """The shipped cards record data 396ba4ae2f8b (an Intel Xeon's generation) and c99 = 41.0189...; the
+    default dataset generated here is accepted whatever its content hash, and nothing else is."""
+    from ocon_env import dataset as D
+
+    default = D.default()
+    for name in ("oconnet-compact", "mlp-reference"):
+        model = load_pretrained(name)
+        record = model.data_record
+        assert record["config_hash"] == D.LEGACY_DEFAULT_CONFIG_HASH
+        note = C.check_data(record, default, name)
+        assert note is None or "regenerated on another CPU" in note
+    with pytest.raises(ValueError, match="another dataset"):
+        C.check_data(load_pretrained().data_record, D.generate(grid_size=30))
