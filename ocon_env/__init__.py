@@ -1,8 +1,7 @@
 """Exact Bennett 4R kinematics, the O-ConNet dataset pipeline, metrics and the Bennett-v0 environment."""
 
-from ._version import __version__  # noqa: E402
-
 from . import dataset, features, kinematics, metrics, scoring  # noqa: E402  (numpy only: cheap)
+from ._version import __version__  # noqa: E402
 
 try:  # the environment needs gymnasium; training and kinematics must import without it (GPU boxes)
     from gymnasium.envs.registration import register, registry
