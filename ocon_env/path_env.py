@@ -450,9 +450,7 @@ class BennettPathEnv(gym.Env):
             if self.frame == "base":
                 d = P.Design.from_vector(x)
                 base = d.replace(scale=1.0, rotation=np.eye(3), translation=np.zeros(3))
-                from . import kinematics as K
-
-                clean_b = K.coupler_positions(theta, d.a12, d.alpha12, d.point)
+                clean_b = d.base_trace(theta)
                 wp = clean_b + (wp - clean) @ d.rotation / d.scale  # the same noise, in base units
                 clean, x = clean_b, base.to_vector()
             return dict(wp=wp, clean=clean if self.noise_std > 0 else None, theta=theta, x=x)

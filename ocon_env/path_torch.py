@@ -2,16 +2,16 @@
 
 ``trace(theta1, x)`` takes the flat design vectors of :mod:`ocon_env.path`
 (x = [a12, alpha12, log s, q (3), rotation vector (3), t (3)]) and gives gradients for all twelve
-numbers and theta1, on any device, in the dtype of ``x``. The shape kinematics is
-:func:`ocon_env.kinematics_torch.coupler_at`; alpha23 = asin((a23/a12) sin alpha12) has an
-infinite derivative on the Gate-1 boundary, so callers that optimize keep inside it (``clamp_ratio``).
+numbers and theta1, on any device, in the dtype of ``x``. The shape kinematics is the torch twin of the
+path kernel (``torch_twist``, ``torch_coupler`` of :mod:`ocon_env.mechanisms.bennett_path`); the twist
+has an infinite derivative on the Gate-1 boundary, so callers that optimize keep inside it (``clamp_ratio``).
 """
 
 from __future__ import annotations
 
 import torch
 
-from .kinematics_torch import coupler_at
+from .path.kernel import KERNEL
 
 _SMALL = 0.1  # |r| below which the Rodrigues coefficients use their series (no cancellation)
 
@@ -38,28 +38,20 @@ def trace(theta1: torch.Tensor, x: torch.Tensor, clamp_ratio: float | None = Non
     """World positions (..., 3) at theta1 (...) of designs x (..., 12) (both broadcast).
 
     Args:
-        clamp_ratio: clamp the Bennett ratio to [-c, c]; None requires every design to pass Gate 1.
+        clamp_ratio: clamp the shape's Gate-1 ratio to [-c, c]; None requires every design to pass Gate 1.
 
     Raises:
         ValueError: a wrong last dimension, a12 outside (0, 1), or (without ``clamp_ratio``) Gate 1.
     """
     if x.shape[-1:] != (12,):
         raise ValueError(f"x must have shape (..., 12), got {tuple(x.shape)}")
-    a12, alpha12, log_s = x[..., 0], x[..., 1], x[..., 2]
-    if bool(((a12 <= 0) | (a12 >= 1)).any()):
-        raise ValueError("a12 must lie in the open interval (0, 1) (a12 + a23 = 1)")
-    ratio = (1.0 - a12) / a12 * torch.sin(alpha12)
-    if clamp_ratio is None:
-        if bool((ratio.abs() > 1).any()):
-            raise ValueError(f"{int((ratio.abs() > 1).sum())} design(s) fail Gate 1")
-        twist23 = torch.asin(ratio)
-    else:
-        twist23 = torch.asin(ratio.clamp(-clamp_ratio, clamp_ratio))
+    log_s = x[..., 2]
+    twist = KERNEL.torch_twist(x[..., 0], x[..., 1], clamp_ratio)  # validates the shapes (a12 range, Gate 1)
     theta1 = torch.as_tensor(theta1, dtype=x.dtype, device=x.device)
     shape = torch.broadcast_shapes(theta1.shape, x.shape[:-1])
     theta1 = theta1.expand(shape)
     xb = x.expand(shape + (12,))
     q = xb[..., 3:6]
-    p = coupler_at(theta1, xb[..., 0], xb[..., 1], twist23.expand(shape), q)
+    p = KERNEL.torch_coupler(theta1, xb[..., 0], xb[..., 1], twist.expand(shape), q)
     rot = rotation_matrix(xb[..., 6:9])
     return torch.exp(log_s).expand(shape)[..., None] * (rot @ p[..., None])[..., 0] + xb[..., 9:12]

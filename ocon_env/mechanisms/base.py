@@ -115,6 +115,10 @@ class Mechanism(ABC):
     input_joint: int = 0  # the driven joint (0-based): joint_angles(x, t)[..., input_joint] == t
     coupler_link: int  # the link whose frame carries the traced point (frame index, 1..n-1)
     protocol_point: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the paper's tracked point, in that frame
+    # Optional: a kernel for a fast path scorer, the family's coupler curve in closed form with its theta and
+    # shape derivatives and scalar twins (Bennett's: ocon_env.mechanisms.bennett_path, whose docstring lists
+    # what a kernel supplies). None: path synthesis traces the family through its link frames (trace).
+    path_kernel = None
 
     # -- what a family supplies --------------------------------------------------------------------
 

@@ -361,5 +361,40 @@ class BennettMechanism(Mechanism):
         q = bennett_torch._as_tensor("point", point, like=a12)
         return bennett_torch.coupler_at(theta, a12, alpha12, twist23, q)
 
+    # -- path synthesis: the kernel of the fast path scorer and the closed forms a placed design reads ----
+
+    @property
+    def path_kernel(self):
+        """Bennett's path kernel, :mod:`ocon_env.mechanisms.bennett_path` (see :attr:`Mechanism.path_kernel`)."""
+        from . import bennett_path  # the scorer's kernel, loaded when a path scorer first asks for it
+
+        return bennett_path
+
+    def coupler_trace(self, x, theta, point=None) -> np.ndarray:
+        """Position (..., 3) in frame 0 of a point fixed in the coupler frame, in closed form: the numbers
+        of :func:`coupler_positions` (theta broadcasts against ``x[..., 0]``; point None: joint 3)."""
+        x = self.check_shape(x)
+        return coupler_positions(theta, x[..., 0], x[..., 1], point)
+
+    def coupler_velocity(self, x, theta, point=None) -> np.ndarray:
+        """d position / d theta (..., 3) of :meth:`coupler_trace`'s point, in closed form (:func:`velocity`)."""
+        x = self.check_shape(x)
+        return velocity(theta, x[..., 0], x[..., 1], point)
+
+    def joint_positions(self, x, theta) -> np.ndarray:
+        """Positions (..., 4, 3) in frame 0 of joints 1-4 at input angle theta, in closed form: J1 at the
+        origin, J2 = a12 (cos theta, sin theta, 0), J3 the coupler frame's origin, J4 = (-a23, 0, 0)
+        (J1 and J4 on the ground link)."""
+        x = self.check_shape(x)
+        theta = as_finite("theta", theta)
+        a12, alpha12 = x[..., 0], x[..., 1]
+        j3 = coupler_positions(theta, a12, alpha12)
+        c, s = np.cos(theta), np.sin(theta)
+        out = np.zeros(j3.shape[:-1] + (4, 3))
+        out[..., 1, :] = a12[..., None] * np.stack([c, s, np.zeros_like(c)], -1)
+        out[..., 2, :] = j3
+        out[..., 3, 0] = -(1.0 - a12)
+        return out
+
 
 BENNETT = BennettMechanism()

@@ -10,13 +10,17 @@ is x = [a12, alpha12, log s, q0, q1, q2, r0, r1, r2, t0, t1, t2] with r the rota
 The modules, each importing only those listed before it:
 
     constants   public constants (INFEASIBLE_FIT, N_SAMPLES, NEWTON_STEPS, TIMINGS, FRAMES)
+    kernel      the family, read through the Mechanism interface: MECHANISM (the Bennett member) and
+                KERNEL, its path kernel (ocon_env.mechanisms.bennett_path), where every formula of the
+                linkage lives (curve constants, curve points, their theta and shape derivatives, the
+                scalar twins, the graded Gate-1 excess, the symmetry group on poses)
     rotations   rotation vectors and matrices, batched and scalar
     design      Design, as_vectors, equivalent_designs, feasibility
     canonical   Canonical, canonicalize
-    curve       the base-frame curve in closed form (the per-design constants, the curve points)
+    curve       the base-frame curve (the kernel's closed form under the scorer's names; base_positions)
     samples     the dense search on a grid of theta1 (and the ordered-timing dynamic program)
     nearest     the nearest point: the dense start, then Newton on theta1 (free, ordered, timed)
-    jacobian    the analytic Jacobian of the residuals
+    jacobian    the analytic Jacobian of the residuals (the kernel's columns, taken into the world)
     scalar      the scorer of one design in scalar arithmetic
     scorer      fit, fit_one, PathFit, waypoint_radius (batched, or design by design in scalar)
 

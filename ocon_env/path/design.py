@@ -1,10 +1,13 @@
 """The design (DESIGN.md sections 8 and 10): a Bennett coupler point placed in the world, and its feasibility.
 
-A :class:`Design` is 12 numbers: the shape (a12 in (0, 1), alpha12; a12 + a23 = 1 as in
-:mod:`ocon_env.kinematics`), a scale s > 0, a point q fixed in the coupler frame (link 23, the frame
-of T1 T2, origin at joint 3, normalized units) and the base pose (R in SO(3), t). Its traced point is
+A :class:`Design` is 12 numbers: the shape (a12 in (0, 1), alpha12; a12 + a23 = 1, the mechanism's
+normalization), a scale s > 0, a point q fixed in the coupler frame (link 23, the frame of T1 T2,
+origin at joint 3, normalized units) and the base pose (R in SO(3), t). Its traced point is
 
-    w(theta1) = s R p(theta1; a12, alpha12, q) + t,    p = kinematics.coupler_positions(...).
+    w(theta1) = s R p(theta1; a12, alpha12, q) + t,    p = MECHANISM.coupler_trace(...)
+
+with every formula of the linkage read from the Bennett member (:mod:`.kernel`: the mechanism's
+feasibility, D-H table and closed forms, and its path kernel).
 
 Flat form (what optimizers and :func:`ocon_env.path.fit` take), ``x`` of shape (..., 12)::
 
@@ -24,14 +27,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import kinematics as K
 from .._checks import as_finite, last_dim
+from .kernel import KERNEL, MECHANISM
 from .rotations import _check_rotation, _rotation_one, rotation_matrix, rotation_vector
 
 SCHEMA = "ocon.design"
 SCHEMA_VERSION = 1
-_OUT_OF_DOMAIN = 1e6  # excess of a design with a12 outside (0, 1), plus its distance to the interval
-_EXCESS_CAP = 1e6  # |Bennett ratio| - 1 grows like 1 / a12: capped so the penalty stays finite
+_OUT_OF_DOMAIN = KERNEL.OUT_OF_DOMAIN  # excess of a design with a12 outside (0, 1), plus its distance to the interval
+_EXCESS_CAP = KERNEL.EXCESS_CAP  # the cap of a Gate-1 excess, so the penalty stays finite
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -69,7 +72,7 @@ class Design:
         alpha12 = float(_scalar("alpha12", self.alpha12))
         if not 0.0 < a12 < 1.0:
             raise ValueError(f"a12 must lie in the open interval (0, 1) (a12 + a23 = 1), got {a12}")
-        if not bool(K.alpha23(a12, alpha12)[1]):
+        if not bool(MECHANISM.feasible(np.array([a12, alpha12]))):
             raise ValueError(
                 f"a12={a12}, alpha12={alpha12} fails Gate 1: |(a23/a12) sin alpha12| > 1 (no real alpha23)"
             )
@@ -94,33 +97,44 @@ class Design:
 
     # -- kinematics --------------------------------------------------------------------------------
 
+    def _shape(self) -> np.ndarray:
+        """The mechanism's shape vector (a12, alpha12)."""
+        return np.array([self.a12, self.alpha12])
+
+    def _dh(self) -> np.ndarray:
+        """The mechanism's D-H rows (4, 3) [a, alpha, d] of links 12, 23, 34, 41, normalized units (read-only;
+        computed once per design)."""
+        rows = self.__dict__.get("_dh_rows")
+        if rows is None:
+            rows = MECHANISM.dh(self._shape())
+            rows.setflags(write=False)
+            object.__setattr__(self, "_dh_rows", rows)
+        return rows
+
     @property
     def a23(self) -> float:
-        return 1.0 - self.a12
+        return float(self._dh()[1, 0])
 
     @property
     def alpha23(self) -> float:
-        return float(K.alpha23(self.a12, self.alpha12)[0])
+        return float(self._dh()[1, 1])
+
+    def base_trace(self, theta1) -> np.ndarray:
+        """Positions (..., 3) of the traced point in the base frame (normalized units, no pose) at theta1."""
+        return MECHANISM.coupler_trace(self._shape(), theta1, self.point)
 
     def trace(self, theta1) -> np.ndarray:
         """World positions (..., 3) of the traced point at driving angle(s) theta1 of any shape."""
-        p = K.coupler_positions(theta1, self.a12, self.alpha12, self.point)
-        return self.scale * p @ self.rotation.T + self.translation
+        return self.scale * self.base_trace(theta1) @ self.rotation.T + self.translation
 
     def velocity(self, theta1) -> np.ndarray:
-        """Exact dw/dtheta1 (..., 3) in the world, from :func:`ocon_env.kinematics.velocity`."""
-        v = K.velocity(theta1, self.a12, self.alpha12, self.point)
+        """Exact dw/dtheta1 (..., 3) in the world, from the mechanism's closed form (``coupler_velocity``)."""
+        v = MECHANISM.coupler_velocity(self._shape(), theta1, self.point)
         return self.scale * v @ self.rotation.T
 
     def joints(self, theta1) -> np.ndarray:
         """World positions (..., 4, 3) of joints 1-4 (joints 1 and 4 are on the ground link)."""
-        theta1 = as_finite("theta1", theta1)
-        c, s = np.cos(theta1), np.sin(theta1)
-        j1 = np.zeros(theta1.shape + (3,))
-        j2 = self.a12 * np.stack([c, s, np.zeros_like(c)], -1)
-        j3 = K.coupler_positions(theta1, self.a12, self.alpha12)
-        j4 = np.broadcast_to([-self.a23, 0.0, 0.0], j1.shape)
-        p = np.stack([j1, j2, j3, j4], -2)
+        p = MECHANISM.joint_positions(self._shape(), as_finite("theta1", theta1))
         return self.scale * p @ self.rotation.T + self.translation
 
     # -- conversions -------------------------------------------------------------------------------
@@ -194,64 +208,44 @@ class Design:
     def reversed(self) -> Design:
         """The same mechanism with its loop labels reversed, J1..J4 -> J4..J1: the identical coupler curve.
 
-        Derivation (D-H frames F0 = base at J1, F1 at J2, F2 = T1 T2 the coupler frame at J3, F3 at J4;
-        x_i along the common normal into joint i + 1, z_i its axis; d = 0, so each joint is one point).
-        Relabelled, the ground link is still link 41 and the coupler still link 23, with the same
-        (a, alpha) per link, so the shape (a12, alpha12) and alpha23 stay. Keeping every axis
-        direction and reversing every common normal keeps each twist (the angle from z_i+1 back to
-        z_i about -x is alpha again). The new base frame sits at J4 = (-a23, 0, 0) with x' = -x0 and
-        z' = the J4 axis = (0, sin alpha23, cos alpha23) in F0 (F3 = T4^-1, rotation Rx(-alpha41) Rz(-theta4)),
-        so with c, s = cos, sin alpha23 its axes in F0 are the columns of
-
-            M = [[-1, 0, 0], [0, -c, s], [0, s, c]]       (a half turn: M^2 = I, det M = 1)
-
-        and the new pose is R' = R M, t' = t + s R (-a23, 0, 0). The new coupler frame sits at J2, which
-        is (-a23, 0, 0) in F2, with x' = -x2 and z' = the J2 axis = (0, sin alpha23, cos alpha23) in F2:
-        the same M, so the point becomes q' = M^T (q + (a23, 0, 0)) =
-        (-(q0 + a23), -c q1 + s q2, s q1 + c q2). The new driving angle is the old joint-2 angle,
-        theta1' = theta2(theta1) (at J4 the angle from -x0 to -x3 about z3 is -theta4 = theta2), on the
-        same branch tan(theta1'/2) tan(theta2'/2) = K. An involution: ``d.reversed().reversed() == d``
-        to round-off.
+        The element "reversed" of ``MECHANISM.symmetries``: the shape stays, the base frame moves to J4
+        and the coupler point is re-expressed in the frame at J2 (derivation: the kernel's
+        ``reversed_pose``); the new driving angle is the old joint-2 angle. An involution:
+        ``d.reversed().reversed() == d`` to round-off.
         """
-        b = self.alpha23
-        c, s = math.cos(b), math.sin(b)
-        m = np.array([[-1.0, 0.0, 0.0], [0.0, -c, s], [0.0, s, c]])
-        q = self.point + np.array([self.a23, 0.0, 0.0])
-        return Design(
-            self.a12,
-            self.alpha12,
-            self.scale,
-            m.T @ q,
-            self.rotation @ m,
-            self.translation + self.scale * self.rotation @ np.array([-self.a23, 0.0, 0.0]),
-        )
+        return self._image("reversed")
 
     def axes_flipped(self) -> Design:
         """The same mechanism with all four joint axes reversed: the identical coupler curve.
 
-        Flipping z_i at every joint (x_i kept) turns every frame by Rx(pi): each twist is the angle
-        between two flipped axes, so it stays, and every joint angle changes sign (Rx(pi) Rz(theta)
-        Rx(pi)^-1 = Rz(-theta)), still on the branch tan(theta1/2) tan(theta2/2) = K. So R' = R Rx(pi),
-        q' = (q0, -q1, -q2), t' = t, theta1' = -theta1. Flipping only some axes shifts the twists of
-        the links between a flipped and an unflipped axis by pi: keeping alpha34 = alpha12 and
-        alpha41 = alpha23 then shifts both alpha12 and alpha23 by pi, which puts alpha23 on the other
-        branch of arcsin (sin(alpha23 + pi) = sin(-alpha23)); a :class:`Design` takes the principal
-        branch, so those mechanisms are not designs of this family and this is the only flip in it.
+        The element "axes_flipped" of ``MECHANISM.symmetries``: every frame turned by Rx(pi), so
+        R' = R Rx(pi), q' = (q0, -q1, -q2), t' = t, theta1' = -theta1 (derivation, and why no other
+        flip keeps the family: the kernel's ``axes_flipped_pose``).
         """
-        return Design(
-            self.a12,
-            self.alpha12,
-            self.scale,
-            self.point * np.array([1.0, -1.0, -1.0]),
-            self.rotation * np.array([1.0, -1.0, -1.0]),  # R Rx(pi): the last two columns negated
-            self.translation,
-        )
+        return self._image("axes_flipped")
+
+    def _image(self, name: str, done: dict | None = None) -> Design:
+        """The design under the symmetry element ``name`` (names of ``MECHANISM.symmetries``; "a+b": a, then
+        b); ``done`` holds the images already made, by name, and receives the new ones. The kernel's maps
+        keep the shape, so its D-H rows are read once."""
+        done = {} if done is None else done
+        d, dh, key = self, self._dh(), ""
+        for step in name.split("+"):
+            if step == "identity":
+                continue
+            key = f"{key}+{step}" if key else step
+            if key not in done:
+                point, rotation, translation = KERNEL.SYMMETRY_POSES[step](
+                    dh, d.scale, d.point, d.rotation, d.translation
+                )
+                done[key] = Design(d.a12, d.alpha12, d.scale, point, rotation, translation)
+                object.__setattr__(done[key], "_dh_rows", dh)  # the same shape
+            d = done[key]
+        return d
 
     def dh_table(self) -> list[list[float]]:
-        """[a, alpha, d] of links 12, 23, 34, 41 in world units (d = 0)."""
-        a23, b = self.a23 * self.scale, self.alpha23
-        a12 = self.a12 * self.scale
-        return [[a12, self.alpha12, 0.0], [a23, b, 0.0], [a12, self.alpha12, 0.0], [a23, b, 0.0]]
+        """[a, alpha, d] of links 12, 23, 34, 41 in world units (d = 0): the mechanism's D-H table times the scale."""
+        return (self._dh() * np.array([self.scale, 1.0, 1.0])).tolist()
 
     def to_dict(self, **extra) -> dict:
         """A JSON-ready dict (schema ``ocon.design`` v1); ``extra`` (e.g. task, fit) is stored alongside."""
@@ -340,47 +334,34 @@ def equivalent_designs(design: Design) -> list[Design]:
     """The orbit of a design under the parametrization's symmetry group: every design with the
     identical coupler curve that differs only in labels and axis directions.
 
-    Returns ``[design, design.reversed(), design.axes_flipped(), design.reversed().axes_flipped()]``:
-    the group is {identity, reversal of the loop labels, flip of all four joint axes, both} (a Klein
-    four-group: each element is its own inverse and the two commute). Phases map as theta1' =
-    theta2(theta1), -theta1 and -theta2(theta1). alpha12 + 2 pi k is the same design up to the value
-    stored and is not listed. Use it to compare parameters modulo the symmetry, or for a min over
-    the group in a loss. Tested: every pair traces the same curve to 1e-12.
+    One design per element of ``MECHANISM.symmetries``, in its order:
+    ``[design, design.reversed(), design.axes_flipped(), design.reversed().axes_flipped()]``: the group is
+    {identity, reversal of the loop labels, flip of all four joint axes, both} (a Klein four-group: each
+    element is its own inverse and the two commute). Phases map as theta1' = theta2(theta1), -theta1
+    and -theta2(theta1). alpha12 + 2 pi k is the same design up to the value stored and is not listed.
+    Use it to compare parameters modulo the symmetry, or for a min over the group in a loss. Tested:
+    every pair traces the same curve to 1e-12.
     """
-    rev = design.reversed()
-    return [design, rev, design.axes_flipped(), rev.axes_flipped()]
+    done: dict = {}
+    return [design._image(sym.name, done) for sym in MECHANISM.symmetries(design._shape())]
 
 
 def feasibility(x) -> tuple[np.ndarray, np.ndarray]:
     """(feasible, excess) of flat designs (..., 12); excess >= 0 is 0 exactly on feasible designs.
 
     excess = min(|(a23/a12) sin alpha12| - 1, 1e6) where 0 < a12 < 1 (Gate 1), and
-    1e6 + the distance of a12 to [0, 1] otherwise, so the penalty ``INFEASIBLE_FIT + excess`` of
-    :func:`ocon_env.path.fit` is finite and decreases toward the feasible set along a12 and alpha12.
+    1e6 + the distance of a12 to [0, 1] otherwise (the kernel's ``excess``), so the penalty
+    ``INFEASIBLE_FIT + excess`` of :func:`ocon_env.path.fit` is finite and decreases toward the feasible
+    set along a12 and alpha12.
     """
     x = np.asarray(x, dtype=np.float64)
-    a12, alpha12 = x[..., 0], x[..., 1]
-    inside = (a12 > 0.0) & (a12 < 1.0)
-    safe = np.where(inside, a12, 0.5)
-    ratio = np.abs((1.0 - safe) / safe * np.sin(alpha12))
-    excess = np.where(
-        inside, np.minimum(np.maximum(ratio - 1.0, 0.0), _EXCESS_CAP), _OUT_OF_DOMAIN + np.abs(a12 - np.clip(a12, 0, 1))
-    )
+    excess = KERNEL.excess(x[..., 0], x[..., 1])
     return excess == 0.0, excess
 
 
 def _all_feasible(x: np.ndarray) -> bool:
-    """Whether every flat design (B, 12) is feasible (:func:`feasibility`'s excess is 0 exactly when
-    0 < a12 < 1 and |(a23/a12) sin alpha12| <= 1), in a few calls."""
-    a12 = x[:, 0]
-    if not ((a12 > 0.0) & (a12 < 1.0)).all():
-        return False
-    return bool((np.abs((1.0 - a12) / a12 * np.sin(x[:, 1])) <= 1.0).all())
+    """Whether every flat design (B, 12) is feasible (:func:`feasibility`'s excess is 0), in a few calls."""
+    return KERNEL.all_feasible(x[:, 0], x[:, 1])
 
 
-def _penalty_one(a12: float, alpha12: float) -> float:
-    """:func:`feasibility`'s excess of one design (0.0 exactly when feasible)."""
-    if not 0.0 < a12 < 1.0:
-        return _OUT_OF_DOMAIN + abs(a12 - min(max(a12, 0.0), 1.0))
-    ratio = abs((1.0 - a12) / a12 * math.sin(alpha12))
-    return min(max(ratio - 1.0, 0.0), _EXCESS_CAP)
+_penalty_one = KERNEL.excess_one  # feasibility's excess of one design (a12, alpha12) as floats

@@ -8,91 +8,14 @@ in scalar arithmetic (:func:`_newton_one`, also the one-design scorer's Newton).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from .constants import _TINY, _TWO_PI
-from .curve import _N_CURVE, _curve, _Rows
+from .curve import _N_CURVE, _Rows
+from .kernel import KERNEL
 from .samples import _dense, _grid
 
-
-def _newton_sums(theta, c: _Rows, out=None):
-    """(r.p', p'.p' + r.p'', p'.p') at phases theta (M,), r = p - y, derivatives in theta1; ``c``: the
-    per-phase rows (_PHASE_ROWS) or constants that broadcast against theta.
-
-    In the rotating frame m = Rz^T p, z = Rz^T y, r = m - z, with m = k + M (cos theta2, sin theta2)
-    (:func:`_shape`), m_theta2 = (-f, ca e, sa e), J = Rz'(0), t1 = theta2', t2 = theta2'' and
-    w = ca r1 + sa r2: r.p' = r.Jm + t1 r.m_theta2,
-    r.p'' = r.JJm + 2 t1 r.J m_theta2 + t1^2 r.m_theta2theta2 + t2 r.m_theta2,
-    |p'|^2 = |m0, m1|^2 + 2 t1 (f m1 + ca e m0) + t1^2 (A^2 + u1^2) (e^2 + f^2 = A^2 + u1^2).
-    ``out``: rows (3, M) to hold the three (timed: summed in one call).
-    """
-    y0, y1, y2 = c.y0, c.y1, c.y2
-    half = 0.5 * theta
-    ch, sn = np.cos(half), np.sin(half)
-    chh = ch * ch
-    shh = sn * sn
-    sc = sn * ch
-    c1 = chh - shh
-    s1 = 2.0 * sc
-    dsh2 = c.d2 * shh
-    inv = dsh2 + chh  # >= cos^2(theta / 2) > 0 (see _curve)
-    np.reciprocal(inv, out=inv)
-    c2 = dsh2 - chh
-    c2 *= inv
-    t1 = c.d * inv  # -theta2'
-    s2 = t1 * s1
-    np.negative(t1, out=t1)
-    t2 = c.omd2 * sc
-    t2 *= inv
-    t2 *= t1  # theta2'' = d (d^2 - 1) sh ch / g^2
-    e = c.big_a * c2
-    e -= c.u1 * s2
-    f = c.big_a * s2
-    f += c.u1 * c2
-    m0 = e + c.a12
-    m1 = c.ca * f
-    m1 += c.k1
-    r2 = c.sa * f
-    r2 += c.k2
-    r2 -= y2
-    r0 = c1 * y0
-    r0 += s1 * y1
-    np.subtract(m0, r0, out=r0)
-    r1 = c1 * y1
-    r1 -= s1 * y0
-    np.subtract(m1, r1, out=r1)
-    w = c.ca * r1
-    w += c.sa * r2
-    cae = c.ca * e
-    b_ = e * w
-    b_ -= f * r0  # r.m_theta2
-    grad = np.multiply(r1, m0, out=None if out is None else out[0])
-    grad -= r0 * m1
-    grad += t1 * b_
-    # r.p'' = -(r0 m0 + r1 m1) - 2 t1 (ca e r0 + f r1) - t1^2 (e r0 + f w) + t2 r.m_theta2
-    tt = t1 * t1
-    hess = np.multiply(t2, b_, out=None if out is None else out[1])
-    hess -= r0 * m0
-    hess -= r1 * m1
-    x = cae * r0
-    x += f * r1
-    x *= 2.0 * t1
-    hess -= x
-    x = e * r0
-    x += f * w
-    x *= tt
-    hess -= x
-    gn = np.multiply(m0, m0, out=None if out is None else out[2])
-    gn += m1 * m1
-    x = f * m1
-    x += cae * m0
-    x *= 2.0 * t1
-    gn += x
-    gn += tt * c.nu2
-    hess += gn
-    return grad, hess, gn
+_newton_sums = KERNEL.newton_sums  # (r.p', p'.p' + r.p'', p'.p') at phases theta: the kernel's theta1 derivatives
 
 
 def _newton_step(grad, hess, gn):
@@ -191,7 +114,7 @@ def _newton(ph: _Rows, newton_steps: int, cell: float) -> np.ndarray:
 
 
 def _free_phases(shape: _Rows, ph: _Rows, y4, n_samples: int, newton_steps: int, ordered: bool):
-    """(theta (M,) in [0, 2 pi), the curve rows at theta (:func:`_curve`)) nearest each waypoint.
+    """(theta (M,) in [0, 2 pi), the curve rows at theta (the kernel's ``curve``)) nearest each waypoint.
 
     Dense samples (:func:`_dense`), the vertex of the interpolant through the best sample and its neighbours,
     then Newton (:func:`_newton`). The sample wins where it is nearer.
@@ -202,7 +125,7 @@ def _free_phases(shape: _Rows, ph: _Rows, y4, n_samples: int, newton_steps: int,
     np.multiply(off, cell, out=ph.start)
     ph.start += grid.theta[k]
     theta = _newton(ph, newton_steps, cell)
-    pts = _curve(theta, ph)
+    pts = KERNEL.curve(theta, ph)
     r = pts[:3] - ph.rows[_N_CURVE : _N_CURVE + 3]
     r *= r
     dist = r.sum(axis=0)
@@ -211,7 +134,7 @@ def _free_phases(shape: _Rows, ph: _Rows, y4, n_samples: int, newton_steps: int,
         idx = np.flatnonzero(cand)
         kc = k[idx]
         sub = ph.take(idx)
-        q = _curve(None, sub, trig=(grid.c1[kc], grid.s1[kc], grid.ch[kc], grid.sh[kc]))
+        q = KERNEL.curve(None, sub, trig=(grid.c1[kc], grid.s1[kc], grid.ch[kc], grid.sh[kc]))
         worse = dist[idx] > (q[0] - sub.y0) ** 2 + (q[1] - sub.y1) ** 2 + (q[2] - sub.y2) ** 2
         if worse.any():
             j = idx[worse]
@@ -232,7 +155,7 @@ def _timed_phases(shape: _Rows, ph: _Rows, y4, delta, n_samples, newton_steps):
     ch -= grid.sh * sd
     sh = grid.sh * cd
     sh += grid.ch * sd
-    dense = _curve(None, shape.broadcast(2), trig=(ch, sh))  # (12, B, N, G)
+    dense = KERNEL.curve(None, shape.broadcast(2), trig=(ch, sh))  # (12, B, N, G)
     d = (dense[0] - y4[..., 0:1]) ** 2
     d += (dense[1] - y4[..., 1:2]) ** 2
     d += (dense[2] - y4[..., 2:3]) ** 2
@@ -273,7 +196,7 @@ def _timed_phases(shape: _Rows, ph: _Rows, y4, delta, n_samples, newton_steps):
             break
     theta = phase.repeat(n)
     theta += dflat
-    pts = _curve(theta, ph)
+    pts = KERNEL.curve(theta, ph)
     r = pts[:3] - ph.rows[_N_CURVE : _N_CURVE + 3]
     r *= r
     worse = r.reshape(3, b, n).sum(axis=(0, 2)) > d0
@@ -292,39 +215,11 @@ def _newton_one(c, y0, y1, y2, start, cell, th, step, prev, pure, pure_last, tod
     """:func:`_newton` on one phase in scalar arithmetic (``c``: its constants, _SHAPE_ROWS[:_N_CURVE]),
     from the state (th, |last step|, |the one before|, pure, pure_last): up to ``todo`` more steps,
     the first ``must`` of them always, the others while :func:`_moving` holds. Returns theta."""
-    d2, d, omd2, big_a, u1, a12, ca, sa, k1, k2, nu2 = c
-    cos, sin = math.cos, math.sin
+    sums = KERNEL.newton_sums_one
     for i in range(todo):
         if i >= must and not _moving_one(step, prev, pure):
             break
-        # _newton_sums / _newton_update, one phase
-        half = 0.5 * th
-        ch, sn = cos(half), sin(half)
-        chh, shh, scs = ch * ch, sn * sn, sn * ch
-        c1, s1 = chh - shh, 2.0 * scs
-        dsh2 = d2 * shh
-        ginv = 1.0 / (dsh2 + chh)  # >= cos^2(theta / 2) > 0 (no double makes it 0): the floor is moot
-        c2 = (dsh2 - chh) * ginv
-        t1 = d * ginv
-        s2 = t1 * s1
-        t1 = -t1
-        t2 = omd2 * scs * ginv * t1
-        e = big_a * c2 - u1 * s2
-        f = big_a * s2 + u1 * c2
-        m0 = e + a12
-        m1 = ca * f + k1
-        r2 = sa * f + k2 - y2
-        r0 = m0 - (c1 * y0 + s1 * y1)
-        r1 = m1 - (c1 * y1 - s1 * y0)
-        wv = ca * r1 + sa * r2
-        cae = ca * e
-        bm = e * wv - f * r0
-        grad = r1 * m0 - r0 * m1 + t1 * bm
-        tt = t1 * t1
-        t12 = 2.0 * t1
-        hess = t2 * bm - r0 * m0 - r1 * m1 - (cae * r0 + f * r1) * t12 - (e * r0 + f * wv) * tt
-        gn = m0 * m0 + m1 * m1 + (f * m1 + cae * m0) * t12 + tt * nu2
-        hess += gn
+        grad, hess, gn = sums(c, th, y0, y1, y2)  # _newton_sums / _newton_update, one phase
         ok = hess > 1e-3 * gn
         hh = hess if ok else gn
         new = th - grad / (hh if hh > _TINY else _TINY) - start

@@ -14,6 +14,7 @@ import numpy as np
 
 from .constants import _TWO_PI, N_SAMPLES
 from .curve import _Rows
+from .kernel import KERNEL
 
 
 @dataclass(frozen=True)
@@ -38,45 +39,6 @@ def _grid(n: int) -> _Grid:
         ch, sh = np.cos(0.5 * th), np.sin(0.5 * th)
         _GRIDS[n] = _Grid(th, np.cos(th), np.sin(th), ch, sh, ch * ch, sh * sh)
     return _GRIDS[n]
-
-
-def _grid_features(grid: _Grid) -> tuple[np.ndarray, np.ndarray]:
-    """The design-independent factors of the 8 sample features of :func:`_dense`: [c1, s1] (2, G) and
-    h = [ch2, ch2 c1, ch2 s1, s1, s1 c1, s1 s1] (6, G); the features are [c1, s1, inv * h] with
-    inv = 1 / g, g = D^2 sin^2(theta1/2) + cos^2(theta1/2), b1 = inv ch2 and b2 = inv s1 (so
-    cos theta2 = 1 - 2 b1 and sin theta2 = D b2: trig-free, from the grid's tables)."""
-    if grid.theta.size not in _GRID_FEATURES:
-        cs = np.stack([grid.c1, grid.s1])
-        h = np.stack([grid.ch2, grid.ch2 * grid.c1, grid.ch2 * grid.s1, grid.s1, grid.s1 * grid.c1, grid.s1 * grid.s1])
-        _GRID_FEATURES[grid.theta.size] = (cs, h)
-    return _GRID_FEATURES[grid.theta.size]
-
-
-_GRID_FEATURES: dict = {}
-
-# The sample matrix of a design (:func:`_dense`) from its 12 coefficient numbers
-# v = [al0, al1, al2, al0 a12 | A, ca u1, sa u1, A a12, u1 D, ca A D, sa A D, u1 D a12]: entries
-# (v index, row, feature, factor), rows [y0, y1, y2, 1], features [c1, s1, 1 | inv h] (the 1 adds the
-# constant C = al0 a12 - al2 y2). One nonzero entry per (v, row), so the tables below are exact.
-_WEIGHTS = (
-    (0, 0, 0, -1.0), (0, 1, 1, -1.0), (1, 1, 0, -1.0), (1, 0, 1, 1.0), (2, 2, 2, -1.0), (3, 3, 2, 1.0),
-    (4, 0, 4, 2.0), (4, 1, 5, 2.0), (5, 1, 4, 2.0), (5, 0, 5, -2.0), (6, 2, 3, 2.0), (7, 3, 3, -2.0),
-    (8, 0, 7, 1.0), (8, 1, 8, 1.0), (9, 1, 7, -1.0), (9, 0, 8, 1.0), (10, 2, 6, -1.0), (11, 3, 6, -1.0),
-)  # fmt: skip
-_TABLES: dict = {}
-
-
-def _sample_tables(grid: _Grid) -> tuple[np.ndarray, np.ndarray]:
-    """(T_cs (4, 4 G), T_h (8, 4 G)): the design's 4 x G sample matrix is v[:4] @ T_cs + inv * (v[4:] @ T_h)."""
-    g = grid.theta.size
-    if g not in _TABLES:
-        cs, h = _grid_features(grid)
-        feats = np.concatenate([cs, np.ones((1, g)), h])
-        tab = np.zeros((12, 4, g))
-        for v, row, k, factor in _WEIGHTS:
-            tab[v, row] += factor * feats[k]
-        _TABLES[g] = (tab[:4].reshape(4, 4 * g), tab[4:].reshape(8, 4 * g))
-    return _TABLES[g]
 
 
 _GATHER: dict = {}
@@ -115,47 +77,22 @@ def _dense(shape: _Rows, y4: np.ndarray, ph: _Rows, n_samples: int, ordered: boo
     """Sample index k (M,), offset (cells) of the interpolated minimum, and the bound above which a
     Newton phase's squared distance is checked against its sample's (M,).
 
-    The curve point is m = alpha + beta b1 + gamma b2 in the rotating frame (cos theta2 = 1 - 2 b1,
-    sin theta2 = D b2 in m = k + M (cos theta2, sin theta2)), p = Rz(theta1) m, and
-    |p - y|^2 - |y|^2 - K0 = 2 (-y.p + a12 m0) = 2 (C + weights . features) with
-    -y.p + a12 m0 = (a12 - y0 c1 - y1 s1) m0 + (y0 s1 - y1 c1) m1 - y2 m2 and C = al0 a12 - al2 y2.
-    C and the weights are linear in [y, 1], so the G shifted distances of every waypoint are
-    [y, 1] @ (the design's 4 x G sample matrix), itself two 2-D products with exact tables
-    (:func:`_sample_tables`) in blocks of _CHUNK designs (blocks keep them small: a whole-batch product is
-    15x slower, as BLAS threads it on a busy machine); argmin (or the ordered dynamic program), then the
-    vertex of the interpolant through k - 2 .. k + 2 (:func:`_vertex`).
+    The kernel's sample matrix of each design (``sample_block``, in blocks of _CHUNK designs: blocks keep
+    the products small; a whole-batch product is 15x slower, as BLAS threads it on a busy machine) gives
+    the G shifted squared distances of every waypoint y as [y, 1] @ it: |p - y|^2 = 2 (that) + |y|^2 + K0.
+    Then the argmin (or the ordered dynamic program) and the vertex of the interpolant through
+    k - 2 .. k + 2 (:func:`_vertex`).
     """
     grid = _grid(n_samples)
-    t_cs, t_h = _sample_tables(grid)
     b, n = y4.shape[:2]
-    a12, big_a, u1, d, ca, sa = shape.a12, shape.big_a, shape.u1, shape.d, shape.ca, shape.sa
-    v = np.empty((12, b))
-    al0, al1, al2, al0a, big_a_, cu, su, aa, ud, cad, sad, uda = v
-    np.add(a12, big_a, out=al0)
-    np.multiply(ca, u1, out=cu)
-    np.add(cu, shape.k1, out=al1)
-    np.multiply(sa, u1, out=su)
-    np.add(su, shape.k2, out=al2)
-    np.multiply(al0, a12, out=al0a)
-    big_a_[...] = big_a
-    np.multiply(big_a, a12, out=aa)
-    np.multiply(u1, d, out=ud)
-    np.multiply(ca * big_a, d, out=cad)
-    np.multiply(sa * big_a, d, out=sad)
-    np.multiply(ud, a12, out=uda)
-    vt = v.T
+    setup = KERNEL.sample_setup(shape, grid)
     base, shifts = _gather_offsets(min(b, _CHUNK) * n, n_samples)
     parts = []
     for lo in range(0, b, _CHUNK):
         sl = slice(lo, lo + _CHUNK)
-        inv = np.multiply.outer(shape.d2[sl], grid.sh2)  # (m, G)
-        inv += grid.ch2  # >= cos^2(theta1 / 2) > 1e-33 on the grid
-        np.reciprocal(inv, out=inv)
-        m = len(inv)
-        mat = np.matmul(vt[sl, 4:], t_h).reshape(m, 4, n_samples)
-        mat *= inv[:, None, :]
-        mat += np.matmul(vt[sl, :4], t_cs).reshape(m, 4, n_samples)
-        sc = np.matmul(y4[sl], mat)  # (m, N, G): the shifted distances plus C
+        mat = KERNEL.sample_block(setup, sl, grid)  # (m, 4, G)
+        m = len(mat)
+        sc = np.matmul(y4[sl], mat)  # (m, N, G): the shifted distances
         k = _ordered_indices(sc) if ordered else np.argmin(sc, axis=-1)
         idx = k.reshape(-1, 1) + shifts
         if n_samples & (n_samples - 1):
@@ -166,15 +103,15 @@ def _dense(shape: _Rows, y4: np.ndarray, ph: _Rows, n_samples: int, ordered: boo
         near = sc.reshape(-1)[idx]
         parts.append((k.reshape(-1), near[:, 2], _vertex(near)))  # per block: no matmul big enough to thread
     k, f0, off = parts[0] if len(parts) == 1 else (np.concatenate(p) for p in zip(*parts, strict=True))
-    # the sample's squared distance 2 (f0 + C) + |y|^2 + K0 is exact to a few ulps of |y|^2 + |p|^2 (a
-    # sum of terms of that size): a Newton phase is checked against its sample only where it is not
-    # nearer by far more, lim = that - 1e-12 (1 + |y|^2 + kk)
+    # the sample's squared distance 2 f0 + |y|^2 + K0 is exact to a few ulps of |y|^2 + |p|^2 (a sum of
+    # terms of that size): a Newton phase is checked against its sample only where it is not nearer by
+    # far more, lim = that - 1e-12 (1 + |y|^2 + the kernel's bound on |p|^2): sample_bound
     lim = ph.y0 * ph.y0
     lim += ph.y1 * ph.y1
     lim += ph.y2 * ph.y2
     lim *= 1.0 - 1e-12
     lim += 2.0 * f0
-    kc = shape.k0 - 1e-12 * (1.0 + shape.kk)
+    kc = KERNEL.sample_bound(shape)
     lim += kc if b == 1 else np.repeat(kc, n)
     return k, off, lim
 
@@ -215,33 +152,15 @@ def _vertex(near: np.ndarray) -> np.ndarray:
 
 
 def _samples_one(c: tuple, ys: list, ordered: bool) -> tuple:
-    """:func:`_dense`'s search for one design in scalar arithmetic (``c``: its constants, _SHAPE_ROWS[:_N_CURVE];
-    ``ys``: the N waypoints in the base frame): the 4 x G sample matrix, then [y, 1] @ it. Returns (the
-    shifted distances as N lists of G floats, the best sample of each waypoint, al0, al2: the constant
-    C = al0 a12 - al2 y2 of the shift)."""
-    d2, d, _, big_a, u1, a12, ca, sa, k1, k2, _ = c
-    grid = _grid(N_SAMPLES)
-    cs, h = _grid_features(grid)
-    al0, al1, al2 = a12 + big_a, ca * u1 + k1, sa * u1 + k2
-    be0, be1, be2 = -2.0 * big_a, -2.0 * ca * u1, -2.0 * sa * u1
-    ga0, ga1, ga2 = -u1 * d, ca * big_a * d, sa * big_a * d
-    coef_cs = np.array([[-al0, al1], [-al1, -al0], [0.0, 0.0], [0.0, 0.0]])
-    coef_h = np.array(
-        [
-            [0.0, -be0, be1, 0.0, -ga0, ga1],
-            [0.0, -be1, -be0, 0.0, -ga1, -ga0],
-            [-be2, 0.0, 0.0, -ga2, 0.0, 0.0],
-            [be0 * a12, 0.0, 0.0, ga0 * a12, 0.0, 0.0],
-        ]
-    )
-    inv = 1.0 / (d2 * grid.sh2 + grid.ch2)  # >= cos^2(theta1 / 2) > 1e-33 on the grid: no floor needed
-    mat = coef_h @ h
-    mat *= inv
-    mat += coef_cs @ cs
+    """:func:`_dense`'s search for one design in scalar arithmetic (``c``: its constants, the kernel's
+    SHAPE_ROWS[:N_CURVE]; ``ys``: the N waypoints in the base frame): the kernel's 4 x G sample matrix,
+    then [y, 1] @ it. Returns (the shifted distances as N lists of G floats, the best sample of each
+    waypoint, the shift the kernel's ``sample_bound_one`` reads)."""
+    mat, shift = KERNEL.sample_matrix_one(c, _grid(N_SAMPLES))
     sc = np.array(ys) @ mat[:3]
     sc += mat[3]
     ks = (_ordered_indices(sc[None])[0] if ordered else np.argmin(sc, axis=1)).tolist()
-    return sc.tolist(), ks, al0, al2
+    return sc.tolist(), ks, shift
 
 
 def _vertex_one(row: list, k: int, mask) -> tuple:

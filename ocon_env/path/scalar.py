@@ -13,9 +13,8 @@ import math
 import numpy as np
 
 from .constants import _TWO_PI, INFEASIBLE_FIT, N_SAMPLES, NEWTON_STEPS
-from .curve import _N_CURVE, _point_one, _shape_one
-from .design import _penalty_one
 from .jacobian import _jacobian_one
+from .kernel import KERNEL
 from .nearest import _POLISH, _newton_one
 from .rotations import _rotation_one
 from .samples import _grid, _samples_one, _vertex_one
@@ -27,12 +26,12 @@ def _fit_one(x: np.ndarray, w: np.ndarray, rho: float, ordered: bool, frame: str
     and with ``want_jac`` the Jacobians (N, 3, 12) and (N, 3), else None)."""
     n = len(w)
     a12, alpha12 = float(x[0]), float(x[1])
-    excess = _penalty_one(a12, alpha12)
+    excess = KERNEL.excess_one(a12, alpha12)
     if excess != 0.0:
         jac = (np.zeros((n, 3, 12)), np.zeros((n, 3))) if want_jac else (None, None)
         return (INFEASIBLE_FIT + excess, False, np.zeros(n), np.zeros((n, 3))) + jac
-    sh = _shape_one(a12, alpha12, float(x[3]), float(x[4]), float(x[5]))
-    consts, k0, kk = sh[:_N_CURVE], sh[-2], sh[-1]  # consts: _SHAPE_ROWS[:_N_CURVE]
+    sh = KERNEL.shape_one(a12, alpha12, float(x[3]), float(x[4]), float(x[5]))
+    consts = sh[: KERNEL.N_CURVE]  # what a curve point and a Newton step read
     if frame == "world":
         s = math.exp(float(x[2]))
         rv = (float(x[6]), float(x[7]), float(x[8]))
@@ -42,12 +41,13 @@ def _fit_one(x: np.ndarray, w: np.ndarray, rho: float, ordered: bool, frame: str
         sr = [s * v for v in rot]
     else:
         ys, sr, rv = w.tolist(), None, None
-    scl, ks, al0, al2 = _samples_one(consts, ys, ordered)
+    scl, ks, shift = _samples_one(consts, ys, ordered)
     grid = _grid(N_SAMPLES)
     g = N_SAMPLES
     mask = g - 1 if not g & (g - 1) else None
     thetas, tabs = grid.theta, (grid.c1, grid.s1, grid.ch, grid.sh)
     cell = _TWO_PI / g
+    point_one, bound = KERNEL.point_one, KERNEL.sample_bound_one
     theta_out, res, sq, curve = [], [], 0.0, []
     for j in range(n):
         y0, y1, y2 = ys[j]
@@ -58,13 +58,13 @@ def _fit_one(x: np.ndarray, w: np.ndarray, rho: float, ordered: bool, frame: str
             consts, y0, y1, y2, start, cell, start, None, None, True, True, NEWTON_STEPS + _POLISH, NEWTON_STEPS
         )
         # the curve point (_curve) and the sample check of _free_phases
-        pt = _point_one(th, consts)
+        pt = point_one(th, consts)
         p0, p1, p2 = pt[0], pt[1], pt[2]
         dd = (p0 - y0) ** 2 + (p1 - y1) ** 2 + (p2 - y2) ** 2
         yy = y0 * y0 + y1 * y1 + y2 * y2
-        if dd > 2.0 * (f0 + (al0 * a12 - al2 * y2)) + yy + k0 - 1e-12 * (1.0 + yy + kk):
+        if dd > bound(sh, shift, f0, ys[j], yy):
             trig = tuple(float(tab[kj]) for tab in tabs)
-            q = _point_one(None, consts, trig)
+            q = point_one(None, consts, trig)
             if dd > (q[0] - y0) ** 2 + (q[1] - y1) ** 2 + (q[2] - y2) ** 2:
                 th, pt = float(thetas[kj]), q
                 p0, p1, p2 = q[0], q[1], q[2]

@@ -21,14 +21,15 @@ import numpy as np
 
 from .._checks import as_finite, last_dim
 from .constants import FRAMES, INFEASIBLE_FIT, N_SAMPLES, NEWTON_STEPS, TIMINGS
-from .curve import _N_CURVE, _PHASE_ROWS, _Rows, _shape
+from .curve import _N_CURVE, _PHASE_ROWS, _Rows
 from .design import _all_feasible, as_vectors, feasibility
 from .jacobian import _jacobian
+from .kernel import KERNEL
 from .nearest import _free_phases, _timed_phases
 from .rotations import _rotations
 from .scalar import _fit_one
 
-_DUMMY_SHAPE = (0.3, 0.3)  # evaluated in place of an infeasible design (finite, then overwritten)
+_DUMMY_SHAPE = KERNEL.FEASIBLE_SHAPE  # evaluated in place of an infeasible design (finite, then overwritten)
 
 
 @dataclass
@@ -187,7 +188,7 @@ def _fit_flat(x, w, rho, timing, frame, delta, want_jac, n_samples, newton_steps
         feasible, excess = feasibility(x)
         x = x.copy()
         x[~feasible, 0:2] = _DUMMY_SHAPE
-    shape = _shape(x[:, 0], x[:, 1], x[:, 3:6])
+    shape = KERNEL.shape(x[:, 0], x[:, 1], x[:, 3:6])
     world = frame == "world"
     # waypoints in the base frame, normalized units, y = R^T (w - t) / s, with a 1 appended (the dense search's input)
     y4 = np.empty((b, n, 4))

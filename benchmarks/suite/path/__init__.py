@@ -31,7 +31,13 @@ from .problems import CASE_N, PathProblems, make_path_problems
 
 __all__ = ["PROTOCOL", "PathProblems", "PathProtocol", "cases", "make_path_problems"]
 
-CODE_FILES = ("agents/*.py", "ocon_env/path.py", "ocon_env/path_data.py", "ocon_env/kinematics.py")
+CODE_FILES = (
+    "agents/*.py",
+    "ocon_env/path/*.py",
+    "ocon_env/mechanisms/**/*.py",
+    "ocon_env/path_data.py",
+    "ocon_env/kinematics.py",
+)
 """Sources outside the bench that determine this task's results (part of its shards' code hash)."""
 QUICK_COUNTS = {"fast": (50, 10), "medium": (10, 4), "slow": (3, 2)}
 """--quick problem counts per tier: (path at each N, the other path cases)."""
