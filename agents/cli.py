@@ -71,8 +71,11 @@ def _register_path(sub) -> None:
                    "(default); base: points in the base frame, units a12 + a23 = 1")  # fmt: skip
     p.add_argument("--method", default="auto", help="path method (--list); default auto: the learned prior + LM "
                    "(oconnet+lm, a tenth of a second to a second), then, while fewer than --solutions designs are "
-                   "solved, the path atlas + LM (atlas+lm; its million entries are built once, about 3 minutes, "
-                   "and cached) and multistart_lm from the best design so far")  # fmt: skip
+                   "solved and the fit still falls, the path atlas + LM (atlas+lm; its entries are built once, "
+                   "about 20 s for the default 100,000, and cached) and multistart_lm from the best design so far "
+                   "(agents.path_auto)")  # fmt: skip
+    p.add_argument("--atlas-size", type=int, default=None, help="auto: entries of the path atlas (default 100,000; "
+                   "a million take about 3 minutes to build)")  # fmt: skip
     p.add_argument("--list", action="store_true", help="list the path methods and exit")
     p.add_argument("--solutions", type=int, default=1, help="distinct solutions to look for (default 1)")
     p.add_argument("--starts", type=int, default=200, help="multistart_lm: random starts at most (default 200)")
@@ -146,7 +149,7 @@ def _synthesize_path(ns: argparse.Namespace) -> int:
     multistart = {"starts": ns.starts, "progress": sys.stderr.isatty()}
     kw = dict(timing=ns.timing, frame=ns.frame, n_solutions=ns.solutions, rng=ns.seed, budget=ns.budget)
     if ns.method == "auto":
-        res = _auto_path(pts, kw, multistart)
+        res = _auto_path(pts, kw, multistart, ns.atlas_size)
     else:
         opts = multistart if ns.method == "multistart_lm" else {}
         res = agents.synthesize_path(pts, ns.method, **kw, **opts)
@@ -167,35 +170,14 @@ def _synthesize_path(ns: argparse.Namespace) -> int:
     return 0
 
 
-def _auto_path(pts, kw: dict, multistart: dict):
-    """oconnet+lm, then atlas+lm, when the path prior is shipped; then multistart_lm (its first start the best
-    design so far); each stage only while fewer than n_solutions designs are solved. Prints each stage."""
-    import agents
-    from agents import path_atlas
-    from agents.path_prior import path_prior_available
-    from agents.path_synthesis import SUCCESS_FIT
+def _auto_path(pts, kw: dict, multistart: dict, atlas_size: int | None = None):
+    """The auto pipeline (``agents.path_auto``): oconnet+lm, then atlas+lm, when the path prior is shipped; then
+    multistart_lm (its first start the best design so far); each stage only while fewer than n_solutions designs
+    are solved and the fit still falls. Prints each stage and each stopping decision."""
+    from agents import path_auto
 
-    def enough(r) -> bool:
-        return sum(s.fit <= SUCCESS_FIT for s in r.solutions) >= kw["n_solutions"]
-
-    best = None
-    if path_prior_available():
-        for method in ("oconnet+lm", "atlas+lm"):
-            if (
-                method == "atlas+lm"
-                and not path_atlas.cache_path(path_atlas.ATLAS_SIZE, 0, path_atlas.DEFAULT_PRIOR).is_file()
-            ):
-                print("atlas+lm: building the path atlas (a million designs, about 3 minutes, once; then cached)")
-            res = agents.synthesize_path(pts, method, **kw)
-            print(f"{method}: {res.message} ({res.nfev} design evaluations, {res.wall_time:.2f} s)")
-            best = res if best is None or res.fit < best.fit else best
-            if enough(res):
-                return res
-    else:
-        print("oconnet+lm: the path prior is not shipped in this install; searching with multistart_lm")
-    res = agents.synthesize_path(pts, "multistart_lm", x0=None if best is None else best.design, **kw, **multistart)
-    print(f"multistart_lm: {res.message} ({res.nfev} design evaluations, {res.wall_time:.2f} s)")
-    return res if best is None or res.fit <= best.fit else best
+    size = {} if atlas_size is None else {"atlas_size": atlas_size}
+    return path_auto.synthesize_path_auto(pts, **kw, **multistart, **size)
 
 
 def _check_json_out(out: Path | None) -> None:

@@ -254,15 +254,17 @@ def solve_atlas(
 def solve_atlas_lm(
     w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, neighbours: int = 64, rounds: tuple = ATLAS_ROUNDS,
     size: int = ATLAS_SIZE, checkpoint: str = DEFAULT_PRIOR, exhaustive: bool = False, max_nfev: int = 2000,
+    stall: tuple | None = None,
 ):  # fmt: skip
     """The ``neighbours`` nearest entries' designs, ranked by fit, refined as ``oconnet+lm`` refines its
     hypotheses (:func:`agents.path_refine.refine_rounds`, ``rounds``; ``exhaustive``: every neighbour
-    ``max_nfev`` evaluations, every distinct end design returned); ``budget`` counts the rankings."""
+    ``max_nfev`` evaluations, every distinct end design returned); ``budget`` counts the rankings; ``stall``
+    as ``oconnet+lm``'s."""
     w = np.asarray(w, dtype=np.float64)
     ws = w if w.ndim == 3 else w[None]
     x, fit, _ = nearest_starts(ws, _within(neighbours, budget), timing, frame, delta, size, checkpoint)
     outs = refine_rounds(ws, x, fit, timing=timing, frame=frame, delta=delta, budget=budget, n_solutions=n_solutions,
-                         rounds=rounds, exhaustive=exhaustive, max_nfev=max_nfev, scored=x.shape[1])  # fmt: skip
+                         rounds=rounds, exhaustive=exhaustive, max_nfev=max_nfev, scored=x.shape[1], stall=stall)  # fmt: skip
     for o in outs:
         o.extras["neighbours"] = x.shape[1]
     return outs if w.ndim == 3 else outs[0]
@@ -271,7 +273,7 @@ def solve_atlas_lm(
 def solve_oconnet_atlas_lm(
     w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, neighbours: int = 48, rounds: tuple = COMBINED_ROUNDS,
     second_pass: int = SECOND_PASS, size: int = ATLAS_SIZE, checkpoint: str = DEFAULT_PRIOR, exhaustive: bool = False,
-    max_nfev: int = 2000,
+    max_nfev: int = 2000, stall: tuple | None = None,
 ):  # fmt: skip
     """Both learned starts in one refinement: ``oconnet+lm``'s (the prior's K hypotheses and the jittered
     copies of its best two) and ``atlas+lm``'s ``neighbours`` nearest entries, refined together by
@@ -279,7 +281,7 @@ def solve_oconnet_atlas_lm(
     no jittered copies, each ``max_nfev`` evaluations, every distinct end design returned). A problem
     still short of ``n_solutions`` solved designs then gets a second pass (:func:`_second_pass`) over the
     next nearest entries, up to rank ``second_pass`` (0: none). ``budget`` counts every ranking and
-    evaluation of both passes."""
+    evaluation of both passes; ``stall`` as ``oconnet+lm``'s."""
     w = np.asarray(w, dtype=np.float64)
     ws = w if w.ndim == 3 else w[None]
     xp, fp, n_hyp = prior_starts(ws, timing, frame, delta, rng, None if exhaustive else JITTER, checkpoint)
@@ -288,15 +290,16 @@ def solve_oconnet_atlas_lm(
     xa, fa, later = nearest_starts(ws, k, timing, frame, delta, size, checkpoint, spare)
     x, fit = np.concatenate([xp, xa], axis=1), np.concatenate([fp, fa], axis=1)
     outs = refine_rounds(ws, x, fit, timing=timing, frame=frame, delta=delta, budget=budget, n_solutions=n_solutions,
-                         rounds=rounds, exhaustive=exhaustive, max_nfev=max_nfev, scored=n_hyp + xa.shape[1])  # fmt: skip
+                         rounds=rounds, exhaustive=exhaustive, max_nfev=max_nfev, scored=n_hyp + xa.shape[1],
+                         stall=stall)  # fmt: skip
     for b, o in enumerate(outs):
         o.extras.update(hypotheses=n_hyp, neighbours=xa.shape[1], second_pass=0)
         if spare:
-            _second_pass(o, later[b], ws[b], timing, frame, delta_of(delta, b), budget, n_solutions)
+            _second_pass(o, later[b], ws[b], timing, frame, delta_of(delta, b), budget, n_solutions, stall)
     return outs if w.ndim == 3 else outs[0]
 
 
-def _second_pass(out, later, w, timing, frame, delta, budget, n_solutions) -> None:
+def _second_pass(out, later, w, timing, frame, delta, budget, n_solutions, stall=None) -> None:
     """One problem's second pass (``out`` updated in place): when fewer than ``n_solutions`` of its
     solutions are solved, the further entries ``later`` (S, 12) (by key distance, after those of the first
     pass) are ranked by fit and refined by :data:`SECOND_ROUNDS`, as many as what is left of ``budget`` pays
@@ -313,7 +316,13 @@ def _second_pass(out, later, w, timing, frame, delta, budget, n_solutions) -> No
         return
     x, fit = ranked_by_fit(later[None, :count], w[None], timing, frame, delta)
     more = refine_rounds(w[None], x, fit, timing=timing, frame=frame, delta=delta, budget=left,
-                         n_solutions=n_solutions, rounds=SECOND_ROUNDS, scored=count)[0]  # fmt: skip
+                         n_solutions=n_solutions, rounds=SECOND_ROUNDS, scored=count, stall=stall)[0]  # fmt: skip
+    if (
+        "stalled" in more.extras
+        and more.solutions
+        and (not out.solutions or more.solutions[0].fit < out.solutions[0].fit)
+    ):
+        out.extras["stalled"] = more.extras["stalled"]  # the best candidate is the second pass's
     out.solutions = distinct_solutions(out.solutions + more.solutions, w)
     out.nfev += more.nfev
     out.starts = max(out.starts, more.starts)

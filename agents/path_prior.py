@@ -142,6 +142,7 @@ def solve_oconnet_lm(
     exhaustive: bool = False,
     max_nfev: int = 2000,
     checkpoint: str = DEFAULT_PRIOR,
+    stall: tuple | None = None,
 ):
     """The prior's hypotheses (and ``jitter``'s perturbed copies of the best of them) refined by the
     vectorized LM with successive halving (:func:`agents.path_refine.refine_rounds`, ``rounds``); ``rng``
@@ -149,13 +150,14 @@ def solve_oconnet_lm(
     alone or in a batch). ``exhaustive``: every hypothesis gets ``max_nfev`` evaluations and all distinct
     end designs are returned (the distinct-solutions study). Waypoints (N, 3) or a batch (B, N, 3): one
     forward pass and one ``lm_batch`` call per round for the batch. ``budget`` per problem counts the K
-    scorings and every LM evaluation."""
+    scorings and every LM evaluation. ``stall`` (window, factor): a row stops once its fit falls less than
+    ``factor`` over ``window`` iterations (``ocon synthesize-path``'s auto pipeline; None: never)."""
     w = np.asarray(w, dtype=np.float64)
     batch = w.ndim == 3
     ws = w if batch else w[None]
     x, fit, n_hyp = prior_starts(ws, timing, frame, delta, rng, None if exhaustive else jitter, checkpoint)
     outs = refine_rounds(ws, x, fit, timing=timing, frame=frame, delta=delta, budget=budget, n_solutions=n_solutions,
-                         rounds=rounds, exhaustive=exhaustive, max_nfev=max_nfev, scored=n_hyp)  # fmt: skip
+                         rounds=rounds, exhaustive=exhaustive, max_nfev=max_nfev, scored=n_hyp, stall=stall)  # fmt: skip
     for o in outs:
         o.extras["hypotheses"] = n_hyp
     return outs if batch else outs[0]
