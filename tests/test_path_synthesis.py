@@ -30,6 +30,25 @@ def test_gate1_safe_coordinates_never_leave_gate1():
         P.Design.from_vector(x)  # raises ValueError on a Gate-1 failure
 
 
+def test_prior_decodes_the_same_gate1_coordinates():
+    """The path prior's decode (torch, ocon_net) and the LM's coordinates (numpy, agents.path_coordinates) are
+    twins of one definition: the same margin, the same c(a12), the same alpha12 for the same (u, v, branch)."""
+    torch = pytest.importorskip("torch")
+    from ocon_net import path_prior as NP
+
+    assert NP.GATE1_INSIDE == C.GATE1_INSIDE
+    gen = np.random.default_rng(3)
+    raw = gen.normal(0.0, 1.0, (50, 8, 16))
+    raw[..., 0] = gen.uniform(-8.0, 8.0, (50, 8))  # a12 inside the decode's clamp [1e-4, 1 - 1e-4]
+    parts = NP.decode(torch.from_numpy(raw))
+    z = np.zeros((50, 8, 12))
+    z[..., 0], z[..., 1] = raw[..., 0], np.arctan2(raw[..., 1], raw[..., 2])
+    x = C.design_vectors(z, np.arange(8) % 2)
+    np.testing.assert_allclose(parts["a12"].numpy(), x[..., 0], rtol=1e-14)
+    np.testing.assert_allclose(parts["alpha12"].numpy(), x[..., 1], rtol=0, atol=1e-13)
+    np.testing.assert_allclose(NP.gate1_factor(parts["a12"]).numpy(), C.gate1_factor(x[..., 0]), rtol=1e-15)
+
+
 def test_coordinates_round_trip_and_jacobian():
     gen = np.random.default_rng(1)
     for _ in range(200):
@@ -126,34 +145,81 @@ def test_designer_session_csv_to_design_file_to_views(tmp_path, capsys):
 
 def test_auto_runs_each_stage_only_while_unsolved(monkeypatch, capsys):
     """`--method auto`: oconnet+lm, then atlas+lm, then multistart_lm seeded with the best design so far,
-    each only while fewer than --solutions designs are solved; the best result wins. The stages are
-    stand-ins (no atlas is built here): what is checked is the order, the stopping and the seeding."""
+    each only while fewer than --solutions designs are solved, and multistart_lm only when the best design's
+    fit still fell under LM; the best result wins. The stages are stand-ins (no atlas is built here): what is
+    checked is the order, the stopping and the seeding."""
     from types import SimpleNamespace
 
-    from agents import cli
+    from agents import cli, path_auto
 
-    def fake(fits):
+    def fake(fits, stalled=()):
         def synthesize_path(pts, method, **kw):
             calls.append((method, kw.get("x0")))
             fit = fits[method]
             sol = SimpleNamespace(fit=fit, design=f"design of {method}")
-            return SimpleNamespace(solutions=[sol], fit=fit, design=sol.design, message="m", nfev=1, wall_time=0.0)
+            extras = {"stalled": method in stalled}
+            return SimpleNamespace(solutions=[sol], fit=fit, design=sol.design, message="m", nfev=1, wall_time=0.0,
+                                   method=method, extras=extras)  # fmt: skip
 
         return synthesize_path
 
     kw = dict(timing="free", frame="world", n_solutions=1, rng=0, budget=None)
-    for fits, stages in (
-        ({"oconnet+lm": 1e-15, "atlas+lm": 1e-15, "multistart_lm": 1e-15}, ["oconnet+lm"]),
-        ({"oconnet+lm": 1e-3, "atlas+lm": 1e-15, "multistart_lm": 1e-15}, ["oconnet+lm", "atlas+lm"]),
-        ({"oconnet+lm": 1e-3, "atlas+lm": 1e-4, "multistart_lm": 1e-2}, ["oconnet+lm", "atlas+lm", "multistart_lm"]),
-    ):
+    monkeypatch.setattr(path_auto, "_announce_atlas", lambda size, report: None)
+    for fits, stalled, stages in (
+        ({"oconnet+lm": 1e-15, "atlas+lm": 1e-15, "multistart_lm": 1e-15}, (), ["oconnet+lm"]),
+        ({"oconnet+lm": 1e-3, "atlas+lm": 1e-15, "multistart_lm": 1e-15}, (), ["oconnet+lm", "atlas+lm"]),
+        (
+            {"oconnet+lm": 1e-3, "atlas+lm": 1e-4, "multistart_lm": 1e-2},
+            (),
+            ["oconnet+lm", "atlas+lm", "multistart_lm"],
+        ),
+        (
+            {"oconnet+lm": 1e-3, "atlas+lm": 1e-4, "multistart_lm": 1e-2},
+            ("oconnet+lm",),
+            ["oconnet+lm", "atlas+lm", "multistart_lm"],
+        ),
+        ({"oconnet+lm": 1e-3, "atlas+lm": 1e-4, "multistart_lm": 1e-15}, ("atlas+lm",), ["oconnet+lm", "atlas+lm"]),
+    ):  # the last: the best design's fit no longer fell, so no multistart_lm from it
         calls = []
-        monkeypatch.setattr(agents, "synthesize_path", fake(fits))
-        res = cli._auto_path(np.zeros((6, 3)), kw, {"starts": 5, "progress": False})
+        monkeypatch.setattr(path_auto, "synthesize_path", fake(fits, stalled))
+        res = cli._auto_path(np.random.default_rng(0).normal(size=(6, 3)), kw, {"starts": 5, "progress": False})
         assert [m for m, _ in calls] == stages
         assert res.fit == min(fits[m] for m in stages)  # multistart's worse 1e-2 does not replace atlas+lm's
-    assert calls[-1] == ("multistart_lm", "design of atlas+lm")  # seeded with the best design so far
-    assert "atlas+lm" in capsys.readouterr().out
+        if len(stages) == 3:
+            assert calls[-1] == ("multistart_lm", "design of atlas+lm")  # seeded with the best design so far
+    out = capsys.readouterr().out
+    assert "atlas+lm" in out
+    assert out.count("no longer falls under LM") == 1
+    assert out.count("trying the path atlas") == 4
+    assert "note:" not in out  # generic points: their canonical frame is fixed
+
+
+def test_auto_says_why_on_collinear_points(monkeypatch):
+    """Collinear points: a one-line note on the canonical frame first, each LM stage ends once its fit no
+    longer falls (the stall rule of agents.path_auto), not after thousands of evaluations, and the pipeline
+    stops there, saying so, instead of running multistart_lm from that design."""
+    from agents import path_auto
+    from agents.path_prior import path_prior_available
+
+    if not path_prior_available():
+        pytest.fail("the shipped path prior must load")
+    lines = []
+    monkeypatch.setattr(path_auto, "_announce_atlas", lambda size, report: None)
+    stages = []
+
+    def only_the_prior(w, method, **kw):  # the atlas is not built here
+        stages.append((method, kw.get("stall")))
+        return agents.synthesize_path(w, "oconnet+lm", **{k: v for k, v in kw.items() if k != "size"})
+
+    monkeypatch.setattr(path_auto, "synthesize_path", only_the_prior)
+    pts = np.c_[np.linspace(0.0, 5.0, 6), np.zeros(6), np.zeros(6)]
+    res = path_auto.synthesize_path_auto(pts, report=lines.append)
+    assert lines[0].startswith("note: the waypoints are collinear")
+    assert stages[0] == ("oconnet+lm", path_auto.STALL)
+    assert res.nfev < 4000  # without the stall rule: 8,088 evaluations to reach 6.7e-7
+    assert res.extras["stalled"]
+    assert [m for m, _ in stages] == ["oconnet+lm", "atlas+lm"]  # no multistart_lm
+    assert any("no longer falls under LM" in line for line in lines)
 
 
 def test_points_files(tmp_path, capsys):
