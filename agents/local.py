@@ -234,6 +234,7 @@ class _Residuals:
 
 
 _CONVERGED = (E.Status.FIT_STOP, E.Status.XTOL, E.Status.STALLED)  # this solver's "converged" (its old rule)
+_STRATEGIES = {"marquardt": E.Marquardt, "nielsen": E.Nielsen, "trust": E.TrustRegion}
 
 
 def solve_lm_batch(
@@ -246,24 +247,33 @@ def solve_lm_batch(
     lam0: float = 1e-3,
     xtol: float = 1e-15,
     fit_stop: float = 1e-16,
+    damping: str = "marquardt",
     a0=None,
     alpha0=None,
 ) -> SolverOutput:
     """Vectorized damped Gauss-Newton (Levenberg-Marquardt with diagonal scaling) over all problems: the
-    LM engine (``agents.lm_engine``) with Marquardt's normal equations (:class:`agents.lm_engine.Marquardt`).
+    LM engine (``agents.lm_engine``), by default with Marquardt's normal equations.
 
     Options: ``max_iter``, ``lam0`` (initial damping), ``xtol`` (relative step), ``fit_stop`` (stop
     when the RMS fit is below). ``budget``: evaluations (one residual + Jacobian each) per problem.
     ``a0``/``alpha0``: normalized starts (internal, used by the prior methods); else ``x0`` (raw).
-    A step is kept whenever the fit drops (no gain-ratio test); trial points outside Gate 1 are rejected.
+    Trial points outside Gate 1 are rejected. ``damping``: "marquardt" (default,
+    :class:`agents.lm_engine.Marquardt`: a step is kept whenever the fit drops) or the path task's SVD
+    strategies "nielsen" / "trust" (a gain-ratio test). Measured on 200 test problems (N = 3, seed 123),
+    solved / median evaluations for marquardt, nielsen, trust: ``lm_batch`` from the domain's centre
+    185 / 9, 106 / 56, 184 / 9; ``oconnet+lm`` 200 / 5, 200 / 5, 200 / 4; ``multistart_lm`` 200 / 556,
+    200 / 634, 200 / 353. Marquardt stays the default: its figures are the committed benchmark's.
     """
     theta = _theta(problem)
     a0, alpha0, notes = _starts(problem, x0, a0, alpha0)
     iters = max_iter if budget is None else max(int(budget) - 1, 0)
     residuals = _Residuals(theta, problem.positions, problem.c99)
+    if damping not in _STRATEGIES:
+        raise ValueError(f"lm_batch: damping must be one of {sorted(_STRATEGIES)}, got {damping!r}")
+    strategy = _STRATEGIES[damping](lam0) if damping != "trust" else E.TrustRegion()
     state = E.solve(
-        residuals, np.stack([a0, alpha0], -1), max_nfev=iters + 1, strategy=E.Marquardt(lam0), xtol=xtol,
-        ftol=0.0, fit_stop=fit_stop, min_gain=None,
+        residuals, np.stack([a0, alpha0], -1), max_nfev=iters + 1, strategy=strategy, xtol=xtol, ftol=0.0,
+        fit_stop=fit_stop, min_gain=None if damping == "marquardt" else 1e-4,
     )  # fmt: skip
     converged = np.isin(state.status, np.array(_CONVERGED, dtype=np.int64))
     messages = []
