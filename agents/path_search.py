@@ -6,7 +6,7 @@ uniform, either branch), a coupler point q ~ N(0, 0.5^2) per axis and a uniform 
 scale and translation so that the start's curve has the waypoints' centroid and RMS radius.
 
 The global methods search one box (:class:`SearchBox`): the Gate-1-safe coordinates of
-``agents.path_local`` in the waypoints' canonical frame (centroid 0, rho 1, principal axes), plus the
+``agents.path_coordinates`` in the waypoints' canonical frame (centroid 0, rho 1, principal axes), plus the
 branch of alpha12 as a 13th coordinate in [0, 1] (< 0.5: the principal arc):
 
     u in [-3, 3] (a12 in [0.047, 0.953]), v in [-pi, pi], log s in [log 0.2, log 20], q in [-1.5, 1.5]^3,
