@@ -1,0 +1,89 @@
+"""``oconnet`` and ``oconnet+lm`` with each shipped O-ConNet as the prior, on the same held-out problems.
+
+    python -m benchmarks.prior_checkpoints [--problems 2000] [--single 50] [--checkpoints oconnet-compact oconnet-paper]
+
+Every checkpoint sees the first ``--problems`` test-split problems (exact features of the true
+parameters, the paper's protocol: 3 waypoints, known phase), batched, then ``--single`` of them one
+call at a time; ``de`` (scipy differential evolution, the fastest scipy global method at equal success
+in the bench) runs on the first ``--de`` problems in the same run as the speed reference. Prints one
+markdown table: solved at fit 1e-9, median Param-MAE against the truth (wrapped alpha12), median FK
+evaluations, ms per problem batched and per call.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+
+def _row(res, a12, alpha12) -> dict:
+    err_a = np.abs(np.asarray(res.a12) - a12)
+    err_b = np.abs(np.angle(np.exp(1j * (np.asarray(res.alpha12) - alpha12))))
+    return {
+        "solved": float(np.mean(res.success)),
+        "param_mae": float(np.median(0.5 * (err_a + err_b))),
+        "nfev": float(np.median(res.nfev)),
+    }
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--problems", type=int, default=2000)
+    p.add_argument("--single", type=int, default=50)
+    p.add_argument("--de", type=int, default=5)
+    p.add_argument("--checkpoints", nargs="+", default=["oconnet-compact", "oconnet-paper"])
+    a = p.parse_args(argv)
+
+    import torch
+
+    import agents
+    from ocon_env import dataset
+
+    torch.set_num_threads(1)
+    test = dataset.default().split("test")
+    n = min(a.problems, len(test))
+    feats, a12, alpha12 = test.features[:n], test.a12[:n], test.alpha12[:n]
+    rows = {}
+    for name in a.checkpoints:
+        for method in ("oconnet", "oconnet+lm"):
+            agents.synthesize(feats[:8], method, checkpoint=name)  # load and warm up outside the clock
+            t0 = time.perf_counter()
+            res = agents.synthesize(feats, method, checkpoint=name)
+            batched = (time.perf_counter() - t0) / n
+            t0 = time.perf_counter()
+            for i in range(a.single):
+                agents.synthesize(feats[i], method, checkpoint=name)
+            single = (time.perf_counter() - t0) / a.single
+            rows[f"`{method}` with `{name}`"] = {
+                **_row(res, a12, alpha12),
+                "batched_ms": 1e3 * batched,
+                "single_ms": 1e3 * single,
+            }
+    t0 = time.perf_counter()
+    de = [agents.synthesize(feats[i], "de", rng=i) for i in range(a.de)]
+    de_ms = 1e3 * (time.perf_counter() - t0) / a.de
+    rows["`de` (scipy, reference)"] = {
+        "solved": float(np.mean([r.success for r in de])),
+        "param_mae": float(np.median([_row(r, a12[i], alpha12[i])["param_mae"] for i, r in enumerate(de)])),
+        "nfev": float(np.median([r.nfev for r in de])),
+        "batched_ms": None,
+        "single_ms": de_ms,
+    }
+    print(f"{n} test problems batched, {a.single} single calls, de on {a.de}; 1 torch thread")
+    print(
+        "| method | solved at 1e-9 | Param-MAE (median) | FK evals (median) | ms/problem batched | ms/call | vs `de` per call |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for label, r in rows.items():
+        b = "-" if r["batched_ms"] is None else f"{r['batched_ms']:.3g}"
+        print(
+            f"| {label} | {100 * r['solved']:.1f} % | {r['param_mae']:.2g} | {r['nfev']:.0f} | {b} | {r['single_ms']:.3g} "
+            f"| {de_ms / r['single_ms']:,.0f}x |"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
