@@ -8,11 +8,11 @@ Network. A per-point MLP, ``blocks`` self-attention blocks without positional en
 permutation-equivariant, as free timing needs), the paper's attention pooling (eq. 7,
 ``ocon_net.model.SetPool``), then a head with K hypotheses of 16 numbers each:
 u (a12 = sigmoid u), an angle v (2 numbers), log s, q (3), a rotation in the 6-D Gram-Schmidt form (6),
-t (3). The shape uses the Gate-1-safe coordinates of ``agents.path_coordinates`` (sin alpha12 = c sin v,
-c = a12 / a23 x (1 - 1e-9) below a23, 1 from a23 on: :func:`gate1_factor`, the torch twin of
-``agents.path_coordinates.gate1_factor``, checked against it in tests/test_path_synthesis.py), whose two
-branches (alpha12 near 0 or near pi) cannot be joined continuously: hypothesis k takes branch k mod 2.
-Every decoded design passes Gate 1 by construction.
+t (3). The shape uses the Gate-1-safe map of ``agents.path_coordinates`` (sin alpha12 = c sin v), with the
+margin this network was trained with (:func:`gate1_factor`: c = min(1, a12 / a23) x (1 - 1e-6), where the
+LM's coordinates have c = 1 from a23 on), whose two branches (alpha12 near 0 or near pi) cannot be joined
+continuously: hypothesis k takes branch k mod 2. Every decoded design passes Gate 1 by construction and
+lies inside the LM's coordinates (tests/test_path_synthesis.py).
 
 Loss: the target is multimodal (DESIGN.md section 8): the parametrization's symmetry group (loop
 reversal, axis flip) gives four parameter vectors per curve, and N = 6 points can lie on several
@@ -50,10 +50,14 @@ from .model import SetPool, mlp
 
 FORMAT = "ocon_net-path-prior-v1"
 OUT_PER_HYPOTHESIS = 16
-GATE1_INSIDE = 1.0 - 1e-9
-"""Gate 1's relative margin where it binds (a12 < a23), as ``agents.path_coordinates.GATE1_INSIDE`` (the
-same coordinates; this package cannot import agents). It was 1 - 1e-6 for every a12, which left the prior's
-alpha12 up to 1.4e-3 rad short of the fold at +-pi/2 that the LM's coordinates reach (c = 1 there)."""
+GATE1_INSIDE = 1.0 - 1e-6
+"""The relative Gate-1 margin of the decoded shape, at every a12: the one the shipped prior was trained
+with (it keeps asin's derivative finite). ``agents.path_coordinates`` (the LM's) has 1 - 1e-9 below a23
+and none from a23 on, so this decode stops up to 1.4e-3 rad short of the fold at +-pi/2 that the LM
+crosses. Decoding with the LM's margin instead changes the shipped prior's hypotheses: measured, the same
+38 / 42 of 50 held-out problems solved by oconnet+lm at N = 6 / 8 (seed 77000), but 2 of the quick
+bench's 100 path-n6 / path-n8 problems lost (fits 4e-16 -> 6e-3): one definition waits for a prior
+trained with it."""
 _RATIO_CLAMP = 1.0 - 1e-4  # alpha23's ratio clamp in the loss only (gradients near the Gate-1 boundary)
 
 
@@ -155,10 +159,10 @@ def _rotation_6d(r: torch.Tensor) -> torch.Tensor:
 
 
 def gate1_factor(a12: torch.Tensor) -> torch.Tensor:
-    """c(a12) = a12 / a23 x :data:`GATE1_INSIDE` below a23, 1 from a23 on (sin alpha12 = c sin v keeps the
-    shape inside Gate 1): the torch twin of ``agents.path_coordinates.gate1_factor``."""
+    """c(a12) = min(1, a12 / a23) x :data:`GATE1_INSIDE` (sin alpha12 = c sin v keeps the shape inside Gate 1):
+    the trained counterpart of ``agents.path_coordinates.gate1_factor``, never above it."""
     a23 = 1.0 - a12
-    return torch.where(a12 < a23, a12 / a23 * GATE1_INSIDE, torch.ones_like(a12))
+    return torch.minimum(a12 / a23, torch.ones_like(a12)) * GATE1_INSIDE
 
 
 def decode(raw: torch.Tensor) -> dict:
@@ -197,7 +201,7 @@ def design_vectors(parts: dict) -> np.ndarray:
     """Decoded hypotheses -> flat design vectors (B, K, 12) in float64 (the rotation as a rotation vector).
 
     Decode in float64 (``decode(raw.double())``) for designs: float32's pi - asin(.) misses the Gate-1
-    margin by far (a 1e-7 error against a margin of 1e-9 x a12)."""
+    margin by far at small a12 (a 1e-7 error against a margin of 1e-6 x a12)."""
     rot = parts["rotation"].detach().double().cpu().numpy()
     x = np.empty(rot.shape[:-2] + (12,))
     x[..., 0] = parts["a12"].detach().double().cpu().numpy()

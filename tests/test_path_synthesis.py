@@ -30,23 +30,31 @@ def test_gate1_safe_coordinates_never_leave_gate1():
         P.Design.from_vector(x)  # raises ValueError on a Gate-1 failure
 
 
-def test_prior_decodes_the_same_gate1_coordinates():
-    """The path prior's decode (torch, ocon_net) and the LM's coordinates (numpy, agents.path_coordinates) are
-    twins of one definition: the same margin, the same c(a12), the same alpha12 for the same (u, v, branch)."""
+def test_prior_decodes_inside_the_lm_coordinates():
+    """The path prior's decode (torch, ocon_net) and the LM's coordinates (numpy, agents.path_coordinates) share
+    one map, sin alpha12 = c(a12) sin v: the same alpha12 where both margins agree to round-off, the prior's c
+    never above the LM's (its trained margin, 1e-6, is wider), so every hypothesis maps into LM coordinates and
+    back unchanged."""
     torch = pytest.importorskip("torch")
     from ocon_net import path_prior as NP
 
-    assert NP.GATE1_INSIDE == C.GATE1_INSIDE
     gen = np.random.default_rng(3)
     raw = gen.normal(0.0, 1.0, (50, 8, 16))
     raw[..., 0] = gen.uniform(-8.0, 8.0, (50, 8))  # a12 inside the decode's clamp [1e-4, 1 - 1e-4]
     parts = NP.decode(torch.from_numpy(raw))
+    a12 = parts["a12"].numpy()
+    assert np.all(NP.gate1_factor(parts["a12"]).numpy() <= C.gate1_factor(a12))
     z = np.zeros((50, 8, 12))
     z[..., 0], z[..., 1] = raw[..., 0], np.arctan2(raw[..., 1], raw[..., 2])
     x = C.design_vectors(z, np.arange(8) % 2)
-    np.testing.assert_allclose(parts["a12"].numpy(), x[..., 0], rtol=1e-14)
-    np.testing.assert_allclose(parts["alpha12"].numpy(), x[..., 1], rtol=0, atol=1e-13)
-    np.testing.assert_allclose(NP.gate1_factor(parts["a12"]).numpy(), C.gate1_factor(x[..., 0]), rtol=1e-15)
+    np.testing.assert_allclose(a12, x[..., 0], rtol=1e-14)
+    # the two margins differ by 1e-6 relative in sin alpha12: at most sqrt(2e-6) rad at the fold
+    assert np.max(np.abs(parts["alpha12"].numpy() - x[..., 1])) < 2e-3
+    xp = np.concatenate([np.stack([a12, parts["alpha12"].numpy()], -1), np.zeros((50, 8, 10))], -1)
+    zc, branch = C.coordinates(xp)
+    back = C.design_vectors(zc, branch)
+    np.testing.assert_allclose(np.sin(back[..., 1]), np.sin(xp[..., 1]), atol=1e-12)
+    np.testing.assert_allclose(np.cos(back[..., 1]), np.cos(xp[..., 1]), atol=1e-9)
 
 
 def test_coordinates_round_trip_and_jacobian():
