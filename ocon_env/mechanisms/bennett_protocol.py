@@ -92,3 +92,126 @@ def joint3_sum_sq_one(a12n: float, alpha12: float, targets: list, c99: float, ha
         dz = a12n * sb * sin2 - tz
         total += dx * dx + dy * dy + dz * dz
     return total, 0.0
+
+
+# -- the protocol's exact inverse (``agents.analytic``): the circle through the waypoints (DESIGN.md section 2) --
+#
+# In the normalized frame the joint-3 point of every Bennett linkage moves on a circle with a known
+# centre c = (-1/c99, 0, 0) (the joint-4 axis, at distance a23 = 1 from the base axis), radius a12n, in
+# the plane through the base x axis with normal (0, sin alpha23, cos alpha23):
+#
+#     p(theta1) = c + a12n (-cos theta2, -cos(alpha23) sin theta2, sin(alpha23) sin theta2),
+#     tan(theta1 / 2) tan(theta2 / 2) = K = (1 + rho) / (cos(alpha12) - rho cos(alpha23)),  rho = a12n c99,
+#     sin(alpha12) = rho sin(alpha23)  (the Bennett ratio).
+#
+# So, per problem, all in closed form:
+#
+# 1. plane: the total-least-squares line through the origin of the waypoints' (y, z) -> alpha23 in
+#    [-pi/2, pi/2] (one waypoint off the x axis suffices; more waypoints, or noise: least squares);
+# 2. radius: the mean in-plane distance to the centre -> a12n, rho;
+# 3. theta2 of each waypoint from its angle on the circle;
+# 4. known phase (theta1 of each waypoint): the least-squares D in D s1 s2 = (1 + rho) c1 c2 (s, c: sines
+#    and cosines of the half angles) gives cos(alpha12) = D + rho cos(alpha23) and with the Bennett ratio
+#    alpha12 = atan2(rho sin alpha23, D + rho cos alpha23): the right twin directly, and well conditioned
+#    at alpha12 = pi/2 where the arcsin is not;
+# 5. candidates: that one, the arcsin twins alpha12 and pi - alpha12, and the same with the plane's
+#    orientation flipped, which matters only at |alpha23| = pi/2 (:func:`circle_candidates`); the caller
+#    scores them with the shared FK scorer. Free phase: :func:`circle_theta1` gives each candidate's own
+#    theta1 of every waypoint.
+
+_TWO_PI = 2.0 * np.pi
+
+
+def circle_candidates(positions, c99: float, theta=None) -> dict:
+    """The circle fit of steps 1-5 for a batch of waypoint sets ``positions`` (B, N, 3), batched.
+
+    Returns a dict: ``w`` (positions relative to the circle's centre), ``alpha23`` (B,), ``a12n`` (B,),
+    ``plane_ok``, ``radius_ok``, ``phase_ok`` (B,) and ``alpha12`` (B, C): the candidates, in [0, 2 pi),
+    finite (with a known phase the first is the phase's alpha12 and the third its twin)."""
+    P = positions
+    w = P.copy()
+    w[..., 0] += 1.0 / c99  # relative to the circle's centre (B, N, 3)
+    y, z = w[..., 1], w[..., 2]
+    syy, szz, syz = np.sum(y * y, -1), np.sum(z * z, -1), np.sum(y * z, -1)
+    scale = np.sum(w * w, axis=(-1, -2))
+    # 1. plane: major axis of the (y, z) scatter, direction (cos phi, sin phi) ~ (-cos b, sin b)
+    phi = 0.5 * np.arctan2(2.0 * syz, syy - szz)
+    b = np.mod(np.pi / 2 - phi, np.pi) - np.pi / 2  # (B,) in [-pi/2, pi/2)
+    plane_ok = (syy + szz) > (1e-24 * scale)
+    # 2. radius: in-plane distance to the centre
+    cb, sb = np.cos(b), np.sin(b)
+    normal = np.stack([np.zeros_like(b), sb, cb], -1)[:, None, :]
+    w_in = w - np.sum(w * normal, -1, keepdims=True) * normal
+    a12n = np.mean(np.linalg.norm(w_in, axis=-1), -1)
+    radius_ok = a12n > 1e-12 * max(1.0 / c99, 1e-300)
+    a12n = np.where(radius_ok, a12n, 1.0 / c99)
+    rho = a12n * c99
+
+    phase_ok = np.zeros(P.shape[0], bool)
+    s0 = circle_arcsin(rho, sb)
+    if theta is not None:
+        # the phase candidate for both orientations of the plane (they differ only at |b| = pi/2),
+        # the first one's twin (so its fit is known) and the principal arcsin as a fallback
+        cand = []
+        for bb in (b, b - np.sign(b + (b == 0)) * np.pi):
+            alpha, ok = circle_phase_alpha(w, theta, bb, rho)
+            cand.append(alpha)
+            phase_ok |= ok
+        cand += [np.pi - cand[0], s0]
+    else:
+        s1 = circle_arcsin(rho, -sb)  # the flipped orientation
+        cand = [s0, np.pi - s0, s1, np.pi - s1]
+    cand = np.mod(np.stack(cand, -1), _TWO_PI)  # (B, C)
+    cand = np.where(np.isfinite(cand), cand, 0.5 * np.pi)
+    return dict(w=w, alpha23=b, a12n=a12n, plane_ok=plane_ok, radius_ok=radius_ok, phase_ok=phase_ok, alpha12=cand)
+
+
+def twin_alpha12(alpha12) -> np.ndarray:
+    """The twin pi - alpha12 (same a12n, same circle, mirrored phase), in [0, 2 pi)."""
+    return np.mod(np.pi - alpha12, _TWO_PI)
+
+
+def circle_arcsin(rho, s):
+    """The principal alpha12 = arcsin(rho s) of the Bennett ratio, clipped."""
+    return np.arcsin(np.clip(rho * s, -1.0, 1.0))
+
+
+def circle_half_angles_theta2(w, b):
+    """cos and sin of theta2 / 2 of every waypoint on the circle of plane angle b (B,)."""
+    cb, sb = np.cos(b)[:, None], np.sin(b)[:, None]
+    along = -w[..., 1] * cb + w[..., 2] * sb  # component along (0, -cos b, sin b)
+    th2 = np.arctan2(along, -w[..., 0])
+    return np.cos(0.5 * th2), np.sin(0.5 * th2)
+
+
+def circle_phase_alpha(w, theta, b, rho):
+    """alpha12 from the known driving angles: least-squares D, then atan2 with the Bennett ratio."""
+    c2, s2 = circle_half_angles_theta2(w, b)
+    c1, s1 = np.cos(0.5 * theta), np.sin(0.5 * theta)
+    g, h = s1 * s2, c1 * c2  # D g = (1 + rho) h per waypoint
+    den = np.sum(g * g, -1)
+    ok = den > 1e-20
+    D = (1.0 + rho) * np.sum(g * h, -1) / np.where(ok, den, 1.0)
+    sin_a, cos_a = rho * np.sin(b), D + rho * np.cos(b)
+    # noisy data can land outside Gate 1: move to the nearest feasible alpha12 (|sin| = rho)
+    r = np.hypot(sin_a, cos_a)
+    over = (np.abs(sin_a) > rho * r) & (rho < 1.0)
+    sin_a = np.where(over, np.sign(sin_a) * rho, sin_a)
+    cos_a = np.where(over, np.sign(cos_a + (cos_a == 0)) * np.sqrt(np.maximum(1.0 - rho * rho, 0.0)), cos_a)
+    alpha = np.arctan2(sin_a, cos_a)
+    return np.where(ok, alpha, np.arcsin(np.clip(rho * np.sin(b), -1, 1))), ok
+
+
+def circle_theta1(positions, a_c, cand, c99: float):
+    """Free phase: each candidate's own theta1 (B, C, N) of every waypoint, from its angle theta2 on the
+    candidate's circle. ``a_c``, ``cand``: (B, C) normalized candidates; ``positions``: (B, N, 3)."""
+    rho = a_c * c99
+    b, _, _ = alpha23(a_c, cand, c99)  # (B, C)
+    w = positions.copy()
+    w[..., 0] += 1.0 / c99
+    B, C = cand.shape
+    wb = np.repeat(w[:, None], C, axis=1).reshape(B * C, -1, 3)
+    c2, s2 = circle_half_angles_theta2(wb, b.reshape(-1))
+    c2, s2 = c2.reshape(B, C, -1), s2.reshape(B, C, -1)
+    D = (np.cos(cand) - rho * np.cos(b))[..., None]
+    return 2.0 * np.arctan2((1.0 + rho)[..., None] * c2, D * s2)  # (B, C, N)
