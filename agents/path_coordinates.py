@@ -1,15 +1,12 @@
 """The Gate-1-safe coordinates of a path design, and LM's residuals in them with the phases projected out.
 
-A design vector x (12,) (``ocon_env.path.Design.as_vector``: a12, alpha12, log scale, coupler point,
-rotation vector, translation) is reached from coordinates z (12,) that never leave Gate 1, so LM never
-stalls at an infeasibility wall:
-
-    a12 = sigmoid(u),  alpha12 = asin(c sin v)  or  pi - asin(c sin v),  c = min(1, a12 / a23),
-
-which reaches every feasible (a12, alpha12) (|sin alpha12| <= a12 / a23, DESIGN.md section 2) on one of
-the two branches (the twins). The other ten coordinates are the design vector's own. For a12 >= a23 the
-two arcs meet at alpha12 = +-pi/2, where each branch folds back (alpha12 = asin(sin v) turns round at
-v = +-pi/2): :class:`FoldCrossing`, a hook of the LM engine, lets a row cross there to the twin branch.
+The coordinates are the Bennett member's (``mechanisms.get("bennett").path_kernel.coordinates``,
+:mod:`ocon_env.mechanisms.bennett_path.coordinates`, where the map and its formulas live): a design vector x
+(12,) is reached from coordinates z (12,) that never leave Gate 1, so LM never stalls at an infeasibility
+wall, on one of two branches of alpha12 (the twins); u and v (z's first two entries) carry the shape and
+the other ten coordinates are the design vector's own. Where the two branches meet, each folds back:
+:class:`FoldCrossing`, a hook of the LM engine, lets a row cross there to the twin branch (the kernel's
+``fold_nearness`` says where a row is).
 
 The phases are projected out: at each design the scorer puts every waypoint at its nearest curve point,
 and the Jacobian is the scorer's d residuals / d design there with the component along each waypoint's
@@ -22,15 +19,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from ocon_env import mechanisms
 from ocon_env import path as P
 
 from .lm_engine import LMState, Status
 
-GATE1_INSIDE = 1.0 - 1e-9
-"""Relative margin inside Gate 1 where it binds (a12 < a23): covers sin(pi - x)'s rounding at a12 >= 1e-6.
-For a12 >= a23 every alpha12 is feasible and c = 1 (no margin), so the two arcs meet at +-pi/2."""
-A12_MIN = 1e-6
-"""a12 is kept in [A12_MIN, 1 - A12_MIN] (the logit's range in float64, and Gate 1's margin above)."""
+_COORDS = mechanisms.get("bennett").path_kernel.coordinates
+
+GATE1_INSIDE = _COORDS.GATE1_INSIDE
+A12_MIN = _COORDS.A12_MIN
 FREE_WORLD = np.arange(12)
 """Coordinates that move in frame "world": all twelve."""
 FREE_BASE = np.array([0, 1, 3, 4, 5])
@@ -45,66 +42,12 @@ def free_coordinates(frame: str) -> np.ndarray:
 # -- the coordinates ------------------------------------------------------------------------------------
 
 
-def gate1_factor(a12):
-    """c(a12) of the module docstring: a12 / a23 x :data:`GATE1_INSIDE` below a23, 1 from a23 on."""
-    a23 = 1.0 - a12
-    return np.where(a12 < a23, a12 / a23 * GATE1_INSIDE, 1.0)
-
-
-def shape_terms(u, v) -> tuple:
-    """(a12, c, dc/da12, g = c sin v) of the Gate-1-safe coordinates, for arrays: the one formula."""
-    a12 = np.clip(1.0 / (1.0 + np.exp(-np.clip(u, -700.0, 700.0))), A12_MIN, 1.0 - A12_MIN)
-    a23 = 1.0 - a12
-    c = gate1_factor(a12)
-    dc = np.where(a12 < a23, GATE1_INSIDE / a23**2, 0.0)
-    return a12, c, dc, np.clip(c * np.sin(v), -1.0, 1.0)
-
-
-def _alpha12(g, principal):
-    """alpha12 on the principal arc (cos >= 0) or its twin pi - alpha12."""
-    return np.where(principal, np.arcsin(g), np.pi - np.arcsin(g))
-
-
-def design_vectors(z, branch, *, jacobian: bool = False):
-    """Design vectors x (..., 12) of Gate-1-safe coordinates z (..., 12) on ``branch`` (...) (0: the
-    principal arc of alpha12, 1: its twin); with ``jacobian``, also d(a12, alpha12)/d(u, v) (..., 2, 2)
-    (the only block of dx/dz that differs from the identity)."""
-    z = np.asarray(z, dtype=np.float64)
-    principal = np.asarray(branch) == 0
-    u, v = z[..., 0], z[..., 1]
-    a12, c, dc, g = shape_terms(u, v)
-    x = z.copy()
-    x[..., 0], x[..., 1] = a12, _alpha12(g, principal)
-    if not jacobian:
-        return x
-    da = a12 * (1.0 - a12)
-    root = np.sqrt(np.maximum(1.0 - g * g, 1e-24))
-    sign = np.where(principal, 1.0, -1.0)
-    jac = np.zeros(z.shape[:-1] + (2, 2))
-    jac[..., 0, 0] = da
-    jac[..., 1, 0] = sign * np.sin(v) * dc * da / root
-    jac[..., 1, 1] = sign * c * np.cos(v) / root
-    return x, jac
-
-
-def coordinates(x) -> tuple[np.ndarray, np.ndarray]:
-    """Gate-1-safe coordinates z (..., 12) and branch (...) of design vectors x (..., 12) (inverse of
-    :func:`design_vectors`; a start outside Gate 1 lands on the nearest feasible twist)."""
-    x = np.asarray(x, dtype=np.float64)
-    a12 = np.clip(x[..., 0], A12_MIN, 1.0 - A12_MIN)
-    branch = (np.cos(x[..., 1]) < 0.0).astype(np.int64)
-    z = x.copy()
-    z[..., 0] = np.log(a12 / (1.0 - a12))
-    z[..., 1] = np.arcsin(np.clip(np.sin(x[..., 1]) / gate1_factor(a12), -1.0, 1.0))
-    return z, branch
-
-
-def design_vector_and_jacobian(z: np.ndarray, branch: int) -> tuple[np.ndarray, np.ndarray]:
-    """One coordinate vector (12,) -> (x (12,), dx/dz (12, 12))."""
-    x, jac = design_vectors(z, branch, jacobian=True)
-    dxdz = np.eye(12)
-    dxdz[:2, :2] = jac
-    return x, dxdz
+gate1_factor = _COORDS.gate1_factor
+shape_terms = _COORDS.shape_terms
+_alpha12 = _COORDS.branch_alpha12
+design_vectors = _COORDS.design_vectors
+coordinates = _COORDS.coordinates
+design_vector_and_jacobian = _COORDS.design_vector_and_jacobian
 
 
 # -- the residuals ----------------------------------------------------------------------------------------
@@ -244,10 +187,10 @@ class FoldCrossing:
     def __call__(self, state: LMState, idx: np.ndarray) -> None:
         rows = idx[np.isin(state.status[idx], _REVIVABLE)]
         z, status, nfev, branch = state.z, state.status, state.nfev, self.residuals.branch
-        near = np.abs(np.cos(z[rows, 1]))
+        near, meet = _COORDS.fold_nearness(z[rows])
         stopped = status[rows] != Status.RUNNING
         again = np.where(stopped, (near < FOLD) & (self.stuck[rows] < 2), near < self.tried[rows])
-        pick = (z[rows, 0] >= 0.0) & again & (nfev[rows] < state.max_nfev)
+        pick = meet & again & (nfev[rows] < state.max_nfev)
         at_fold, stopped = rows[pick], stopped[pick]
         if not at_fold.size:
             return

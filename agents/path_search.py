@@ -12,7 +12,8 @@ branch of alpha12 as a 13th coordinate in [0, 1] (< 0.5: the principal arc):
     u in [-3, 3] (a12 in [0.047, 0.953]), v in [-pi, pi], log s in [log 0.2, log 20], q in [-1.5, 1.5]^3,
     rotation vector in [-pi, pi]^3, translation in [-5, 5]^3, branch in [0, 1]
 
-(frame "base": scale 1, no pose, 5 + 1 coordinates). Populations are scored in one batched
+(frame "base": scale 1, no pose, 5 + 1 coordinates). The shape's and the branch's ranges are the Bennett
+member's (``path_kernel.coordinates.SEARCH_SHAPE_LOW`` / ``_HIGH`` / ``SEARCH_BRANCH``), as is a start's shape draw. Populations are scored in one batched
 ``ocon_env.path.fit`` call each (``de``, ``cma``); ``dual_annealing`` is scipy's, one design per call.
 Every method then runs ``lm`` from its best point (``cma``: from each restart's best) and says so in
 ``polished``. ``budget`` counts every scorer evaluation of the search and of the polish, exactly.
@@ -30,7 +31,7 @@ from . import cmaes
 from .budget import BudgetExhausted, Evaluations
 from .multistart import multistart
 from .output import PathSolverOutput
-from .path_coordinates import coordinates, design_vectors
+from .path_coordinates import _COORDS, coordinates, design_vectors
 from .path_local import lm_one
 from .path_solutions import PathSolution, add_distinct, make_solution, n_solved
 from .result import SUCCESS_FIT
@@ -40,9 +41,8 @@ _DEFAULT_EVALS = 50_000  # the global searches' evaluation cap when no budget is
 
 def random_start(w: np.ndarray, rng: np.random.Generator, frame: str = "world") -> np.ndarray:
     """A random design vector whose curve has the waypoints' centroid and RMS radius (module docstring)."""
-    a12 = rng.uniform(0.05, 0.95)
     z = np.zeros(12)
-    z[0], z[1] = math.log(a12 / (1 - a12)), rng.uniform(-math.pi, math.pi)
+    z[0], z[1] = _COORDS.random_shape_coordinates(rng)
     z[3:6] = rng.normal(0.0, 0.5, 3)
     x = design_vectors(z, int(rng.integers(2)))
     if frame == "base":
@@ -129,8 +129,11 @@ class SearchBox(Evaluations):
     def __init__(self, w: np.ndarray, timing: str, frame: str, delta, cap: float | None = None):
         super().__init__(cap)
         self.w, self.timing, self.frame, self.delta = w, timing, frame, delta
-        lo = np.r_[-3.0, -math.pi, math.log(0.2), -1.5, -1.5, -1.5, -math.pi, -math.pi, -math.pi, -5.0, -5.0, -5.0, 0.0]
-        hi = np.r_[3.0, math.pi, math.log(20.0), 1.5, 1.5, 1.5, math.pi, math.pi, math.pi, 5.0, 5.0, 5.0, 1.0]
+        # the shape coordinates' and the branch's ranges are the mechanism's (its path kernel's coordinates)
+        shape_lo, shape_hi = _COORDS.SEARCH_SHAPE_LOW, _COORDS.SEARCH_SHAPE_HIGH
+        branch_lo, branch_hi = _COORDS.SEARCH_BRANCH
+        lo = np.r_[shape_lo, math.log(0.2), -1.5, -1.5, -1.5, -math.pi, -math.pi, -math.pi, -5.0, -5.0, -5.0, branch_lo]
+        hi = np.r_[shape_hi, math.log(20.0), 1.5, 1.5, 1.5, math.pi, math.pi, math.pi, 5.0, 5.0, 5.0, branch_hi]
         if frame == "world":
             self.canon = P.canonicalize(w)
             self.points = self.canon.points

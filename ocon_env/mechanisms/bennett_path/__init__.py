@@ -80,3 +80,6 @@ __all__ = [
     "torch_coupler",
     "torch_twist",
 ]
+
+# the Gate-1-safe coordinates path synthesis's LM and searches work in (``agents.path_coordinates``)
+from . import coordinates as coordinates  # noqa: E402
