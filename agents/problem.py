@@ -13,12 +13,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from ocon_env import features as F
-from ocon_env import scoring
+from ocon_env import mechanisms, scoring
+from ocon_env.mechanisms import bennett_protocol as _protocol
 
-# The search box in raw units (a12 + a23 = 1): the paper's domain, both intervals joined.
-A12_BOUNDS = (0.02, 0.98)
-ALPHA12_BOUNDS = (0.0, 2.0 * np.pi)
+# The search box in raw units (a12 + a23 = 1): the paper's domain, both intervals joined (the Bennett member's).
+A12_BOUNDS = _protocol.A12_BOUNDS
+ALPHA12_BOUNDS = _protocol.ALPHA12_BOUNDS
 TWO_PI = 2.0 * np.pi
+_SPACE = mechanisms.get("bennett").shape_space
+_A12_RANGE = (_SPACE.low[0], _SPACE.high[0])
+"""Raw a12's open range, the mechanism's shape space (0, 1) (a12 + a23 = 1)."""
 MAX_COORD = 1e6
 """Largest waypoint coordinate accepted (normalized units; the data reach 1.22): squares stay finite."""
 
@@ -165,23 +169,16 @@ def as_x0(x0, size: int) -> np.ndarray | None:
         raise ValueError(f"x0 must have shape (2,) or ({size}, 2) (raw a12, alpha12), got {x.shape}")
     if not np.all(np.isfinite(x)):
         raise ValueError("x0 must be finite")
-    if np.any((x[:, 0] <= 0) | (x[:, 0] >= 1)):
+    lo, hi = _A12_RANGE
+    if np.any((x[:, 0] <= lo) | (x[:, 0] >= hi)):
         raise ValueError(
             f"x0: raw a12 must lie in (0, 1) (a12 + a23 = 1), got range [{x[:, 0].min()}, {x[:, 0].max()}]"
         )
     return x
 
 
-def feasible_projection(a12n, alpha12, c99: float, margin: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
-    """Raise a12n where Gate 1 fails so that |sin alpha12| <= a12n c99 (with a relative margin).
-
-    Returns (a12n, projected mask). alpha12 is wrapped into [0, 2 pi).
-    """
-    a12n = np.asarray(a12n, dtype=np.float64)
-    alpha12 = np.mod(np.asarray(alpha12, dtype=np.float64), TWO_PI)
-    need = np.abs(np.sin(alpha12)) / c99 * (1.0 + margin)
-    projected = a12n < need
-    return np.where(projected, np.maximum(need, 1e-300), a12n), projected
+feasible_projection = _protocol.gate1_projection
+"""Raise a12n where Gate 1 fails (the Bennett member's :func:`~ocon_env.mechanisms.bennett_protocol.gate1_projection`)."""
 
 
 def to_norm(x: np.ndarray, c99: float) -> tuple[np.ndarray, np.ndarray]:

@@ -215,3 +215,23 @@ def circle_theta1(positions, a_c, cand, c99: float):
     c2, s2 = c2.reshape(B, C, -1), s2.reshape(B, C, -1)
     D = (np.cos(cand) - rho * np.cos(b))[..., None]
     return 2.0 * np.arctan2((1.0 + rho)[..., None] * c2, D * s2)  # (B, C, N)
+
+
+# -- the paper's domain and Gate 1 in normalized units (``agents.problem``) -----------------------------------
+
+A12_BOUNDS = (0.02, 0.98)
+"""The paper's search box for raw a12 (a12 + a23 = 1), both intervals joined."""
+ALPHA12_BOUNDS = (0.0, 2.0 * np.pi)
+"""The paper's search box for alpha12 (one period)."""
+
+
+def gate1_projection(a12n, alpha12, c99: float, margin: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
+    """Raise a12n where Gate 1 fails so that |sin alpha12| <= a12n c99 (with a relative margin).
+
+    Returns (a12n, projected mask). alpha12 is wrapped into [0, 2 pi).
+    """
+    a12n = np.asarray(a12n, dtype=np.float64)
+    alpha12 = np.mod(np.asarray(alpha12, dtype=np.float64), _TWO_PI)
+    need = np.abs(np.sin(alpha12)) / c99 * (1.0 + margin)
+    projected = a12n < need
+    return np.where(projected, np.maximum(need, 1e-300), a12n), projected
