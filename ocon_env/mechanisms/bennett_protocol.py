@@ -235,3 +235,97 @@ def gate1_projection(a12n, alpha12, c99: float, margin: float = 1e-9) -> tuple[n
     need = np.abs(np.sin(alpha12)) / c99 * (1.0 + margin)
     projected = a12n < need
     return np.where(projected, np.maximum(need, 1e-300), a12n), projected
+
+
+# -- the LM's residuals and analytic Jacobian on the waypoints (``agents.local``) -------------------------------
+#
+# Residuals are the per-waypoint position differences p(theta_i; a12n, alpha12) - w_i, parameters
+# x = (a12n, alpha12). With rho = a12n c99, b = alpha23 = arcsin(sin(alpha12) / rho), N = 1 + rho,
+# D = cos(alpha12) - rho cos(b), tan(theta2 / 2) = N cos(theta1 / 2) / (D sin(theta1 / 2)) and
+# p = c + a12n (-cos theta2, -cos b sin theta2, sin b sin theta2):
+#
+#     db/da12n = -tan(b) / a12n,          db/dalpha12 = cos(alpha12) / (rho cos b)
+#     dtheta2 = sin(theta1) (D dN - N dD) / (A^2 + C^2),   A = D sin(theta1/2), C = N cos(theta1/2)
+#     dN = c99 da12n,  dD = -sin(alpha12) dalpha12 - c99 cos(b) da12n + rho sin(b) db
+
+_TINY_LM = 1e-300
+
+
+def joint3_residual_jacobian(a12n, alpha12, theta, targets, c99: float, *, jacobian: bool = True):
+    """Residuals (..., N, 3) and, optionally, d residual / d(a12n, alpha12) (..., N, 3, 2).
+
+    ``a12n``, ``alpha12``: (...); ``theta``: (..., N); ``targets``: (..., N, 3). Proposals must be
+    feasible for the Jacobian to be meaningful (at Gate 1's boundary it is clipped, finite).
+    """
+    a = np.asarray(a12n, dtype=np.float64)[..., None]
+    al = np.asarray(alpha12, dtype=np.float64)[..., None]
+    p = joint3(a, al, theta, c99)
+    r = p - targets
+    if not jacobian:
+        return r
+    b, _, _ = alpha23(a, al, c99)
+    rho = a * c99
+    cb, sb = np.cos(b), np.sin(b)
+    cb_safe = np.maximum(cb, 1e-12)
+    db_da = -sb / (np.maximum(a, _TINY_LM) * cb_safe)
+    db_dal = np.cos(al) / (np.maximum(rho, _TINY_LM) * cb_safe)
+    n, d = 1.0 + rho, np.cos(al) - rho * cb
+    s1, c1 = np.sin(0.5 * theta), np.cos(0.5 * theta)
+    A, C = d * s1, n * c1
+    inv = 1.0 / np.maximum(A * A + C * C, _TINY_LM)
+    cos2, sin2 = (A * A - C * C) * inv, 2.0 * A * C * inv
+    dd_da = -c99 * cb + rho * sb * db_da
+    dd_dal = -np.sin(al) + rho * sb * db_dal
+    k = np.sin(theta) * inv
+    dth_da = k * (d * c99 - n * dd_da)
+    dth_dal = k * (-n * dd_dal)
+    dp_dth = np.stack([a * sin2, -a * cb * cos2, a * sb * cos2], -1)
+    dp_db = np.stack([np.zeros_like(cos2), a * sb * sin2, a * cb * sin2], -1)
+    dp_da = np.stack([-cos2, -cb * sin2, sb * sin2], -1)
+    J_a = dp_da + dp_db * db_da[..., None] + dp_dth * dth_da[..., None]
+    J_al = dp_db * db_dal[..., None] + dp_dth * dth_dal[..., None]
+    return r, np.stack([J_a, J_al], -1)
+
+
+def joint3_residual_jacobian_one(x, th, s1, c1, sin_t, tgt, c99: float, penalty: float):
+    """Residuals (3N + 1,) and Jacobian (3N + 1, 2) of one problem; scalar math, numpy over N only.
+
+    The same formulas as :func:`joint3_residual_jacobian` (checked against it in the tests); the last row pulls
+    proposals outside Gate 1 back inside. The positions are recomputed by ````joint3```` at the
+    end of the solve (the returned fit), so a slip here could not pass unseen.
+    """
+    a, al = float(x[0]), float(x[1])
+    sal, cal = math.sin(al), math.cos(al)
+    rho = a * c99
+    ratio = sal / rho if rho > 0 else math.copysign(2.0, sal)
+    excess = max(abs(ratio) - 1.0, 0.0)
+    b = math.asin(min(max(ratio, -1.0), 1.0))
+    cb, sb = math.cos(b), math.sin(b)
+    cbs = max(cb, 1e-12)
+    n, d = 1.0 + rho, cal - rho * cb
+    A, C = d * s1, n * c1
+    inv = 1.0 / np.maximum(A * A + C * C, _TINY_LM)
+    cos2, sin2 = (A * A - C * C) * inv, 2.0 * A * C * inv
+    m = len(th)
+    r = np.empty(3 * m + 1)
+    r[0 : 3 * m : 3] = -1.0 / c99 - a * cos2 - tgt[:, 0]
+    r[1 : 3 * m : 3] = -a * cb * sin2 - tgt[:, 1]
+    r[2 : 3 * m : 3] = a * sb * sin2 - tgt[:, 2]
+    r[-1] = penalty * excess + (0.0 if a > 0 else penalty * (1e-9 - a))
+    db_da = -sb / (max(a, _TINY_LM) * cbs) if excess == 0 else 0.0
+    db_dal = cal / (max(rho, _TINY_LM) * cbs) if excess == 0 else 0.0
+    dd_da = -c99 * cb + rho * sb * db_da
+    dd_dal = -sal + rho * sb * db_dal
+    k = sin_t * inv
+    dth_da = k * (d * c99 - n * dd_da)
+    dth_dal = k * (-n * dd_dal)
+    J = np.zeros((3 * m + 1, 2))
+    J[0 : 3 * m : 3, 0] = -cos2 + a * sin2 * dth_da
+    J[1 : 3 * m : 3, 0] = -cb * sin2 + a * sb * sin2 * db_da - a * cb * cos2 * dth_da
+    J[2 : 3 * m : 3, 0] = sb * sin2 + a * cb * sin2 * db_da + a * sb * cos2 * dth_da
+    J[0 : 3 * m : 3, 1] = a * sin2 * dth_dal
+    J[1 : 3 * m : 3, 1] = a * sb * sin2 * db_dal - a * cb * cos2 * dth_dal
+    J[2 : 3 * m : 3, 1] = a * cb * sin2 * db_dal + a * sb * cos2 * dth_dal
+    if excess > 0 and a > 0:
+        J[-1] = penalty * np.array([-abs(ratio) / a, math.copysign(1.0, sal) * cal / rho])
+    return r, J
