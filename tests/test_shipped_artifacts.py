@@ -25,11 +25,19 @@ from ocon_net import path_prior as PP
 from ocon_net.checkpoint import file_sha256
 from ocon_net.pretrained import PRETRAINED_DIR
 
-PAPER_CHECKPOINTS = ("mlp-reference", "oconnet-compact")
+PAPER_CHECKPOINTS = ("mlp-reference", "oconnet-compact", "oconnet-paper")
 """ocon_net/pretrained/<name>.pt + .json: the paper task's models (``ocon_net.load_pretrained``)."""
 PATH_PRIORS = ("path-prior",)
 """ocon_net/pretrained/<name>.pt + .json: path priors (``ocon_net.path_prior.load``)."""
-REPORTS = ("evaluate_oconnet-compact.txt", "fig3_oconnet-compact.png", "table1_e10_s2.json", "table1_e10_s2.md")
+REPORTS = (
+    "evaluate_oconnet-compact.txt",
+    "fig3_oconnet-compact.png",
+    "evaluate_oconnet-paper.txt",
+    "evaluate_oconnet-paper.json",
+    "fig3_oconnet-paper.png",
+    "table1_e10_s2.json",
+    "table1_e10_s2.md",
+)
 """ocon_net/pretrained/: what the shipped models measured (text, a figure, a table)."""
 BENNETT_POLICIES = (("ppo", "one-shot"), ("ppo", "refine"), ("sac", "one-shot"))
 """agents/policies/<algo>-<mode>.zip + .json: SB3 policies for Bennett-v0 (``agents.sb3_agents``)."""
@@ -59,6 +67,24 @@ def test_every_paper_checkpoint_loads_and_predicts(name):
     for key in ("a12n", "alpha12"):
         assert res[key].shape == (2,)
         assert np.all(np.isfinite(res[key])), key
+
+
+def test_the_paper_configuration_is_the_prior_oconnet_lm_uses_when_named():
+    """oconnet-paper ships as the paper's configuration (4.87 M parameters, raw inputs) and is the prior of
+    oconnet / oconnet+lm when named: its one-shot guesses are its own (not the compact model's), and the
+    refinement from them never ends worse than it starts. How often it solves is measured, not asserted:
+    at its 3-epoch budget it is a weak prior (benchmarks/prior_checkpoints.py, README)."""
+    from ocon_env import dataset
+
+    model = ocon_net.load_pretrained("oconnet-paper")
+    assert model.card["model_name"] == "oconnet-paper"
+    assert 4.8e6 < model.num_params() < 4.9e6 and model.cfg.standardize is False
+    feats = dataset.default().split("test").features[:20]
+    guess = agents.synthesize(feats, "oconnet", checkpoint="oconnet-paper")
+    compact = agents.synthesize(feats, "oconnet")
+    assert not np.allclose(guess.alpha12, compact.alpha12)
+    refined = agents.synthesize(feats, "oconnet+lm", checkpoint="oconnet-paper")
+    assert np.all(np.isfinite(refined.fit)) and np.all(refined.fit <= guess.fit)
 
 
 @pytest.mark.parametrize("name", PATH_PRIORS)
