@@ -2,8 +2,9 @@
 
     python -m benchmarks.prior_checkpoints [--problems 2000] [--single 50] [--checkpoints oconnet-compact oconnet-paper]
 
-Every checkpoint sees the first ``--problems`` test-split problems (exact features of the true
-parameters, the paper's protocol: 3 waypoints, known phase), batched, then ``--single`` of them one
+Every checkpoint sees the same ``--problems`` test-split problems, a seeded random draw (the split is
+stored in a12-major grid order, so its first rows are one band of a12: a12 <= 0.46), exact features of
+the true parameters (not the dataset's low-passed ones) in the paper's protocol (3 waypoints, known phase), batched, then ``--single`` of them one
 call at a time; ``de`` (scipy differential evolution, the fastest scipy global method at equal success
 in the bench) runs on the first ``--de`` problems in the same run as the speed reference. Prints one
 markdown table: solved at fit 1e-9, median Param-MAE against the truth (wrapped alpha12), median FK
@@ -33,18 +34,24 @@ def main(argv=None) -> int:
     p.add_argument("--problems", type=int, default=2000)
     p.add_argument("--single", type=int, default=50)
     p.add_argument("--de", type=int, default=5)
+    p.add_argument("--seed", type=int, default=0, help="seed of the draw of test problems")
     p.add_argument("--checkpoints", nargs="+", default=["oconnet-compact", "oconnet-paper"])
     a = p.parse_args(argv)
 
     import torch
 
     import agents
-    from ocon_env import dataset
+    from ocon_env import dataset, scoring
 
     torch.set_num_threads(1)
     test = dataset.default().split("test")
     n = min(a.problems, len(test))
-    feats, a12, alpha12 = test.features[:n], test.a12[:n], test.alpha12[:n]
+    pick = np.sort(np.random.default_rng(a.seed).choice(len(test), size=n, replace=False))
+    a12, alpha12 = test.a12[pick], test.alpha12[pick]
+    # exact FK features of the true parameters, as the bench's Bennett-v0 problems: the dataset's own
+    # features went through Gate 3's low-pass (up to 1.6e-4 off the mechanism), which no fit below
+    # 1e-9 can match
+    feats = scoring.features(test.a12n[pick], alpha12, test.c99)
     rows = {}
     for name in a.checkpoints:
         for method in ("oconnet", "oconnet+lm"):
@@ -71,7 +78,7 @@ def main(argv=None) -> int:
         "batched_ms": None,
         "single_ms": de_ms,
     }
-    print(f"{n} test problems batched, {a.single} single calls, de on {a.de}; 1 torch thread")
+    print(f"{n} test problems (seeded draw {a.seed}) batched, {a.single} single calls, de on {a.de}; 1 torch thread")
     print(
         "| method | solved at 1e-9 | Param-MAE (median) | FK evals (median) | ms/problem batched | ms/call | vs `de` per call |"
     )
