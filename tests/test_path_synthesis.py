@@ -420,10 +420,16 @@ def test_budget_is_counted_exactly(problems, monkeypatch, name):
 
 @pytest.mark.parametrize("name", list(SEARCH))
 def test_search_is_reproducible_from_its_rng(problems, name):
+    """Same rng, same search: the same draws and evaluation count, the same design to 1e-9. Not to the
+    bit: numpy's SIMD reductions may round differently with a buffer's alignment, and 600 evaluations of
+    a search that has not converged amplify a last-bit difference (measured once on an AMD EPYC: 1.3e-13
+    relative); another seed moves the design by O(1), which the last line checks."""
     w = problems.waypoints[2]
     a, b = (agents.synthesize_path(w, name, rng=7, budget=600, **SEARCH[name]) for _ in range(2))
-    np.testing.assert_array_equal(a.design.to_vector(), b.design.to_vector())
+    np.testing.assert_allclose(a.design.to_vector(), b.design.to_vector(), rtol=1e-9, atol=1e-9)
     assert a.nfev == b.nfev
+    other = agents.synthesize_path(w, name, rng=8, budget=600, **SEARCH[name])
+    assert np.abs(other.design.to_vector() - a.design.to_vector()).max() > 1e-6
 
 
 def test_search_methods_from_a_near_start(problems):
