@@ -9,26 +9,13 @@ h = 1e-6, so 1e-7 relative to the value's size.
 
 import numpy as np
 import pytest
+from dh_oracle import textbook_frames
 
 from ocon_env import kinematics as K
 from ocon_env import mechanisms
 
 FAMILIES = mechanisms.names()
 THETA = np.linspace(-np.pi, np.pi, 13)
-
-
-def textbook_dh(theta, d, a, alpha):
-    ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
-    return np.array(
-        [[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0.0, sa, ca, d], [0.0, 0.0, 0.0, 1.0]]
-    )
-
-
-def textbook_frames(joints, rows):
-    out = [np.eye(4)]
-    for th, (a, al, d) in zip(joints, rows, strict=True):
-        out.append(out[-1] @ textbook_dh(th, d, a, al))
-    return out
 
 
 @pytest.fixture(params=FAMILIES)

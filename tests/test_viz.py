@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+from dh_oracle import textbook_frames
 
 from ocon_cli.main import main as ocon
 from ocon_env import design_file, kinematics
@@ -118,11 +119,6 @@ def test_version_1_files_still_load(tmp_path):
     np.testing.assert_array_equal(back.theta, want.theta)
 
 
-def _plain_dh(theta, d, a, alpha):
-    ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
-    return np.array([[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0, sa, ca, d], [0, 0, 0, 1.0]])
-
-
 @pytest.mark.parametrize("scale", [1.0, 250.0])
 def test_version_2_file_checks_with_a_plain_dh_product(tmp_path, scale):
     """The facts shared/tools/check_design_file.py checks, recomputed here from the JSON alone: the loop
@@ -138,9 +134,7 @@ def test_version_2_file_checks_with_a_plain_dh_product(tmp_path, scale):
     joints, waypoints = np.asarray(doc["joints"]), np.asarray(doc["waypoints"])
     assert joints.shape == (len(waypoints), 4)
     for q, w in zip(joints, waypoints, strict=True):
-        frames = [base]
-        for th, (a, al, d) in zip(q, rows, strict=True):
-            frames.append(frames[-1] @ _plain_dh(th, d, a, al))
+        frames = textbook_frames(q, rows, base)
         loop = np.linalg.inv(base) @ frames[-1]
         assert np.abs(loop - np.eye(4)).max() <= 1e-12 * max(1.0, scale)
         assert np.linalg.norm((frames[link] @ point)[:3] - w) <= 1e-12 * scale

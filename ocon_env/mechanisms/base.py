@@ -182,8 +182,7 @@ class Mechanism(ABC):
         origin), so v = sum_{j <= link} rate_j z_{j-1} x (p - o_{j-1}).
         """
         link, q = self._where(link, point)
-        x = self.check_shape(x)
-        f = chain_frames(self.dh(x), self.joint_angles(x, theta))
+        f = self.link_frames(x, theta)
         rates = self.joint_rates(x, theta)
         p = f[..., link, :3, :3] @ q + f[..., link, :3, 3]
         v = np.zeros_like(p)
