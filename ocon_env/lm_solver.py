@@ -16,6 +16,7 @@ import numpy as np
 
 from . import kinematics
 from ._checks import bennett_params, positive_int
+from .mechanisms import get
 from .mechanisms.base import chain_frames
 from .mechanisms.bennett import BENNETT
 
@@ -32,12 +33,6 @@ _FIRST_GUESSES = np.array(
 )
 
 
-def _residuals(q, theta1, a, al):
-    t = kinematics.dh_transform(np.array([theta1, q[0], q[1], q[2]]), a, al)
-    prod = t[0] @ t[1] @ t[2] @ t[3]
-    return (prod - np.eye(4))[:3, :].ravel()
-
-
 def solve_trajectory(a12: float, alpha12: float, n_frames: int = 360, tol: float = 1e-6, phase: float = 0.0):
     """Solve the loop for one mechanism over ``n_frames`` driving angles.
 
@@ -48,35 +43,15 @@ def solve_trajectory(a12: float, alpha12: float, n_frames: int = 360, tol: float
     Raises:
         ValueError: on bad input or an infeasible pair (Gate 1).
     """
-    from scipy.optimize import least_squares
-
     a12_arr, alpha12_arr = bennett_params(a12, alpha12)
     if a12_arr.ndim:
         raise ValueError("solve_trajectory takes one mechanism; use solve_many for a batch")
     n_frames = positive_int("n_frames", n_frames)
-    dh = BENNETT.dh(np.array([a12, alpha12], dtype=float))  # links 12, 23, 34, 41 (Gate 1 checked there)
-    a, al = dh[:, 0], dh[:, 1]
+    x = np.array([a12, alpha12], dtype=float)
+    dh = BENNETT.dh(x)  # links 12, 23, 34, 41 (Gate 1 checked there)
     thetas = kinematics.driving_angles(n_frames, phase)
-    q = np.zeros((n_frames, 3))
-    ok = np.zeros(n_frames, dtype=bool)
-    kw = dict(method="lm", xtol=tol * 1e-3, ftol=tol * 1e-3, gtol=tol * 1e-3)
-
-    best = None
-    for guess in _FIRST_GUESSES:
-        sol = least_squares(_residuals, guess, args=(thetas[0], a, al), **kw)
-        if best is None or sol.cost < best.cost:
-            best = sol
-    prev = best.x
-    for k, th in enumerate(thetas):
-        sol = best if k == 0 else least_squares(_residuals, prev, args=(th, a, al), **kw)
-        q[k] = sol.x
-        ok[k] = bool(sol.success) and float(np.abs(sol.fun).max()) < tol
-        prev = sol.x
-    angles = np.column_stack([thetas, q])
-    # joint 3 = origin of T1 T2
-    t1 = kinematics.dh_transform(thetas, a[0], al[0])
-    t2 = kinematics.dh_transform(q[:, 0], a[1], al[1])
-    pos = (t1 @ t2)[:, :3, 3]
+    angles, ok = solve_loop(BENNETT, x, thetas, tol=tol, guesses=_FIRST_GUESSES)
+    pos = chain_frames(dh, angles)[:, 2, :3, 3]  # joint 3 = origin of T1 T2
     return pos, angles, ok
 
 
@@ -124,21 +99,19 @@ def _loop_residuals(q, theta, dh, input_joint):
     return (chain_frames(dh, joints)[-1] - np.eye(4))[:3, :].ravel()
 
 
-def solve_loop(mechanism, x, thetas, *, tol: float = 1e-6, start=None) -> tuple[np.ndarray, np.ndarray]:
+def solve_loop(mechanism, x, thetas, *, tol: float = 1e-6, start=None, guesses=None) -> tuple[np.ndarray, np.ndarray]:
     """The paper's LM closure generalized to any family of :mod:`ocon_env.mechanisms`, frame by frame.
 
     For each input angle the unknowns are the other n - 1 joint angles and the residuals the 12
     non-trivial entries of T_1 ... T_n - I; frame k starts from frame k - 1's solution. The first
-    frame starts from ``start`` (the other n - 1 angles), else from the best of a fixed, seeded spread
-    of guesses: an n-link loop has several assembly branches, so without ``start`` the branch found
+    frame starts from ``start`` (the other n - 1 angles), else from the best of ``guesses`` (rows of
+    n - 1 angles; default a fixed, seeded spread): an n-link loop has several assembly branches, so without ``start`` the branch found
     is the nearest to a guess, not necessarily the closed form's.
 
     Returns:
         (joints (F, n) with the input angles in place, converged mask (F,)).
     """
     from scipy.optimize import least_squares
-
-    from .mechanisms import get
 
     mech = get(mechanism)
     x = mech.check_shape(x)
@@ -148,10 +121,10 @@ def solve_loop(mechanism, x, thetas, *, tol: float = 1e-6, start=None) -> tuple[
     thetas = np.atleast_1d(np.asarray(thetas, dtype=np.float64))
     kw = dict(method="lm", xtol=tol * 1e-3, ftol=tol * 1e-3, gtol=tol * 1e-3)
     args = (dh, mech.input_joint)
-    if start is None:
-        guesses = np.random.default_rng(0).uniform(-np.pi, np.pi, (24, mech.n_joints - 1))
-    else:
+    if start is not None:
         guesses = np.asarray(start, dtype=np.float64).reshape(1, mech.n_joints - 1)
+    elif guesses is None:
+        guesses = np.random.default_rng(0).uniform(-np.pi, np.pi, (24, mech.n_joints - 1))
     best = min(
         (least_squares(_loop_residuals, g, args=(thetas[0], *args), **kw) for g in guesses), key=lambda s: s.cost
     )
