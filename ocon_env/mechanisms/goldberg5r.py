@@ -46,7 +46,12 @@ class Goldberg5R(Mechanism):
         is_angle=(True, True, True),
         scale="b = 1",
     )
-    coupler_link = 2  # the joint on axis 3, on two moving links: traces a planar circle (section 11)
+    # The paper's tracked point: the joint on axis 4 (origin of frame 3), between the coupler link 3 and
+    # link 4, which turns about the ground axis 5: the analogue of Bennett's joint 3 (coupler / output
+    # link joint). Not the joint on axis 3: frame 2 = T_1 T_2 holds only Bennett A's angles, so its
+    # path is blind to gamma (measured: moving gamma by 0.05 moves it by 0.0); axis 4's path sees all
+    # three shape angles. It is a circle of radius b = 1 about axis 5.
+    coupler_link = 3
     protocol_point = (0.0, 0.0, 0.0)
 
     def torch_trace(self, x, theta, point=None):
