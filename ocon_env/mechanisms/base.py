@@ -147,6 +147,11 @@ class Mechanism(ABC):
         eye = np.eye(4)
         return [Symmetry("identity", np.asarray(x, dtype=np.float64), eye, eye, self.input_joint, 1.0)]
 
+    def unit_length(self, x) -> np.ndarray:
+        """The length (...) the paper's stage-1 normalization divides positions by (default: the shape's
+        own scale, 1). Bennett's dataset divides by a23, not by its scale a12 + a23."""
+        return np.ones(np.shape(self.check_shape(x))[:-1])
+
     def torch_trace(self, x, theta, point=None):
         """Differentiable twin of :meth:`trace` at the coupler link: torch x (..., k), theta (F,) -> (..., F, 3)."""
         raise NotImplementedError(f"{self.name} has no torch twin yet")

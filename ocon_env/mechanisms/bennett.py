@@ -303,6 +303,10 @@ class BennettMechanism(Mechanism):
         links = [(a12, alpha12), (1.0 - a12, twist23), (a12, alpha12), (1.0 - a12, twist23)]
         return np.stack([np.stack([a, al, zero], -1) for a, al in links], -2)
 
+    def unit_length(self, x) -> np.ndarray:
+        """a23 = 1 - a12: the paper's stage 1 puts a23 = 1 (DESIGN.md section 3)."""
+        return 1.0 - self.check_shape(x)[..., 0]
+
     def joint_angles(self, x, theta) -> np.ndarray:
         x = self.check_shape(x)
         return joint_angles(theta, x[..., 0], x[..., 1])
