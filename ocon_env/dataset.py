@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from . import features as F
-from . import kinematics
+from . import kinematics, mechanisms
 from .config_io import DictConfig
 from .files import write_atomic
 
@@ -292,7 +292,7 @@ def generate(config: DatasetConfig | None = None, *, progress: bool = False, **o
         a12, alpha12, traj = a12[ok], alpha12[ok], traj[ok]
     gates["kept"] = int(a12.size)
 
-    a23 = 1.0 - a12
+    a23 = mechanisms.get("bennett").unit_length(np.stack([a12, alpha12], -1))  # a23 = 1 - a12
     traj = traj[:, F.traj_frame_indices(config.n_frames, config.n_traj)]
     traj /= a23[:, None, None]  # stage 1: a23 = 1
     split_code = _split_codes(alpha12, config)
@@ -329,17 +329,26 @@ def generate(config: DatasetConfig | None = None, *, progress: bool = False, **o
 
 
 def _split_codes(alpha12: np.ndarray, config: DatasetConfig) -> np.ndarray:
-    code = np.empty(alpha12.size, dtype=np.int8)
-    in_dist = np.ones(alpha12.size, dtype=bool)
+    ood = None
     if config.ood_band_deg is not None:
         lo, hi = config.ood_band_deg
         deg = np.degrees(alpha12)
-        in_dist = ~((deg >= lo) & (deg <= hi))
+        ood = (deg >= lo) & (deg <= hi)
+    return split_codes(alpha12.size, config.fractions, config.seed, ood)
+
+
+def split_codes(n: int, fractions, seed: int, ood: np.ndarray | None = None) -> np.ndarray:
+    """Split codes (n,) int8, indices into :data:`SPLITS`: the rows marked ``ood`` go to 'ood', the others
+    to train / val / test in ``fractions`` by a permutation seeded with ``seed`` (every family's rule)."""
+    code = np.empty(n, dtype=np.int8)
+    in_dist = np.ones(n, dtype=bool)
+    if ood is not None:
+        in_dist = ~np.asarray(ood, dtype=bool)
         code[~in_dist] = SPLITS.index("ood")
     idx = np.flatnonzero(in_dist)
-    perm = np.random.default_rng(config.seed).permutation(idx.size)
-    n_train = int(round(config.fractions[0] * idx.size))
-    n_val = int(round(config.fractions[1] * idx.size))
+    perm = np.random.default_rng(seed).permutation(idx.size)
+    n_train = int(round(fractions[0] * idx.size))
+    n_val = int(round(fractions[1] * idx.size))
     code[idx[perm[:n_train]]] = 0
     code[idx[perm[n_train : n_train + n_val]]] = 1
     code[idx[perm[n_train + n_val :]]] = 2
@@ -360,7 +369,12 @@ def config_hash(config: DatasetConfig | dict, generator_version: int = GENERATOR
     generator version: a dataset's identity independent of the CPU that computed it."""
     if not isinstance(config, DatasetConfig):
         config = DatasetConfig.from_dict(config)  # normalizes lists / tuples; unknown fields fail
-    fields = {k: v for k, v in config.to_dict().items() if k not in _NOT_IDENTITY}
+    return fields_hash({k: v for k, v in config.to_dict().items() if k not in _NOT_IDENTITY}, generator_version)
+
+
+def fields_hash(fields: dict, generator_version: int) -> str:
+    """sha256 of config fields (sorted JSON) with the generator version: the CPU-independent identity of
+    what a generator was asked to do (every family's dataset hashes its config this way)."""
     text = json.dumps({"generator_version": int(generator_version), "config": fields}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()
 
