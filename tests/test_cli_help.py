@@ -1,8 +1,9 @@
 """``ocon --help``, every command's --help and usage errors import no heavy package (no timing here).
 
 Each case runs ``ocon_cli.main.main`` in a fresh interpreter and reads back ``sys.modules``: help and argument
-errors must not import torch, scipy or matplotlib; ``ocon --help`` and an unknown command import none of the
-project's packages (nor numpy), since only the command being run has its module imported.
+errors must not import torch, scipy, matplotlib or gymnasium; ``ocon --help`` and an unknown command import none
+of the project's packages (nor numpy), since only the command being run has its module imported. The package
+inits are lazy for this (``ocon_env`` registers its environments once gymnasium is imported, in either order).
 """
 
 from __future__ import annotations
@@ -25,7 +26,9 @@ except SystemExit as exc:
     code = exc.code
 print({MARK!r} + json.dumps({{"code": code, "modules": sorted(sys.modules)}}), file=sys.stderr)
 """
-HEAVY = ("torch", "scipy", "matplotlib")
+HEAVY = ("torch", "scipy", "matplotlib", "gymnasium")
+# commands whose registration reads no config dataclass from a numpy module: they import no numpy either
+NUMPY_FREE = ("synthesize", "synthesize-path", "show", "export")
 PROJECT = ("ocon_env", "ocon_net", "agents", "benchmarks", "ocon_viz")
 
 
@@ -73,3 +76,40 @@ def test_command_table_matches_the_command_modules():
     assert registered == {name: help_text for name, _, help_text in COMMANDS}
     for name, module, _ in COMMANDS:
         assert sub.choices[name].get_default("handler").__module__ == module, name
+
+
+@pytest.mark.parametrize("name", NUMPY_FREE)
+def test_command_help_imports_no_numpy(name):
+    code, modules, stderr = run_main(name, "--help")
+    assert code == 0, stderr
+    assert "numpy" not in modules, f"ocon {name} --help imported numpy"
+
+
+def run_python(code: str) -> str:
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout.strip()
+
+
+def test_package_imports_are_lazy_and_complete():
+    """``import ocon_env, agents`` loads neither numpy nor gymnasium; the names appear on first use."""
+    out = run_python(
+        "import sys, ocon_env, agents; print(sorted({'numpy', 'gymnasium'} & set(sys.modules)));"
+        "from agents import synthesize, OConNetPolicy; print(synthesize.__module__, agents.registry.__name__,"
+        " ocon_env.scoring.__name__, sorted(set(agents.__all__) - set(dir(agents))))"
+    )
+    assert out.splitlines() == ["[]", "agents.registry agents.registry ocon_env.scoring []"]
+
+
+@pytest.mark.parametrize(
+    "code",
+    [
+        "import ocon_env; import gymnasium as gym",  # the package first: registered when gymnasium arrives
+        "import gymnasium as gym; import ocon_env",  # gymnasium first: registered at the package's import
+        "from gymnasium.envs.registration import registry; import ocon_env; import gymnasium as gym",
+        "import gymnasium as gym; gym.make('ocon_env:Bennett-v0')",  # the id with its module, for tools
+    ],
+)
+def test_environments_register_in_either_import_order(code):
+    out = run_python(code + "; print(gym.make('Bennett-v0').spec.id, gym.make('BennettPath-v0').spec.id)")
+    assert out == "Bennett-v0 BennettPath-v0"
