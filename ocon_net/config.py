@@ -14,6 +14,7 @@ import dataclasses
 from dataclasses import dataclass
 
 from ocon_env.config_io import DictConfig
+from ocon_env.mechanisms import names as mechanism_names
 
 ARCHS = ("oconnet", "mlp-direct", "pointnet-only", "lstm-seq2seq")
 POOLINGS = ("attn", "max+attn", "max", "max+avg")
@@ -28,6 +29,10 @@ class OConNetConfig(DictConfig):
 
     arch: str = "oconnet"
     """One of ARCHS: the full model or a baseline (MLP-Direct, PointNet-Only, LSTM-Seq2Seq)."""
+    mechanism: str = "bennett"
+    """The over-constrained family (``ocon_env.mechanisms.names()``) whose shape the head predicts: its
+    ``ShapeSpace`` sizes the head (a length: one sigmoid logit; an angle: a (sin, cos) pair), nothing else
+    changes. 'bennett' (the paper; configs and checkpoints without this field) keeps the paper's 3 logits."""
 
     # --- input -------------------------------------------------------------------------------
     n_in: int = 3
@@ -125,6 +130,8 @@ class OConNetConfig(DictConfig):
             raise ValueError(f"pooling must be one of {POOLINGS}, got {self.pooling!r}")
         if self.param_loss not in PARAM_LOSSES:
             raise ValueError(f"param_loss must be one of {PARAM_LOSSES}, got {self.param_loss!r}")
+        if self.mechanism not in mechanism_names():
+            raise ValueError(f"mechanism must be one of {mechanism_names()}, got {self.mechanism!r}")
         if self.d_model % self.n_heads:
             raise ValueError(f"d_model ({self.d_model}) must be divisible by n_heads ({self.n_heads})")
 

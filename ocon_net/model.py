@@ -2,13 +2,17 @@
 
 Every model maps waypoint features x (B, N, 7) to a dict of outputs:
 
-    logits  (B, 3)      merged parameter logits m = s + r = (m_a, m_sin, m_cos)
-    sc      (B, 3)      shortcut-branch logits s (for L_aux), or None
+    logits  (B, P)      merged parameter logits m = s + r; Bennett: P = 3, (m_a, m_sin, m_cos)
+    sc      (B, P)      shortcut-branch logits s (for L_aux), or None
     traj    (B, 64, 3)  decoded trajectory in the dataset's normalized units, or None
     vel     (B, 64, 3)  decoded velocity field, or None
 
 and decodes parameters as a12 = sigmoid(m_a) * A_max (normalized a12n = a12 / a23 / c99),
 alpha12 = atan2(m_sin, m_cos) mod 2 pi. ``predict`` is the batched, no-grad numpy entry point.
+
+Another family (``cfg.mechanism``) changes only the head's output size P: its ``ShapeSpace`` gives one
+logit per length entry (sigmoid times that entry's maximum, as A_max) and a (sin, cos) pair per angle
+entry (atan2), in the shape's entry order (:func:`head_layout`); Bennett's (a12, alpha12) is the paper's 3.
 """
 
 from __future__ import annotations
@@ -21,9 +25,45 @@ import torch
 from torch import nn
 from torch.nn import functional
 
+from ocon_env.mechanisms import get as get_mechanism
+
 from .config import OConNetConfig
 
 TWO_PI = 2.0 * math.pi
+
+
+def head_layout(cfg: OConNetConfig) -> tuple[tuple[str, float], ...]:
+    """One entry per shape parameter of ``cfg.mechanism``: ("length", its maximum) or ("angle", 0.0).
+
+    A length's maximum bounds its sigmoid (as A_max): the shape space's upper end, except Bennett's a12,
+    whose target is the dataset's a12n = a12 / a23 / c99 (not the shape space's a12 in [0, 1]), bounded
+    by ``cfg.a_max``.
+    """
+    space = get_mechanism(cfg.mechanism).shape_space
+    bennett = cfg.mechanism == "bennett"
+    return tuple(
+        ("angle", 0.0) if angle else ("length", cfg.a_max if bennett else float(high))
+        for angle, high in zip(space.is_angle, space.high, strict=True)
+    )
+
+
+def n_logits(cfg: OConNetConfig) -> int:
+    """The head's output size P: 1 per length entry, 2 (sin, cos) per angle entry; Bennett: 3."""
+    return sum(1 if kind == "length" else 2 for kind, _ in head_layout(cfg))
+
+
+def decode_shape(logits: torch.Tensor, layout) -> torch.Tensor:
+    """Shape targets (..., k) from logits (..., P) of :func:`head_layout` ``layout``: lengths
+    sigmoid(m) * max, angles atan2(m_sin, m_cos) in [0, 2 pi). Bennett: (a12n, alpha12), as :func:`decode`."""
+    out, j = [], 0
+    for kind, top in layout:
+        if kind == "length":
+            out.append(torch.sigmoid(logits[..., j]) * top)
+            j += 1
+        else:
+            out.append(torch.remainder(torch.atan2(logits[..., j], logits[..., j + 1]), TWO_PI))
+            j += 2
+    return torch.stack(out, dim=-1)
 
 
 def decode(logits: torch.Tensor, a_max: float) -> tuple[torch.Tensor, torch.Tensor]:
@@ -183,7 +223,7 @@ class ResidualBranch(nn.Module):
         super().__init__()
         self.point = mlp((6, *cfg.res_widths), norm=True, dropout=0.0)
         self.mlp = mlp((cfg.res_widths[-1], *cfg.res_mlp), norm=False, dropout=0.0)
-        self.out = nn.Linear(cfg.res_mlp[-1], 3)
+        self.out = nn.Linear(cfg.res_mlp[-1], n_logits(cfg))
 
     def forward(self, pv: torch.Tensor) -> torch.Tensor:
         f = self.point(pv)  # (B, L, W)
@@ -191,14 +231,14 @@ class ResidualBranch(nn.Module):
 
 
 def shortcut_mlp(cfg: OConNetConfig) -> nn.Sequential:
-    """512 -> 256 (LayerNorm, GELU, Dropout 0.1) -> 128 (GELU) -> 3."""
+    """512 -> 256 (LayerNorm, GELU, Dropout 0.1) -> 128 (GELU) -> P (3 for Bennett)."""
     first, *rest = cfg.shortcut_widths
     layers: list[nn.Module] = [nn.Linear(cfg.latent, first), nn.LayerNorm(first), nn.GELU(), nn.Dropout(cfg.sc_dropout)]
     prev = first
     for w in rest:
         layers += [nn.Linear(prev, w), nn.GELU()]
         prev = w
-    return nn.Sequential(*layers, nn.Linear(prev, 3))
+    return nn.Sequential(*layers, nn.Linear(prev, n_logits(cfg)))
 
 
 class BennettNet(nn.Module):
@@ -222,11 +262,27 @@ class BennettNet(nn.Module):
             getattr(self, name).copy_(torch.as_tensor(np.asarray(stats[name]), dtype=torch.float32))
 
     def init_a_bias(self, a12n_median: float) -> None:
-        """Set the a-logit bias of every final parameter layer to logit(a12n_median / A_max)."""
-        p = min(max(a12n_median / self.cfg.a_max, 1e-6), 1 - 1e-6)
+        """Set the a-logit bias of every final parameter layer to logit(a12n_median / A_max) (Bennett)."""
+        self.init_length_bias([a12n_median])
+
+    def init_length_bias(self, medians) -> None:
+        """Set each length logit's bias of every final parameter layer to logit(median / its maximum),
+        one training-split median per length entry of :func:`head_layout` (a family without lengths: none)."""
+        lengths = [(j, top) for j, (kind, top) in enumerate(self._logit_entries()) if kind == "length"]
+        if len(medians) != len(lengths):
+            raise ValueError(f"{len(lengths)} length medians expected, got {len(medians)}")
         with torch.no_grad():
-            for layer in self.final_param_layers():
-                layer.bias[0] = math.log(p / (1.0 - p))
+            for (j, top), median in zip(lengths, medians, strict=True):
+                p = min(max(float(median) / top, 1e-6), 1 - 1e-6)
+                for layer in self.final_param_layers():
+                    layer.bias[j] = math.log(p / (1.0 - p))
+
+    def _logit_entries(self) -> list[tuple[str, float]]:
+        """(kind, maximum) of each logit: a length's one logit, an angle's sin and cos."""
+        out = []
+        for kind, top in head_layout(self.cfg):
+            out += [(kind, top)] if kind == "length" else [("angle-sin", 0.0), ("angle-cos", 0.0)]
+        return out
 
     def final_param_layers(self) -> list[nn.Linear]:
         """The Linear layers that emit parameter logits (the zero-initialized residual excluded)."""
@@ -261,7 +317,8 @@ class BennettNet(nn.Module):
 
         Returns a :class:`Prediction` of numpy arrays: a12n (normalized a12, (B,)), alpha12 in [0, 2 pi)
         (B,), trajectory and velocity (B, 64, 3) or None for models without a decoder. ``"a12"`` is a
-        deprecated alias of ``"a12n"``.
+        deprecated alias of ``"a12n"``. A model of another family (``cfg.mechanism``) returns ``"shape"``
+        (B, k), the family's raw shape x (angles in [0, 2 pi)), in place of a12n and alpha12.
         """
         x = torch.as_tensor(np.asarray(features) if not torch.is_tensor(features) else features)
         single = x.dim() == 2
@@ -273,13 +330,19 @@ class BennettNet(nn.Module):
         was_training = self.training
         if was_training:  # toggling walks every module: skip it when already in eval mode (the common case)
             self.eval()
-        parts: dict[str, list] = {"a12n": [], "alpha12": [], "trajectory": [], "velocity": []}
+        bennett = self.cfg.mechanism == "bennett"
+        layout = head_layout(self.cfg)
+        names = ("a12n", "alpha12") if bennett else ("shape",)
+        parts: dict[str, list] = {**{k: [] for k in names}, "trajectory": [], "velocity": []}
         try:
             for chunk in torch.split(x, batch_size):
                 out = self(chunk.to(device=device, dtype=torch.float32))
-                a12, alpha12 = decode(out["logits"].float(), self.cfg.a_max)
-                parts["a12n"].append(a12.cpu().numpy())
-                parts["alpha12"].append(alpha12.cpu().numpy())
+                if bennett:
+                    a12, alpha12 = decode(out["logits"].float(), self.cfg.a_max)
+                    parts["a12n"].append(a12.cpu().numpy())
+                    parts["alpha12"].append(alpha12.cpu().numpy())
+                else:
+                    parts["shape"].append(decode_shape(out["logits"].float(), layout).cpu().numpy())
                 if out["traj"] is not None:
                     parts["trajectory"].append(out["traj"].float().cpu().numpy())
                     parts["velocity"].append(out["vel"].float().cpu().numpy())
@@ -293,7 +356,7 @@ class BennettNet(nn.Module):
 
 
 class Prediction(dict):
-    """What ``predict()`` returns: a12n, alpha12, trajectory, velocity.
+    """What ``predict()`` returns: a12n, alpha12 (Bennett) or shape (another family), trajectory, velocity.
 
     ``prediction["a12"]`` still reads ``"a12n"`` with a ``DeprecationWarning`` (one release).
     """
@@ -325,13 +388,13 @@ class OConNet(BennettNet):
         return [self.shortcut[-1]]
 
     def forward(self, x: torch.Tensor) -> dict:
-        # x (B, N, 7) -> z (B, latent) -> T, V (B, L, 3); s, r (B, 3)
+        # x (B, N, 7) -> z (B, latent) -> T, V (B, L, 3); s, r (B, P), P = n_logits(cfg) (Bennett: 3)
         z = self.encoder(self._inputs(x))
         t_std, v_std = self.decoder(z)  # standardized units if cfg.standardize
         s = self.shortcut(z)
         m = s
         if self.residual is not None:
-            m = s + self.residual(torch.cat([t_std, v_std], dim=-1))  # (B, L, 6) -> (B, 3)
+            m = s + self.residual(torch.cat([t_std, v_std], dim=-1))  # (B, L, 6) -> (B, P)
         traj, vel = self._outputs(t_std, v_std)
         return {"logits": m, "sc": s, "traj": traj, "vel": vel}
 
@@ -343,7 +406,7 @@ class MLPDirect(BennettNet):
         super().__init__(cfg)
         self.net = nn.Sequential(
             mlp((cfg.n_in * cfg.d_in, *cfg.mlp_widths), norm=False, dropout=cfg.enc_dropout),
-            nn.Linear(cfg.mlp_widths[-1], 3),
+            nn.Linear(cfg.mlp_widths[-1], n_logits(cfg)),
         )
 
     def final_param_layers(self) -> list[nn.Linear]:
@@ -422,8 +485,10 @@ def build(name: str = "oconnet-compact", **overrides) -> BennettNet:
     return from_config(get_config(name, **overrides))
 
 
-def standardization_stats(ds) -> dict:
-    """Per-feature mean/std of a (training) dataset's inputs and of its trajectory/velocity targets."""
+def standardization_stats(ds, mechanism: str = "bennett") -> dict:
+    """Per-feature mean/std of a (training) dataset's inputs and of its trajectory/velocity targets, and the
+    median of each length target (Bennett: ``a12n_median``; another family: ``length_medians`` of the length
+    entries of its raw shape ``ds.shape``, empty for an all-angle shape such as Goldberg 5R's)."""
     feats = np.asarray(ds.features, dtype=np.float64).reshape(-1, ds.features.shape[-1])
     t = np.asarray(ds.trajectory, dtype=np.float64).reshape(-1, 3)
     v = np.asarray(ds.velocity, dtype=np.float64).reshape(-1, 3)
@@ -431,8 +496,14 @@ def standardization_stats(ds) -> dict:
     def safe(s):
         return np.maximum(s, 1e-12)
 
+    if mechanism == "bennett":
+        medians = {"a12n_median": float(np.median(ds.a12n))}
+    else:
+        angle = get_mechanism(mechanism).shape_space.is_angle
+        shape = np.asarray(ds.shape, dtype=np.float64)
+        medians = {"length_medians": [float(np.median(shape[:, i])) for i, a in enumerate(angle) if not a]}
     return {
-        "a12n_median": float(np.median(ds.a12n)),
+        **medians,
         "feat_mean": feats.mean(0).tolist(),
         "feat_std": safe(feats.std(0)).tolist(),
         "out_mean": [t.mean(0).tolist(), v.mean(0).tolist()],
