@@ -1,0 +1,207 @@
+"""Path fit for any family: a placed linkage's traced point against N world waypoints (DESIGN.md sections 8, 13).
+
+A placed design of a family with k shape parameters is the flat vector
+``x = [shape (k), log s, q (3), r (3), t (3)]`` (Bennett's 12-number layout for k = 2): q a point fixed
+in frame ``link`` of the linkage (default: the family's ``coupler_link``), s > 0 a scale, r the rotation
+vector of the base rotation R, t the translation. Its traced point is
+``w(theta) = s R trace(shape, theta, q, link) + t`` with theta the family's input angle.
+
+:func:`fit` is the relative RMS distance of the waypoints to the nearest points of that curve, divided
+by the waypoints' RMS radius rho about their centroid (BennettPath-v0's fit, scale-free). The nearest
+point is found in the base frame (y = R^T (w - t) / s, where distances are those of the world over s):
+a grid of ``n_samples`` input angles, then Gauss-Newton steps on each waypoint's angle with
+:meth:`Mechanism.trace_velocity`, each step clipped to half a grid cell and the result kept only where
+it is nearer than its grid sample (so the fit never exceeds the grid's). Timings as in
+:func:`ocon_env.path.fit`: "free" (every angle unknown), "ordered" (the grid search restricted to the
+given cyclic order, either direction, then Gauss-Newton per waypoint) and "timed" (theta_j = phase +
+delta_j, one unknown phase: a grid over the phase, then Gauss-Newton on it).
+
+Designs are scored one at a time (``Mechanism.trace`` takes one point q per call); the result type is
+:class:`ocon_env.path.PathFit`. An infeasible shape or a non-positive scale scores
+:data:`INFEASIBLE_FIT` (constant: no family but Bennett has a graded distance to its feasible set).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import path as P
+from ._checks import as_finite, last_dim
+from .mechanisms import Mechanism, get
+from .protocol import INFEASIBLE_FIT
+
+N_SAMPLES = 128
+"""Grid of input angles per cycle: Goldberg's curves turn faster than Bennett's (P.N_SAMPLES = 64)."""
+NEWTON_STEPS = 12
+"""Most Gauss-Newton steps per waypoint (quadratic convergence on the curve, linear off it); they stop
+once every step is below ``_STEP_TOL``."""
+_TWO_PI = 2.0 * math.pi
+_TINY = 1e-300  # keeps a division finite
+_STEP_TOL = 1e-12  # rad: a smaller Gauss-Newton step moves a squared distance by ~|v|^2 1e-24, below round-off
+__all__ = ["INFEASIBLE_FIT", "N_SAMPLES", "NEWTON_STEPS", "fit", "split_design", "to_world", "trace"]
+
+
+def split_design(mechanism, x) -> tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray]:
+    """One flat design (k + 10,) -> (shape (k,), scale s, q (3,), R (3, 3), t (3,))."""
+    m = get(mechanism)
+    k = m.shape_space.size
+    x = as_finite("design", x)
+    if x.shape != (k + 10,):
+        raise ValueError(f"a {m.name} design is a flat vector of shape ({k + 10},), got {x.shape}")
+    return x[:k], math.exp(x[k]), x[k + 1 : k + 4], P.rotation_matrix(x[k + 4 : k + 7]), x[k + 7 :]
+
+
+def trace(mechanism, x, theta, link: int | None = None) -> np.ndarray:
+    """World positions (..., 3) of design ``x``'s traced point at input angles ``theta`` (...)."""
+    m = get(mechanism)
+    shape, s, q, rot, t = split_design(m, x)
+    return s * m.trace(shape, theta, point=q, link=link) @ rot.T + t
+
+
+def to_world(mechanism, canon: P.Canonical, x) -> np.ndarray:
+    """A flat design (k + 10,) in the canonical frame of ``canon`` -> the same design in the waypoints' frame."""
+    m = get(mechanism)
+    k = m.shape_space.size
+    x = np.array(as_finite("design", x), dtype=np.float64)
+    x[k] += math.log(canon.rho)
+    x[k + 4 : k + 7] = P.rotation_vector(canon.axes @ P.rotation_matrix(x[k + 4 : k + 7]))
+    x[k + 7 :] = canon.centroid + canon.rho * canon.axes @ x[k + 7 :]
+    return x
+
+
+def fit(
+    mechanism,
+    designs,
+    waypoints,
+    timing: str = "free",
+    frame: str = "world",
+    *,
+    delta=None,
+    link: int | None = None,
+    n_samples: int = N_SAMPLES,
+    newton_steps: int = NEWTON_STEPS,
+) -> P.PathFit:
+    """Score placed design(s) of one family against waypoint set(s) (module docstring).
+
+    Args:
+        mechanism: the family (a :class:`Mechanism` or its name).
+        designs: flat designs (..., k + 10).
+        waypoints: (..., N, 3), broadcast against the designs' batch shape.
+        timing: "free", "ordered" or "timed".
+        frame: "world" (the pose applies) or "base" (waypoints in the base frame, the family's units:
+            the pose entries are ignored).
+        delta: (N,) or (..., N) prescribed input-angle offsets, for ``timing="timed"`` only.
+        link: the frame that carries q (default: the family's ``coupler_link``).
+        n_samples: grid of input angles (>= 8); newton_steps: Gauss-Newton steps (>= 0).
+
+    Returns:
+        :class:`ocon_env.path.PathFit` (fit, feasible, theta, residuals in the waypoints' units, rho, phase).
+
+    Raises:
+        ValueError: bad shapes, non-finite input, an unknown mode, coincident waypoints (rho = 0), ``delta``
+            missing for timed or given otherwise.
+    """
+    m = get(mechanism)
+    if timing not in P.TIMINGS:
+        raise ValueError(f"timing must be one of {P.TIMINGS}, got {timing!r}")
+    if frame not in P.FRAMES:
+        raise ValueError(f"frame must be one of {P.FRAMES}, got {frame!r}")
+    if int(n_samples) < 8 or int(newton_steps) < 0:
+        raise ValueError(f"n_samples must be >= 8 and newton_steps >= 0, got {n_samples}, {newton_steps}")
+    k = m.shape_space.size
+    x = as_finite("designs", designs)
+    last_dim("designs", x, k + 10)
+    w = as_finite("waypoints", waypoints)
+    if w.ndim < 2 or w.shape[-1] != 3:
+        raise ValueError(f"waypoints must have shape (..., N, 3), got {w.shape}")
+    n = w.shape[-2]
+    batch = np.broadcast_shapes(x.shape[:-1], w.shape[:-2])
+    if timing == "timed":
+        if delta is None:
+            raise ValueError("timing='timed' needs delta (N prescribed input-angle offsets)")
+        delta = np.broadcast_to(as_finite("delta", delta), batch + (n,))
+    elif delta is not None:
+        raise ValueError("delta goes with timing='timed' only")
+    xb = np.broadcast_to(x, batch + (k + 10,)).reshape(-1, k + 10)
+    wb = np.broadcast_to(w, batch + (n, 3)).reshape(-1, n, 3)
+    rho = P.waypoint_radius(wb)
+    if not np.all(rho > 0.0):
+        raise ValueError("waypoints must not all coincide (rho = 0)")
+    db = None if delta is None else delta.reshape(-1, n)
+    grid = _TWO_PI * np.arange(int(n_samples)) / int(n_samples)
+    out = [_fit_one(m, xb[i], wb[i], rho[i], timing, frame, None if db is None else db[i], link, grid,
+                    int(newton_steps)) for i in range(len(xb))]  # fmt: skip
+    fits, ok, theta, res, phase = (np.array(v) for v in zip(*out)) if out else (np.zeros(0),) * 5
+    return P.PathFit(
+        fit=fits.reshape(batch),
+        feasible=ok.astype(bool).reshape(batch),
+        theta=theta.reshape(batch + (n,)),
+        residuals=res.reshape(batch + (n, 3)),
+        rho=rho.reshape(batch),
+        phase=phase.reshape(batch) if timing == "timed" else None,
+    )
+
+
+def _fit_one(m: Mechanism, x, w, rho, timing, frame, delta, link, grid, steps) -> tuple:
+    """(fit, feasible, theta (N,), residuals (N, 3), phase) of one design against one waypoint set."""
+    n = len(w)
+    k = m.shape_space.size
+    shape, q = x[:k], x[k + 1 : k + 4]
+    if frame == "world":
+        s, rot, t = math.exp(x[k]), P.rotation_matrix(x[k + 4 : k + 7]), x[k + 7 :]
+    else:
+        s, rot, t = 1.0, np.eye(3), np.zeros(3)
+    if not (bool(m.feasible(shape)) and math.isfinite(s) and s > 0.0):
+        return INFEASIBLE_FIT, False, np.zeros(n), np.zeros((n, 3)), 0.0
+    y = (w - t) @ rot / s  # the waypoints in the base frame, in units of the scale
+    curve = m.trace(shape, grid, point=q, link=link)  # (G, 3)
+    d2 = np.sum((y[:, None, :] - curve[None, :, :]) ** 2, axis=-1)  # (N, G)
+    cell = grid[1]
+    phase = 0.0
+    if timing == "timed":
+        theta, phase = _timed(m, shape, q, link, y, delta, grid, steps)
+    else:
+        if timing == "ordered" and n >= 2:
+            idx = P._ordered_indices(d2[None])[0]
+        else:
+            idx = np.argmin(d2, axis=1)
+        theta = _gauss_newton(m, shape, q, link, y, grid[idx], d2[np.arange(n), idx], 0.5 * cell, steps)
+    p = m.trace(shape, theta, point=q, link=link)
+    res = s * (p - y) @ rot.T  # curve point - waypoint, world units
+    fit = math.sqrt(float(np.mean(np.sum(res * res, axis=-1)))) / rho
+    return fit, True, np.mod(theta, _TWO_PI), res, float(np.mod(phase, _TWO_PI))
+
+
+def _gauss_newton(m, shape, q, link, y, theta, d2, half_cell, steps) -> np.ndarray:
+    """Each waypoint's angle refined from its grid sample; a step that does not get nearer is undone."""
+    start, best = theta, d2
+    for _ in range(steps):
+        p = m.trace(shape, theta, point=q, link=link)
+        v = m.trace_velocity(shape, theta, point=q, link=link)
+        step = np.sum((p - y) * v, -1) / np.maximum(np.sum(v * v, -1), _TINY)
+        theta = np.clip(theta - step, start - half_cell, start + half_cell)
+        if float(np.max(np.abs(step))) < _STEP_TOL:
+            break
+    d_new = np.sum((m.trace(shape, theta, point=q, link=link) - y) ** 2, -1)
+    return np.where(d_new <= best, theta, start)
+
+
+def _timed(m, shape, q, link, y, delta, grid, steps) -> tuple[np.ndarray, float]:
+    """theta = phase + delta minimizing the summed squared distance: the phase grid, then Gauss-Newton."""
+    th = grid[:, None] + delta[None, :]  # (G, N)
+    d2 = np.sum((m.trace(shape, th, point=q, link=link) - y) ** 2, axis=(-1, -2))  # (G,)
+    g = int(np.argmin(d2))
+    start = phase = grid[g]
+    for _ in range(steps):
+        p = m.trace(shape, phase + delta, point=q, link=link)
+        v = m.trace_velocity(shape, phase + delta, point=q, link=link)
+        step = float(np.sum((p - y) * v) / max(float(np.sum(v * v)), _TINY))
+        phase = min(max(phase - step, start - 0.5 * grid[1]), start + 0.5 * grid[1])
+        if abs(step) < _STEP_TOL:
+            break
+    d_new = float(np.sum((m.trace(shape, phase + delta, point=q, link=link) - y) ** 2))
+    if not d_new <= d2[g]:
+        phase = start
+    return phase + delta, phase
