@@ -15,6 +15,7 @@ from gymnasium import spaces
 from . import path as P
 from . import path_data as PD
 from ._checks import finite_option_array
+from .env import LOG_EPS  # the reward transform's eps, one definition for both environments
 
 A12_MIN, A12_MAX = 0.01, 0.99
 """a12 range of the action (channel 0, linear); the generator's a12 lies in [0.02, 0.98]."""
@@ -24,7 +25,6 @@ POINT_MAX = 3.0
 """|q_i| bound (channels 4-6, linear): the generator's q ~ N(midpoint of link 23, 0.5^2)."""
 OFFSET_MAX = 4.0
 """|t_i| / s bound (channels 13-15): the base origin in units of the scale, canonical frame."""
-LOG_EPS = 1e-9
 BASE_BOUND = 10.0
 """Observation bound on base-frame waypoints (frame="base"); larger ones are refused."""
 _TWO_PI = 2.0 * math.pi

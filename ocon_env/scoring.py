@@ -29,6 +29,8 @@ from ._checks import as_finite, last_dim
 from .mechanisms.bennett_protocol import _TINY, a12_to_norm, a12_to_raw, alpha23, joint3, joint3_sum_sq_one
 
 INFEASIBLE_FIT = 10.0
+"""Base fit of an infeasible proposal (plus its graded excess), above any feasible fit; the one definition:
+the path scorer (:mod:`ocon_env.path`), the protocol and the environments import it from here."""
 __all__ = ["INFEASIBLE_FIT", "a12_to_norm", "a12_to_raw", "alpha23", "features", "fit_one", "joint3", "waypoint_fit"]
 
 
