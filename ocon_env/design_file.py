@@ -1,9 +1,14 @@
 """The design file: one versioned JSON document for a synthesized linkage, read and written here only.
 
 Every synthesis can write one (``ocon synthesize --out``), every viewer and exporter reads one (``ocon
-show``, ``ocon export``). Both tasks use the same document: a Bennett-v0 result is the design with the
-traced point at joint 3, base frame = world frame, and the scale that puts it in the normalized units
-its waypoints were given in (``scale = 1 / (a23 c99)``, DESIGN.md section 3).
+show``, ``ocon export``), for every family of :mod:`ocon_env.mechanisms`: the file is written from, and
+read back into, the generic placed linkage (:class:`ocon_env.placed.PlacedLinkage`: family, shape, scale,
+base pose, a point fixed on one link). Both tasks use the same document: a Bennett-v0 result is the
+design with the traced point at joint 3, base frame = world frame, and the scale that puts it in the
+normalized units its waypoints were given in (``scale = 1 / (a23 c99)``, DESIGN.md section 3). A
+Bennett file's design is read back as Bennett's path :class:`ocon_env.path.Design` (what its path
+synthesis uses); any other family's as a :class:`~ocon_env.placed.PlacedLinkage`.
+:func:`family_design` builds a file for any family from a shape, a placement and a point.
 
 Schema ``ocon.design-file``, version 2 (DESIGN.md section 13; a JSON object; unknown keys are kept in
 ``extra``). Anyone can check a version-2 file with a plain D-H product and nothing of this project
@@ -11,19 +16,23 @@ Schema ``ocon.design-file``, version 2 (DESIGN.md section 13; a JSON object; unk
 
     schema      "ocon.design-file"
     version     2                      files of a newer version are refused, not guessed at
-    mechanism   "bennett"              a name of ocon_env.mechanisms
+    mechanism   "bennett", "goldberg5r", ... a name of ocon_env.mechanisms
     task        "bennett" | "path"
     design      dh: [[a_j, alpha_j, d_j], ...] one row per link in loop order, world units
                     (T_j = Rz(theta_j) Tz(d_j) Tx(a_j) Rx(alpha_j), T_1 ... T_n = I; the ground is link n)
                 base: {rotation (3 x 3), translation (3,)}: frame 0 (z along axis 1) in the world
                 coupler: {link: k, point: (3,)}: the traced point, fixed in frame k, world units
-                shape: the family's own parameters (Bennett: a12, alpha12 (rad), scale, point (3,) in
-                    normalized units), the source the design is rebuilt from; the fields above must agree
-    joints      (N, n): every joint angle at each waypoint, or null without waypoints
+                shape: the family's own parameters by its shape_space names (Bennett: a12, alpha12 (rad);
+                    Goldberg 5R: beta, alpha, gamma (rad)), plus scale (world units per normalized unit)
+                    and point (3,) in normalized units: the source the design is rebuilt from; the
+                    fields above must agree with it (relative 1e-9)
+    joints      (N, n): every joint angle at each waypoint, or null without waypoints; on reading they
+                must close the loop and, where theta is given, be the family's angles at theta
     units       free text naming the world unit ("mm", "normalized (a23 c99 = 1)"), or null; a unit of
                 UNITS (m, cm, mm, um, in, ft) lets ``ocon export`` write the model in metres
     waypoints   (N, 3) world positions the design was fitted to, or null
-    theta       (N,) input angle theta1 of each waypoint on the design's curve (rad), or null
+    theta       (N,) input angle of each waypoint on the design's curve (rad; the family's input joint:
+                theta1 for Bennett, theta2 for Goldberg 5R), or null
     fit         relative RMS fit (path: / rho; bennett: the scorer's normalized fit), or null
     method      the synthesis method's name, or null
     created_by  "ocon <version>"
@@ -31,8 +40,9 @@ Schema ``ocon.design-file``, version 2 (DESIGN.md section 13; a JSON object; unk
 Version 1 files (the Bennett design of ``ocon_env.path.Design.to_dict`` under ``design``, no
 ``mechanism`` and no ``joints``) still load.
 
-Loading validates everything (the design through :class:`ocon_env.path.Design`, so an infeasible
-linkage is refused) and raises ``ValueError`` with a one-line message naming what is wrong.
+Loading validates everything (the design through :class:`ocon_env.path.Design` for Bennett and
+:class:`~ocon_env.placed.PlacedLinkage` for every family, so an infeasible linkage is refused) and raises
+``ValueError`` with a one-line message naming what is wrong.
 """
 
 from __future__ import annotations
@@ -47,16 +57,18 @@ import numpy as np
 from . import mechanisms
 from ._checks import as_finite
 from .files import write_bytes_atomic
+from .mechanisms.base import chain_frames, loop_residual_of
 from .path import Design
 from .path import fit as path_fit
+from .placed import PlacedLinkage, as_placed
 
 SCHEMA = "ocon.design-file"
 VERSION = 2
 TASKS = ("bennett", "path")
 UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6, "in": 0.0254, "ft": 0.3048}  # metres per unit
-_AGREE = 1e-9  # relative disagreement allowed between a v2 file's D-H rows / coupler point and its shape:
-# both are written from the same float64 design (products of a few O(1) factors, ~1e-16 apart), so
-# anything near 1e-9 is a hand edit or another writer's bug, not round-off
+_AGREE = 1e-9  # relative disagreement allowed between a v2 file's D-H rows / coupler point / joints and its
+# shape: all are written from the same float64 design (products of a few O(1) factors, ~1e-16 apart; the
+# joints' loop product of n transforms ~1e-15), so anything near 1e-9 is a hand edit or another writer's bug
 _KNOWN = (
     "schema", "version", "mechanism", "task", "design", "units", "waypoints", "theta", "joints", "fit", "method",
     "created_by",
@@ -65,9 +77,14 @@ _KNOWN = (
 
 @dataclass(frozen=True)
 class DesignFile:
-    """The contents of a design file (see the module docstring for the fields)."""
+    """The contents of a design file (see the module docstring for the fields).
 
-    design: Design
+    ``design`` is Bennett's path :class:`~ocon_env.path.Design` or any family's
+    :class:`~ocon_env.placed.PlacedLinkage`; ``mechanism`` defaults to the design's family (a name that
+    disagrees with it is refused). :attr:`placed` is the generic view every writer and viewer reads.
+    """
+
+    design: Design | PlacedLinkage
     task: str = "path"
     waypoints: np.ndarray | None = None
     theta: np.ndarray | None = None
@@ -75,22 +92,34 @@ class DesignFile:
     method: str | None = None
     units: str | None = None
     extra: dict = field(default_factory=dict)
-    mechanism: str = "bennett"
+    mechanism: str | None = None
 
     def __post_init__(self):
         if self.task not in TASKS:
             raise ValueError(f"task must be one of {TASKS}, got {self.task!r}")
-        if not isinstance(self.design, Design):
-            raise ValueError(f"design must be an ocon_env.path.Design, got {type(self.design).__name__}")
+        if not isinstance(self.design, Design | PlacedLinkage):
+            raise ValueError(
+                f"design must be an ocon_env.path.Design or an ocon_env.placed.PlacedLinkage, got "
+                f"{type(self.design).__name__}"
+            )
+        own = as_placed(self.design).mechanism
+        name = own if self.mechanism is None else mechanisms.get(self.mechanism).name  # ValueError listing them
+        if name != own:
+            raise ValueError(f"mechanism {name!r} disagrees with the design's family {own!r}")
         w = _points("waypoints", self.waypoints)
         t = _vector("theta", self.theta)
         if t is not None and (w is None or len(t) != len(w)):
             raise ValueError("theta needs waypoints and one angle per waypoint")
         if self.fit is not None and not (isinstance(self.fit, int | float) and math.isfinite(self.fit)):
             raise ValueError(f"fit must be a finite number or null, got {self.fit!r}")
-        mechanisms.get(self.mechanism)  # a known family, or ValueError listing them
+        object.__setattr__(self, "mechanism", name)
         object.__setattr__(self, "waypoints", w)
         object.__setattr__(self, "theta", t)
+
+    @property
+    def placed(self) -> PlacedLinkage:
+        """The design as the generic placed linkage (a Bennett path Design converted)."""
+        return as_placed(self.design)
 
     @property
     def metres_per_unit(self) -> float | None:
@@ -98,23 +127,23 @@ class DesignFile:
         return UNITS.get((self.units or "").strip().lower())
 
     def phases(self) -> np.ndarray | None:
-        """theta1 at each waypoint: the stored angles, else each waypoint's nearest point on the curve."""
+        """The input angle at each waypoint: the stored angles, else each waypoint's nearest point on the
+        curve (Bennett: its path scorer's; other families: :meth:`PlacedLinkage.phases`)."""
         if self.theta is not None or self.waypoints is None:
             return self.theta
-        return np.ravel(path_fit(self.design, self.waypoints).theta)
+        if isinstance(self.design, Design):
+            return np.ravel(path_fit(self.design, self.waypoints).theta)
+        return self.design.phases(self.waypoints)
 
     def joints(self) -> np.ndarray | None:
         """(N, n): every joint angle at each waypoint (:meth:`phases`), or None without waypoints."""
         theta = self.phases()
-        if theta is None:
-            return None
-        mech = mechanisms.get(self.mechanism)
-        return mech.joint_angles(np.array([self.design.a12, self.design.alpha12]), theta[:, None])[:, 0, :]
+        return None if theta is None else self.placed.joint_angles(theta)
 
     def to_dict(self) -> dict:
         from ._version import __version__
 
-        d = self.design
+        p = self.placed
         joints = self.joints()
         return {
             "schema": SCHEMA,
@@ -122,10 +151,10 @@ class DesignFile:
             "mechanism": self.mechanism,
             "task": self.task,
             "design": {
-                "dh": d.dh_table(),
-                "base": {"rotation": d.rotation.tolist(), "translation": d.translation.tolist()},
-                "coupler": {"link": mechanisms.get(self.mechanism).coupler_link, "point": (d.scale * d.point).tolist()},
-                "shape": {"a12": d.a12, "alpha12": d.alpha12, "scale": d.scale, "point": d.point.tolist()},
+                "dh": p.dh().tolist(),
+                "base": {"rotation": p.rotation.tolist(), "translation": p.translation.tolist()},
+                "coupler": {"link": p.link, "point": (p.scale * p.point).tolist()},
+                "shape": {**p.shape_dict(), "scale": p.scale, "point": p.point.tolist()},
             },
             "units": self.units,
             "waypoints": None if self.waypoints is None else self.waypoints.tolist(),
@@ -166,6 +195,52 @@ def bennett_design(a12: float, alpha12: float, c99: float | None = None) -> Desi
     return Design(a12=a12, alpha12=alpha12, scale=scale)
 
 
+def family_design(
+    mechanism,
+    shape,
+    *,
+    scale: float = 1.0,
+    point=None,
+    link: int | None = None,
+    rotation=None,
+    translation=None,
+    n_waypoints: int = 6,
+    units: str | None = None,
+) -> DesignFile:
+    """A constructed design file of any family: the linkage placed, and ``n_waypoints`` points of its curve.
+
+    Not a synthesis result: the waypoints are traced at equally spaced input angles (theta stored), so
+    the file passes through them to round-off and any viewer or exporter can show it. ``point`` (frame
+    ``link``, normalized units) defaults to the family's protocol point on its coupler link.
+
+        >>> f = family_design("goldberg5r", [1.2, 0.5, 0.7], scale=100.0, units="mm")
+        >>> write("goldberg.json", f)   # then: ocon show goldberg.json ; ocon export goldberg.json --mjcf g.xml
+    """
+    family = mechanisms.get(mechanism)
+    n = int(n_waypoints) if isinstance(n_waypoints, int | np.integer) and not isinstance(n_waypoints, bool) else 0
+    if n < 1:
+        raise ValueError(f"n_waypoints must be an integer >= 1, got {n_waypoints!r}")
+    placed = PlacedLinkage(
+        family.name,
+        shape,
+        scale,
+        family.protocol_point if point is None else point,
+        np.eye(3) if rotation is None else rotation,
+        (0.0, 0.0, 0.0) if translation is None else translation,
+        link,
+    )
+    theta = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    return DesignFile(
+        design=placed,
+        task="path",
+        waypoints=placed.trace(theta),
+        theta=theta,
+        fit=None,  # not fitted: the waypoints are the design's own curve points
+        method="constructed (ocon_env.design_file.family_design)",
+        units=units,
+    )
+
+
 def write(path, contents: DesignFile) -> Path:
     """Write ``contents`` to ``path`` (JSON, atomically). Floats keep full precision (repr)."""
     text = json.dumps(contents.to_dict(), indent=1, allow_nan=False)
@@ -203,9 +278,9 @@ def from_dict(doc, source: str = "design file") -> DesignFile:
         if key not in doc:
             raise ValueError(f"{source}: missing field {key!r}")
     try:
-        mechanism = doc.get("mechanism", "bennett") if version >= 2 else "bennett"
-        design = _design_v2(doc["design"]) if version >= 2 else Design.from_json(doc["design"])
-        return DesignFile(
+        mechanism = mechanisms.get(doc.get("mechanism", "bennett") if version >= 2 else "bennett").name
+        design = _design_v2(doc["design"], mechanism) if version >= 2 else Design.from_json(doc["design"])
+        contents = DesignFile(
             design=design,
             mechanism=mechanism,
             task=doc["task"],
@@ -216,38 +291,85 @@ def from_dict(doc, source: str = "design file") -> DesignFile:
             units=doc.get("units"),
             extra={k: v for k, v in doc.items() if k not in _KNOWN},
         )
+        if version >= 2 and doc.get("joints") is not None:
+            _check_joints(contents, doc["joints"])
+        return contents
     except (TypeError, KeyError, AttributeError) as exc:
         raise ValueError(f"{source}: malformed design: {exc}") from None
     except ValueError as exc:
         raise ValueError(f"{source}: {exc}") from None
 
 
-def _design_v2(block) -> Design:
-    """The Bennett design of a version-2 ``design`` block, rebuilt from its ``shape`` and checked
-    against its D-H rows, base and coupler point (a file that disagrees with itself is refused)."""
+def _design_v2(block, mechanism: str) -> Design | PlacedLinkage:
+    """The design of a version-2 ``design`` block, rebuilt from its ``shape`` and checked against its D-H
+    rows, base and coupler point (a file that disagrees with itself is refused). Bennett's is read as its
+    path Design (its point on link 2, the coupler link 23); any other family's as a PlacedLinkage."""
     if not isinstance(block, dict):
         raise ValueError(f"design must be an object, got {type(block).__name__}")
+    family = mechanisms.get(mechanism)
     shape, base, coupler = block["shape"], block["base"], block["coupler"]
-    design = Design(
-        a12=shape["a12"],
-        alpha12=shape["alpha12"],
-        scale=shape["scale"],
-        point=shape["point"],
-        rotation=base["rotation"],
-        translation=base["translation"],
-    )
-    size = design.scale
+    if not isinstance(shape, dict):
+        raise ValueError(f"design.shape must be an object, got {type(shape).__name__}")
+    missing = [k for k in (*family.shape_space.names, "scale", "point") if k not in shape]
+    if missing:
+        raise ValueError(
+            f"design.shape of a {family.name} linkage must hold {', '.join(family.shape_space.names)}, scale and "
+            f"point; missing {', '.join(missing)}"
+        )
+    if family.name == "bennett":
+        if coupler.get("link") != family.coupler_link:
+            raise ValueError(
+                f"design.coupler.link must be 2 (the Bennett coupler, link 23), got {coupler.get('link')!r}"
+            )
+        design = Design(
+            a12=shape["a12"],
+            alpha12=shape["alpha12"],
+            scale=shape["scale"],
+            point=shape["point"],
+            rotation=base["rotation"],
+            translation=base["translation"],
+        )
+    else:
+        design = PlacedLinkage(
+            family.name,
+            [shape[k] for k in family.shape_space.names],
+            shape["scale"],
+            shape["point"],
+            base["rotation"],
+            base["translation"],
+            coupler["link"],
+        )
+    p = as_placed(design)
     dh = as_finite("design.dh", block["dh"])
-    if dh.shape != (4, 3):
-        raise ValueError(f"design.dh must hold 4 rows [a, alpha, d] for a Bennett linkage, got shape {dh.shape}")
-    want = np.asarray(design.dh_table())
-    lengths = np.abs(dh[:, [0, 2]] - want[:, [0, 2]]).max() / size
+    n = family.n_joints
+    if dh.shape != (n, 3):
+        raise ValueError(f"design.dh must hold {n} rows [a, alpha, d] for a {family.name} linkage, got shape {dh.shape}")
+    want = p.dh()
+    lengths = np.abs(dh[:, [0, 2]] - want[:, [0, 2]]).max() / p.scale
     twists = np.abs(np.angle(np.exp(1j * (dh[:, 1] - want[:, 1])))).max()
     if max(lengths, twists) > _AGREE:
         raise ValueError(f"design.dh disagrees with design.shape (by {max(lengths, twists):.2e}): edit one, not both")
-    if coupler.get("link") != mechanisms.get("bennett").coupler_link:
-        raise ValueError(f"design.coupler.link must be 2 (the Bennett coupler, link 23), got {coupler.get('link')!r}")
     point = as_finite("design.coupler.point", coupler["point"])
-    if point.shape != (3,) or np.abs(point - design.scale * design.point).max() / size > _AGREE:
+    if point.shape != (3,) or np.abs(point - p.scale * p.point).max() / p.scale > _AGREE:
         raise ValueError("design.coupler.point disagrees with design.shape's point times its scale")
     return design
+
+
+def _check_joints(contents: DesignFile, joints) -> None:
+    """A version-2 file's ``joints``: one row of n angles per waypoint that closes the loop of its D-H rows
+    (relative 1e-9) and, where theta is stored, the family's own angles at theta (1e-9 rad)."""
+    p = contents.placed
+    q = as_finite("joints", joints)
+    n_wp = 0 if contents.waypoints is None else len(contents.waypoints)
+    if q.shape != (n_wp, p.n_joints):
+        raise ValueError(f"joints must hold one row of {p.n_joints} angles per waypoint ({n_wp}), got shape {q.shape}")
+    if len(q) == 0:
+        return
+    # normalized rows (lengths / scale), so the residual is relative to the linkage's size
+    worst = float(loop_residual_of(chain_frames(p.family.dh(p.shape), q)).max())
+    if worst > _AGREE:
+        raise ValueError(f"joints do not close the loop of design.dh (residual {worst:.2e} of the size)")
+    if contents.theta is not None:
+        gap = float(np.abs(np.angle(np.exp(1j * (q - p.joint_angles(contents.theta))))).max())
+        if gap > _AGREE:
+            raise ValueError(f"joints disagree with the family's joint angles at theta (by {gap:.2e} rad)")
