@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import checkpoint
-from .config import get_config
+from . import checkpoint, family
+from .config import OConNetConfig, get_config
 from .losses import OConNetLoss
 from .model import from_config, standardization_stats
 from .train_config import TrainConfig
@@ -60,7 +60,10 @@ def parse_overrides(text: str) -> dict:
     return d
 
 
-def load_dataset(path: str = ""):
+def load_dataset(path: str = "", mechanism: str = "bennett"):
+    """The training data: Bennett's paper dataset, or another family's (``ocon_net.family.load_dataset``)."""
+    if mechanism != "bennett":
+        return family.load_dataset(mechanism, path)
     from ocon_env import dataset
 
     return dataset.load(path) if path else dataset.default()
@@ -71,19 +74,18 @@ def random_subset(ds, k: int):
     k samples would all have small a12; the subset is the same for every training seed."""
     if not k or k >= len(ds):
         return ds
-    return ds.subset(np.sort(np.random.default_rng(12345).permutation(len(ds))[:k]))
+    return family.subset(ds, np.sort(np.random.default_rng(12345).permutation(len(ds))[:k]))
 
 
-def to_tensors(ds, device) -> dict:
-    """The arrays a batch needs, as float32 tensors on ``device``."""
+def to_tensors(ds, device, mechanism: str = "bennett") -> dict:
+    """The arrays a batch needs, as float32 tensors on ``device``; ``shape``: the model's targets (N, k)."""
 
     def t(a):
         return torch.as_tensor(np.asarray(a), dtype=torch.float32, device=device)
 
     return {
         "x": t(ds.features),
-        "a12n": t(ds.a12n),
-        "alpha12": t(ds.alpha12),
+        "shape": t(family.targets(ds, mechanism)),
         "traj": t(ds.trajectory),
         "vel": t(ds.velocity),
     }
@@ -117,10 +119,13 @@ def batch_order(n: int, seed: int, epoch: int) -> torch.Tensor:
 
 
 def validate(model, ds, batch_size: int = 1024) -> dict:
-    """Paper metrics + Kin-Traj-MAE + waypoint fit of ``model`` on a dataset split."""
+    """Paper metrics + Kin-Traj-MAE + waypoint fit of ``model`` on a dataset split (another family's:
+    ``ocon_net.family.summary``)."""
+    pred = model.predict(ds.features, batch_size=batch_size)
+    if model.cfg.mechanism != "bennett":
+        return family.summary(pred, ds, model.cfg.mechanism)
     from ocon_env.metrics import summary
 
-    pred = model.predict(ds.features, batch_size=batch_size)
     return summary(pred, ds)
 
 
@@ -154,21 +159,23 @@ def train(cfg: TrainConfig, ds=None) -> dict:
     out = Path(cfg.out or Path("runs") / name.replace("/", "_"))
     out.mkdir(parents=True, exist_ok=True)
     last_path, best_path = out / "last.pt", out / "best.pt"
-    model_cfg = get_config(name, **parse_overrides(cfg.overrides))
+    model_cfg = model_config(name, cfg)
+    mechanism = model_cfg.mechanism
 
     # data
-    ds = ds if ds is not None else load_dataset(cfg.data)
+    ds = ds if ds is not None else load_dataset(cfg.data, mechanism)
     train_ds, val_ds = ds.split("train"), ds.split("val")
     train_ds, val_ds = random_subset(train_ds, cfg.train_subset), random_subset(val_ds, cfg.val_subset)
-    data_hash = ds.content_hash
-    tensors = to_tensors(train_ds, device)
+    bennett = mechanism == "bennett"
+    data_hash = ds.content_hash if bennett else family.content_hash(ds)
+    tensors = to_tensors(train_ds, device, mechanism)
     n_train = len(train_ds)
     steps_per_epoch = math.ceil(n_train / cfg.batch_size)
     total_steps = steps_per_epoch * cfg.epochs
 
     # model, loss, optimizer, schedule
     seed_everything(cfg.seed)
-    stats = standardization_stats(ds.split("train"))  # always the whole training split
+    stats = standardization_stats(ds.split("train"), mechanism)  # always the whole training split
     parts = _build_parts(model_cfg, cfg, stats, device, steps_per_epoch, total_steps)
     model, criterion, scheduler = parts["model"], parts["criterion"], parts["scheduler"]
     autocast, use_scaler = _autocast(cfg, device)
@@ -179,7 +186,7 @@ def train(cfg: TrainConfig, ds=None) -> dict:
         "train_config": dataclasses.asdict(cfg),
         "c99": float(ds.c99),
         "data_hash": data_hash,
-        "data_identity": checkpoint.data_identity(ds),
+        "data_identity": checkpoint.data_identity(ds) if bennett else family.identity(ds, mechanism),
         "standardization": stats,
     }
 
@@ -232,12 +239,23 @@ def train(cfg: TrainConfig, ds=None) -> dict:
     return {"out": str(out), "best": best, "epochs_done": start_epoch + epochs_run, "model_name": name}
 
 
+def model_config(name: str, cfg: TrainConfig) -> OConNetConfig:
+    """The run's model config: ``name`` with ``cfg.overrides``, for the family ``cfg.mechanism``."""
+    overrides = parse_overrides(cfg.overrides)
+    if overrides.get("mechanism", cfg.mechanism) != cfg.mechanism:
+        raise ValueError(f"--overrides mechanism {overrides['mechanism']!r} contradicts --mechanism {cfg.mechanism!r}")
+    if cfg.mechanism != "bennett":
+        overrides["mechanism"] = cfg.mechanism
+    return get_config(name, **overrides)
+
+
 def _build_parts(model_cfg, cfg: TrainConfig, stats: dict, device, steps_per_epoch: int, total_steps: int) -> dict:
-    """The freshly initialized model (standardized, a12 bias at the data's median), loss, optimizer and schedule."""
+    """The freshly initialized model (standardized, length biases at the data's medians), loss, optimizer and
+    schedule."""
     model = from_config(model_cfg)
     model.set_standardization(stats)
     if model_cfg.init_a_bias:
-        model.init_a_bias(stats["a12n_median"])
+        model.init_length_bias([stats["a12n_median"]] if "a12n_median" in stats else stats["length_medians"])
     model.to(device)
     criterion = OConNetLoss(model_cfg).to(device)
     optimizer = make_optimizer(model, criterion, cfg)
@@ -305,11 +323,15 @@ def _resume(path: Path, parts: dict, device: torch.device, ds, model_config: dic
         ValueError: the checkpoint was trained on other data or with another model config.
     """
     ckpt = checkpoint.read(path, map_location=device)
-    note = checkpoint.check_data(checkpoint.data_record(ckpt), ds, str(path))  # other data: ValueError
-    if note:
-        print(f"{path}: {note}", file=sys.stderr)
-    if ckpt["model_config"] != model_config:
+    if OConNetConfig.from_dict(ckpt["model_config"]) != OConNetConfig.from_dict(model_config):
         raise ValueError(f"{path} has another model config; use a fresh --out or the same options")
+    mechanism = OConNetConfig.from_dict(model_config).mechanism
+    if mechanism == "bennett":
+        note = checkpoint.check_data(checkpoint.data_record(ckpt), ds, str(path))  # other data: ValueError
+        if note:
+            print(f"{path}: {note}", file=sys.stderr)
+    elif ckpt["data_hash"] != family.content_hash(ds):
+        raise ValueError(f"{path} was trained on other {mechanism} data; use a fresh --out or the same data")
     parts["model"].load_state_dict(ckpt["model"], strict=True)
     parts["criterion"].load_state_dict(ckpt["criterion"], strict=True)
     parts["optimizer"].load_state_dict(ckpt["optimizer"])
@@ -354,12 +376,16 @@ def _checkpoint(run: dict, parts: dict, epoch: int, step: int, val: dict, best: 
 def _epoch_line(record: dict, epochs: int) -> str:
     """The one progress line per epoch on stderr."""
     val = record["val"]
+    entries = "".join(f"  {k[:-4]} {v:.5f}" for k, v in val.items() if k.endswith("_mae") and k[:-4] not in _CURVES)
     return (
         f"epoch {record['epoch']}/{epochs}  loss {record['train']['loss']:.4f}  val Param-MAE {val['param_mae']:.5f}"
-        f"  a12 {val['a12_mae']:.5f}  alpha12 {val['alpha12_mae']:.5f}"
+        + entries
         + (f"  Traj {val['traj_mae']:.5f}" if "traj_mae" in val else "")
         + f"  Kin {val['kin_traj_mae']:.5f}  ({record['epoch_s']:.1f} s)"
     )
+
+
+_CURVES = ("param", "traj", "vel", "kin_traj")  # the _mae keys that are not a shape entry
 
 
 def _py_state_list(state):

@@ -16,6 +16,9 @@ class TrainConfig:
     """O-ConNet base config, 'paper' or 'compact' (used when --model is empty)."""
     model: str = ""
     """Any name of ocon_net.model_names() (e.g. 'oconnet-compact/no-residual', 'mlp-direct'); overrides --config."""
+    mechanism: str = "bennett"
+    """The over-constrained family (ocon_env.mechanisms.names()): 'bennett' trains on the paper's dataset,
+    another family on its ocon_env.family_data dataset with the head sized by its shape space."""
     overrides: str = ""
     """Model config overrides as JSON, e.g. '{"n_layers": 1, "standardize": false}'."""
     epochs: int = 100
@@ -41,7 +44,7 @@ class TrainConfig:
     threads: int = 1
     """torch CPU threads (the CPU here is shared: 1)."""
     data: str = ""
-    """Dataset .npz (ocon data generate); empty: the cached default paper dataset."""
+    """Dataset .npz (ocon data generate); empty: the cached default dataset of --mechanism."""
     train_subset: int = 0
     """Train on a fixed random K-sample subset of the training split (0: all)."""
     val_subset: int = 0

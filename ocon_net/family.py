@@ -1,0 +1,173 @@
+"""Another family's data and metrics for O-ConNet: what training and evaluation need beyond Bennett's.
+
+Bennett keeps its dataset (``ocon_env.dataset``) and metrics (``ocon_env.metrics``). Any other family
+(``ocon_env.mechanisms``) comes from ``ocon_env.family_data`` (a dataset with the raw shape ``shape``
+(N, k), trajectory and velocity (N, 64, 3), features (N, 3, 7), splits and c99) and is scored through the
+one protocol every method shares (``ocon_env.protocol.Protocol``):
+
+* per-entry MAE of the predicted shape: a length's plain error, an angle's periodic one (radians; the
+  ``_deg`` keys in degrees, as the paper reports alpha12);
+* Param-MAE: the mean of the entries' MAE (Bennett's eq. 17, the mean of its a12 and alpha12 MAE);
+* Traj-MAE / Vel-MAE of the decoded curves, Kin-Traj-MAE of the predicted shape's curve (the protocol's
+  positions at the 64 frames), over the feasible predictions (an infeasible shape has no curve;
+  ``feasible_fraction`` says how many), and the median waypoint fit (``Protocol.waypoint_fit``: an
+  infeasible prediction scores its constant ``INFEASIBLE_FIT``).
+
+``protocol_dataset`` builds a small dataset of the same form straight from the protocol (no generator
+gates) for tests.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ocon_env import features as F
+from ocon_env.mechanisms import get as get_mechanism
+from ocon_env.metrics import wrap_angle
+from ocon_env.protocol import Protocol
+
+SPLITS = ("train", "val", "test")
+
+
+def load_dataset(mechanism: str, path: str = ""):
+    """The family's dataset: ``ocon_env.family_data.load(path)``, or its cached default."""
+    from ocon_env import family_data  # the family generator (another package's module; numpy only)
+
+    return family_data.load(path) if path else family_data.default(mechanism)
+
+
+def content_hash(ds) -> str:
+    """The dataset's own ``content_hash``, else the sha256 of its arrays and c99 (a stand-in's identity)."""
+    own = getattr(ds, "content_hash", None)
+    if isinstance(own, str):
+        return own
+    h = hashlib.sha256()
+    for name in ("shape", "trajectory", "velocity", "features", "split_code"):
+        h.update(np.ascontiguousarray(getattr(ds, name)).tobytes())
+    h.update(repr(float(ds.c99)).encode())
+    return h.hexdigest()
+
+
+def identity(ds, mechanism: str) -> dict:
+    """What a checkpoint records about a family's training data (its content hash identifies it)."""
+    meta = getattr(ds, "meta", {}) or {}
+    return {
+        "mechanism": mechanism,
+        "content_hash": content_hash(ds),
+        "config_hash": meta.get("config_hash"),
+        "n": int(len(ds.shape)),
+        "c99": float(ds.c99),
+    }
+
+
+def subset(ds, index):
+    """Rows ``index`` of a family dataset (its own ``subset`` where it has one)."""
+    if hasattr(ds, "subset"):
+        return ds.subset(index)
+    return ProtocolDataset(
+        **{k: getattr(ds, k)[index] for k in ("shape", "trajectory", "velocity", "features", "split_code")},
+        c99=ds.c99,
+        meta=dict(getattr(ds, "meta", {}) or {}),
+    )
+
+
+def targets(ds, mechanism: str) -> np.ndarray:
+    """The model's shape targets (N, k): Bennett's (a12n, alpha12), another family's raw shape."""
+    if mechanism == "bennett":
+        return np.stack([ds.a12n, ds.alpha12], axis=-1)
+    return np.asarray(ds.shape, dtype=np.float64)
+
+
+def kin_trajectory(shape, mechanism: str, c99: float) -> tuple[np.ndarray, np.ndarray]:
+    """The protocol's curve (N, 64, 3) of shapes (N, k) at the dataset's 64 frames, and the feasible mask;
+    infeasible rows are NaN."""
+    proto = Protocol(mechanism, c99)
+    shape = np.asarray(shape, dtype=np.float64)
+    ok = proto.mechanism.feasible(shape)
+    theta = 2.0 * np.pi * F.traj_frame_indices() / F.N_FRAMES
+    traj = np.full(shape.shape[:-1] + (len(theta), 3), np.nan)
+    if ok.any():
+        traj[ok] = proto.positions(shape[ok], theta)
+    return traj, ok
+
+
+def entry_errors(pred, true, mechanism: str) -> np.ndarray:
+    """|error| (N, k) of each shape entry: plain for a length, wrapped into [0, pi] for an angle."""
+    angle = np.asarray(get_mechanism(mechanism).shape_space.is_angle)
+    d = np.asarray(pred, dtype=np.float64) - np.asarray(true, dtype=np.float64)
+    return np.where(angle, np.abs(wrap_angle(d)), np.abs(d))
+
+
+def summary(pred: dict, ds, mechanism: str, *, with_kin: bool = True) -> dict:
+    """All metrics (module docstring) of predictions ``pred`` (``shape`` (N, k), optional ``trajectory``
+    and ``velocity``) on a family dataset ``ds``."""
+    space = get_mechanism(mechanism).shape_space
+    err = entry_errors(pred["shape"], ds.shape, mechanism)
+    out = {}
+    for i, (name, angle) in enumerate(zip(space.names, space.is_angle, strict=True)):
+        out[f"{name}_mae"] = float(err[:, i].mean())
+        if angle:
+            out[f"{name}_mae_deg"] = float(np.degrees(err[:, i].mean()))
+    out["param_mae"] = float(err.mean(axis=0).mean())
+    if pred.get("trajectory") is not None:
+        out["traj_mae"] = float(np.mean(np.abs(pred["trajectory"] - ds.trajectory)))
+    if pred.get("velocity") is not None:
+        out["vel_mae"] = float(np.mean(np.abs(pred["velocity"] - ds.velocity)))
+    if with_kin:
+        kin, ok = kin_trajectory(pred["shape"], mechanism, ds.c99)
+        out["kin_traj_mae"] = float(np.mean(np.abs(kin[ok] - ds.trajectory[ok]))) if ok.any() else float("nan")
+        fit, _ = Protocol(mechanism, ds.c99).waypoint_fit(pred["shape"], ds.features[..., :3])
+        out["waypoint_fit_median"] = float(np.median(fit))
+        out["feasible_fraction"] = float(np.mean(ok))
+    return out
+
+
+# --- a dataset straight from the protocol (tests) ----------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ProtocolDataset:
+    """A family dataset of the ``ocon_env.family_data`` form: raw shapes, 64-frame trajectory and velocity,
+    waypoint features, split codes (0 train, 1 val, 2 test) and c99."""
+
+    shape: np.ndarray
+    trajectory: np.ndarray
+    velocity: np.ndarray
+    features: np.ndarray
+    split_code: np.ndarray
+    c99: float
+    meta: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.shape)
+
+    def split(self, name: str) -> ProtocolDataset:
+        if name not in SPLITS:
+            raise ValueError(f"split must be one of {SPLITS}, got {name!r}")
+        return subset(self, self.split_code == SPLITS.index(name))
+
+
+def protocol_dataset(mechanism: str, n: int, seed: int = 0, fractions=(0.8, 0.1)) -> ProtocolDataset:
+    """``n`` shapes of the family's sampler through the protocol: positions at the 64 frames (stage 1: the
+    family's unit length; stage 2: c99, the 99th percentile of the training points' norms, as the
+    paper's), the periodic central velocity, the exact waypoint features; a random train / val / test split."""
+    mech = get_mechanism(mechanism)
+    rng = np.random.default_rng(seed)
+    shape = mech.sample(rng, n)
+    code = np.searchsorted(np.cumsum(fractions), rng.uniform(size=n), side="right").astype(np.int8)
+    theta = 2.0 * np.pi * F.traj_frame_indices() / F.N_FRAMES
+    raw = Protocol(mech, 1.0).positions(shape, theta)
+    c99 = float(np.percentile(np.linalg.norm(raw[code == 0], axis=-1), 99))
+    traj = raw / c99
+    return ProtocolDataset(
+        shape=shape,
+        trajectory=traj,
+        velocity=F.periodic_velocity(traj),
+        features=Protocol(mech, c99).features(shape),
+        split_code=code,
+        c99=c99,
+        meta={"mechanism": mech.name, "source": "ocon_net.family.protocol_dataset", "n": n, "seed": seed},
+    )
