@@ -22,6 +22,8 @@ _SUBMODULES = ("dataset", "features", "kinematics", "metrics", "scoring")
 _ENVS = (
     ("Bennett-v0", "ocon_env.env:BennettEnv", None),
     ("BennettPath-v0", "ocon_env.path_env:BennettPathEnv", None),  # path synthesis (DESIGN.md section 8)
+    ("Goldberg-v0", "ocon_env.family_env:FamilyEnv", None),  # any family (DESIGN.md section 13), default Goldberg
+    ("GoldbergPath-v0", "ocon_env.family_env:FamilyPathEnv", None),
 )
 
 

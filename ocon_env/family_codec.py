@@ -43,12 +43,14 @@ class ShapeCodec:
 
     @cached_property
     def _kinds(self) -> tuple[str, ...]:
-        """"angle", "log" or "linear" per shape entry."""
+        """ "angle", "log" or "linear" per shape entry."""
         s = self.mechanism.shape_space
         kinds = []
-        for lo, hi, ang in zip(s.low, s.high, s.is_angle):
+        for lo, hi, ang in zip(s.low, s.high, s.is_angle, strict=True):
             if not ang and not (math.isfinite(lo) and math.isfinite(hi) and hi > lo):
-                raise ValueError(f"{self.mechanism.name}: a length entry needs finite bounds low < high, got {lo}, {hi}")
+                raise ValueError(
+                    f"{self.mechanism.name}: a length entry needs finite bounds low < high, got {lo}, {hi}"
+                )
             kinds.append("angle" if ang else ("log" if lo > 0.0 else "linear"))
         return tuple(kinds)
 
@@ -64,7 +66,7 @@ class ShapeCodec:
     def rows(self) -> list[tuple[str, str]]:
         """(channels, meaning) per shape entry, for documentation tables."""
         s, out, c = self.mechanism.shape_space, [], 0
-        for name, lo, hi, kind in zip(s.names, s.low, s.high, self._kinds):
+        for name, lo, hi, kind in zip(s.names, s.low, s.high, self._kinds, strict=True):
             if kind == "angle":
                 out.append((f"{c}, {c + 1}", f"{name} = atan2(u{c}, u{c + 1}) mod 2 pi"))
                 c += 2
@@ -80,7 +82,7 @@ class ShapeCodec:
         u = np.asarray(action, dtype=np.float64)
         s = self.mechanism.shape_space
         out, c = [], 0
-        for lo, hi, kind in zip(s.low, s.high, self._kinds):
+        for lo, hi, kind in zip(s.low, s.high, self._kinds, strict=True):
             if kind == "angle":
                 a = np.mod(np.arctan2(u[..., c], u[..., c + 1]), _TWO_PI)
                 out.append(np.where(a >= _TWO_PI, 0.0, a))  # mod can round up to 2 pi itself
@@ -103,7 +105,7 @@ class ShapeCodec:
         x = self.mechanism.check_shape(x)
         s = self.mechanism.shape_space
         out = []
-        for j, (lo, hi, kind) in enumerate(zip(s.low, s.high, self._kinds)):
+        for j, (lo, hi, kind) in enumerate(zip(s.low, s.high, self._kinds, strict=True)):
             v = x[..., j]
             if kind == "angle":
                 out += [np.sin(v), np.cos(v)]

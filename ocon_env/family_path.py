@@ -40,7 +40,17 @@ once every step is below ``_STEP_TOL``."""
 _TWO_PI = 2.0 * math.pi
 _TINY = 1e-300  # keeps a division finite
 _STEP_TOL = 1e-12  # rad: a smaller Gauss-Newton step moves a squared distance by ~|v|^2 1e-24, below round-off
-__all__ = ["INFEASIBLE_FIT", "N_SAMPLES", "NEWTON_STEPS", "fit", "split_design", "to_world", "trace"]
+__all__ = [
+    "INFEASIBLE_FIT",
+    "N_SAMPLES",
+    "NEWTON_STEPS",
+    "fit",
+    "nearest_theta",
+    "split_design",
+    "to_canonical",
+    "to_world",
+    "trace",
+]
 
 
 def split_design(mechanism, x) -> tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray]:
@@ -69,6 +79,36 @@ def to_world(mechanism, canon: P.Canonical, x) -> np.ndarray:
     x[k + 4 : k + 7] = P.rotation_vector(canon.axes @ P.rotation_matrix(x[k + 4 : k + 7]))
     x[k + 7 :] = canon.centroid + canon.rho * canon.axes @ x[k + 7 :]
     return x
+
+
+def to_canonical(mechanism, canon: P.Canonical, x) -> np.ndarray:
+    """The inverse of :func:`to_world`: a flat design in the waypoints' frame -> the canonical frame."""
+    m = get(mechanism)
+    k = m.shape_space.size
+    x = np.array(as_finite("design", x), dtype=np.float64)
+    x[k] -= math.log(canon.rho)
+    x[k + 4 : k + 7] = P.rotation_vector(canon.axes.T @ P.rotation_matrix(x[k + 4 : k + 7]))
+    x[k + 7 :] = (x[k + 7 :] - canon.centroid) @ canon.axes / canon.rho
+    return x
+
+
+def nearest_theta(
+    mechanism, shape, points, *, point=None, link: int | None = None, n_samples: int = N_SAMPLES,
+    newton_steps: int = NEWTON_STEPS,
+) -> np.ndarray:  # fmt: skip
+    """Input angles (N,) of the curve points nearest ``points`` (N, 3) (frame 0, the family's units) of the
+    point ``point`` of frame ``link`` (defaults: the family's protocol point on its coupler link) of one
+    feasible shape: the grid, then Gauss-Newton (module docstring)."""
+    m = get(mechanism)
+    y = as_finite("points", points)
+    if y.ndim != 2 or y.shape[1] != 3:
+        raise ValueError(f"points must have shape (N, 3), got {y.shape}")
+    q = m.protocol_point if point is None else point
+    grid = _TWO_PI * np.arange(int(n_samples)) / int(n_samples)
+    curve = m.trace(shape, grid, point=q, link=link)
+    d2 = np.sum((y[:, None, :] - curve[None, :, :]) ** 2, axis=-1)
+    idx = np.argmin(d2, axis=1)
+    return _gauss_newton(m, shape, q, link, y, grid[idx], d2[np.arange(len(y)), idx], 0.5 * grid[1], newton_steps)
 
 
 def fit(
@@ -133,7 +173,7 @@ def fit(
     grid = _TWO_PI * np.arange(int(n_samples)) / int(n_samples)
     out = [_fit_one(m, xb[i], wb[i], rho[i], timing, frame, None if db is None else db[i], link, grid,
                     int(newton_steps)) for i in range(len(xb))]  # fmt: skip
-    fits, ok, theta, res, phase = (np.array(v) for v in zip(*out)) if out else (np.zeros(0),) * 5
+    fits, ok, theta, res, phase = (np.array(v) for v in zip(*out, strict=True)) if out else (np.zeros(0),) * 5
     return P.PathFit(
         fit=fits.reshape(batch),
         feasible=ok.astype(bool).reshape(batch),
