@@ -2,7 +2,8 @@
 
 * :class:`SolverOutput` (the paper's task): a solver proposes parameters for B problems in normalized
   units; the registry then wraps alpha12, replaces non-finite proposals (:func:`fallback`), re-scores
-  them with the shared scorer and returns a ``SynthesisResult``.
+  them with the shared scorer and returns a ``SynthesisResult``. A family other than Bennett proposes raw
+  shapes ``x`` (B, k) instead (``a12n``, ``alpha12`` None), re-scored by ``ocon_env.protocol.Protocol``.
 * :class:`PathSolverOutput` (path synthesis): a solver hands back one problem's distinct solutions
   (``agents.path_solutions``), its evaluations and starts; ``synthesize_path`` builds the ``PathResult``.
 
@@ -36,22 +37,24 @@ class SolverOutput:
     """Proposals of one solver for B problems, before the registry verifies and scores them.
 
     Attributes:
-        a12n: (B,) normalized a12.
-        alpha12: (B,) alpha12 in radians (the registry wraps it into [0, 2 pi)).
+        a12n: (B,) normalized a12 (Bennett; None for another family).
+        alpha12: (B,) alpha12 in radians (the registry wraps it into [0, 2 pi)) (Bennett; None otherwise).
         nfev: (B,) FK evaluations per problem.
         nit: (B,) iterations per problem (method-specific).
         messages: B strings, why the solver stopped.
         converged: (B,) the solver's own convergence flag.
         extras: per-method additions, copied into ``SynthesisResult.extras``.
+        x: (B, k) raw shapes of a family other than Bennett (``agents.family_problem``), else None.
     """
 
-    a12n: np.ndarray
-    alpha12: np.ndarray
+    a12n: np.ndarray | None
+    alpha12: np.ndarray | None
     nfev: np.ndarray
     nit: np.ndarray
     messages: list[str]
     converged: np.ndarray
     extras: dict = field(default_factory=dict)
+    x: np.ndarray | None = None
 
     @classmethod
     def empty(cls, n: int) -> SolverOutput:

@@ -10,7 +10,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ocon_env import mechanisms as _mechanisms
+
 from . import analytic, atlas, local, path_atlas, path_local, path_prior, path_search, prior, sb3_path, search
+from . import family_local, family_prior, family_search, goldberg_analytic
+from .family_problem import ShapeProblem, make_shape_problem
 from .output import FALLBACK_NOTE, SolverOutput, fallback
 from .problem import TWO_PI, Problem, make_problem
 from .result import SUCCESS_FIT, SynthesisResult
@@ -52,6 +56,9 @@ class Method:
         slow: a global search (about 0.1-2 s per problem): the bench runs it on fewer problems.
         display: its row position within its family in the report's tables.
         tasks: the problems it serves (``TASKS``).
+        others: the paper's task on families other than Bennett: (mechanism name, solver) pairs, each
+            solver ``solve(shape_problem, *, rng, budget, x0, **options) -> SolverOutput`` proposing raw
+            shapes (``agents.family_problem``); :attr:`mechanisms` lists the families it serves.
     """
 
     name: str
@@ -64,6 +71,7 @@ class Method:
     slow: bool = False
     display: int = 0
     tasks: tuple[str, ...] = ("bennett",)
+    others: tuple[tuple[str, Callable], ...] = ()
 
     def __post_init__(self):
         if not self.family:
@@ -76,6 +84,17 @@ class Method:
             raise ValueError(f"method {self.name!r}: unknown task(s) {sorted(set(self.tasks) - set(TASKS))}")
 
     @property
+    def mechanisms(self) -> tuple[str, ...]:
+        """The families whose paper task this method serves ("bennett" first where it does)."""
+        return (("bennett",) if "bennett" in self.tasks else ()) + tuple(name for name, _ in self.others)
+
+    def solver(self, mechanism: str = "bennett") -> Callable:
+        """The solver of the paper's task on family ``mechanism`` (:attr:`solve` for Bennett)."""
+        if mechanism == "bennett":
+            return self.solve
+        return dict(self.others)[mechanism]
+
+    @property
     def tier(self) -> str:
         """The bench's cost tier: "fast" (vectorized), "medium" (one call per problem) or "slow" (global search)."""
         return "fast" if self.vectorized else "slow" if self.slow else "medium"
@@ -83,28 +102,36 @@ class Method:
 
 _V = dict(vectorized=True)
 _SLOW = dict(slow=True)
+_G = "goldberg5r"
 _M = [
-    Method("analytic", analytic.solve, "exact", "closed-form circle fit (DESIGN.md section 2), batched", **_V, display=0),
-    Method("de", search.solve_de, "search", "scipy differential_evolution, vectorized population scoring", **_SLOW, display=11),
+    Method("analytic", analytic.solve, "exact", "closed-form circle fit (DESIGN.md section 2), batched", **_V, display=0,
+           others=((_G, goldberg_analytic.solve),)),
+    Method("de", search.solve_de, "search", "scipy differential_evolution, vectorized population scoring", **_SLOW, display=11,
+           others=((_G, family_search.solve_de),)),
     Method("dual_annealing", search.solve_dual_annealing, "search", "scipy dual_annealing", **_SLOW, display=12),
     Method("basinhopping", search.solve_basinhopping, "search", "scipy basinhopping with L-BFGS-B", **_SLOW, display=13),
     Method("shgo", search.solve_shgo, "search", "scipy shgo (Sobol sampling)", **_SLOW, display=14),
     Method("direct", search.solve_direct, "search", "scipy direct (DIRECT-L)", **_SLOW, display=15),
-    Method("multistart_lm", search.solve_multistart_lm, "search", "random restarts of the batched LM", **_V, display=16),
+    Method("multistart_lm", search.solve_multistart_lm, "search", "random restarts of the batched LM", **_V, display=16,
+           others=((_G, family_search.solve_multistart_lm),)),
     Method("nelder_mead", search.solve_nelder_mead, "search", "scipy Nelder-Mead from x0 (or a random start)", display=17),
     Method("lm", local.solve_lm, "local", "scipy least_squares from x0, analytic Jacobian", display=18),
-    Method("lm_batch", local.solve_lm_batch, "local", "vectorized Levenberg-Marquardt over many problems", **_V, display=19),
-    Method("oconnet", prior.solve_oconnet, "amortized", "one forward pass of the pretrained O-ConNet", "oconnet", **_V, display=6),
+    Method("lm_batch", local.solve_lm_batch, "local", "vectorized Levenberg-Marquardt over many problems", **_V, display=19,
+           others=((_G, family_local.solve_lm_batch),)),
+    Method("oconnet", prior.solve_oconnet, "amortized", "one forward pass of the pretrained O-ConNet", "oconnet", **_V, display=6,
+           others=((_G, family_prior.solve_oconnet),)),
     Method("atlas", atlas.solve_atlas, "amortized", "nearest training mechanism (KD-tree, standardized features)", **_V, display=7),
     Method("atlas_cvx", atlas.solve_atlas_cvx, "amortized", "cvxpy simplex combination of the k nearest entries", display=8),
     Method("sb3_sac", prior.solve_sb3_sac, "amortized", "shipped SB3 SAC one-shot policy", "sb3", family="RL", **_V, display=9),
     Method("sb3_ppo", prior.solve_sb3_ppo, "amortized", "shipped SB3 PPO one-shot policy", "sb3", family="RL", **_V, display=10),
-    Method("oconnet+lm", prior.then_local(prior.solve_oconnet_prior), "prior", "O-ConNet prior, then LM", "oconnet", **_V, display=1),
+    Method("oconnet+lm", prior.then_local(prior.solve_oconnet_prior), "prior", "O-ConNet prior, then LM", "oconnet", **_V, display=1,
+           others=((_G, family_prior.solve_oconnet_lm),)),
     Method("atlas+lm", prior.then_local(atlas.solve_atlas), "prior", "atlas prior, then LM", **_V, display=2),
     Method("oconnet+de", prior.then_de(prior.solve_oconnet_prior), "prior", "O-ConNet prior, then DE around it", "oconnet", **_SLOW, display=4),
     Method("atlas+de", prior.then_de(atlas.solve_atlas), "prior", "atlas prior, then DE around it", **_SLOW, display=5),
     Method("sb3_sac+lm", prior.then_local(prior.solve_sb3_sac), "prior", "SB3 SAC prior, then LM", "sb3", **_V, display=3),
-    Method("cma", search.solve_cma, "search", "CMA-ES (pycma, IPOP restarts), vectorized population scoring, L-BFGS-B polish", **_SLOW, display=20),
+    Method("cma", search.solve_cma, "search", "CMA-ES (pycma, IPOP restarts), vectorized population scoring, L-BFGS-B polish", **_SLOW, display=20,
+           others=((_G, family_search.solve_cma),)),
     Method("path:lm", path_local.solve_lm, "local", "LM from x0 in Gate-1-safe coordinates, phases projected out", tasks=("path",), display=0),
     Method("path:multistart_lm", path_search.solve_multistart_lm, "search", "LM from random starts until n_solutions distinct solutions", tasks=("path",), display=1),
     Method("path:de", path_search.solve_de, "search", "scipy DE on the batched scorer (canonical frame), then LM polish", tasks=("path",), display=2),
@@ -132,11 +159,20 @@ def _sb3_available(algo: str) -> bool:
     return bool(check(algo)) if callable(check) else hasattr(sb3_agents, "propose")
 
 
-def methods(available: bool = False, task: str | None = "bennett") -> list[str]:
+def methods(available: bool = False, task: str | None = "bennett", mechanism: str = "bennett") -> list[str]:
     """The registered method names of ``task`` (registry order; default the paper's task, ``synthesize``'s;
-    None: every task); with ``available=True`` only those whose trained artefacts exist."""
+    None: every task); with ``available=True`` only those whose trained artefacts exist. ``mechanism``:
+    the family of the paper's task (another family than Bennett: its methods, ``Method.mechanisms``)."""
     if task is not None and task not in TASKS:
         raise ValueError(f"unknown task {task!r}; valid tasks: {', '.join(TASKS)}")
+    mechanism = _mechanism_name(mechanism)
+    if mechanism != "bennett":
+        if task != "bennett":
+            raise ValueError(f"mechanism {mechanism!r} is served by the paper's task only (task='bennett')")
+        names = [n for n, m in REGISTRY.items() if mechanism in m.mechanisms]
+        if available:
+            names = [n for n in names if REGISTRY[n].needs != "oconnet" or family_prior.prior_available(mechanism)]
+        return names
     names = [n for n, m in REGISTRY.items() if task is None or task in m.tasks]
     if not available:
         return names
@@ -170,9 +206,23 @@ def display_key(name: str) -> tuple[int, int]:
     return (FAMILIES.index(m.family), m.display)
 
 
-def get_method(name, task: str = "bennett") -> Method:
-    """The registry entry of a ``task``'s method; an unknown name lists that task's valid ones."""
+def _mechanism_name(mechanism) -> str:
+    """A family's registered name (a :class:`~ocon_env.mechanisms.Mechanism` or its name); ``ValueError``
+    listing the names otherwise."""
+    return _mechanisms.get(mechanism).name
+
+
+def get_method(name, task: str = "bennett", mechanism: str = "bennett") -> Method:
+    """The registry entry of a ``task``'s method; an unknown name lists that task's valid ones, and a method
+    that does not serve family ``mechanism`` lists the methods that do."""
+    mechanism = _mechanism_name(mechanism)
     m = REGISTRY.get(name) if isinstance(name, str) else None
+    if mechanism != "bennett":
+        if m is None or mechanism not in m.mechanisms:
+            valid = methods(task="bennett", mechanism=mechanism)
+            what = "unknown method" if m is None else "method"
+            raise ValueError(f"{what} {name!r} does not apply to {mechanism!r}; methods that do: {', '.join(valid)}")
+        return m
     if m is None or task not in m.tasks:
         valid = [n.removeprefix(PATH_PREFIX) for n in methods(task=task)]
         raise ValueError(f"unknown method {name!r}; valid methods: {', '.join(valid)}")
@@ -184,12 +234,13 @@ def _params(fn) -> dict:
     return dict(inspect.signature(fn).parameters)
 
 
-def check_options(m: Method, options: dict) -> None:
-    """``ValueError`` unless every one of ``options`` is a keyword-only parameter of ``m.solve`` (other than
-    the front door's own rng, budget, x0, a0, alpha0); a solver taking ``**options`` checks them itself."""
+def check_options(m: Method, options: dict, mechanism: str = "bennett") -> None:
+    """``ValueError`` unless every one of ``options`` is a keyword-only parameter of ``m``'s solver for family
+    ``mechanism`` (other than the front door's own rng, budget, x0, a0, alpha0); a solver taking
+    ``**options`` checks them itself."""
     if not options:
         return
-    params = _params(m.solve)
+    params = _params(m.solver(mechanism))
     if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
         return  # forwarded; checked where they land
     allowed = {k for k, p in params.items() if p.kind is inspect.Parameter.KEYWORD_ONLY} - {
@@ -215,9 +266,10 @@ def synthesize(
     phase: str = "fixed",
     theta=None,
     fit_tol: float = DEFAULT_FIT_TOL,
+    mechanism: str = "bennett",
     **options,
 ) -> SynthesisResult:
-    """Find Bennett linkage parameters whose joint-3 point passes through ``waypoints``.
+    """Find linkage parameters whose tracked point passes through ``waypoints`` (Bennett: joint 3).
 
     Args:
         waypoints: (N, 7) features (positions, velocities, speed ratios) in the dataset's normalized
@@ -225,24 +277,45 @@ def synthesize(
         method: a name from ``methods()``; an unknown name raises ``ValueError`` listing them.
         rng: Generator, int or None, for the stochastic methods.
         budget: maximum FK evaluations per problem (None: the method's default limits).
-        x0: starting point, raw (a12, alpha12) of shape (2,) or (B, 2), for the methods that take one.
-        c99: the frame's stage-2 divisor (default: the default dataset's).
+        x0: starting point, raw (a12, alpha12) of shape (2,) or (B, 2), for the methods that take one
+            (another family: a raw shape (k,) or (B, k) of its shape space).
+        c99: the frame's stage-2 divisor (default: the default dataset's; another family: its default
+            dataset's, ``ocon_env.family_data.default(mechanism).c99``).
         phase: "fixed" (the waypoints' driving angles are known: ``theta``, default the paper's
             ``ocon_env.features.waypoint_angles(N)``) or "free" (unknown; fit to the whole cycle).
         theta: driving angles (N,) or (B, N) for ``phase="fixed"``.
         fit_tol: ``success`` requires the returned mechanism's waypoint fit <= fit_tol.
+        mechanism: the family (``ocon_env.mechanisms.names()``; default "bennett", whose code path and
+            results are the paper's). Another family: the methods of ``methods(mechanism=...)``, proposals
+            raw shapes (``result.x``), scored by ``ocon_env.protocol.Protocol(mechanism, c99)``, fixed
+            phase only; the family's tracked point is its ``protocol_point`` (Goldberg: the joint on axis 4).
         **options: per-method options (see each method's docstring, ``agents.describe(name)``).
 
     Returns:
-        SynthesisResult; ``fit`` is recomputed from the returned parameters by the shared scorer.
+        SynthesisResult; ``fit`` is recomputed from the returned parameters by the shared scorer; ``x`` is
+        the raw shape and ``mechanism`` the family.
 
     Raises:
         ValueError: bad waypoints, shapes, x0, budget, options or method name.
     """
     t0 = time.perf_counter()
+    mechanism = _mechanism_name(mechanism)
+    if mechanism != "bennett":
+        return _synthesize_shape(method, waypoints, mechanism, rng, budget, x0, c99, phase, theta, fit_tol, options, t0)
     m, problem, fit_tol = _validate(method, waypoints, rng, budget, c99, phase, theta, fit_tol, options)
     raw = _run(m, problem, rng=rng, budget=budget, x0=x0, options=options)
     res = _finalize(m, problem, raw, fit_tol)
+    res.wall_time = time.perf_counter() - t0
+    return res
+
+
+def _synthesize_shape(method, waypoints, mechanism, rng, budget, x0, c99, phase, theta, fit_tol, options, t0):
+    """``synthesize`` for a family other than Bennett: the same checks, run and one-place result."""
+    m = get_method(method, mechanism=mechanism)
+    problem = make_shape_problem(waypoints, mechanism, c99=c99, phase=phase, theta=theta)
+    fit_tol = _check_run(m, budget, fit_tol, rng, options, mechanism)
+    raw = _run(m, problem, rng=rng, budget=budget, x0=x0, options=options, solve=m.solver(mechanism))
+    res = _finalize_shapes(m, problem, raw, fit_tol)
     res.wall_time = time.perf_counter() - t0
     return res
 
@@ -251,6 +324,12 @@ def _validate(method, waypoints, rng, budget, c99, phase, theta, fit_tol, option
     """``synthesize``'s arguments checked before any solver runs: (method entry, problem, fit_tol as a float)."""
     m = get_method(method)
     problem = make_problem(waypoints, c99=c99, phase=phase, theta=theta)
+    fit_tol = _check_run(m, budget, fit_tol, rng, options)
+    return m, problem, fit_tol
+
+
+def _check_run(m: Method, budget, fit_tol, rng, options, mechanism: str = "bennett") -> float:
+    """The budget, fit_tol (returned as a float), options and rng of a call, checked in that order."""
     if budget is not None and (isinstance(budget, bool) or not isinstance(budget, (int, np.integer)) or budget < 0):
         raise ValueError(f"budget must be a non-negative integer (FK evaluations) or None, got {budget!r}")
     try:
@@ -259,17 +338,18 @@ def _validate(method, waypoints, rng, budget, c99, phase, theta, fit_tol, option
         raise ValueError(f"fit_tol must be a number, got {fit_tol!r}") from None
     if not fit_tol >= 0:
         raise ValueError(f"fit_tol must be >= 0, got {fit_tol}")
-    check_options(m, options)
+    check_options(m, options, mechanism)
     if rng is not None:
         try:
             np.random.default_rng(rng)
         except (TypeError, ValueError):
             raise ValueError(f"rng must be a numpy Generator, an int or None, got {rng!r}") from None
-    return m, problem, fit_tol
+    return fit_tol
 
 
-def _run(m: Method, problem: Problem, *, rng, budget, x0, options: dict) -> SolverOutput:
-    """The solver's output; a numerical failure becomes a failed output (the fallback), not an exception.
+def _run(m: Method, problem, *, rng, budget, x0, options: dict, solve=None) -> SolverOutput:
+    """The solver's output (``solve``, default ``m.solve``); a numerical failure becomes a failed output
+    (the fallback), not an exception.
 
     Raises:
         MethodUnavailable: the method's optional artefact or package is missing.
@@ -278,7 +358,7 @@ def _run(m: Method, problem: Problem, *, rng, budget, x0, options: dict) -> Solv
     failure = None
     with np.errstate(all="ignore"):
         try:
-            return m.solve(problem, rng=rng, budget=budget, x0=x0, **options)
+            return (m.solve if solve is None else solve)(problem, rng=rng, budget=budget, x0=x0, **options)
         except prior.MethodUnavailable:
             raise
         except ImportError as exc:
@@ -289,7 +369,13 @@ def _run(m: Method, problem: Problem, *, rng, budget, x0, options: dict) -> Solv
             failure = exc
         except (np.linalg.LinAlgError, ArithmeticError, RuntimeError, IndexError) as exc:
             failure = exc
-    return SolverOutput.failed(problem.size, problem.c99, f"{m.name} failed: {type(failure).__name__}: {failure}")
+    msg = f"{m.name} failed: {type(failure).__name__}: {failure}"
+    if isinstance(problem, ShapeProblem):
+        out = SolverOutput.failed(problem.size, problem.c99, msg)
+        out.a12n = out.alpha12 = None
+        out.x = np.full((problem.size, problem.k), np.nan)  # replaced by the fallback shape
+        return out
+    return SolverOutput.failed(problem.size, problem.c99, msg)
 
 
 def _finalize(m: Method, problem: Problem, raw: SolverOutput, fit_tol: float) -> SynthesisResult:
@@ -318,8 +404,9 @@ def _finalize(m: Method, problem: Problem, raw: SolverOutput, fit_tol: float) ->
     extras = dict(raw.extras or {})
     extras["feasible"] = feasible
     extras["converged"] = np.asarray(raw.converged, bool).reshape(B)
+    a12 = a12_to_raw(a12n, problem.c99)
     res = SynthesisResult(
-        a12=a12_to_raw(a12n, problem.c99),
+        a12=a12,
         alpha12=alpha12,
         a12n=a12n,
         fit=fit,
@@ -330,11 +417,48 @@ def _finalize(m: Method, problem: Problem, raw: SolverOutput, fit_tol: float) ->
         wall_time=0.0,
         method=m.name,
         extras=extras,
+        x=np.stack([a12, alpha12], -1),
     )
     return res if problem.batched else res[0]
 
 
-def describe(name: str) -> str:
-    """The one-line summary and the options docstring of a method."""
-    m = get_method(name)
-    return f"{m.name} ({m.kind}): {m.summary}\n\n{inspect.getdoc(m.solve) or ''}"
+SHAPE_FALLBACK_NOTE = "non-finite shape replaced by the family's anchor shape"
+
+
+def _finalize_shapes(m: Method, problem: ShapeProblem, raw: SolverOutput, fit_tol: float) -> SynthesisResult:
+    """A family's result built in one place: angles wrapped, non-finite shapes replaced by the protocol's
+    anchor (one feasible shape), the fit recomputed by the shared protocol, success and a message each."""
+    B, k = problem.size, problem.k
+    space = problem.mechanism.shape_space
+    with np.errstate(all="ignore"):
+        x = np.asarray(raw.x, dtype=np.float64).reshape(B, k)
+        finite = np.all(np.isfinite(x), -1)
+        x = np.where(finite[:, None], x, problem.protocol._anchor)
+        x = np.where(np.asarray(space.is_angle), np.mod(x, TWO_PI), x)
+        fit, feasible = problem.fit(x)
+    success = feasible & finite & (fit <= fit_tol)
+    messages = []
+    for i in range(B):
+        msg = str(raw.messages[i]) or "done"
+        if not finite[i]:
+            msg = f"{msg}; {SHAPE_FALLBACK_NOTE}"
+        elif not feasible[i]:
+            msg = f"{msg}; the proposal is not a feasible {problem.mechanism.name} shape"
+        elif fit[i] > fit_tol:
+            msg = f"{msg}; fit {fit[i]:.3g} > fit_tol {fit_tol:g}"
+        messages.append(msg)
+    extras = dict(raw.extras or {})
+    extras["feasible"] = feasible
+    extras["converged"] = np.asarray(raw.converged, bool).reshape(B)
+    res = SynthesisResult(
+        a12=None, alpha12=None, a12n=None, fit=fit, success=success, message=messages,
+        nfev=np.asarray(raw.nfev).reshape(B).astype(int), nit=np.asarray(raw.nit).reshape(B).astype(int),
+        wall_time=0.0, method=m.name, extras=extras, x=x, mechanism=problem.mechanism.name,
+    )  # fmt: skip
+    return res if problem.batched else res[0]
+
+
+def describe(name: str, mechanism: str = "bennett") -> str:
+    """The one-line summary and the options docstring of a method (its solver for family ``mechanism``)."""
+    m = get_method(name, mechanism=mechanism)
+    return f"{m.name} ({m.kind}): {m.summary}\n\n{inspect.getdoc(m.solver(_mechanism_name(mechanism))) or ''}"

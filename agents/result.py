@@ -20,6 +20,7 @@ SUCCESS_FIT = 1e-9
 default ``fit_tol``; path synthesis: relative fit, DESIGN.md section 8)."""
 
 _CORE = ("a12", "alpha12", "a12n", "fit", "success", "message", "nfev", "nit")
+_SHAPE = ("x",)  # per-problem fields after the core ones
 
 
 class Result:
@@ -48,12 +49,13 @@ class SynthesisResult(Result):
     ``result[i]`` gives the i-th problem's result; ``len(result)`` is B.
 
     Attributes:
-        a12: raw a12 (the scale a12 + a23 = 1).
-        alpha12: twist alpha12 in radians, in [0, 2 pi).
-        a12n: normalized a12 / a23 / c99 (the dataset's and O-ConNet's units).
+        a12: raw a12 (the scale a12 + a23 = 1); None for another family.
+        alpha12: twist alpha12 in radians, in [0, 2 pi); None for another family.
+        a12n: normalized a12 / a23 / c99 (the dataset's and O-ConNet's units); None for another family.
         fit: waypoint fit of the returned mechanism (RMS distance, normalized units), recomputed
-            by ``ocon_env.scoring.waypoint_fit`` after the method returned; infeasible mechanisms
-            score ``INFEASIBLE_FIT + excess``.
+            by ``ocon_env.scoring.waypoint_fit`` after the method returned (another family:
+            ``ocon_env.protocol.Protocol(mechanism, c99).waypoint_fit``); infeasible mechanisms
+            score ``INFEASIBLE_FIT + excess`` (another family: ``INFEASIBLE_FIT``).
         success: the mechanism is feasible and ``fit <= fit_tol`` (default :data:`SUCCESS_FIT`).
         message: why the method stopped, and whether the fit tolerance was met.
         nfev: FK evaluations (one proposal scored on all waypoints counts once), summed over stages.
@@ -62,6 +64,9 @@ class SynthesisResult(Result):
         method: the registry name that produced the result.
         extras: per-method additions (``feasible``, ``converged``, ``x0``, ``twin_ambiguous``,
             ``stages``, ...), also readable as attributes.
+        x: the raw shape in the family's shape space, (k,) or (B, k): Bennett's (a12, alpha12), Goldberg's
+            (beta, alpha, gamma), ...
+        mechanism: the family's name (``ocon_env.mechanisms.names()``).
     """
 
     a12: Any
@@ -75,23 +80,27 @@ class SynthesisResult(Result):
     wall_time: float
     method: str
     extras: dict = field(default_factory=dict)
+    x: Any = None
+    mechanism: str = "bennett"
 
     @property
     def batched(self) -> bool:
-        return np.ndim(self.a12) > 0
+        return np.ndim(self.fit) > 0
 
     def __len__(self) -> int:
         if not self.batched:
             raise TypeError("a single-problem SynthesisResult has no len()")
-        return int(np.shape(self.a12)[0])
+        return int(np.shape(self.fit)[0])
 
     def __getitem__(self, i: int) -> SynthesisResult:
         """The i-th problem of a batched result, as a single-problem result."""
         if not self.batched:
             raise TypeError("a single-problem SynthesisResult cannot be indexed")
-        values = {k: _item(getattr(self, k), i) for k in _CORE}
+        values = {k: _item(getattr(self, k), i) for k in _CORE + _SHAPE}
         extras = {k: _item(v, i, len(self)) for k, v in self.extras.items()}
-        return SynthesisResult(**values, wall_time=self.wall_time, method=self.method, extras=extras)
+        return SynthesisResult(
+            **values, wall_time=self.wall_time, method=self.method, extras=extras, mechanism=self.mechanism
+        )
 
     def __repr__(self) -> str:
         width = max(len(k) for k in self.keys())
