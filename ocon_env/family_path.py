@@ -10,8 +10,10 @@ vector of the base rotation R, t the translation. Its traced point is
 by the waypoints' RMS radius rho about their centroid (BennettPath-v0's fit, scale-free). The nearest
 point is found in the base frame (y = R^T (w - t) / s, where distances are those of the world over s):
 a grid of ``n_samples`` input angles, then Gauss-Newton steps on each waypoint's angle with
-:meth:`Mechanism.trace_velocity`, each step clipped to half a grid cell and the result kept only where
-it is nearer than its grid sample (so the fit never exceeds the grid's). Timings as in
+:meth:`Mechanism.trace_velocity`, the angle kept within one grid cell of its sample (the nearest point
+lies in a cell next to the nearest sample, and where the speed varies within a cell, in its farther
+half: a half-cell clip missed it by 1e-6 on Goldberg targets) and the result kept only where it is
+nearer than its grid sample (so the fit never exceeds the grid's). Timings as in
 :func:`ocon_env.path.fit`: "free" (every angle unknown), "ordered" (the grid search restricted to the
 given cyclic order, either direction, then Gauss-Newton per waypoint) and "timed" (theta_j = phase +
 delta_j, one unknown phase: a grid over the phase, then Gauss-Newton on it).
@@ -108,7 +110,7 @@ def nearest_theta(
     curve = m.trace(shape, grid, point=q, link=link)
     d2 = np.sum((y[:, None, :] - curve[None, :, :]) ** 2, axis=-1)
     idx = np.argmin(d2, axis=1)
-    return _gauss_newton(m, shape, q, link, y, grid[idx], d2[np.arange(len(y)), idx], 0.5 * grid[1], newton_steps)
+    return _gauss_newton(m, shape, q, link, y, grid[idx], d2[np.arange(len(y)), idx], grid[1], newton_steps)
 
 
 def fit(
@@ -207,21 +209,21 @@ def _fit_one(m: Mechanism, x, w, rho, timing, frame, delta, link, grid, steps) -
             idx = P._ordered_indices(d2[None])[0]
         else:
             idx = np.argmin(d2, axis=1)
-        theta = _gauss_newton(m, shape, q, link, y, grid[idx], d2[np.arange(n), idx], 0.5 * cell, steps)
+        theta = _gauss_newton(m, shape, q, link, y, grid[idx], d2[np.arange(n), idx], cell, steps)
     p = m.trace(shape, theta, point=q, link=link)
     res = s * (p - y) @ rot.T  # curve point - waypoint, world units
     fit = math.sqrt(float(np.mean(np.sum(res * res, axis=-1)))) / rho
     return fit, True, np.mod(theta, _TWO_PI), res, float(np.mod(phase, _TWO_PI))
 
 
-def _gauss_newton(m, shape, q, link, y, theta, d2, half_cell, steps) -> np.ndarray:
+def _gauss_newton(m, shape, q, link, y, theta, d2, cell, steps) -> np.ndarray:
     """Each waypoint's angle refined from its grid sample; a step that does not get nearer is undone."""
     start, best = theta, d2
     for _ in range(steps):
         p = m.trace(shape, theta, point=q, link=link)
         v = m.trace_velocity(shape, theta, point=q, link=link)
         step = np.sum((p - y) * v, -1) / np.maximum(np.sum(v * v, -1), _TINY)
-        theta = np.clip(theta - step, start - half_cell, start + half_cell)
+        theta = np.clip(theta - step, start - cell, start + cell)
         if float(np.max(np.abs(step))) < _STEP_TOL:
             break
     d_new = np.sum((m.trace(shape, theta, point=q, link=link) - y) ** 2, -1)
@@ -238,7 +240,7 @@ def _timed(m, shape, q, link, y, delta, grid, steps) -> tuple[np.ndarray, float]
         p = m.trace(shape, phase + delta, point=q, link=link)
         v = m.trace_velocity(shape, phase + delta, point=q, link=link)
         step = float(np.sum((p - y) * v) / max(float(np.sum(v * v)), _TINY))
-        phase = min(max(phase - step, start - 0.5 * grid[1]), start + 0.5 * grid[1])
+        phase = min(max(phase - step, start - grid[1]), start + grid[1])
         if abs(step) < _STEP_TOL:
             break
     d_new = float(np.sum((m.trace(shape, phase + delta, point=q, link=link) - y) ** 2))
