@@ -1,0 +1,468 @@
+"""The paper's dataset pipeline (Algorithms 1 and 2) for any family of :mod:`ocon_env.mechanisms`.
+
+The same pipeline as Bennett's :mod:`ocon_env.dataset`, over a family's shape x (..., k) and its tracked
+point (:mod:`ocon_env.protocol`): candidate grid over the shape box -> Gate 1 (feasible, in the family's
+domain, one shape per feature vector) -> 360 frames of ``Protocol(mech, 1.0).positions`` (stage 1: divided by
+``mech.unit_length``) -> Gate 2 (loop closure) -> DFT low-pass (harmonics <= 72) -> Gate 3 (Bennett's branch-
+jump reading, :func:`ocon_env.dataset.jump_ratio`) -> 64 frames -> split -> c99 from the training split ->
+stage 2 -> periodic velocities and 7-d features. The split rule, low-pass, jump test, archive format and
+hashes are Bennett's functions; only the grid, the gates' family parts and the stored arrays are new.
+
+Goldberg 5R (x = (beta, alpha, gamma), b = 1), measured on the default config (41^3 grid):
+
+- Grid: 41 points per angle over [0, 2 pi) (periodic: the endpoint is the start), 68,921 candidates, the
+  nearest cube to the paper's 69,169.
+- Gate 1: ``mech.feasible`` (positive a, c; no two axes within 1e-3 of parallel; neither Bennett folded),
+  plus a, c in [0.1, 3] (the sampler's range, ``length_range``). Why: a = sin(alpha) / sin(beta) is
+  unbounded near sin(beta) = 0 (up to 1000 at the feasibility margin), so without the range c99 and every
+  normalized coordinate would be set by a few near-degenerate linkages; the range keeps the data, the
+  environments' sampler and the learned model on one domain.
+- Ambiguity. The tracked point (joint on axis 4) moves on a circle of radius b = 1 about ground axis 5:
+  p = (-(a + c) - cos th5, sin th5 cos S, -sin th5 sin S), S = alpha + gamma, th5 = -phi(t) with
+  tan(phi / 2) = -K_B tan(t / 2). The features see only (a + c, S mod 2 pi, K_B), so the inverse is
+  finite-to-one: with u = tan(beta / 2) and r = tan(gamma / 2) / u (fixed by K_B), a + c = A is the quartic
+      -sin S r^2 u^4 + (2 r (1 - cos S) - 2 A r^2) u^3 + sin S (1 - r^2) u^2 + (2 r (1 - cos S) - 2 A) u
+      + sin S = 0
+  whose real roots are every shape with the same features (:func:`goldberg_twins`). Of 300 sampled shapes
+  (the sampler's domain), 66 have no twin, 136 one, 64 two, 34 three (features equal to < 1e-9; a brute-force
+  scan of the curve in beta gives the same counts). These are exact ambiguities, not a symmetry group (no
+  shift or sign flip maps the twins onto each other), so a model trained on all of them has no single target
+  and its Param-MAE is meaningless. The domain is therefore restricted to one fundamental region: a
+  candidate is kept only if no twin in the domain (feasible, a and c in range) has a smaller beta in
+  [0, 2 pi) (``fundamental=True``; counted as ``gate1_rejected_twin``). On that region the map from shape to
+  features is one-to-one; it is not continuous everywhere (where the smallest-beta twin leaves the domain or
+  two twins merge, the kept branch switches), which no choice of one branch per feature vector avoids.
+- Gate 2: the closed form closes every frame; the loop residual is checked on every shape at
+  ``loop_check_frames`` frames against ``loop_tol`` = 1e-12 (counted).
+- Gate 3: Bennett's reading (ratio of a step to the smallest step within +-5 frames <= 3), counted.
+
+Generation is chunked (``chunk`` shapes at a time: the 4 x 4 link frames of 69k x 360 frames would need
+about 60 GB at once) with a tqdm bar when ``progress=True``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import features as F
+from . import mechanisms
+from .config_io import DictConfig
+from .dataset import (
+    SPLITS,
+    array_hash,
+    cache_dir,
+    fields_hash,
+    jump_ratio,
+    lowpass,
+    read_archive,
+    split_codes,
+    write_archive,
+)
+from .protocol import Protocol
+
+__all__ = [
+    "FamilyDataConfig",
+    "FamilyDataset",
+    "config_hash",
+    "default",
+    "generate",
+    "goldberg_twins",
+    "load",
+    "save",
+]
+
+FORMAT_VERSION = 1
+GENERATOR_VERSION = 1
+"""Version of generate()'s algorithm; it enters :func:`config_hash`: bump it with any change that moves the
+values one config gives."""
+_NOT_IDENTITY = ("chunk",)
+"""Config fields that change how the data is computed, never its values: left out of the config hash."""
+_ARRAYS = ("shape", "trajectory", "velocity", "features", "split_code")
+"""The arrays of a family dataset file, by archive name (fixed: they enter the content hash)."""
+TWO_PI = 2.0 * np.pi
+TWIN_FEATURE_TOL = 1e-9
+"""Two shapes are twins when their protocol invariants (a + c, cos S, sin S, K_B as an angle) agree within
+this. Twins from the quartic's roots agree to about 1e-15 (measured: < 1e-9 on features); distinct grid
+shapes that are not twins differ by > 1e-4 (the grid step moves the invariants by ~0.1)."""
+_SAME_SHAPE = 1e-6
+"""Two roots closer than this (radians, per angle) are the same shape (a double root at a fold)."""
+
+
+@dataclass(frozen=True)
+class FamilyDataConfig(DictConfig):
+    """Everything that determines a family dataset's values."""
+
+    KIND = "family dataset config"
+
+    mechanism: str = "goldberg5r"
+    """The family (a name of ``ocon_env.mechanisms.names()``)."""
+    grid_size: tuple[int, ...] | int | None = None
+    """Candidates per shape axis of each candidate box (an int: the same on every axis); None: the
+    family's default (Goldberg 33^3 on each of its two boxes = 71,874, about the paper's 69,169; others
+    round(69,169^(1/k)) per axis)."""
+    length_range: tuple[float, float] = (0.1, 3.0)
+    """Gate 1, Goldberg: a and c (b = 1) in this range (the sampler's); other families ignore it."""
+    fundamental: bool = True
+    """Gate 1: keep one shape per feature vector (the family's twins of identical features; Goldberg's
+    smallest beta). False keeps every shape (ambiguous targets: for measuring the ambiguity only)."""
+    n_frames: int = F.N_FRAMES
+    """Input angles traced per sample, 2 pi k / n_frames."""
+    n_traj: int = F.N_TRAJ
+    """Frames kept as the dense target."""
+    n_waypoints: int = F.N_IN
+    """Waypoints in the features."""
+    cutoff: int = 72
+    """DFT low-pass: harmonics 0..cutoff of the n_frames signal are kept (Bennett's)."""
+    jump_ratio: float = 3.0
+    """Gate 3: reject if a step exceeds this multiple of the smallest step in its neighbourhood."""
+    jump_window: int = 5
+    """Gate 3: half-width, in frames, of that neighbourhood."""
+    loop_tol: float = 1e-12
+    """Gate 2: largest loop residual max |T_1 ... T_n - I| accepted (closed form: round-off, ~1e-14)."""
+    loop_check_frames: int = 8
+    """Gate 2: frames (evenly spaced of n_frames) at which every shape's loop residual is checked."""
+    fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
+    """train / val / test fractions (Bennett's)."""
+    seed: int = 0
+    """Seed of the split permutation."""
+    chunk: int = 512
+    """Shapes traced at a time (memory: about chunk x n_frames x 800 bytes of link frames)."""
+
+    def __post_init__(self):
+        m = mechanisms.get(self.mechanism)  # unknown names fail here, listing the valid ones
+        k = m.shape_space.size
+        grid = self.grid_size
+        if grid is None:
+            grid = _DEFAULT_GRID.get(m.name, (int(round(69169 ** (1.0 / k))),) * k)
+        elif isinstance(grid, (int, np.integer)):
+            grid = (int(grid),) * k
+        grid = tuple(int(g) for g in grid)
+        if len(grid) != k or min(grid) < 2:
+            raise ValueError(
+                f"grid_size must be {k} integers >= 2 (one per {m.shape_space.names}), got {self.grid_size}"
+            )
+        object.__setattr__(self, "grid_size", grid)
+        lo, hi = self.length_range
+        if not 0 < lo < hi:
+            raise ValueError(f"length_range must be 0 < lo < hi, got {self.length_range}")
+        if abs(sum(self.fractions) - 1.0) > 1e-9 or min(self.fractions) < 0:
+            raise ValueError(f"fractions must be non-negative and sum to 1, got {self.fractions}")
+        if not 0 < self.cutoff < self.n_frames // 2:
+            raise ValueError(f"cutoff must be in (0, n_frames/2), got {self.cutoff}")
+        if not 1 <= self.n_waypoints <= self.n_traj <= self.n_frames:
+            raise ValueError("need 1 <= n_waypoints <= n_traj <= n_frames")
+        if self.chunk < 1 or self.loop_check_frames < 1:
+            raise ValueError("chunk and loop_check_frames must be >= 1")
+
+
+_DEFAULT_GRID = {"goldberg5r": (33, 33, 33), "bennett": (263, 263)}
+
+
+@dataclass
+class FamilyDataset:
+    """Normalized samples of one family with their raw shapes.
+
+    Attributes:
+        mechanism: the family's name.
+        shape: (N, k) raw shapes, float64 (Goldberg: beta, alpha, gamma).
+        trajectory, velocity: (N, n_traj, 3), both normalization stages applied.
+        features: (N, n_waypoints, 7) waypoint features (p, v, r).
+        split_code: (N,) int8 index into ``ocon_env.dataset.SPLITS``.
+        c99: the stage-2 divisor, from the training split.
+        meta: gates with counts, config, config_hash, content_hash, versions.
+    """
+
+    mechanism: str
+    shape: np.ndarray
+    trajectory: np.ndarray
+    velocity: np.ndarray
+    features: np.ndarray
+    split_code: np.ndarray
+    c99: float
+    meta: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.shape.shape[0])
+
+    @property
+    def config(self) -> FamilyDataConfig:
+        return FamilyDataConfig.from_dict(self.meta["config"])
+
+    @property
+    def content_hash(self) -> str:
+        """sha256 of the arrays, c99 and the family: the bytes of one generation (differs between CPUs)."""
+        return _content_hash(_arrays(self), self.c99, self.mechanism)
+
+    @property
+    def config_hash(self) -> str:
+        """sha256 of the generation config and generator version: the same on every CPU."""
+        return config_hash(self.meta["config"], int(self.meta.get("generator_version", GENERATOR_VERSION)))
+
+    def split(self, name: str) -> FamilyDataset:
+        """The samples of one split ('train', 'val', 'test' or 'ood')."""
+        if name not in SPLITS:
+            raise ValueError(f"split must be one of {SPLITS}, got {name!r}")
+        return self.subset(self.split_code == SPLITS.index(name))
+
+    def subset(self, index) -> FamilyDataset:
+        arrays = {k: v[index] for k, v in _arrays(self).items()}
+        return FamilyDataset(mechanism=self.mechanism, **arrays, c99=self.c99, meta=self.meta)
+
+    def save(self, path) -> Path:
+        return save(self, path)
+
+    def summary(self) -> str:
+        names = mechanisms.get(self.mechanism).shape_space.names
+        lines = [
+            f"{self.mechanism}: {len(self)} samples (c99 = {self.c99:.4f}, hash {self.content_hash[:16]}, "
+            f"config {self.config_hash[:16]})"
+        ]
+        for i, name in enumerate(SPLITS):
+            n = int(np.sum(self.split_code == i))
+            if n:
+                lines.append(f"  {name:<5} {n}")
+        lines.append("gates:")
+        lines += [f"  {k:<32} {v}" for k, v in self.meta.get("gates", {}).items()]
+        if len(self):
+            for j, name in enumerate(names):
+                lines.append(f"{name} in [{self.shape[:, j].min():.4f}, {self.shape[:, j].max():.4f}]")
+            inside = np.mean(np.linalg.norm(self.trajectory, axis=-1) <= 1.0)
+            lines.append(f"normalized points inside the unit ball: {100 * inside:.2f} %")
+        return "\n".join(lines)
+
+
+def _arrays(ds: FamilyDataset) -> dict:
+    return {name: getattr(ds, name) for name in _ARRAYS}
+
+
+def _content_hash(arrays: dict, c99: float, mechanism: str) -> str:
+    return array_hash({name: arrays[name] for name in _ARRAYS}, f"{float(c99)!r} {mechanism}")
+
+
+def config_hash(config: FamilyDataConfig | dict, generator_version: int = GENERATOR_VERSION) -> str:
+    """sha256 of a config (every field but ``chunk``) and the generator version (Bennett's rule)."""
+    if not isinstance(config, FamilyDataConfig):
+        config = FamilyDataConfig.from_dict(config)
+    return fields_hash({k: v for k, v in config.to_dict().items() if k not in _NOT_IDENTITY}, generator_version)
+
+
+# -- the family parts of Gate 1 ---------------------------------------------------------------------
+
+
+def candidate_grid(config: FamilyDataConfig) -> np.ndarray:
+    """Candidate shapes (M, k), first axis slowest, over the family's boxes (:data:`_BOXES`; default the
+    shape-space box): on each box axis the midpoints of ``grid_size`` equal cells."""
+    space = mechanisms.get(config.mechanism).shape_space
+    boxes = _BOXES.get(config.mechanism, [tuple(zip(space.low, space.high, strict=True))])
+    out = []
+    for box in boxes:
+        axes = [lo + (hi - lo) * (np.arange(n) + 0.5) / n for n, (lo, hi) in zip(config.grid_size, box, strict=True)]
+        out.append(np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, space.size))
+    return np.concatenate(out)
+
+
+_BOXES = {"goldberg5r": [((0.0, np.pi),) * 3, ((np.pi, TWO_PI),) * 3]}
+"""Candidate boxes per family. Goldberg: a, c > 0 needs sin(beta), sin(alpha), sin(gamma) of one sign, so
+the grid covers the two cubes where they are (the full [0, 2 pi)^3 box at 41^3 wastes 79 % on the sign)."""
+
+
+def _in_domain(m, x: np.ndarray, config: FamilyDataConfig) -> np.ndarray:
+    """Gate 1's family range on feasible shapes (Goldberg: a, c in ``length_range``)."""
+    if m.name == "goldberg5r":
+        a, c = m.lengths(x)
+        lo, hi = config.length_range
+        return (a >= lo) & (a <= hi) & (c >= lo) & (c <= hi)
+    return np.ones(x.shape[:-1], dtype=bool)
+
+
+def goldberg_twins(x) -> np.ndarray:
+    """The four roots (..., 4, 3) of Goldberg's protocol quartic: shapes (beta, alpha, gamma) in [0, 2 pi)^3
+    whose tracked point has the same positions at every input angle as x (..., 3) (module docstring).
+
+    x itself is one of them. Roots from complex pairs come back as their real part: keep a root only if
+    :func:`_goldberg_invariants` of it matches x's (:func:`_twin_mask` does) and it is feasible."""
+    m = mechanisms.get("goldberg5r")
+    x = m.check_shape(x)
+    beta, alpha, gamma = x[..., 0], x[..., 1], x[..., 2]
+    a, c = m.lengths(x)
+    big_a, s = a + c, alpha + gamma
+    r = np.tan(0.5 * gamma) / np.tan(0.5 * beta)  # tan(gamma/2) = r tan(beta/2) along the K_B level set
+    ss, cs = np.sin(s), np.cos(s)
+    # Coefficients of u^4 .. u^0; the leading one is -sin S r^2, nonzero on feasible shapes (sin S, sin gamma != 0).
+    coef = np.stack(
+        [-ss * r * r, 2 * r * (1 - cs) - 2 * big_a * r * r, ss * (1 - r * r), 2 * r * (1 - cs) - 2 * big_a, ss], -1
+    )
+    comp = np.zeros(x.shape[:-1] + (4, 4))
+    comp[..., 0, :] = -coef[..., 1:] / coef[..., :1]
+    comp[..., 1, 0] = comp[..., 2, 1] = comp[..., 3, 2] = 1.0
+    u = np.linalg.eigvals(comp).real  # (..., 4)
+    b2 = np.mod(2.0 * np.arctan(u), TWO_PI)
+    g2 = np.mod(2.0 * np.arctan(r[..., None] * u), TWO_PI)
+    return np.stack([b2, np.mod(s[..., None] - g2, TWO_PI), g2], -1)
+
+
+def _goldberg_invariants(x: np.ndarray) -> np.ndarray:
+    """What the tracked point sees (..., 4): a + c, cos S, sin S, and K_B as the angle 2 atan(K_B)."""
+    m = mechanisms.get("goldberg5r")
+    a, c = m.lengths(x)
+    s = x[..., 1] + x[..., 2]
+    kb = np.arctan2(np.sin(0.5 * (x[..., 0] + x[..., 2])), np.sin(0.5 * (x[..., 0] - x[..., 2])))
+    kb = np.mod(2.0 * kb, TWO_PI)  # K_B = tan(kb / 2): the sign pair of (n, d) does not matter
+    return np.stack([a + c, np.cos(s), np.sin(s), kb], -1)
+
+
+def _twin_mask(m, x: np.ndarray, config: FamilyDataConfig) -> np.ndarray:
+    """True where a *different* shape of the domain gives the same features and a smaller first angle: the
+    candidate is outside the fundamental region. Only Goldberg has twins among the families here."""
+    if m.name != "goldberg5r":
+        return np.zeros(x.shape[:-1], dtype=bool)
+    roots = goldberg_twins(x)  # (M, 4, 3)
+    flat = roots.reshape(-1, 3)
+    ok = m.feasible(flat)
+    safe = np.where(ok[:, None], flat, x.repeat(4, axis=0))
+    ok &= _in_domain(m, safe, config)
+    inv = _goldberg_invariants(safe).reshape(roots.shape[:-1] + (4,))
+    d = np.abs(inv - _goldberg_invariants(x)[:, None, :])
+    d[..., 3] = np.minimum(d[..., 3], TWO_PI - d[..., 3])  # the K_B angle is periodic
+    ok = ok.reshape(roots.shape[:-1]) & (d.max(axis=-1) <= TWIN_FEATURE_TOL)
+    diff = np.abs(roots - x[:, None, :])
+    other = np.minimum(diff, TWO_PI - diff).max(axis=-1) > _SAME_SHAPE
+    return np.any(ok & other & (roots[..., 0] < x[:, None, 0]), axis=-1)
+
+
+# -- the pipeline ------------------------------------------------------------------------------------
+
+
+def generate(config: FamilyDataConfig | None = None, *, progress: bool = False, **overrides) -> FamilyDataset:
+    """Run Algorithms 1 and 2 for ``config.mechanism``; per-gate counts in ``meta["gates"]``."""
+    config = dataclasses.replace(config or FamilyDataConfig(), **overrides)
+    m = mechanisms.get(config.mechanism)
+    x = candidate_grid(config)
+    gates = {"candidates": int(len(x))}
+
+    ok = m.feasible(x)
+    gates["gate1_rejected_infeasible"] = int(np.sum(~ok))
+    x = x[ok]
+    ok = _in_domain(m, x, config)
+    gates["gate1_rejected_length_range"] = int(np.sum(~ok))
+    x = x[ok]
+    if config.fundamental:
+        ok = ~_twin_mask(m, x, config)
+        gates["gate1_rejected_twin"] = int(np.sum(~ok))
+        x = x[ok]
+    if not len(x):
+        raise ValueError(f"no {m.name} candidate passes Gate 1 on grid {config.grid_size}: enlarge grid_size")
+
+    proto = Protocol(m, 1.0)
+    theta = TWO_PI * np.arange(config.n_frames) / config.n_frames
+    check = theta[
+        np.round(np.arange(config.loop_check_frames) * config.n_frames / config.loop_check_frames).astype(int)
+    ]
+    keep_frames = F.traj_frame_indices(config.n_frames, config.n_traj)
+    loop_ok = np.empty(len(x), dtype=bool)
+    jump_ok = np.empty(len(x), dtype=bool)
+    traj = np.empty((len(x), config.n_traj, 3))
+    worst_loop, worst_shift = 0.0, 0.0
+    starts = range(0, len(x), config.chunk)
+    if progress:
+        from tqdm.auto import tqdm
+
+        starts = tqdm(starts, desc=f"{m.name} data", unit="chunk")
+    for i in starts:
+        xs = x[i : i + config.chunk]
+        res = m.loop_residual(xs[:, None, :], check).max(axis=-1)
+        loop_ok[i : i + len(xs)] = res <= config.loop_tol
+        worst_loop = max(worst_loop, float(res.max()))
+        raw = proto.positions(xs, theta)  # (n, n_frames, 3), stage 1 (unit_length) applied
+        smooth = lowpass(raw, config.cutoff)
+        worst_shift = max(worst_shift, float(np.abs(smooth - raw).max()))
+        jump_ok[i : i + len(xs)] = jump_ratio(smooth, config.jump_window) <= config.jump_ratio
+        traj[i : i + len(xs)] = smooth[:, keep_frames]
+    gates["gate2_rejected_loop_residual"] = int(np.sum(~loop_ok))
+    gates["gate3_rejected_branch_jump"] = int(np.sum(loop_ok & ~jump_ok))
+    ok = loop_ok & jump_ok
+    x, traj = x[ok], traj[ok]
+    gates["kept"] = int(len(x))
+
+    split_code = split_codes(len(x), config.fractions, config.seed)
+    train = split_code == SPLITS.index("train")
+    if not np.any(train):
+        raise ValueError("the training split is empty: enlarge grid_size or change fractions")
+    c99 = float(np.percentile(np.linalg.norm(traj[train], axis=-1), 99))
+    traj /= c99  # stage 2: 99 % of training points inside the unit ball
+    vel = F.periodic_velocity(traj)
+    feats = F.waypoint_features(traj, vel, config.n_waypoints)
+    meta = {
+        "task": "family",
+        "format_version": FORMAT_VERSION,
+        "generator_version": GENERATOR_VERSION,
+        "versions": _versions(),
+        "config": config.to_dict(),
+        "config_hash": config_hash(config),
+        "gates": gates,
+        "gate2_max_loop_residual": worst_loop,
+        "lowpass_max_shift": worst_shift / c99,  # in the normalized units
+    }
+    ds = FamilyDataset(m.name, x, traj, vel, feats, split_code, c99, meta)
+    ds.meta["content_hash"] = ds.content_hash
+    return ds
+
+
+def _versions() -> dict:
+    import scipy
+
+    from ._version import __version__
+
+    return {"ocon_env": __version__, "numpy": np.__version__, "scipy": scipy.__version__}
+
+
+# -- files -------------------------------------------------------------------------------------------
+
+
+def save(ds: FamilyDataset, path) -> Path:
+    """Write ``ds`` to one ``.npz`` atomically (Bennett's archive rules: same content, same bytes)."""
+    meta = dict(ds.meta, mechanism=ds.mechanism, c99=ds.c99, content_hash=ds.content_hash, config_hash=ds.config_hash)
+    return write_archive(path, _arrays(ds), meta)
+
+
+def load(path) -> FamilyDataset:
+    """Read a family dataset file; another format, a missing field or a hash mismatch fails clearly."""
+    arrays, meta = read_archive(path, _ARRAYS, kind="family dataset")
+    if meta.get("task") != "family" or meta.get("format_version") != FORMAT_VERSION:
+        raise ValueError(
+            f"{path} is not a family dataset of format {FORMAT_VERSION} (task {meta.get('task')!r}, format "
+            f"{meta.get('format_version')!r}): regenerate it with `ocon data generate --mechanism NAME`"
+        )
+    for key in ("mechanism", "c99", "content_hash", "config", "gates"):
+        if key not in meta:
+            raise ValueError(f"{path} metadata lacks {key!r}")
+    c99, mech = float(meta.pop("c99")), meta.pop("mechanism")
+    if _content_hash(arrays, c99, mech) != meta["content_hash"]:
+        raise ValueError(f"{path} failed its content-hash check: the file is corrupted or was edited")
+    ds = FamilyDataset(mech, **arrays, c99=c99, meta=meta)
+    if meta.get("config_hash") != ds.config_hash:
+        raise ValueError(f"{path} failed its config-hash check: its metadata was edited or is inconsistent")
+    return ds
+
+
+def default(mechanism: str = "goldberg5r", **overrides) -> FamilyDataset:
+    """The family's default dataset (or a variant), generated on first use and cached on disk under
+    ``ocon_env.dataset.cache_dir()``, keyed by the config hash."""
+    config = FamilyDataConfig(mechanism=mechanism, **overrides)
+    path = cache_dir() / f"{config.mechanism}-v{FORMAT_VERSION}-{config_hash(config)[:16]}.npz"
+    if path.is_file():
+        try:
+            return load(path)
+        except ValueError:
+            pass  # stale or corrupted cache: regenerate below
+    ds = generate(config, progress=bool(os.environ.get("OCON_PROGRESS")))
+    try:
+        save(ds, path)
+    except OSError:
+        pass  # a read-only cache still gives a usable dataset
+    return ds
