@@ -174,3 +174,72 @@ def test_torch_twin_matches_numpy_and_has_finite_gradients(family):
         plus, minus = m.trace((xs[:6] + e)[:, None, :], theta, q), m.trace((xs[:6] - e)[:, None, :], theta, q)
         fd[:, k] = (plus - minus).sum(axis=(-1, -2)) / (2 * h)
     np.testing.assert_allclose(grad, fd, atol=1e-6 * (1 + np.abs(fd).max()), rtol=0)
+
+
+def test_goldberg_tracked_point_closed_form_matches_the_dh_product():
+    """Goldberg's trace of the protocol's point (the joint on axis 4) is its circle in closed form; the
+    textbook D-H product's frame-3 origin is the oracle. Both are ~1e-15 of the O(1) size (a few ulps per
+    product, and 1 / R >= 1 / min(nB, dB)^2 ~ 4e6 at worst on a feasible shape multiplies no error
+    beyond that); 1e-12 fails a wrong sign or term. The shapes of every call broadcast like the D-H path,
+    and a batch larger than one block (16,384 points) is filled block by block."""
+    from ocon_env.mechanisms.base import Mechanism
+
+    m = mechanisms.get("goldberg5r")
+    xs = m.sample(np.random.default_rng(11), 60)
+    worst = 0.0
+    for x in xs[:12]:
+        for th in THETA:
+            want = textbook_frames(m.joint_angles(x, th), m.dh(x))[m.coupler_link][:3, 3]
+            worst = max(worst, np.abs(m.trace(x, th) - want).max())
+    assert worst <= 1e-12, worst
+    theta = K.driving_angles(360)
+    batch = m.trace(xs[:, None, :], theta)  # 21,600 points: two blocks
+    assert batch.shape == (60, 360, 3)
+    np.testing.assert_allclose(batch, Mechanism.trace(m, xs[:, None, :], theta), atol=1e-12, rtol=0)
+    for x, th in ((xs[0], THETA), (xs[:5], 0.7), (xs[:5, None, None, :], THETA.reshape(1, 13, 1) + THETA)):
+        got = m.trace(x, th)
+        np.testing.assert_allclose(got, Mechanism.trace(m, x, th), atol=1e-12, rtol=0)
+    # the circle of radius b = 1 about the ground axis 5 (through (-(a + c), 0, 0) along (0, sin S, cos S))
+    beta, alpha, gamma = xs[0]
+    a, c = m.lengths(xs[0])
+    rel = batch[0] - np.array([-(a + c), 0.0, 0.0])
+    normal = np.array([0.0, np.sin(alpha + gamma), np.cos(alpha + gamma)])
+    np.testing.assert_allclose(rel @ normal, 0.0, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(rel, axis=-1), 1.0, atol=1e-12)
+    # another point of frame 3, or another link, goes through the link frames
+    q = np.array([0.1, 0.2, 0.3])
+    np.testing.assert_allclose(m.trace(xs[0], THETA, q), Mechanism.trace(m, xs[0], THETA, q), atol=0, rtol=0)
+    with pytest.raises(ValueError, match="infeasible Goldberg"):
+        m.trace(np.array([0.5, 0.5, 1.0]), 0.0)  # beta = alpha: Bennett A folded
+
+
+def test_goldberg_symmetry_group_and_the_reversal_that_is_not_in_it():
+    """The four axis flips are the group (the generic test checks identical curves for each); the flip of
+    axes 2 and 4 names the same linkage by shape + pi. The loop reversal (= the swap of the two Bennett
+    halves) relabels the family into itself, but what moves with the old coupler link 3 is the new link 2:
+    checked here through the D-H product (the same ~1e-15 bound as the traces, 1e-12)."""
+    m = mechanisms.get("goldberg5r")
+    q = np.array([0.3, -0.2, 0.5])
+
+    def frame(twist, offset):  # x reversed, z along the old axis: Bennett's reversal frame, any twist
+        f = np.eye(4)
+        f[:3, :3] = [[-1.0, 0.0, 0.0], [0.0, -np.cos(twist), np.sin(twist)], [0.0, np.sin(twist), np.cos(twist)]]
+        f[0, 3] = offset
+        return f
+
+    for x in m.sample(np.random.default_rng(3), 8):
+        group = m.symmetries(x)
+        assert [s.name for s in group] == ["identity", "axes_flipped", "axes_2_4_flipped", "axes_1_3_5_flipped"]
+        assert m.feasible(np.array([s.shape for s in group])).all()
+        assert np.allclose(m.lengths(group[2].shape), m.lengths(x), atol=1e-12)  # same a and c
+        beta, alpha, gamma = x
+        a, c = m.lengths(x)
+        swapped = np.array([beta, gamma, alpha])
+        np.testing.assert_allclose(m.dh(swapped), m.dh(x)[[3, 2, 1, 0, 4]], atol=1e-12)  # the loop reversed
+        base, coupler = frame(alpha + gamma, -(a + c)), frame(gamma, -c)
+        th_new = -m.joint_angles(x, THETA)[:, 3]  # the new input, joint 2, is the old joint 4 on axis 4
+        q_new = (np.linalg.inv(coupler) @ np.r_[q, 1.0])[:3]
+        moved = (base[:3, :3] @ m.trace(swapped, th_new, q_new, link=2).T).T + base[:3, 3]
+        np.testing.assert_allclose(moved, m.trace(x, THETA, q), atol=1e-12, rtol=0)
+    with pytest.raises(ValueError, match=r"one shape \(3,\)"):
+        m.symmetries(m.sample(0, 2))

@@ -26,9 +26,10 @@ from __future__ import annotations
 import numpy as np
 
 from .._checks import as_finite, positive_int
-from .base import Mechanism, ShapeSpace
+from .base import Mechanism, ShapeSpace, Symmetry
 
 TWO_PI = 2.0 * np.pi
+_BLOCK = 1 << 14  # output points per block in tracked_point: its six temporaries stay inside L2
 _PARALLEL = 1e-3  # |sin| of a twist below this: two axes (nearly) parallel, the loop degenerates
 _LENGTHS = (0.1, 3.0)  # the sampler's range of a and c (b = 1): keeps the drawn linkages well proportioned
 
@@ -53,6 +54,57 @@ class Goldberg5R(Mechanism):
     # three shape angles. It is a circle of radius b = 1 about axis 5.
     coupler_link = 3
     protocol_point = (0.0, 0.0, 0.0)
+
+    def trace(self, x, theta, point=None, link: int | None = None) -> np.ndarray:
+        """:meth:`Mechanism.trace`; the protocol's point (the joint on axis 4) in closed form
+        (:meth:`tracked_point`), any other point or link through the D-H product of the link frames."""
+        link_index, q = self._where(link, point)
+        if link_index == self.coupler_link and np.array_equal(q, self.protocol_point):
+            return self.tracked_point(x, theta)
+        return super().trace(x, theta, point, link)
+
+    def tracked_point(self, x, theta) -> np.ndarray:
+        """The joint on axis 4 (origin of frame 3) in frame 0, shape (..., 3), in closed form.
+
+        It is the origin of (T_4 T_5)^-1 (the loop closes: F_3 = T_5^-1 T_4^-1), a circle of radius
+        b = 1 about the ground axis 5: p = (-(a + c) - cos theta_5, sin theta_5 cos S, -sin theta_5 sin S)
+        with S = alpha + gamma. With theta_5 = -phi, phi = 2 atan2(Y, X), X = dB cos(theta / 2) and
+        Y = nB sin(theta / 2) (module docstring; theta = -theta_2 and both atan2 arguments negated):
+        cos theta_5 = 1 - 2 Y^2 / R and sin theta_5 = -2 X Y / R, R = X^2 + Y^2 >= min(nB, dB)^2 > 0 on a
+        feasible shape. Trig-free per frame, in blocks of the output (as Bennett's ``trajectory``).
+        """
+        x = self._require(x)
+        t = as_finite("theta", theta)
+        beta, alpha, gamma = x[..., 0], x[..., 1], x[..., 2]
+        x0 = -(np.sin(alpha) + np.sin(gamma)) / np.sin(beta) - 1.0  # -(a + c) - 1: the x at theta_5 = 0
+        twist = alpha + gamma
+        shape = np.broadcast_shapes(beta.shape, t.shape)
+        work = shape or (1,)
+        parts = [
+            np.broadcast_to(v, work)
+            for v in (np.sin(0.5 * (beta - gamma)), np.sin(0.5 * (beta + gamma)), x0, -np.cos(twist), np.sin(twist),
+                      np.cos(0.5 * t), np.sin(0.5 * t))
+        ]  # fmt: skip
+        out = np.empty(work + (3,))
+        rows = max(1, _BLOCK // max(1, int(np.prod(work[1:]))))
+        for lo in range(0, work[0], rows):
+            db, nb, x0b, ncs, ss, ch, sh = (v[lo : lo + rows] for v in parts)
+            xy = db * ch  # X
+            yy = nb * sh  # Y
+            r = xy * xy
+            r += yy * yy
+            np.reciprocal(r, out=r)  # 1 / R
+            xy *= yy
+            xy *= r
+            xy *= 2.0  # 2 X Y / R = -sin theta_5
+            yy *= yy
+            yy *= r
+            yy *= 2.0  # 2 Y^2 / R = 1 - cos theta_5
+            o = out[lo : lo + rows]
+            np.add(yy, x0b, out=o[..., 0])
+            np.multiply(xy, ncs, out=o[..., 1])
+            np.multiply(xy, ss, out=o[..., 2])
+        return out.reshape(shape + (3,))
 
     def torch_trace(self, x, theta, point=None):
         """Differentiable twin of :meth:`trace`: x (..., 3) and theta (F,) torch tensors -> (..., F, 3)."""
@@ -120,6 +172,33 @@ class Goldberg5R(Mechanism):
         rp = nb * db / (db * db * c2 + nb * nb * s2)  # -(d phi / d theta)
         r1, rp, one = np.broadcast_arrays(r1, rp, np.ones_like(t))
         return np.stack([r1, one, rp - r1, -one, -rp], -1)
+
+    def symmetries(self, x) -> list[Symmetry]:
+        """{identity, every axis flipped, axes 2 and 4 flipped, axes 1, 3 and 5 flipped}: a Klein four-group.
+
+        Flipping the direction of axis k turns frame k - 1 by Rx(pi): it negates theta_k and adds pi to
+        the twists of links k - 1 and k, lengths kept. The family's form (links 1 and 4 alike, link 5's
+        twist alpha + gamma) with a = sin(alpha) / sin(beta), c = sin(gamma) / sin(beta) unchanged allows
+        exactly four sets of axes: none; all five (the shape stays, every angle negated, as Bennett's
+        flip); axes 2 and 4, or axes 1, 3 and 5 (the shape (beta, alpha, gamma) + pi: the box holds every
+        Goldberg linkage twice). ``base`` / ``coupler`` are Rx(pi) where axis 1 / axis 4 (the z of frames
+        0 and 3) is flipped; the input joint 2 negates where axis 2 is.
+
+        Not elements: the loop reversal, which is also the swap of the two Bennett halves (shape
+        (beta, gamma, alpha), frame 0 on axis 5), maps the family into itself but the coupler link 3 to
+        link 2 (tests/test_mechanisms.py checks it), and a :class:`Symmetry` keeps the coupler's link.
+        """
+        x = self._require(x)
+        if x.shape != (3,):
+            raise ValueError(f"symmetries take one shape (3,), got {x.shape}")
+        eye, flip = np.eye(4), np.diag([1.0, -1.0, -1.0, 1.0])  # Rx(pi)
+        turned = np.mod(x + np.pi, TWO_PI)
+        return [
+            Symmetry("identity", x.copy(), eye, eye, self.input_joint, 1.0),
+            Symmetry("axes_flipped", x.copy(), flip, flip, self.input_joint, -1.0),
+            Symmetry("axes_2_4_flipped", turned, eye, flip, self.input_joint, -1.0),
+            Symmetry("axes_1_3_5_flipped", turned.copy(), flip, eye, self.input_joint, 1.0),
+        ]
 
     def sample(self, rng, n: int) -> np.ndarray:
         """Uniform angles in [0, 2 pi)^3, kept where feasible with a and c in [0.1, 3] (b = 1)."""
