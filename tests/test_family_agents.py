@@ -1,0 +1,164 @@
+"""The paper's task on another family (Goldberg 5R) through agents.synthesize(..., mechanism=...)."""
+
+import numpy as np
+import pytest
+
+import agents
+from agents import goldberg_analytic as GA
+from agents.family_problem import make_shape_problem
+from agents.registry import REGISTRY
+from ocon_env import features as F
+from ocon_env import mechanisms
+from ocon_env.protocol import Protocol
+from tests.dh_oracle import textbook_frames
+
+G = "goldberg5r"
+C99 = 4.0  # any positive frame divisor: the family dataset's is not needed to test the solvers
+# A fit is round-off where it is a few hundred ulps of the unit-size positions: 1e-12 leaves three orders
+# of margin above the 1e-15 the closed form reaches and stays three below the success threshold 1e-9.
+ROUND_OFF = 1e-12
+
+
+@pytest.fixture(scope="module")
+def mech():
+    return mechanisms.get(G)
+
+
+def _problems(mech, seed, n):
+    x = mech.sample(seed, n)
+    return x, Protocol(mech, C99).features(x)
+
+
+def _oracle_points(mech, x, theta):
+    """The tracked point (joint on axis 4 = origin of frame 3) by a textbook D-H product, in the frame;
+    and the loop's closure error (F_5 against the identity)."""
+    pts, closure = [], 0.0
+    for t in theta:
+        f = textbook_frames(mech.joint_angles(x, t), mech.dh(x))
+        pts.append(f[mech.coupler_link][:3, 3] / C99)
+        closure = max(closure, np.abs(f[-1] - np.eye(4)).max())
+    return np.array(pts), closure
+
+
+def test_path_invariants_are_the_circle_of_the_docstring(mech):
+    # L = a + c, S = alpha + gamma, K_B read off exact waypoints agree with the shape's to round-off, on
+    # one of the two plane orientations (S, K_B) or (S + pi, -K_B), which describe the same points
+    x, f = _problems(mech, 5, 50)
+    inv = GA.path_invariants(f[..., :3], np.broadcast_to(F.waypoint_angles(3), (50, 3)), C99)
+    beta, alpha, gamma = x.T
+    a, c = mech.lengths(x)
+    k_b = np.sin(0.5 * (beta + gamma)) / np.sin(0.5 * (beta - gamma))
+    assert np.allclose(inv["L"], a + c, atol=1e-9)  # |L| up to 6: 1e-9 is 1e5 ulps of slack for the fit
+    wrapped = np.abs(np.angle(np.exp(1j * (inv["S"] - (alpha + gamma)[:, None]))))
+    side = np.argmin(wrapped, axis=1)
+    assert wrapped[np.arange(50), side].max() < 1e-9
+    assert np.allclose(inv["K"][np.arange(50), side], k_b, rtol=1e-7)  # K_B's condition number reaches 1e2
+
+
+def test_analytic_solves_and_returns_every_solution(mech):
+    x, f = _problems(mech, 11, 40)
+    res = agents.synthesize(f, "analytic", mechanism=G, c99=C99)
+    assert res.mechanism == G and res.x.shape == (40, 3)
+    assert res.success.all() and res.fit.max() < ROUND_OFF
+    theta = F.waypoint_angles(3)
+    for i in range(40):
+        sols = res[i].solutions
+        assert 1 <= len(sols) <= 8 and np.array_equal(sols[0], res[i].x)
+        # every solution is a distinct linkage that closes and reproduces the targets (an independent
+        # D-H product); the true shape is one of them
+        diff = np.abs(np.angle(np.exp(1j * (sols[:, None] - sols[None])))).max(-1)
+        assert np.all(diff[~np.eye(len(sols), dtype=bool)] > 1e-7)
+        for s in sols:
+            pts, closure = _oracle_points(mech, s, theta)
+            assert closure < ROUND_OFF and np.abs(pts - f[i, :, :3]).max() < ROUND_OFF
+        assert np.abs(np.angle(np.exp(1j * (sols - x[i])))).max(-1).min() < 1e-7  # quartic roots: 1e-8 rad
+
+
+def test_analytic_inverse_is_not_unique(mech):
+    # the protocol's path depends on (a + c, alpha + gamma, K_B) only: most problems hold several exact
+    # linkages (the module docstring's measurement; here a smaller sample)
+    _, f = _problems(mech, 1, 200)
+    n = agents.synthesize(f, "analytic", mechanism=G, c99=C99).n_solutions
+    assert n.min() >= 2 and np.mean(n >= 4) > 0.5
+
+
+@pytest.mark.parametrize("method", ["multistart_lm", "de", "cma"])
+def test_searches_solve_generated_problems(mech, method):
+    _, f = _problems(mech, 3, 2)
+    res = agents.synthesize(f, method, mechanism=G, c99=C99, rng=0)
+    assert res.success.all(), res.message
+    assert (res.nfev > 0).all() and res.mechanism == G
+
+
+def test_lm_batch_from_a_nearby_start(mech):
+    x, f = _problems(mech, 8, 6)
+    start = x + 0.02  # 0.02 rad off in every angle: inside the basin of LM on these shapes
+    res = agents.synthesize(f, "lm_batch", mechanism=G, c99=C99, x0=start)
+    assert res.success.all() and res.fit.max() < ROUND_OFF
+
+
+class StandInPrior:
+    """A prior stand-in until oconnet-goldberg5r ships: the truth moved by 0.03 rad, and an infeasible guess."""
+
+    c99 = 2.0 * C99  # trained in another frame: the method must rescale the features into it
+
+    def __init__(self, truth):
+        self.truth = truth
+
+    def predict(self, feats):
+        assert feats.shape[-1] == 7
+        near = self.truth + 0.03
+        bad = np.zeros_like(self.truth)  # beta = 0: parallel axes, replaced by a sampler draw
+        return {"shape": np.stack([near, bad], 1)}
+
+
+def test_oconnet_lm_with_a_stand_in_prior(mech):
+    x, f = _problems(mech, 21, 8)
+    res = agents.synthesize(f, "oconnet+lm", mechanism=G, c99=C99, model=StandInPrior(x), rng=0)
+    assert res.success.all() and res.fit.max() < ROUND_OFF
+    assert (res.prior_replaced == 1).all()
+    one = agents.synthesize(f, "oconnet", mechanism=G, c99=C99, model=StandInPrior(x), rng=0)
+    assert np.allclose(one.x, np.mod(x + 0.03, 2 * np.pi)) and not one.success.any()  # the first guess, as is
+
+
+def test_bad_mechanism_method_pairs_refused(mech):
+    _, f = _problems(mech, 0, 1)
+    with pytest.raises(ValueError, match="does not apply to 'goldberg5r'.*multistart_lm"):
+        agents.synthesize(f[0], "atlas", mechanism=G, c99=C99)
+    with pytest.raises(ValueError, match="does not apply"):
+        agents.synthesize(f[0], "no-such-method", mechanism=G, c99=C99)
+    with pytest.raises(ValueError, match="unknown mechanism"):
+        agents.synthesize(f[0], "analytic", mechanism="bricard-9r", c99=C99)
+    with pytest.raises(ValueError, match="phase='fixed' only"):
+        agents.synthesize(f[0], "analytic", mechanism=G, c99=C99, phase="free")
+    with pytest.raises(ValueError, match="unknown option"):
+        agents.synthesize(f[0], "analytic", mechanism=G, c99=C99, starts=3)
+    with pytest.raises(ValueError, match="needs a start x0"):
+        agents.synthesize(f[0], "lm_batch", mechanism=G, c99=C99)
+    with pytest.raises(ValueError, match="infeasible"):
+        agents.synthesize(f[0], "lm_batch", mechanism=G, c99=C99, x0=np.zeros(3))
+
+
+def test_registry_says_which_methods_serve_a_family():
+    names = agents.methods(mechanism=G)
+    assert {"analytic", "multistart_lm", "de", "cma", "oconnet+lm"} <= set(names)
+    assert all(G in REGISTRY[n].mechanisms for n in names)
+    assert "atlas" not in names and "atlas" in agents.methods()
+    assert set(agents.methods(available=True, mechanism=G)) <= set(names)
+
+
+def test_bennett_default_unchanged():
+    from ocon_env.scoring import features
+
+    w = features(0.3, 1.0, c99=41.0)
+    default = agents.synthesize(w, "analytic", c99=41.0)
+    named = agents.synthesize(w, "analytic", c99=41.0, mechanism="bennett")
+    assert default.mechanism == named.mechanism == "bennett"
+    assert default.a12n == named.a12n and default.alpha12 == named.alpha12 and default.fit == named.fit
+    assert np.array_equal(default.x, [default.a12, default.alpha12])
+    assert abs(default.a12n - 0.3) < ROUND_OFF and abs(default.alpha12 - 1.0) < ROUND_OFF
+
+
+def test_shape_problem_checks_its_frame():
+    with pytest.raises(ValueError, match="c99"):
+        make_shape_problem(np.zeros((3, 7)), G, c99=-1.0)
