@@ -9,13 +9,18 @@ from ocon_cli.args import CLIError
 
 from .config_args import add_dataclass, build
 
+_SHARED = ("n_frames", "n_traj", "n_waypoints", "cutoff", "jump_ratio", "jump_window", "fractions", "seed")
+"""Options of ``ocon data generate`` that Bennett's and the families' configs share (same defaults)."""
+_BENNETT_ONLY = ("a12_range", "alpha12_range_deg", "converge_fraction", "solver", "lm_tol", "workers", "ood_band_deg")
+
 
 def register(sub) -> None:
     from .dataset import DatasetConfig
+    from .family_data import FamilyDataConfig
 
     data = sub.add_parser(
         "data",
-        help="generate, inspect and plot Bennett datasets (Algorithms 1-2)",
+        help="generate, inspect and plot datasets (Algorithms 1-2; Bennett, or --mechanism NAME)",
         description="Generate, inspect and plot Bennett datasets (the paper's Algorithms 1 and 2).",
     )
     dsub = data.add_subparsers(dest="data_command", metavar="ACTION")
@@ -27,9 +32,20 @@ def register(sub) -> None:
         "subsampling, both normalization stages and the splits; write one .npz file.",
     )
     gen.add_argument(
-        "--out", type=Path, default=Path("data/bennett.npz"), help="output file (.npz) (default: data/bennett.npz)"
+        "--out", type=Path, default=None, help="output file (.npz) (default: data/MECHANISM.npz, data/bennett.npz)"
+    )
+    gen.add_argument(
+        "--mechanism",
+        default="bennett",
+        metavar="NAME",
+        help="the family (ocon_env.mechanisms.names(): bennett, goldberg5r, ...). bennett (default): the "
+        "paper's dataset, exactly as without this option; any other: the same pipeline over that family's "
+        "shape and tracked point (ocon_env.family_data), --grid-size per shape axis (default: the family's), "
+        "the Bennett-only options (--solver, --a12-range, ...) refused",
     )
     add_dataclass(gen, DatasetConfig)
+    fam = gen.add_argument_group("family datasets (--mechanism other than bennett)", "ocon_env.family_data")
+    add_dataclass(fam, FamilyDataConfig, skip=(*_SHARED, "mechanism", "grid_size"))
     path = gen.add_argument_group("path synthesis (--task path)", "a fixed problem set of ocon_env.path_data.SETS")
     gen.add_argument(
         "--task", choices=("bennett", "path"), default="bennett", help="bennett: the paper's dataset; path: problems"
@@ -40,7 +56,9 @@ def register(sub) -> None:
     path.add_argument("--noise-std", type=float, default=None, help="waypoint noise relative to rho (default 0)")
     gen.set_defaults(handler=_generate)
 
-    info = dsub.add_parser("info", help="counts, c99, ranges and the gate table of a dataset file")
+    info = dsub.add_parser(
+        "info", help="counts, c99, ranges and the gate table of a dataset file (Bennett's, a family's or path problems)"
+    )
     info.add_argument("file", type=Path, help="a dataset .npz written by `ocon data generate`")
     info.set_defaults(handler=_info)
 
@@ -60,8 +78,12 @@ def _generate(ns: argparse.Namespace) -> int:
 
     from .dataset import DatasetConfig, generate
 
+    if ns.out is None:
+        ns.out = Path(f"data/{ns.mechanism}.npz")
     if ns.out.suffix != ".npz":
         raise CLIError(f"--out must end in .npz, got {ns.out}")
+    if ns.mechanism != "bennett":
+        return _generate_family(ns)
     if ns.task == "path":
         return _generate_path(ns)
     config = build(DatasetConfig, ns)
@@ -70,6 +92,32 @@ def _generate(ns: argparse.Namespace) -> int:
     elapsed = time.perf_counter() - t0
     try:
         ds.save(ns.out)
+    except OSError as exc:
+        raise CLIError(f"cannot write {ns.out}: {exc.strerror or exc}") from None
+    print(ds.summary())
+    print(f"generated in {elapsed:.2f} s -> {ns.out}")
+    return 0
+
+
+def _generate_family(ns: argparse.Namespace) -> int:
+    import time
+
+    from .dataset import DatasetConfig
+    from .family_data import FamilyDataConfig, generate, save
+
+    if ns.task != "bennett":
+        raise CLIError(f"--task {ns.task} is Bennett's only; leave it out with --mechanism {ns.mechanism}")
+    bennett = DatasetConfig()
+    moved = [f"--{k.replace('_', '-')}" for k in _BENNETT_ONLY if getattr(ns, k) != getattr(bennett, k)]
+    if moved:
+        raise CLIError(f"{', '.join(moved)} apply to the Bennett dataset only, not to --mechanism {ns.mechanism}")
+    grid = None if ns.grid_size == bennett.grid_size else ns.grid_size  # Bennett's default: the family's own
+    config = build(FamilyDataConfig, ns, mechanism=ns.mechanism, grid_size=grid)
+    t0 = time.perf_counter()
+    ds = generate(config, progress=True)
+    elapsed = time.perf_counter() - t0
+    try:
+        save(ds, ns.out)
     except OSError as exc:
         raise CLIError(f"cannot write {ns.out}: {exc.strerror or exc}") from None
     print(ds.summary())
@@ -116,6 +164,13 @@ def _info(ns: argparse.Namespace) -> int:
         _, meta = read_archive(ns.file, ())
     except ValueError:
         meta = {}
+    if meta.get("task") == "family":
+        from .family_data import load as load_family
+
+        ds = load_family(ns.file)
+        print(f"{ns.file}  (family dataset, format {ds.meta['format_version']}, versions {ds.meta.get('versions')})")
+        print(ds.summary())
+        return 0
     if meta.get("task") == "path":
         from .path_data import load as load_problems
 
