@@ -343,7 +343,9 @@ def _design_v2(block, mechanism: str) -> Design | PlacedLinkage:
     dh = as_finite("design.dh", block["dh"])
     n = family.n_joints
     if dh.shape != (n, 3):
-        raise ValueError(f"design.dh must hold {n} rows [a, alpha, d] for a {family.name} linkage, got shape {dh.shape}")
+        raise ValueError(
+            f"design.dh must hold {n} rows [a, alpha, d] for a {family.name} linkage, got shape {dh.shape}"
+        )
     want = p.dh()
     lengths = np.abs(dh[:, [0, 2]] - want[:, [0, 2]]).max() / p.scale
     twists = np.abs(np.angle(np.exp(1j * (dh[:, 1] - want[:, 1])))).max()

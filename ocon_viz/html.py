@@ -1,9 +1,9 @@
 """A self-contained interactive HTML page of a design: plotly with plotly.js embedded (works offline,
-no network request, no server), an animation over theta1 with a slider and a play button.
+no network request, no server), an animation over the input angle with a slider and a play button.
 
-The page draws the four links as bars between the joint points (their common normals), the joint axes,
-the coupler link's triangle J2-q-J3 with the coupler point q, q's full curve and the waypoints; the
-parameters and the fit are the title. Axis ranges are fixed (one cube for every frame), so the scene
+Any family: the page draws its n links as bars between the joint points (their common normals, and
+the offsets d along the axes), the joint axes, the coupler link's triangle J_k-q-J_{k+1} with the
+coupler point q, q's full curve and the waypoints; the parameters and the fit are the title. Axis ranges are fixed (one cube for every frame), so the scene
 does not rescale while it plays; ``scatter3d`` draws with WebGL.
 """
 
@@ -18,7 +18,13 @@ from ocon_env.files import write_bytes_atomic
 
 from . import scene
 
-LINK_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd")  # links 12, 23 (coupler), 34, 41 (ground)
+# link j's colour is LINK_COLOURS[(j - 1) % 6]: Bennett's links 12, 23 (coupler), 34, 41 (ground) keep the first four
+LINK_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#8c564b", "#17becf")
+
+
+def link_colour(j: int) -> str:
+    """Colour of link j (1-based)."""
+    return LINK_COLOURS[(j - 1) % len(LINK_COLOURS)]
 
 
 def _plotly():
@@ -42,16 +48,16 @@ def _segments(segments: np.ndarray) -> tuple[list, list, list]:
 
 
 def _moving_traces(go, p: scene.Pose, i: int, axis_len: float) -> list:
-    """The traces that move with theta1: links, joint axes, coupler triangle and point, at pose i."""
+    """The traces that move with the input: links, joint axes, coupler triangle and point, at pose i."""
     traces = [
         go.Scatter3d(
             x=ab[:, 0],
             y=ab[:, 1],
             z=ab[:, 2],
             mode="lines+markers",
-            line=dict(color=LINK_COLOURS[k], width=10),
+            line=dict(color=link_colour(k + 1), width=10),
             marker=dict(size=4, color="black"),
-            name=f"link {k + 1}{(k + 1) % 4 + 1}",
+            name=scene.link_name(p.n, k + 1),
         )
         for k, ab in enumerate(p.links(i))
     ]
@@ -64,8 +70,8 @@ def _moving_traces(go, p: scene.Pose, i: int, axis_len: float) -> list:
             y=tri[:, 1],
             z=tri[:, 2],
             mode="lines",
-            line=dict(color=LINK_COLOURS[1], width=3, dash="dot"),
-            name="coupler (link 23)",
+            line=dict(color=link_colour(p.link), width=3, dash="dot"),
+            name=f"coupler ({scene.link_name(p.n, p.link)})",
         )
     )
     q = p.coupler[i]
@@ -83,9 +89,9 @@ def _moving_traces(go, p: scene.Pose, i: int, axis_len: float) -> list:
 
 
 def figure(contents: DesignFile, n_frames: int = 72):
-    """The plotly Figure (static traces, then the moving ones; one animation frame per theta1 step)."""
+    """The plotly Figure (static traces, then the moving ones; one animation frame per input-angle step)."""
     go = _plotly()
-    design = contents.design
+    design = contents.placed
     theta = np.linspace(0.0, 2.0 * np.pi, n_frames, endpoint=False)
     p = scene.pose(design, theta)
     centre, half = scene.extent(design, p, contents.waypoints)
@@ -109,7 +115,7 @@ def figure(contents: DesignFile, n_frames: int = 72):
             )
         )
     n_static = len(static)
-    start = n_frames // 8  # open on a spread-out pose (at theta1 = 0 the links may lie folded)
+    start = n_frames // 8  # open on a spread-out pose (at input 0 the links may lie folded)
     moving = _moving_traces(go, p, start, axis_len)
     frames = [
         go.Frame(
@@ -130,7 +136,7 @@ def figure(contents: DesignFile, n_frames: int = 72):
     fig = go.Figure(data=static + moving, frames=frames)
     fig.update_layout(
         title=dict(
-            text=f"Bennett linkage, {contents.task} task{units}<br><sub>"
+            text=f"{scene.title(design)} linkage, {contents.task} task{units}<br><sub>"
             f"{scene.describe(design, contents.fit, contents.units)}</sub>",
             font=dict(size=14),
         ),
@@ -170,7 +176,14 @@ def figure(contents: DesignFile, n_frames: int = 72):
                 ],
             )
         ],
-        sliders=[dict(active=start, currentvalue=dict(prefix="theta1 = ", suffix=" deg"), pad=dict(t=40), steps=steps)],
+        sliders=[
+            dict(
+                active=start,
+                currentvalue=dict(prefix=f"{scene.input_name(design)} = ", suffix=" deg"),
+                pad=dict(t=40),
+                steps=steps,
+            )
+        ],
         legend=dict(x=0.0, y=1.0),
         margin=dict(l=0, r=0, t=80, b=0),
     )

@@ -11,13 +11,14 @@ Closures (``closure=``):
   relative pose of qpos0 = all zeros, which is not an assembled configuration);
 - ``"connect"``: two ball-joint ``connect`` constraints at two points of the J_n axis of link n - 1
   against the base's J_n axis (together a revolute), as MuJoCo's maintainers advise for four-bar loops;
-  the model is written in an assembled pose (``qpos0`` = the closed-form angles at theta1 = 0), since
-  a ``connect`` anchored in a body assumes that.
+  the model is written in an assembled pose (``qpos0`` = the closed-form angles at input angle 0),
+  since a ``connect`` anchored in a body assumes that.
 Both close the loop statically to round-off; ``benchmarks``-style measurements in the README say which
 holds it better in a driven simulation (the default is the better one).
 
-The coupler point belongs to the body J2 turns (link 23): its frame T1 T2 is that body's frame times
-Tx(a23) Rx(alpha23). A site named ``coupler`` marks it; a position actuator ``drive`` turns J1.
+The coupler point of frame k belongs to the body L_k that J_k turns (link k): frame k is that body's
+frame times Tz(d_k) Tx(a_k) Rx(alpha_k). A site named ``coupler`` marks it; a position actuator
+``drive`` turns the family's input joint (J1 for Bennett, J2 for Goldberg 5R).
 """
 
 from __future__ import annotations
@@ -30,8 +31,8 @@ import numpy as np
 
 from ocon_env.files import write_bytes_atomic
 from ocon_env.mechanisms.base import dh_transform
-from ocon_env.mechanisms.bennett import BENNETT
 from ocon_env.path import Design
+from ocon_env.placed import PlacedLinkage, as_placed
 
 CLOSURES = ("weld", "connect")
 DEFAULT_CLOSURE = "connect"  # held the loop 1.1-8x tighter than the weld in driven runs (README)
@@ -67,9 +68,9 @@ def _v(x) -> str:
     return " ".join(f"{float(c):.17g}" for c in x)
 
 
-def assembled_angles(design: Design, theta1: float = 0.0) -> np.ndarray:
-    """Every joint angle at input angle theta1 (the mechanism's closure): MuJoCo's qpos there."""
-    return BENNETT.joint_angles(np.array([design.a12, design.alpha12]), np.array([theta1]))[0]
+def assembled_angles(design: Design | PlacedLinkage, theta: float = 0.0) -> np.ndarray:
+    """Every joint angle (n,) at input angle ``theta`` (the family's closure): MuJoCo's qpos there."""
+    return as_placed(design).joint_angles(np.array([theta]))[0]
 
 
 @dataclass(frozen=True)
@@ -82,6 +83,7 @@ class Loop:
         coupler_link: k, the frame that carries the coupler point.
         point: (3,) the coupler point in frame k (metres).
         joints: (n,) the assembled joint angles the model is written at (its qpos0 and refs).
+        input_joint: the driven joint (0-based), the one the actuator ``drive`` turns.
     """
 
     dh: np.ndarray
@@ -89,15 +91,16 @@ class Loop:
     coupler_link: int
     point: np.ndarray
     joints: np.ndarray
+    input_joint: int = 0
 
     @classmethod
-    def of(cls, design: Design, unit_scale: float = 1.0) -> Loop:
-        """A Bennett design's loop, its world units times ``unit_scale`` (metres per unit)."""
-        dh = np.asarray(design.dh_table()) * [unit_scale, 1.0, unit_scale]
-        base = np.eye(4)
-        base[:3, :3], base[:3, 3] = design.rotation, unit_scale * design.translation
-        point = unit_scale * design.scale * design.point
-        return cls(dh, base, BENNETT.coupler_link, point, assembled_angles(design, 0.0))
+    def of(cls, design: Design | PlacedLinkage, unit_scale: float = 1.0) -> Loop:
+        """Any family's placed design as a loop, its world units times ``unit_scale`` (metres per unit)."""
+        p = as_placed(design)
+        dh = p.dh() * [unit_scale, 1.0, unit_scale]
+        base = p.base()
+        base[:3, 3] *= unit_scale
+        return cls(dh, base, p.link, unit_scale * p.scale * p.point, assembled_angles(p, 0.0), p.input_joint)
 
 
 def _dynamics(loop: Loop) -> dict:
@@ -115,9 +118,9 @@ _COLOURS = (".12 .47 .71 1", ".84 .15 .16 1", ".17 .63 .17 1", ".58 .4 .74 1", "
 
 
 def to_mjcf(
-    design: Design | Loop,
+    design: Design | PlacedLinkage | Loop,
     closure: str = DEFAULT_CLOSURE,
-    name: str = "bennett",
+    name: str = "linkage",
     timestep: float = 0.0002,
     unit_scale: float = 1.0,
 ) -> str:
@@ -132,6 +135,9 @@ def to_mjcf(
         raise ValueError(f"unit_scale must be a positive number (metres per world unit), got {unit_scale!r}")
     loop = design if isinstance(design, Loop) else Loop.of(design, unit_scale)
     n, th, dh = len(loop.dh), loop.joints, loop.dh
+    last = n - 1  # the connect closure: the chain stops at link n - 1, whose far axis is J_n
+    if not 0 <= loop.input_joint < (n if closure == "weld" else last):
+        raise ValueError(f"the input joint J{loop.input_joint + 1} is not a hinge of the {closure} model's chain")
     lengths = np.hypot(dh[:, 0], dh[:, 2])
     r_link = 0.04 * lengths[lengths > 0].min()  # link bar radius: thin against the shortest link
     r_axis, h_axis = 1.6 * r_link, 0.25 * lengths[lengths > 0].min()
@@ -161,7 +167,6 @@ def to_mjcf(
             f'<site name="coupler" pos="{_v(q)}" size="{r_link:.17g}"/>'
         )
 
-    last = n - 1  # the connect closure: the chain stops at link n - 1, whose far axis is J_n
     if closure == "weld":  # J_n and link n in the chain too; the frame after link n is welded to the base
         last = n
         inner = f'<body name="end" {child_pose(n, 0.0)}><site name="end" size="0.001"/></body>'
@@ -195,15 +200,17 @@ def to_mjcf(
         f'<equality solref="{2 * timestep:.6g} 1" solimp="0.999 0.9999 0.001"/></default>\n'
         f"  <worldbody>\n    {base}\n  </worldbody>\n"
         f"  <equality>{eq}</equality>\n"
-        f'  <actuator><position name="drive" joint="J1" kp="{gains["kp"]:.6g}" kv="{gains["kv"]:.6g}"/></actuator>\n'
+        f'  <actuator><position name="drive" joint="J{loop.input_joint + 1}" kp="{gains["kp"]:.6g}" kv="{gains["kv"]:.6g}"/></actuator>\n'
         f"</mujoco>\n"
     )
 
 
-def write_mjcf(design: Design | Loop, path, closure: str = DEFAULT_CLOSURE, unit_scale: float = 1.0) -> Path:
+def write_mjcf(
+    design: Design | PlacedLinkage | Loop, path, closure: str = DEFAULT_CLOSURE, unit_scale: float = 1.0
+) -> Path:
     """Write the model of ``design`` to ``path`` (.xml); ``unit_scale``: metres per world unit."""
     path = Path(path)
     if path.suffix.lower() != ".xml":
         raise ValueError(f"MJCF files end in .xml, got {path.name}")
-    text = to_mjcf(design, closure, name=path.stem or "bennett", unit_scale=unit_scale)
+    text = to_mjcf(design, closure, name=path.stem or "linkage", unit_scale=unit_scale)
     return write_bytes_atomic(path, text.encode())

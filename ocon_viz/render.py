@@ -12,7 +12,7 @@ from ocon_env.design_file import DesignFile
 from ocon_env.files import write_atomic
 
 from . import scene
-from .html import LINK_COLOURS
+from .html import link_colour
 
 
 def _figure(contents: DesignFile, p: scene.Pose, size: float):
@@ -21,7 +21,7 @@ def _figure(contents: DesignFile, p: scene.Pose, size: float):
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    design = contents.design
+    design = contents.placed
     centre, half = scene.extent(design, p, contents.waypoints)
     fig = plt.figure(figsize=(size, size))
     ax = fig.add_subplot(projection="3d")
@@ -35,10 +35,11 @@ def _figure(contents: DesignFile, p: scene.Pose, size: float):
     ax.set_box_aspect((1, 1, 1))
     ax.set_title(scene.describe(design, contents.fit, contents.units), fontsize=7, wrap=True)
     links = [
-        ax.plot([], [], [], color=col, lw=4, marker="o", mec="black", mfc="black", ms=3)[0] for col in LINK_COLOURS
+        ax.plot([], [], [], color=link_colour(j), lw=4, marker="o", mec="black", mfc="black", ms=3, markevery=[0, 2])[0]
+        for j in range(1, p.n + 1)
     ]
-    axes_lines = [ax.plot([], [], [], color="gray", lw=2)[0] for _ in range(4)]
-    tri = ax.plot([], [], [], color=LINK_COLOURS[1], lw=1.2, ls=":")[0]
+    axes_lines = [ax.plot([], [], [], color="gray", lw=2)[0] for _ in range(p.n)]
+    tri = ax.plot([], [], [], color=link_colour(p.link), lw=1.2, ls=":")[0]
     point = ax.plot([], [], [], color="#ff7f0e", marker="D", ms=6, ls="")[0]
     ax.legend(loc="upper left", fontsize=7)
     axis_len = scene.axis_length(design)
@@ -48,20 +49,20 @@ def _figure(contents: DesignFile, p: scene.Pose, size: float):
             line.set_data_3d(*ab.T)
         for line, ab in zip(axes_lines, p.axis_segments(i, axis_len), strict=True):
             line.set_data_3d(*ab.T)
-        tri.set_data_3d(*p.coupler_triangle(i)[:3].T)  # open: J2 - q - J3
+        tri.set_data_3d(*p.coupler_triangle(i)[:3].T)  # open: J_k - q - J_k+1
         q = p.coupler[i]
         point.set_data_3d([q[0]], [q[1]], [q[2]])
-        ax.view_init(elev=22, azim=-60 + 360.0 * i / len(p.theta1))  # the scene turns once per cycle
+        ax.view_init(elev=22, azim=-60 + 360.0 * i / len(p.theta))  # the scene turns once per cycle
         return [*links, *axes_lines, tri, point]
 
     return fig, draw
 
 
-def write_png(contents: DesignFile, path, theta1: float = 0.6, size: float = 6.0, dpi: int = 100) -> Path:
-    """One frame (the linkage at ``theta1``) as PNG."""
+def write_png(contents: DesignFile, path, theta: float = 0.6, size: float = 6.0, dpi: int = 100) -> Path:
+    """One frame (the linkage at input angle ``theta``) as PNG."""
     import matplotlib.pyplot as plt
 
-    fig, draw = _figure(contents, scene.pose(contents.design, [theta1]), size)
+    fig, draw = _figure(contents, scene.pose(contents.placed, [theta]), size)
     draw(0)
     try:
         write_atomic(Path(path), lambda tmp: fig.savefig(tmp, format="png", dpi=dpi))
@@ -95,7 +96,7 @@ def write_animation(
     else:
         raise ValueError(f"animations are .gif or .mp4, got {path.name}")
     theta = np.linspace(0.0, 2.0 * np.pi, n_frames, endpoint=False)
-    fig, draw = _figure(contents, scene.pose(contents.design, theta), size)
+    fig, draw = _figure(contents, scene.pose(contents.placed, theta), size)
     anim = animation.FuncAnimation(fig, draw, frames=n_frames, blit=False)
     bar = tqdm(total=n_frames, desc=f"rendering {path.name}", unit="frame", disable=not progress)
     try:

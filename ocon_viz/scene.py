@@ -1,8 +1,10 @@
-"""The linkage's geometry at given driving angles, in the design's world frame: what every view draws.
+"""The linkage's geometry at given input angles, in the design's world frame: what every view draws.
 
-The four joints sit at the origins of the D-H frames F1 = I, F2 = T1, F3 = T1 T2, F4 = T1 T2 T3 (d = 0,
-so consecutive joint points are joined by the links' common normals), each joint axis is its frame's
-z axis, and the coupler point is fixed in the frame T1 T2 (link 23, the coupler).
+Any family (a :class:`ocon_env.placed.PlacedLinkage`; a Bennett path Design is converted). Joint j sits
+at the origin of the D-H frame F_{j-1} (F_0 = the base), its axis that frame's z; link j runs from
+axis j along it by d_j (the foot), then along the common normal by a_j to joint j + 1, so each link is
+drawn as the polyline J_j - foot_j - J_{j+1} (foot = J_j when d_j = 0); the ground is link n, from J_n
+back to J_1. The coupler point is fixed in frame k, on link k, between joints k and k + 1.
 """
 
 from __future__ import annotations
@@ -11,58 +13,62 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ocon_env import kinematics
 from ocon_env.path import Design
+from ocon_env.placed import PlacedLinkage, as_placed
 
 
 @dataclass(frozen=True)
 class Pose:
-    """The linkage at F driving angles (world frame)."""
+    """The linkage at F input angles (world frame)."""
 
-    theta1: np.ndarray  # (F,)
-    joints: np.ndarray  # (F, 4, 3) joint points J1..J4
-    axes: np.ndarray  # (F, 4, 3) unit joint-axis directions
+    theta: np.ndarray  # (F,) input angles
+    joints: np.ndarray  # (F, n, 3) joint points J1..Jn
+    feet: np.ndarray  # (F, n, 3) foot of each link's offset d_j on its first axis
+    axes: np.ndarray  # (F, n, 3) unit joint-axis directions
     coupler: np.ndarray  # (F, 3) the traced point
+    link: int  # the link k carrying the traced point
+
+    @property
+    def n(self) -> int:
+        return self.joints.shape[1]
 
     def links(self, i: int) -> np.ndarray:
-        """(4, 2, 3) end points of links 12, 23, 34, 41 at pose i."""
+        """(n, 3, 3) polylines J_j - foot_j - J_{j+1} of links 1..n at pose i (link n, the ground, ends at J1)."""
         j = self.joints[i]
-        return np.stack([j, np.roll(j, -1, axis=0)], axis=1)
+        return np.stack([j, self.feet[i], np.roll(j, -1, axis=0)], axis=1)
 
     def axis_segments(self, i: int, length: float) -> np.ndarray:
-        """(4, 2, 3) joint-axis segments of ``length`` centred on the joints at pose i."""
+        """(n, 2, 3) joint-axis segments of ``length`` centred on the joints at pose i."""
         half = 0.5 * length * self.axes[i]
         return np.stack([self.joints[i] - half, self.joints[i] + half], axis=1)
 
     def coupler_triangle(self, i: int) -> np.ndarray:
-        """(4, 3) closed triangle J2 - coupler point - J3: the coupler link the point is fixed to."""
-        j = self.joints[i]
-        return np.stack([j[1], self.coupler[i], j[2], j[1]])
+        """(4, 3) closed triangle J_k - coupler point - J_{k+1}: the link the point is fixed to."""
+        j, k = self.joints[i], self.link
+        return np.stack([j[k - 1], self.coupler[i], j[k % self.n], j[k - 1]])
 
 
-def pose(design: Design, theta1) -> Pose:
-    """Joint points, joint axes and coupler point at each theta1 (any 1-d array of angles)."""
-    theta1 = np.atleast_1d(np.asarray(theta1, dtype=np.float64))
-    t = kinematics.loop_transforms(theta1, design.a12, design.alpha12)  # (F, 4, 4, 4)
-    frames = np.empty((len(theta1), 4, 4, 4))
-    frames[:, 0] = np.eye(4)
-    for k in range(1, 4):
-        frames[:, k] = frames[:, k - 1] @ t[:, k - 1]
-    rot, s, shift = design.rotation, design.scale, design.translation
-    joints = s * frames[:, :, :3, 3] @ rot.T + shift
-    axes = frames[:, :, :3, 2] @ rot.T
-    return Pose(theta1=theta1, joints=joints, axes=axes, coupler=design.trace(theta1))
+def pose(design: Design | PlacedLinkage, theta) -> Pose:
+    """Joint points, feet, joint axes and coupler point at each input angle (any 1-d array of angles)."""
+    p = as_placed(design)
+    theta = np.atleast_1d(np.asarray(theta, dtype=np.float64))
+    f = p.link_frames(theta)[:, :-1]  # (F, n, 4, 4): frame j - 1 holds axis j
+    d = p.dh()[:, 2]
+    joints, axes = f[..., :3, 3], f[..., :3, 2]
+    return Pose(
+        theta=theta, joints=joints, feet=joints + d[:, None] * axes, axes=axes, coupler=p.trace(theta), link=p.link
+    )
 
 
-def curve(design: Design, n: int = 360) -> np.ndarray:
-    """(n + 1, 3) closed world curve of the coupler point over one turn (first point repeated)."""
+def curve(design: Design | PlacedLinkage, n: int = 360) -> np.ndarray:
+    """(n + 1, 3) closed world curve of the coupler point over one turn of the input (first point repeated)."""
     theta = np.linspace(0.0, 2.0 * np.pi, n + 1)
-    return design.trace(theta)
+    return as_placed(design).trace(theta)
 
 
-def extent(design: Design, poses: Pose, waypoints=None) -> tuple[np.ndarray, float]:
+def extent(design: Design | PlacedLinkage, poses: Pose, waypoints=None) -> tuple[np.ndarray, float]:
     """(centre (3,), half-width) of a cube holding the curve, every pose's joints and the waypoints."""
-    pts = [curve(design, 180), poses.joints.reshape(-1, 3), poses.coupler]
+    pts = [curve(design, 180), poses.joints.reshape(-1, 3), poses.feet.reshape(-1, 3), poses.coupler]
     if waypoints is not None:
         pts.append(np.asarray(waypoints, dtype=np.float64))
     allp = np.concatenate(pts)
@@ -71,20 +77,46 @@ def extent(design: Design, poses: Pose, waypoints=None) -> tuple[np.ndarray, flo
     return 0.5 * (lo + hi), 1.1 * half
 
 
-def axis_length(design: Design) -> float:
-    """Drawn length of a joint axis: 40 % of the shorter link, in world units."""
-    return 0.4 * design.scale * min(design.a12, design.a23)
+def axis_length(design: Design | PlacedLinkage) -> float:
+    """Drawn length of a joint axis: 40 % of the shortest link, in world units."""
+    lengths = as_placed(design).link_lengths()
+    return 0.4 * float(lengths[lengths > 0].min())
 
 
-def describe(design: Design, fit: float | None = None, units: str | None = None) -> str:
+def title(design: Design | PlacedLinkage) -> str:
+    """The family's name for titles ("Bennett", "Goldberg 5R"; another family: its registry name)."""
+    name = as_placed(design).mechanism
+    return {"bennett": "Bennett", "goldberg5r": "Goldberg 5R"}.get(name, name)
+
+
+def input_name(design: Design | PlacedLinkage) -> str:
+    """The input angle's name: theta_j of the driven joint ("theta1" for Bennett, "theta2" for Goldberg 5R)."""
+    return f"theta{as_placed(design).input_joint + 1}"
+
+
+def link_name(n: int, j: int) -> str:
+    """Link j of an n-link loop by its two axes: "link 12", ..., "link 41" (Bennett), "link 51" (Goldberg 5R)."""
+    return f"link {j}{j % n + 1}" if n < 10 else f"link {j}-{j % n + 1}"
+
+
+def describe(design: Design | PlacedLinkage, fit: float | None = None, units: str | None = None) -> str:
     """A one-paragraph text of the parameters (and fit) for titles and captions."""
+    p = as_placed(design)
+    space = p.family.shape_space
     u = f" {units}" if units else ""
+    shape = ", ".join(
+        f"{n} = {np.degrees(v):.4g} deg" if angle else f"{n} = {v:.6g}"
+        for n, v, angle in zip(space.names, p.shape, space.is_angle, strict=True)
+    )
+    rows = p.family.dh(p.shape)
     parts = [
-        f"a12 = {design.a12:.6g}, alpha12 = {np.degrees(design.alpha12):.4g} deg",
-        f"a23 = {design.a23:.6g}, alpha23 = {np.degrees(design.alpha23):.4g} deg",
-        f"scale = {design.scale:.6g}{u}",
-        "coupler point q = (" + ", ".join(f"{v:.4g}" for v in design.point) + ")",
-    ]
+        shape,
+        "links a = (" + ", ".join(f"{v:.4g}" for v in rows[:, 0]) + "), alpha = ("
+        + ", ".join(f"{np.degrees(v):.4g}" for v in rows[:, 1]) + ") deg"
+        + ("" if not np.any(rows[:, 2]) else ", d = (" + ", ".join(f"{v:.4g}" for v in rows[:, 2]) + ")"),
+        f"scale = {p.scale:.6g}{u}",
+        "coupler point q = (" + ", ".join(f"{v:.4g}" for v in p.point) + f") on {link_name(p.n_joints, p.link)}",
+    ]  # fmt: skip
     if fit is not None:
         parts.append(f"fit = {fit:.3g}")
     return "; ".join(parts)
