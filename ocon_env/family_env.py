@@ -224,7 +224,7 @@ class FamilyEnv(gym.Env):
         self._t = 0
         self._last = None
         if self.horizon == 1:
-            obs, info = self._obs.copy(), dict(self._info0)
+            obs, info = self._obs.copy(), _fresh(self._info0)
         else:
             x = self._x0
             fit, feasible = self._score(x, self._wp)
@@ -248,8 +248,8 @@ class FamilyEnv(gym.Env):
         return np.clip(obs, self.observation_space.low, self.observation_space.high)
 
     def _get_info(self, x: np.ndarray, fit: float, feasible: bool, success: bool) -> dict:
-        info = dict(self._info0)
-        info.update(fit=fit, feasible=feasible, shape=x, is_success=bool(success))
+        info = _fresh(self._info0)
+        info.update(fit=fit, feasible=feasible, shape=np.array(x), is_success=bool(success))
         if self._true is not None:
             info["shape_error"] = _entry_errors(self.mechanism, x, self._true)
         if self.noise_std > 0.0:
@@ -604,7 +604,7 @@ class FamilyPathEnv(gym.Env):
         self._install(self._draw(options or {}))
         self._t = 0
         self._last = None
-        info = {k: np.copy(v) for k, v in self._info0.items()}
+        info = _fresh(self._info0)
         if self.horizon > 1:  # the first proposal: the box centre, scored
             x = self.codec.decode(np.zeros(self.codec.size))
             r = self._score(x, self._wp)
@@ -634,7 +634,7 @@ class FamilyPathEnv(gym.Env):
         return obs
 
     def _get_info(self, x: np.ndarray, r, success: bool) -> dict:
-        info = {k: np.copy(v) for k, v in self._info0.items()}
+        info = _fresh(self._info0)
         world = None
         if bool(r.feasible):
             world = x if self._canon is None else FP.to_world(self.mechanism, self._canon, x)
@@ -888,6 +888,11 @@ def _check_common(horizon, reward, noise_std, velocity_weight, tol, render_mode,
             raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
     if render_mode is not None and render_mode not in metadata["render_modes"]:
         raise ValueError(f"render_mode must be None or one of {metadata['render_modes']}, got {render_mode!r}")
+
+
+def _fresh(info: dict) -> dict:
+    """A copy of an episode's constant info entries (arrays copied: callers may keep and modify them)."""
+    return {k: v.copy() if isinstance(v, np.ndarray) else v for k, v in info.items()}
 
 
 def _entry_errors(m, x: np.ndarray, true: np.ndarray) -> np.ndarray:
