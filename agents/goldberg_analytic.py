@@ -38,14 +38,19 @@ every problem solved at fit <= 1e-9 with 2 to 6 exact solutions (2: 17 %, 3: 0.6
 6: 14 %), each a different linkage with the same (a + c, alpha + gamma, K_B); velocities cannot tell them
 apart (the path as a function of t is identical). ``extras["solutions"]`` holds them all, best first:
 those whose fit is within :data:`~agents.result.SUCCESS_FIT` of the best (they trace the best's path; the
-fits of true solutions agree to round-off), ordered by how evenly they split L (|log(a / c)| ascending),
-the most evenly proportioned linkage first; the returned ``x`` is the first.
+fits of true solutions agree to round-off), in the family dataset's convention: first those inside its
+domain (a, c in ``FamilyDataConfig.length_range``), smallest beta first (the dataset keeps the smallest-beta
+twin); the returned ``x`` is the first.
+
+Both plane orientations matter: of the 2,000 problems, 79 % hold an exact solution inside the dataset's
+domain on the flipped plane (S + pi, -K_B), which a twin search over one orientation misses.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ocon_env.family_data import FamilyDataConfig
 from ocon_env.mechanisms import get
 
 from .family_problem import ShapeProblem
@@ -159,11 +164,12 @@ def solve(problem: ShapeProblem, *, rng=None, budget=None, x0=None) -> SolverOut
     fit = np.where(feasible, fit, np.inf)
     B = problem.size
     best_x, sols, fits, messages = np.zeros((B, 3)), [], [], []
-    a, c = m.lengths(X)
-    balance = np.abs(np.log(np.abs(np.where(feasible, a / np.where(feasible, c, 1.0), 1.0))))
+    a, c = m.lengths(np.where(feasible[..., None], X, 1.0))
+    lo, hi = FamilyDataConfig().length_range
+    outside = ~((a >= lo) & (a <= hi) & (c >= lo) & (c <= hi))
     for i in range(B):
         keep = np.flatnonzero(feasible[i] & (fit[i] <= np.min(fit[i]) + SUCCESS_FIT))
-        keep = keep[np.argsort(balance[i, keep], kind="stable")]
+        keep = keep[np.lexsort((X[i, keep, 0], outside[i, keep]))]
         uniq: list[int] = []
         for j in keep:
             diff = np.abs(np.angle(np.exp(1j * (X[i, j] - X[i, uniq])))) if uniq else None
