@@ -5,7 +5,8 @@ Prints measured figures and ratios taken in one run (this machine is shared and 
     python -m benchmarks.bench_fk [--lm-samples 4] [--repeats 3] [--json out.json]
 
 Targets (DESIGN.md section 6): closed form >= 10,000 x LM per trajectory, >= 30 M joint positions/s,
-the whole default dataset in <= 5 s. Also Gate 3's reading (clean rejection and injected-jump catch
+the whole default dataset in <= 5 s; Goldberg 5R's tracked point (issue 20) within 3 x of Bennett's
+positions per second, batched, both timed in turn in one run. Also Gate 3's reading (clean rejection and injected-jump catch
 rate), and, when the environment exists, env steps/s and scorer proposals/s.
 """
 
@@ -16,7 +17,8 @@ import time
 
 import numpy as np
 
-from ocon_env import dataset, kinematics
+from ocon_env import dataset, kinematics, mechanisms
+from ocon_env.mechanisms.base import Mechanism
 
 from .figure_table import report
 
@@ -68,6 +70,41 @@ def measure_fk(lm_samples: int = 4, repeats: int = 3) -> dict:
     }
 
 
+def _best_times(fns, repeats: int) -> list[float]:
+    """Best time of each of ``fns``, timed in turn (a b a b ...) so a drift in the machine's speed hits both."""
+    for fn in fns:
+        fn()  # burn-in
+    best = [np.inf] * len(fns)
+    for _ in range(repeats):
+        for k, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            fn()
+            best[k] = min(best[k], time.perf_counter() - t0)
+    return best
+
+
+def measure_goldberg_fk(repeats: int = 3, dh_shapes: int = 1000) -> dict:
+    """Goldberg 5R's tracked point (the joint on axis 4) over one turn, 360 frames, for as many sampled
+    shapes as Bennett's feasible grid, beside Bennett's joint 3 (``kinematics.trajectory``) timed in turn;
+    and the generic path (``Mechanism.trace``: 4 x 4 D-H products of every frame) on ``dh_shapes`` shapes."""
+    goldberg = mechanisms.get("goldberg5r")
+    a12, alpha12 = _feasible_grid()
+    xs = goldberg.sample(0, a12.size)[:, None, :]
+    theta = kinematics.driving_angles(360)
+    t_bennett, t_goldberg = _best_times(
+        [lambda: kinematics.trajectory(a12, alpha12), lambda: goldberg.trace(xs, theta)], repeats
+    )
+    (t_dh,) = _best_times([lambda: Mechanism.trace(goldberg, xs[:dh_shapes], theta)], 1)
+    n_pos = a12.size * theta.size
+    return {
+        "goldberg_mechanisms": int(a12.size),
+        "goldberg_tracked_point_positions_per_s": n_pos / t_goldberg,
+        "goldberg_bennett_positions_per_s_same_run": n_pos / t_bennett,
+        "goldberg_slowdown_vs_bennett": t_goldberg / t_bennett,
+        "goldberg_dh_product_positions_per_s": dh_shapes * theta.size / t_dh,
+    }
+
+
 def measure_dataset(repeats: int = 2, lm_t_per_traj: float | None = None, workers: int = 2) -> dict:
     t = _best_time(lambda: dataset.generate(), repeats)
     out = {"dataset_closed_form_s": t}
@@ -115,6 +152,7 @@ def main(argv=None) -> int:
     ns = ap.parse_args(argv)
 
     fig = measure_fk(ns.lm_samples, ns.repeats)
+    fig.update(measure_goldberg_fk(ns.repeats))
     fig.update(measure_dataset(lm_t_per_traj=fig["lm_s_per_trajectory"]))
     fig.update(measure_gate3())
     if not ns.no_env:
@@ -128,6 +166,21 @@ def main(argv=None) -> int:
     rows = [
         ("closed form, numpy", f"{fig['closed_form_numpy_positions_per_s'] / 1e6:8.1f} M positions/s", ">= 30 M/s"),
         ("closed form, torch CPU", f"{fig['closed_form_torch_cpu_positions_per_s'] / 1e6:8.1f} M positions/s", ""),
+        (
+            "Goldberg 5R tracked point, closed form",
+            f"{fig['goldberg_tracked_point_positions_per_s'] / 1e6:8.1f} M positions/s",
+            "",
+        ),
+        (
+            "  its time / Bennett joint 3's, timed in turn",
+            f"{fig['goldberg_slowdown_vs_bennett']:5.2f} x (Bennett {fig['goldberg_bennett_positions_per_s_same_run'] / 1e6:.1f} M/s)",
+            "<= 3 x",
+        ),
+        (
+            "Goldberg 5R through D-H products (Mechanism.trace)",
+            f"{fig['goldberg_dh_product_positions_per_s'] / 1e6:8.2f} M positions/s",
+            "",
+        ),
         ("LM (paper), scipy", f"{fig['lm_s_per_trajectory']:8.3f} s / trajectory", "reference"),
         ("closed form vs LM, per trajectory", f"{fig['speedup_closed_form_vs_lm']:8.0f} x", ">= 10,000 x"),
         ("default dataset, closed form", f"{fig['dataset_closed_form_s']:8.2f} s", "<= 5 s"),
