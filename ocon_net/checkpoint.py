@@ -96,11 +96,20 @@ def data_record(ckpt: dict, train_config: dict | None = None) -> dict:
     config (``train_config``, from the checkpoint or a pretrained card) says ``data: ""``: the default
     dataset, whose config hash at generator version 1 is ``ocon_env.dataset.LEGACY_DEFAULT_CONFIG_HASH``;
     their values are c99 and those statistics. Trained on a file, their config is unknown and only the
-    identical file (the same content hash) is their data.
+    identical file (the same content hash) is their data. Another family's checkpoint (``kind`` "family")
+    records its data's content and config hashes and c99 (``ocon_net.family.identity``).
     """
     from ocon_env import dataset as D
 
     ident = ckpt.get("data_identity")
+    if ident and ident.get("mechanism", "bennett") != "bennett":  # another family (ocon_net.family.identity)
+        return {
+            "content_hash": ident["content_hash"],
+            "config_hash": ident.get("config_hash"),
+            "config": None,
+            "kind": "family",
+            "values": {"c99": ident["c99"]},
+        }
     if ident:
         return {
             "content_hash": ident["content_hash"],
@@ -128,6 +137,8 @@ def _measure(record: dict, ds):
 
     if record["kind"] == "fingerprint":
         return D.fingerprint(ds)
+    if record["kind"] == "family":  # another family's data: its config hash matched, c99 is the value left
+        return {"c99": float(ds.c99)}
     from .model import standardization_stats
 
     measured = {"c99": float(ds.c99)}

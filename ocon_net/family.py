@@ -53,11 +53,10 @@ def content_hash(ds) -> str:
 
 def identity(ds, mechanism: str) -> dict:
     """What a checkpoint records about a family's training data (its content hash identifies it)."""
-    meta = getattr(ds, "meta", {}) or {}
     return {
         "mechanism": mechanism,
         "content_hash": content_hash(ds),
-        "config_hash": meta.get("config_hash"),
+        "config_hash": getattr(ds, "config_hash", None),
         "n": int(len(ds.shape)),
         "c99": float(ds.c99),
     }

@@ -67,6 +67,11 @@ def load_pretrained(name: str = "oconnet-compact", *, directory=None, map_locati
     return model
 
 
+def load(name: str = "oconnet-compact", **kwargs):
+    """:func:`load_pretrained` by its short name: ``load("oconnet-goldberg5r")``."""
+    return load_pretrained(name, **kwargs)
+
+
 def _plain(obj):
     """As JSON would store it (tuples -> lists)."""
     return json.loads(json.dumps(obj))

@@ -83,12 +83,15 @@ def to_tensors(ds, device, mechanism: str = "bennett") -> dict:
     def t(a):
         return torch.as_tensor(np.asarray(a), dtype=torch.float32, device=device)
 
-    return {
+    out = {
         "x": t(ds.features),
         "shape": t(family.targets(ds, mechanism)),
         "traj": t(ds.trajectory),
         "vel": t(ds.velocity),
     }
+    if mechanism == "bennett":  # the paper's names of the same two columns
+        out["a12n"], out["alpha12"] = out["shape"][:, 0], out["shape"][:, 1]
+    return out
 
 
 def lr_lambda(warmup_steps: int, total_steps: int):

@@ -226,3 +226,114 @@ def test_parameter_only_numpy_path_matches_the_shortcut_head():
     assert np.all((a12n > 0) & (a12n < model.cfg.a_max))
     assert np.all((alpha12 >= 0) & (alpha12 < 2 * np.pi))
     assert param_predictor(tiny("mlp-direct")) is None  # baselines fall back to model.predict
+
+
+# --- the head of another family (issue 20 item 5): sized by its ShapeSpace, nothing else changes ----------
+
+
+@pytest.mark.parametrize("arch", ["oconnet-compact", "mlp-direct", "pointnet-only", "lstm-seq2seq"])
+def test_head_size_comes_from_the_family_shape_space(arch):
+    from ocon_net.model import head_layout, n_logits
+
+    bennett, goldberg = tiny(arch), tiny(arch, mechanism="goldberg5r")
+    # Bennett (a12, alpha12): one sigmoid logit + one (sin, cos) pair = the paper's 3; Goldberg's three angles: 6
+    assert head_layout(bennett.cfg) == (("length", bennett.cfg.a_max), ("angle", 0.0))
+    assert head_layout(goldberg.cfg) == (("angle", 0.0),) * 3
+    assert (n_logits(bennett.cfg), n_logits(goldberg.cfg)) == (3, 6)
+    x, _ = batch(b=4)
+    assert bennett(x)["logits"].shape == (4, 3)
+    out = goldberg(x)
+    assert out["logits"].shape == (4, 6)
+    # everything but the head's last layer is the same network: the same parameter names and shapes
+    # apart from the layers that emit logits (their out-size is 6 instead of 3)
+    b_shapes = {k: tuple(v.shape) for k, v in bennett.state_dict().items()}
+    g_shapes = {k: tuple(v.shape) for k, v in goldberg.state_dict().items()}
+    assert b_shapes.keys() == g_shapes.keys()
+    differ = {k for k in b_shapes if b_shapes[k] != g_shapes[k]}
+    assert differ and all(b_shapes[k][0] == 3 and g_shapes[k][0] == 6 for k in differ), differ
+    res = goldberg.predict(x)
+    assert res["shape"].shape == (4, 3)
+    assert np.all((res["shape"] >= 0) & (res["shape"] < 2 * np.pi))
+    assert "a12n" not in res and (res["trajectory"] is None) == (arch in ("mlp-direct", "pointnet-only"))
+
+
+def test_unknown_mechanism_is_a_clear_error():
+    with pytest.raises(ValueError, match="mechanism must be one of"):
+        get_config("oconnet-compact", mechanism="sarrus")
+
+
+def test_decode_shape_is_bennett_decode_and_atan2_per_angle():
+    from ocon_net.model import decode_shape, head_layout
+
+    g = torch.Generator().manual_seed(3)
+    logits = torch.randn(50, 3, generator=g, dtype=torch.float64)
+    cfg = get_config("oconnet-compact")
+    a12, alpha12 = decode(logits, cfg.a_max)
+    torch.testing.assert_close(decode_shape(logits, head_layout(cfg)), torch.stack([a12, alpha12], -1), rtol=0, atol=0)
+    six = torch.randn(50, 6, generator=g, dtype=torch.float64)
+    shape = decode_shape(six, head_layout(get_config("oconnet-compact", mechanism="goldberg5r")))
+    for i in range(3):  # each angle from its own (sin, cos) pair, in entry order
+        want = torch.remainder(torch.atan2(six[:, 2 * i], six[:, 2 * i + 1]), 2 * math.pi)
+        torch.testing.assert_close(shape[:, i], want, rtol=0, atol=0)
+
+
+def _paper_lp(logits, a12, alpha12, lambda_sc=1.0):
+    """The paper's L_p written out (Sec. IV-B), the oracle of the per-entry sum."""
+    a_hat = torch.sigmoid(logits[:, 0]) * 2.0
+    alpha_hat = torch.atan2(logits[:, 1], logits[:, 2])
+    s = (logits[:, 1] - torch.sin(alpha12)) ** 2 + (logits[:, 2] - torch.cos(alpha12)) ** 2
+    return (
+        torch.mean((a_hat - a12) ** 2)
+        + 0.5 * torch.mean(torch.abs(torch.log(a_hat + 1e-8) - torch.log(a12)))
+        + angle_loss(alpha_hat, alpha12, periodic=True)
+        + lambda_sc * s.mean()
+    )
+
+
+def test_family_parameter_loss_is_the_paper_loss_per_entry():
+    from ocon_net.losses import shape_parameter_loss
+
+    g = torch.Generator().manual_seed(4)
+    logits = torch.randn(32, 3, generator=g, dtype=torch.float64)
+    a12 = torch.rand(32, generator=g, dtype=torch.float64) + 0.01
+    alpha12 = torch.rand(32, generator=g, dtype=torch.float64) * 2 * math.pi
+    cfg = get_config("oconnet-compact")
+    got = shape_parameter_loss(logits, torch.stack([a12, alpha12], -1), cfg)
+    # float64 throughout; the two differ only in the order of the same few operations: round-off, 1e-12
+    torch.testing.assert_close(got, _paper_lp(logits, a12, alpha12), rtol=1e-12, atol=1e-12)
+    # Goldberg: the sum over its three angles of alpha12's terms (the length terms are absent)
+    six = torch.randn(32, 6, generator=g, dtype=torch.float64)
+    shape = torch.rand(32, 3, generator=g, dtype=torch.float64) * 2 * math.pi
+    want = 0.0
+    for i in range(3):
+        m_sin, m_cos, t = six[:, 2 * i], six[:, 2 * i + 1], shape[:, i]
+        want = want + angle_loss(torch.atan2(m_sin, m_cos), t, periodic=True)
+        want = want + ((m_sin - torch.sin(t)) ** 2 + (m_cos - torch.cos(t)) ** 2).mean()
+    got = shape_parameter_loss(six, shape, get_config("oconnet-compact", mechanism="goldberg5r"))
+    torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-12)
+
+
+def test_goldberg_batch_overfits():
+    from ocon_net import family
+    from ocon_net.model import standardization_stats
+    from ocon_net.train import to_tensors
+
+    ds = family.protocol_dataset("goldberg5r", 120, seed=5)
+    model = tiny(mechanism="goldberg5r")
+    model.set_standardization(standardization_stats(ds.split("train"), "goldberg5r"))
+    crit = OConNetLoss(model.cfg)
+    b = {k: v[:16] for k, v in to_tensors(ds.split("train"), "cpu", "goldberg5r").items()}
+    opt = torch.optim.Adam(list(model.parameters()) + list(crit.parameters()), lr=3e-3)
+
+    def err():
+        return family.entry_errors(model.predict(b["x"])["shape"], b["shape"].numpy(), "goldberg5r").mean()
+
+    before = err()
+    model.train()
+    for _ in range(300):
+        loss, _ = crit(model(b["x"]), b)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    after = err()
+    assert after < 0.05 * before, (before, after)

@@ -342,3 +342,71 @@ def test_shipped_checkpoints_accept_the_default_dataset_of_this_cpu():
         assert note is None or "regenerated on another CPU" in note
     with pytest.raises(ValueError, match="another dataset"):
         C.check_data(load_pretrained().data_record, D.generate(grid_size=30))
+
+
+# --- another family (issue 20 item 5): the same train.py, the family's data, metrics and head --------------
+
+
+@pytest.fixture(scope="module")
+def gds():
+    from ocon_net import family
+
+    return family.protocol_dataset("goldberg5r", 300, seed=2)  # about 240 / 30 / 30, from the protocol
+
+
+def test_family_metrics_of_the_truth_and_of_a_wrapped_truth(gds):
+    from ocon_net import family
+
+    test = gds.split("test")
+    exact = {"shape": test.shape, "trajectory": test.trajectory, "velocity": test.velocity}
+    got = family.summary(exact, test, "goldberg5r")
+    assert got["param_mae"] == 0.0 and got["traj_mae"] == 0.0 and got["feasible_fraction"] == 1.0
+    # the stand-in's curves are the protocol's own positions: Kin-Traj-MAE and fit are round-off of O(1)
+    # normalized coordinates (a 5-link D-H product, ~1e-15; 1e-12 leaves 1000x)
+    assert got["kin_traj_mae"] < 1e-12 and got["waypoint_fit_median"] < 1e-12
+    # angles are periodic: the truth moved by whole turns is the truth; a quarter turn on beta is 90 degrees
+    turned = family.summary({"shape": test.shape + 2 * np.pi * np.array([1, -2, 3])}, test, "goldberg5r")
+    assert turned["param_mae"] < 1e-12
+    off = family.summary({"shape": np.mod(test.shape + [np.pi / 2, 0, 0], 2 * np.pi)}, test, "goldberg5r")
+    # wrapping a difference of values in [0, 2 pi) costs a few ulps of 2 pi: 1e-9 degrees is far above it
+    assert abs(off["beta_mae_deg"] - 90.0) < 1e-9 and off["alpha_mae"] < 1e-12
+    assert abs(off["param_mae"] - np.pi / 6) < 1e-12  # the mean of the three entries' MAE
+
+
+def test_tiny_goldberg_training_run_end_to_end(gds, tmp_path):
+    cfg = run_cfg(tmp_path, mechanism="goldberg5r", lr=3e-3, epochs=3)
+    res = train(cfg, gds)
+    assert res["epochs_done"] == 3
+    log = read_log(tmp_path)
+    assert {"beta_mae_deg", "alpha_mae_deg", "gamma_mae_deg", "kin_traj_mae", "waypoint_fit_median"} <= set(
+        log[-1]["val"]
+    )
+    model, ckpt = C.load_model(tmp_path / "best.pt")
+    assert model.cfg.mechanism == "goldberg5r" and ckpt["data_identity"]["mechanism"] == "goldberg5r"
+    assert ckpt["standardization"]["length_medians"] == []  # three angles, no length
+    pred = model.predict(gds.split("test").features)
+    assert pred["shape"].shape == (len(gds.split("test")), 3)
+    # the card's path: export, then load by name strictly with its sha256 check
+    export(tmp_path / "best.pt", "tiny-goldberg", directory=tmp_path)
+    shipped = load_pretrained("tiny-goldberg", directory=tmp_path)
+    np.testing.assert_array_equal(shipped.predict(gds.features[:5])["shape"], model.predict(gds.features[:5])["shape"])
+    # resuming on other data of the family is refused; the same data resumes to the end
+    from ocon_net import family
+
+    other = family.protocol_dataset("goldberg5r", 300, seed=3)
+    with pytest.raises(ValueError, match="other goldberg5r data"):
+        train(run_cfg(tmp_path, mechanism="goldberg5r", lr=3e-3, epochs=4, resume=True), other)
+    assert train(run_cfg(tmp_path, mechanism="goldberg5r", lr=3e-3, epochs=4, resume=True), gds)["epochs_done"] == 4
+
+
+def test_family_option_contradicting_overrides_is_refused(gds, tmp_path):
+    with pytest.raises(ValueError, match="contradicts"):
+        train(run_cfg(tmp_path, mechanism="goldberg5r", overrides='{"mechanism": "bennett"}'), gds)
+
+
+def test_shipped_bennett_configs_predate_the_mechanism_field_and_load_strict():
+    for name in ("oconnet-compact", "oconnet-paper", "mlp-reference"):
+        model = load_pretrained(name)
+        assert "mechanism" not in model.card["model_config"]  # written before the field: the default applies
+        assert model.cfg.mechanism == "bennett"
+        assert model(torch.zeros(2, 3, 7))["logits"].shape == (2, 3)
