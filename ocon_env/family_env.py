@@ -10,12 +10,14 @@ no env code. The Bennett ids keep their own classes (``ocon_env.env``, ``ocon_en
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
 from . import dataset as D
+from . import family_data as FD
 from . import family_path as FP
 from . import features as F
 from . import path as P
@@ -38,7 +40,6 @@ _TWO_PI = 2.0 * math.pi
 _OPTION_KEYS = ("shape", "index", "waypoints", "phase", "x0")
 _PHASES = ("fixed", "random", "free")
 _REWARDS = ("neg_fit", "neg_log10")
-_N_STAND_IN = 4000  # shapes of the stand-in target set (until the family dataset is wired in)
 
 
 class FamilyEnv(gym.Env):
@@ -136,7 +137,11 @@ class FamilyEnv(gym.Env):
     ```
 
     * ``mechanism``: a registered family name (default "goldberg5r") or a :class:`Mechanism`.
-    * ``split``: "train" (default), "val", "test" or "ood".
+    * ``dataset``: a :class:`ocon_env.family_data.FamilyDataset` of that family, a path to one, or None
+      (``family_data.default(mechanism)``, loaded once per process). It gives c99 and the target shapes
+      (their features are recomputed exactly, not the stored low-passed ones). For subprocess vector envs
+      pass a path or None.
+    * ``split``: "train" (default), "val" or "test" (Goldberg's default data have no "ood" rows).
     * ``n_waypoints`` (N >= 2, default 3), ``phase``, ``noise_std``, ``use_velocity`` (default False) and
       ``velocity_weight`` (0.1), ``horizon`` (1), ``reward``, ``tol`` (1e-3), ``render_mode``: as Bennett-v0.
 
@@ -150,6 +155,7 @@ class FamilyEnv(gym.Env):
     def __init__(
         self,
         mechanism="goldberg5r",
+        dataset=None,
         split: str = "train",
         n_waypoints: int = F.N_IN,
         phase: str = "fixed",
@@ -178,7 +184,7 @@ class FamilyEnv(gym.Env):
         self.render_mode = render_mode
         self.split = split
 
-        self._targets = family_targets(self.mechanism, split, self.n_waypoints)
+        self._targets = family_targets(self.mechanism, dataset, split, self.n_waypoints)
         self.c99 = self._targets.c99
         self.protocol = Protocol(self.mechanism, self.c99)
         self.codec = ShapeCodec(self.mechanism)
@@ -819,35 +825,49 @@ class FamilyTargets:
             arr.setflags(write=False)
 
 
+_DATASETS: dict = {}
 _TARGETS: dict = {}
 
 
-def family_targets(mechanism, split: str, n_waypoints: int) -> FamilyTargets:
-    """The shared targets of ``split`` for ``mechanism`` (cached per family, split and N)."""
+def family_targets(mechanism, dataset, split: str, n_waypoints: int) -> FamilyTargets:
+    """The shared targets of ``split`` of a family dataset (None: ``family_data.default(mechanism)``, a path,
+    or a :class:`ocon_env.family_data.FamilyDataset`), cached per dataset, split and N.
+
+    Raises:
+        ValueError: no file at the path, a dataset of another family, an unknown or empty split, or a
+            ``dataset`` of another type.
+    """
     m = get(mechanism)
     if split not in D.SPLITS:
         raise ValueError(f"split must be one of {D.SPLITS}, got {split!r}")
-    key = (m.name, split, n_waypoints)
-    if key not in _TARGETS:
-        shapes, c99 = _split_shapes(m, split)
+    if dataset is None:
+        key = ("default", m.name)
+        if key not in _DATASETS:
+            _DATASETS[key] = FD.default(m.name)
+    elif isinstance(dataset, (str, Path)):
+        path = Path(dataset).expanduser().resolve()
+        if not path.is_file():
+            raise ValueError(f"dataset: no dataset file at {path}")
+        key = ("path", str(path), path.stat().st_mtime_ns)
+        if key not in _DATASETS:
+            _DATASETS[key] = FD.load(path)
+    elif isinstance(dataset, FD.FamilyDataset):
+        key = ("object", id(dataset))
+        _DATASETS[key] = dataset  # keeps a reference, so the id is not reused
+    else:
+        raise ValueError(
+            f"dataset must be None, a path or an ocon_env.family_data.FamilyDataset, got {type(dataset).__name__}"
+        )
+    ds = _DATASETS[key]
+    if ds.mechanism != m.name:
+        raise ValueError(f"dataset is of family {ds.mechanism!r}, not {m.name!r}")
+    tkey = (key, split, n_waypoints)
+    if tkey not in _TARGETS:
+        shapes = ds.shape[ds.split_code == D.SPLITS.index(split)]
         if len(shapes) == 0:
-            raise ValueError(f"split {split!r} of the {m.name} targets is empty")
-        _TARGETS[key] = FamilyTargets(m, shapes, c99, n_waypoints)
-    return _TARGETS[key]
-
-
-def _split_shapes(m, split: str) -> tuple[np.ndarray, float]:
-    """(shapes (M, k), c99) of one split: a stand-in until the family dataset (ocon_env.family_data) lands.
-
-    ``_N_STAND_IN`` shapes of the family's sampler (seed 0), split 70 / 10 / 10 / 10 by a seeded
-    permutation; c99 the 99th percentile of tracked-point norms over the train shapes' 64 frames.
-    """
-    x = m.sample(0, _N_STAND_IN)
-    code = np.random.default_rng(1).permutation(np.repeat(np.arange(4), [7, 1, 1, 1]).repeat(_N_STAND_IN // 10))
-    train = x[code == 0]
-    theta = 2.0 * np.pi * np.arange(F.N_TRAJ) / F.N_TRAJ
-    norms = np.linalg.norm(Protocol(m).positions(train, theta), axis=-1)
-    return x[code == D.SPLITS.index(split)], float(np.percentile(norms, 99))
+            raise ValueError(f"split {split!r} of this {m.name} dataset is empty")
+        _TARGETS[tkey] = FamilyTargets(m, shapes, ds.c99, n_waypoints)
+    return _TARGETS[tkey]
 
 
 def observation_layout(

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import ocon_env  # noqa: F401  (registers the ids)
+from ocon_env import family_data as FD
 from ocon_env import family_path as FP
 from ocon_env import path as P
 from ocon_env.family_codec import PlacedCodec, ShapeCodec
@@ -38,6 +39,20 @@ PATH_VARIANTS = [
     {"timing": "ordered", "noise_std": 0.01},
     {"arc": True, "reward": "neg_log10", "n_waypoints": 5},
 ]
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory) -> str:
+    """A small Goldberg dataset file (grid 9 per axis: 385 shapes in ~0.3 s), loadable by path."""
+    path = tmp_path_factory.mktemp("data") / "goldberg-tiny.npz"
+    FD.generate(grid_size=9).save(path)
+    return str(path)
+
+
+def make(env_id: str, tiny: str, **kw):
+    """The unwrapped env of ``gym.make(env_id)``, Goldberg-v0 on the tiny dataset."""
+    extra = {"dataset": tiny} if env_id == "Goldberg-v0" else {}
+    return gym.make(env_id, **extra, **kw).unwrapped
 
 
 def _ids(kw):
@@ -77,11 +92,12 @@ def assert_same(a, b):
 # -- registration, checkers, determinism ----------------------------------------------------------
 
 
-def test_registered_under_both_ids():
-    for env_id, cls in (("Goldberg-v0", FamilyEnv), ("GoldbergPath-v0", FamilyPathEnv)):
-        assert isinstance(gym.make(env_id).unwrapped, cls)
-        assert isinstance(gym.make(f"ocon_env:{env_id}").unwrapped, cls)
-    assert gym.make("Goldberg-v0").action_space.shape == (6,)  # three angles, a (sin, cos) pair each
+def test_registered_under_both_ids(tiny):
+    assert isinstance(gym.make("Goldberg-v0", dataset=tiny).unwrapped, FamilyEnv)
+    assert isinstance(gym.make("ocon_env:Goldberg-v0", dataset=tiny).unwrapped, FamilyEnv)
+    assert isinstance(gym.make("GoldbergPath-v0").unwrapped, FamilyPathEnv)
+    assert isinstance(gym.make("ocon_env:GoldbergPath-v0").unwrapped, FamilyPathEnv)
+    assert make("Goldberg-v0", tiny).action_space.shape == (6,)  # three angles, a (sin, cos) pair each
     assert gym.make("GoldbergPath-v0").action_space.shape == (19,)  # 6 + q 3 + scale 1 + rotation 6 + t 3
 
 
@@ -89,14 +105,14 @@ def test_registered_under_both_ids():
     "env_id, kw", [("Goldberg-v0", kw) for kw in VARIANTS] + [("GoldbergPath-v0", kw) for kw in PATH_VARIANTS],
     ids=lambda v: v if isinstance(v, str) else _ids(v),
 )  # fmt: skip
-def test_both_env_checkers_pass_without_warnings(env_id, kw):
+def test_both_env_checkers_pass_without_warnings(tiny, env_id, kw):
     from gymnasium.utils.env_checker import check_env
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        check_env(gym.make(env_id, **kw).unwrapped)
-        sb3_check_env(gym.make(env_id, **kw).unwrapped, warn=True)
+        check_env(make(env_id, tiny, **kw))
+        sb3_check_env(make(env_id, tiny, **kw), warn=True)
 
 
 @pytest.mark.parametrize(
@@ -104,7 +120,8 @@ def test_both_env_checkers_pass_without_warnings(env_id, kw):
     [(FamilyEnv, {}), (FamilyEnv, {"phase": "random", "noise_std": 0.01, "horizon": 3}),
      (FamilyPathEnv, {}), (FamilyPathEnv, {"timing": "timed", "horizon": 2, "noise_std": 0.01})],
 )  # fmt: skip
-def test_two_envs_one_seed_identical_rollouts(cls, kw):
+def test_two_envs_one_seed_identical_rollouts(tiny, cls, kw):
+    kw = {**kw, "dataset": tiny} if cls is FamilyEnv else kw
     a, b = rollout(cls(**kw), seed=11), rollout(cls(**kw), seed=11)
     assert_same(a, b)
     assert not np.array_equal(a[0][0], rollout(cls(**kw), seed=12)[0][0])
@@ -123,8 +140,8 @@ TRUTH_TOL = 1e-12
 
 @pytest.mark.parametrize("kw", [{}, {"phase": "random"}, {"phase": "free"}, {"phase": "free", "use_velocity": True},
                                 {"use_velocity": True, "horizon": 3}], ids=_ids)  # fmt: skip
-def test_true_shape_scores_zero(kw):
-    env = FamilyEnv(split="test", **kw)
+def test_true_shape_scores_zero(tiny, kw):
+    env = FamilyEnv(dataset=tiny, split="test", **kw)
     for seed in range(6):
         _, info = env.reset(seed=seed)
         _, reward, terminated, _, info = env.step(env.codec.encode(info["true_shape"], dtype=np.float64))
@@ -151,15 +168,15 @@ def test_true_design_scores_zero(kw):
             assert np.abs(w - world_wp).max() < 1e-9 * env._canon.rho * 10
 
 
-def test_observation_is_the_exact_protocol_features():
-    env = FamilyEnv(split="val", n_waypoints=4)
+def test_observation_is_the_exact_protocol_features(tiny):
+    env = FamilyEnv(dataset=tiny, split="val", n_waypoints=4)
     obs, info = env.reset(seed=3)
     want = env.protocol.features(info["true_shape"], 4).ravel()
     assert np.allclose(obs, want.astype(np.float32), rtol=0, atol=1e-6)  # float32 observation, |obs| < 2
 
 
-def test_infeasible_proposal_gets_the_finite_penalty():
-    env = FamilyEnv()
+def test_infeasible_proposal_gets_the_finite_penalty(tiny):
+    env = FamilyEnv(dataset=tiny)
     env.reset(seed=0)
     beta0 = env.codec.encode(np.array([0.0, 1.0, 1.0]), dtype=np.float64)  # sin beta = 0: parallel axes
     _, reward, _, _, info = env.step(beta0)
@@ -204,8 +221,8 @@ def _actions(rng, size: int, n: int) -> list:
     "cls, kw", [(FamilyEnv, kw) for kw in VARIANTS[:5]] + [(FamilyPathEnv, kw) for kw in PATH_VARIANTS[:4]],
     ids=lambda v: v.__name__ if isinstance(v, type) else _ids(v),
 )  # fmt: skip
-def test_fuzz_random_and_extreme_actions_stay_finite(cls, kw):
-    env = cls(**kw)
+def test_fuzz_random_and_extreme_actions_stay_finite(tiny, cls, kw):
+    env = cls(**kw, dataset=tiny) if cls is FamilyEnv else cls(**kw)
     rng = np.random.default_rng(5)
     bad = 0
     obs, _ = env.reset(seed=0)
@@ -223,8 +240,8 @@ def test_fuzz_random_and_extreme_actions_stay_finite(cls, kw):
     [(np.full(6, np.nan), "action must be finite"), (np.full(6, 2.0), r"box \[-1, 1\]\^6"),
      (np.zeros(3), r"shape \(6,\)"), ("left", "numeric array")],
 )  # fmt: skip
-def test_bad_actions_raise_and_the_episode_goes_on(action, match):
-    env = FamilyEnv()
+def test_bad_actions_raise_and_the_episode_goes_on(tiny, action, match):
+    env = FamilyEnv(dataset=tiny)
     env.reset(seed=0)
     with pytest.raises(ValueError, match=match):
         env.step(action)
@@ -239,8 +256,8 @@ def test_bad_actions_raise_and_the_episode_goes_on(action, match):
      ({"waypoints": np.full((3, 7), 50.0)}, "beyond the observation bound"), ({"x0": [1.0, 0.5, 0.4]}, "refinement"),
      ({"waypoints": np.zeros((2, 3))}, r"shape \(3, 7\) or \(3, 3\)")],
 )  # fmt: skip
-def test_malformed_options_raise_and_the_env_stays_usable(options, match):
-    env = FamilyEnv()
+def test_malformed_options_raise_and_the_env_stays_usable(tiny, options, match):
+    env = FamilyEnv(dataset=tiny)
     with pytest.raises(ValueError, match=match):
         env.reset(seed=0, options=options)
     with pytest.raises(RuntimeError, match="reset"):
@@ -249,11 +266,16 @@ def test_malformed_options_raise_and_the_env_stays_usable(options, match):
     assert env.step(np.zeros(6))[4]["feasible"] in (True, False)
 
 
-def test_bad_constructor_arguments():
+def test_bad_constructor_arguments(tiny, tmp_path):
     for kw, match in [({"mechanism": "nope"}, "unknown mechanism"), ({"phase": "x"}, "phase"), ({"n_waypoints": 1}, ">= 2"),
-                      ({"split": "x"}, "split"), ({"horizon": 0}, "horizon"), ({"reward": "x"}, "reward")]:  # fmt: skip
+                      ({"split": "x"}, "split"), ({"horizon": 0}, "horizon"), ({"reward": "x"}, "reward"),
+                      ({"split": "ood"}, "empty"), ({"mechanism": "bennett"}, "of family 'goldberg5r'")]:  # fmt: skip
         with pytest.raises(ValueError, match=match):
-            FamilyEnv(**kw)
+            FamilyEnv(dataset=tiny, **kw)
+    with pytest.raises(ValueError, match="no dataset file"):
+        FamilyEnv(dataset=tmp_path / "none.npz")
+    with pytest.raises(ValueError, match="FamilyDataset"):
+        FamilyEnv(dataset=3)
     for kw, match in [
         ({"timing": "x"}, "timing"),
         ({"frame": "x"}, "frame"),
