@@ -31,6 +31,12 @@ path searches on 20 problems with their own limits, the million-entry atlas (bui
 minutes, then cached); it takes hours on 2 cores.
 
 Rerunning with the same --out resumes: finished shards whose configuration hash matches are reused.
+
+--mechanisms (default bennett: everything above) picks the families: goldberg5r runs the Goldberg 5R's
+paper task (agents.synthesize(..., mechanism="goldberg5r"): every method that serves it on the test split
+of its default dataset, exact features; --quick: vectorized methods on 300 problems and 20 single calls,
+de and cma on 8, about a minute) into <out>/goldberg5r/ and a section of table.md; bennett,goldberg5r runs
+both.
 """
 
 _EPILOG = """\
@@ -39,6 +45,7 @@ examples:
   ocon bench --protocol paper --methods analytic atlas atlas+lm de --out /tmp/b
   ocon bench --protocols path,path-noisy --methods multistart_lm de --out /tmp/p
   ocon bench --full --workers 2 --out runs/bench-full
+  ocon bench --mechanisms goldberg5r --out /tmp/g   # the Goldberg 5R's paper task only
 """
 
 
@@ -95,6 +102,14 @@ def register(sub) -> None:
         help="registry methods to run (default: all; `ocon bench --list-methods` lists them); references stay unless --no-references",
     )
     p.add_argument(
+        "--mechanisms",
+        type=_protocol_list,
+        default=["bennett"],
+        metavar="NAMES",
+        help="families to bench (comma separated; default: bennett, the paper's task and path synthesis; "
+        "goldberg5r: the Goldberg 5R's paper task; bennett,goldberg5r: both)",
+    )
+    p.add_argument(
         "--list-methods", action="store_true", help="print the registry's methods and their families, then exit"
     )
     add_dataclass(p, BenchConfig, skip=("mode", "protocols", "n_waypoints", "noise_levels", "methods", "progress"))
@@ -128,7 +143,17 @@ def _bench(ns: argparse.Namespace) -> int:
             print(f"  {m:16s} {methods.family(m, 'path'):14s} {methods.tier(m, 'path')}{note}")
         for m, label in methods.PATH_REFERENCES.items():
             print(f"  {m:16s} {'reference':14s} {label}")
+        for mech in (m for m in ns.mechanisms if m != "bennett"):
+            print(f"{mech}'s paper task (agents.methods(mechanism={mech!r})):")
+            for m in methods.family_rows(mech)[0]:
+                print(f"  {m:16s} {methods.family(m):14s} {methods.tier(m)}")
         return 0
+    from ocon_env import mechanisms as families
+
+    try:
+        mechs = tuple(dict.fromkeys(families.get(m).name for m in ns.mechanisms))
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
     protocols = DEFAULT_PROTOCOLS if ns.protocols is None else tuple(p for group in ns.protocols for p in group)
     unknown = sorted(set(protocols) - set(PROTOCOLS))
     if unknown:
@@ -145,7 +170,17 @@ def _bench(ns: argparse.Namespace) -> int:
     except (TypeError, ValueError) as exc:
         raise CLIError(str(exc)) from None
     out = ns.out if ns.out is not None else Path("runs") / f"bench-{config.mode}"
-    result = synthesis.run(config, out, argv=sys.argv[2:] if len(sys.argv) > 2 and sys.argv[1] == "bench" else None)
+    argv = sys.argv[2:] if len(sys.argv) > 2 and sys.argv[1] == "bench" else None
+    done = synthesis.run_mechanisms(config, out, mechs, argv=argv)
+    for mech in (m for m in mechs if m != "bennett"):
+        from .report_family import family_section
+
+        print(family_section(done[mech]["summary"]).rstrip())
+        print()
+    if "bennett" not in done:
+        print(f"wrote {sum(len(d['files']) for d in done.values()) + 1} files to {out} (table: {out / 'table.md'})")
+        return 0
+    result = done["bennett"]
     text = (out / "table.md").read_text()
     head = text.split("\n## ", 2)
     print(("\n## ".join(head[:2]) if len(head) > 1 else text).rstrip())  # the header and the targets

@@ -233,3 +233,20 @@ def mlp_reference_shipped() -> bool:
 def shipped_variants() -> list[str]:
     """The :data:`VARIANTS` whose policy file is shipped."""
     return [v for v, (_, _, f) in VARIANTS.items() if (_root() / f).is_file()]
+
+
+FAMILY_SLOW_QUICK = 8
+"""--quick: problems per global search (de, cma) of another family's paper task (about 0.7 s / 2 s each on
+Goldberg); --full runs 200."""
+
+
+def family_rows(mechanism: str) -> tuple[list[str], str | None]:
+    """The bench's rows of family ``mechanism``'s paper task: the registry's methods that serve it
+    (``agents.methods(mechanism=...)``) but the local ones, which need a start, in display order; or
+    ([], why) when ``agents`` cannot be imported."""
+    try:
+        from agents.registry import methods as registry_names
+    except Exception as exc:  # noqa: BLE001 - any import failure becomes a message in the table
+        return [], f"agents could not be imported: {type(exc).__name__}: {exc}"
+    names = [n for n in registry_names(mechanism=mechanism) if not needs_start(n)]
+    return sorted(names, key=display_key), None

@@ -8,15 +8,21 @@ the same runner, shards, executors and report; what differs per task lives in it
 jobs and their one-way flow, and :mod:`benchmarks.report` for the files.
 
 This module is the front door: :func:`run` runs the bench and writes its folder; the names the CLI and
-the tests use are re-exported here.
+the tests use are re-exported here. Another family's paper task (``ocon bench --mechanisms goldberg5r``)
+runs through :func:`run_family`: the family's test problems, every registry method that serves it, and
+the section of :mod:`benchmarks.report_family`.
 """
 
 from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
-from . import report
+import numpy as np
+
+from . import methods as bench_methods
+from . import report, report_family
 from .suite.bennett import cases as bennett_cases
 from .suite.bennett import make_problems
 from .suite.config import BENNETT_PROTOCOLS, PATH_PROTOCOLS, PROTOCOLS, BenchConfig, Case
@@ -37,6 +43,8 @@ __all__ = [
     "make_path_problems",
     "make_problems",
     "run",
+    "run_family",
+    "run_mechanisms",
 ]
 
 
@@ -53,3 +61,119 @@ def run(config: BenchConfig, out, *, argv: list[str] | None = None) -> RunResult
     result.config["wall_s_with_report"] = time.perf_counter() - t0
     (result.out / "config.json").write_text(json.dumps(result.config, indent=2, default=json_default))
     return result
+
+
+def run_mechanisms(config: BenchConfig, out, mechanisms=("bennett",), *, argv: list[str] | None = None) -> dict:
+    """The bench for each family of ``mechanisms``: "bennett" runs :func:`run` (the paper's task and path
+    synthesis, unchanged); another family runs :func:`run_family`, whose section goes into table.md after
+    Bennett's (or alone). Returns {mechanism: what each wrote}."""
+    out = Path(out)
+    done: dict = {}
+    if "bennett" in mechanisms:
+        done["bennett"] = run(config, out, argv=argv)
+    for mech in (m for m in mechanisms if m != "bennett"):
+        t0 = time.perf_counter()
+        summary = run_family(mech, mode=config.mode, seed=config.seed, only=config.methods, progress=config.progress)
+        summary["wall_s"] = time.perf_counter() - t0
+        files = report_family.write_family(summary, out)
+        table = out / "table.md"
+        head = table.read_text() + "\n" if "bennett" in done and table.is_file() else "# ocon bench\n\n"
+        table.write_text(head + report_family.family_section(summary))
+        done[mech] = dict(files=files, summary={k: v for k, v in summary.items() if k != "rows"})
+        cfg = out / "config.json"
+        meta = json.loads(cfg.read_text()) if cfg.is_file() else {"argv": argv}
+        meta.setdefault("mechanisms", {})[mech] = {k: v for k, v in summary.items() if k not in ("rows", "methods")}
+        cfg.write_text(json.dumps(meta, indent=2, default=json_default))
+    return done
+
+
+def run_family(
+    mechanism: str, *, mode: str = "quick", seed: int = 0, only=None, progress: bool = True,
+    fast_problems: int | None = None, slow_problems: int | None = None, single_timing: int = 20,
+) -> dict:  # fmt: skip
+    """Another family's paper task: the test split of its default dataset (``ocon_env.family_data``), exact
+    features recomputed from each test shape by the shared protocol (the dataset's own are low-passed),
+    every registry method that serves the family on the same problems.
+
+    Vectorized methods run once on ``fast_problems`` problems (batched time / problem) and one call each on
+    ``single_timing`` of them (median time per call); the others one call per problem on ``slow_problems``
+    (global searches) problems, whose median is their time per call. Defaults: quick 300 / 8, full the whole
+    split / 200. Returns the summary (per-method aggregates, ``rows`` per problem).
+    """
+    import agents
+    from ocon_env import family_data
+    from ocon_env.protocol import Protocol
+
+    ds = family_data.default(mechanism).split("test")
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(len(ds))
+    full = mode == "full"
+    n_fast = len(ds) if (fast_problems is None and full) else min(fast_problems or 300, len(ds))
+    n_slow = min(slow_problems or (200 if full else bench_methods.FAMILY_SLOW_QUICK), len(ds))
+    shapes = ds.shape[order[:n_fast]]
+    feats = Protocol(mechanism, ds.c99).features(shapes)
+    names, why = bench_methods.family_rows(mechanism)
+    if only is not None:
+        names = [n for n in names if n in set(only)]
+    rows, agg = [], {}
+    kw = dict(mechanism=mechanism, c99=ds.c99)
+    try:
+        from tqdm.auto import tqdm
+    except ImportError:  # pragma: no cover - tqdm is a dependency
+        tqdm = None
+    bar = tqdm(names, desc=f"bench {mechanism}", disable=not progress) if tqdm else names
+    for name in bar:
+        m = agents.get_method(name, mechanism=mechanism)
+        fam = bench_methods.family(name)
+        try:
+            agents.synthesize(feats[:1], name, rng=seed, **kw)  # burn-in (imports, caches), not timed
+        except (agents.MethodUnavailable, ValueError) as exc:
+            agg[name] = dict(family=fam, error=str(exc))
+            continue
+        if m.vectorized:
+            res = agents.synthesize(feats, name, rng=seed, **kw)
+            rows += _rows(mechanism, name, fam, "batched", res, res.wall_time / n_fast)
+            solved, fits, nfev = res.success, res.fit, res.nfev
+            n_sol = res.extras.get("n_solutions")
+            timed = [agents.synthesize(feats[i], name, rng=seed + i, **kw) for i in range(min(single_timing, n_fast))]
+            for i, r in enumerate(timed):
+                rows += _rows(mechanism, name, fam, "single", r, r.wall_time, problem=i)
+            single = float(np.median([r.wall_time for r in timed])) * 1e3
+            batched, count = res.wall_time / n_fast * 1e3, n_fast
+        else:
+            timed = [agents.synthesize(feats[i], name, rng=seed + i, **kw) for i in range(n_slow)]
+            for i, r in enumerate(timed):
+                rows += _rows(mechanism, name, fam, "single", r, r.wall_time, problem=i)
+            solved = np.array([r.success for r in timed])
+            fits, nfev = np.array([r.fit for r in timed]), np.array([r.nfev for r in timed])
+            single, batched, count, n_sol = float(np.median([r.wall_time for r in timed])) * 1e3, None, n_slow, None
+        agg[name] = dict(
+            family=fam, problems=int(count), solved=float(np.mean(solved)), median_fit=float(np.median(fits)),
+            median_nfev=float(np.median(nfev)), single_ms=single, batched_ms=batched,
+            note="nfev: LM evaluations (residual + central-difference Jacobian)" if "lm" in name else "",
+        )  # fmt: skip
+        if n_sol is not None:
+            agg[name]["solutions"] = {str(k): int(v) for k, v in enumerate(np.bincount(n_sol)) if v}
+    note = (
+        f"{n_fast} test problems of the `{mechanism}` dataset (c99 = {ds.c99:.4g}, {len(ds)} in its test split; "
+        f"seed {seed}) for the vectorized methods, {n_slow} for the others (one call each), paper's "
+        "3 waypoints, fixed phase."
+    )
+    return dict(
+        mechanism=mechanism, mode=mode, seed=seed, c99=ds.c99, data_config_hash=ds.config_hash,
+        problems_note=note, fast_problems=n_fast, slow_problems=n_slow, methods=agg, rows=rows, why=why,
+    )  # fmt: skip
+
+
+def _rows(mechanism, name, fam, timing, res, wall_s, problem=None) -> list[dict]:
+    """Per-problem rows of a (batched or single) result; wall_ms: the call's time (batched: / problems)."""
+    fit, ok, nfev = np.atleast_1d(res.fit), np.atleast_1d(res.success), np.atleast_1d(res.nfev)
+    msgs = res.message if isinstance(res.message, list) else [res.message]
+    n_sol = np.atleast_1d(res.extras.get("n_solutions", np.full(len(fit), -1)))
+    first = 0 if problem is None else problem
+    return [
+        dict(mechanism=mechanism, method=name, family=fam, timing=timing, problem=first + i, fit=float(fit[i]),
+             success=bool(ok[i]), nfev=int(nfev[i]), wall_ms=1e3 * wall_s, n_solutions=int(n_sol[i]) if n_sol[i] >= 0 else "",
+             message=msgs[i])
+        for i in range(len(fit))
+    ]  # fmt: skip
