@@ -8,36 +8,51 @@ jump reading, :func:`ocon_env.dataset.jump_ratio`) -> 64 frames -> split -> c99 
 stage 2 -> periodic velocities and 7-d features. The split rule, low-pass, jump test, archive format and
 hashes are Bennett's functions; only the grid, the gates' family parts and the stored arrays are new.
 
-Goldberg 5R (x = (beta, alpha, gamma), b = 1), measured on the default config (41^3 grid):
+Goldberg 5R (x = (beta, alpha, gamma), b = 1), measured on the default config (``ocon data generate
+--mechanism goldberg5r``, 2.7 s of generation on this 2-core machine, 236 MB peak RSS for the whole command):
 
-- Grid: 41 points per angle over [0, 2 pi) (periodic: the endpoint is the start), 68,921 candidates, the
-  nearest cube to the paper's 69,169.
-- Gate 1: ``mech.feasible`` (positive a, c; no two axes within 1e-3 of parallel; neither Bennett folded),
-  plus a, c in [0.1, 3] (the sampler's range, ``length_range``). Why: a = sin(alpha) / sin(beta) is
-  unbounded near sin(beta) = 0 (up to 1000 at the feasibility margin), so without the range c99 and every
-  normalized coordinate would be set by a few near-degenerate linkages; the range keeps the data, the
-  environments' sampler and the learned model on one domain.
-- Ambiguity. The tracked point (joint on axis 4) moves on a circle of radius b = 1 about ground axis 5:
-  p = (-(a + c) - cos th5, sin th5 cos S, -sin th5 sin S), S = alpha + gamma, th5 = -phi(t) with
-  tan(phi / 2) = -K_B tan(t / 2). The features see only (a + c, S mod 2 pi, K_B), so the inverse is
-  finite-to-one: with u = tan(beta / 2) and r = tan(gamma / 2) / u (fixed by K_B), a + c = A is the quartic
+- Grid: a, c > 0 needs sin(beta), sin(alpha), sin(gamma) of one sign, so the candidates are the midpoints
+  of 33^3 cells in each of the two cubes (0, pi)^3 and (pi, 2 pi)^3: 71,874, about the paper's 69,169 (a
+  41^3 grid over the whole [0, 2 pi)^3 box spends 79 % of its 68,921 candidates on the sign and keeps 6,086).
+  The cubes map onto each other by x + pi, the same linkages with axes 1, 3, 5 flipped
+  (``Goldberg5R.symmetries``): seen from a base frame turned by Rx(pi), so with other features; both are
+  kept, as Bennett's dataset keeps both alpha12 intervals.
+- Gate 1: ``mech.feasible`` (positive a, c; no two axes within 1e-3 of parallel; neither Bennett folded)
+  rejects 10,370, the grid's points on the planes beta = +-alpha, beta = +-gamma (mod 2 pi) and
+  alpha + gamma = pi; a, c in [0.1, 3] (``length_range``, the sampler's) rejects 16,756. Why the range:
+  a = sin(alpha) / sin(beta) is unbounded near sin(beta) = 0 (up to 1000 at the feasibility margin), so
+  without it c99 and every normalized coordinate would be set by a few near-degenerate linkages; with it
+  the data, the environments' sampler and a learned model share one domain.
+- Ambiguity (Gate 1, ``fundamental``): rejects 20,326. The tracked point (joint on axis 4) moves on a
+  circle of radius b = 1 about ground axis 5, p = (-(a + c) - cos th5, sin th5 cos S, -sin th5 sin S),
+  S = alpha + gamma, th5 = -phi(t), tan(phi / 2) = -K_B tan(t / 2): the features see only (a + c,
+  S mod 2 pi, K_B), and the inverse is finite-to-one. With u = tan(beta / 2) and r = tan(gamma / 2) / u
+  (fixed by K_B), a + c = A is the quartic
       -sin S r^2 u^4 + (2 r (1 - cos S) - 2 A r^2) u^3 + sin S (1 - r^2) u^2 + (2 r (1 - cos S) - 2 A) u
-      + sin S = 0
-  whose real roots are every shape with the same features (:func:`goldberg_twins`). Of 300 sampled shapes
-  (the sampler's domain), 66 have no twin, 136 one, 64 two, 34 three (features equal to < 1e-9; a brute-force
-  scan of the curve in beta gives the same counts). These are exact ambiguities, not a symmetry group (no
-  shift or sign flip maps the twins onto each other), so a model trained on all of them has no single target
-  and its Param-MAE is meaningless. The domain is therefore restricted to one fundamental region: a
-  candidate is kept only if no twin in the domain (feasible, a and c in range) has a smaller beta in
-  [0, 2 pi) (``fundamental=True``; counted as ``gate1_rejected_twin``). On that region the map from shape to
-  features is one-to-one; it is not continuous everywhere (where the smallest-beta twin leaves the domain or
-  two twins merge, the kept branch switches), which no choice of one branch per feature vector avoids.
-- Gate 2: the closed form closes every frame; the loop residual is checked on every shape at
-  ``loop_check_frames`` frames against ``loop_tol`` = 1e-12 (counted).
-- Gate 3: Bennett's reading (ratio of a step to the smallest step within +-5 frames <= 3), counted.
+      + sin S = 0,
+  whose real roots are every shape with the same positions at every input angle (:func:`goldberg_twins`).
+  Of 300 sampler draws, 66 have no twin in the sampler's domain, 136 one, 64 two, 34 three (features equal
+  to 5.6e-13 at worst; a brute-force scan of the level curve in beta gives the same counts). No sign flip,
+  swap of alpha and gamma or shift by multiples of pi relates a twin pair (0 of 4,492 pairs), so this is no
+  symmetry group: a model trained on all of them has no single target and its Param-MAE is meaningless.
+  The domain is therefore one fundamental region: a candidate is kept only if no twin inside the domain
+  (feasible, a and c in range) has a smaller beta in [0, 2 pi) (:func:`in_fundamental_region`; 54 % of
+  sampler draws lie in it). Measured by :func:`ambiguity` (nearest neighbour in feature space between
+  shapes more than 2.5 grid steps apart): without the restriction 2,692 of 44,748 samples have such a
+  neighbour closer than 1e-3 and the closest are exact twins (distance 0.0); with it, 52 of 24,422, the
+  closest at 2.7e-4. Those 52 sit at the region's seams, where the kept branch switches (two twins merge,
+  or a smaller-beta twin crosses the length range): the inverse of the features is one-to-one on the
+  region but not continuous across its seams, which no choice of one branch per feature vector avoids
+  (counting twins of any length instead leaves 40 of 20,232).
+- Gate 2: the closed form closes every frame; every shape's loop residual at ``loop_check_frames`` = 8
+  frames is checked against ``loop_tol`` = 1e-12: 0 rejected, worst 1.3e-14.
+- Gate 3: Bennett's reading (a step over 3 times the smallest step within +-5 frames): 0 rejected. The
+  low-pass moves a kept coordinate by at most 3.7e-4 (normalized).
+- Kept 24,422 (train 19,538, val 2,442, test 2,442); c99 = 5.457 (b = 1 units); 98.97 % of normalized
+  points inside the unit ball.
 
-Generation is chunked (``chunk`` shapes at a time: the 4 x 4 link frames of 69k x 360 frames would need
-about 60 GB at once) with a tqdm bar when ``progress=True``.
+Generation is chunked (``chunk`` shapes at a time: the generic link frames of the 24k x 360 frames would
+need 6.7 GB at once) with a tqdm bar when ``progress=True``.
 """
 
 from __future__ import annotations
@@ -71,7 +86,9 @@ __all__ = [
     "config_hash",
     "default",
     "generate",
+    "ambiguity",
     "goldberg_twins",
+    "in_fundamental_region",
     "load",
     "save",
 ]
@@ -131,7 +148,7 @@ class FamilyDataConfig(DictConfig):
     seed: int = 0
     """Seed of the split permutation."""
     chunk: int = 512
-    """Shapes traced at a time (memory: about chunk x n_frames x 800 bytes of link frames)."""
+    """Shapes traced at a time (memory: at most about chunk x n_frames x 1.5 kB, generic link frames)."""
 
     def __post_init__(self):
         m = mechanisms.get(self.mechanism)  # unknown names fail here, listing the valid ones
@@ -333,6 +350,45 @@ def _twin_mask(m, x: np.ndarray, config: FamilyDataConfig) -> np.ndarray:
     diff = np.abs(roots - x[:, None, :])
     other = np.minimum(diff, TWO_PI - diff).max(axis=-1) > _SAME_SHAPE
     return np.any(ok & other & (roots[..., 0] < x[:, None, 0]), axis=-1)
+
+
+def in_fundamental_region(x, mechanism="goldberg5r", length_range=(0.1, 3.0)) -> np.ndarray:
+    """Mask (...): shapes x (..., k) that the default dataset's Gate 1 keeps (feasible, in the family's
+    range, no twin of identical features with a smaller first angle). Use it to draw targets whose shape is
+    the unique answer (``mech.sample`` draws land in Goldberg's region 54 % of the time, measured)."""
+    m = mechanisms.get(mechanism)
+    x = m.check_shape(x)
+    config = FamilyDataConfig(mechanism=m.name, grid_size=2, length_range=tuple(length_range))
+    flat = x.reshape(-1, m.shape_space.size)
+    ok = m.feasible(flat)
+    ok[ok] = _in_domain(m, flat[ok], config)
+    ok[ok] = ~_twin_mask(m, flat[ok], config)
+    return ok.reshape(x.shape[:-1])
+
+
+def ambiguity(ds: FamilyDataset, far: float | None = None) -> dict:
+    """Nearest neighbours in feature space (waypoint positions and velocities) between stored shapes:
+    how many samples' nearest neighbour is another shape more than ``far`` radians away on some entry
+    (default 2.5 grid steps of the first axis: not a grid neighbour), and how close such pairs come. On
+    ambiguous data the closest far pair is an exact twin (feature distance ~1e-16)."""
+    from scipy.spatial import cKDTree
+
+    far = 2.5 * np.pi / ds.config.grid_size[0] if far is None else float(far)
+    f = ds.features[..., :6].reshape(len(ds), -1)
+    dist, idx = cKDTree(f).query(f, k=2)
+    dist, idx = dist[:, 1], idx[:, 1]
+    diff = np.abs(ds.shape - ds.shape[idx])
+    space = mechanisms.get(ds.mechanism).shape_space
+    diff = np.where(space.is_angle, np.minimum(diff, TWO_PI - diff), diff).max(axis=-1)
+    apart = diff > far
+    return {
+        "n": len(ds),
+        "median_nn_feature_distance": float(np.median(dist)),
+        "far_rad": far,
+        "nn_far_in_shape": int(apart.sum()),
+        "min_feature_distance_of_far_nn": float(dist[apart].min()) if apart.any() else float("inf"),
+        "far_nn_below_1e-3": int(np.sum(apart & (dist < 1e-3))),
+    }
 
 
 # -- the pipeline ------------------------------------------------------------------------------------

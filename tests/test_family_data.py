@@ -69,6 +69,12 @@ def test_fundamental_region(ds):
     full = FD.generate(grid_size=GRID, fundamental=False)
     assert len(full) == ds.meta["gates"]["kept"] + ds.meta["gates"]["gate1_rejected_twin"]
     assert FD._twin_mask(GOLDBERG, full.shape, full.config).sum() == ds.meta["gates"]["gate1_rejected_twin"]
+    assert FD.in_fundamental_region(ds.shape).all()
+    assert FD.in_fundamental_region(full.shape).sum() == len(ds)
+    # exact twins on the unrestricted grid (features equal to round-off, measured 1e-16), none left on the
+    # region: its closest far pair is 0.012 apart on this grid, 1e-6 is 1e10 x the twins' round-off
+    assert FD.ambiguity(full)["min_feature_distance_of_far_nn"] < 1e-12
+    assert FD.ambiguity(ds)["min_feature_distance_of_far_nn"] > 1e-6
 
 
 def _feature_bound(shape, c99, mech):
