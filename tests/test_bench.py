@@ -629,3 +629,29 @@ def test_quantile_counts_failures_as_infinite_not_nan():
         assert quantile([3.0, 1.0, 2.0], 0.9) == float(np.quantile([3.0, 1.0, 2.0], 0.9))  # all finite: numpy's
         assert quantile([1.0, inf], 0.0) == 1.0
     assert quantile([], 0.5) is None
+
+
+# --- another family's paper task (ocon bench --mechanisms) ---------------------------------------------
+
+
+def test_family_bench_writes_its_section_and_rows(tmp_path, capsys):
+    from ocon_cli.main import main
+
+    summary = B.run_family("goldberg5r", only=("analytic", "de"), fast_problems=5, slow_problems=1, single_timing=2,
+                           progress=False)  # fmt: skip
+    assert set(summary["methods"]) == {"analytic", "de"}
+    a = summary["methods"]["analytic"]
+    assert a["problems"] == 5 and a["solved"] == 1.0 and a["single_ms"] > 0 and a["batched_ms"] > 0
+    assert sum(a["solutions"].values()) == 5  # every problem's count of exact solutions
+    rows = [r for r in summary["rows"] if r["method"] == "analytic"]
+    assert {r["timing"] for r in rows} == {"batched", "single"} and len(rows) == 5 + 2
+    # the CLI: a Goldberg-only run writes table.md with the section, the family's files and config.json
+    out = tmp_path / "g"
+    argv = ["bench", "--mechanisms", "goldberg5r", "--methods", "analytic", "--no-progress", "--out", str(out)]
+    assert main(argv) == 0
+    assert "goldberg5r: the paper's task" in (out / "table.md").read_text()
+    assert {r["method"] for r in R.read_csv(out / "goldberg5r" / "results.csv.gz")} == {"analytic"}
+    assert json.loads((out / "config.json").read_text())["mechanisms"]["goldberg5r"]["fast_problems"] == 300
+    assert main(["bench", "--mechanisms", "bricard-9r", "--no-progress", "--out", str(out)]) == 2
+    assert "unknown mechanism" in capsys.readouterr().err
+    assert "cma" in M.family_rows("goldberg5r")[0] and "lm_batch" not in M.family_rows("goldberg5r")[0]
