@@ -111,5 +111,9 @@ def test_package_imports_are_lazy_and_complete():
     ],
 )
 def test_environments_register_in_either_import_order(code):
-    out = run_python(code + "; print(gym.make('Bennett-v0').spec.id, gym.make('BennettPath-v0').spec.id)")
-    assert out == "Bennett-v0 BennettPath-v0"
+    out = run_python(
+        code + "; from ocon_env import _ENVS; from gymnasium.envs.registration import registry;"
+        "print(gym.make('Bennett-v0').spec.id, gym.make('BennettPath-v0').spec.id,"
+        " [env_id for env_id, _, _ in _ENVS if env_id not in registry])"
+    )
+    assert out == "Bennett-v0 BennettPath-v0 []"  # every id of the package's table is registered
