@@ -6,8 +6,9 @@ Targets (issue 3): >= 10,000 env steps/s one-shot through ``gym.make`` (wrappers
 passive env checker and order enforcing; a one-shot step costs a reset too, and both are timed), and
 >= 1 M proposals/s through :func:`ocon_env.scoring.waypoint_fit` batched with known phase. Also
 reported: the single-proposal scorer call timed in the same run (the floor of one env step), the
-refinement mode and the other phase variants. Best of ``repeats`` timed runs after a burn-in, since
-the machine is shared.
+refinement mode and the other phase variants, and the family envs (issue 20): Goldberg-v0 beside
+Bennett-v0 and GoldbergPath-v0 beside BennettPath-v0, each pair timed alternately in the same run. Best of
+``repeats`` timed runs after a burn-in, since the machine is shared.
 """
 
 from __future__ import annotations
@@ -77,6 +78,38 @@ def _refine_rate(n_steps: int, repeats: int, horizon: int = 20) -> float:
     return rate
 
 
+def _paired_rates(runs: dict, repeats: int) -> dict:
+    """name -> steps/s for ``runs`` (name -> (run, steps)), timed alternately so all see the same load."""
+    for run, _ in runs.values():
+        run()  # burn-in
+    best = dict.fromkeys(runs, np.inf)
+    for _ in range(repeats):
+        for name, (run, _) in runs.items():
+            t0 = time.perf_counter()
+            run()
+            best[name] = min(best[name], time.perf_counter() - t0)
+    return {name: steps / best[name] for name, (_, steps) in runs.items()}
+
+
+def family_rates(n_steps: int, repeats: int) -> dict:
+    """One-shot steps/s of Goldberg-v0 beside Bennett-v0 and GoldbergPath-v0 beside BennettPath-v0."""
+    n_path = max(n_steps // 20, 1)
+    envs, runs = [], {}
+    for name, env_id, count in (
+        ("bennett", "Bennett-v0", n_steps),
+        ("goldberg", "Goldberg-v0", n_steps),
+        ("bennett_path", "BennettPath-v0", n_path),
+        ("goldberg_path", "GoldbergPath-v0", n_path),
+    ):
+        env, run = one_shot_episodes(count, env_id)
+        envs.append(env)
+        runs[name] = (run, count)
+    rates = _paired_rates(runs, repeats)
+    for env in envs:
+        env.close()
+    return rates
+
+
 def measure(n_steps: int = 20_000, batch: int = 100_000, repeats: int = 3) -> dict:
     """Env steps/s (one-shot, refinement, phase variants) and batched scorer proposals/s.
 
@@ -119,7 +152,12 @@ def measure(n_steps: int = 20_000, batch: int = 100_000, repeats: int = 3) -> di
     proposals = _best_rate(lambda: scoring.waypoint_fit(pa, pb, wp, c99, theta=theta), batch, repeats)
 
     small = max(n_steps // 10, 1)
+    fam = family_rates(small, repeats)
     return {
+        "family_bennett_v0_steps_per_s": fam["bennett"],
+        "family_goldberg_v0_steps_per_s": fam["goldberg"],
+        "family_bennettpath_v0_steps_per_s": fam["bennett_path"],
+        "family_goldbergpath_v0_steps_per_s": fam["goldberg_path"],
         "env_steps_per_s": steps,
         "env_step_us": 1e6 / steps,
         "scorer_single_call_us": 1e6 / single_rate,
@@ -154,6 +192,14 @@ def main(argv=None) -> int:
             f"waypoint_fit batched ({fig['proposals_batch']:,}), known phase",
             f"{fig['proposals_per_s']:12,.0f} proposals/s",
             ">= 1,000,000",
+        ),
+        ("Goldberg-v0 one-shot via gym.make", f"{fig['family_goldberg_v0_steps_per_s']:12,.0f} steps/s", ""),
+        ("  Bennett-v0, timed alternately with it", f"{fig['family_bennett_v0_steps_per_s']:12,.0f} steps/s", ""),
+        ("GoldbergPath-v0 one-shot via gym.make", f"{fig['family_goldbergpath_v0_steps_per_s']:12,.0f} steps/s", ""),
+        (
+            "  BennettPath-v0, timed alternately with it",
+            f"{fig['family_bennettpath_v0_steps_per_s']:12,.0f} steps/s",
+            "",
         ),
     ]
     report(rows, fig, ns.json)

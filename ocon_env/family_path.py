@@ -41,7 +41,10 @@ NEWTON_STEPS = 12
 once every step is below ``_STEP_TOL``."""
 _TWO_PI = 2.0 * math.pi
 _TINY = 1e-300  # keeps a division finite
-_STEP_TOL = 1e-12  # rad: a smaller Gauss-Newton step moves a squared distance by ~|v|^2 1e-24, below round-off
+# rad: stop once every step is below this. What is left after it is of the order of the next step: on a curve
+# point (quadratic convergence) ~1e-16 rad, and off the curve (linear convergence) it moves the distance only
+# to second order, ~|v|^2 1e-16 in the squared distance
+_STEP_TOL = 1e-8
 __all__ = [
     "INFEASIBLE_FIT",
     "N_SAMPLES",
