@@ -19,7 +19,7 @@ from .args import CLIError
 # (command, the module whose register(subparsers) adds it, its line in `ocon --help`), in data-flow order;
 # a module's commands are listed together. tests/test_cli_help.py checks the lines against the modules'.
 COMMANDS = (
-    ("data", "ocon_env.cli", "generate, inspect and plot Bennett datasets (Algorithms 1-2)"),
+    ("data", "ocon_env.cli", "generate, inspect and plot datasets (Algorithms 1-2; Bennett, or --mechanism NAME)"),
     ("train", "ocon_net.cli", "train O-ConNet, an ablation or a baseline (supervised, paper Sec. V-A)"),
     (
         "evaluate",
