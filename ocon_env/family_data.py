@@ -7,13 +7,15 @@ domain, one shape per feature vector) -> 360 frames of ``Protocol(mech, 1.0).pos
 jump reading, :func:`ocon_env.dataset.jump_ratio`) -> 64 frames -> split -> c99 from the training split ->
 stage 2 -> periodic velocities and 7-d features. The split rule, low-pass, jump test, archive format and
 hashes are Bennett's functions; only the grid, the gates' family parts and the stored arrays are new.
+Bennett's paper dataset stays :mod:`ocon_env.dataset` (its union domain, its LM option); ``mechanism=
+"bennett"`` here runs the generic pipeline over Bennett's whole shape box, a check that it is generic.
 
 Goldberg 5R (x = (beta, alpha, gamma), b = 1), measured on the default config (``ocon data generate
---mechanism goldberg5r``, 2.7 s of generation on this 2-core machine, 236 MB peak RSS for the whole command):
+--mechanism goldberg5r``; time and memory: see the report of the commit that last measured them):
 
 - Grid: a, c > 0 needs sin(beta), sin(alpha), sin(gamma) of one sign, so the candidates are the midpoints
   of 33^3 cells in each of the two cubes (0, pi)^3 and (pi, 2 pi)^3: 71,874, about the paper's 69,169 (a
-  41^3 grid over the whole [0, 2 pi)^3 box spends 79 % of its 68,921 candidates on the sign and keeps 6,086).
+  41^3 grid over the whole [0, 2 pi)^3 box spends 79 % of its 68,921 candidates on the sign).
   The cubes map onto each other by x + pi, the same linkages with axes 1, 3, 5 flipped
   (``Goldberg5R.symmetries``): seen from a base frame turned by Rx(pi), so with other features; both are
   kept, as Bennett's dataset keeps both alpha12 intervals.
@@ -23,33 +25,36 @@ Goldberg 5R (x = (beta, alpha, gamma), b = 1), measured on the default config (`
   a = sin(alpha) / sin(beta) is unbounded near sin(beta) = 0 (up to 1000 at the feasibility margin), so
   without it c99 and every normalized coordinate would be set by a few near-degenerate linkages; with it
   the data, the environments' sampler and a learned model share one domain.
-- Ambiguity (Gate 1, ``fundamental``): rejects 20,326. The tracked point (joint on axis 4) moves on a
+- Ambiguity (Gate 1, ``fundamental``): rejects 30,131. The tracked point (joint on axis 4) moves on a
   circle of radius b = 1 about ground axis 5, p = (-(a + c) - cos th5, sin th5 cos S, -sin th5 sin S),
-  S = alpha + gamma, th5 = -phi(t), tan(phi / 2) = -K_B tan(t / 2): the features see only (a + c,
-  S mod 2 pi, K_B), and the inverse is finite-to-one. With u = tan(beta / 2) and r = tan(gamma / 2) / u
-  (fixed by K_B), a + c = A is the quartic
+  S = alpha + gamma, th5 = -phi(t), tan(phi / 2) = -K_B tan(t / 2): the features see only a + c and the
+  pair (S, K_B) up to the flip (S + pi, -K_B) (which negates both sin th5 and (cos S, sin S)), so the
+  inverse is finite-to-one. With u = tan(beta / 2) and r = tan(gamma / 2) / u (fixed by K_B; 1 / r on the
+  flipped plane), a + c = A is the quartic
       -sin S r^2 u^4 + (2 r (1 - cos S) - 2 A r^2) u^3 + sin S (1 - r^2) u^2 + (2 r (1 - cos S) - 2 A) u
       + sin S = 0,
-  whose real roots are every shape with the same positions at every input angle (:func:`goldberg_twins`).
-  Of 300 sampler draws, 66 have no twin in the sampler's domain, 136 one, 64 two, 34 three (features equal
-  to 5.6e-13 at worst; a brute-force scan of the level curve in beta gives the same counts). No sign flip,
-  swap of alpha and gamma or shift by multiples of pi relates a twin pair (0 of 4,492 pairs), so this is no
-  symmetry group: a model trained on all of them has no single target and its Param-MAE is meaningless.
-  The domain is therefore one fundamental region: a candidate is kept only if no twin inside the domain
-  (feasible, a and c in range) has a smaller beta in [0, 2 pi) (:func:`in_fundamental_region`; 54 % of
-  sampler draws lie in it). Measured by :func:`ambiguity` (nearest neighbour in feature space between
-  shapes more than 2.5 grid steps apart): without the restriction 2,692 of 44,748 samples have such a
-  neighbour closer than 1e-3 and the closest are exact twins (distance 0.0); with it, 52 of 24,422, the
-  closest at 2.7e-4. Those 52 sit at the region's seams, where the kept branch switches (two twins merge,
-  or a smaller-beta twin crosses the length range): the inverse of the features is one-to-one on the
-  region but not continuous across its seams, which no choice of one branch per feature vector avoids
-  (counting twins of any length instead leaves 40 of 20,232).
+  whose real roots on both planes are every shape with the same positions at every input angle
+  (:func:`goldberg_twins`; ``agents.goldberg_analytic`` solves the same quartics as the exact inverse).
+  Of 300 sampler draws, 15 have no twin in the sampler's domain, 89 one, 19 two, 142 three, 4 four, 31
+  five (features equal to 2.5e-12 at worst over 4,520 pairs; a brute-force scan of both level curves in
+  beta gives the same counts). No sign flip, swap of alpha and gamma or shift by multiples of pi relates
+  a twin pair (0 of 4,520), so this is no symmetry group: a model trained on all of them has no single
+  target and its Param-MAE is meaningless. The domain is therefore one fundamental region: a candidate
+  is kept only if no twin inside the domain (feasible, a and c in range) has a smaller beta in [0, 2 pi)
+  (:func:`in_fundamental_region`; 33 % of sampler draws lie in it). Measured by :func:`ambiguity`
+  (nearest neighbour in feature space between shapes more than 2.5 grid steps apart): without the
+  restriction 2,692 of 44,748 samples have such a neighbour closer than 1e-3 and the closest are exact
+  twins (distance 0.0); with it, none of 14,617, the closest at 1.3e-3 (the median distance to the
+  nearest neighbour is 0.014). The inverse is one-to-one on the region; it is not continuous across the
+  region's seams (where two twins merge, or a smaller-beta twin crosses the length range, the kept branch
+  switches), which no choice of one branch per feature vector avoids.
 - Gate 2: the closed form closes every frame; every shape's loop residual at ``loop_check_frames`` = 8
   frames is checked against ``loop_tol`` = 1e-12: 0 rejected, worst 1.3e-14.
-- Gate 3: Bennett's reading (a step over 3 times the smallest step within +-5 frames): 0 rejected. The
-  low-pass moves a kept coordinate by at most 3.7e-4 (normalized).
-- Kept 24,422 (train 19,538, val 2,442, test 2,442); c99 = 5.457 (b = 1 units); 98.97 % of normalized
-  points inside the unit ball.
+- Gate 3: Bennett's reading (a step over 3 times the smallest step within +-5 frames): 0 rejected; the
+  low-pass moves a coordinate by at most 3.5e-4 (normalized).
+- Kept 14,617 (train 11,694, val 1,462, test 1,461); c99 = 5.684 (b = 1 units); 98.98 %
+  of normalized points inside the unit ball. A larger grid gives more (``grid_size``; the candidates
+  grow as its cube).
 
 Generation is chunked (``chunk`` shapes at a time: the generic link frames of the 24k x 360 frames would
 need 6.7 GB at once) with a tqdm bar when ``progress=True``.
@@ -94,18 +99,19 @@ __all__ = [
 ]
 
 FORMAT_VERSION = 1
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 """Version of generate()'s algorithm; it enters :func:`config_hash`: bump it with any change that moves the
-values one config gives."""
+values one config gives. 1: the twin gate saw one plane orientation only (S, K_B), 24,422 kept by default;
+2: both orientations (S + pi, -K_B too), 14,617 kept."""
 _NOT_IDENTITY = ("chunk",)
 """Config fields that change how the data is computed, never its values: left out of the config hash."""
 _ARRAYS = ("shape", "trajectory", "velocity", "features", "split_code")
 """The arrays of a family dataset file, by archive name (fixed: they enter the content hash)."""
 TWO_PI = 2.0 * np.pi
 TWIN_FEATURE_TOL = 1e-9
-"""Two shapes are twins when their protocol invariants (a + c, cos S, sin S, K_B as an angle) agree within
-this. Twins from the quartic's roots agree to about 1e-15 (measured: < 1e-9 on features); distinct grid
-shapes that are not twins differ by > 1e-4 (the grid step moves the invariants by ~0.1)."""
+"""Two shapes are twins when their protocol features (stage-1 units) agree within this. Roots of the quartic
+give features equal to 2.5e-12 at worst (measured, 4,520 pairs); distinct shapes of the default grid that
+are not twins differ by >= 1.3e-3 (:func:`ambiguity`)."""
 _SAME_SHAPE = 1e-6
 """Two roots closer than this (radians, per angle) are the same shape (a double root at a fold)."""
 
@@ -298,23 +304,30 @@ def _in_domain(m, x: np.ndarray, config: FamilyDataConfig) -> np.ndarray:
 
 
 def goldberg_twins(x) -> np.ndarray:
-    """The four roots (..., 4, 3) of Goldberg's protocol quartic: shapes (beta, alpha, gamma) in [0, 2 pi)^3
-    whose tracked point has the same positions at every input angle as x (..., 3) (module docstring).
+    """The eight roots (..., 8, 3) of Goldberg's two protocol quartics: shapes (beta, alpha, gamma) in
+    [0, 2 pi)^3 whose tracked point may have the same positions at every input angle as x (..., 3).
 
-    x itself is one of them. Roots from complex pairs come back as their real part: keep a root only if
-    :func:`_goldberg_invariants` of it matches x's (:func:`_twin_mask` does) and it is feasible."""
+    The first four solve the quartic of (a + c, S, K_B), the last four that of the flipped plane
+    (a + c, S + pi, -K_B) (module docstring). x itself is among the first four. Roots from complex pairs
+    come back as their real part: :func:`_twin_mask` keeps a root only if it is feasible and its features
+    equal x's."""
     m = mechanisms.get("goldberg5r")
     x = m.check_shape(x)
-    beta, alpha, gamma = x[..., 0], x[..., 1], x[..., 2]
+    beta, gamma = x[..., 0], x[..., 2]
     a, c = m.lengths(x)
-    big_a, s = a + c, alpha + gamma
-    r = np.tan(0.5 * gamma) / np.tan(0.5 * beta)  # tan(gamma/2) = r tan(beta/2) along the K_B level set
+    big_a, s = a + c, x[..., 1] + gamma
+    r = np.tan(0.5 * gamma) / np.tan(0.5 * beta)  # tan(gamma/2) = r tan(beta/2) on K_B's level set
+    return np.concatenate([_quartic_roots(big_a, s, r), _quartic_roots(big_a, s + np.pi, 1.0 / r)], axis=-2)
+
+
+def _quartic_roots(big_a, s, r) -> np.ndarray:
+    """Shapes (..., 4, 3) from the real parts of the quartic's roots u = tan(beta / 2) (module docstring)."""
     ss, cs = np.sin(s), np.cos(s)
-    # Coefficients of u^4 .. u^0; the leading one is -sin S r^2, nonzero on feasible shapes (sin S, sin gamma != 0).
+    # u^4 .. u^0; the leading -sin S r^2 is nonzero on feasible shapes (sin S, sin gamma, cos(gamma/2) != 0).
     coef = np.stack(
         [-ss * r * r, 2 * r * (1 - cs) - 2 * big_a * r * r, ss * (1 - r * r), 2 * r * (1 - cs) - 2 * big_a, ss], -1
     )
-    comp = np.zeros(x.shape[:-1] + (4, 4))
+    comp = np.zeros(np.shape(big_a) + (4, 4))
     comp[..., 0, :] = -coef[..., 1:] / coef[..., :1]
     comp[..., 1, 0] = comp[..., 2, 1] = comp[..., 3, 2] = 1.0
     u = np.linalg.eigvals(comp).real  # (..., 4)
@@ -323,30 +336,20 @@ def goldberg_twins(x) -> np.ndarray:
     return np.stack([b2, np.mod(s[..., None] - g2, TWO_PI), g2], -1)
 
 
-def _goldberg_invariants(x: np.ndarray) -> np.ndarray:
-    """What the tracked point sees (..., 4): a + c, cos S, sin S, and K_B as the angle 2 atan(K_B)."""
-    m = mechanisms.get("goldberg5r")
-    a, c = m.lengths(x)
-    s = x[..., 1] + x[..., 2]
-    kb = np.arctan2(np.sin(0.5 * (x[..., 0] + x[..., 2])), np.sin(0.5 * (x[..., 0] - x[..., 2])))
-    kb = np.mod(2.0 * kb, TWO_PI)  # K_B = tan(kb / 2): the sign pair of (n, d) does not matter
-    return np.stack([a + c, np.cos(s), np.sin(s), kb], -1)
-
-
 def _twin_mask(m, x: np.ndarray, config: FamilyDataConfig) -> np.ndarray:
     """True where a *different* shape of the domain gives the same features and a smaller first angle: the
     candidate is outside the fundamental region. Only Goldberg has twins among the families here."""
-    if m.name != "goldberg5r":
+    if m.name != "goldberg5r" or not len(x):
         return np.zeros(x.shape[:-1], dtype=bool)
-    roots = goldberg_twins(x)  # (M, 4, 3)
+    roots = goldberg_twins(x)  # (M, 8, 3)
+    n_roots = roots.shape[-2]
     flat = roots.reshape(-1, 3)
     ok = m.feasible(flat)
-    safe = np.where(ok[:, None], flat, x.repeat(4, axis=0))
+    safe = np.where(ok[:, None], flat, x.repeat(n_roots, axis=0))
     ok &= _in_domain(m, safe, config)
-    inv = _goldberg_invariants(safe).reshape(roots.shape[:-1] + (4,))
-    d = np.abs(inv - _goldberg_invariants(x)[:, None, :])
-    d[..., 3] = np.minimum(d[..., 3], TWO_PI - d[..., 3])  # the K_B angle is periodic
-    ok = ok.reshape(roots.shape[:-1]) & (d.max(axis=-1) <= TWIN_FEATURE_TOL)
+    proto = Protocol(m, 1.0)
+    same = np.abs(proto.features(safe).reshape(roots.shape[:-1] + (-1,)) - proto.features(x).reshape(len(x), 1, -1))
+    ok = ok.reshape(roots.shape[:-1]) & (same.max(axis=-1) <= TWIN_FEATURE_TOL)
     diff = np.abs(roots - x[:, None, :])
     other = np.minimum(diff, TWO_PI - diff).max(axis=-1) > _SAME_SHAPE
     return np.any(ok & other & (roots[..., 0] < x[:, None, 0]), axis=-1)
@@ -355,7 +358,7 @@ def _twin_mask(m, x: np.ndarray, config: FamilyDataConfig) -> np.ndarray:
 def in_fundamental_region(x, mechanism="goldberg5r", length_range=(0.1, 3.0)) -> np.ndarray:
     """Mask (...): shapes x (..., k) that the default dataset's Gate 1 keeps (feasible, in the family's
     range, no twin of identical features with a smaller first angle). Use it to draw targets whose shape is
-    the unique answer (``mech.sample`` draws land in Goldberg's region 54 % of the time, measured)."""
+    the unique answer (``mech.sample`` draws land in Goldberg's region 33 % of the time, measured)."""
     m = mechanisms.get(mechanism)
     x = m.check_shape(x)
     config = FamilyDataConfig(mechanism=m.name, grid_size=2, length_range=tuple(length_range))
@@ -513,7 +516,9 @@ def default(mechanism: str = "goldberg5r", **overrides) -> FamilyDataset:
     path = cache_dir() / f"{config.mechanism}-v{FORMAT_VERSION}-{config_hash(config)[:16]}.npz"
     if path.is_file():
         try:
-            return load(path)
+            cached = load(path)
+            if cached.meta.get("generator_version") == GENERATOR_VERSION:
+                return cached
         except ValueError:
             pass  # stale or corrupted cache: regenerate below
     ds = generate(config, progress=bool(os.environ.get("OCON_PROGRESS")))
