@@ -12,7 +12,8 @@ its Jacobian, that is 2k + 1 batched traces of the waypoints.
 
 Trial points that are not feasible shapes of the family (or whose difference stencil leaves the feasible
 set) are not scored (cost inf: the engine rejects the step), so iterates stay feasible; the starts must be
-feasible. Angles move freely and are wrapped into [0, 2 pi) at the end.
+feasible. The stencil is traced whole first and masked by ``Mechanism.feasible`` only when the protocol
+refuses it (a feasibility test costs about as much as the trace on these small arrays). Angles move freely and are wrapped into [0, 2 pi) at the end.
 """
 
 from __future__ import annotations
@@ -40,15 +41,24 @@ class ShapeResiduals:
         M, k = len(rows), self.k
         n = self.problem.n_waypoints
         stencil = z[:, None, :] + np.concatenate([np.zeros((1, k)), STEP * np.eye(k), -STEP * np.eye(k)])[None]
-        ok = np.all(self.m.feasible(stencil), axis=1)
         cost, J, r = np.full(M, np.inf), np.zeros((M, 3 * n, k)), np.zeros((M, 3 * n))
+        ok = np.ones(M, dtype=bool)
+        # nearly every stencil is feasible: trace it whole, and mask only when the family refuses a shape
+        # (Goldberg's trace raises on any infeasible one); a non-finite cost is rejected like a refusal
+        try:
+            p = self.problem.protocol.positions(stencil, self.problem.theta[self.owner[rows]][:, None, :])
+        except ValueError:
+            ok = np.all(self.m.feasible(stencil), axis=1)
+            p = None
         if ok.any():
             own = self.owner[rows[ok]]
-            th = self.problem.theta[own][:, None, :]  # (M', 1, N)
-            p = self.problem.protocol.positions(stencil[ok], th)  # (M', 2k + 1, N, 3)
+            if p is None:
+                p = self.problem.protocol.positions(stencil[ok], self.problem.theta[own][:, None, :])  # (M', 2k + 1, N, 3)
             rk = (p[:, 0] - self.problem.positions[own]).reshape(len(own), -1)
             Jk = ((p[:, 1 : k + 1] - p[:, k + 1 :]) / (2.0 * STEP)).reshape(len(own), k, -1).transpose(0, 2, 1)
             cost[ok], J[ok], r[ok] = np.sum(rk * rk, axis=1), Jk, rk
+        bad = ~np.isfinite(cost) | ~np.all(np.isfinite(J), axis=(1, 2))
+        cost[bad], J[bad], r[bad] = np.inf, 0.0, 0.0
         return cost, J, r
 
     def fit(self, cost):

@@ -12,6 +12,7 @@ free-phase task needs each candidate's own input angle per waypoint, which only 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +32,12 @@ def default_c99(mechanism: str) -> float:
             f"no default dataset for {mechanism!r} in this tree (ocon_env.family_data is missing): pass c99="
         ) from None
     return float(family_data.default(mechanism).c99)
+
+
+@functools.lru_cache(maxsize=16)
+def protocol_for(mechanism: str, c99: float) -> Protocol:
+    """One :class:`Protocol` per (family, frame), kept: its anchor shape is drawn once, not per call."""
+    return Protocol(mechanism, c99)
 
 
 @dataclass
@@ -99,7 +106,7 @@ def make_shape_problem(waypoints, mechanism, *, c99=None, phase: str = "fixed", 
             f"angles, in closed form for Bennett alone), got phase={phase!r}"
         )
     p = make_problem(waypoints, c99=default_c99(m.name) if c99 is None else c99, phase="fixed", theta=theta)
-    return ShapeProblem(Protocol(m, p.c99), p.positions, p.velocity, p.features, p.theta, p.batched)
+    return ShapeProblem(protocol_for(m.name, p.c99), p.positions, p.velocity, p.features, p.theta, p.batched)
 
 
 def as_shapes(x0, problem: ShapeProblem, name: str = "x0") -> np.ndarray | None:
