@@ -117,7 +117,10 @@ class FamilyEnv(gym.Env):
     ``horizon`` steps (the env owns its horizon, as Bennett-v0). ``info``: ``fit``, ``feasible``,
     ``shape`` (the decoded proposal, raw), ``is_success`` (fit < ``tol``), ``phase_offset``; with a
     known target ``true_shape`` and ``shape_error`` (absolute per entry, angles wrapped into [0, pi]),
-    ``index`` for dataset rows, ``fit_clean`` with noise.
+    ``index`` for dataset rows, ``fit_clean`` with noise. ``shape_error`` is against the dataset's
+    representative: a Goldberg shape has up to three twins with identical features
+    (:func:`ocon_env.family_data.goldberg_twins`), which score fit 0 with a large ``shape_error``, so the
+    fit, not the shape error, says whether a proposal solves the task.
 
     ## Arguments
 

@@ -155,17 +155,21 @@ def test_true_shape_scores_zero(tiny, kw):
 PATH_TRUTH_TOL = 1e-9
 
 
-@pytest.mark.parametrize("kw", PATH_VARIANTS, ids=_ids)
+@pytest.mark.parametrize("kw", [*PATH_VARIANTS, {"link": 2}, {"link": 4, "frame": "base"}], ids=_ids)
 def test_true_design_scores_zero(kw):
     env = FamilyPathEnv(**{k: v for k, v in kw.items() if k != "noise_std"})
     for seed in range(4):
         _, info = env.reset(seed=seed)
         _, _, _, _, info = env.step(env.codec.encode(info["true_x_canonical"], dtype=np.float64))
         assert info["fit"] < PATH_TRUTH_TOL and info["feasible"]
-        w = FP.trace(GOLDBERG, info["design_world"], info["theta"])  # the world design meets the waypoints
+        w = FP.trace(GOLDBERG, info["design_world"], info["theta"], link=env.link)  # the world design meets them
         if env.frame == "world":
             world_wp = env._canon.centroid + env._canon.rho * env._wp @ env._canon.axes.T
-            assert np.abs(w - world_wp).max() < 1e-9 * env._canon.rho * 10
+            # each waypoint is within sqrt(N) x the RMS distance, fit x rho in world units
+            assert (
+                np.linalg.norm(w - world_wp, axis=-1).max()
+                <= math.sqrt(env.n_waypoints) * PATH_TRUTH_TOL * env._canon.rho
+            )
 
 
 def test_observation_is_the_exact_protocol_features(tiny):
@@ -181,6 +185,23 @@ def test_infeasible_proposal_gets_the_finite_penalty(tiny):
     beta0 = env.codec.encode(np.array([0.0, 1.0, 1.0]), dtype=np.float64)  # sin beta = 0: parallel axes
     _, reward, _, _, info = env.step(beta0)
     assert info["feasible"] is False and info["fit"] == INFEASIBLE_FIT and reward == -INFEASIBLE_FIT
+
+
+def test_render_and_vector_envs(tiny):
+    for env in (
+        make("Goldberg-v0", tiny, render_mode="rgb_array", horizon=2),
+        make("GoldbergPath-v0", tiny, render_mode="rgb_array"),
+    ):
+        env.reset(seed=0)
+        env.step(np.zeros(env.action_space.shape))
+        frame = env.render()
+        assert frame.dtype == np.uint8 and frame.shape[2] == 3 and frame.std() > 0
+    vec = gym.make_vec("Goldberg-v0", num_envs=2, vectorization_mode="sync", dataset=tiny)
+    obs, _ = vec.reset(seed=0)
+    assert obs.shape == (2, 21) and not np.array_equal(obs[0], obs[1])  # env i gets seed + i
+    _, reward, terminated, _, _ = vec.step(np.zeros((2, 6), np.float32))
+    assert np.all(np.isfinite(reward)) and terminated.all()
+    vec.close()
 
 
 # -- codecs -----------------------------------------------------------------------------------------
