@@ -45,22 +45,22 @@ def test_gates_counted(ds):
 
 
 def test_twins_have_identical_features():
-    """The quartic's roots are shapes whose tracked point is the same at every input angle (checked through
-    Protocol, independent of the quartic). Tolerance 1e-9: twins agree to 5.6e-13 (measured, 2,920 twins of
-    2,000 samples), while distinct grid shapes' features differ by >= 2.7e-4 on the default grid."""
+    """The quartics' roots are shapes whose tracked point is the same at every input angle (checked through
+    Protocol at 24 angles, independent of the quartic), on both plane orientations. Tolerance 1e-9: twins
+    agree to 2.5e-12 (measured, 4,520 pairs), distinct shapes of the default grid differ by >= 1.3e-3."""
     x = GOLDBERG.sample(3, 60)
     roots = FD.goldberg_twins(x)
+    assert roots.shape == (60, 8, 3)
     proto = Protocol(GOLDBERG)
     theta = 2 * np.pi * np.arange(0, 360, 15) / 360
-    n_twins = 0
+    n_twins = [0, 0]  # on the plane (S, K_B), on the flipped plane (S + pi, -K_B)
     for xi, rs in zip(x, roots, strict=True):
-        assert np.min(np.abs(rs - xi).max(axis=-1)) < 1e-9  # x is one of its own roots
-        for y in rs[GOLDBERG.feasible(rs)]:
-            if np.abs(y - xi).max() > 1e-6:
-                diff = np.abs(proto.positions(y, theta) - proto.positions(xi, theta)).max()
-                if diff < 1e-9:
-                    n_twins += 1
-    assert n_twins > 30  # most sampled shapes have a twin (measured: 78 % of 300)
+        assert np.min(np.abs(rs[:4] - xi).max(axis=-1)) < 1e-9  # x is one of its own roots
+        for k, y in enumerate(rs):
+            if GOLDBERG.feasible(y) and np.abs(y - xi).max() > 1e-6:
+                if np.abs(proto.positions(y, theta) - proto.positions(xi, theta)).max() < 1e-9:
+                    n_twins[k // 4] += 1
+    assert min(n_twins) > 20  # both orientations hold twins (measured: 95 % of draws have one in range)
 
 
 def test_fundamental_region(ds):
