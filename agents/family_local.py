@@ -53,7 +53,9 @@ class ShapeResiduals:
         if ok.any():
             own = self.owner[rows[ok]]
             if p is None:
-                p = self.problem.protocol.positions(stencil[ok], self.problem.theta[own][:, None, :])  # (M', 2k + 1, N, 3)
+                p = self.problem.protocol.positions(
+                    stencil[ok], self.problem.theta[own][:, None, :]
+                )  # (M', 2k + 1, N, 3)
             rk = (p[:, 0] - self.problem.positions[own]).reshape(len(own), -1)
             Jk = ((p[:, 1 : k + 1] - p[:, k + 1 :]) / (2.0 * STEP)).reshape(len(own), k, -1).transpose(0, 2, 1)
             cost[ok], J[ok], r[ok] = np.sum(rk * rk, axis=1), Jk, rk

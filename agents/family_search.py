@@ -140,7 +140,10 @@ def solve_multistart_lm(
 
     def run(block: np.ndarray, left: float) -> int:
         owner = np.repeat(np.arange(B), K)
-        out["state"], out["owner"] = refine(problem, block.reshape(-1, k), owner, max_nfev=per, strategy=strategy), owner
+        out["state"], out["owner"] = (
+            refine(problem, block.reshape(-1, k), owner, max_nfev=per, strategy=strategy),
+            owner,
+        )
         return int(out["state"].nfev.sum())
 
     multistart(draw, run, starts=K, block=K)

@@ -92,7 +92,9 @@ def path_invariants(positions, theta, c99: float) -> dict:
         den = np.sum(Bc * Bc, 1)
         Ks.append(np.sum(A * Bc, 1) / np.where(den > _DEGENERATE, den, 1.0))
     k_ok = np.sum(np.sin(0.5 * th) ** 2 * np.cos(0.5 * th) ** 2, 1) > _DEGENERATE
-    return dict(S=np.stack([S, S + np.pi], 1), L=L, K=np.stack(Ks, 1), plane_ok=plane_ok, circle_ok=circle_ok, k_ok=k_ok)
+    return dict(
+        S=np.stack([S, S + np.pi], 1), L=L, K=np.stack(Ks, 1), plane_ok=plane_ok, circle_ok=circle_ok, k_ok=k_ok
+    )
 
 
 def quartic(S, L, K) -> np.ndarray:

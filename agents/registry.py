@@ -12,8 +12,22 @@ import numpy as np
 
 from ocon_env import mechanisms as _mechanisms
 
-from . import analytic, atlas, local, path_atlas, path_local, path_prior, path_search, prior, sb3_path, search
-from . import family_local, family_prior, family_search, goldberg_analytic
+from . import (
+    analytic,
+    atlas,
+    family_local,
+    family_prior,
+    family_search,
+    goldberg_analytic,
+    local,
+    path_atlas,
+    path_local,
+    path_prior,
+    path_search,
+    prior,
+    sb3_path,
+    search,
+)
 from .family_problem import ShapeProblem, make_shape_problem
 from .output import FALLBACK_NOTE, SolverOutput, fallback
 from .problem import TWO_PI, Problem, make_problem
