@@ -11,7 +11,8 @@ Bennett's paper dataset stays :mod:`ocon_env.dataset` (its union domain, its LM 
 "bennett"`` here runs the generic pipeline over Bennett's whole shape box, a check that it is generic.
 
 Goldberg 5R (x = (beta, alpha, gamma), b = 1), measured on the default config (``ocon data generate
---mechanism goldberg5r``; time and memory: see the report of the commit that last measured them):
+--mechanism goldberg5r``: generation 2.8-4.4 s, the whole command 5.9-8.1 s wall, 3.2 s user CPU and
+236 MB peak RSS, measured twice with /usr/bin/time on this shared 2-core AMD EPYC):
 
 - Grid: a, c > 0 needs sin(beta), sin(alpha), sin(gamma) of one sign, so the candidates are the midpoints
   of 33^3 cells in each of the two cubes (0, pi)^3 and (pi, 2 pi)^3: 71,874, about the paper's 69,169 (a
@@ -35,7 +36,7 @@ Goldberg 5R (x = (beta, alpha, gamma), b = 1), measured on the default config (`
       + sin S = 0,
   whose real roots on both planes are every shape with the same positions at every input angle
   (:func:`goldberg_twins`; ``agents.goldberg_analytic`` solves the same quartics as the exact inverse).
-  Of 300 sampler draws, 15 have no twin in the sampler's domain, 89 one, 19 two, 142 three, 4 four, 31
+  Of 300 sampler draws (seed 1), 15 have no twin in the sampler's domain, 89 one, 19 two, 142 three, 4 four, 31
   five (features equal to 2.5e-12 at worst over 4,520 pairs; a brute-force scan of both level curves in
   beta gives the same counts). No sign flip, swap of alpha and gamma or shift by multiples of pi relates
   a twin pair (0 of 4,520), so this is no symmetry group: a model trained on all of them has no single
@@ -56,8 +57,8 @@ Goldberg 5R (x = (beta, alpha, gamma), b = 1), measured on the default config (`
   of normalized points inside the unit ball. A larger grid gives more (``grid_size``; the candidates
   grow as its cube).
 
-Generation is chunked (``chunk`` shapes at a time: the generic link frames of the 24k x 360 frames would
-need 6.7 GB at once) with a tqdm bar when ``progress=True``.
+Generation is chunked (``chunk`` shapes at a time: the generic link frames of the 14.6k x 360 frames would
+need 4 GB at once) with a tqdm bar when ``progress=True``.
 """
 
 from __future__ import annotations
