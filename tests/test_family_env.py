@@ -17,6 +17,7 @@ import ocon_env  # noqa: F401  (registers the ids)
 from ocon_env import family_data as FD
 from ocon_env import family_path as FP
 from ocon_env import path as P
+from ocon_env import scoring as S
 from ocon_env.family_codec import PlacedCodec, ShapeCodec
 from ocon_env.family_env import FamilyEnv, FamilyPathEnv, random_problem
 from ocon_env.mechanisms import get
@@ -170,6 +171,25 @@ def test_true_design_scores_zero(kw):
                 np.linalg.norm(w - world_wp, axis=-1).max()
                 <= math.sqrt(env.n_waypoints) * PATH_TRUTH_TOL * env._canon.rho
             )
+
+
+def test_on_bennett_it_scores_like_bennetts_closed_form():
+    """One env class for every family: FamilyEnv on Bennett data gives Bennett-v0's scorer's fit."""
+    env = FamilyEnv(mechanism="bennett", dataset=FD.generate(mechanism="bennett", grid_size=16), split="test")
+    assert env.action_space.shape == (3,)  # a12 in [0, 1]: one linear channel; alpha12: a (sin, cos) pair
+    rng = np.random.default_rng(0)
+    feasible = 0
+    for seed in range(30):
+        env.reset(seed=seed)
+        info = env.step(rng.uniform(-1, 1, 3))[4]
+        if not info["feasible"]:
+            continue  # Bennett-v0 grades those (10 + excess), the generic protocol does not (10)
+        feasible += 1
+        a12, alpha12 = info["shape"]
+        want, _ = S.waypoint_fit(S.a12_to_norm(a12, env.c99), alpha12, env.target_waypoints, env.c99)
+        # the generic protocol agrees with the closed form to 1e-12 (tests/test_protocol.py); measured 1.2e-15
+        assert abs(info["fit"] - float(want)) <= 1e-12 * max(float(want), 1.0)
+    assert feasible >= 15
 
 
 def test_observation_is_the_exact_protocol_features(tiny):
