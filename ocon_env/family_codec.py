@@ -76,24 +76,33 @@ class ShapeCodec:
                 c += 1
         return out
 
+    @cached_property
+    def _plan(self) -> tuple:
+        """Index arrays and bounds of :meth:`decode`, one vectorized operation per kind of entry."""
+        s, kinds = self.mechanism.shape_space, self._kinds
+        channel = np.cumsum([0] + [2 if k == "angle" else 1 for k in kinds])[:-1]
+        ang = np.array([j for j, k in enumerate(kinds) if k == "angle"], dtype=np.intp)
+        log = np.array([j for j, k in enumerate(kinds) if k == "log"], dtype=np.intp)
+        lin = np.array([j for j, k in enumerate(kinds) if k == "linear"], dtype=np.intp)
+        lo, hi = np.array(s.low, dtype=np.float64), np.array(s.high, dtype=np.float64)
+        with np.errstate(divide="ignore"):  # log(0) of the linear entries, never used
+            log_lo, log_span = np.log(lo[log]), np.log(hi[log] / lo[log])
+        return ang, channel[ang], log, channel[log], log_lo, log_span, lin, channel[lin], lo[lin], hi[lin] - lo[lin]
+
     def decode(self, action) -> np.ndarray:
         """Action(s) (..., A) -> shapes (..., k), float64; no validation (see :func:`check_action`).
         u_sin = u_cos = 0 decodes to the angle 0."""
         u = np.asarray(action, dtype=np.float64)
-        s = self.mechanism.shape_space
-        out, c = [], 0
-        for lo, hi, kind in zip(s.low, s.high, self._kinds, strict=True):
-            if kind == "angle":
-                a = np.mod(np.arctan2(u[..., c], u[..., c + 1]), _TWO_PI)
-                out.append(np.where(a >= _TWO_PI, 0.0, a))  # mod can round up to 2 pi itself
-                c += 2
-            elif kind == "log":
-                out.append(np.exp(math.log(lo) + 0.5 * (u[..., c] + 1.0) * math.log(hi / lo)))
-                c += 1
-            else:
-                out.append(lo + 0.5 * (u[..., c] + 1.0) * (hi - lo))
-                c += 1
-        return np.stack(out, axis=-1)
+        ang, c_ang, log, c_log, log_lo, log_span, lin, c_lin, lin_lo, lin_span = self._plan
+        out = np.empty(u.shape[:-1] + (len(self._kinds),))
+        if len(ang):
+            a = np.mod(np.arctan2(u[..., c_ang], u[..., c_ang + 1]), _TWO_PI)
+            out[..., ang] = np.where(a >= _TWO_PI, 0.0, a)  # mod can round up to 2 pi itself
+        if len(log):
+            out[..., log] = np.exp(log_lo + 0.5 * (u[..., c_log] + 1.0) * log_span)
+        if len(lin):
+            out[..., lin] = lin_lo + 0.5 * (u[..., c_lin] + 1.0) * lin_span
+        return out
 
     def encode(self, x, dtype=np.float32) -> np.ndarray:
         """Shapes (..., k) -> actions (..., A), the inverse of :meth:`decode` to round-off of ``dtype`` (a

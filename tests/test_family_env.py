@@ -20,7 +20,7 @@ from ocon_env import path as P
 from ocon_env import scoring as S
 from ocon_env.family_codec import PlacedCodec, ShapeCodec
 from ocon_env.family_env import FamilyEnv, FamilyPathEnv, random_problem
-from ocon_env.mechanisms import get
+from ocon_env.mechanisms import Mechanism, ShapeSpace, get
 from ocon_env.protocol import INFEASIBLE_FIT
 
 GOLDBERG = get("goldberg5r")
@@ -237,6 +237,24 @@ def test_shape_codec_from_the_shape_space():
     xb = np.array([[0.3, 1.0], [0.9, 5.0]])
     assert np.allclose(b.decode(b.encode(xb, dtype=np.float64)), xb, rtol=0, atol=1e-15)
     assert np.array_equal(b.decode(np.array([[-1.0, 0.0, 1.0], [1.0, 0.0, 1.0]]))[:, 0], [0.0, 1.0])
+
+
+class _LengthFamily(Mechanism):
+    """A shape space with a positive-bounded length (no registered family has one yet): codec only."""
+
+    name, n_joints, coupler_link = "length-test", 4, 2
+    shape_space = ShapeSpace(("a", "alpha"), (0.1, 0.0), (10.0, 2 * math.pi), (False, True), "test")
+    feasible = dh = joint_angles = joint_rates = sample = None
+
+
+def test_shape_codec_log_uniform_length():
+    c = ShapeCodec(_LengthFamily())
+    assert c.size == 3 and c.rows()[0] == ("0", "a in [0.1, 10], log-uniform")
+    x = c.decode(np.array([[-1.0, 0.0, 1.0], [0.0, 1.0, 0.0], [1.0, 0.0, -1.0]]))
+    assert np.allclose(x, [[0.1, 0.0], [1.0, math.pi / 2], [10.0, math.pi]], rtol=1e-15, atol=0)  # 1 = sqrt(0.1 x 10)
+    y = np.array([[0.2, 3.0], [7.5, 6.0]])
+    assert np.allclose(c.decode(c.encode(y, dtype=np.float64)), y, rtol=1e-14, atol=0)
+    assert np.array_equal(c.encode(np.array([0.01, 0.0]), dtype=np.float64)[:1], [-1.0])  # clipped into the box
 
 
 def test_placed_codec_round_trip():
