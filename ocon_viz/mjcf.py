@@ -3,8 +3,10 @@
 A chain world -> base -> J1 -> ... -> J_n of hinge joints, each body's frame offset from its parent
 by the D-H link (pos (a, 0, d), quat Rx(alpha)) and turned by its hinge about its own z; the loop is
 closed back onto the base. Lengths are metres: world units times ``unit_scale`` (``ocon export``
-takes it from the design file's unit, so a design in millimetres is not an 842-metre model). With our closed-form joint angles the chain's end frame is the base frame, so
-the model is exact: ``mj_forward`` puts the coupler site on our FK curve (tests/test_viz.py).
+takes it from the design file's unit, so a design in millimetres is not an 842-metre model). With our
+closed-form joint angles the chain's end frame is the base frame, so the model is exact: ``mj_forward``
+puts the coupler site on our FK curve (tests/test_viz.py for Bennett, tests/test_design_generic.py for
+Goldberg 5R).
 
 Closures (``closure=``):
 - ``"weld"``: the end frame welded to the base, ``relpose`` the identity (without it MuJoCo keeps the
@@ -14,7 +16,8 @@ Closures (``closure=``):
   the model is written in an assembled pose (``qpos0`` = the closed-form angles at input angle 0),
   since a ``connect`` anchored in a body assumes that.
 Both close the loop statically to round-off; ``benchmarks``-style measurements in the README say which
-holds it better in a driven simulation (the default is the better one).
+holds it better in a driven simulation (the default is the better one; measured on Bennett, and on
+Goldberg 5R the connect closure also held it 1.4-1.5x tighter than the weld in a 3-s turn).
 
 The coupler point of frame k belongs to the body L_k that J_k turns (link k): frame k is that body's
 frame times Tz(d_k) Tx(a_k) Rx(alpha_k). A site named ``coupler`` marks it; a position actuator
