@@ -113,7 +113,10 @@ def nearest_theta(
     curve = m.trace(shape, grid, point=q, link=link)
     d2 = np.sum((y[:, None, :] - curve[None, :, :]) ** 2, axis=-1)
     idx = np.argmin(d2, axis=1)
-    return _gauss_newton(m, shape, q, link, y, grid[idx], d2[np.arange(len(y)), idx], grid[1], newton_steps)
+    theta, _ = _gauss_newton(
+        m, shape, q, link, y, grid[idx], curve[idx], d2[np.arange(len(y)), idx], grid[1], newton_steps
+    )
+    return theta
 
 
 def fit(
@@ -206,47 +209,48 @@ def _fit_one(m: Mechanism, x, w, rho, timing, frame, delta, link, grid, steps) -
     cell = grid[1]
     phase = 0.0
     if timing == "timed":
-        theta, phase = _timed(m, shape, q, link, y, delta, grid, steps)
+        theta, phase, p = _timed(m, shape, q, link, y, delta, grid, steps)
     else:
         if timing == "ordered" and n >= 2:
             idx = P._ordered_indices(d2[None])[0]
         else:
             idx = np.argmin(d2, axis=1)
-        theta = _gauss_newton(m, shape, q, link, y, grid[idx], d2[np.arange(n), idx], cell, steps)
-    p = m.trace(shape, theta, point=q, link=link)
+        theta, p = _gauss_newton(m, shape, q, link, y, grid[idx], curve[idx], d2[np.arange(n), idx], cell, steps)
     res = s * (p - y) @ rot.T  # curve point - waypoint, world units
     fit = math.sqrt(float(np.mean(np.sum(res * res, axis=-1)))) / rho
     return fit, True, np.mod(theta, _TWO_PI), res, float(np.mod(phase, _TWO_PI))
 
 
-def _gauss_newton(m, shape, q, link, y, theta, d2, cell, steps) -> np.ndarray:
-    """Each waypoint's angle refined from its grid sample; a step that does not get nearer is undone."""
-    start, best = theta, d2
+def _gauss_newton(m, shape, q, link, y, theta, p, d2, cell, steps) -> tuple[np.ndarray, np.ndarray]:
+    """Each waypoint's angle (and curve point) refined from its grid sample (theta, p, squared distance d2);
+    a waypoint that does not get nearer keeps its sample. One velocity and one position per step."""
+    start, p_start = theta, p
     for _ in range(steps):
-        p = m.trace(shape, theta, point=q, link=link)
         v = m.trace_velocity(shape, theta, point=q, link=link)
         step = np.sum((p - y) * v, -1) / np.maximum(np.sum(v * v, -1), _TINY)
         theta = np.clip(theta - step, start - cell, start + cell)
+        p = m.trace(shape, theta, point=q, link=link)
         if float(np.max(np.abs(step))) < _STEP_TOL:
             break
-    d_new = np.sum((m.trace(shape, theta, point=q, link=link) - y) ** 2, -1)
-    return np.where(d_new <= best, theta, start)
+    keep = np.sum((p - y) ** 2, -1) <= d2
+    return np.where(keep, theta, start), np.where(keep[:, None], p, p_start)
 
 
-def _timed(m, shape, q, link, y, delta, grid, steps) -> tuple[np.ndarray, float]:
-    """theta = phase + delta minimizing the summed squared distance: the phase grid, then Gauss-Newton."""
-    th = grid[:, None] + delta[None, :]  # (G, N)
-    d2 = np.sum((m.trace(shape, th, point=q, link=link) - y) ** 2, axis=(-1, -2))  # (G,)
+def _timed(m, shape, q, link, y, delta, grid, steps) -> tuple[np.ndarray, float, np.ndarray]:
+    """theta = phase + delta minimizing the summed squared distance: the phase grid, then Gauss-Newton;
+    returns (theta, phase, curve points)."""
+    pts = m.trace(shape, grid[:, None] + delta[None, :], point=q, link=link)  # (G, N, 3)
+    d2 = np.sum((pts - y) ** 2, axis=(-1, -2))  # (G,)
     g = int(np.argmin(d2))
     start = phase = grid[g]
+    p = pts[g]
     for _ in range(steps):
-        p = m.trace(shape, phase + delta, point=q, link=link)
         v = m.trace_velocity(shape, phase + delta, point=q, link=link)
         step = float(np.sum((p - y) * v) / max(float(np.sum(v * v)), _TINY))
         phase = min(max(phase - step, start - grid[1]), start + grid[1])
+        p = m.trace(shape, phase + delta, point=q, link=link)
         if abs(step) < _STEP_TOL:
             break
-    d_new = float(np.sum((m.trace(shape, phase + delta, point=q, link=link) - y) ** 2))
-    if not d_new <= d2[g]:
-        phase = start
-    return phase + delta, phase
+    if not float(np.sum((p - y) ** 2)) <= d2[g]:
+        phase, p = start, pts[g]
+    return phase + delta, phase, p
