@@ -142,9 +142,15 @@ def test_goldberg_file_passes_the_shared_checker(goldberg_path, tmp_path):
     if not CHECKER.exists():
         pytest.skip(f"no ../shared beside this checkout ({CHECKER}); the plain D-H test below checks the same facts")
     other = design_file.write(tmp_path / "g_link2.json", _goldberg(scale=3.0, link=2))  # a point on another link
-    run = subprocess.run([sys.executable, str(CHECKER), str(goldberg_path), str(other)], capture_output=True, text=True)
+    d = _bennett()
+    theta = np.radians([0.0, 50.0, 120.0, 190.0])
+    bennett = design_file.write(
+        tmp_path / "b.json", design_file.DesignFile(design=d, waypoints=d.trace(theta), theta=theta)
+    )
+    files = [str(goldberg_path), str(other), str(bennett)]
+    run = subprocess.run([sys.executable, str(CHECKER), *files], capture_output=True, text=True)
     assert run.returncode == 0, run.stdout + run.stderr
-    assert run.stdout.count(": ok:") == 2
+    assert run.stdout.count(": ok:") == 3
 
 
 @pytest.mark.parametrize("scale", [1.0, 250.0])
