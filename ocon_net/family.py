@@ -170,3 +170,22 @@ def protocol_dataset(mechanism: str, n: int, seed: int = 0, fractions=(0.8, 0.1)
         c99=c99,
         meta={"mechanism": mech.name, "source": "ocon_net.family.protocol_dataset", "n": n, "seed": seed},
     )
+
+
+# --- reference rows (DESIGN.md section 4's, for another family) ---------------------------------------
+
+
+def median_shape(train, ds, mechanism: str) -> dict:
+    """The training split's per-entry median shape for every problem (as Bennett's median a12n, alpha12)."""
+    pred = {"shape": np.broadcast_to(np.median(train.shape, axis=0), ds.shape.shape)}
+    return summary(pred, ds, mechanism)
+
+
+def nearest_neighbour(train, ds, mechanism: str) -> dict:
+    """Shape and curves of the nearest training sample in the flattened waypoint features (cKDTree)."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(train.features.reshape(len(train), -1))
+    _, idx = tree.query(ds.features.reshape(len(ds), -1), k=1, workers=1)
+    pred = {"shape": train.shape[idx], "trajectory": train.trajectory[idx], "velocity": train.velocity[idx]}
+    return summary(pred, ds, mechanism)
