@@ -248,7 +248,7 @@ class FamilyEnv(gym.Env):
         layout, obs = self.obs_layout, self._obs
         obs[layout["proposal"]] = self.codec.encode(x, dtype=np.float64)
         if feasible:
-            obs[layout["residuals"]] = (self.protocol.positions(x, self._angles(x)) - self._wp).ravel()
+            obs[layout["residuals"]] = (self.protocol.positions(x, self._angles(x, self._wp)) - self._wp).ravel()
         else:
             obs[layout["residuals"]] = 0.0
         obs[layout["feasible"]] = float(feasible)
@@ -306,17 +306,17 @@ class FamilyEnv(gym.Env):
 
     # -- scoring ---------------------------------------------------------------------------------
 
-    def _angles(self, x: np.ndarray) -> np.ndarray:
-        """The input angles at which proposal x (feasible) meets the waypoints."""
+    def _angles(self, x: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """The input angles at which proposal x (feasible) meets the target positions (N, 3)."""
         if self.phase != "free":
             return self._theta
-        y = self._wp * (float(self.mechanism.unit_length(x)) * self.c99)  # back to the family's units
+        y = targets * (float(self.mechanism.unit_length(x)) * self.c99)  # back to the family's units
         return FP.nearest_theta(self.mechanism, x, y, n_samples=FREE_GRID)
 
     def _score(self, x: np.ndarray, targets: np.ndarray) -> tuple[float, bool]:
         if not bool(self.mechanism.feasible(x)):
             return INFEASIBLE_FIT, False
-        theta = self._angles(x)
+        theta = self._angles(x, targets)
         r = self.protocol.positions(x, theta) - targets
         fit = math.sqrt(float(np.mean(np.sum(r * r, axis=-1))))
         if self.velocity_weight:

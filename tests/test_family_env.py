@@ -173,6 +173,15 @@ def test_true_design_scores_zero(kw):
             )
 
 
+@pytest.mark.parametrize("phase", ["fixed", "free"])
+def test_noise_moves_the_observed_waypoints_only(tiny, phase):
+    env = FamilyEnv(dataset=tiny, phase=phase, noise_std=0.01)
+    _, info = env.reset(seed=1)
+    info = env.step(env.codec.encode(info["true_shape"], dtype=np.float64))[4]
+    assert info["fit"] > 1e-4  # the noise, ~0.01 per coordinate
+    assert info["fit_clean"] < TRUTH_TOL  # against the clean waypoints, at their own nearest angles
+
+
 def test_on_bennett_it_scores_like_bennetts_closed_form():
     """One env class for every family: FamilyEnv on Bennett data gives Bennett-v0's scorer's fit."""
     env = FamilyEnv(mechanism="bennett", dataset=FD.generate(mechanism="bennett", grid_size=16), split="test")
