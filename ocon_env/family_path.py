@@ -10,7 +10,8 @@ vector of the base rotation R, t the translation. Its traced point is
 by the waypoints' RMS radius rho about their centroid (BennettPath-v0's fit, scale-free). The nearest
 point is found in the base frame (y = R^T (w - t) / s, where distances are those of the world over s):
 a grid of ``n_samples`` input angles, then Gauss-Newton steps on each waypoint's angle with
-:meth:`Mechanism.trace_velocity`, the angle kept within one grid cell of its sample (the nearest point
+:meth:`Mechanism.trace_velocity` (after the first, with the secant slope of the same evaluations: see
+:func:`_gauss_newton`), the angle kept within one grid cell of its sample (the nearest point
 lies in a cell next to the nearest sample, and where the speed varies within a cell, in its farther
 half: a half-cell clip missed it by 1e-6 on Goldberg targets) and the result kept only where it is
 nearer than its grid sample (so the fit never exceeds the grid's). Timings as in
@@ -37,8 +38,9 @@ from .protocol import INFEASIBLE_FIT
 N_SAMPLES = 128
 """Grid of input angles per cycle: Goldberg's curves turn faster than Bennett's (P.N_SAMPLES = 64)."""
 NEWTON_STEPS = 12
-"""Most Gauss-Newton steps per waypoint (quadratic convergence on the curve, linear off it); they stop
-once every step is below ``_STEP_TOL``."""
+"""Most Gauss-Newton / secant steps per waypoint; they stop once every step is below ``_STEP_TOL`` (measured on 40
+GoldbergPath-v0 problems: 4 to 5 steps on the curve, 4 to 6 at 5 % and at 50 % noise; Gauss-Newton alone took
+up to all 12 off it)."""
 _TWO_PI = 2.0 * math.pi
 _TINY = 1e-300  # keeps a division finite
 # rad: stop once every step is below this. What is left after it is of the order of the next step: on a curve
@@ -223,11 +225,26 @@ def _fit_one(m: Mechanism, x, w, rho, timing, frame, delta, link, grid, steps) -
 
 def _gauss_newton(m, shape, q, link, y, theta, p, d2, cell, steps) -> tuple[np.ndarray, np.ndarray]:
     """Each waypoint's angle (and curve point) refined from its grid sample (theta, p, squared distance d2);
-    a waypoint that does not get nearer keeps its sample. One velocity and one position per step."""
+    a waypoint that does not get nearer keeps its sample. One velocity and one position per step.
+
+    The first step is Gauss-Newton on |p - y|^2; later ones are secant steps on its half-derivative
+    g = (p - y) . v, whose slope |v|^2 + (p - y) . p'' Gauss-Newton drops: off the curve that term makes
+    Gauss-Newton converge only linearly (12 steps at 5 % noise), the secant superlinearly from the same
+    two evaluations. A secant slope that is not positive (no minimum between the two angles) falls back
+    to Gauss-Newton's |v|^2.
+    """
     start, p_start = theta, p
+    prev_theta = prev_g = None
     for _ in range(steps):
         v = m.trace_velocity(shape, theta, point=q, link=link)
-        step = np.sum((p - y) * v, -1) / np.maximum(np.sum(v * v, -1), _TINY)
+        g = np.sum((p - y) * v, -1)
+        slope = np.sum(v * v, -1)
+        if prev_g is not None:
+            dt = theta - prev_theta
+            secant = (g - prev_g) / np.where(dt == 0.0, 1.0, dt)
+            slope = np.where((dt != 0.0) & (secant > 0.0), secant, slope)
+        step = g / np.maximum(slope, _TINY)
+        prev_theta, prev_g = theta, g
         theta = np.clip(theta - step, start - cell, start + cell)
         p = m.trace(shape, theta, point=q, link=link)
         if float(np.max(np.abs(step))) < _STEP_TOL:
