@@ -36,17 +36,19 @@ from .mechanisms import Mechanism, get
 from .protocol import INFEASIBLE_FIT
 
 N_SAMPLES = 128
-"""Grid of input angles per cycle: Goldberg's curves turn faster than Bennett's (P.N_SAMPLES = 64)."""
+"""Grid of input angles per cycle. Measured on 150 GoldbergPath-v0 problems at 0, 10 and 50 % noise: 64 (Bennett's
+P.N_SAMPLES) found every nearest point a 4096-grid finds too; 128 costs the same one trace call and halves the
+cell where the speed varies (its max / min over a cycle reaches 75)."""
 NEWTON_STEPS = 12
-"""Most Gauss-Newton / secant steps per waypoint; they stop once every step is below ``_STEP_TOL`` (measured on 40
-GoldbergPath-v0 problems: 4 to 5 steps on the curve, 4 to 6 at 5 % and at 50 % noise; Gauss-Newton alone took
-up to all 12 off it)."""
+"""Most Gauss-Newton / secant steps per waypoint; they stop once every step is below ``_STEP_TOL`` (measured on
+those problems: 4.5 steps on average on the curve, 5.1 at 10 % and 5.4 at 50 % noise; Gauss-Newton alone took
+up to all 12 off the curve)."""
 _TWO_PI = 2.0 * math.pi
 _TINY = 1e-300  # keeps a division finite
-# rad: stop once every step is below this. What is left after it is of the order of the next step: on a curve
-# point (quadratic convergence) ~1e-16 rad, and off the curve (linear convergence) it moves the distance only
-# to second order, ~|v|^2 1e-16 in the squared distance
-_STEP_TOL = 1e-8
+# rad: stop once every step is below this. What is left after it is of the order of the next step: the secant
+# converges with order 1.6, so (1e-10)^1.6 ~ 1e-16 rad (at 1e-8, curve points were left 1e-13 off); off the
+# curve that moves the distance only to second order
+_STEP_TOL = 1e-10
 __all__ = [
     "INFEASIBLE_FIT",
     "N_SAMPLES",
