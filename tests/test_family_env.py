@@ -396,3 +396,25 @@ def test_path_fit_against_a_dense_grid_brute_force():
         slack = vmax * (2 * np.pi / g) / 2 / rho
         assert brute - slack - 1e-12 <= r.fit <= brute + 1e-12
         assert r.fit <= brute * (1 + 1e-9)  # and Gauss-Newton's point is at least as near as every sample
+
+
+def test_ppo_smoke_run(tiny, tmp_path):
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+
+    env = Monitor(gym.make("Goldberg-v0", dataset=tiny, horizon=4, reward="neg_log10"))
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=32, n_epochs=2, seed=0, device="cpu")
+    model.learn(total_timesteps=128)
+    model.save(tmp_path / "ppo")
+    mean, _ = evaluate_policy(PPO.load(tmp_path / "ppo", device="cpu"), env, n_eval_episodes=3)
+    assert np.isfinite(mean) and model.num_timesteps >= 128
+
+
+def test_docstring_examples_run():
+    import doctest
+
+    from ocon_env import family_env
+
+    # the examples load the default Goldberg dataset (generated on first use in about 4 s, then cached)
+    assert doctest.testmod(family_env, raise_on_error=False).failed == 0
