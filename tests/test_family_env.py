@@ -379,6 +379,20 @@ def test_path_fit_on_curve_waypoints_is_round_off():
         assert rt.fit < 1e-12 and abs((rt.phase - theta[0] + math.pi) % (2 * math.pi) - math.pi) < 1e-9
 
 
+def test_path_fit_batches_like_one_design_at_a_time():
+    probs = _problems(3, 0.05, 4)
+    x, w = np.stack([p[0] for p in probs]), np.stack([p[1] for p in probs])
+    r = FP.fit(GOLDBERG, x, w)
+    assert r.fit.shape == (3,) and r.theta.shape == (3, 7) and r.residuals.shape == (3, 7, 3)
+    for i, (xi, wi, _) in enumerate(probs):  # the same computation, design by design
+        assert r.fit[i] == FP.fit(GOLDBERG, xi, wi).fit
+    both = FP.fit(GOLDBERG, x[:1], w)  # one design against three waypoint sets broadcasts
+    assert both.fit.shape == (3,) and both.fit[0] == r.fit[0]
+    bad = x[0].copy()
+    bad[0] = 0.0  # sin beta = 0: parallel axes
+    assert FP.fit(GOLDBERG, bad, w[0]).fit == INFEASIBLE_FIT
+
+
 def test_path_fit_against_a_dense_grid_brute_force():
     g = 20_000
     dense = 2 * np.pi * np.arange(g) / g
