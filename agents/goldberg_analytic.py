@@ -28,7 +28,8 @@ on the shape only through three numbers, L = a + c, S and K_B.
 
        -s rho^2 u^4 + 2 rho (q - L rho) u^3 + s (1 - rho^2) u^2 + 2 (rho q - L) u + s = 0.
 
-   Its real roots (the companion matrix's eigenvalues, two Newton steps on the quartic) give beta =
+   Its real roots (the companion matrix's eigenvalues, two Newton steps on the quartic where they lower
+   its value: a double root, e.g. beta = 3 pi / 2 with alpha = gamma, comes as a pair +-5e-8 i) give beta =
    2 atan(u); (beta = pi, u infinite, is a parallel-axis shape, never feasible).
 
 So the inverse is closed form throughout (least squares, a 2 x 2 eigenproblem, a quartic solved by its
@@ -120,9 +121,11 @@ def real_roots(coef: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         roots[i, : len(r)] = r
     real = np.isfinite(roots) & (np.abs(roots.imag) <= _REAL * (1.0 + np.abs(roots)))
     u = np.where(real, roots.real, 0.0)
-    for _ in range(2):
+    for _ in range(2):  # a Newton step is kept only where it lowers |f|: at a double root f' ~ 0 throws it far
         f, df = _horner(coef, u)
-        u = np.where(real & (np.abs(df) > 0), u - f / np.where(np.abs(df) > 0, df, 1.0), u)
+        trial = u - f / np.where(np.abs(df) > 0, df, np.inf)
+        better = real & (np.abs(_horner(coef, trial)[0]) < np.abs(f))
+        u = np.where(better, trial, u)
     return u, real
 
 

@@ -162,3 +162,13 @@ def test_bennett_default_unchanged():
 def test_shape_problem_checks_its_frame():
     with pytest.raises(ValueError, match="c99"):
         make_shape_problem(np.zeros((3, 7)), G, c99=-1.0)
+
+
+def test_analytic_at_a_double_root(mech):
+    # a grid shape of the dataset's test split: beta = 3 pi / 2, alpha = gamma gives the quartic a double
+    # root (a complex pair +-5e-8 i), where an unguarded Newton step on f' ~ 0 threw the root 0.12 away
+    x = np.array([1.5 * np.pi, 3.85559098, 3.85559098])
+    assert mech.feasible(x)
+    res = agents.synthesize(Protocol(mech, C99).features(x), "analytic", mechanism=G, c99=C99)
+    assert res.success and res.fit < ROUND_OFF
+    assert np.abs(np.angle(np.exp(1j * (res.solutions - x)))).max(-1).min() < 1e-7
