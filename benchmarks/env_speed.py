@@ -92,16 +92,19 @@ def _paired_rates(runs: dict, repeats: int) -> dict:
 
 
 def family_rates(n_steps: int, repeats: int) -> dict:
-    """One-shot steps/s of Goldberg-v0 beside Bennett-v0 and GoldbergPath-v0 beside BennettPath-v0."""
+    """One-shot steps/s of Goldberg-v0 beside Bennett-v0 (fixed and free phase) and GoldbergPath-v0 beside
+    BennettPath-v0."""
     n_path = max(n_steps // 20, 1)
     envs, runs = [], {}
-    for name, env_id, count in (
-        ("bennett", "Bennett-v0", n_steps),
-        ("goldberg", "Goldberg-v0", n_steps),
-        ("bennett_path", "BennettPath-v0", n_path),
-        ("goldberg_path", "GoldbergPath-v0", n_path),
+    for name, env_id, count, kw in (
+        ("bennett", "Bennett-v0", n_steps, {}),
+        ("goldberg", "Goldberg-v0", n_steps, {}),
+        ("bennett_free", "Bennett-v0", n_path, {"phase": "free"}),
+        ("goldberg_free", "Goldberg-v0", n_path, {"phase": "free"}),
+        ("bennett_path", "BennettPath-v0", n_path, {}),
+        ("goldberg_path", "GoldbergPath-v0", n_path, {}),
     ):
-        env, run = one_shot_episodes(count, env_id)
+        env, run = one_shot_episodes(count, env_id, **kw)
         envs.append(env)
         runs[name] = (run, count)
     rates = _paired_rates(runs, repeats)
@@ -156,6 +159,8 @@ def measure(n_steps: int = 20_000, batch: int = 100_000, repeats: int = 3) -> di
     return {
         "family_bennett_v0_steps_per_s": fam["bennett"],
         "family_goldberg_v0_steps_per_s": fam["goldberg"],
+        "family_bennett_v0_free_steps_per_s": fam["bennett_free"],
+        "family_goldberg_v0_free_steps_per_s": fam["goldberg_free"],
         "family_bennettpath_v0_steps_per_s": fam["bennett_path"],
         "family_goldbergpath_v0_steps_per_s": fam["goldberg_path"],
         "env_steps_per_s": steps,
@@ -195,6 +200,12 @@ def main(argv=None) -> int:
         ),
         ("Goldberg-v0 one-shot via gym.make", f"{fig['family_goldberg_v0_steps_per_s']:12,.0f} steps/s", ""),
         ("  Bennett-v0, timed alternately with it", f"{fig['family_bennett_v0_steps_per_s']:12,.0f} steps/s", ""),
+        ("Goldberg-v0 one-shot, phase='free'", f"{fig['family_goldberg_v0_free_steps_per_s']:12,.0f} steps/s", ""),
+        (
+            "  Bennett-v0, phase='free', timed alternately",
+            f"{fig['family_bennett_v0_free_steps_per_s']:12,.0f} steps/s",
+            "",
+        ),
         ("GoldbergPath-v0 one-shot via gym.make", f"{fig['family_goldbergpath_v0_steps_per_s']:12,.0f} steps/s", ""),
         (
             "  BennettPath-v0, timed alternately with it",

@@ -17,7 +17,7 @@ half: a half-cell clip missed it by 1e-6 on Goldberg targets) and the result kep
 nearer than its grid sample (so the fit never exceeds the grid's). Timings as in
 :func:`ocon_env.path.fit`: "free" (every angle unknown), "ordered" (the grid search restricted to the
 given cyclic order, either direction, then Gauss-Newton per waypoint) and "timed" (theta_j = phase +
-delta_j, one unknown phase: a grid over the phase, then Gauss-Newton on it).
+delta_j, one unknown phase: a grid over the phase, then the same steps on it).
 
 Designs are scored one at a time (``Mechanism.trace`` takes one point q per call); the result type is
 :class:`ocon_env.path.PathFit`. An infeasible shape or a non-positive scale scores
@@ -256,16 +256,21 @@ def _gauss_newton(m, shape, q, link, y, theta, p, d2, cell, steps) -> tuple[np.n
 
 
 def _timed(m, shape, q, link, y, delta, grid, steps) -> tuple[np.ndarray, float, np.ndarray]:
-    """theta = phase + delta minimizing the summed squared distance: the phase grid, then Gauss-Newton;
-    returns (theta, phase, curve points)."""
+    """theta = phase + delta minimizing the summed squared distance: the phase grid, then Gauss-Newton /
+    secant steps on the phase; returns (theta, phase, curve points)."""
     pts = m.trace(shape, grid[:, None] + delta[None, :], point=q, link=link)  # (G, N, 3)
     d2 = np.sum((pts - y) ** 2, axis=(-1, -2))  # (G,)
     g = int(np.argmin(d2))
     start = phase = grid[g]
     p = pts[g]
+    prev = None  # (phase, g) of the last step, for the secant slope as in _gauss_newton
     for _ in range(steps):
         v = m.trace_velocity(shape, phase + delta, point=q, link=link)
-        step = float(np.sum((p - y) * v) / max(float(np.sum(v * v)), _TINY))
+        grad, slope = float(np.sum((p - y) * v)), float(np.sum(v * v))
+        if prev is not None and phase != prev[0] and (grad - prev[1]) / (phase - prev[0]) > 0.0:
+            slope = (grad - prev[1]) / (phase - prev[0])
+        prev = (phase, grad)
+        step = grad / max(slope, _TINY)
         phase = min(max(phase - step, start - grid[1]), start + grid[1])
         p = m.trace(shape, phase + delta, point=q, link=link)
         if abs(step) < _STEP_TOL:
