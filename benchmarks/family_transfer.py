@@ -51,8 +51,9 @@ def bennett_rows() -> dict:
     return {"rows": rows, "n_test": len(test), "n_train": len(train), "data_hash": ds.content_hash}
 
 
-def family_rows(mechanism: str = GOLDBERG) -> dict:
-    """Another family's rows on its test split: shipped models, nearest neighbour, training median."""
+def family_rows(mechanism: str = GOLDBERG, directory: Path | None = None) -> dict:
+    """Another family's rows on its test split: shipped models (in ``directory``, default the package's),
+    nearest neighbour, training median."""
     from ocon_env.mechanisms import get
     from ocon_net import family
     from ocon_net.pretrained import load_pretrained
@@ -61,7 +62,7 @@ def family_rows(mechanism: str = GOLDBERG) -> dict:
     train, test = ds.split("train"), ds.split("test")
     rows = {}
     for name in NAMES[mechanism]:
-        model = load_pretrained(name)
+        model = load_pretrained(name, directory=directory)
         note = _check(model, ds, name)
         rows[name] = {"num_params": model.num_params(), **family.summary(model.predict(test.features), test, mechanism)}
         if note:
@@ -144,7 +145,7 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     if a.ship:
         ship(*a.ship, a.pretrained)
-    result = {"families": {"bennett": bennett_rows(), GOLDBERG: family_rows(GOLDBERG)}}
+    result = {"families": {"bennett": bennett_rows(), GOLDBERG: family_rows(GOLDBERG, a.pretrained)}}
     for block in result["families"].values():
         relative(block)
     a.out.mkdir(parents=True, exist_ok=True)

@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import family
+
 # Table I of the paper (validation split, mean over 10 runs, reported, not measured here):
 # name -> (params M, Param-MAE, a12-MAE, alpha12-MAE, Traj-MAE, Vel-MAE)
 PAPER_TABLE_I = {
@@ -145,9 +147,13 @@ def _same_data(record: dict, ds, source: str) -> bool:
 
 
 def evaluate_model(model, ds, batch_size: int = 1024) -> dict:
+    """Every metric of ``model`` on a dataset split (another family's model: ``ocon_net.family.summary``)."""
+    pred = model.predict(ds.features, batch_size=batch_size)
+    if model.cfg.mechanism != "bennett":
+        return family.summary(pred, ds, model.cfg.mechanism)
     from ocon_env.metrics import summary
 
-    return summary(model.predict(ds.features, batch_size=batch_size), ds)
+    return summary(pred, ds)
 
 
 def throughput(model, features, *, batch_size: int = 1024, repeats: int = 3) -> float:
@@ -194,6 +200,10 @@ def run(
         model, ckpt = C.load_model(checkpoint)
         label = f"{ckpt['model_name']} ({checkpoint}, epoch {ckpt.get('epoch')})"
         record = C.data_record(ckpt)
+    if model.cfg.mechanism != "bennett":  # this table's references and paper rows are Bennett's
+        raise ValueError(
+            f"the checkpoint is a {model.cfg.mechanism} model: benchmarks/family_transfer.py evaluates another family"
+        )
     note = C.check_data(record, ds, "the checkpoint")  # another dataset: ValueError, one line
     train = ds.split("train")
     result = {
