@@ -7,6 +7,12 @@ with the one batched LM (``agents.family_local``) and keeps each problem's best,
 other rows once one reaches the success fit (``lm_engine.EnoughSolved``). A hypothesis that is not a
 feasible shape is replaced by a draw from the family's sampler (noted in the message).
 
+As for Bennett (``agents.prior.solve_oconnet_prior``), ``oconnet+lm`` reads the prior off the parameter-only
+path (``ocon_net.fast``: set encoder and shortcut head in numpy, decoded by the model's own
+``decode_shape``) where it covers the model: a forward pass on one problem is PyTorch's module dispatch,
+and on a busy 2-core machine its two threads took 630 ms a call against 3 ms on the numpy path (measured
+on the in-training ``oconnet-goldberg5r``). ``oconnet`` (the one-shot answer) runs the full forward pass.
+
 Option ``model``: any object with that ``predict`` (and optionally ``c99``, the frame it was trained in):
 a stand-in prior for tests, or a checkpoint loaded by hand; default the shipped ``oconnet-<family>``.
 """
@@ -14,6 +20,7 @@ a stand-in prior for tests, or a checkpoint loaded by hand; default the shipped 
 from __future__ import annotations
 
 import functools
+import weakref
 
 import numpy as np
 
@@ -50,15 +57,46 @@ def prior_available(mechanism: str) -> bool:
     return True
 
 
-def hypotheses(problem: ShapeProblem, model=None, rng=None) -> tuple[np.ndarray, np.ndarray]:
-    """The prior's shapes (B, K, k), made feasible, and which were replaced by sampler draws (B, K)."""
+_FAST: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _fast_shapes(model):
+    """features (B, N, 7) float32 -> shapes (B, k) on ``model``'s parameter-only path, or None where
+    ``ocon_net.fast`` does not cover it (stand-ins, other architectures). Built once per model object."""
+    try:
+        if model not in _FAST:
+            from ocon_net.fast import param_predictor
+            from ocon_net.model import head_layout
+
+            fast = param_predictor(model)
+            _FAST[model] = None if fast is None else (fast, head_layout(model.cfg))
+    except (ImportError, AttributeError, TypeError):  # not an O-ConNet (a stand-in): no fast path
+        return None
+    if _FAST[model] is None:
+        return None
+    fast, layout = _FAST[model]
+
+    def run(feats):
+        import torch
+
+        from ocon_net.model import decode_shape
+
+        return {"shape": decode_shape(torch.from_numpy(fast.logits(feats)), layout).numpy()}
+
+    return run
+
+
+def hypotheses(problem: ShapeProblem, model=None, rng=None, fast: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """The prior's shapes (B, K, k), made feasible, and which were replaced by sampler draws (B, K);
+    ``fast``: the parameter-only path where it covers the model."""
     if problem.features.shape[-1] != 7:
         raise ValueError(f"the prior needs waypoint features (N, 7), got k = {problem.features.shape[-1]}")
     model = load_prior(problem.mechanism.name) if model is None else model
     c_model = float(getattr(model, "c99", None) or problem.c99)
     feats = problem.features.copy()
     feats[..., :6] *= problem.c99 / c_model  # into the model's frame (speed ratios do not scale)
-    out = model.predict(feats.astype(np.float32))
+    run = _fast_shapes(model) if fast else None
+    out = (run or model.predict)(feats.astype(np.float32))
     shape = out["shape"]
     shape = np.asarray(shape.detach().cpu().numpy() if hasattr(shape, "detach") else shape, dtype=np.float64)
     B, k = problem.size, problem.k
@@ -87,12 +125,24 @@ def solve_oconnet(problem: ShapeProblem, *, rng=None, budget=None, x0=None, mode
 
 def solve_oconnet_lm(
     problem: ShapeProblem, *, rng=None, budget=None, x0=None, model=None, max_iter: int = 100,
-    strategy: str = "marquardt",
+    strategy: str = "marquardt", around: int = 15, spread: float = 0.3,
 ) -> SolverOutput:  # fmt: skip
     """Every hypothesis of the prior refined by one batched LM; each problem's best row.
 
-    ``budget``: LM evaluations per problem (split over its K hypotheses); ``max_iter`` without one."""
-    x, bad = hypotheses(problem, model, rng)
+    ``budget``: LM evaluations per problem (split over its rows); ``max_iter`` without one. ``around``:
+    that many more starts per hypothesis, drawn N(0, ``spread``^2) rad around it (feasible draws only,
+    else the hypothesis itself), all in the same batched LM: a problem's rows stop once one is solved.
+    Measured with an early ``oconnet-goldberg5r`` (epoch 2 of training, shortcut-head MAE 0.33 rad) on the
+    1,461 val problems: around = 0 solves 92.0 %, (15, 0.3) 97.7 %, (15, 0.5) 98.2 %, (31, 0.3) 98.5 %, at
+    about the same median time per call (a near start finishes sooner and stops its siblings; on a small
+    batch the cost is per iteration, not per row); the default is (15, 0.3)."""
+    x, bad = hypotheses(problem, model, rng, fast=True)
+    if int(around) > 0:
+        gen = np.random.default_rng(rng)
+        jit = x[:, :, None] + float(spread) * gen.standard_normal(x.shape[:2] + (int(around), x.shape[2]))
+        jit = np.where(problem.mechanism.feasible(jit)[..., None], jit, x[:, :, None])
+        x = np.concatenate([x, jit.reshape(x.shape[0], -1, x.shape[2])], axis=1)
+        bad = np.concatenate([bad, np.zeros((bad.shape[0], x.shape[1] - bad.shape[1]), bool)], axis=1)
     B, K, k = x.shape
     owner = np.repeat(np.arange(B), K)
     per = int(max_iter) + 1 if budget is None else max(int(budget) // K, 1)
