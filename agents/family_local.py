@@ -6,9 +6,9 @@ Jacobian is by **central differences** of the same protocol, step h = 6e-6 rad (
 h^2 |p'''| / 6 and round-off eps |p| / h balance near 4e-11 relative, far below what LM needs to converge
 to a fit of 1e-15). Why not analytic: the protocol reaches every family through its link frames, which
 have no closed-form shape derivatives in the interface; a family's torch twin gives exact ones by
-autograd, but a numpy central difference of one batched trace costs 2k + 1 traces and no torch call
-(measured: see ``benchmarks/family_bench.py``). One evaluation (the engine's count) is one residual and
-its Jacobian, that is 2k + 1 batched traces of the waypoints.
+autograd, but a numpy central difference is one batched trace of 2k + 1 shapes and no torch call (on
+these small arrays the cost is per call, not per shape; timings in ``ocon bench --mechanisms goldberg5r``).
+One evaluation (the engine's count) is one residual and its Jacobian: 2k + 1 shapes traced at the waypoints.
 
 Trial points that are not feasible shapes of the family (or whose difference stencil leaves the feasible
 set) are not scored (cost inf: the engine rejects the step), so iterates stay feasible; the starts must be
