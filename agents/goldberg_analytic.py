@@ -48,7 +48,8 @@ domain on the flipped plane (S + pi, -K_B), which a twin search over one orienta
 
 Measured on the default dataset's 1,461 test problems (exact features of the test shapes,
 ``ocon bench --mechanisms goldberg5r`` with ``fast_problems`` = all): 100 % solved, median fit 1.5e-16, the
-first solution equal to the dataset's target on every problem (within 5e-8 rad: the two double roots),
+first solution equal to the dataset's target on every problem (within 1e-12 rad but for 4 grid shapes with
+beta = pi / 2 or 3 pi / 2 and alpha = gamma, double roots, within 5e-8 rad),
 0.23 ms per problem batched and about 2 ms per single ``synthesize`` call (loaded 2-core AMD EPYC).
 """
 
