@@ -172,3 +172,10 @@ def test_analytic_at_a_double_root(mech):
     res = agents.synthesize(Protocol(mech, C99).features(x), "analytic", mechanism=G, c99=C99)
     assert res.success and res.fit < ROUND_OFF
     assert np.abs(np.angle(np.exp(1j * (res.solutions - x)))).max(-1).min() < 1e-7
+
+
+@pytest.mark.parametrize("method", ["de", "cma", "multistart_lm"])
+def test_budget_caps_the_evaluations(mech, method):
+    _, f = _problems(mech, 3, 2)
+    res = agents.synthesize(f, method, mechanism=G, c99=C99, rng=0, budget=300)
+    assert (res.nfev <= 300).all() and (res.nfev > 0).all()
