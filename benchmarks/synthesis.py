@@ -73,7 +73,10 @@ def run_mechanisms(config: BenchConfig, out, mechanisms=("bennett",), *, argv: l
         done["bennett"] = run(config, out, argv=argv)
     for mech in (m for m in mechanisms if m != "bennett"):
         t0 = time.perf_counter()
-        summary = run_family(mech, mode=config.mode, seed=config.seed, only=config.methods, progress=config.progress)
+        summary = run_family(
+            mech, mode=config.mode, seed=config.seed, only=config.methods, progress=config.progress,
+            fast_problems=config.problems, slow_problems=config.slow_problems, single_timing=config.single_timing,
+        )  # fmt: skip
         summary["wall_s"] = time.perf_counter() - t0
         files = report_family.write_family(summary, out)
         table = out / "table.md"
@@ -98,7 +101,8 @@ def run_family(
     Vectorized methods run once on ``fast_problems`` problems (batched time / problem) and one call each on
     ``single_timing`` of them (median time per call); the others one call per problem on ``slow_problems``
     (global searches) problems, whose median is their time per call. Defaults: quick 300 / 8, full the whole
-    split / 200. Returns the summary (per-method aggregates, ``rows`` per problem).
+    split / 200 (``ocon bench``'s --problems, --slow-problems (0: all) and --single-timing set them). Returns
+    the summary (per-method aggregates, ``rows`` per problem).
     """
     import agents
     from ocon_env import family_data
@@ -109,7 +113,11 @@ def run_family(
     order = rng.permutation(len(ds))
     full = mode == "full"
     n_fast = len(ds) if (fast_problems is None and full) else min(fast_problems or 300, len(ds))
-    n_slow = min(slow_problems or (200 if full else bench_methods.FAMILY_SLOW_QUICK), len(ds))
+    n_slow = (
+        len(ds)
+        if slow_problems == 0
+        else min(slow_problems or (200 if full else bench_methods.FAMILY_SLOW_QUICK), len(ds))
+    )
     shapes = ds.shape[order[:n_fast]]
     feats = Protocol(mechanism, ds.c99).features(shapes)
     names, why = bench_methods.family_rows(mechanism)
