@@ -83,6 +83,10 @@ def _register_path(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the random starts (default 0)")
     p.add_argument("--units", default="", help="name of your unit, stored in the design file (e.g. mm)")
     p.add_argument("--out", type=Path, default=None, help="design file to write (.json)")
+    p.add_argument("--mechanism", default="bennett", help="the family (default bennett); another (goldberg5r) runs "
+                   "multistart_lm or atlas+lm (default for --method auto), free timing, world frame")  # fmt: skip
+    p.add_argument("--link", type=int, default=None, help="a family other than Bennett: the moving link (frame index) "
+                   "carrying the point (default: the family's coupler link; Goldberg 5R: 3)")  # fmt: skip
     p.set_defaults(handler=_synthesize_path)
 
 
@@ -136,6 +140,10 @@ def _synthesize_path(ns: argparse.Namespace) -> int:
     import agents
     from ocon_env import design_file
 
+    if ns.mechanism != "bennett":
+        return _synthesize_family_path(ns)
+    if ns.link is not None:
+        raise ValueError("--link goes with --mechanism other than bennett (Bennett's point rides on its coupler, link 2)")
     if ns.list:
         from agents.registry import PATH_PREFIX
 
@@ -160,6 +168,50 @@ def _synthesize_path(ns: argparse.Namespace) -> int:
             f"  [{k}] fit {sol.fit:.3e}  a12 {d.a12:.6g}  alpha12 {np.degrees(d.alpha12):.6g} deg  scale {d.scale:.6g}"
             f"  largest link / rho {sol.compactness:.3g}"
         )
+    if ns.out is not None and res.design is not None:
+        contents = design_file.DesignFile(
+            design=res.design, task="path", waypoints=pts, theta=res.theta, fit=float(res.fit),
+            method=res.method, units=ns.units or None,
+        )  # fmt: skip
+        design_file.write(ns.out, contents)
+        print(f"wrote {ns.out}")
+    return 0
+
+
+def _synthesize_family_path(ns: argparse.Namespace) -> int:
+    """``synthesize-path --mechanism NAME`` for a family other than Bennett: its methods, its shape printed by
+    its shape_space names, a version-2 design file with the joints at every waypoint."""
+    import sys
+
+    import numpy as np
+
+    import agents
+    from agents import family_path_synthesis as F
+    from ocon_env import design_file, mechanisms
+
+    family = mechanisms.get(ns.mechanism)
+    if ns.list:
+        for name in F.METHODS:
+            print(name)
+        return 0
+    if ns.waypoints is None:
+        raise ValueError("--waypoints FILE is required (the points the traced point must pass through)")
+    _check_json_out(ns.out)
+    pts = read_points(ns.waypoints)
+    method = "atlas+lm" if ns.method == "auto" else ns.method
+    opts = {"starts": ns.starts, "progress": sys.stderr.isatty(), "link": ns.link}
+    if ns.atlas_size is not None:
+        opts["atlas_size"] = ns.atlas_size
+    res = agents.synthesize_path(
+        pts, method, mechanism=family.name, timing=ns.timing, frame=ns.frame, n_solutions=ns.solutions, rng=ns.seed,
+        budget=ns.budget, **opts,
+    )  # fmt: skip
+    print(f"{family.name} {res.method}: {res.message} ({res.nfev} design evaluations, {res.wall_time:.2f} s)")
+    for k, sol in enumerate(res.solutions[: max(ns.solutions, 1)]):
+        d = sol.design
+        shape = "  ".join(f"{n} {np.degrees(v):.6g} deg" for n, v in d.shape_dict().items())
+        print(f"  [{k}] fit {sol.fit:.3e}  {shape}  scale {d.scale:.6g}  point on link {d.link}  "
+              f"largest link / rho {sol.compactness:.3g}")  # fmt: skip
     if ns.out is not None and res.design is not None:
         contents = design_file.DesignFile(
             design=res.design, task="path", waypoints=pts, theta=res.theta, fit=float(res.fit),

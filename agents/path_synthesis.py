@@ -25,8 +25,10 @@ import time
 
 import numpy as np
 
+from ocon_env import mechanisms
 from ocon_env import path as P
 
+from .family_path_synthesis import synthesize_family_path
 from .output import PathSolverOutput
 from .path_solutions import (
     SAME_CURVE,
@@ -57,9 +59,14 @@ def synthesize_path(
     rng=None,
     budget: int | None = None,
     x0=None,
+    mechanism: str = "bennett",
     **options,
 ):
     """Find Bennett designs whose coupler point passes through ``waypoints`` (N, 3), or a batch (B, N, 3).
+
+    ``mechanism``: another family (``ocon_env.mechanisms.names()``) goes to
+    :func:`agents.family_path_synthesis.synthesize_family_path` (methods ``multistart_lm`` and ``atlas+lm``,
+    free timing, world frame, option ``link``; its designs are ``ocon_env.placed.PlacedLinkage``).
 
     Args:
         waypoints: world positions in the user's units.
@@ -79,6 +86,9 @@ def synthesize_path(
         (``lm_batch``) solves a batch in one call; each result then carries the batch's wall time / B and
         ``extras["batch"] = B``.
     """
+    if mechanism != "bennett" and mechanisms.get(mechanism).name != "bennett":
+        return synthesize_family_path(waypoints, method, mechanism=mechanism, timing=timing, frame=frame, delta=delta,
+                                      n_solutions=n_solutions, rng=rng, budget=budget, x0=x0, **options)  # fmt: skip
     try:
         entry = get_method(PATH_PREFIX + str(method), task="path")
     except ValueError:

@@ -1,0 +1,292 @@
+"""Path synthesis for a family other than Bennett: ``agents.synthesize_path(W, method=..., mechanism=...)``.
+
+A point fixed on a moving link (``link``, default the family's ``coupler_link``) must pass through N
+waypoints in the user's frame and units; shape, scale, point, base pose and every waypoint's input angle
+are unknown (the world + free problem; the ground is the family's last link, frame 0 = frame n). Methods:
+
+* ``multistart_lm``: random candidates of the family (``agents.family_path_starts``), each placed on the
+  waypoints by its principal frame in its best sign flip, refined by LM (``agents.family_path_lm``) in
+  rounds of ``batch`` rows until ``n_solutions`` distinct designs are solved or ``starts`` are used;
+* ``atlas+lm``: a table of ``atlas_size`` sampled candidates with their pose-free descriptors (the curve in
+  its own canonical frame), built once per (family, link, size, seed) and kept in memory; a query ranks
+  every entry x flip by the waypoints' RMS distance to its curve samples and refines the best by LM, in
+  rounds, as above.
+
+Both solve in the waypoints' canonical frame and map back; every returned solution is re-scored by the
+family's independent nearest-point scorer (``ocon_env.family_path.fit``, free timing), and two are one
+when their curves coincide (symmetric Hausdorff <= ``SAME_CURVE`` x rho). Only ``timing="free"`` and
+``frame="world"`` are served (ValueError otherwise).
+
+Degrees of freedom (measured by :func:`jacobian_rank`, ``benchmarks/family_path_bench.py``): for a point
+on link 3 or 4 of the Goldberg 5R the solution set is never finite: alpha moves only frame 0 against Bennett
+B's links (theta_3 .. theta_5 and the motion of links 3, 4 against the ground depend on beta, gamma and the
+input alone), so (alpha, base pose) has a one-parameter gauge with the same curve; likewise gamma for a
+point on links 1, 2. Modulo it, the count is 12 + N unknowns against 3N equations.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ocon_env import family_path as FP
+from ocon_env import mechanisms
+from ocon_env import path as P
+from ocon_env.placed import PlacedLinkage
+
+from . import family_path_lm as L
+from . import family_path_starts as S
+from . import lm_engine as E
+from .result import SUCCESS_FIT, PathResult, PathSolution
+
+METHODS = ("multistart_lm", "atlas+lm")
+SAME_CURVE = 1e-6  # two solutions are one when their curves' symmetric Hausdorff distance is <= this x rho
+_HAUSDORFF_SAMPLES = 256
+_OPTIONS = {"starts", "batch", "max_nfev", "atlas_size", "atlas_seed", "link", "progress"}
+_TWO_PI = 2.0 * math.pi
+
+
+class FamilyPathResult(PathResult):
+    """A :class:`PathResult` whose design is a :class:`~ocon_env.placed.PlacedLinkage` (its repr names the
+    family's shape; ``PathResult``'s reads Bennett's a12)."""
+
+    def __repr__(self) -> str:
+        d = self.design
+        shape = "none" if d is None else ", ".join(f"{k}={v:.6g}" for k, v in d.shape_dict().items())
+        return (
+            f"PathResult(method={self.method!r}, fit={self.fit:.3g}, success={self.success}, {shape}, "
+            f"solutions={len(self.solutions)}, nfev={self.nfev}, wall_time={self.wall_time:.3g} s, "
+            f"message={self.message!r})"
+        )
+
+
+def synthesize_family_path(
+    waypoints,
+    method: str = "multistart_lm",
+    *,
+    mechanism,
+    timing: str = "free",
+    frame: str = "world",
+    delta=None,
+    n_solutions: int = 1,
+    rng=None,
+    budget: int | None = None,
+    x0=None,
+    **options,
+):
+    """``agents.synthesize_path`` for a family other than Bennett (module docstring).
+
+    Options: ``link`` (frame carrying the point, 1..n-1; default the coupler link), ``starts`` (candidates
+    refined at most, default 256), ``batch`` (LM rows per round, default 16), ``max_nfev`` (evaluations per
+    row, default 150), ``atlas_size`` / ``atlas_seed`` (``atlas+lm``: entries, default 8192, and their seed,
+    default 0), ``progress`` (a tqdm bar over the rounds). ``budget`` caps the evaluations per problem;
+    ``x0`` a flat world design (k + 10,) tried first.
+    """
+    m = mechanisms.get(mechanism)
+    if method not in METHODS:
+        raise ValueError(f"unknown path method {method!r} for {m.name}; valid methods: {', '.join(METHODS)}")
+    if timing != "free" or frame != "world" or delta is not None:
+        raise ValueError(f"{m.name} path synthesis serves timing='free', frame='world' only, got {timing!r}, {frame!r}")
+    unknown = set(options) - _OPTIONS
+    if unknown:
+        raise ValueError(f"unknown option(s) for {m.name} {method}: {', '.join(sorted(unknown))}")
+    if int(n_solutions) < 1:
+        raise ValueError(f"n_solutions must be >= 1, got {n_solutions}")
+    if budget is not None and int(budget) < 1:
+        raise ValueError(f"budget must be >= 1 design evaluation, got {budget}")
+    link = m.coupler_link if options.get("link") is None else options["link"]
+    if isinstance(link, bool) or not isinstance(link, int | np.integer) or not 1 <= int(link) < m.n_joints:
+        raise ValueError(f"link must be a moving link's frame index 1..{m.n_joints - 1} for {m.name}, got {link!r}")
+    w = np.asarray(waypoints, dtype=np.float64)
+    problems = list(w) if w.ndim == 3 else [w]
+    for wi in problems:
+        _check_waypoints(wi)
+    if x0 is not None:
+        x0 = np.asarray(x0, dtype=np.float64)
+        if x0.shape != (m.shape_space.size + 10,) or not bool(m.feasible(x0[: m.shape_space.size])):
+            raise ValueError(f"x0 must be one feasible flat {m.name} design ({m.shape_space.size + 10},)")
+    cfg = _Config(
+        link=int(link), starts=int(options.get("starts", 256)), batch=int(options.get("batch", 16)),
+        max_nfev=int(options.get("max_nfev", 150)), atlas_size=int(options.get("atlas_size", 8192)),
+        atlas_seed=int(options.get("atlas_seed", 0)), progress=bool(options.get("progress", False)),
+        n_solutions=int(n_solutions), budget=None if budget is None else int(budget),
+    )  # fmt: skip
+    if min(cfg.starts, cfg.batch, cfg.max_nfev, cfg.atlas_size) < 1:
+        raise ValueError("starts, batch, max_nfev and atlas_size must be >= 1")
+    gen = np.random.default_rng(rng)
+    out = []
+    for wi in problems:
+        t0 = time.perf_counter()
+        sols, nfev, starts = _solve(m, wi, method, cfg, gen, x0)
+        out.append(_result(sols, nfev, starts, wi, time.perf_counter() - t0, method))
+    return out if w.ndim == 3 else out[0]
+
+
+@dataclass(frozen=True)
+class _Config:
+    link: int
+    starts: int
+    batch: int
+    max_nfev: int
+    atlas_size: int
+    atlas_seed: int
+    progress: bool
+    n_solutions: int
+    budget: int | None
+
+
+def _check_waypoints(w: np.ndarray) -> None:
+    if w.ndim != 2 or w.shape[1] != 3 or not np.all(np.isfinite(w)):
+        raise ValueError(f"waypoints must be a finite (N, 3) array (or (B, N, 3)), got shape {w.shape}")
+    if len(w) < 3:
+        raise ValueError(f"path synthesis needs at least 3 waypoints, got {len(w)}")
+    if not float(P.waypoint_radius(w)) > 0.0:
+        raise ValueError("waypoints must not all coincide (rho = 0)")
+
+
+@functools.lru_cache(maxsize=4)
+def atlas(mechanism: str, link: int, size: int, seed: int) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The atlas of ``atlas+lm``: ``size`` sampled (shapes, points, descriptors) (``agents.family_path_starts``),
+    drawn from ``seed`` and kept in memory (about 0.1 s per thousand entries)."""
+    m = mechanisms.get(mechanism)
+    shapes, qs = S.sample_candidates(m, np.random.default_rng(seed), size, link)
+    return shapes, qs, S.descriptors(m, shapes, qs, link)
+
+
+def _solve(m, w, method: str, cfg: _Config, gen, x0) -> tuple[list[PathSolution], int, int]:
+    """(distinct solutions best first, evaluations, starts refined) of one problem."""
+    canon = P.canonicalize(w)
+    y = canon.points
+    if method == "atlas+lm":
+        shapes, qs, desc = atlas(m.name, cfg.link, cfg.atlas_size, cfg.atlas_seed)
+        score, nearest = S.rank(desc, y)
+        order = np.argsort(score, axis=None)[: cfg.starts]  # best (entry, flip) pairs first
+        pick, flip = np.unravel_index(order, score.shape)
+        rows = S.starts(m, shapes, qs, desc, pick, flip, nearest)
+    else:
+        shapes, qs = S.sample_candidates(m, gen, cfg.starts, cfg.link)
+        desc = S.descriptors(m, shapes, qs, cfg.link)
+        score, nearest = S.rank(desc, y)
+        pick = np.arange(cfg.starts)
+        rows = S.starts(m, shapes, qs, desc, pick, np.argmin(score, axis=1), nearest)
+    if x0 is not None:
+        xc = FP.to_canonical(m, canon, x0)
+        theta = FP.nearest_theta(m, xc[: m.shape_space.size], (y - xc[-3:]) @ P.rotation_matrix(xc[-6:-3])
+                                 / math.exp(xc[m.shape_space.size]), point=xc[-9:-6], link=cfg.link)  # fmt: skip
+        rows = np.concatenate([np.r_[xc, theta][None], rows])[: cfg.starts]
+    kept: list[PathSolution] = []
+    nfev = used = 0
+    rounds = range(0, len(rows), cfg.batch)
+    if cfg.progress:
+        from tqdm import tqdm
+
+        rounds = tqdm(rounds, desc=f"{m.name} {method}", unit="round")
+    for lo in rounds:
+        if cfg.budget is not None and nfev >= cfg.budget:
+            break
+        z0 = rows[lo : lo + cfg.batch]
+        cap = cfg.max_nfev if cfg.budget is None else max(1, min(cfg.max_nfev, (cfg.budget - nfev) // len(z0)))
+        state = L.refine(m, y[None], z0, np.zeros(len(z0), dtype=int), link=cfg.link, max_nfev=cap,
+                         stop_rules=(_enough(len(z0), cfg.n_solutions, len(y)),), hold=L.gauge(m, cfg.link))  # fmt: skip
+        nfev += int(state.nfev.sum())
+        used += len(z0)
+        fit = np.sqrt(state.cost / len(y))
+        for i in np.argsort(fit):
+            if np.isfinite(fit[i]) and (fit[i] <= SUCCESS_FIT or len(kept) < cfg.n_solutions):
+                kept = _add_distinct(kept, _solution(m, canon, state.z[i], w, cfg.link), w)
+        if sum(s.fit <= SUCCESS_FIT for s in kept) >= cfg.n_solutions:
+            break
+    return kept[: max(cfg.n_solutions, 1) if not kept or kept[0].fit > SUCCESS_FIT else len(kept)], nfev, used
+
+
+def _enough(rows: int, count: int, n: int):
+    """Stop a round's other rows once ``count`` of them are solved (the engine's EnoughSolved, one group; the
+    fit of a row is its canonical RMS residual over the n waypoints)."""
+    return E.EnoughSolved(np.zeros(rows, dtype=int), count, SUCCESS_FIT, fit=lambda cost: np.sqrt(cost / n))
+
+
+def _solution(m, canon, z, w, link: int) -> PathSolution:
+    """The :class:`PathSolution` of an LM row (canonical frame) in the waypoints' frame, re-scored."""
+    k = m.shape_space.size
+    x = FP.to_world(m, canon, np.r_[np.mod(z[:k], _TWO_PI), z[k : k + 10]])
+    design = placed(m, x, link)
+    res = FP.fit(m, x, w, "free", link=link)
+    rho = float(P.waypoint_radius(w))
+    return PathSolution(design=design, fit=float(res.fit), theta=np.asarray(res.theta, dtype=float),
+                        compactness=float(design.link_lengths().max()) / rho)  # fmt: skip
+
+
+def placed(mechanism, x, link: int | None = None) -> PlacedLinkage:
+    """A flat world design (k + 10,) (``ocon_env.family_path``) as a :class:`PlacedLinkage`."""
+    m = mechanisms.get(mechanism)
+    shape, s, q, rot, t = FP.split_design(m, x)
+    return PlacedLinkage(m.name, shape, s, q, rot, t, m.coupler_link if link is None else link)
+
+
+def curve_distance(a: PlacedLinkage, b: PlacedLinkage) -> float:
+    """Symmetric Hausdorff distance between two placed designs' full curves (world units)."""
+    theta = np.linspace(0.0, _TWO_PI, _HAUSDORFF_SAMPLES, endpoint=False)
+    worst = 0.0
+    for one, other in ((a, b), (b, a)):
+        x = _flat(one)
+        res = FP.fit(one.mechanism, x, other.trace(theta), "free", link=one.link)
+        worst = max(worst, float(np.sqrt(np.max(np.sum(res.residuals**2, -1)))))
+    return worst
+
+
+def _flat(d: PlacedLinkage) -> np.ndarray:
+    return np.r_[d.shape, math.log(d.scale), d.point, P.rotation_vector(d.rotation), d.translation]
+
+
+def _add_distinct(kept: list[PathSolution], sol: PathSolution, w) -> list[PathSolution]:
+    """``kept`` (distinct, best first) with ``sol`` added, or in place of the one whose curve it shares."""
+    tol = SAME_CURVE * float(P.waypoint_radius(w))
+    for i, k in enumerate(kept):
+        if curve_distance(sol.design, k.design) <= tol:
+            if sol.fit >= k.fit:
+                return kept
+            kept = kept[:i] + kept[i + 1 :]
+            break
+    return sorted([*kept, sol], key=lambda s: s.fit)
+
+
+def _result(sols: list[PathSolution], nfev: int, starts: int, w, wall: float, method: str) -> FamilyPathResult:
+    best = sols[0] if sols else None
+    fit = math.inf if best is None else best.fit
+    solved = sum(s.fit <= SUCCESS_FIT for s in sols)
+    if fit <= SUCCESS_FIT:
+        message = f"solved: {solved} distinct solution(s) with fit <= {SUCCESS_FIT:g} ({starts} start(s))"
+    else:
+        message = f"not solved: best fit {fit:.3g} after {starts} start(s) and {nfev} evaluations"
+    return FamilyPathResult(
+        design=None if best is None else best.design, fit=fit, success=fit <= SUCCESS_FIT,
+        theta=None if best is None else best.theta, solutions=sols, nfev=int(nfev), wall_time=wall,
+        message=message, method=method, timing="free", frame="world", extras={"starts": starts},
+    )  # fmt: skip
+
+
+def jacobian_rank(mechanism, x, theta, waypoints, link: int | None = None, rtol: float = 1e-8) -> dict:
+    """Rank and nullity of the world + free problem's Jacobian (3N x (k + 10 + N)) at design ``x`` (world,
+    flat) with input angles ``theta`` (N,) against ``waypoints`` (N, 3), in the waypoints' canonical frame.
+
+    ``rtol``: a singular value below rtol x the largest is zero. The Jacobian's finite-difference columns
+    carry ~4e-11 relative error (``agents.family_path_lm``) and the conditioning of a generic solution puts
+    its smallest true singular value near 1e-6 .. 1e-3 of the largest (measured), so 1e-8 lies between.
+    ``null`` is the right singular vector of the smallest singular value."""
+    m = mechanisms.get(mechanism)
+    link = m.coupler_link if link is None else int(link)
+    canon = P.canonicalize(waypoints)
+    z = np.r_[FP.to_canonical(m, canon, x), np.asarray(theta, dtype=np.float64)]
+    J = L.jacobian(m, canon.points, z, link)
+    _, sv, vt = np.linalg.svd(J)
+    rank = int(np.sum(sv > rtol * sv[0]))
+    return dict(rank=rank, unknowns=J.shape[1], equations=J.shape[0], nullity=J.shape[1] - rank,
+                singular=sv, null=vt[-1])  # fmt: skip
+
+
+__all__ = ["METHODS", "SAME_CURVE", "FamilyPathResult", "atlas", "curve_distance", "jacobian_rank", "placed",
+           "synthesize_family_path"]  # fmt: skip
