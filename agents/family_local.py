@@ -26,6 +26,10 @@ from .output import SolverOutput
 
 TWO_PI = 2.0 * np.pi
 STEP = 6e-6  # central-difference step (rad), eps^(1/3) (module docstring)
+FIT_STOP = 1e-13
+"""A row stops at this fit: four orders below the success threshold 1e-9, so re-scoring's round-off cannot
+cross it, and LM's quadratic convergence puts the last step at round-off anyway (oconnet+lm on 1,461 val
+problems: median fit 2e-16 with it, 2e-17 at 1e-16, the same problems solved, 30 % less time per call)."""
 
 
 class ShapeResiduals:
@@ -75,17 +79,20 @@ def refine(
     *,
     max_nfev: int = 101,
     strategy: str = "marquardt",
-    fit_stop: float = 1e-16,
+    lam0: float | None = None,
+    fit_stop: float = FIT_STOP,
     xtol: float = 1e-15,
     stop_rules=(),
 ) -> E.LMState:
-    """The LM engine on rows x0 (R, k) (feasible starts), row r solving problem ``owner[r]``."""
+    """The LM engine on rows x0 (R, k) (feasible starts), row r solving problem ``owner[r]``; ``lam0``: the
+    damping strategy's first damping (None: its default)."""
     strategies = {"marquardt": E.Marquardt, "nielsen": E.Nielsen, "trust": E.TrustRegion}
     if strategy not in strategies:
         raise ValueError(f"lm: strategy must be one of {sorted(strategies)}, got {strategy!r}")
+    damping = strategies[strategy]() if lam0 is None or strategy == "trust" else strategies[strategy](float(lam0))
     res = ShapeResiduals(problem, owner)
     return E.solve(
-        res, x0, max_nfev=max_nfev, strategy=strategies[strategy](), xtol=xtol, ftol=0.0, fit_stop=fit_stop,
+        res, x0, max_nfev=max_nfev, strategy=damping, xtol=xtol, ftol=0.0, fit_stop=fit_stop,
         min_gain=None if strategy == "marquardt" else 1e-4, stop_rules=stop_rules,
     )  # fmt: skip
 

@@ -125,7 +125,7 @@ def solve_oconnet(problem: ShapeProblem, *, rng=None, budget=None, x0=None, mode
 
 def solve_oconnet_lm(
     problem: ShapeProblem, *, rng=None, budget=None, x0=None, model=None, max_iter: int = 100,
-    strategy: str = "marquardt", around: int = 15, spread: float = 0.3,
+    strategy: str = "marquardt", around: int = 15, spread: float = 0.3, lam0: float = 1e-5,
 ) -> SolverOutput:  # fmt: skip
     """Every hypothesis of the prior refined by one batched LM; each problem's best row.
 
@@ -135,7 +135,10 @@ def solve_oconnet_lm(
     Measured with an early ``oconnet-goldberg5r`` (epoch 2 of training, shortcut-head MAE 0.33 rad) on the
     1,461 val problems: around = 0 solves 92.0 %, (15, 0.3) 97.7 %, (15, 0.5) 98.2 %, (31, 0.3) 98.5 %, at
     about the same median time per call (a near start finishes sooner and stops its siblings; on a small
-    batch the cost is per iteration, not per row); the default is (15, 0.3)."""
+    batch the cost is per iteration, not per row); the default is (15, 0.3). ``lam0``: Marquardt's first
+    damping, small because a prior's start takes the Gauss-Newton step (1e-3 decays by 3 per accepted
+    step; measured on the same val problems with a later checkpoint: 1e-5 cuts the median call from 8.0
+    to 5.8 ms, the same 99.6 % solved)."""
     x, bad = hypotheses(problem, model, rng, fast=True)
     if int(around) > 0:
         gen = np.random.default_rng(rng)
@@ -148,7 +151,7 @@ def solve_oconnet_lm(
     per = int(max_iter) + 1 if budget is None else max(int(budget) // K, 1)
     fit_of = lambda cost: np.sqrt(cost / problem.n_waypoints)  # noqa: E731 (the rows' fit, as the residuals')
     stop = E.EnoughSolved(groups=owner, count=1, solved_fit=SUCCESS_FIT, fit=fit_of)
-    state = refine(problem, x.reshape(-1, k), owner, max_nfev=per, strategy=strategy, stop_rules=(stop,))
+    state = refine(problem, x.reshape(-1, k), owner, max_nfev=per, strategy=strategy, lam0=lam0, stop_rules=(stop,))
     out = best_rows(problem, state, owner, "oconnet+lm")
     out.extras.update(prior_x=x, prior_replaced=bad.sum(1))
     return out
