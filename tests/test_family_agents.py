@@ -179,3 +179,18 @@ def test_budget_caps_the_evaluations(mech, method):
     _, f = _problems(mech, 3, 2)
     res = agents.synthesize(f, method, mechanism=G, c99=C99, rng=0, budget=300)
     assert (res.nfev <= 300).all() and (res.nfev > 0).all()
+
+
+def test_shipped_goldberg_prior_solves_test_problems(mech):
+    from agents import family_prior
+
+    if not family_prior.prior_available(G):
+        pytest.skip("oconnet-goldberg5r is not shipped in this tree")
+    from ocon_env import family_data
+
+    ds = family_data.default(G).split("test")
+    x = ds.shape[:30]
+    res = agents.synthesize(Protocol(mech, ds.c99).features(x), "oconnet+lm", mechanism=G, c99=ds.c99, rng=0)
+    # measured 99.3 % of the 1,461 test problems with an epoch-18 snapshot: 27 of 30 leaves room for the
+    # shipped model's own rate and a 30-problem draw (P(<= 27 of 30 | 99 %) < 0.4 %)
+    assert res.success.sum() >= 27
