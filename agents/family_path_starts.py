@@ -21,6 +21,7 @@ from ocon_env.mechanisms import Mechanism
 N_CURVE = 64  # curve samples per candidate: 5.6 degrees of input apart, inside the LM's basin in the angles
 _FLIPS = np.array([[1, 1, 1], [-1, -1, 1], [-1, 1, -1], [1, -1, -1]], dtype=np.float64)  # proper sign flips
 _GRID = 2.0 * np.pi * np.arange(N_CURVE) / N_CURVE
+ICP_ITERS = 6  # similarity ICP rounds of align (measured: the RMS distance stops falling after about 5)
 _CHUNK = 512  # candidates per block in the ranking: (chunk, 4, N, 64) distances stay a few MB
 
 
@@ -53,7 +54,7 @@ def descriptors(m: Mechanism, shapes, qs, link: int) -> dict:
 
 def rank(desc: dict, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every candidate x flip against canonical waypoints w (N, 3): (score (K, 4) the RMS nearest-sample
-    distance, nearest sample (K, 4, N))."""
+    distance, nearest sample (K, 4, N)), the principal-frame placement."""
     curve = desc["curve"]
     scores, nearest = [], []
     for lo in range(0, len(curve), _CHUNK):
@@ -65,17 +66,49 @@ def rank(desc: dict, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return np.concatenate(scores), np.concatenate(nearest)
 
 
-def starts(m: Mechanism, shapes, qs, desc: dict, pick: np.ndarray, flip: np.ndarray, nearest: np.ndarray) -> np.ndarray:
+def align(desc: dict, w: np.ndarray, pick: np.ndarray, flip: np.ndarray, iters: int = ICP_ITERS) -> dict:
+    """Similarity ICP of candidates ``pick`` in flips ``flip`` onto canonical waypoints w (N, 3): each round
+    pairs every waypoint with its nearest curve sample and fits (s, R, t) to the pairs in closed form
+    (Umeyama), from the identity (the principal-frame placement). Returns ``s`` (M,), ``rot`` (M, 3, 3), ``t``
+    (M, 3) (on the flipped canonical curve), ``score`` (M,) the RMS nearest-sample distance after it and
+    ``nearest`` (M, N) the samples."""
+    curve = desc["curve"][pick] * _FLIPS[flip][:, None, :]  # (M, G, 3)
+    M = len(pick)
+    s, rot, t = np.ones(M), np.broadcast_to(np.eye(3), (M, 3, 3)).copy(), np.zeros((M, 3))
+    for it in range(iters + 1):
+        placed = s[:, None, None] * np.einsum("mij,mgj->mgi", rot, curve) + t[:, None, :]
+        d2 = np.sum((w[None, :, None, :] - placed[:, None, :, :]) ** 2, -1)  # (M, N, G)
+        nearest = np.argmin(d2, axis=-1)
+        score = np.sqrt(np.mean(np.take_along_axis(d2, nearest[..., None], -1)[..., 0], -1))
+        if it == iters:
+            break
+        x = np.take_along_axis(curve, nearest[..., None], 1)  # (M, N, 3): the paired samples
+        mx, my = x.mean(1), w.mean(0)
+        xc, yc = x - mx[:, None, :], w - my
+        u, sv, vt = np.linalg.svd(np.einsum("ni,mnj->mij", yc, xc) / len(w))
+        sign = np.where(np.linalg.det(u @ vt) < 0.0, -1.0, 1.0)
+        u[..., 2] *= sign[:, None]
+        sv[:, 2] *= sign
+        var = np.mean(np.sum(xc * xc, -1), -1)
+        good = var > 1e-12  # all waypoints paired with one sample: keep the previous placement
+        rot = np.where(good[:, None, None], u @ vt, rot)
+        s = np.where(good, np.sum(sv, -1) / np.maximum(var, 1e-300), s)
+        t = np.where(good[:, None], my - s[:, None] * np.einsum("mij,mj->mi", rot, mx), t)
+    return dict(s=s, rot=rot, t=t, score=score, nearest=nearest)
+
+
+def starts(m: Mechanism, shapes, qs, desc: dict, pick: np.ndarray, flip: np.ndarray, fitted: dict) -> np.ndarray:
     """LM rows (len(pick), k + 10 + N) in the waypoints' canonical frame for candidates ``pick`` in flips
-    ``flip``, each waypoint's angle the nearest sample's (``nearest`` (K, 4, N) of :func:`rank`)."""
+    ``flip`` placed by :func:`align` (``fitted``), each waypoint's angle its nearest sample's."""
     axes, rho, cen = desc["axes"][pick], desc["rho"][pick], desc["centroid"][pick]
-    rot = _FLIPS[flip][:, :, None] * np.swapaxes(axes, 1, 2)  # D A^T: frame 0 -> the waypoints' frame
-    s = 1.0 / rho
-    t = -s[:, None] * np.einsum("kij,kj->ki", rot, cen)
-    theta = _GRID[nearest[pick, flip]]
+    # y = s_a R_a D A^T (p - centroid) / rho + t_a  (D the flip, A the principal axes)
+    rot = fitted["rot"] @ (_FLIPS[flip][:, :, None] * np.swapaxes(axes, 1, 2))
+    s = fitted["s"] / rho
+    t = fitted["t"] - s[:, None] * np.einsum("kij,kj->ki", rot, cen)
+    theta = _GRID[fitted["nearest"]]
     return np.concatenate(
         [shapes[pick], np.log(s)[:, None], qs[pick], P.rotation_vector(rot), t, theta], axis=1
     )
 
 
-__all__ = ["N_CURVE", "descriptors", "rank", "sample_candidates", "starts"]
+__all__ = ["ICP_ITERS", "N_CURVE", "align", "descriptors", "rank", "sample_candidates", "starts"]

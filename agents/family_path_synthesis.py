@@ -48,6 +48,8 @@ SAME_CURVE = 1e-6  # two solutions are one when their curves' symmetric Hausdorf
 _HAUSDORFF_SAMPLES = 256
 _OPTIONS = {"starts", "batch", "max_nfev", "atlas_size", "atlas_seed", "link", "progress"}
 _TWO_PI = 2.0 * math.pi
+STALL_WINDOW = 30
+_SCREEN = 1024  # atlas+lm: placements aligned by ICP before the best ``starts`` are refined
 
 
 class FamilyPathResult(PathResult):
@@ -163,16 +165,21 @@ def _solve(m, w, method: str, cfg: _Config, gen, x0) -> tuple[list[PathSolution]
     y = canon.points
     if method == "atlas+lm":
         shapes, qs, desc = atlas(m.name, cfg.link, cfg.atlas_size, cfg.atlas_seed)
-        score, nearest = S.rank(desc, y)
-        order = np.argsort(score, axis=None)[: cfg.starts]  # best (entry, flip) pairs first
+        score, _ = S.rank(desc, y)
+        # the best principal-frame placements, re-ranked after ICP (which moves them by a few tenths of rho)
+        order = np.argsort(score, axis=None)[: max(cfg.starts, _SCREEN)]
         pick, flip = np.unravel_index(order, score.shape)
-        rows = S.starts(m, shapes, qs, desc, pick, flip, nearest)
     else:
         shapes, qs = S.sample_candidates(m, gen, cfg.starts, cfg.link)
         desc = S.descriptors(m, shapes, qs, cfg.link)
-        score, nearest = S.rank(desc, y)
-        pick = np.arange(cfg.starts)
-        rows = S.starts(m, shapes, qs, desc, pick, np.argmin(score, axis=1), nearest)
+        pick = np.repeat(np.arange(cfg.starts), 4)
+        flip = np.tile(np.arange(4), cfg.starts)
+    fitted = S.align(desc, y, pick, flip)
+    if method == "atlas+lm":
+        best = np.argsort(fitted["score"])[: cfg.starts]
+    else:  # each random candidate in its best flip, in drawing order
+        best = np.argmin(fitted["score"].reshape(cfg.starts, 4), axis=1) + 4 * np.arange(cfg.starts)
+    rows = S.starts(m, shapes, qs, desc, pick[best], flip[best], {k: v[best] for k, v in fitted.items()})
     if x0 is not None:
         xc = FP.to_canonical(m, canon, x0)
         theta = FP.nearest_theta(m, xc[: m.shape_space.size], (y - xc[-3:]) @ P.rotation_matrix(xc[-6:-3])
@@ -191,7 +198,7 @@ def _solve(m, w, method: str, cfg: _Config, gen, x0) -> tuple[list[PathSolution]
         z0 = rows[lo : lo + cfg.batch]
         cap = cfg.max_nfev if cfg.budget is None else max(1, min(cfg.max_nfev, (cfg.budget - nfev) // len(z0)))
         state = L.refine(m, y[None], z0, np.zeros(len(z0), dtype=int), link=cfg.link, max_nfev=cap,
-                         stop_rules=(_enough(len(z0), cfg.n_solutions, len(y)),), hold=L.gauge(m, cfg.link))  # fmt: skip
+                         stop_rules=_rules(len(z0), cfg.n_solutions, len(y)), hold=L.gauge(m, cfg.link))  # fmt: skip
         nfev += int(state.nfev.sum())
         used += len(z0)
         fit = np.sqrt(state.cost / len(y))
@@ -203,10 +210,14 @@ def _solve(m, w, method: str, cfg: _Config, gen, x0) -> tuple[list[PathSolution]
     return kept[: max(cfg.n_solutions, 1) if not kept or kept[0].fit > SUCCESS_FIT else len(kept)], nfev, used
 
 
-def _enough(rows: int, count: int, n: int):
-    """Stop a round's other rows once ``count`` of them are solved (the engine's EnoughSolved, one group; the
-    fit of a row is its canonical RMS residual over the n waypoints)."""
-    return E.EnoughSolved(np.zeros(rows, dtype=int), count, SUCCESS_FIT, fit=lambda cost: np.sqrt(cost / n))
+def _rules(rows: int, count: int, n: int) -> tuple:
+    """A round's stop rules: its other rows stop once ``count`` of them are solved (EnoughSolved, one group),
+    and a row stops when its fit has not halved over ``STALL_WINDOW`` iterations (FitStalls: a row in a local
+    minimum's basin, most of them; the evaluations go to the next round's starts). A row's fit is its
+    canonical RMS residual over the n waypoints."""
+    fit = lambda cost: np.sqrt(cost / n)  # noqa: E731
+    return (E.EnoughSolved(np.zeros(rows, dtype=int), count, SUCCESS_FIT, fit=fit),
+            E.FitStalls(fit, window=STALL_WINDOW, factor=2.0))  # fmt: skip
 
 
 def _solution(m, canon, z, w, link: int) -> PathSolution:

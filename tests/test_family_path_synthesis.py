@@ -1,0 +1,134 @@
+"""Goldberg 5R path synthesis (issue 20 item 7): agents.synthesize_path(..., mechanism="goldberg5r")."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import agents
+from agents import family_path_lm as L
+from agents import family_path_synthesis as F
+from ocon_cli.main import main as ocon
+from ocon_env import design_file
+from ocon_env import family_path as FP
+from ocon_env.family_env import random_problem
+from ocon_env.placed import PlacedLinkage
+from tests.dh_oracle import textbook_frames
+
+G = "goldberg5r"
+SMALL = dict(atlas_size=2048, starts=32)  # a small atlas (1 s to build) that solves the problems drawn here
+# a fit is relative to the waypoints' RMS radius: a design LM converged on lies within a few 1e-16 of them
+# (every residual a sum of a few O(1) float64 products), so 1e-9 (SUCCESS_FIT) leaves six orders of margin
+TOL = 1e-9
+
+
+def _problem(seed: int, n: int = 8, link: int | None = None) -> dict:
+    return random_problem(G, np.random.default_rng(seed), n, link=link)
+
+
+def _textbook_errors(doc: dict) -> tuple[float, float]:
+    """(loop residual relative to the largest length, largest waypoint distance relative to rho) of a design
+    file by a plain D-H product of its rows, base and joints (nothing of ocon)."""
+    rows = np.asarray(doc["design"]["dh"], float)
+    base = np.eye(4)
+    base[:3, :3] = doc["design"]["base"]["rotation"]
+    base[:3, 3] = doc["design"]["base"]["translation"]
+    link = doc["design"]["coupler"]["link"]
+    point = np.r_[doc["design"]["coupler"]["point"], 1.0]
+    w = np.asarray(doc["waypoints"], float)
+    rho = math.sqrt(float(np.mean(np.sum((w - w.mean(0)) ** 2, -1))))
+    size = np.abs(rows[:, [0, 2]]).max()
+    loop, dist = 0.0, 0.0
+    for joints, wi in zip(np.asarray(doc["joints"], float), w, strict=True):
+        f = textbook_frames(joints, rows, base)
+        loop = max(loop, float(np.abs(np.linalg.inv(base) @ f[-1] - np.eye(4)).max()) / size)
+        dist = max(dist, float(np.linalg.norm((f[link] @ point)[:3] - wi)) / rho)
+    return loop, dist
+
+
+def test_generated_n8_problem_solved_and_its_design_file_checks_by_a_plain_dh_product(tmp_path):
+    pr = _problem(1)
+    res = agents.synthesize_path(pr["wp"], "atlas+lm", mechanism=G, rng=0, **SMALL)
+    assert res.success and res.fit <= TOL
+    assert isinstance(res.design, PlacedLinkage) and res.design.mechanism == G and res.design.link == 3
+    assert isinstance(res, agents.PathResult) and "beta=" in repr(res)
+    # the family's scorer on the flat design agrees, and so do the stored angles
+    d = res.design
+    x = np.r_[d.shape, math.log(d.scale), d.point, FP.P.rotation_vector(d.rotation), d.translation]
+    assert float(FP.fit(G, x, pr["wp"]).fit) <= TOL
+    rho = float(FP.P.waypoint_radius(pr["wp"]))
+    assert np.abs(d.trace(res.theta) - pr["wp"]).max() / rho <= 1e-8  # max <= sqrt(N) x RMS (fit <= 1e-9)
+    out = design_file.write(tmp_path / "g.json", design_file.DesignFile(
+        design=d, waypoints=pr["wp"], theta=res.theta, fit=res.fit, method=res.method))  # fmt: skip
+    doc = json.loads(out.read_text())
+    assert doc["version"] == 2 and doc["mechanism"] == G
+    loop, dist = _textbook_errors(doc)
+    assert loop <= 1e-12  # the closed form closes the loop to ~1e-15 (DESIGN.md section 11: 3e-14 worst)
+    assert dist <= 1e-8  # the fit above, as the largest single distance (sqrt(8) x 1e-9 < 1e-8)
+
+
+def test_point_on_another_link_and_multistart_lm():
+    pr = _problem(0, link=4)
+    res = agents.synthesize_path(pr["wp"], "multistart_lm", mechanism=G, rng=0, starts=64, link=4)
+    assert res.success and res.design.link == 4
+    assert float(FP.fit(G, F._flat(res.design), pr["wp"], link=4).fit) <= TOL
+
+
+def test_dof_one_gauge_null_direction_alpha_with_the_pose():
+    """N = 7 and 8: rank 12 + N of 13 + N unknowns; the null vector moves alpha and the base pose only (the
+    curve of a point on link 3 is blind to alpha up to a rigid motion), and holding alpha leaves full rank."""
+    for n in (7, 8):
+        pr = _problem(10 + n, n)
+        out = F.jacobian_rank(G, pr["x"], pr["theta"], pr["wp"])
+        assert (out["unknowns"], out["equations"]) == (13 + n, 3 * n)
+        assert out["rank"] == 12 + n and out["nullity"] == 1
+        null = np.abs(out["null"])
+        # a unit vector: its alpha entry is O(0.1 .. 1), its beta, gamma, log s, q and angle entries are the
+        # finite-difference noise of the Jacobian (~1e-10), far below 1e-6
+        assert null[1] > 0.05
+        assert np.all(null[[0, 2, 3, 4, 5, 6]] < 1e-6) and np.all(null[13:] < 1e-6)
+        assert L.gauge(F.mechanisms.get(G), 3) == 1
+
+
+def test_cli_end_to_end_writes_a_checked_version_2_file(tmp_path, capsys):
+    pr = _problem(1)
+    pts = tmp_path / "points.csv"
+    pts.write_text("x,y,z\n" + "\n".join(",".join(repr(float(v)) for v in p) for p in pr["wp"]))
+    out = tmp_path / "g.json"
+    args = ["synthesize-path", "--mechanism", G, "--waypoints", str(pts), "--starts", "32", "--atlas-size", "2048"]
+    assert ocon([*args, "--out", str(out), "--units", "mm"]) == 0
+    text = capsys.readouterr().out
+    assert "solved" in text and "beta" in text and "a12" not in text
+    contents = design_file.read(out)  # the project's reader validates joints against the family's closed form
+    assert contents.mechanism == G and contents.fit <= TOL and contents.units == "mm"
+    loop, dist = _textbook_errors(json.loads(out.read_text()))
+    assert loop <= 1e-12 and dist <= 1e-8  # as in the first test
+
+
+def test_bad_input_is_refused(capsys):
+    w = _problem(1)["wp"]
+    cases = [
+        (dict(method="de"), "unknown path method"),
+        (dict(timing="ordered"), "timing='free'"),
+        (dict(frame="base"), "timing='free'"),
+        (dict(link=5), "link must be"),
+        (dict(link=True), "link must be"),
+        (dict(bogus=1), "unknown option"),
+        (dict(n_solutions=0), "n_solutions"),
+        (dict(budget=0), "budget"),
+        (dict(x0=np.zeros(5)), "x0 must be"),
+    ]
+    for kw, msg in cases:
+        kw = {"method": "multistart_lm", **kw}
+        with pytest.raises(ValueError, match=msg):
+            agents.synthesize_path(w, kw.pop("method"), mechanism=G, **kw)
+    for bad, msg in ((w[:2], "at least 3"), (np.full((5, 3), np.nan), "finite"), (np.ones((5, 3)), "coincide")):
+        with pytest.raises(ValueError, match=msg):
+            agents.synthesize_path(bad, "multistart_lm", mechanism=G)
+    with pytest.raises(ValueError, match="unknown|valid"):
+        agents.synthesize_path(w, "multistart_lm", mechanism="nonesuch")
+    assert ocon(["synthesize-path", "--mechanism", G, "--waypoints", "x.csv", "--out", "d.txt"]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
