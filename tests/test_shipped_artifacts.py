@@ -27,6 +27,8 @@ from ocon_net.pretrained import PRETRAINED_DIR
 
 PAPER_CHECKPOINTS = ("mlp-reference", "oconnet-compact", "oconnet-paper")
 """ocon_net/pretrained/<name>.pt + .json: the paper task's models (``ocon_net.load_pretrained``)."""
+FAMILY_CHECKPOINTS = (("oconnet-goldberg5r", "goldberg5r"), ("mlp-reference-goldberg5r", "goldberg5r"))
+"""ocon_net/pretrained/<name>.pt + .json: models of another family (``ocon_net.pretrained.load``), with the family."""
 PATH_PRIORS = ("path-prior",)
 """ocon_net/pretrained/<name>.pt + .json: path priors (``ocon_net.path_prior.load``)."""
 REPORTS = (
@@ -47,7 +49,8 @@ PATH_POLICIES = ("sac-path",)
 
 def test_the_shipped_folders_hold_exactly_these_artefacts():
     """A new artefact is added to the lists above (so that it is loaded here); a lost one fails."""
-    pretrained = {f"{n}{ext}" for n in PAPER_CHECKPOINTS + PATH_PRIORS for ext in (".pt", ".json")} | set(REPORTS)
+    checkpoints = PAPER_CHECKPOINTS + tuple(n for n, _ in FAMILY_CHECKPOINTS) + PATH_PRIORS
+    pretrained = {f"{n}{ext}" for n in checkpoints for ext in (".pt", ".json")} | set(REPORTS)
     assert {p.name for p in PRETRAINED_DIR.iterdir() if p.is_file()} == pretrained
     names = [f"{a}-{m}" for a, m in BENNETT_POLICIES] + list(PATH_POLICIES)
     policies = {f"{n}{ext}" for n in names for ext in (".zip", ".json")}
@@ -67,6 +70,20 @@ def test_every_paper_checkpoint_loads_and_predicts(name):
     for key in ("a12n", "alpha12"):
         assert res[key].shape == (2,)
         assert np.all(np.isfinite(res[key])), key
+
+
+@pytest.mark.parametrize(("name", "mechanism"), FAMILY_CHECKPOINTS)
+def test_every_family_checkpoint_loads_and_predicts_its_shape(name, mechanism):
+    from ocon_env.mechanisms import get
+    from ocon_net import pretrained
+
+    model = pretrained.load(name)  # strict load after a sha256 check against its card
+    assert model.card["name"] == name and model.cfg.mechanism == mechanism
+    k = get(mechanism).shape_space.size
+    res = model.predict(np.zeros((2, 3, 7)))
+    assert res["shape"].shape == (2, k)
+    assert np.all(np.isfinite(res["shape"]))
+    assert "test" in model.card["metrics"]  # measured by benchmarks/family_transfer.py
 
 
 def test_the_paper_configuration_is_the_prior_oconnet_lm_uses_when_named():
