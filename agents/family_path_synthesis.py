@@ -6,7 +6,8 @@ are unknown (the world + free problem; the ground is the family's last link, fra
 
 * ``multistart_lm``: random candidates of the family (``agents.family_path_starts``), each placed on the
   waypoints by its principal frame in its best sign flip, refined by LM (``agents.family_path_lm``) in
-  rounds of ``batch`` rows until ``n_solutions`` distinct designs are solved or ``starts`` are used;
+  rounds of ``batch`` rows until ``n_solutions`` distinct designs are solved or ``starts`` are used (a row
+  stops when its fit stops halving; if no round solves it, the best few rows are polished by a long LM);
 * ``atlas+lm``: a table of ``atlas_size`` sampled candidates with their pose-free descriptors (the curve in
   its own canonical frame), built once per (family, link, size, seed) and kept in memory; a query ranks
   every entry x flip by the waypoints' RMS distance to its curve samples and refines the best by LM, in
@@ -46,7 +47,7 @@ from .result import SUCCESS_FIT, PathResult, PathSolution
 METHODS = ("multistart_lm", "atlas+lm")
 SAME_CURVE = 1e-6  # two solutions are one when their curves' symmetric Hausdorff distance is <= this x rho
 _HAUSDORFF_SAMPLES = 256
-_OPTIONS = {"starts", "batch", "max_nfev", "atlas_size", "atlas_seed", "link", "progress"}
+_OPTIONS = {"starts", "batch", "max_nfev", "atlas_size", "atlas_seed", "link", "progress", "polish", "polish_nfev"}
 _TWO_PI = 2.0 * math.pi
 STALL_WINDOW = 30
 _SCREEN = 1024  # atlas+lm: placements aligned by ICP before the best ``starts`` are refined
@@ -85,7 +86,9 @@ def synthesize_family_path(
     Options: ``link`` (frame carrying the point, 1..n-1; default the coupler link), ``starts`` (candidates
     refined at most, default 256), ``batch`` (LM rows per round, default 16), ``max_nfev`` (evaluations per
     row, default 150), ``atlas_size`` / ``atlas_seed`` (``atlas+lm``: entries, default 8192, and their seed,
-    default 0), ``progress`` (a tqdm bar over the rounds). ``budget`` caps the evaluations per problem;
+    default 0), ``polish`` / ``polish_nfev`` (when no round solved it, the best ``polish`` rows, default 4, run
+    on for up to ``polish_nfev`` evaluations, default 1500, without the stall rule), ``progress`` (a tqdm bar
+    over the rounds). ``budget`` caps the evaluations per problem;
     ``x0`` a flat world design (k + 10,) tried first.
     """
     m = mechanisms.get(mechanism)
@@ -116,9 +119,10 @@ def synthesize_family_path(
         max_nfev=int(options.get("max_nfev", 150)), atlas_size=int(options.get("atlas_size", 8192)),
         atlas_seed=int(options.get("atlas_seed", 0)), progress=bool(options.get("progress", False)),
         n_solutions=int(n_solutions), budget=None if budget is None else int(budget),
+        polish=int(options.get("polish", 4)), polish_nfev=int(options.get("polish_nfev", 1500)),
     )  # fmt: skip
-    if min(cfg.starts, cfg.batch, cfg.max_nfev, cfg.atlas_size) < 1:
-        raise ValueError("starts, batch, max_nfev and atlas_size must be >= 1")
+    if min(cfg.starts, cfg.batch, cfg.max_nfev, cfg.atlas_size, cfg.polish_nfev) < 1 or cfg.polish < 0:
+        raise ValueError("starts, batch, max_nfev, atlas_size and polish_nfev must be >= 1, polish >= 0")
     gen = np.random.default_rng(rng)
     out = []
     for wi in problems:
@@ -139,6 +143,8 @@ class _Config:
     progress: bool
     n_solutions: int
     budget: int | None
+    polish: int = 4
+    polish_nfev: int = 1500
 
 
 def _check_waypoints(w: np.ndarray) -> None:
@@ -187,27 +193,53 @@ def _solve(m, w, method: str, cfg: _Config, gen, x0) -> tuple[list[PathSolution]
         rows = np.concatenate([np.r_[xc, theta][None], rows])[: cfg.starts]
     kept: list[PathSolution] = []
     nfev = used = 0
+    ends_z, ends_fit = [], []  # every row that stopped unsolved: the polish picks the best of them
     rounds = range(0, len(rows), cfg.batch)
     if cfg.progress:
         from tqdm import tqdm
 
         rounds = tqdm(rounds, desc=f"{m.name} {method}", unit="round")
+    hold = L.gauge(m, cfg.link)
     for lo in rounds:
         if cfg.budget is not None and nfev >= cfg.budget:
             break
         z0 = rows[lo : lo + cfg.batch]
         cap = cfg.max_nfev if cfg.budget is None else max(1, min(cfg.max_nfev, (cfg.budget - nfev) // len(z0)))
         state = L.refine(m, y[None], z0, np.zeros(len(z0), dtype=int), link=cfg.link, max_nfev=cap,
-                         stop_rules=_rules(len(z0), cfg.n_solutions, len(y)), hold=L.gauge(m, cfg.link))  # fmt: skip
+                         stop_rules=_rules(len(z0), cfg.n_solutions, len(y)), hold=hold)  # fmt: skip
         nfev += int(state.nfev.sum())
         used += len(z0)
-        fit = np.sqrt(state.cost / len(y))
-        for i in np.argsort(fit):
-            if np.isfinite(fit[i]) and (fit[i] <= SUCCESS_FIT or len(kept) < cfg.n_solutions):
-                kept = _add_distinct(kept, _solution(m, canon, state.z[i], w, cfg.link), w)
+        kept = _collect(m, canon, state, w, cfg, kept)
         if sum(s.fit <= SUCCESS_FIT for s in kept) >= cfg.n_solutions:
-            break
-    return kept[: max(cfg.n_solutions, 1) if not kept or kept[0].fit > SUCCESS_FIT else len(kept)], nfev, used
+            return _final(kept, cfg), nfev, used
+        ends_z.append(state.z)
+        ends_fit.append(np.sqrt(state.cost / len(y)))
+    # polish: the rounds stop a row whose fit stops halving, and some of those crawl along a valley to a
+    # solution (measured: from a 1e-4 end, about 1000 more evaluations); the best few run on without that rule
+    if ends_z and cfg.polish and (cfg.budget is None or nfev < cfg.budget):
+        fit = np.concatenate(ends_fit)
+        order = np.argsort(np.where(np.isfinite(fit), fit, np.inf))[: cfg.polish]
+        z0 = np.concatenate(ends_z)[order]
+        cap = cfg.polish_nfev if cfg.budget is None else max(1, min(cfg.polish_nfev, (cfg.budget - nfev) // len(z0)))
+        state = L.refine(m, y[None], z0, np.zeros(len(z0), dtype=int), link=cfg.link, max_nfev=cap,
+                         stop_rules=_rules(len(z0), cfg.n_solutions, len(y))[:1], hold=hold)  # fmt: skip
+        nfev += int(state.nfev.sum())
+        kept = _collect(m, canon, state, w, cfg, kept)
+    return _final(kept, cfg), nfev, used
+
+
+def _collect(m, canon, state: E.LMState, w, cfg: _Config, kept: list[PathSolution]) -> list[PathSolution]:
+    """``kept`` with a round's solved rows added (and its best rows while fewer than n_solutions are kept)."""
+    fit = np.sqrt(state.cost / len(w))
+    for i in np.argsort(fit):
+        if np.isfinite(fit[i]) and (fit[i] <= SUCCESS_FIT or len(kept) < cfg.n_solutions):
+            kept = _add_distinct(kept, _solution(m, canon, state.z[i], w, cfg.link), w)
+    return kept
+
+
+def _final(kept: list[PathSolution], cfg: _Config) -> list[PathSolution]:
+    """The solved ones, or (none solved) the best ``n_solutions``."""
+    return kept[: max(cfg.n_solutions, 1) if not kept or kept[0].fit > SUCCESS_FIT else len(kept)]
 
 
 def _rules(rows: int, count: int, n: int) -> tuple:

@@ -71,10 +71,11 @@ def test_generated_n8_problem_solved_and_its_design_file_checks_by_a_plain_dh_pr
 
 
 def test_point_on_another_link_and_multistart_lm():
-    pr = _problem(0, link=4)
-    res = agents.synthesize_path(pr["wp"], "multistart_lm", mechanism=G, rng=0, starts=64, link=4)
-    assert res.success and res.design.link == 4
-    assert float(FP.fit(G, F._flat(res.design), pr["wp"], link=4).fit) <= TOL
+    """Link 2 (between axes 2 and 3: a spatial curve; links 1 and 4 turn about a ground axis, circle arcs)."""
+    pr = _problem(0, link=2)
+    res = agents.synthesize_path(pr["wp"], "multistart_lm", mechanism=G, rng=0, starts=64, link=2)
+    assert res.success and res.design.link == 2
+    assert float(FP.fit(G, F._flat(res.design), pr["wp"], link=2).fit) <= TOL
 
 
 def test_dof_one_gauge_null_direction_alpha_with_the_pose():
@@ -91,6 +92,11 @@ def test_dof_one_gauge_null_direction_alpha_with_the_pose():
         assert null[1] > 0.05
         assert np.all(null[[0, 2, 3, 4, 5, 6]] < 1e-6) and np.all(null[13:] < 1e-6)
         assert L.gauge(F.mechanisms.get(G), 3) == 1
+    # a point on link 2 (frames 1, 2 hold Bennett A only): gamma alone is the null direction
+    pr = _problem(17, 7, link=2)
+    out = F.jacobian_rank(G, pr["x"], pr["theta"], pr["wp"], link=2)
+    assert out["nullity"] == 1 and abs(out["null"][2]) > 1.0 - 1e-9  # gamma's column is exactly zero
+    assert L.gauge(F.mechanisms.get(G), 2) == 2
 
 
 def test_cli_end_to_end_writes_a_checked_version_2_file(tmp_path, capsys):
