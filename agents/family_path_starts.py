@@ -106,9 +106,7 @@ def starts(m: Mechanism, shapes, qs, desc: dict, pick: np.ndarray, flip: np.ndar
     s = fitted["s"] / rho
     t = fitted["t"] - s[:, None] * np.einsum("kij,kj->ki", rot, cen)
     theta = _GRID[fitted["nearest"]]
-    return np.concatenate(
-        [shapes[pick], np.log(s)[:, None], qs[pick], P.rotation_vector(rot), t, theta], axis=1
-    )
+    return np.concatenate([shapes[pick], np.log(s)[:, None], qs[pick], P.rotation_vector(rot), t, theta], axis=1)
 
 
 __all__ = ["ICP_ITERS", "N_CURVE", "align", "descriptors", "rank", "sample_candidates", "starts"]

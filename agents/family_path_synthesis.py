@@ -88,7 +88,8 @@ def synthesize_family_path(
     row, default 150), ``atlas_size`` / ``atlas_seed`` (``atlas+lm``: entries, default 8192, and their seed,
     default 0), ``polish`` / ``polish_nfev`` (when no round solved it, the best ``polish`` rows, default 4, run
     on for up to ``polish_nfev`` evaluations, default 1500, without the stall rule), ``progress`` (a tqdm bar
-    over the rounds). ``budget`` caps the evaluations per problem;
+    over the rounds). ``budget`` caps the evaluations per problem (a round's rows
+    share what is left; the engine may pass its cap by a step);
     ``x0`` a flat world design (k + 10,) tried first.
     """
     m = mechanisms.get(mechanism)
@@ -216,7 +217,7 @@ def _solve(m, w, method: str, cfg: _Config, gen, x0) -> tuple[list[PathSolution]
         ends_fit.append(np.sqrt(state.cost / len(y)))
     # polish: the rounds stop a row whose fit stops halving, and some of those crawl along a valley to a
     # solution (measured: from a 1e-4 end, about 1000 more evaluations); the best few run on without that rule
-    if ends_z and cfg.polish and (cfg.budget is None or nfev < cfg.budget):
+    if ends_z and cfg.polish and (cfg.budget is None or cfg.budget - nfev >= 10 * cfg.polish):
         fit = np.concatenate(ends_fit)
         order = np.argsort(np.where(np.isfinite(fit), fit, np.inf))[: cfg.polish]
         z0 = np.concatenate(ends_z)[order]
