@@ -386,6 +386,13 @@ def test_tiny_goldberg_training_run_end_to_end(gds, tmp_path):
     assert ckpt["standardization"]["length_medians"] == []  # three angles, no length
     pred = model.predict(gds.split("test").features)
     assert pred["shape"].shape == (len(gds.split("test")), 3)
+    # evaluate_model scores it with the family's metrics; the Bennett evaluation table refuses it
+    from ocon_net import evaluate as E
+    from ocon_net import family as FAM
+
+    assert E.evaluate_model(model, gds.split("test")) == FAM.summary(pred, gds.split("test"), "goldberg5r")
+    with pytest.raises(ValueError, match="goldberg5r model: benchmarks/family_transfer.py"):
+        E.run(tmp_path / "best.pt", references=False, speed=False)
     # the card's path: export, then load by name strictly with its sha256 check
     export(tmp_path / "best.pt", "tiny-goldberg", directory=tmp_path)
     shipped = load_pretrained("tiny-goldberg", directory=tmp_path)
