@@ -2,7 +2,7 @@
 
     >>> from ocon_env import mechanisms
     >>> mechanisms.names()
-    ['bennett', 'goldberg5r']
+    ['bennett', 'goldberg5r', 'bricard-line', 'bricard-plane']
     >>> m = mechanisms.get("bennett")
     >>> x = m.sample(0, 5)                      # (5, 2) feasible shapes
     >>> m.loop_residual(x, 0.3).max() < 1e-12   # a plain D-H product closes
@@ -17,9 +17,10 @@ from __future__ import annotations
 
 from .base import Mechanism, ShapeSpace, Symmetry, chain_frames, dh_transform, loop_residual_of
 from .bennett import BENNETT
+from .bricard import BRICARD_LINE, BRICARD_PLANE
 from .goldberg5r import GOLDBERG5R
 
-_FAMILIES: dict[str, Mechanism] = {m.name: m for m in (BENNETT, GOLDBERG5R)}
+_FAMILIES: dict[str, Mechanism] = {m.name: m for m in (BENNETT, GOLDBERG5R, BRICARD_LINE, BRICARD_PLANE)}
 
 
 def names() -> list[str]:
