@@ -1,0 +1,219 @@
+"""Motion synthesis: a link of a linkage through given poses of a rigid body (DESIGN.md section 12).
+
+>>> import agents.motion as motion
+>>> from agents.motion_problems import make_problem
+>>> prob = make_problem(0, 3)                                   # three poses of a generated Bennett link
+>>> r = motion.synthesize_motion(prob.poses, method="analytic")
+>>> bool(r.success), r.design.mechanism, r.joints.shape
+(True, 'bennett', (3, 4))
+
+Methods (:data:`MOTION_METHODS`):
+
+* ``analytic``: exactly three poses, Bennett; the quadratic motion interpolation and its two
+  factorizations (:mod:`agents.motion_dq`); degenerate poses are refused with
+  :class:`agents.motion_dq.DegenerateMotion` (a ``ValueError``) naming the case.
+* ``lm``: any N >= 3 poses, Bennett; Levenberg-Marquardt on the shared engine (:mod:`agents.motion_lm`)
+  from multiple starts: the analytic design of up to ``n_triples`` triples of the poses (the other poses'
+  inputs set to their best grid angle) and ``n_starts`` random starts.
+
+Every design is named in the project's Bennett convention (:mod:`agents.motion_bennett`) and scored by
+forward kinematics of the :class:`ocon_env.placed.PlacedLinkage`; the pose error is
+:func:`agents.motion_poses.pose_error`. The body's pose at pose i is
+``design.link_frames(theta_i)[link] @ frame`` (frame in the link's frame, the user's units).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ocon_env.placed import PlacedLinkage
+
+from . import motion_lm
+from .motion_bennett import BODY_LINK, bennett_designs
+from .motion_dq import DegenerateMotion, bennett_axes, dq_from_pose
+from .motion_poses import as_poses, length_scale
+from .result import SUCCESS_FIT, Result
+
+MOTION_METHODS = ("analytic", "lm")
+SAME_LINKAGE = 1e-6  # two designs are one linkage when their axes agree to this x L (far above round-off,
+# far below any difference a designer sees)
+
+
+@dataclass(frozen=True)
+class MotionSolution:
+    """One linkage through the poses: design, body frame on link ``design.link``, each pose's joint angles
+    (N, n) (the input joint's column is theta) and the pose error."""
+
+    design: PlacedLinkage
+    frame: np.ndarray
+    joints: np.ndarray
+    error: float
+
+
+@dataclass
+class MotionResult(Result):
+    """What :func:`synthesize_motion` returns (the best solution's fields, and every distinct one).
+
+    Attributes:
+        design, frame, joints: the best :class:`MotionSolution`'s.
+        fit: its pose error (:func:`agents.motion_poses.pose_error`); success: fit <= ``tol`` (1e-9).
+        message, nfev (LM evaluations, each with its finite-difference Jacobian; 0 for analytic), nit,
+        wall_time (s), method; solutions: the distinct linkages found, best first; extras.
+    """
+
+    design: PlacedLinkage
+    frame: np.ndarray
+    joints: np.ndarray
+    fit: float
+    success: bool
+    message: str
+    nfev: int
+    nit: int
+    wall_time: float
+    method: str
+    solutions: list = field(default_factory=list)
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def error(self) -> float:
+        return self.fit
+
+
+def _axes_key(design: PlacedLinkage, theta: float) -> np.ndarray:
+    """The four axes at input theta as unordered, unoriented Plucker lines (4, 6), sorted: a linkage's name."""
+    f = design.link_frames(theta)
+    rows = []
+    for j in range(4):
+        u, p = f[j, :3, 2], f[j, :3, 3]
+        k = int(np.argmax(np.abs(u)))
+        u = u if u[k] > 0 else -u
+        rows.append(np.concatenate([u, np.cross(p, u) / design.scale]))
+    return np.array(sorted(rows, key=lambda r: tuple(np.round(r, 4))))
+
+
+def _solution(err, placed, frame, theta) -> MotionSolution:
+    return MotionSolution(placed, frame, placed.joint_angles(theta), float(err))
+
+
+def _distinct(cands) -> list[MotionSolution]:
+    """Candidates (error, placed, frame, theta) best first, one per linkage (same axes at pose 0)."""
+    out, keys = [], []
+    for err, placed, frame, theta in sorted(cands, key=lambda c: c[0]):
+        key = _axes_key(placed, theta[0])
+        if any(np.abs(key - k).max() <= SAME_LINKAGE for k in keys):
+            continue
+        keys.append(key)
+        out.append(_solution(err, placed, frame, theta))
+    return out
+
+
+def _analytic(poses: np.ndarray, **options):
+    if options:
+        raise ValueError(f"analytic takes no options, got {sorted(options)}")
+    if len(poses) != 3:
+        raise ValueError(
+            f"analytic takes exactly 3 poses (a Bennett linkage is fixed by 3); got {len(poses)}: use 'lm'"
+        )
+    lines = bennett_axes(*[dq_from_pose(p) for p in poses])
+    return bennett_designs(lines, poses, poses), 0, 0, "closed form: quadratic motion interpolation"
+
+
+def _lm(poses: np.ndarray, *, rng=None, n_starts: int = 32, n_triples: int = 4, max_nfev: int = 100, **options):
+    if options:
+        raise ValueError(f"unknown lm options {sorted(options)}; valid: rng, n_starts, n_triples, max_nfev")
+    rng = np.random.default_rng(rng)
+    target, centre, scale = motion_lm.normalize(poses)
+    n = len(poses)
+    triples = [(0, n // 2, n - 1)] if n > 3 else [(0, 1, 2)]
+    while len(triples) < min(n_triples, math.comb(n, 3)):
+        t = tuple(sorted(rng.choice(n, 3, replace=False).tolist()))
+        if t not in triples:
+            triples.append(t)
+    starts = []
+    for t in triples[:n_triples]:
+        idx = list(t)
+        try:
+            _, placed, frame, th = _analytic(poses[idx])[0][0]
+        except DegenerateMotion:
+            continue
+        z = np.zeros(motion_lm.N_FIXED + n)
+        known = np.zeros(n, dtype=bool)
+        known[idx] = True
+        row = motion_lm.start_of(placed, frame, th, centre, scale)
+        z[: motion_lm.N_FIXED], z[motion_lm.N_FIXED + np.array(idx)] = row[: motion_lm.N_FIXED], th
+        starts.append(motion_lm.nearest_inputs(z, target, known))
+    if n_starts:
+        starts.extend(motion_lm.random_starts(rng, n_starts, n))
+    if not starts:
+        raise ValueError("lm has no start: every triple is degenerate and n_starts = 0")
+    state = motion_lm.solve_rows(target, np.array(starts), max_nfev)
+    fit = MotionResiduals_fit(state.cost, n)
+    order = np.argsort(fit)
+    cands = []
+    for i in order[:4]:  # the best few rows: distinct minima, when there are several
+        if not np.isfinite(fit[i]) or fit[i] > 1e3 * max(fit[order[0]], SUCCESS_FIT):
+            break
+        try:
+            cands.append(motion_lm.designs_of(state.z[i], poses, centre, scale)[0])
+        except (DegenerateMotion, ValueError):
+            continue
+    if not cands:
+        raise DegenerateMotion("lm: no converged row is a feasible Bennett linkage of the project")
+    best = int(order[0])
+    msg = lm_message(state, best)
+    return cands, int(state.nfev.sum()), int(state.nit[best]), msg
+
+
+def MotionResiduals_fit(cost, n):  # noqa: N802 - the engine's fit, without building the residuals
+    return np.sqrt(2.0 * cost / n)
+
+
+def lm_message(state, row) -> str:
+    from .lm_engine import Status
+
+    return f"lm: best start {Status(int(state.status[row])).message}"
+
+
+_METHODS = {"analytic": _analytic, "lm": _lm}
+
+
+def synthesize_motion(poses, method: str = "analytic", mechanism: str = "bennett", *, tol: float = SUCCESS_FIT,
+                      **options) -> MotionResult:  # fmt: skip
+    """A linkage of ``mechanism`` with one link taking the body through ``poses``.
+
+    Args:
+        poses: (N, 4, 4) rigid poses or (N, 7) rows ``x, y, z, qw, qx, qy, qz`` (user's frame and units), N >= 3.
+        method: one of :data:`MOTION_METHODS` (module docstring).
+        mechanism: the family; only "bennett" so far.
+        tol: success threshold on the pose error.
+        **options: the method's (``lm``: rng, n_starts, n_triples, max_nfev).
+
+    Raises:
+        ValueError: bad poses (:func:`agents.motion_poses.as_poses`), an unknown method or family, a wrong
+            number of poses for ``analytic``, or degenerate poses (:class:`agents.motion_dq.DegenerateMotion`).
+    """
+    t0 = time.perf_counter()
+    if mechanism != "bennett":
+        raise ValueError(f"synthesize_motion supports mechanism 'bennett' only so far, got {mechanism!r}")
+    if method not in _METHODS:
+        raise ValueError(f"unknown motion method {method!r}; valid: {', '.join(MOTION_METHODS)}")
+    p = as_poses(poses)
+    length_scale(p)  # refuses coincident positions before any method runs
+    cands, nfev, nit, msg = _METHODS[method](p, **options)
+    sols = _distinct(cands)
+    best = sols[0]
+    ok = bool(best.error <= tol)
+    return MotionResult(
+        design=best.design, frame=best.frame, joints=best.joints, fit=best.error, success=ok,
+        message=f"{msg}; pose error {best.error:.3g} {'<=' if ok else '>'} tol {tol:g}", nfev=nfev, nit=nit,
+        wall_time=time.perf_counter() - t0, method=method, solutions=sols,
+        extras={"link": BODY_LINK, "theta": best.joints[:, best.design.input_joint]},
+    )  # fmt: skip
+
+
+__all__ = ["MOTION_METHODS", "MotionResult", "MotionSolution", "synthesize_motion"]
