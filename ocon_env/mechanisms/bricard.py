@@ -83,6 +83,16 @@ def dh_from_axes(points: np.ndarray, dirs: np.ndarray):
     return np.stack([a, alpha, offset], -1), joints, base
 
 
+def sampler_rejects(dh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The sampler's geometric rejections of D-H tables (..., 6, 3): (parallel axes: some |sin alpha| < 0.05,
+    out of proportion: some a_j < 0.05 or |d_j| > 2 in units of a1 + a2 + a3). Inside, the read-off is
+    well conditioned: 1 / sin^2 alpha <= 400 bounds the growth of round-off in the common normals."""
+    par = np.any(np.abs(np.sin(dh[..., 1])) < _SAMPLE_PARALLEL, -1)
+    sc = dh[..., :, [0, 2]] / dh[..., :3, 0].sum(-1)[..., None, None]
+    prop = np.any(sc[..., 0] < _SAMPLE_MIN_A, -1) | np.any(np.abs(sc[..., 1]) > _SAMPLE_MAX_D, -1)
+    return par, prop
+
+
 def _unit(v):
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
@@ -330,11 +340,9 @@ class Bricard(Mechanism):
             x, err = self.shape_of_dh(dh)
             keep = err <= 1e-9
             counts["condition"] += int(np.count_nonzero(~keep & np.isfinite(err)))
-            par = np.any(np.abs(np.sin(dh[..., 1])) < _SAMPLE_PARALLEL, -1)
+            par, prop = sampler_rejects(dh)
             counts["parallel"] += int(np.count_nonzero(keep & par))
             keep &= ~par
-            sc = dh[..., :, [0, 2]] / dh[..., :3, 0].sum(-1)[:, None, None]
-            prop = np.any(sc[..., 0] < _SAMPLE_MIN_A, -1) | np.any(np.abs(sc[..., 1]) > _SAMPLE_MAX_D, -1)
             counts["proportions"] += int(np.count_nonzero(keep & prop))
             keep &= ~prop
             if keep.any():
@@ -388,4 +396,13 @@ def is_crank(c: Cycle, j0: int) -> bool:
 BRICARD_LINE = Bricard("line")
 BRICARD_PLANE = Bricard("plane")
 
-__all__ = ["BRICARD_LINE", "BRICARD_PLANE", "Bricard", "dh_from_axes", "line_symmetric_axes", "plane_symmetric_axes"]
+__all__ = [
+    "BRICARD_LINE",
+    "BRICARD_PLANE",
+    "Bricard",
+    "dh_from_axes",
+    "is_crank",
+    "sampler_rejects",
+    "line_symmetric_axes",
+    "plane_symmetric_axes",
+]

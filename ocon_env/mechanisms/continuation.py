@@ -198,9 +198,9 @@ def trace_cycles(dh: np.ndarray, q0: np.ndarray, *, progress: bool = False) -> l
             i = idx[k]
             wind = np.round((q[i] - pts[i][0]) / TWO_PI)
             end = pts[i][0] + TWO_PI * wind
-            pts[i][-1] = end  # the start itself, unwrapped: the curve is closed exactly
-            tans[i][-1] = t_start[i]
-            arcs[i][-1] = arcs[i][-2] + float(np.linalg.norm(end - pts[i][-2]))
+            arcs[i].append(arcs[i][-1] + float(np.linalg.norm(end - pts[i][-1])))
+            pts[i].append(end)  # the start itself, unwrapped, within one step: the curve is closed exactly
+            tans[i].append(t_start[i])
             ok[i] = True
         stuck = (h[idx] < STEP_MIN) | (steps[idx] >= MAX_STEPS)
         finished = done | stuck
