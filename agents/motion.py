@@ -11,7 +11,9 @@ Methods (:data:`MOTION_METHODS`):
 
 * ``analytic``: exactly three poses, Bennett; the quadratic motion interpolation and its two
   factorizations (:mod:`agents.motion_dq`); degenerate poses are refused with
-  :class:`agents.motion_dq.DegenerateMotion` (a ``ValueError``) naming the case.
+  :class:`agents.motion_dq.DegenerateMotion` (a ``ValueError``) naming the case. Option ``polish``
+  (default True): where the closed form's pose error is above 1e-13 (it loses digits near its degenerate
+  cases), up to ``polish_nfev`` LM evaluations from it; ``polish=False`` is the bare closed form.
 * ``lm``: any N >= 3 poses, Bennett; Levenberg-Marquardt on the shared engine (:mod:`agents.motion_lm`)
   from multiple starts: the analytic design of up to ``n_triples`` triples of the poses (the other poses'
   inputs set to their best grid angle) and ``n_starts`` random starts.
@@ -112,15 +114,30 @@ def _distinct(cands) -> list[MotionSolution]:
     return out
 
 
-def _analytic(poses: np.ndarray, **options):
-    if options:
-        raise ValueError(f"analytic takes no options, got {sorted(options)}")
-    if len(poses) != 3:
-        raise ValueError(
-            f"analytic takes exactly 3 poses (a Bennett linkage is fixed by 3); got {len(poses)}: use 'lm'"
-        )
+def _closed_form(poses: np.ndarray):
+    """The closed-form Bennett labelings of exactly three poses (best first)."""
     lines = bennett_axes(*[dq_from_pose(p) for p in poses])
-    return bennett_designs(lines, poses, poses), 0, 0, "closed form: quadratic motion interpolation"
+    return bennett_designs(lines, poses, poses)
+
+
+def _analytic(poses: np.ndarray, *, polish: bool = True, polish_nfev: int = 20, **options):
+    if options:
+        raise ValueError(f"unknown analytic options {sorted(options)}; valid: polish, polish_nfev")
+    if len(poses) != 3:
+        raise ValueError(f"analytic takes exactly 3 poses (a Bennett linkage is fixed by 3); got {len(poses)}: use 'lm'")
+    cands = _closed_form(poses)
+    if not polish or cands[0][0] <= motion_lm.FIT_STOP:
+        return cands, 0, 0, "closed form: quadratic motion interpolation"
+    # the closed form loses digits near its degenerate cases (close poses, nearly parallel axes: up to
+    # ~1e-5 measured); a few Gauss-Newton steps from it restore round-off where the problem allows
+    target, centre, scale = motion_lm.normalize(poses)
+    _, placed, frame, theta = cands[0]
+    state = motion_lm.solve_rows(target, motion_lm.start_of(placed, frame, theta, centre, scale)[None], polish_nfev)
+    try:
+        cands = cands + motion_lm.designs_of(state.z[0], poses, centre, scale)
+    except DegenerateMotion:
+        pass
+    return cands, int(state.nfev[0]), int(state.nit[0]), "closed form + Gauss-Newton polish"
 
 
 def _lm(poses: np.ndarray, *, rng=None, n_starts: int = 32, n_triples: int = 4, max_nfev: int = 100, **options):
@@ -138,7 +155,7 @@ def _lm(poses: np.ndarray, *, rng=None, n_starts: int = 32, n_triples: int = 4, 
     for t in triples[:n_triples]:
         idx = list(t)
         try:
-            _, placed, frame, th = _analytic(poses[idx])[0][0]
+            _, placed, frame, th = _closed_form(poses[idx])[0]
         except DegenerateMotion:
             continue
         z = np.zeros(motion_lm.N_FIXED + n)
@@ -191,7 +208,7 @@ def synthesize_motion(poses, method: str = "analytic", mechanism: str = "bennett
         method: one of :data:`MOTION_METHODS` (module docstring).
         mechanism: the family; only "bennett" so far.
         tol: success threshold on the pose error.
-        **options: the method's (``lm``: rng, n_starts, n_triples, max_nfev).
+        **options: the method's (``analytic``: polish, polish_nfev; ``lm``: rng, n_starts, n_triples, max_nfev).
 
     Raises:
         ValueError: bad poses (:func:`agents.motion_poses.as_poses`), an unknown method or family, a wrong
