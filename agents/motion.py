@@ -124,7 +124,9 @@ def _analytic(poses: np.ndarray, *, polish: bool = True, polish_nfev: int = 20, 
     if options:
         raise ValueError(f"unknown analytic options {sorted(options)}; valid: polish, polish_nfev")
     if len(poses) != 3:
-        raise ValueError(f"analytic takes exactly 3 poses (a Bennett linkage is fixed by 3); got {len(poses)}: use 'lm'")
+        raise ValueError(
+            f"analytic takes exactly 3 poses (a Bennett linkage is fixed by 3); got {len(poses)}: use 'lm'"
+        )
     cands = _closed_form(poses)
     if not polish or cands[0][0] <= motion_lm.FIT_STOP:
         return cands, 0, 0, "closed form: quadratic motion interpolation"
@@ -140,7 +142,7 @@ def _analytic(poses: np.ndarray, *, polish: bool = True, polish_nfev: int = 20, 
     return cands, int(state.nfev[0]), int(state.nit[0]), "closed form + Gauss-Newton polish"
 
 
-def _lm(poses: np.ndarray, *, rng=None, n_starts: int = 32, n_triples: int = 4, max_nfev: int = 100, **options):
+def _lm(poses: np.ndarray, *, rng=None, n_starts: int = 8, n_triples: int = 4, max_nfev: int = 100, **options):
     if options:
         raise ValueError(f"unknown lm options {sorted(options)}; valid: rng, n_starts, n_triples, max_nfev")
     rng = np.random.default_rng(rng)

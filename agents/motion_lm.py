@@ -26,6 +26,8 @@ from .motion_poses import length_scale
 
 FD_STEP = 6e-6  # central differences: cube root of machine epsilon (module docstring)
 FIT_STOP = 1e-13  # a row stops there: four orders below the 1e-9 success threshold
+FTOL = 1e-12  # noisy poses: a row whose cost falls by less than this fraction a step is at its minimum
+STALL_WINDOW = 20  # a start whose fit has not halved in 20 iterations is crawling (lm_engine.FitStalls)
 N_FIXED = 15  # alpha, beta, s, base rotation (3) and origin (3), body rotation (3) and origin (3)
 
 
@@ -150,7 +152,8 @@ def solve_rows(target: np.ndarray, z0: np.ndarray, max_nfev: int) -> lm_engine.L
     """LM on every start row (one problem: the first row to reach FIT_STOP ends the others)."""
     res = MotionResiduals(target)
     stop = lm_engine.EnoughSolved(np.zeros(len(z0), dtype=np.int64), 1, FIT_STOP, res.fit)
-    return lm_engine.solve(res, z0, max_nfev=max_nfev, fit_stop=FIT_STOP, stop_rules=[stop])
+    stalls = lm_engine.FitStalls(res.fit, window=STALL_WINDOW)
+    return lm_engine.solve(res, z0, max_nfev=max_nfev, fit_stop=FIT_STOP, ftol=FTOL, stop_rules=[stop, stalls])
 
 
 def designs_of(z: np.ndarray, poses: np.ndarray, centre: np.ndarray, scale: float):

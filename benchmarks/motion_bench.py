@@ -1,0 +1,152 @@
+"""Motion synthesis (issue 22): solved % and time per call of each method on generated Bennett problems.
+
+    python -m benchmarks.motion_bench [--problems 100] [--seed 0] [--noise 1e-3] [--out benchmarks/results/motion]
+
+A problem (``agents.motion_problems.make_problem``): a random Bennett linkage placed at random, a body frame
+fixed on its link 2, poses at random input angles; noisy rows move each pose by ``noise`` (positions:
+noise x RMS radius per axis, rotations: noise rad per axis). Solved: pose error <= 1e-9
+(``agents.motion_poses.pose_error``). A noisy problem cannot be solved at 1e-9: its row reports the error
+over the generating linkage's own error against the noisy poses (<= 1: the fit is at least as good as the
+truth) and the share of problems where it is <= 1 + 1e-6. Times are wall seconds per call on this machine
+(one call burned in first), median over the problems. The peer ``rational_linkages`` (GPL-3, its
+``MotionInterpolation.interpolate`` with 3 poses) is timed on the same 3-pose problems when importable;
+otherwise its row says so. Writes ``motion.md`` and ``motion.json`` under ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from agents.motion import synthesize_motion
+from agents.motion_bennett import BODY_LINK
+from agents.motion_poses import pose_error
+from agents.motion_problems import make_problem
+from agents.result import SUCCESS_FIT
+
+# (label, method, N poses, noisy, options)
+ROWS = (
+    ("analytic (bare closed form)", "analytic", 3, False, {"polish": False}),
+    ("analytic", "analytic", 3, False, {}),
+    ("lm, random starts only", "lm", 3, False, {"n_triples": 0, "n_starts": 32}),
+    ("lm", "lm", 4, False, {}),
+    ("lm, random starts only", "lm", 4, False, {"n_triples": 0, "n_starts": 32}),
+    ("lm", "lm", 5, False, {}),
+    ("lm, noisy", "lm", 4, True, {}),
+    ("lm, noisy", "lm", 5, True, {}),
+)
+
+
+def _problem_seed(seed: int, n: int, noisy: bool, k: int) -> list[int]:
+    return [seed, n, int(noisy), k]  # one stream per (row kind, problem): rows of one kind share problems
+
+
+def _run_row(method, n, noisy, options, problems, seed, noise):
+    from tqdm import tqdm
+
+    errs, times, ratios, refused = [], [], [], 0
+    warm = make_problem(_problem_seed(seed, n, noisy, 10**6), n, noise if noisy else 0.0)
+    synthesize_motion(warm.poses, method, **options)  # burn-in
+    for k in tqdm(range(problems), desc=f"{method} N={n}{' noisy' if noisy else ''}", unit="problem", leave=False):
+        prob = make_problem(_problem_seed(seed, n, noisy, k), n, noise if noisy else 0.0)
+        opts = dict(options, rng=k) if method == "lm" else options
+        t0 = time.perf_counter()
+        try:
+            r = synthesize_motion(prob.poses, method, **opts)
+        except ValueError:  # a degenerate case named and refused
+            times.append(time.perf_counter() - t0)
+            errs.append(math.inf)
+            refused += 1
+            continue
+        times.append(time.perf_counter() - t0)
+        errs.append(r.fit)
+        if noisy:
+            truth = prob.design.link_frames(prob.theta)[:, BODY_LINK] @ prob.frame
+            ratios.append(r.fit / pose_error(prob.poses, truth))
+    errs = np.array(errs)
+    out = {
+        "problems": problems,
+        "solved_pct": 100.0 * float(np.mean(errs <= SUCCESS_FIT)),
+        "median_error": float(np.median(errs)),
+        "p90_error": float(np.percentile(errs, 90)),
+        "refused": refused,
+        "median_ms": 1e3 * float(np.median(times)),
+        "mean_ms": 1e3 * float(np.mean(times)),
+    }
+    if noisy:
+        ratios = np.array(ratios)
+        out["median_error_over_truth"] = float(np.median(ratios))
+        out["at_least_truth_pct"] = 100.0 * float(np.mean(ratios <= 1.0 + 1e-6))
+    return out
+
+
+def _peer_row(problems, seed):
+    """rational_linkages' 3-pose interpolation on the same problems, or why it did not run."""
+    try:
+        from rational_linkages import DualQuaternion, MotionInterpolation, TransfMatrix  # noqa: F401
+    except ImportError:
+        return {"status": "not installed (pip index lists rational-linkages 3.0.1; not installed here: offline)"}
+    times = []
+    for k in range(problems):
+        prob = make_problem(_problem_seed(seed, 3, False, k), 3, 0.0)
+        poses = [DualQuaternion(TransfMatrix(p).matrix2dq()) for p in prob.poses]  # pragma: no cover - optional
+        t0 = time.perf_counter()
+        MotionInterpolation.interpolate(poses)
+        times.append(time.perf_counter() - t0)
+    return {"status": "ran", "problems": problems, "median_ms": 1e3 * float(np.median(times))}
+
+
+def _table(rows, peer, noise) -> str:
+    head = (
+        "| method | N | poses | problems | solved % (<= 1e-9) | median error | p90 error | refused | "
+        "error / truth's (median) | >= truth % | median ms/call | mean ms/call |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|\n"
+    )
+    lines = []
+    for r in rows:
+        kind = f"noisy ({noise:g})" if r["noisy"] else "exact"
+        extra = f"{r['median_error_over_truth']:.4f} | {r['at_least_truth_pct']:.0f}" if r["noisy"] else "- | -"
+        lines.append(
+            f"| {r['label']} | {r['n']} | {kind} | {r['problems']} | {r['solved_pct']:.1f} | {r['median_error']:.2e} | "
+            f"{r['p90_error']:.2e} | {r['refused']} | {extra} | {r['median_ms']:.2f} | {r['mean_ms']:.2f} |"
+        )
+    peer_line = (
+        f"| rational_linkages (peer) | 3 | exact | {peer['problems']} | - | - | - | - | - | - | {peer['median_ms']:.2f} | - |"
+        if peer["status"] == "ran"
+        else f"| rational_linkages (peer) | 3 | exact | - | {peer['status']} | | | | | | | |"
+    )
+    return head + "\n".join(lines + [peer_line]) + "\n"
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--problems", type=int, default=100, help="problems per row")
+    ap.add_argument("--seed", type=int, default=0, help="problem stream seed")
+    ap.add_argument("--noise", type=float, default=1e-3, help="noisy rows: pose noise (see the module docstring)")
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/motion"), help="folder for motion.md/json")
+    args = ap.parse_args(argv)
+    rows = []
+    for label, method, n, noisy, options in ROWS:
+        r = _run_row(method, n, noisy, options, args.problems, args.seed, args.noise)
+        rows.append({"label": label, "method": method, "n": n, "noisy": noisy, "options": options, **r})
+    peer = _peer_row(args.problems, args.seed)
+    table = _table(rows, peer, args.noise)
+    print(table)
+    args.out.mkdir(parents=True, exist_ok=True)
+    meta = {"command": " ".join(["python -m benchmarks.motion_bench", *(argv or sys.argv[1:])]),
+            "machine": platform.platform(), "python": platform.python_version(), "seed": args.seed,
+            "noise": args.noise}  # fmt: skip
+    (args.out / "motion.md").write_text(f"Command: `{meta['command']}` on {meta['machine']}\n\n" + table)
+    (args.out / "motion.json").write_text(json.dumps({"meta": meta, "rows": rows, "peer": peer}, indent=2))
+    return {"rows": rows, "peer": peer}
+
+
+if __name__ == "__main__":
+    main()
