@@ -6,7 +6,8 @@ Prints measured figures and ratios taken in one run (this machine is shared and 
 
 Targets (DESIGN.md section 6): closed form >= 10,000 x LM per trajectory, >= 30 M joint positions/s,
 the whole default dataset in <= 5 s; Goldberg 5R's tracked point (issue 20) within 3 x of Bennett's
-positions per second, batched, both timed in turn in one run. Also Gate 3's reading (clean rejection and injected-jump catch
+positions per second, batched, both timed in turn in one run; Bricard 6R's continuation >= 100 x scipy's
+closure solve per configuration. Also Gate 3's reading (clean rejection and injected-jump catch
 rate), and, when the environment exists, env steps/s and scorer proposals/s.
 """
 
@@ -143,6 +144,43 @@ def measure_gate3(n_jumps: int = 2000, seed: int = 0) -> dict:
     }
 
 
+def measure_bricard_fk(shapes: int = 64, frames: int = 64, scipy_shapes: int = 4, repeats: int = 2) -> dict:
+    """Bricard 6R (issue 21): joint angles of ``shapes`` sampled cranks at ``frames`` input angles by
+    continuation (a fresh family instance each run, so the timing includes tracing every cycle, then the
+    batched Newton polish), against scipy's least_squares closure solve per configuration
+    (``lm_solver.solve_loop``: the five other joints, input held, warm-started frame to frame from our
+    first frame's configuration, tol 1e-12) on ``scipy_shapes`` of the same shapes, in one run."""
+    from ocon_env import lm_solver
+    from ocon_env.mechanisms.bricard import Bricard
+    from ocon_env.mechanisms.continuation import residual_max
+
+    out = {}
+    theta = kinematics.driving_angles(frames)
+    for kind in ("line", "plane"):
+        xs = mechanisms.get(f"bricard-{kind}").sample(0, shapes)
+        box = {}
+
+        def ours(kind=kind, xs=xs, box=box):
+            box["q"] = Bricard(kind).joint_angles(xs[:, None, :], theta)
+
+        def scipy_solve(kind=kind, xs=xs, box=box):
+            m = mechanisms.get(f"bricard-{kind}")
+            for x in xs[:scipy_shapes]:
+                start = np.delete(m.joint_angles(x, theta[0]), m.input_joint)
+                lm_solver.solve_loop(m, x, theta, tol=1e-12, start=start)
+
+        t_ours, t_scipy = _best_times([ours, scipy_solve], repeats)
+        dh = np.broadcast_to(mechanisms.get(f"bricard-{kind}").dh(xs)[:, None], (shapes, frames, 6, 3))
+        per_ours, per_scipy = t_ours / (shapes * frames), t_scipy / (scipy_shapes * frames)
+        out.update({
+            f"bricard_{kind}_configs_per_s": 1.0 / per_ours,
+            f"bricard_{kind}_scipy_configs_per_s": 1.0 / per_scipy,
+            f"bricard_{kind}_speedup_vs_scipy": per_scipy / per_ours,
+            f"bricard_{kind}_worst_loop_residual": float(residual_max(dh, box["q"]).max()),
+        })  # fmt: skip
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--lm-samples", type=int, default=4, help="LM trajectories timed (default: 4)")
@@ -153,6 +191,7 @@ def main(argv=None) -> int:
 
     fig = measure_fk(ns.lm_samples, ns.repeats)
     fig.update(measure_goldberg_fk(ns.repeats))
+    fig.update(measure_bricard_fk(repeats=ns.repeats))
     fig.update(measure_dataset(lm_t_per_traj=fig["lm_s_per_trajectory"]))
     fig.update(measure_gate3())
     if not ns.no_env:
@@ -180,6 +219,24 @@ def main(argv=None) -> int:
             "Goldberg 5R through D-H products (Mechanism.trace)",
             f"{fig['goldberg_dh_product_positions_per_s'] / 1e6:8.2f} M positions/s",
             "",
+        ),
+        *(
+            row
+            for kind in ("line", "plane")
+            for row in (
+                (
+                    f"Bricard {kind}: continuation + polish",
+                    f"{fig[f'bricard_{kind}_configs_per_s']:10,.0f} configs/s "
+                    f"(worst loop residual {fig[f'bricard_{kind}_worst_loop_residual']:.1e})",
+                    "<= 1e-12",
+                ),
+                (
+                    "  scipy least_squares per configuration, same run",
+                    f"{fig[f'bricard_{kind}_scipy_configs_per_s']:10,.0f} configs/s "
+                    f"({fig[f'bricard_{kind}_speedup_vs_scipy']:.0f} x)",
+                    ">= 100 x",
+                ),
+            )
         ),
         ("LM (paper), scipy", f"{fig['lm_s_per_trajectory']:8.3f} s / trajectory", "reference"),
         ("closed form vs LM, per trajectory", f"{fig['speedup_closed_form_vs_lm']:8.0f} x", ">= 10,000 x"),

@@ -281,13 +281,16 @@ class Bricard(Mechanism):
             i, sel, rep = np.maximum(i[inside], 1), sel[inside], rep[inside]
             lo, hi = c.q[i - 1], c.q[i]
             f = ((rep - psi[i - 1]) / np.where(psi[i] > psi[i - 1], psi[i] - psi[i - 1], 1.0))[:, None]
-            start = lo + np.clip(f, 0.0, 1.0) * (hi - lo)
+            f = np.clip(f, 0.0, 1.0)
+            ds = (c.s[i] - c.s[i - 1])[:, None]  # cubic Hermite on the tangents: the polish starts ~1e-5 off
+            start = ((2 * f**3 - 3 * f**2 + 1) * lo + (f**3 - 2 * f**2 + f) * ds * c.tangent[i - 1]
+                     + (-2 * f**3 + 3 * f**2) * hi + (f**3 - f**2) * ds * c.tangent[i])  # fmt: skip
             start[:, j0] = rep
             q[sel] = start
         live = np.isfinite(q[:, 0])
         if live.any():
             dh = self.dh(uniq)[inv.reshape(-1)[live]]
-            q[live], _ = correct(dh, q[live], None, iters=8, fixed=j0)
+            q[live], _, _ = correct(dh, q[live], None, iters=8, fixed=j0)
         q = np.angle(np.exp(1j * q))
         q[:, j0] = np.where(live, tb, np.nan)
         return q.reshape(shape + (self.n_joints,))

@@ -88,6 +88,8 @@ def find_start(dh: np.ndarray, guesses: np.ndarray, *, iters: int = 60) -> tuple
         d = dh[todo]
         for _ in range(iters):
             r, jac = closure(d, q)
+            if np.abs(r).max() <= 0.1 * CLOSE_TOL:  # every loop of the batch closed: stop early
+                break
             jt = np.swapaxes(jac, -1, -2)
             lam = np.einsum("bi,bi->b", r, r)[:, None, None] * eye
             q = q - _solve(jt @ jac + lam, np.einsum("bni,bi->bn", jt, r))
@@ -101,9 +103,14 @@ def find_start(dh: np.ndarray, guesses: np.ndarray, *, iters: int = 60) -> tuple
 
 def correct(dh, q, t, *, iters: int = 6, fixed: int | None = None):
     """Gauss-Newton onto the curve: with ``t`` (..., n) on the plane through q normal to t (pseudo-arc
-    length), else (``fixed``: a joint index) with that joint held. Returns (q, residual max)."""
-    for _ in range(iters):
+    length), else (``fixed``: a joint index) with that joint held. Stops when every loop closes to
+    ``CLOSE_TOL`` (quadratic: from 1e-3 off the curve that is three steps). Returns (q, residual max,
+    closure Jacobian at q)."""
+    for k in range(iters + 1):
         r, jac = closure(dh, q)
+        res = np.abs(r).max(-1)
+        if k == iters or np.all(res <= CLOSE_TOL):
+            break
         if fixed is not None:
             jac = jac.copy()
             jac[..., fixed] = 0.0
@@ -113,9 +120,8 @@ def correct(dh, q, t, *, iters: int = 6, fixed: int | None = None):
             extra = t
         jt = np.swapaxes(jac, -1, -2)
         a = jt @ jac + extra[..., :, None] * extra[..., None, :]
-        step = _solve(a, np.einsum("...ni,...i->...n", jt, r))
-        q = q - step
-    return q, np.abs(closure(dh, q)[0]).max(-1)
+        q = q - _solve(a, np.einsum("...ni,...i->...n", jt, r))
+    return q, res, jac
 
 
 @dataclass
@@ -149,8 +155,7 @@ def trace_cycles(dh: np.ndarray, q0: np.ndarray, *, progress: bool = False) -> l
     """
     dh = np.asarray(dh, dtype=np.float64)
     b, n = q0.shape
-    q, _ = correct(dh, np.asarray(q0, dtype=np.float64), np.zeros((b, n)), fixed=0)  # polish the start
-    _, jac = closure(dh, q)
+    q, _, jac = correct(dh, np.asarray(q0, dtype=np.float64), np.zeros((b, n)), fixed=0)  # polish the start
     t, _ = tangent(jac)
     t *= np.sign(np.take_along_axis(t, np.abs(t).argmax(-1)[:, None], -1))
     t_start = t.copy()
@@ -172,8 +177,7 @@ def trace_cycles(dh: np.ndarray, q0: np.ndarray, *, progress: bool = False) -> l
             break
         qa, ta, ha, da = q[idx], t[idx], h[idx], dh[idx]
         pred = qa + ha[:, None] * ta
-        qn, res = correct(da, pred, ta)
-        _, jac = closure(da, qn)
+        qn, res, jac = correct(da, pred, ta)
         tn, _ = tangent(jac)
         dot = np.einsum("bn,bn->b", tn, ta)
         tn *= np.where(dot < 0, -1.0, 1.0)[:, None]
