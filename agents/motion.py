@@ -36,6 +36,7 @@ import numpy as np
 from ocon_env.placed import PlacedLinkage
 
 from . import motion_lm
+from .lm_engine import Status
 from .motion_bennett import BODY_LINK, bennett_designs
 from .motion_dq import DegenerateMotion, bennett_axes, dq_from_pose
 from .motion_poses import as_poses, length_scale
@@ -116,7 +117,8 @@ def _distinct(cands) -> list[MotionSolution]:
 
 def _closed_form(poses: np.ndarray):
     """The closed-form Bennett labelings of exactly three poses (best first)."""
-    lines = bennett_axes(*[dq_from_pose(p) for p in poses])
+    unit, centre, scale = motion_lm.normalize(poses)  # O(1) translations: DEGENERATE_TOL is relative to them
+    lines = [(q * scale + centre, u) for q, u in bennett_axes(*[dq_from_pose(p) for p in unit])]
     return bennett_designs(lines, poses, poses)
 
 
@@ -171,7 +173,7 @@ def _lm(poses: np.ndarray, *, rng=None, n_starts: int = 8, n_triples: int = 4, m
     if not starts:
         raise ValueError("lm has no start: every triple is degenerate and n_starts = 0")
     state = motion_lm.solve_rows(target, np.array(starts), max_nfev)
-    fit = MotionResiduals_fit(state.cost, n)
+    fit = motion_lm.MotionResiduals(target).fit(state.cost)
     order = np.argsort(fit)
     cands = []
     for i in order[:4]:  # the best few rows: distinct minima, when there are several
@@ -184,18 +186,8 @@ def _lm(poses: np.ndarray, *, rng=None, n_starts: int = 8, n_triples: int = 4, m
     if not cands:
         raise DegenerateMotion("lm: no converged row is a feasible Bennett linkage of the project")
     best = int(order[0])
-    msg = lm_message(state, best)
+    msg = f"lm: best of {len(starts)} starts {Status(int(state.status[best])).message}"
     return cands, int(state.nfev.sum()), int(state.nit[best]), msg
-
-
-def MotionResiduals_fit(cost, n):  # noqa: N802 - the engine's fit, without building the residuals
-    return np.sqrt(2.0 * cost / n)
-
-
-def lm_message(state, row) -> str:
-    from .lm_engine import Status
-
-    return f"lm: best start {Status(int(state.status[row])).message}"
 
 
 _METHODS = {"analytic": _analytic, "lm": _lm}

@@ -114,25 +114,21 @@ def bennett_axes(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray) -> list[tuple[n
         p0, p1, p2: the three poses' dual quaternions (8,).
 
     Raises:
-        DegenerateMotion: naming the case: two poses equal or related by a half-turn-like Study
-            orthogonality (B(p0, p2) = 0), a pose the interpolant cannot reach with a finite parameter
-            (alpha or omega zero), a norm polynomial with a real root or a repeated factor (a planar,
-            spherical or translational motion: infinitely many or no Bennett factorizations), or a linear
-            remainder with no invertible primal part.
+        DegenerateMotion: naming the case: two poses coincide or differ by a pure rotation or a pure
+            translation (their Study form B vanishes: the weights omega = B(p1, p2) / B(p0, p2) and
+            alpha = B(p0, p1) / B(p0, p2) are zero or infinite), a norm polynomial with a real root or a
+            repeated factor (a planar, spherical or translational motion: infinitely many or no Bennett
+            factorizations), or a linear remainder with no invertible primal part.
     """
+    for (i, x), (j, y) in ((0, p0), (1, p1)), ((0, p0), (2, p2)), ((1, p1), (2, p2)):
+        if abs(study(x, y)) <= DEGENERATE_TOL * np.linalg.norm(x) * np.linalg.norm(y):
+            raise DegenerateMotion(
+                f"degenerate poses: the Study form of poses {i} and {j} vanishes (they coincide, or differ by a pure "
+                "rotation or a pure translation: no slide along their screw axis); the quadratic interpolant "
+                "through them has no finite weights, no unique Bennett linkage"
+            )
     b02 = study(p0, p2)
-    scale = np.linalg.norm(p0) * np.linalg.norm(p2)
-    if abs(b02) <= DEGENERATE_TOL * scale:
-        raise DegenerateMotion(
-            "degenerate poses: the Study form B(p0, p2) vanishes (two poses coincide, or poses 0 and 2 differ by a "
-            "pure rotation about a line through... no quadratic motion joins them uniquely); no unique Bennett linkage"
-        )
     omega, alpha = study(p1, p2) / b02, study(p0, p1) / b02
-    if abs(omega) <= DEGENERATE_TOL or abs(alpha) <= DEGENERATE_TOL:
-        raise DegenerateMotion(
-            f"degenerate poses: the interpolant's weight {'omega' if abs(omega) <= DEGENERATE_TOL else 'alpha'} "
-            "vanishes (pose 1 is Study-orthogonal to pose 0 or 2: a linear motion, not a Bennett one)"
-        )
     c = omega * p0
     cinv = dq_inv(c)
     m1 = dq_mul(p1 - alpha * p2 - omega * p0, cinv)
