@@ -76,14 +76,21 @@ def _fast_shapes(model):
         return None
     fast, layout = _FAST[model]
 
-    def run(feats):
-        import torch
+    return lambda feats: {"shape": decode_logits(fast.logits(feats).astype(np.float64), layout)}
 
-        from ocon_net.model import decode_shape
 
-        return {"shape": decode_shape(torch.from_numpy(fast.logits(feats)), layout).numpy()}
-
-    return run
+def decode_logits(logits: np.ndarray, layout) -> np.ndarray:
+    """The numpy twin of ``ocon_net.model.decode_shape`` (a torch call per problem cost 0.2 ms): logits
+    (B, P) -> shapes (B, k), lengths sigmoid(m) * top, angles atan2(m_sin, m_cos) in [0, 2 pi)."""
+    out, j = [], 0
+    for kind, top in layout:
+        if kind == "length":
+            out.append(top / (1.0 + np.exp(-logits[:, j])))
+            j += 1
+        else:
+            out.append(np.mod(np.arctan2(logits[:, j], logits[:, j + 1]), TWO_PI))
+            j += 2
+    return np.stack(out, -1)
 
 
 def hypotheses(problem: ShapeProblem, model=None, rng=None, fast: bool = False) -> tuple[np.ndarray, np.ndarray]:

@@ -194,3 +194,14 @@ def test_shipped_goldberg_prior_solves_test_problems(mech):
     # measured 99.3 % of the 1,461 test problems with an epoch-18 snapshot: 27 of 30 leaves room for the
     # shipped model's own rate and a 30-problem draw (P(<= 27 of 30 | 99 %) < 0.4 %)
     assert res.success.sum() >= 27
+
+
+def test_numpy_decode_matches_the_model():
+    torch = pytest.importorskip("torch")
+    from agents.family_prior import decode_logits
+    from ocon_net.model import decode_shape
+
+    layout = (("angle", None), ("length", 2.0), ("angle", None))
+    logits = np.random.default_rng(0).standard_normal((50, 5))
+    ref = decode_shape(torch.from_numpy(logits), layout).numpy()
+    assert np.allclose(decode_logits(logits, layout), ref, rtol=0, atol=1e-12)  # the same float64 formulas
