@@ -13,6 +13,13 @@ path (``ocon_net.fast``: set encoder and shortcut head in numpy, decoded by the 
 and on a busy 2-core machine its two threads took 630 ms a call against 3 ms on the numpy path (measured
 on the in-training ``oconnet-goldberg5r``). ``oconnet`` (the one-shot answer) runs the full forward pass.
 
+Measured with the shipped ``oconnet-goldberg5r`` on the default dataset's 1,461 test problems (exact
+features; loaded 2-core AMD EPYC): 99.8 % solved at 1e-9, 0.75 ms a problem batched (640x DE's time per
+call in the same run); one call per problem, interleaved with DE's to share the load: median 10.2 ms
+against DE's 535 ms (53x), 99.0 % of 200 solved. The shortcut head alone (``oconnet``) solves none (median
+fit 0.009): the prior's value is the start it gives. ``agents.goldberg_analytic`` solves every problem
+exactly in about 2 ms a call.
+
 Option ``model``: any object with that ``predict`` (and optionally ``c99``, the frame it was trained in):
 a stand-in prior for tests, or a checkpoint loaded by hand; default the shipped ``oconnet-<family>``.
 """
