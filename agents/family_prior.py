@@ -16,7 +16,7 @@ on the in-training ``oconnet-goldberg5r``). ``oconnet`` (the one-shot answer) ru
 Measured with the shipped ``oconnet-goldberg5r`` on the default dataset's 1,461 test problems (exact
 features; loaded 2-core AMD EPYC): 99.8 % solved at 1e-9, 0.75 ms a problem batched (640x DE's time per
 call in the same run); one call per problem, interleaved with DE's to share the load: median 10.2 ms
-against DE's 535 ms (53x), 99.0 % of 200 solved. The shortcut head alone (``oconnet``) solves none (median
+against DE's 535 ms (53x), 99.0 % of 200 solved. O-ConNet alone (``oconnet``, full forward pass) solves none (median
 fit 0.009): the prior's value is the start it gives. ``agents.goldberg_analytic`` solves every problem
 exactly in about 2 ms a call.
 
