@@ -14,7 +14,9 @@ Methods (:data:`MOTION_METHODS`):
   :class:`agents.motion_dq.DegenerateMotion` (a ``ValueError``) naming the case. Option ``polish``
   (default True): where the closed form's pose error is above 1e-13 (it loses digits near its degenerate
   cases), up to ``polish_nfev`` LM evaluations from it; ``polish=False`` is the bare closed form.
-* ``lm``: any N >= 3 poses, Bennett; Levenberg-Marquardt on the shared engine (:mod:`agents.motion_lm`)
+* ``lm``: any N >= 3 poses. Another family (``mechanism="goldberg5r"``, ...): the generic least squares
+  of :mod:`agents.motion_family` from ``n_starts`` random starts, the body on ``link`` (default the
+  family's coupler link). Bennett: Levenberg-Marquardt on the shared engine (:mod:`agents.motion_lm`)
   from multiple starts: the analytic design of up to ``n_triples`` triples of the poses (the other poses'
   inputs set to their best grid angle) and ``n_starts`` random starts.
 
@@ -33,12 +35,14 @@ from typing import Any
 
 import numpy as np
 
+from ocon_env import mechanisms
 from ocon_env.placed import PlacedLinkage
 
 from . import motion_lm
 from .lm_engine import Status
-from .motion_bennett import BODY_LINK, bennett_designs
+from .motion_bennett import bennett_designs
 from .motion_dq import DegenerateMotion, bennett_axes, dq_from_pose
+from .motion_family import solve_family
 from .motion_poses import as_poses, length_scale
 from .result import SUCCESS_FIT, Result
 
@@ -88,10 +92,10 @@ class MotionResult(Result):
 
 
 def _axes_key(design: PlacedLinkage, theta: float) -> np.ndarray:
-    """The four axes at input theta as unordered, unoriented Plucker lines (4, 6), sorted: a linkage's name."""
+    """The n axes at input theta as unordered, unoriented Plucker lines (n, 6), sorted: a linkage's name."""
     f = design.link_frames(theta)
     rows = []
-    for j in range(4):
+    for j in range(design.n_joints):
         u, p = f[j, :3, 2], f[j, :3, 3]
         k = int(np.argmax(np.abs(u)))
         u = u if u[k] > 0 else -u
@@ -190,6 +194,17 @@ def _lm(poses: np.ndarray, *, rng=None, n_starts: int = 8, n_triples: int = 4, m
     return cands, int(state.nfev.sum()), int(state.nit[best]), msg
 
 
+def _family_lm(family, poses, *, rng=None, n_starts: int = 32, max_nfev: int = 200, link: int | None = None, **options):
+    if options:
+        raise ValueError(
+            f"unknown lm options {sorted(options)} for {family.name}; valid: rng, n_starts, max_nfev, link"
+        )
+    link = family.coupler_link if link is None else link
+    if isinstance(link, bool) or not isinstance(link, int) or not 1 <= link < family.n_joints:
+        raise ValueError(f"link must be a moving link's frame index 1..{family.n_joints - 1}, got {link!r}")
+    return solve_family(family, poses, link=link, rng=rng, n_starts=n_starts, max_nfev=max_nfev)
+
+
 _METHODS = {"analytic": _analytic, "lm": _lm}
 
 
@@ -200,22 +215,28 @@ def synthesize_motion(poses, method: str = "analytic", mechanism: str = "bennett
     Args:
         poses: (N, 4, 4) rigid poses or (N, 7) rows ``x, y, z, qw, qx, qy, qz`` (user's frame and units), N >= 3.
         method: one of :data:`MOTION_METHODS` (module docstring).
-        mechanism: the family; only "bennett" so far.
+        mechanism: the family (``ocon_env.mechanisms.names()``); another than Bennett takes ``lm`` only
+            (:mod:`agents.motion_family`: the family's link frames, random starts).
         tol: success threshold on the pose error.
-        **options: the method's (``analytic``: polish, polish_nfev; ``lm``: rng, n_starts, n_triples, max_nfev).
+        **options: the method's (``analytic``: polish, polish_nfev; ``lm``: rng, n_starts, n_triples,
+            max_nfev; another family's ``lm``: rng, n_starts, max_nfev, link).
 
     Raises:
         ValueError: bad poses (:func:`agents.motion_poses.as_poses`), an unknown method or family, a wrong
             number of poses for ``analytic``, or degenerate poses (:class:`agents.motion_dq.DegenerateMotion`).
     """
     t0 = time.perf_counter()
-    if mechanism != "bennett":
-        raise ValueError(f"synthesize_motion supports mechanism 'bennett' only so far, got {mechanism!r}")
+    family = mechanisms.get(mechanism)  # ValueError listing the families for an unknown name
     if method not in _METHODS:
         raise ValueError(f"unknown motion method {method!r}; valid: {', '.join(MOTION_METHODS)}")
+    if family.name != "bennett" and method != "lm":
+        raise ValueError(f"{method!r} is Bennett's closed form; {family.name} takes method 'lm'")
     p = as_poses(poses)
     length_scale(p)  # refuses coincident positions before any method runs
-    cands, nfev, nit, msg = _METHODS[method](p, **options)
+    if family.name == "bennett":
+        cands, nfev, nit, msg = _METHODS[method](p, **options)
+    else:
+        cands, nfev, nit, msg = _family_lm(family, p, **options)
     sols = _distinct(cands)
     best = sols[0]
     ok = bool(best.error <= tol)
@@ -223,7 +244,7 @@ def synthesize_motion(poses, method: str = "analytic", mechanism: str = "bennett
         design=best.design, frame=best.frame, joints=best.joints, fit=best.error, success=ok,
         message=f"{msg}; pose error {best.error:.3g} {'<=' if ok else '>'} tol {tol:g}", nfev=nfev, nit=nit,
         wall_time=time.perf_counter() - t0, method=method, solutions=sols,
-        extras={"link": BODY_LINK, "theta": best.joints[:, best.design.input_joint]},
+        extras={"link": best.design.link, "theta": best.joints[:, best.design.input_joint]},
     )  # fmt: skip
 
 

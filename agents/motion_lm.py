@@ -31,7 +31,7 @@ STALL_WINDOW = 20  # a start whose fit has not halved in 20 iterations is crawli
 N_FIXED = 15  # alpha, beta, s, base rotation (3) and origin (3), body rotation (3) and origin (3)
 
 
-def _rodrigues(r: np.ndarray) -> np.ndarray:
+def rodrigues(r: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) of rotation vectors (..., 3) (exact series below 1e-8 rad)."""
     th = np.linalg.norm(r, axis=-1)
     small = th < 1e-8
@@ -60,38 +60,46 @@ def chain_poses(z: np.ndarray) -> np.ndarray:
     t2 = 2.0 * np.arctan2(np.sin(0.5 * (be + al)) * np.cos(0.5 * theta), np.sin(0.5 * (be - al)) * np.sin(0.5 * theta))
     f = dh_transform(theta, s * np.sin(al), al) @ dh_transform(t2, s * np.sin(be), be)  # (M, N, 4, 4)
     base = np.zeros((len(z), 4, 4))
-    base[:, :3, :3], base[:, :3, 3], base[:, 3, 3] = _rodrigues(z[:, 3:6]), z[:, 6:9], 1.0
+    base[:, :3, :3], base[:, :3, 3], base[:, 3, 3] = rodrigues(z[:, 3:6]), z[:, 6:9], 1.0
     body = np.zeros((len(z), 4, 4))
-    body[:, :3, :3], body[:, :3, 3], body[:, 3, 3] = _rodrigues(z[:, 9:12]), z[:, 12:15], 1.0
+    body[:, :3, :3], body[:, :3, 3], body[:, 3, 3] = rodrigues(z[:, 9:12]), z[:, 12:15], 1.0
     return base[:, None] @ f @ body[:, None]
 
 
-def _residual(z: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """(M, 12 N): per pose the position error (3) and (R - R_t) / sqrt(2) (9): |R - R_t|_F / sqrt(2) =
-    2 sin(angle / 2), zero only at angle 0 (vee(R_t^T R - R^T R_t) / 2 also vanishes at a half-turn, where
-    LM from random starts does stop)."""
-    p = chain_poses(z)
+def pose_residual(p: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """(M, 12 N) of poses p (M, N, 4, 4): per pose the position error (3) and (R - R_t) / sqrt(2) (9):
+    |R - R_t|_F / sqrt(2) = 2 sin(angle / 2), zero only at angle 0 (vee(R_t^T R - R^T R_t) / 2 also
+    vanishes at a half-turn, where LM from random starts does stop)."""
     dp = p[..., :3, 3] - target[:, :3, 3]
-    dr = (p[..., :3, :3] - target[:, :3, :3]).reshape(len(z), len(target), 9) / math.sqrt(2.0)
-    return np.concatenate([dp, dr], -1).reshape(len(z), -1)
+    dr = (p[..., :3, :3] - target[:, :3, :3]).reshape(len(p), len(target), 9) / math.sqrt(2.0)
+    return np.concatenate([dp, dr], -1).reshape(len(p), -1)
+
+
+def _residual(z: np.ndarray, target: np.ndarray) -> np.ndarray:
+    return pose_residual(chain_poses(z), target)
 
 
 class MotionResiduals:
-    """The engine's :class:`agents.lm_engine.Residuals` for one problem's normalized target poses (N, 4, 4)."""
+    """The engine's :class:`agents.lm_engine.Residuals` for one problem's normalized target poses (N, 4, 4).
 
-    def __init__(self, target: np.ndarray):
+    ``poses_fn(z) -> (M, N, 4, 4)`` maps parameter rows to body poses (default: this module's Bennett
+    chain, :func:`chain_poses`); a row whose poses are not finite (an infeasible shape) costs inf."""
+
+    def __init__(self, target: np.ndarray, poses_fn=None):
         self.target = target
         self.n = len(target)
+        self.poses_fn = chain_poses if poses_fn is None else poses_fn
 
     def evaluate(self, rows, z):
-        r = _residual(z, self.target)
         n = z.shape[1]
-        zz = np.repeat(z[:, None, :], 2 * n, axis=1)  # (M, 2n, n): +h and -h on each column
+        zz = np.repeat(z[:, None, :], 2 * n + 1, axis=1)  # (M, 2n + 1, n): the row, then +h and -h per column
         idx = np.arange(n)
-        zz[:, 2 * idx, idx] += FD_STEP
-        zz[:, 2 * idx + 1, idx] -= FD_STEP
-        rr = _residual(zz.reshape(-1, n), self.target).reshape(len(z), 2 * n, -1)
-        jac = np.swapaxes((rr[:, 0::2] - rr[:, 1::2]) / (2.0 * FD_STEP), 1, 2)  # (M, 12N, n)
+        zz[:, 1 + 2 * idx, idx] += FD_STEP
+        zz[:, 2 + 2 * idx, idx] -= FD_STEP
+        with np.errstate(invalid="ignore"):
+            rr = pose_residual(self.poses_fn(zz.reshape(-1, n)), self.target).reshape(len(z), 2 * n + 1, -1)
+        r = rr[:, 0]
+        jac = np.swapaxes((rr[:, 1::2] - rr[:, 2::2]) / (2.0 * FD_STEP), 1, 2)  # (M, 12N, n)
         cost = 0.5 * (r * r).sum(1)
         bad = ~np.isfinite(cost) | ~np.all(np.isfinite(jac), axis=(1, 2))
         cost[bad] = np.inf
@@ -148,9 +156,9 @@ def nearest_inputs(z: np.ndarray, target: np.ndarray, known: np.ndarray, n_grid:
     return z
 
 
-def solve_rows(target: np.ndarray, z0: np.ndarray, max_nfev: int) -> lm_engine.LMState:
+def solve_rows(target: np.ndarray, z0: np.ndarray, max_nfev: int, poses_fn=None) -> lm_engine.LMState:
     """LM on every start row (one problem: the first row to reach FIT_STOP ends the others)."""
-    res = MotionResiduals(target)
+    res = MotionResiduals(target, poses_fn)
     stop = lm_engine.EnoughSolved(np.zeros(len(z0), dtype=np.int64), 1, FIT_STOP, res.fit)
     stalls = lm_engine.FitStalls(res.fit, window=STALL_WINDOW)
     return lm_engine.solve(res, z0, max_nfev=max_nfev, fit_stop=FIT_STOP, ftol=FTOL, stop_rules=[stop, stalls])
@@ -161,10 +169,10 @@ def designs_of(z: np.ndarray, poses: np.ndarray, centre: np.ndarray, scale: floa
     reached = chain_poses(z[None])[0]
     reached[:, :3, 3] = reached[:, :3, 3] * scale + centre
     base = np.eye(4)
-    base[:3, :3], base[:3, 3] = _rodrigues(z[3:6]), z[6:9] * scale + centre
+    base[:3, :3], base[:3, 3] = rodrigues(z[3:6]), z[6:9] * scale + centre
     lines = chain_lines((z[0], z[1]), z[2] * scale, base, z[N_FIXED])
     return bennett_designs(lines, reached, poses)
 
 
 __all__ = ["BODY_LINK", "FIT_STOP", "MotionResiduals", "chain_poses", "designs_of", "nearest_inputs", "normalize",
-           "random_starts", "solve_rows", "start_of"]  # fmt: skip
+           "pose_residual", "random_starts", "rodrigues", "solve_rows", "start_of"]  # fmt: skip

@@ -1,5 +1,5 @@
-"""Generated motion problems: a random Bennett linkage placed at random, a body frame fixed on its link 2,
-and the body's poses at random input angles (optionally perturbed), with the truth that made them."""
+"""Generated motion problems: a random linkage (Bennett by default) placed at random, a body frame fixed on
+its coupler link, and the body's poses at random input angles (optionally perturbed), with the truth."""
 
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ import numpy as np
 from ocon_env import mechanisms
 from ocon_env.placed import PlacedLinkage
 
-from .motion_bennett import BODY_LINK
 from .motion_poses import quat_to_matrix
 
 
@@ -32,19 +31,23 @@ def random_rotation(rng: np.random.Generator, n: int | None = None) -> np.ndarra
     return quat_to_matrix(q / np.linalg.norm(q, axis=-1, keepdims=True))
 
 
-def make_problem(rng, n_poses: int, noise: float = 0.0) -> MotionProblem:
-    """One problem: shape from the Bennett sampler, scale in [0.5, 5], rotation uniform, origin N(0, 3^2),
-    body frame uniform rotation with origin N(0, scale^2) in link 2's frame, inputs uniform on the circle.
+def make_problem(rng, n_poses: int, noise: float = 0.0, mechanism: str = "bennett") -> MotionProblem:
+    """One problem: shape from the family's sampler (the body on its coupler link: Bennett's link 2), scale in [0.5, 5], rotation uniform, origin N(0, 3^2),
+    body frame uniform rotation with origin N(0, scale^2) in the link's frame, inputs uniform on the circle.
     ``noise``: each pose's position moves by N(0, (noise L)^2) per axis (L the poses' RMS radius) and its
     rotation by a rotation vector N(0, noise^2) per axis."""
     rng = np.random.default_rng(rng)
-    x = mechanisms.get("bennett").sample(rng, 1)[0]
+    family = mechanisms.get(mechanism)
+    x = family.sample(rng, 1)[0]
     scale = float(rng.uniform(0.5, 5.0))
-    design = PlacedLinkage("bennett", x, scale, rotation=random_rotation(rng), translation=rng.normal(0.0, 3.0, 3))
+    design = PlacedLinkage(
+        family.name, x, scale, rotation=random_rotation(rng), translation=rng.normal(0.0, 3.0, 3),
+        link=family.coupler_link,
+    )  # fmt: skip
     frame = np.eye(4)
     frame[:3, :3], frame[:3, 3] = random_rotation(rng), rng.normal(0.0, scale, 3)
     theta = rng.uniform(0.0, 2.0 * math.pi, n_poses)
-    poses = design.link_frames(theta)[:, BODY_LINK] @ frame
+    poses = design.link_frames(theta)[:, design.link] @ frame
     if noise > 0.0:
         rms = float(np.sqrt(((poses[:, :3, 3] - poses[:, :3, 3].mean(0)) ** 2).sum(1).mean()))
         poses[:, :3, 3] += rng.normal(0.0, noise * rms, (n_poses, 3))

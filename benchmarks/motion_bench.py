@@ -1,9 +1,10 @@
-"""Motion synthesis (issue 22): solved % and time per call of each method on generated Bennett problems.
+"""Motion synthesis (issue 22): solved % and time per call of each method on generated problems (Bennett,
+and Goldberg 5R through the generic least squares).
 
     python -m benchmarks.motion_bench [--problems 100] [--seed 0] [--noise 1e-3] [--out benchmarks/results/motion]
 
-A problem (``agents.motion_problems.make_problem``): a random Bennett linkage placed at random, a body frame
-fixed on its link 2, poses at random input angles; noisy rows move each pose by ``noise`` (positions:
+A problem (``agents.motion_problems.make_problem``): a random linkage of the family placed at random, a body
+frame fixed on its coupler link, poses at random input angles; noisy rows move each pose by ``noise`` (positions:
 noise x RMS radius per axis, rotations: noise rad per axis). Solved: pose error <= 1e-9
 (``agents.motion_poses.pose_error``). A noisy problem cannot be solved at 1e-9: its row reports the error
 over the generating linkage's own error against the noisy poses (<= 1: the fit is at least as good as the
@@ -26,12 +27,11 @@ from pathlib import Path
 import numpy as np
 
 from agents.motion import synthesize_motion
-from agents.motion_bennett import BODY_LINK
 from agents.motion_poses import pose_error
 from agents.motion_problems import make_problem
 from agents.result import SUCCESS_FIT
 
-# (label, method, N poses, noisy, options)
+# (label, method, N poses, noisy, options); a label starting with a family's name runs that family
 ROWS = (
     ("analytic (bare closed form)", "analytic", 3, False, {"polish": False}),
     ("analytic", "analytic", 3, False, {}),
@@ -41,6 +41,8 @@ ROWS = (
     ("lm", "lm", 5, False, {}),
     ("lm, noisy", "lm", 4, True, {}),
     ("lm, noisy", "lm", 5, True, {}),
+    ("goldberg5r lm, 32 random starts", "lm", 4, False, {"mechanism": "goldberg5r"}),
+    ("goldberg5r lm, 32 random starts", "lm", 5, False, {"mechanism": "goldberg5r"}),
 )
 
 
@@ -51,11 +53,12 @@ def _problem_seed(seed: int, n: int, noisy: bool, k: int) -> list[int]:
 def _run_row(method, n, noisy, options, problems, seed, noise):
     from tqdm import tqdm
 
+    mech = options.get("mechanism", "bennett")
     errs, times, ratios, refused = [], [], [], 0
-    warm = make_problem(_problem_seed(seed, n, noisy, 10**6), n, noise if noisy else 0.0)
+    warm = make_problem(_problem_seed(seed, n, noisy, 10**6), n, noise if noisy else 0.0, mech)
     synthesize_motion(warm.poses, method, **options)  # burn-in
-    for k in tqdm(range(problems), desc=f"{method} N={n}{' noisy' if noisy else ''}", unit="problem", leave=False):
-        prob = make_problem(_problem_seed(seed, n, noisy, k), n, noise if noisy else 0.0)
+    for k in tqdm(range(problems), desc=f"{mech} {method} N={n}{' noisy' if noisy else ''}", unit="problem", leave=False):
+        prob = make_problem(_problem_seed(seed, n, noisy, k), n, noise if noisy else 0.0, mech)
         opts = dict(options, rng=k) if method == "lm" else options
         t0 = time.perf_counter()
         try:
@@ -68,7 +71,7 @@ def _run_row(method, n, noisy, options, problems, seed, noise):
         times.append(time.perf_counter() - t0)
         errs.append(r.fit)
         if noisy:
-            truth = prob.design.link_frames(prob.theta)[:, BODY_LINK] @ prob.frame
+            truth = prob.design.link_frames(prob.theta)[:, prob.design.link] @ prob.frame
             ratios.append(r.fit / pose_error(prob.poses, truth))
     errs = np.array(errs)
     out = {

@@ -112,8 +112,8 @@ def test_bad_calls_refused():
         synthesize_motion(poses, "nope")
     with pytest.raises(ValueError, match="exactly 3 poses"):
         synthesize_motion(make_problem(0, 4).poses, "analytic")
-    with pytest.raises(ValueError, match="bennett"):
-        synthesize_motion(poses, "analytic", mechanism="goldberg5r")
+    with pytest.raises(ValueError, match="mechanism|family|unknown"):
+        synthesize_motion(poses, "analytic", mechanism="no-such-family")
     with pytest.raises(ValueError, match="unknown analytic options"):
         synthesize_motion(poses, "analytic", n_starts=3)
     same = np.repeat(poses[:1], 3, axis=0)
@@ -133,3 +133,15 @@ def test_degenerate_poses_named():
         planar[i, :2, :2], planar[i, :2, 3] = [[c, -s], [s, c]], (x, y)
     with pytest.raises(DegenerateMotion, match="degenerate"):
         synthesize_motion(planar, "analytic")
+
+
+def test_goldberg_through_the_generic_least_squares():
+    # a smoke test of the generic path (any family's link frames); its solve rate from 32 random starts is
+    # measured by benchmarks/motion_bench.py, not here. This problem's shape, placement and seed are fixed.
+    prob = make_problem(1, 4, mechanism="goldberg5r")
+    r = synthesize_motion(prob.poses, method="lm", mechanism="goldberg5r", rng=1)
+    assert r.design.mechanism == "goldberg5r" and r.joints.shape == (4, 5)
+    assert r.success, r.message
+    assert _oracle_error(r.design, r.frame, r.joints, prob.poses) <= SUCCESS_FIT
+    with pytest.raises(ValueError, match="closed form"):
+        synthesize_motion(prob.poses[:3], method="analytic", mechanism="goldberg5r")
