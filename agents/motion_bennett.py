@@ -34,9 +34,11 @@ def _normal(p1, u1, p2, u2):
     n = n / sn
     dist = float((p2 - p1) @ n)
     x = n if dist >= 0.0 else -n
-    # feet: p1 + s1 u1 + dist n = p2 + s2 u2  ->  solve the 3 x 2 system in (s1, s2)
-    s = np.linalg.lstsq(np.stack([u1, -u2], 1), p2 - p1 - dist * n, rcond=None)[0]
-    return p1 + s[0] * u1, p2 + s[1] * u2, x, abs(dist)
+    # feet p1 + s1 u1 and p2 + s2 u2 (unit u1, u2): the closest points, 1 - (u1 . u2)^2 = |u1 x u2|^2 > 0
+    w = p1 - p2
+    b, d, e = float(u1 @ u2), float(u1 @ w), float(u2 @ w)
+    s1, s2 = (b * e - d) / (sn * sn), (e - b * d) / (sn * sn)
+    return p1 + s1 * u1, p2 + s2 * u2, x, abs(dist)
 
 
 def _cross(a, b) -> np.ndarray:
