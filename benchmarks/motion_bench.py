@@ -57,7 +57,9 @@ def _run_row(method, n, noisy, options, problems, seed, noise):
     errs, times, ratios, refused = [], [], [], 0
     warm = make_problem(_problem_seed(seed, n, noisy, 10**6), n, noise if noisy else 0.0, mech)
     synthesize_motion(warm.poses, method, **options)  # burn-in
-    for k in tqdm(range(problems), desc=f"{mech} {method} N={n}{' noisy' if noisy else ''}", unit="problem", leave=False):
+    for k in tqdm(
+        range(problems), desc=f"{mech} {method} N={n}{' noisy' if noisy else ''}", unit="problem", leave=False
+    ):
         prob = make_problem(_problem_seed(seed, n, noisy, k), n, noise if noisy else 0.0, mech)
         opts = dict(options, rng=k) if method == "lm" else options
         t0 = time.perf_counter()
@@ -90,20 +92,31 @@ def _run_row(method, n, noisy, options, problems, seed, noise):
     return out
 
 
+def _european(pose: np.ndarray) -> np.ndarray:
+    """rational_linkages' matrix convention: projective coordinate first, [[1, 0], [t, R]]."""
+    out = np.zeros((4, 4))
+    out[0, 0], out[1:, 0], out[1:, 1:] = 1.0, pose[:3, 3], pose[:3, :3]
+    return out
+
+
 def _peer_row(problems, seed):
-    """rational_linkages' 3-pose interpolation on the same problems, or why it did not run."""
+    """rational_linkages' 3-pose interpolation + factorization on the same problems, or why it did not run.
+    Written from its documented examples and not run here (the package is absent): check on first use."""
     try:
-        from rational_linkages import DualQuaternion, MotionInterpolation, TransfMatrix  # noqa: F401
+        from rational_linkages import MotionInterpolation, RationalMechanism, TransfMatrix
     except ImportError:
         return {"status": "not installed (pip index lists rational-linkages 3.0.1; not installed here: offline)"}
-    times = []
+    times, failed = [], 0
     for k in range(problems):
         prob = make_problem(_problem_seed(seed, 3, False, k), 3, 0.0)
-        poses = [DualQuaternion(TransfMatrix(p).matrix2dq()) for p in prob.poses]  # pragma: no cover - optional
+        poses = [TransfMatrix(_european(p)) for p in prob.poses]
         t0 = time.perf_counter()
-        MotionInterpolation.interpolate(poses)
+        try:
+            RationalMechanism(MotionInterpolation.interpolate(poses).factorize())
+        except Exception:  # noqa: BLE001 - the peer's own failures are counted, not raised
+            failed += 1
         times.append(time.perf_counter() - t0)
-    return {"status": "ran", "problems": problems, "median_ms": 1e3 * float(np.median(times))}
+    return {"status": "ran", "problems": problems, "failed": failed, "median_ms": 1e3 * float(np.median(times))}
 
 
 def _table(rows, peer, noise) -> str:
