@@ -28,8 +28,8 @@ Goldberg 5R (x = (beta, alpha, gamma), b = 1), measured on the default config (`
   the data, the environments' sampler and a learned model share one domain.
 - Ambiguity (Gate 1, ``fundamental``): rejects 30,131. The tracked point (joint on axis 4) moves on a
   circle of radius b = 1 about ground axis 5, p = (-(a + c) - cos th5, sin th5 cos S, -sin th5 sin S),
-  S = alpha + gamma, th5 = -phi(t), tan(phi / 2) = -K_B tan(t / 2): the features see only a + c and the
-  pair (S, K_B) up to the flip (S + pi, -K_B) (which negates both sin th5 and (cos S, sin S)), so the
+  S = alpha + gamma, th5 = -phi(t), tan(phi / 2) = +K_B tan(t / 2) with t the input theta_2 (measured to
+  3.5e-14): the features see only a + c and the pair (S, K_B) up to the flip (S + pi, -K_B) (which negates both sin th5 and (cos S, sin S)), so the
   inverse is finite-to-one. With u = tan(beta / 2) and r = tan(gamma / 2) / u (fixed by K_B; 1 / r on the
   flipped plane), a + c = A is the quartic
       -sin S r^2 u^4 + (2 r (1 - cos S) - 2 A r^2) u^3 + sin S (1 - r^2) u^2 + (2 r (1 - cos S) - 2 A) u
