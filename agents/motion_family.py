@@ -36,8 +36,17 @@ def family_poses(family: Mechanism, link: int):
         ok = family.feasible(x)
         if not ok.any():
             return out
+        try:
+            f = family.link_frames(x[ok][:, None, :], theta[ok])[:, :, link]  # (m, N, 4, 4)
+        except ValueError:  # some row's input is out of its linkage's reach (a turning point): row by row
+            f = np.full((int(ok.sum()), theta.shape[1], 4, 4), np.nan)
+            for j, i in enumerate(np.flatnonzero(ok)):
+                try:
+                    f[j] = family.link_frames(x[i], theta[i])[:, link]
+                except ValueError:
+                    ok[i] = False
+            f = f[ok[np.flatnonzero(family.feasible(x))]]
         zk = z[ok]
-        f = family.link_frames(x[ok][:, None, :], theta[ok])[:, :, link]  # (m, N, 4, 4)
         scale = np.exp(zk[:, k])[:, None, None]
         rb, tb = rodrigues(zk[:, k + 1 : k + 4]), zk[:, k + 4 : k + 7]
         rf, tf = rodrigues(zk[:, k + 7 : k + 10]), zk[:, k + 10 : k + 13]
