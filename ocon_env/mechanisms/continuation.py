@@ -19,8 +19,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import chain_frames
-
 TWO_PI = 2.0 * np.pi
 CLOSE_TOL = 1e-13  # corrector / polish target on max |F_n - I|: ~100 ulps of O(1) entries, below the 1e-12 contract
 STEP_MAX = 0.25  # arc-length step cap (radians in joint space): ~25 points on a radian of curve at worst
@@ -30,16 +28,44 @@ TURN_COS = np.cos(0.25)  # successive tangents within 0.25 rad: a jump to anothe
 MAX_STEPS = 6000
 
 
+def _frames(dh: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Frames F_0 .. F_n (..., n + 1, 3, 4) of the chain: the D-H product of base.chain_frames, in 3 x 4
+    affine blocks and without its input checks (this is the solver's inner loop; callers pass finite arrays)."""
+    ct, st = np.cos(q), np.sin(q)
+    a, ca, sa, d = dh[..., 0], np.cos(dh[..., 1]), np.sin(dh[..., 1]), dh[..., 2]
+    shape = np.broadcast_shapes(ct.shape, a.shape)
+    t = np.zeros(shape + (3, 4))
+    t[..., 0, 0], t[..., 0, 1], t[..., 0, 2], t[..., 0, 3] = ct, -st * ca, st * sa, a * ct
+    t[..., 1, 0], t[..., 1, 1], t[..., 1, 2], t[..., 1, 3] = st, ct * ca, -ct * sa, a * st
+    t[..., 2, 1], t[..., 2, 2], t[..., 2, 3] = sa, ca, d
+    n = shape[-1]
+    out = np.empty(shape[:-1] + (n + 1, 3, 4))
+    out[..., 0, :, :] = np.eye(4)[:3]
+    for k in range(n):
+        prev = out[..., k, :, :]
+        nxt = prev[..., :3] @ t[..., k, :, :]
+        nxt[..., 3] += prev[..., 3]
+        out[..., k + 1, :, :] = nxt
+    return out
+
+
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """u x v over the last axis (np.cross's checks cost more than the arithmetic on small batches)."""
+    u0, u1, u2 = u[..., 0], u[..., 1], u[..., 2]
+    v0, v1, v2 = v[..., 0], v[..., 1], v[..., 2]
+    return np.stack([u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0], -1)
+
+
 def closure(dh: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Loop residual (..., 12) = entries of F_n - I (rows 0..2) and its exact Jacobian (..., 12, n)."""
-    f = chain_frames(dh, q)  # (..., n + 1, 4, 4)
-    end = f[..., -1, :3, :]  # (..., 3, 4)
+    f = _frames(dh, q)  # (..., n + 1, 3, 4)
+    end = f[..., -1, :, :]  # (..., 3, 4)
     r = (end - np.eye(4)[:3]).reshape(end.shape[:-2] + (12,))
-    z = f[..., :-1, :3, 2]  # (..., n, 3): axis j direction
-    o = f[..., :-1, :3, 3]  # (..., n, 3): a point of axis j
+    z = f[..., :-1, :, 2]  # (..., n, 3): axis j direction
+    o = f[..., :-1, :, 3]  # (..., n, 3): a point of axis j
     rot = np.broadcast_to(end[..., None, :, :3], o.shape[:-1] + (3, 3))
     cols = np.concatenate([rot, (end[..., None, :, 3] - o)[..., None]], -1)  # (..., n, 3, 4): R | p - o
-    dend = np.cross(z[..., :, None, :], np.swapaxes(cols, -1, -2), axis=-1)  # (..., n, 4, 3): z x column
+    dend = _cross(z[..., :, None, :], np.swapaxes(cols, -1, -2))  # (..., n, 4, 3): z x column
     jac = np.swapaxes(dend, -1, -2).reshape(dend.shape[:-2] + (12,))  # (..., n, 12)
     return r, np.swapaxes(jac, -1, -2)
 
@@ -158,11 +184,9 @@ def trace_cycles(dh: np.ndarray, q0: np.ndarray, *, progress: bool = False) -> l
     q, _, jac = correct(dh, np.asarray(q0, dtype=np.float64), np.zeros((b, n)), fixed=0)  # polish the start
     t, _ = tangent(jac)
     t *= np.sign(np.take_along_axis(t, np.abs(t).argmax(-1)[:, None], -1))
-    t_start = t.copy()
+    t_start, q_start = t.copy(), q.copy()
     h = np.full(b, STEP_START)
-    pts = [[row.copy()] for row in q]
-    tans = [[row.copy()] for row in t]
-    arcs = [[0.0] for _ in range(b)]
+    rec_i, rec_q, rec_t = [np.arange(b)], [q.copy()], [t.copy()]  # accepted points, in order, of every loop
     active = np.ones(b, dtype=bool)
     ok = np.zeros(b, dtype=bool)
     steps = np.zeros(b, dtype=int)
@@ -178,34 +202,33 @@ def trace_cycles(dh: np.ndarray, q0: np.ndarray, *, progress: bool = False) -> l
         qa, ta, ha, da = q[idx], t[idx], h[idx], dh[idx]
         pred = qa + ha[:, None] * ta
         qn, res, jac = correct(da, pred, ta)
-        tn, _ = tangent(jac)
+        # the new tangent solves (J^T J + t t^T) v = t: v = null vector / (t . null vector), so it is the
+        # null direction already oriented along t (no SVD, no sign flip through turning points)
+        jt = np.swapaxes(jac, -1, -2)
+        tn = _solve(jt @ jac + ta[:, :, None] * ta[:, None, :], ta)
+        tn /= np.linalg.norm(tn, axis=-1, keepdims=True)
         dot = np.einsum("bn,bn->b", tn, ta)
-        tn *= np.where(dot < 0, -1.0, 1.0)[:, None]
         moved = np.linalg.norm(qn - pred, axis=-1)
-        good = (res <= CLOSE_TOL) & (moved <= 0.5 * ha) & (np.abs(dot) >= TURN_COS) & np.isfinite(res)
-        for k in np.flatnonzero(good):
-            i = idx[k]
-            pts[i].append(qn[k].copy())
-            tans[i].append(tn[k].copy())
-            arcs[i].append(arcs[i][-1] + float(np.linalg.norm(qn[k] - qa[k])))
+        good = (res <= CLOSE_TOL) & (moved <= 0.5 * ha) & (dot >= TURN_COS) & np.isfinite(res)
         gi = idx[good]
         q[gi], t[gi] = qn[good], tn[good]
+        rec_i.append(gi)
+        rec_q.append(qn[good])
+        rec_t.append(tn[good])
         steps[gi] += 1
         h[gi] = np.minimum(ha[good] * np.where(moved[good] < 0.05 * ha[good], 1.5, 1.0), STEP_MAX)
         h[idx[~good]] *= 0.5
         # closed: back within one step of the start (mod 2 pi), moving the same way, after a few steps
-        back = q[idx] - pts_start(pts, idx)
+        back = q[idx] - q_start[idx]
         wrapped = back - TWO_PI * np.round(back / TWO_PI)
         near = (np.linalg.norm(wrapped, axis=-1) <= h[idx]) & (np.einsum("bn,bn->b", t[idx], t_start[idx]) > 0.9)
         done = good & near & (steps[idx] >= 4)
-        for k in np.flatnonzero(done):
-            i = idx[k]
-            wind = np.round((q[i] - pts[i][0]) / TWO_PI)
-            end = pts[i][0] + TWO_PI * wind
-            arcs[i].append(arcs[i][-1] + float(np.linalg.norm(end - pts[i][-1])))
-            pts[i].append(end)  # the start itself, unwrapped, within one step: the curve is closed exactly
-            tans[i].append(t_start[i])
-            ok[i] = True
+        di = idx[done]
+        if len(di):  # the start itself, unwrapped, within one step: the curve is closed exactly
+            rec_i.append(di)
+            rec_q.append(q_start[di] + TWO_PI * np.round((q[di] - q_start[di]) / TWO_PI))
+            rec_t.append(t_start[di])
+            ok[di] = True
         stuck = (h[idx] < STEP_MIN) | (steps[idx] >= MAX_STEPS)
         finished = done | stuck
         active[idx[finished]] = False
@@ -213,13 +236,14 @@ def trace_cycles(dh: np.ndarray, q0: np.ndarray, *, progress: bool = False) -> l
             bar.update(int(finished.sum()))
     if bar is not None:
         bar.close()
+    who = np.concatenate(rec_i)
+    order = np.argsort(who, kind="stable")  # each loop's points in the order they were accepted
+    qs, ts = np.concatenate(rec_q)[order], np.concatenate(rec_t)[order]
+    bounds = np.searchsorted(who[order], np.arange(b + 1))
     out = []
     for i in range(b):
-        qq = np.array(pts[i])
+        qq, tt = qs[bounds[i] : bounds[i + 1]], ts[bounds[i] : bounds[i + 1]]
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(qq, axis=0), axis=-1))])
         wind = np.round((qq[-1] - qq[0]) / TWO_PI).astype(int) if ok[i] else np.zeros(n, dtype=int)
-        out.append(Cycle(qq, np.array(arcs[i]), wind, bool(ok[i]), np.array(tans[i])))
+        out.append(Cycle(qq, arc, wind, bool(ok[i]), tt))
     return out
-
-
-def pts_start(pts, idx) -> np.ndarray:
-    return np.array([pts[i][0] for i in idx])
