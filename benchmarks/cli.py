@@ -8,6 +8,9 @@ from pathlib import Path
 from ocon_cli.args import CLIError
 from ocon_env.config_args import add_dataclass, build
 
+DEFAULT_FAMILIES = ("bennett", "goldberg5r")
+"""The families ``ocon bench`` runs by default (another family only where the paper protocol runs)."""
+
 _DESCRIPTION = """\
 Run every synthesis method of the registry on the same seeded problems, for both tasks, with the shipped
 checkpoints and policies and the reference rows, and write a run folder: table.md, results.csv.gz (one
@@ -32,11 +35,11 @@ minutes, then cached); it takes hours on 2 cores.
 
 Rerunning with the same --out resumes: finished shards whose configuration hash matches are reused.
 
---mechanisms (default bennett: everything above) picks the families: goldberg5r runs the Goldberg 5R's
-paper task (agents.synthesize(..., mechanism="goldberg5r"): every method that serves it on the test split
+--mechanisms (default bennett,goldberg5r; bennett alone when --protocols leaves out paper) picks the families: bennett is everything above, goldberg5r the
+Goldberg 5R's paper task (agents.synthesize(..., mechanism="goldberg5r"): every method that serves it on the test split
 of its default dataset, exact features; --quick: vectorized methods on 300 problems and 20 single calls,
-de and cma on 8, about a minute) into <out>/goldberg5r/ and a section of table.md; bennett,goldberg5r runs
-both.
+de and cma on 8, about half a minute) into <out>/goldberg5r/ and a section of table.md; --mechanisms bennett
+runs Bennett's alone.
 """
 
 _EPILOG = """\
@@ -104,10 +107,10 @@ def register(sub) -> None:
     p.add_argument(
         "--mechanisms",
         type=_protocol_list,
-        default=["bennett"],
+        default=None,
         metavar="NAMES",
-        help="families to bench (comma separated; default: bennett, the paper's task and path synthesis; "
-        "goldberg5r: the Goldberg 5R's paper task; bennett,goldberg5r: both)",
+        help="families to bench (comma separated; default: bennett,goldberg5r when the paper protocol runs, "
+        "else bennett; bennett: the paper's task and path synthesis; goldberg5r: the Goldberg 5R's paper task)",
     )
     p.add_argument(
         "--list-methods", action="store_true", help="print the registry's methods and their families, then exit"
@@ -143,18 +146,20 @@ def _bench(ns: argparse.Namespace) -> int:
             print(f"  {m:16s} {methods.family(m, 'path'):14s} {methods.tier(m, 'path')}{note}")
         for m, label in methods.PATH_REFERENCES.items():
             print(f"  {m:16s} {'reference':14s} {label}")
-        for mech in (m for m in ns.mechanisms if m != "bennett"):
+        for mech in (m for m in ns.mechanisms or DEFAULT_FAMILIES if m != "bennett"):
             print(f"{mech}'s paper task (agents.methods(mechanism={mech!r})):")
             for m in methods.family_rows(mech)[0]:
                 print(f"  {m:16s} {methods.family(m):14s} {methods.tier(m)}")
         return 0
     from ocon_env import mechanisms as families
 
+    protocols = DEFAULT_PROTOCOLS if ns.protocols is None else tuple(p for group in ns.protocols for p in group)
+    # another family has only the paper's task: by default it joins whenever that protocol runs
+    wanted = ns.mechanisms or (DEFAULT_FAMILIES if "paper" in protocols else ("bennett",))
     try:
-        mechs = tuple(dict.fromkeys(families.get(m).name for m in ns.mechanisms))
+        mechs = tuple(dict.fromkeys(families.get(m).name for m in wanted))
     except ValueError as exc:
         raise CLIError(str(exc)) from None
-    protocols = DEFAULT_PROTOCOLS if ns.protocols is None else tuple(p for group in ns.protocols for p in group)
     unknown = sorted(set(protocols) - set(PROTOCOLS))
     if unknown:
         raise CLIError(f"unknown protocol(s) {unknown}; valid: {', '.join(PROTOCOLS)}")
