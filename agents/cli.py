@@ -12,13 +12,19 @@ from ocon_cli.args import CLIError
 def register(sub) -> None:
     p = sub.add_parser(
         "synthesize",
-        help="find Bennett linkage parameters that pass given waypoints (any method)",
+        help="find linkage parameters (Bennett, or --mechanism) that pass given waypoints (any method)",
         description="Run one synthesis method (agents.synthesize) on waypoints. The target is one of: "
         "--waypoints FILE (.npy or .txt, (N, 7), (N, 6) or (N, 3), or a batch (B, N, k), normalized units), "
         "--a12/--alpha12 (the exact features of a known mechanism), or --index rows of a dataset split.",
     )
     p.add_argument("--method", default="analytic", help="method name (default: analytic; --list shows all)")
-    p.add_argument("--list", action="store_true", help="list the methods and exit")
+    p.add_argument("--list", action="store_true", help="list the methods (of --mechanism) and exit")
+    p.add_argument(
+        "--mechanism",
+        default="bennett",
+        help="the family (ocon_env.mechanisms.names(); default bennett). Another family: --waypoints or --index "
+        "rows of its default dataset, the shape printed by its parameter names, --out its placed linkage",
+    )
     src = p.add_mutually_exclusive_group()
     src.add_argument("--waypoints", type=Path, help="waypoint file (.npy, or whitespace text with one waypoint a row)")
     src.add_argument("--a12", type=float, help="raw a12 of a known mechanism (with --alpha12)")
@@ -315,6 +321,8 @@ def _synthesize(ns: argparse.Namespace) -> int:
 
     import agents
 
+    if ns.mechanism != "bennett":
+        return _synthesize_family(ns)
     if ns.list:
         for name in agents.methods():
             m = agents.get_method(name)
@@ -354,6 +362,133 @@ def _synthesize(ns: argparse.Namespace) -> int:
     print(f"alpha12    {res.alpha12:.15g} rad  ({np.degrees(res.alpha12):.10g} deg)")
     if truth is not None:
         print(f"truth      a12 = {truth[0]:.15g}, alpha12 = {truth[1]:.15g}")
+    print(f"fit        {res.fit:.3e}   success {res.success}")
+    print(f"nfev       {res.nfev}   nit {res.nit}   wall {res.wall_time * 1e3:.3f} ms")
+    print(f"message    {res.message}")
+    return 0
+
+
+def _family_target(ns, family):
+    """(waypoints, true shape or None, c99) of ``synthesize --mechanism``: a file, or rows of the family's
+    default dataset split (exact protocol features of the true shapes)."""
+    if ns.a12 is not None or ns.alpha12 is not None or ns.x0 is not None:
+        raise CLIError(f"--a12, --alpha12 and --x0 are Bennett's parameters; {family.name} takes --waypoints or --index")
+    if ns.waypoints is not None:
+        try:
+            return read_table(ns.waypoints), None, ns.c99
+        except (OSError, ValueError) as exc:
+            raise CLIError(f"cannot read waypoints from {ns.waypoints}: {exc}") from None
+    from ocon_env import family_data
+    from ocon_env.protocol import Protocol
+
+    ds = family_data.default(family.name)
+    split = ds.split(ns.split)
+    idx = ns.index if ns.index is not None else [0]
+    if min(idx) < 0 or max(idx) >= len(split):
+        raise CLIError(f"--index must lie in [0, {len(split) - 1}] for split {ns.split!r} of {family.name}")
+    shapes = split.shape[idx]
+    w = Protocol(family, ds.c99).features(shapes, ns.n_waypoints)
+    return (w[0], shapes[0], ds.c99) if len(idx) == 1 else (w, shapes, ds.c99)
+
+
+def _shape_text(family, x) -> str:
+    """A shape by its shape_space names (angles in rad and deg)."""
+    import numpy as np
+
+    s = family.shape_space
+    return "  ".join(
+        f"{n} = {v:.12g} rad ({np.degrees(v):.8g} deg)" if ang else f"{n} = {v:.12g}"
+        for n, v, ang in zip(s.names, np.asarray(x, dtype=np.float64), s.is_angle, strict=True)
+    )
+
+
+def _write_family_design(ns: argparse.Namespace, res, family, waypoints, c99: float) -> None:
+    """A family's paper-task result as a design file: the placed linkage whose protocol point, at the paper's
+    input angles, lands in the waypoints' normalized frame (scale 1 / (unit length c99), base = world)."""
+    import numpy as np
+
+    from ocon_env import design_file
+    from ocon_env.features import waypoint_angles
+    from ocon_env.placed import PlacedLinkage
+
+    if res.batched:
+        raise CLIError("--out writes the design of one problem; this target is a batch")
+    x = np.asarray(res.x, dtype=np.float64)
+    w = np.asarray(waypoints, dtype=np.float64).reshape(-1, np.shape(waypoints)[-1])
+    placed = PlacedLinkage(
+        family.name,
+        x,
+        scale=1.0 / (float(family.unit_length(x)) * c99),
+        point=family.protocol_point,
+        link=family.coupler_link,
+    )
+    contents = design_file.DesignFile(
+        design=placed,
+        task="bennett",
+        waypoints=w[:, :3],
+        theta=waypoint_angles(len(w)),
+        fit=float(res.fit),
+        method=res.method,
+        units=f"normalized (unit length c99 = 1, c99 = {c99:.6g})",
+    )
+    design_file.write(ns.out, contents)
+    print(f"wrote {ns.out}")
+
+
+def _family_c99(family, c99):
+    if c99 is not None:
+        return float(c99)
+    from ocon_env import family_data
+
+    return float(family_data.default(family.name).c99)
+
+
+def _synthesize_family(ns: argparse.Namespace) -> int:
+    """``synthesize --mechanism NAME`` for a family other than Bennett (the paper's task, fixed phase)."""
+    import numpy as np
+
+    import agents
+    from ocon_env import mechanisms
+
+    try:
+        family = mechanisms.get(ns.mechanism)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    if ns.list:
+        for name in agents.methods(mechanism=family.name):
+            m = agents.get_method(name, mechanism=family.name)
+            print(f"{name:<16} {m.kind:<10} {m.summary}")
+        return 0
+    _check_json_out(ns.out)
+    w, truth, c99 = _family_target(ns, family)
+    c99 = _family_c99(family, c99)
+    res = agents.synthesize(
+        w, ns.method, rng=ns.seed, budget=ns.budget, c99=c99, phase=ns.phase, fit_tol=ns.fit_tol,
+        mechanism=family.name, **_options(ns.option),
+    )  # fmt: skip
+    if ns.out is not None:
+        _write_family_design(ns, res, family, w, c99)
+    if ns.json:
+        out = {k: _plain(getattr(res, k)) for k in res.keys()}
+        out["shape_names"] = list(family.shape_space.names)
+        if truth is not None:
+            out["true_x"] = _plain(truth)
+        print(json.dumps(out, indent=1))
+        return 0
+    if res.batched:
+        print(
+            f"{family.name} {res.method}: {int(np.sum(res.success))} of {len(res)} solved (fit <= {ns.fit_tol:g}) "
+            f"in {res.wall_time * 1e3:.2f} ms"
+        )
+        for i in range(len(res)):
+            r = res[i]
+            print(f"  [{i}] {_shape_text(family, r.x)}  fit = {r.fit:.3g}  {r.message}")
+        return 0
+    print(f"mechanism  {family.name}")
+    print(f"method     {res.method}")
+    print(f"shape      {_shape_text(family, res.x)}")
+    if truth is not None:
+        print(f"truth      {_shape_text(family, truth)}")
     print(f"fit        {res.fit:.3e}   success {res.success}")
     print(f"nfev       {res.nfev}   nit {res.nit}   wall {res.wall_time * 1e3:.3f} ms")
     print(f"message    {res.message}")
