@@ -124,6 +124,11 @@ def markdown(rows: list[dict], dof: list[dict], build: float, mechanism: str, co
             f"| {d['n']} | {d['equations']} | {d['unknowns']} | {'..'.join(map(str, sorted(set(d['rank']))))} | "
             f"{'..'.join(map(str, sorted(set(d['nullity']))))} | {held} |"
         )
+    lines += ["", "Rank: singular values above 1e-8 of the largest (the Jacobian's finite-difference columns carry ~4e-11). "
+              "The null direction at every N moves alpha and the base pose together and nothing else: a point on "
+              "link 3 moves against the ground as a link of Bennett B (beta, gamma), and alpha only re-places frame 0, "
+              "so the solution set is a curve through every solution; with alpha held (agents.family_path_lm.gauge) "
+              "the rest is finite where the last column reads 0."]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
