@@ -114,6 +114,23 @@ class Method:
         return "fast" if self.vectorized else "slow" if self.slow else "medium"
 
 
+def _family_sb3(algo: str) -> Callable:
+    """The solver of ``sb3_<algo>`` on another family: ``agents.sb3_agents.solve_family`` (stable-baselines3
+    and torch are imported on the first call), or :class:`agents.MethodUnavailable` without its policy file."""
+
+    def solve(problem: ShapeProblem, *, rng=None, budget=None, x0=None, deterministic: bool = True) -> SolverOutput:
+        mech = problem.mechanism.name
+        if not _sb3_available(algo, mech):
+            raise prior.MethodUnavailable(f"method 'sb3_{algo}': no shipped {algo.upper()} policy for {mech!r}")
+        from . import sb3_agents
+
+        return sb3_agents.solve_family(algo, problem, rng=rng, budget=budget, x0=x0, deterministic=deterministic)
+
+    solve.__name__ = solve.__qualname__ = f"solve_sb3_{algo}_family"
+    solve.__doc__ = f"The shipped SB3 {algo.upper()} one-shot policy of the family (agents.sb3_agents.solve_family)."
+    return solve
+
+
 _V = dict(vectorized=True)
 _SLOW = dict(slow=True)
 _G = "goldberg5r"
@@ -136,8 +153,10 @@ _M = [
            others=((_G, family_prior.solve_oconnet),)),
     Method("atlas", atlas.solve_atlas, "amortized", "nearest training mechanism (KD-tree, standardized features)", **_V, display=7),
     Method("atlas_cvx", atlas.solve_atlas_cvx, "amortized", "cvxpy simplex combination of the k nearest entries", display=8),
-    Method("sb3_sac", prior.solve_sb3_sac, "amortized", "shipped SB3 SAC one-shot policy", "sb3", family="RL", **_V, display=9),
-    Method("sb3_ppo", prior.solve_sb3_ppo, "amortized", "shipped SB3 PPO one-shot policy", "sb3", family="RL", **_V, display=10),
+    Method("sb3_sac", prior.solve_sb3_sac, "amortized", "shipped SB3 SAC one-shot policy", "sb3", family="RL", **_V, display=9,
+           others=((_G, _family_sb3("sac")),)),
+    Method("sb3_ppo", prior.solve_sb3_ppo, "amortized", "shipped SB3 PPO one-shot policy", "sb3", family="RL", **_V, display=10,
+           others=((_G, _family_sb3("ppo")),)),
     Method("oconnet+lm", prior.then_local(prior.solve_oconnet_prior), "prior", "O-ConNet prior, then LM", "oconnet", **_V, display=1,
            others=((_G, family_prior.solve_oconnet_lm),)),
     Method("atlas+lm", prior.then_local(atlas.solve_atlas), "prior", "atlas prior, then LM", **_V, display=2),
@@ -164,13 +183,19 @@ _M = [
 REGISTRY: dict[str, Method] = {m.name: m for m in _M}
 
 
-def _sb3_available(algo: str) -> bool:
+def _sb3_available(algo: str, mechanism: str = "bennett") -> bool:
     try:
         from . import sb3_agents
     except ImportError:
         return False
     check = getattr(sb3_agents, "available", None)
+    if mechanism != "bennett":
+        return bool(check(algo, "one-shot", mechanism)) if callable(check) else False
     return bool(check(algo)) if callable(check) else hasattr(sb3_agents, "propose")
+
+
+def _sb3_algo(name: str) -> str:
+    return "ppo" if name.startswith("sb3_ppo") else "sac"
 
 
 def methods(available: bool = False, task: str | None = "bennett", mechanism: str = "bennett") -> list[str]:
@@ -186,6 +211,7 @@ def methods(available: bool = False, task: str | None = "bennett", mechanism: st
         names = [n for n, m in REGISTRY.items() if mechanism in m.mechanisms]
         if available:
             names = [n for n in names if REGISTRY[n].needs != "oconnet" or family_prior.prior_available(mechanism)]
+            names = [n for n in names if REGISTRY[n].needs != "sb3" or _sb3_available(_sb3_algo(n), mechanism)]
         return names
     names = [n for n, m in REGISTRY.items() if task is None or task in m.tasks]
     if not available:
@@ -195,7 +221,7 @@ def methods(available: bool = False, task: str | None = "bennett", mechanism: st
         need = REGISTRY[n].needs
         if need == "oconnet" and not prior.oconnet_available():
             continue
-        if need == "sb3" and not _sb3_available("ppo" if n.startswith("sb3_ppo") else "sac"):
+        if need == "sb3" and not _sb3_available(_sb3_algo(n)):
             continue
         if need == "path-prior" and not path_prior.path_prior_available():
             continue

@@ -20,6 +20,12 @@ Public functions (all in the dataset's normalized frame, a12n = a12 / a23 / c99)
 * ``evaluate_split(kind, split="test", ...)``: batched quality on a dataset split (fit quantiles,
   fractions under 1e-3 / 1e-6, parameter errors), the figures in the training record.
 
+Other families (``mechanism``, e.g. "goldberg5r"; ``Goldberg-v0``): ``policy_path``, ``available``,
+``policy_meta``, ``load_policy`` take ``mechanism=`` (files ``<algo>-<mechanism>-<mode>.zip``);
+``run_family_policy(kind, mechanism, waypoints, c99) -> x (B, k)`` decodes the one-shot action with the
+family's :class:`ocon_env.family_codec.ShapeCodec` as the env does; ``evaluate_model`` scores a family's
+model with :class:`ocon_env.protocol.Protocol` when its env keywords name a mechanism.
+
 Policies live in ``agents/policies/<algo>-<mode>.zip`` (written by ``agents.train_sb3``). Their
 networks standardize the raw observation inside the policy (:class:`StandardizeExtractor`), so a
 shipped zip acts on plain ``Bennett-v0`` observations with no wrapper or statistics file.
@@ -91,22 +97,26 @@ def _check(kind: str, mode: str) -> None:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
 
 
-def policy_path(kind: str, mode: str = "one-shot") -> Path:
-    """``agents/policies/<kind>-<mode>.zip``."""
+def policy_path(kind: str, mode: str = "one-shot", mechanism: str = "bennett") -> Path:
+    """``agents/policies/<kind>-<mode>.zip`` (Bennett) or ``<kind>-<mechanism>-<mode>.zip``."""
     _check(kind, mode)
-    return POLICY_DIR / f"{kind}-{mode}.zip"
+    if not isinstance(mechanism, str) or not mechanism:
+        raise ValueError(f"mechanism must be a family name, got {mechanism!r}")
+    if mechanism == "bennett":
+        return POLICY_DIR / f"{kind}-{mode}.zip"
+    return POLICY_DIR / f"{kind}-{mechanism}-{mode}.zip"
 
 
-def available(kind: str, mode: str = "one-shot") -> bool:
+def available(kind: str, mode: str = "one-shot", mechanism: str = "bennett") -> bool:
     """Whether the policy zip and its JSON record are shipped."""
-    p = policy_path(kind, mode)
+    p = policy_path(kind, mode, mechanism)
     return p.is_file() and p.with_suffix(".json").is_file()
 
 
 @functools.lru_cache(maxsize=8)
-def policy_meta(kind: str, mode: str = "one-shot") -> dict:
+def policy_meta(kind: str, mode: str = "one-shot", mechanism: str = "bennett") -> dict:
     """The training record written next to the zip (config, budget, env kwargs, evaluation)."""
-    path = policy_path(kind, mode).with_suffix(".json")
+    path = policy_path(kind, mode, mechanism).with_suffix(".json")
     if not path.is_file():
         raise FileNotFoundError(f"no SB3 policy record at {path}; train one with `python -m agents.train_sb3`")
     return json.loads(path.read_text())
@@ -118,13 +128,13 @@ def policy_env_kwargs(kind: str, mode: str = "one-shot") -> dict:
 
 
 @functools.lru_cache(maxsize=8)
-def load_policy(kind: str, mode: str = "one-shot"):
+def load_policy(kind: str, mode: str = "one-shot", mechanism: str = "bennett"):
     """The shipped SB3 model (``SAC`` or ``PPO``) on the CPU, loaded once per process.
 
     Raises:
         FileNotFoundError: the policy is not shipped.
     """
-    path = policy_path(kind, mode)
+    path = policy_path(kind, mode, mechanism)
     if not path.is_file():
         raise FileNotFoundError(f"no SB3 policy at {path}; train one with `python -m agents.train_sb3`")
     from stable_baselines3 import PPO, SAC
@@ -308,7 +318,10 @@ def split_targets(split: str = "test", n: int | None = None, n_waypoints: int = 
 
 
 def evaluate_model(model, env_kwargs: dict, split: str = "test", *, n: int | None = None, rng=0) -> dict:
-    """Quality of an SB3 model (one-shot or refinement, from ``env_kwargs["horizon"]``) on a split."""
+    """Quality of an SB3 model (one-shot or refinement, from ``env_kwargs["horizon"]``) on a split; a
+    family's one-shot model (``env_kwargs["mechanism"]``) by :func:`family_quality`."""
+    if "mechanism" in env_kwargs:
+        return evaluate_family_model(model, env_kwargs, split, n=n, rng=rng)
     a, b, feats, c99 = split_targets(split, n, int(env_kwargs.get("n_waypoints", 3)), rng)
     if int(env_kwargs.get("horizon", 1)) > 1:
         a12n, alpha12 = refine_params(model, env_kwargs, feats, rng=rng)
@@ -361,6 +374,125 @@ def evaluate_with_lm(kind: str, split: str = "test", *, n: int | None = 2000, lo
     )
     out["refined"] = q
     return out
+
+
+# -- other families (Goldberg-v0) ------------------------------------------------------------------
+
+
+def family_split_targets(mechanism: str, split: str = "test", n: int | None = None, n_waypoints: int = 3, rng=0):
+    """(shapes (M, k), features (M, N, 7), c99) of a family's default-dataset split: the env's targets
+    (exact protocol features at phase 0); ``n`` caps the count (a seeded random subset, in index order)."""
+    from ocon_env.family_env import family_targets
+
+    t = family_targets(mechanism, None, split, int(n_waypoints))
+    x, f = np.asarray(t.shapes), np.asarray(t.features)
+    if n is not None and n < len(x):
+        idx = np.sort(np.random.default_rng(rng).choice(len(x), size=n, replace=False))
+        x, f = x[idx], f[idx]
+    return x, f, float(t.c99)
+
+
+def predict_shapes(model, mechanism: str, waypoints: np.ndarray, *, deterministic: bool = True) -> np.ndarray:
+    """One-shot: raw shapes (B, k) of a family's SB3 model for (B, N, 7) waypoints (no validation)."""
+    from ocon_env.family_codec import ShapeCodec
+
+    w = np.asarray(waypoints, dtype=np.float64)
+    obs = w.reshape(w.shape[0], -1).astype(np.float32)  # (B, 7N), waypoint-major like the env
+    with torch.no_grad():
+        action, _ = model.predict(obs, deterministic=deterministic)
+    return ShapeCodec(mechanism).decode(np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0))
+
+
+def run_family_policy(kind: str, mechanism: str, waypoints_batch, c99: float, *, deterministic: bool = True):
+    """Raw shapes (B, k) proposed by the shipped one-shot policy ``kind`` of ``mechanism`` for (B, N, 7)
+    (or one (N, 7)) normalized waypoint features at the paper's angles.
+
+    Raises:
+        ValueError: wrong shape, non-finite waypoints, another c99 or waypoint count than trained.
+        FileNotFoundError: the policy is not shipped.
+    """
+    _check(kind, "one-shot")
+    w = np.asarray(waypoints_batch, dtype=np.float64)
+    if w.ndim == 2:
+        w = w[None]
+    if w.ndim != 3 or w.shape[-1] != 7 or w.shape[1] < 2:
+        raise ValueError(f"SB3 policies need waypoint features of shape (B, N, 7), got {w.shape}")
+    if not np.all(np.isfinite(w)):
+        raise ValueError("SB3 policies: waypoints must be finite")
+    meta = policy_meta(kind, "one-shot", mechanism)
+    if not math.isclose(float(c99), float(meta["c99"]), rel_tol=1e-9):
+        raise ValueError(
+            f"the shipped {kind} {mechanism} policy was trained in the frame c99 = {meta['c99']:.10g}; "
+            f"got c99 = {float(c99):.10g}"
+        )
+    n = int(meta["env_kwargs"].get("n_waypoints", 3))
+    if w.shape[1] != n:
+        raise ValueError(f"the shipped {kind} {mechanism} policy expects {n} waypoints, got {w.shape[1]}")
+    return predict_shapes(load_policy(kind, "one-shot", mechanism), mechanism, w, deterministic=deterministic)
+
+
+def solve_family(algo: str, problem, *, rng=None, budget=None, x0=None, deterministic: bool = True):
+    """Registry solver of ``sb3_<algo>`` on a family's paper task (``agents.family_problem.ShapeProblem``):
+    the shipped one-shot policy's proposal per problem, one batched forward pass; no FK evaluation.
+
+    ``budget`` and ``x0`` are not used (one proposal, no start).
+
+    Raises:
+        ValueError: waypoints without velocities, non-paper angles, another frame or waypoint count.
+        FileNotFoundError: no shipped policy for the family.
+    """
+    from ocon_env import features
+
+    from .output import SolverOutput
+
+    if problem.features.shape[-1] != 7:
+        raise ValueError(f"sb3_{algo}: the policy needs waypoint features (N, 7), got k = {problem.features.shape[-1]}")
+    if not np.allclose(problem.theta, features.waypoint_angles(problem.n_waypoints)[None], atol=1e-12):
+        raise ValueError(f"sb3_{algo}: the shipped policies know only the paper's waypoint angles")
+    mech = problem.mechanism.name
+    x = run_family_policy(algo, mech, problem.features, problem.c99, deterministic=deterministic)
+    ok = problem.mechanism.feasible(x)
+    B = problem.size
+    name = policy_path(algo, "one-shot", mech).name
+    msgs = [f"SB3 {algo.upper()} policy {name}" + ("" if f else "; infeasible proposal") for f in ok]
+    return SolverOutput(
+        a12n=None, alpha12=None, x=x, nfev=np.zeros(B, int), nit=np.ones(B, int), messages=msgs, converged=ok
+    )
+
+
+def family_quality(mechanism: str, x, true_x, positions, c99: float) -> dict:
+    """Fit and shape-error figures (floats) of raw shape proposals against known targets, paper angles."""
+    from ocon_env.mechanisms import get
+    from ocon_env.protocol import Protocol
+
+    m = get(mechanism)
+    fit, ok = Protocol(m, c99).waypoint_fit(x, positions)
+    fit = np.asarray(fit, dtype=np.float64)
+    d = np.abs(np.asarray(x, dtype=np.float64) - true_x)
+    err = np.where(m.shape_space.is_angle, np.abs(np.mod(d + np.pi, 2.0 * np.pi) - np.pi), d)
+    return {
+        "n": int(len(fit)),
+        "fit_median": float(np.median(fit)),
+        "fit_p10": float(np.quantile(fit, 0.1)),
+        "fit_p90": float(np.quantile(fit, 0.9)),
+        "frac_fit_lt_1e-2": float(np.mean(fit < 1e-2)),
+        "frac_fit_lt_1e-3": float(np.mean(fit < 1e-3)),
+        "frac_fit_lt_1e-6": float(np.mean(fit < 1e-6)),
+        "frac_fit_lt_1e-9": float(np.mean(fit < 1e-9)),
+        "frac_feasible": float(np.mean(ok)),
+        "shape_names": list(m.shape_space.names),
+        "shape_mae": [float(v) for v in err.mean(axis=0)],
+        "shape_median_err": [float(v) for v in np.median(err, axis=0)],
+    }
+
+
+def evaluate_family_model(model, env_kwargs: dict, split: str = "test", *, n: int | None = None, rng=0) -> dict:
+    """Quality of a family's one-shot SB3 model on its default dataset's split (:func:`family_quality`)."""
+    if int(env_kwargs.get("horizon", 1)) != 1:
+        raise ValueError("family SB3 evaluation is implemented for one-shot models (horizon 1)")
+    mech = env_kwargs["mechanism"]
+    x, f, c99 = family_split_targets(mech, split, n, int(env_kwargs.get("n_waypoints", 3)), rng)
+    return family_quality(mech, predict_shapes(model, mech, f), x, f[..., :3], c99)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,4 +1,5 @@
-"""Train an SB3 agent (SAC or PPO) on Bennett-v0 and ship it as ``agents/policies/<algo>-<mode>.zip``.
+"""Train an SB3 agent (SAC or PPO) on Bennett-v0 (or a family's Goldberg-v0) and ship it as
+``agents/policies/<algo>-<mode>.zip`` (``<algo>-<mechanism>-<mode>.zip`` for another family).
 
 One straight recipe (CleanRL style): config -> envs (``DummyVecEnv`` of ``Monitor``-wrapped
 ``Bennett-v0`` on the train split, env i seeded ``seed + i``; a separate ``Monitor``-wrapped eval env
@@ -9,6 +10,10 @@ it (config, command line, budget used, eval curve, env kwargs, c99, the held-out
 
     python -m agents.train_sb3 --algo sac --mode one-shot --timesteps 60000
     python -m agents.train_sb3 --algo ppo --mode one-shot --timesteps 300000 --n-envs 4
+    python -m agents.train_sb3 --mechanism goldberg5r --algo ppo --timesteps 3000000 --n-envs 4
+
+``--mechanism`` other than bennett trains on ``Goldberg-v0`` (:class:`ocon_env.family_env.FamilyEnv`, the
+family's codec and :class:`ocon_env.protocol.Protocol`) on that family's default dataset splits.
 
 Modes: ``one-shot`` (horizon 1: observation = the waypoints, action = the proposal, the amortized
 setting) and ``refine`` (horizon H: the observation also holds the current proposal and residuals).
@@ -29,6 +34,8 @@ import numpy as np
 class TrainConfig:
     algo: str = "sac"
     """ppo or sac"""
+    mechanism: str = "bennett"
+    """family: bennett (Bennett-v0) or another registered one (Goldberg-v0 with mechanism=<name>)"""
     mode: str = "one-shot"
     """one-shot (horizon 1) or refine (horizon --horizon)"""
     timesteps: int = 60_000
@@ -99,14 +106,23 @@ class TrainConfig:
 
 
 def env_kwargs_for(cfg: TrainConfig) -> dict:
-    """The ``Bennett-v0`` keywords of a run (saved with the policy; the split is set per use)."""
-    return dict(
+    """The env keywords of a run (saved with the policy; the split is set per use); a family other than
+    Bennett adds ``mechanism``."""
+    kw = dict(
         n_waypoints=3,
         phase="fixed",
         horizon=1 if cfg.mode == "one-shot" else int(cfg.horizon),
         reward=cfg.reward,
         tol=float(cfg.tol),
     )
+    if cfg.mechanism != "bennett":
+        kw["mechanism"] = cfg.mechanism
+    return kw
+
+
+def env_id_for(env_kwargs: dict) -> str:
+    """``Bennett-v0``, or ``Goldberg-v0`` (the generic family env) when the keywords name a mechanism."""
+    return "Goldberg-v0" if "mechanism" in env_kwargs else "Bennett-v0"
 
 
 def _callbacks(cfg: TrainConfig, eval_env, run_dir: Path):
@@ -194,16 +210,17 @@ def _obs_sample(env_kwargs: dict, n: int, seed: int) -> np.ndarray:
 
     import ocon_env  # noqa: F401  (registers Bennett-v0)
 
-    env = gym.make("Bennett-v0", split="train", **env_kwargs)
+    env = gym.make(env_id_for(env_kwargs), split="train", **env_kwargs)
     out = []
     obs, _ = env.reset(seed=seed)
     rng = np.random.default_rng(seed)
+    n_act = int(env.action_space.shape[0])
     while len(out) < n:
         out.append(obs)
         if env_kwargs["horizon"] == 1:
             obs, _ = env.reset()
             continue
-        obs, _, term, trunc, _ = env.step(rng.uniform(-1, 1, 3).astype(np.float32))
+        obs, _, term, trunc, _ = env.step(rng.uniform(-1, 1, n_act).astype(np.float32))
         if term or trunc:
             obs, _ = env.reset()
     env.close()
@@ -248,8 +265,8 @@ def _warm_start(cfg: TrainConfig, model, env_kwargs: dict) -> dict:
 
     from .sb3_agents import evaluate_model
 
-    if cfg.algo != "sac" or cfg.mode != "one-shot":
-        raise ValueError("the behaviour-cloning warm start is implemented for SAC one-shot")
+    if cfg.algo != "sac" or cfg.mode != "one-shot" or cfg.mechanism != "bennett":
+        raise ValueError("the behaviour-cloning warm start is implemented for SAC one-shot on Bennett")
     t0 = time.perf_counter()
     obs, act = _bc_targets(cfg.bc_source, env_kwargs)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -323,23 +340,31 @@ def train(cfg: TrainConfig, argv: list[str] | None = None) -> dict:
 
     from . import sb3_agents
 
+    if cfg.mechanism != "bennett":
+        from ocon_env.mechanisms import names
+
+        if cfg.mechanism not in names():
+            raise ValueError(f"mechanism must be 'bennett' or one of {names()}, got {cfg.mechanism!r}")
+        if cfg.bc_source:
+            raise ValueError("the behaviour-cloning warm start is implemented for Bennett only")
     torch.set_num_threads(cfg.threads)
     out_dir = Path(cfg.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    stem = cfg.name or f"{cfg.algo}-{cfg.mode}"
+    stem = cfg.name or sb3_agents.policy_path(cfg.algo, cfg.mode, cfg.mechanism).stem
     run_dir = Path(cfg.run_dir) / stem  # EvalCallback's best model and evaluations.npz (not shipped)
     run_dir.mkdir(parents=True, exist_ok=True)
     env_kwargs = env_kwargs_for(cfg)
+    env_id = env_id_for(env_kwargs)
 
     # envs: training on the train split, evaluation (separate, Monitor-wrapped) on the val split
     vec_env = make_vec_env(
-        "Bennett-v0",
+        env_id,
         n_envs=cfg.n_envs,
         seed=cfg.seed,
         env_kwargs=dict(split="train", **env_kwargs),
         vec_env_cls=DummyVecEnv,
     )
-    eval_env = make_vec_env("Bennett-v0", n_envs=1, seed=cfg.seed + 1000, env_kwargs=dict(split="val", **env_kwargs))
+    eval_env = make_vec_env(env_id, n_envs=1, seed=cfg.seed + 1000, env_kwargs=dict(split="val", **env_kwargs))
     extractor = sb3_agents.extractor_kwargs(
         _obs_sample(env_kwargs, cfg.n_stat_obs, cfg.seed), n_log=vec_env.observation_space.shape[0]
     )
@@ -371,12 +396,19 @@ def train(cfg: TrainConfig, argv: list[str] | None = None) -> dict:
     val = sb3_agents.evaluate_model(shipped, env_kwargs, "val", n=min(cfg.n_test or 1000, 1000), rng=cfg.seed)
     import stable_baselines3
 
-    from ocon_env.dataset import default
+    if cfg.mechanism == "bennett":
+        from ocon_env.dataset import default
 
-    ds = default()
+        ds = default()
+    else:
+        from ocon_env.family_data import default as family_default
+
+        ds = family_default(cfg.mechanism)
     record = {
         "algo": cfg.algo,
         "mode": cfg.mode,
+        "mechanism": cfg.mechanism,
+        "env_id": env_id,
         "config": asdict(cfg),
         "command": "python -m agents.train_sb3 " + " ".join(argv if argv is not None else sys.argv[1:]),
         "budget": {
@@ -417,6 +449,14 @@ def main(argv: list[str] | None = None) -> int:
     cfg = build(TrainConfig, parser.parse_args(argv))
     rec = train(cfg, argv)
     t = rec["test_metrics"]
+    if rec["mechanism"] != "bennett":
+        print(
+            f"{rec['algo']}-{rec['mechanism']}-{rec['mode']}: {rec['budget']['timesteps_done']} steps in "
+            f"{rec['budget']['wall_seconds']} s; test (n={t['n']}): median fit {t['fit_median']:.3g}, "
+            f"fit<1e-3 {t['frac_fit_lt_1e-3']:.3f}, fit<1e-6 {t['frac_fit_lt_1e-6']:.3f}, "
+            f"shape MAE {t['shape_mae']}"
+        )
+        return 0
     print(
         f"{rec['algo']}-{rec['mode']}: {rec['budget']['timesteps_done']} steps in {rec['budget']['wall_seconds']} s; "
         f"test (n={t['n']}): median fit {t['fit_median']:.3g}, fit<1e-3 {t['frac_fit_lt_1e-3']:.3f}, "
