@@ -144,7 +144,7 @@ def measure_gate3(n_jumps: int = 2000, seed: int = 0) -> dict:
     }
 
 
-def measure_bricard_fk(shapes: int = 64, frames: int = 64, scipy_shapes: int = 4, repeats: int = 2) -> dict:
+def measure_bricard_fk(shapes: int = 256, frames: int = 64, scipy_shapes: int = 4, repeats: int = 2) -> dict:
     """Bricard 6R (issue 21): joint angles of ``shapes`` sampled cranks at ``frames`` input angles by
     continuation (a fresh family instance each run, so the timing includes tracing every cycle, then the
     batched Newton polish), against scipy's least_squares closure solve per configuration

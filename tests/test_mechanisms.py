@@ -163,10 +163,7 @@ def test_torch_twin_matches_numpy_and_has_finite_gradients(family):
     theta = np.linspace(0.0, 2.0 * np.pi, 16, endpoint=False)
     q = np.array([0.2, -0.1, 0.3])
     xt = torch.tensor(xs[:6], dtype=torch.float64, requires_grad=True)
-    try:
-        got = m.torch_trace(xt, torch.tensor(theta), q)
-    except NotImplementedError as exc:  # Bricard's kinematics is numerical: its twin is a later item of issue 21
-        pytest.skip(str(exc))
+    got = m.torch_trace(xt, torch.tensor(theta), q)
     np.testing.assert_allclose(got.detach().numpy(), m.trace(xs[:6, None, :], theta, q), atol=1e-12, rtol=0)
     got.sum().backward()
     grad = xt.grad.numpy()

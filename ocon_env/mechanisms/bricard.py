@@ -309,6 +309,57 @@ class Bricard(Mechanism):
             out[live] = t / t[:, self.input_joint, None]
         return out.reshape(q.shape)
 
+    def torch_trace(self, x, theta, point=None):
+        """Differentiable twin of :meth:`trace` at the coupler link: torch x (..., k), theta (F,) -> (..., F, 3).
+
+        The joint angles come from the numpy continuation (no gradient); one Gauss-Newton step of the
+        closure, taken in torch with the shape differentiable, then moves them by the residual's ~1e-15 in
+        value while giving them the implicit-function derivative d q / d x = -J^+ d r / d x exactly (the
+        step's Jacobian at a solution), with J the closure Jacobian in the five other joints.
+        """
+        import torch
+
+        from .torch_chain import dh_transform, trace
+
+        xn = x.detach().cpu().numpy()
+        tn = theta.detach().cpu().numpy()
+        q = self.joint_angles(xn[..., None, :], tn)  # (..., F, 6)
+        dh = np.broadcast_to(self.dh(xn)[..., None, :, :], q.shape[:-1] + (6, 3))
+        _, jac = closure(dh, q)
+        others = [j for j in range(self.n_joints) if j != self.input_joint]
+        jr = jac[..., others]  # (..., F, 12, 5)
+        jrt = np.swapaxes(jr, -1, -2)
+        pinv = np.linalg.solve(jrt @ jr, jrt)  # (..., F, 5, 12): rank 5 off the input's turning points
+        dh_t = self._torch_dh(x).unsqueeze(-3)  # (..., 1, 6, 3)
+        q_t = torch.as_tensor(q, dtype=x.dtype)
+        q_t = torch.cat([q_t[..., : self.input_joint], theta.expand(q_t.shape[:-1])[..., None],
+                         q_t[..., self.input_joint + 1 :]], -1)  # fmt: skip
+        t = dh_transform(q_t, dh_t[..., 0], dh_t[..., 1], dh_t[..., 2])  # (..., F, 6, 4, 4)
+        end = t[..., 0, :, :]
+        for j in range(1, self.n_joints):
+            end = end @ t[..., j, :, :]
+        r = (end[..., :3, :] - torch.eye(4, dtype=x.dtype)[:3]).reshape(end.shape[:-2] + (12,))
+        step = (torch.as_tensor(pinv, dtype=x.dtype) @ r.unsqueeze(-1)).squeeze(-1)  # (..., F, 5)
+        moved = q_t.clone()
+        moved[..., others] = q_t[..., others] - step
+        point = torch.zeros(3, dtype=x.dtype) if point is None else torch.as_tensor(point, dtype=x.dtype)
+        return trace(dh_t, moved, point, self.coupler_link)
+
+    def _torch_dh(self, x):
+        """Torch twin of :meth:`dh` (the same rows, differentiable in x)."""
+        import torch
+
+        a1, a2, a3 = 1.0 - x[..., 0] - x[..., 1], x[..., 0], x[..., 1]
+        al1, al2, al3 = x[..., 2], x[..., 3], x[..., 4]
+        if self.kind == "line":
+            d1, d2, d3 = x[..., 5], x[..., 6], x[..., 7]
+            rows = [(a1, al1, d1), (a2, al2, d2), (a3, al3, d3)] * 2
+        else:
+            d2, d3 = x[..., 5], x[..., 6]
+            zero = torch.zeros_like(a1)
+            rows = [(a1, al1, zero), (a2, al2, d2), (a3, al3, d3), (a3, -al3, zero), (a2, -al2, -d3), (a1, -al1, -d2)]
+        return torch.stack([torch.stack(r, -1) for r in rows], -2)
+
     # -- sampling -----------------------------------------------------------------------------------
 
     def sample_with_counts(self, rng, n: int, *, crank: bool = True, progress: bool = False):
