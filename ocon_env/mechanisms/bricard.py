@@ -21,7 +21,8 @@ minimum of the (unwrapped) input psi and oriented so that psi's net change over 
 2 pi w >= 0 (w = 0: the input rocks; then oriented so that joint 2 increases leaving the minimum).
 theta is taken as psi_min + ((theta - psi_min) mod 2 pi) and the configuration is the first point of
 the cycle, after its start, where the input reaches it: linear interpolation between traced points,
-then Newton with the input held. On a rocking input that is the ascending half of the cycle, and an
+then Newton with the input held (a configuration that does not close to 1e-12 after 12 steps is NaN:
+none did in the tests). On a rocking input that is the ascending half of the cycle, and an
 input beyond its range (``input_range``) gives NaN. An input that turns fully but turns back on the
 way, or turns twice per cycle (measured on plane-symmetric samples), has several configurations at
 some angles; the first-crossing rule picks one, and is discontinuous at psi_min (mod 2 pi) when the
@@ -290,7 +291,10 @@ class Bricard(Mechanism):
         live = np.isfinite(q[:, 0])
         if live.any():
             dh = self.dh(uniq)[inv.reshape(-1)[live]]
-            q[live], _, _ = correct(dh, q[live], None, iters=8, fixed=j0)
+            polished, res, _ = correct(dh, q[live], None, iters=12, fixed=j0, want_jacobian=False)
+            polished[res > 1e-12] = np.nan  # the contract: every configuration returned closes to 1e-12
+            q[live] = polished
+            live = np.isfinite(q[:, 0])
         q = np.angle(np.exp(1j * q))
         q[:, j0] = np.where(live, tb, np.nan)
         return q.reshape(shape + (self.n_joints,))

@@ -59,15 +59,23 @@ def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 def closure(dh: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Loop residual (..., 12) = entries of F_n - I (rows 0..2) and its exact Jacobian (..., 12, n)."""
     f = _frames(dh, q)  # (..., n + 1, 3, 4)
+    return _residual(f), _jacobian(f)
+
+
+def _residual(f: np.ndarray) -> np.ndarray:
     end = f[..., -1, :, :]  # (..., 3, 4)
-    r = (end - np.eye(4)[:3]).reshape(end.shape[:-2] + (12,))
+    return (end - np.eye(4)[:3]).reshape(end.shape[:-2] + (12,))
+
+
+def _jacobian(f: np.ndarray) -> np.ndarray:
+    end = f[..., -1, :, :]  # (..., 3, 4)
     z = f[..., :-1, :, 2]  # (..., n, 3): axis j direction
     o = f[..., :-1, :, 3]  # (..., n, 3): a point of axis j
     rot = np.broadcast_to(end[..., None, :, :3], o.shape[:-1] + (3, 3))
     cols = np.concatenate([rot, (end[..., None, :, 3] - o)[..., None]], -1)  # (..., n, 3, 4): R | p - o
     dend = _cross(z[..., :, None, :], np.swapaxes(cols, -1, -2))  # (..., n, 4, 3): z x column
     jac = np.swapaxes(dend, -1, -2).reshape(dend.shape[:-2] + (12,))  # (..., n, 12)
-    return r, np.swapaxes(jac, -1, -2)
+    return np.swapaxes(jac, -1, -2)
 
 
 def residual_max(dh: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -127,16 +135,20 @@ def find_start(dh: np.ndarray, guesses: np.ndarray, *, iters: int = 60) -> tuple
     return out, found
 
 
-def correct(dh, q, t, *, iters: int = 6, fixed: int | None = None):
+def correct(dh, q, t, *, iters: int = 6, fixed: int | None = None, want_jacobian: bool = True):
     """Gauss-Newton onto the curve: with ``t`` (..., n) on the plane through q normal to t (pseudo-arc
     length), else (``fixed``: a joint index) with that joint held. Stops when every loop closes to
     ``CLOSE_TOL`` (quadratic: from 1e-3 off the curve that is three steps). Returns (q, residual max,
-    closure Jacobian at q)."""
+    closure Jacobian at q, or None without ``want_jacobian``)."""
+    jac = None
     for k in range(iters + 1):
-        r, jac = closure(dh, q)
+        f = _frames(dh, q)
+        r = _residual(f)
         res = np.abs(r).max(-1)
         if k == iters or np.all(res <= CLOSE_TOL):
+            jac = _jacobian(f) if want_jacobian else None
             break
+        jac = _jacobian(f)
         if fixed is not None:
             jac = jac.copy()
             jac[..., fixed] = 0.0
