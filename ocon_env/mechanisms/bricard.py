@@ -16,12 +16,13 @@ Shapes are sampled by geometry (random lines and a half-turn, or a mirror), so e
 the D-H table is read off the axes (:func:`dh_from_axes`) and the conditions checked there.
 
 The input is joint 1 (index 0), which need not turn fully. ``joint_angles(x, theta)`` is defined on
-the traced cycle of the branch found from x alone (:meth:`Bricard.cycle`): the cycle is started at its
+the traced cycle of the branch found from x alone (:meth:`Bricard.cycle`: the first of a fixed list
+of symmetric guesses that Levenberg-Marquardt brings onto a one-dimensional branch): the cycle is started at its
 minimum of the (unwrapped) input psi and oriented so that psi's net change over one cycle is
 2 pi w >= 0 (w = 0: the input rocks; then oriented so that joint 2 increases leaving the minimum).
 theta is taken as psi_min + ((theta - psi_min) mod 2 pi) and the configuration is the first point of
-the cycle, after its start, where the input reaches it: linear interpolation between traced points,
-then Newton with the input held (a configuration that does not close to 1e-12 after 12 steps is NaN:
+the cycle, after its start, where the input reaches it: cubic Hermite interpolation between traced
+points on their tangents, then Newton with the input held (a configuration that does not close to 1e-12 after 12 steps is NaN:
 none did in the tests). On a rocking input that is the ascending half of the cycle, and an
 input beyond its range (``input_range``) gives NaN. An input that turns fully but turns back on the
 way, or turns twice per cycle (measured on plane-symmetric samples), has several configurations at
@@ -29,7 +30,9 @@ some angles; the first-crossing rule picks one, and is discontinuous at psi_min 
 winding is not 1. The sampler (``sample``) draws only shapes whose input is a crank (turns once per
 cycle, never back: one configuration per angle, continuous; the paper's protocol drives the input
 through one revolution); ``sample_with_counts(..., crank=False)`` draws every assembled, mobile shape
-and counts the rest.
+and counts the rest. Measured (seed 2, 24 kept): of the traced line-symmetric draws 21 % are cranks and
+78 % rock; of the plane-symmetric ones 4.7 % are cranks, 78 % rock and 17 % turn back or twice.
+``torch_trace`` is differentiable in x through one Gauss-Newton step of the closure in torch.
 """
 
 from __future__ import annotations
