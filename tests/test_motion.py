@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from agents.motion import MOTION_METHODS, synthesize_motion
-from agents.motion_dq import DegenerateMotion
+from agents.motion_dq import DegenerateMotion, matrix_to_quat
+from agents.motion_poses import pose_error
 from agents.motion_problems import make_problem
 from agents.result import SUCCESS_FIT
 from tests.dh_oracle import textbook_frames
@@ -59,8 +60,6 @@ def test_analytic_reproduces_three_poses_to_round_off(seed):
 
 def test_rows_and_matrices_agree():
     prob = make_problem(11, 3)
-    from agents.motion_dq import matrix_to_quat
-
     rows = np.array([[*p[:3, 3], *matrix_to_quat(p[:3, :3])] for p in prob.poses])
     a = synthesize_motion(prob.poses, "analytic")
     b = synthesize_motion(rows, "analytic")
@@ -145,3 +144,13 @@ def test_goldberg_through_the_generic_least_squares():
     assert _oracle_error(r.design, r.frame, r.joints, prob.poses) <= SUCCESS_FIT
     with pytest.raises(ValueError, match="closed form"):
         synthesize_motion(prob.poses[:3], method="analytic", mechanism="goldberg5r")
+
+
+def test_lm_on_noisy_poses_fits_at_least_as_well_as_the_truth():
+    # least squares over the design: its pose error cannot exceed the generating linkage's own error
+    # against the noisy poses when it starts near it (the triple starts); 99 of 100 in the bench
+    prob = make_problem(5, 5, noise=1e-3)
+    truth = prob.design.link_frames(prob.theta)[:, prob.design.link] @ prob.frame
+    r = synthesize_motion(prob.poses, method="lm", rng=0)
+    assert not r.success  # noise 1e-3 is far above 1e-9
+    assert r.fit <= pose_error(prob.poses, truth)
