@@ -50,6 +50,10 @@ _HAUSDORFF_SAMPLES = 256
 _OPTIONS = {"starts", "batch", "max_nfev", "atlas_size", "atlas_seed", "link", "progress", "polish", "polish_nfev"}
 _TWO_PI = 2.0 * math.pi
 STALL_WINDOW = 30
+DEFAULT_STARTS = {"multistart_lm": 512, "atlas+lm": 256}
+"""Starts refined at most by default. Measured on generated N = 7 problems (benchmarks/family_path_bench.py): random
+starts keep finding solutions where 256 did not (2 of 2 such problems solved with 512), the atlas's best-ranked ones
+do not (0 of 2 with 512: they cluster), so more of them only cost time."""
 _SCREEN = 1024  # atlas+lm: placements aligned by ICP before the best ``starts`` are refined
 
 
@@ -84,8 +88,8 @@ def synthesize_family_path(
     """``agents.synthesize_path`` for a family other than Bennett (module docstring).
 
     Options: ``link`` (frame carrying the point, 1..n-1; default the coupler link), ``starts`` (candidates
-    refined at most, default 256), ``batch`` (LM rows per round, default 16), ``max_nfev`` (evaluations per
-    row, default 150), ``atlas_size`` / ``atlas_seed`` (``atlas+lm``: entries, default 8192, and their seed,
+    refined at most, default :data:`DEFAULT_STARTS`), ``batch`` (LM rows per round, default 16), ``max_nfev``
+    (evaluations per row, default 150), ``atlas_size`` / ``atlas_seed`` (``atlas+lm``: entries, default 8192, and their seed,
     default 0), ``polish`` / ``polish_nfev`` (when no round solved it, the best ``polish`` rows, default 4, run
     on for up to ``polish_nfev`` evaluations, default 1500, without the stall rule), ``progress`` (a tqdm bar
     over the rounds). ``budget`` caps the evaluations per problem (a round's rows
@@ -116,7 +120,7 @@ def synthesize_family_path(
         if x0.shape != (m.shape_space.size + 10,) or not bool(m.feasible(x0[: m.shape_space.size])):
             raise ValueError(f"x0 must be one feasible flat {m.name} design ({m.shape_space.size + 10},)")
     cfg = _Config(
-        link=int(link), starts=int(options.get("starts", 256)), batch=int(options.get("batch", 16)),
+        link=int(link), starts=int(options.get("starts", DEFAULT_STARTS[method])), batch=int(options.get("batch", 16)),
         max_nfev=int(options.get("max_nfev", 150)), atlas_size=int(options.get("atlas_size", 8192)),
         atlas_seed=int(options.get("atlas_seed", 0)), progress=bool(options.get("progress", False)),
         n_solutions=int(n_solutions), budget=None if budget is None else int(budget),
