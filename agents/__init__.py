@@ -33,6 +33,10 @@ _NAMES = {
     "PathResult": "result",
     "SynthesisResult": "result",
     "OConNetPolicy": "policy",  # imports torch
+    "MOTION_METHODS": "motion",
+    "MotionResult": "motion",
+    "MotionSolution": "motion",
+    "synthesize_motion": "motion",
 }
 
 __all__ = [
@@ -51,6 +55,10 @@ __all__ = [
     "PathSolution",
     "path_methods",
     "synthesize_path",
+    "MOTION_METHODS",
+    "MotionResult",
+    "MotionSolution",
+    "synthesize_motion",
 ]
 
 
