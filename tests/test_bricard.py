@@ -20,7 +20,7 @@ from ocon_env.mechanisms.bricard import (
     plane_symmetric_axes,
     sampler_rejects,
 )
-from ocon_env.mechanisms.continuation import STEP_MAX, closure, residual_max, tangent
+from ocon_env.mechanisms.continuation import STEP_MAX, closure, correct, residual_max, tangent
 
 KINDS = {"bricard-line": line_symmetric_axes, "bricard-plane": plane_symmetric_axes}
 
@@ -126,7 +126,8 @@ def test_turning_point_instance_is_traced_without_a_branch_jump(name):
 @pytest.mark.parametrize("name", KINDS)
 def test_scipy_closure_solve_from_a_nearby_start_agrees(name):
     """scipy's least_squares on the five other joints (input held), started 0.05 rad off our configuration,
-    lands on it: residuals at round-off with sigma_5 >= 1e-3 sigma_1 make angles agree to ~1e-12; 1e-9."""
+    lands on it, and so does our own corrector from the same start: residuals at round-off with
+    sigma_5 >= 1e-3 sigma_1 make angles agree to ~1e-12; 1e-9."""
     from scipy.optimize import least_squares
 
     m = mechanisms.get(name)
@@ -140,9 +141,14 @@ def test_scipy_closure_solve_from_a_nearby_start_agrees(name):
             def res(v, th=th, dh=dh):
                 return closure(dh, np.insert(v, 0, th))[0]
 
-            sol = least_squares(res, q[1:] + 0.05, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+            start = q + np.r_[0.0, np.full(5, 0.05)]
+            sol = least_squares(res, start[1:], method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
             assert np.abs(sol.fun).max() <= 1e-12
             assert np.abs(_wrap(sol.x - q[1:])).max() <= 1e-9
+            # our corrector (Gauss-Newton, input held) from the very same start lands on the same point
+            mine, res_max, _ = correct(dh[None], start[None], None, iters=12, fixed=0)
+            assert res_max[0] <= 1e-12
+            assert np.abs(_wrap(mine[0, 1:] - sol.x)).max() <= 1e-9
 
 
 @pytest.mark.parametrize("name", KINDS)
