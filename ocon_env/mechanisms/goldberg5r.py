@@ -32,10 +32,10 @@ TWO_PI = 2.0 * np.pi
 _BLOCK = 1 << 14  # output points per block in tracked_point: its six temporaries stay inside L2
 _PARALLEL = 1e-3  # |sin| of a twist below this: two axes (nearly) parallel, the loop degenerates
 _LENGTHS = (0.1, 3.0)  # the sampler's range of a and c (b = 1): keeps the drawn linkages well proportioned
-# x @ _TWISTS = (beta, alpha, gamma, alpha + gamma, beta - alpha, beta + alpha, beta - gamma, beta + gamma): weights
+# _TWISTS_T @ x = (beta, alpha, gamma, alpha + gamma, beta - alpha, beta + alpha, beta - gamma, beta + gamma): weights
 # +-1 and 0 make every column the same IEEE sum as written out (products exact, adding 0 exact), one call
-_TWISTS = np.array(
-    [[1, 0, 0, 0, 1, 1, 1, 1], [0, 1, 0, 1, -1, 1, 0, 0], [0, 0, 1, 1, 0, 0, -1, 1]], dtype=np.float64
+_TWISTS_T = np.ascontiguousarray(
+    np.array([[1, 0, 0, 0, 1, 1, 1, 1], [0, 1, 0, 1, -1, 1, 0, 0], [0, 0, 1, 1, 0, 0, -1, 1]], dtype=np.float64).T
 )
 
 
@@ -135,9 +135,9 @@ class Goldberg5R(Mechanism):
         x = np.asarray(x, dtype=np.float64)
         last_dim(f"{self.name} shape", x, 3)
         with np.errstate(invalid="ignore"):  # an Inf entry: NaN here, refused below
-            s = np.sin(x @ _TWISTS)
-        v = np.concatenate([np.abs(s) - _PARALLEL, s[..., 1:3] * s[..., :1]], axis=-1)
-        ok = v.min(axis=-1) > 0.0
+            s = np.sin(_TWISTS_T @ x.reshape(-1, 3).T)  # (8, M): a twist per row, so the min runs across rows
+        v = np.concatenate([np.abs(s) - _PARALLEL, s[1:3] * s[0]])
+        ok = (v.min(axis=0) > 0.0).reshape(x.shape[:-1])
         if not ok.all():
             self.check_shape(x)  # ValueError on NaN / Inf, as the mask's callers expect
         return ok
