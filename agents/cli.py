@@ -12,7 +12,7 @@ from ocon_cli.args import CLIError
 def register(sub) -> None:
     p = sub.add_parser(
         "synthesize",
-        help="find linkage parameters (Bennett, or --mechanism) that pass given waypoints (any method)",
+        help="find Bennett linkage parameters that pass given waypoints (any method)",
         description="Run one synthesis method (agents.synthesize) on waypoints. The target is one of: "
         "--waypoints FILE (.npy or .txt, (N, 7), (N, 6) or (N, 3), or a batch (B, N, k), normalized units), "
         "--a12/--alpha12 (the exact features of a known mechanism), or --index rows of a dataset split.",
