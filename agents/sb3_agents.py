@@ -122,9 +122,10 @@ def policy_meta(kind: str, mode: str = "one-shot", mechanism: str = "bennett") -
     return json.loads(path.read_text())
 
 
-def policy_env_kwargs(kind: str, mode: str = "one-shot") -> dict:
-    """The ``gym.make("Bennett-v0", **kwargs)`` keywords the policy was trained with."""
-    return dict(policy_meta(kind, mode)["env_kwargs"])
+def policy_env_kwargs(kind: str, mode: str = "one-shot", mechanism: str = "bennett") -> dict:
+    """The ``gym.make("Bennett-v0", **kwargs)`` keywords the policy was trained with (another family:
+    ``Goldberg-v0``'s, ``mechanism`` among them)."""
+    return dict(policy_meta(kind, mode, mechanism)["env_kwargs"])
 
 
 @functools.lru_cache(maxsize=8)
@@ -330,9 +331,12 @@ def evaluate_model(model, env_kwargs: dict, split: str = "test", *, n: int | Non
     return quality(a12n, alpha12, a, b, feats[..., :3], c99)
 
 
-def evaluate_split(kind: str, split: str = "test", *, mode: str = "one-shot", n: int | None = None, rng=0) -> dict:
-    """:func:`evaluate_model` of the shipped policy ``kind``/``mode``."""
-    return evaluate_model(load_policy(kind, mode), policy_env_kwargs(kind, mode), split, n=n, rng=rng)
+def evaluate_split(
+    kind: str, split: str = "test", *, mode: str = "one-shot", n: int | None = None, rng=0, mechanism: str = "bennett"
+) -> dict:
+    """:func:`evaluate_model` of the shipped policy ``kind``/``mode`` (of family ``mechanism``)."""
+    model = load_policy(kind, mode, mechanism)
+    return evaluate_model(model, policy_env_kwargs(kind, mode, mechanism), split, n=n, rng=rng)
 
 
 def evaluate_with_lm(kind: str, split: str = "test", *, n: int | None = 2000, local: str = "lm", rng=0) -> dict:
