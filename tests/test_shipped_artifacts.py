@@ -43,6 +43,8 @@ REPORTS = (
 """ocon_net/pretrained/: what the shipped models measured (text, a figure, a table)."""
 BENNETT_POLICIES = (("ppo", "one-shot"), ("ppo", "refine"), ("sac", "one-shot"))
 """agents/policies/<algo>-<mode>.zip + .json: SB3 policies for Bennett-v0 (``agents.sb3_agents``)."""
+FAMILY_POLICIES = (("ppo", "goldberg5r"), ("sac", "goldberg5r"))
+"""agents/policies/<algo>-<mechanism>-one-shot.zip + .json: one-shot SB3 policies for another family's Goldberg-v0."""
 PATH_POLICIES = ("sac-path",)
 """agents/policies/<name>.zip + .json: the SB3 policy for BennettPath-v0 (``agents.sb3_path``)."""
 
@@ -53,6 +55,7 @@ def test_the_shipped_folders_hold_exactly_these_artefacts():
     pretrained = {f"{n}{ext}" for n in checkpoints for ext in (".pt", ".json")} | set(REPORTS)
     assert {p.name for p in PRETRAINED_DIR.iterdir() if p.is_file()} == pretrained
     names = [f"{a}-{m}" for a, m in BENNETT_POLICIES] + list(PATH_POLICIES)
+    names += [f"{a}-{fam}-one-shot" for a, fam in FAMILY_POLICIES]
     policies = {f"{n}{ext}" for n in names for ext in (".zip", ".json")}
     assert {p.name for p in sb3_agents.POLICY_DIR.iterdir() if p.is_file()} == policies
 
@@ -60,6 +63,8 @@ def test_the_shipped_folders_hold_exactly_these_artefacts():
 def test_every_registered_method_is_available():
     """Every trained artefact a method needs ships, so no method may be unavailable in this checkout."""
     assert agents.methods(available=True, task=None) == agents.methods(task=None)
+    for family in ("goldberg5r",):
+        assert agents.methods(available=True, mechanism=family) == agents.methods(mechanism=family)
 
 
 @pytest.mark.parametrize("name", PAPER_CHECKPOINTS)
@@ -123,6 +128,19 @@ def test_every_bennett_policy_loads_and_acts(algo, mode):
     assert sb3_agents.available(algo, mode)
     model = sb3_agents.load_policy(algo, mode)
     env = gym.make("Bennett-v0", split="val", **sb3_agents.policy_env_kwargs(algo, mode))
+    obs, _ = env.reset(seed=0)
+    action, _ = model.predict(obs, deterministic=True)  # SB3 checks the observation space
+    assert action.shape == env.action_space.shape
+    assert np.all(np.isfinite(action))
+
+
+@pytest.mark.parametrize(("algo", "mechanism"), FAMILY_POLICIES)
+def test_every_family_policy_loads_and_acts(algo, mechanism):
+    assert sb3_agents.available(algo, "one-shot", mechanism)
+    record = sb3_agents.policy_meta(algo, "one-shot", mechanism)
+    assert record["mechanism"] == mechanism and record["env_id"] == "Goldberg-v0"
+    model = sb3_agents.load_policy(algo, "one-shot", mechanism)
+    env = gym.make("Goldberg-v0", split="val", **record["env_kwargs"])
     obs, _ = env.reset(seed=0)
     action, _ = model.predict(obs, deterministic=True)  # SB3 checks the observation space
     assert action.shape == env.action_space.shape
