@@ -372,7 +372,9 @@ def _family_target(ns, family):
     """(waypoints, true shape or None, c99) of ``synthesize --mechanism``: a file, or rows of the family's
     default dataset split (exact protocol features of the true shapes)."""
     if ns.a12 is not None or ns.alpha12 is not None or ns.x0 is not None:
-        raise CLIError(f"--a12, --alpha12 and --x0 are Bennett's parameters; {family.name} takes --waypoints or --index")
+        raise CLIError(
+            f"--a12, --alpha12 and --x0 are Bennett's parameters; {family.name} takes --waypoints or --index"
+        )
     if ns.waypoints is not None:
         try:
             return read_table(ns.waypoints), None, ns.c99

@@ -57,5 +57,6 @@ def test_synthesize_goldberg_refuses_bennett_parameters(tmp_path, capsys):
     assert main(["synthesize", "--mechanism", "goldberg5r", "--a12", "0.3", "--alpha12", "1.0"]) == 2
     assert "Bennett's parameters" in capsys.readouterr().err
     assert main(["synthesize", "--mechanism", "nope", "--index", "0"]) == 2
-    assert main(["synthesize", "--mechanism", "goldberg5r", "--index", "0", "1", "--out", str(tmp_path / "d.json")]) == 2
+    batch_out = ["synthesize", "--mechanism", "goldberg5r", "--index", "0", "1", "--out", str(tmp_path / "d.json")]
+    assert main(batch_out) == 2
     assert "one problem" in capsys.readouterr().err
