@@ -50,10 +50,9 @@ _HAUSDORFF_SAMPLES = 256
 _OPTIONS = {"starts", "batch", "max_nfev", "atlas_size", "atlas_seed", "link", "progress", "polish", "polish_nfev"}
 _TWO_PI = 2.0 * math.pi
 STALL_WINDOW = 30
-DEFAULT_STARTS = {"multistart_lm": 512, "atlas+lm": 256}
-"""Starts refined at most by default. Measured on generated N = 7 problems (benchmarks/family_path_bench.py): random
-starts keep finding solutions where 256 did not (2 of 2 such problems solved with 512), the atlas's best-ranked ones
-do not (0 of 2 with 512: they cluster), so more of them only cost time."""
+DEFAULT_STARTS = {"multistart_lm": 256, "atlas+lm": 256}
+"""Starts refined at most by default. 512 for multistart_lm solved the same 45 of 50 generated N = 7 problems and
+48 of 50 at N = 8 (benchmarks/family_path_bench.py) for 1.6x the evaluations, so 256 stays."""
 _SCREEN = 1024  # atlas+lm: placements aligned by ICP before the best ``starts`` are refined
 
 
