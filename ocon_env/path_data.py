@@ -50,8 +50,11 @@ import numpy as np
 
 from . import dataset as D
 from . import kinematics as K
+from . import mechanisms
 from . import path as P
 from .config_io import DictConfig
+
+_BENNETT = mechanisms.get("bennett")
 
 FORMAT_VERSION = 1
 _ARRAYS = ("x", "theta", "waypoints", "clean")
@@ -223,7 +226,7 @@ def _draw_block(rng, size: int, c: ProblemConfig):
     a12 = _union(rng, (0.02, 0.48, 0.52, 0.98), size)
     alpha12 = np.radians(_union(rng, (5.0, 178.0, 185.0, 355.0), size))
     q = rng.normal(0.0, c.point_std, (size, 3))
-    q[:, 0] -= 0.5 * (1.0 - a12)
+    q[:, 0] -= 0.5 * _BENNETT.unit_length(np.stack([a12, alpha12], -1))  # about link 23's midpoint
     log_s = rng.uniform(math.log(c.scale_range[0]), math.log(c.scale_range[1]), size)
     quat = rng.normal(size=(size, 4))
     t = rng.normal(0.0, c.translation_std, (size, 3)) * np.exp(log_s)[:, None]

@@ -41,12 +41,15 @@ import numpy as np
 import torch
 from torch import nn
 
+from ocon_env import mechanisms
 from ocon_env import path as P
 from ocon_env import path_data as PD
 from ocon_env.config_io import DictConfig
 from ocon_env.kinematics_torch import coupler_at
 
 from .model import SetPool, mlp
+
+_COORDS = mechanisms.get("bennett").path_kernel.coordinates  # the Bennett member's Gate-1 coordinates
 
 FORMAT = "ocon_net-path-prior-v1"
 OUT_PER_HYPOTHESIS = 16
@@ -161,8 +164,7 @@ def _rotation_6d(r: torch.Tensor) -> torch.Tensor:
 def gate1_factor(a12: torch.Tensor) -> torch.Tensor:
     """c(a12) = min(1, a12 / a23) x :data:`GATE1_INSIDE` (sin alpha12 = c sin v keeps the shape inside Gate 1):
     the trained counterpart of ``agents.path_coordinates.gate1_factor``, never above it."""
-    a23 = 1.0 - a12
-    return torch.minimum(a12 / a23, torch.ones_like(a12)) * GATE1_INSIDE
+    return _COORDS.torch_gate1_factor(a12, GATE1_INSIDE)
 
 
 def decode(raw: torch.Tensor) -> dict:
@@ -170,18 +172,16 @@ def decode(raw: torch.Tensor) -> dict:
     gradients), log_s, q (3), rotation (3, 3), t (3). Hypothesis k is on shape branch k mod 2."""
     k = raw.shape[-2]
     a12 = torch.sigmoid(raw[..., 0]).clamp(1e-4, 1 - 1e-4)
-    a23 = 1.0 - a12
     v = torch.atan2(raw[..., 1], raw[..., 2])
     c = gate1_factor(a12)
     s = c * torch.sin(v)
     principal = torch.asin(s)
     branch = (torch.arange(k, device=raw.device) % 2).to(raw.dtype)
     alpha12 = principal + branch * (math.pi - 2.0 * principal)  # branch 1: pi - asin(c sin v)
-    ratio = (a23 / a12 * s).clamp(-_RATIO_CLAMP, _RATIO_CLAMP)
     return {
         "a12": a12,
         "alpha12": alpha12,
-        "twist23": torch.asin(ratio),
+        "twist23": _COORDS.torch_twist23(a12, s, _RATIO_CLAMP),
         "log_s": raw[..., 3],
         "q": raw[..., 4:7],
         "rotation": _rotation_6d(raw[..., 7:13]),

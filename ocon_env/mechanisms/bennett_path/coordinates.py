@@ -40,6 +40,24 @@ def gate1_factor(a12):
     return np.where(a12 < a23, a12 / a23 * GATE1_INSIDE, 1.0)
 
 
+def torch_gate1_factor(a12, inside: float):
+    """Torch twin of :func:`gate1_factor` in the form the path prior was trained with: min(1, a12 / a23) x
+    ``inside``, the margin on both sides of a23 (``ocon_net.path_prior`` keeps its own margin)."""
+    import torch
+
+    a23 = 1.0 - a12
+    return torch.minimum(a12 / a23, torch.ones_like(a12)) * inside
+
+
+def torch_twist23(a12, sin_alpha12, clamp: float):
+    """Torch alpha23 = asin(a23 / a12 sin alpha12) (the Bennett ratio, principal branch), the ratio clamped to
+    +-``clamp`` so gradients stay finite at Gate 1's boundary."""
+    import torch
+
+    a23 = 1.0 - a12
+    return torch.asin((a23 / a12 * sin_alpha12).clamp(-clamp, clamp))
+
+
 def shape_terms(u, v) -> tuple:
     """(a12, c, dc/da12, g = c sin v) of the Gate-1-safe coordinates, for arrays: the one formula."""
     a12 = np.clip(1.0 / (1.0 + np.exp(-np.clip(u, -700.0, 700.0))), A12_MIN, 1.0 - A12_MIN)
