@@ -24,7 +24,10 @@ Other families (``mechanism``, e.g. "goldberg5r"; ``Goldberg-v0``): ``policy_pat
 ``policy_meta``, ``load_policy`` take ``mechanism=`` (files ``<algo>-<mechanism>-<mode>.zip``);
 ``run_family_policy(kind, mechanism, waypoints, c99) -> x (B, k)`` decodes the one-shot action with the
 family's :class:`ocon_env.family_codec.ShapeCodec` as the env does; ``evaluate_model`` scores a family's
-model with :class:`ocon_env.protocol.Protocol` when its env keywords name a mechanism.
+model with :class:`ocon_env.protocol.Protocol` when its env keywords name a mechanism. Shipped for the
+Goldberg 5R: ``ppo-goldberg5r-one-shot`` and ``sac-goldberg5r-one-shot`` (570 s of training each, one
+thread): on the 1,461 test problems median fit 0.028 (PPO) and 0.022 (SAC), none below 1e-3, about 1 ms
+a call; a coarse proposal, not a solution (the Bennett ones reach a median 9e-4 in 720 s).
 
 Policies live in ``agents/policies/<algo>-<mode>.zip`` (written by ``agents.train_sb3``). Their
 networks standardize the raw observation inside the policy (:class:`StandardizeExtractor`), so a

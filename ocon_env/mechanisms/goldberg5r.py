@@ -125,8 +125,8 @@ class Goldberg5R(Mechanism):
         """Positive lengths a, c (so both Bennett twists exist), no parallel axes, neither Bennett folded
         (beta = +-alpha or +-gamma makes K infinite or zero) and a mobile fused link.
 
-        Run on every trace (about 10 numpy calls; the per-twist loop it replaces took 2-3x as long on
-        tiny arrays). The mask is ``|sin t| > 1e-3`` for the eight twists t and sign(sin alpha) =
+        Run on every trace: about 10 numpy calls (the per-twist loop it replaces took 2.5x as long on a
+        (1, 3) shape, 2.2x on (16, 7, 3), 1.5x on (100, 7, 3); measured on a 2-core AMD EPYC). The mask is ``|sin t| > 1e-3`` for the eight twists t and sign(sin alpha) =
         sign(sin gamma) = sign(sin beta) (a, c > 0): ``|s| - P > 0`` iff ``|s| > P`` (a correctly rounded
         difference of finite floats is 0 only when they are equal), and with every ``|sin| > 1e-3`` a
         product of two sines cannot underflow, so its sign is the quotient's. A NaN or Inf entry makes
