@@ -23,14 +23,12 @@ from ocon_env.protocol import Protocol
 from .problem import make_problem
 
 
+@functools.lru_cache(maxsize=16)
 def default_c99(mechanism: str) -> float:
-    """The stage-2 divisor of the family's default dataset (``ocon_env.family_data.default(name).c99``)."""
-    try:
-        from ocon_env import family_data  # optional until the family datasets exist in this tree
-    except ImportError:
-        raise ValueError(
-            f"no default dataset for {mechanism!r} in this tree (ocon_env.family_data is missing): pass c99="
-        ) from None
+    """The stage-2 divisor of the family's default dataset (``ocon_env.family_data.default(name).c99``), read
+    once per process: loading and hash-checking the dataset takes about 1.5 s, far more than a solve."""
+    from ocon_env import family_data
+
     return float(family_data.default(mechanism).c99)
 
 
