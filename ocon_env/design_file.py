@@ -17,15 +17,17 @@ Schema ``ocon.design-file``, version 2 (DESIGN.md section 13; a JSON object; unk
     schema      "ocon.design-file"
     version     2                      files of a newer version are refused, not guessed at
     mechanism   "bennett", "goldberg5r", ... a name of ocon_env.mechanisms
-    task        "bennett" | "path"
+    task        "bennett" | "path" | "motion"
     design      dh: [[a_j, alpha_j, d_j], ...] one row per link in loop order, world units
                     (T_j = Rz(theta_j) Tz(d_j) Tx(a_j) Rx(alpha_j), T_1 ... T_n = I; the ground is link n)
                 base: {rotation (3 x 3), translation (3,)}: frame 0 (z along axis 1) in the world
-                coupler: {link: k, point: (3,)}: the traced point, fixed in frame k, world units
+                coupler: {link: k, point: (3,)}: the traced point, fixed in frame k, world units;
+                    motion task: {link: k, frame: 4 x 4}: the body frame fixed in frame k (world units)
                 shape: the family's own parameters by its shape_space names (Bennett: a12, alpha12 (rad);
                     Goldberg 5R: beta, alpha, gamma (rad)), plus scale (world units per normalized unit)
                     and point (3,) in normalized units: the source the design is rebuilt from; the
-                    fields above must agree with it (relative 1e-9)
+                    fields above must agree with it (relative 1e-9); motion task: point is the body
+                    frame's origin (so every viewer's traced point is the body's origin)
     joints      (N, n): every joint angle at each waypoint, or null without waypoints; on reading they
                 must close the loop and, where theta is given, be the family's angles at theta
     units       free text naming the world unit ("mm", "normalized (a23 c99 = 1)"), or null; a unit of
@@ -33,7 +35,11 @@ Schema ``ocon.design-file``, version 2 (DESIGN.md section 13; a JSON object; unk
     waypoints   (N, 3) world positions the design was fitted to, or null
     theta       (N,) input angle of each waypoint on the design's curve (rad; the family's input joint:
                 theta1 for Bennett, theta2 for Goldberg 5R), or null
-    fit         relative RMS fit (path: / rho; bennett: the scorer's normalized fit), or null
+    poses       motion task only, instead of waypoints: (N, 4, 4) the body's target poses in the world;
+                the body's pose i is base @ F_k(joints_i) @ frame; theta is then required
+    fit         relative RMS fit (path: / rho; bennett: the scorer's normalized fit; motion: the pose
+                error of agents.motion_poses, rms position / rho + rms rotation angle), or null; on
+                reading, a motion file's poses recomputed from its joints must be within it (+ 1e-9)
     method      the synthesis method's name, or null
     created_by  "ocon <version>"
 
@@ -64,14 +70,14 @@ from .placed import PlacedLinkage, as_placed
 
 SCHEMA = "ocon.design-file"
 VERSION = 2
-TASKS = ("bennett", "path")
+TASKS = ("bennett", "path", "motion")
 UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6, "in": 0.0254, "ft": 0.3048}  # metres per unit
 _AGREE = 1e-9  # relative disagreement allowed between a v2 file's D-H rows / coupler point / joints and its
 # shape: all are written from the same float64 design (products of a few O(1) factors, ~1e-16 apart; the
 # joints' loop product of n transforms ~1e-15), so anything near 1e-9 is a hand edit or another writer's bug
 _KNOWN = (
-    "schema", "version", "mechanism", "task", "design", "units", "waypoints", "theta", "joints", "fit", "method",
-    "created_by",
+    "schema", "version", "mechanism", "task", "design", "units", "waypoints", "poses", "theta", "joints", "fit",
+    "method", "created_by",
 )  # fmt: skip
 
 
@@ -82,6 +88,9 @@ class DesignFile:
     ``design`` is Bennett's path :class:`~ocon_env.path.Design` or any family's
     :class:`~ocon_env.placed.PlacedLinkage`; ``mechanism`` defaults to the design's family (a name that
     disagrees with it is refused). :attr:`placed` is the generic view every writer and viewer reads.
+    The motion task (:func:`motion_design` builds one) holds ``poses`` (N, 4, 4), ``frame`` (4, 4, the body
+    in the design's link frame, world units) and ``theta`` instead of waypoints; the design's point is the
+    frame's origin.
     """
 
     design: Design | PlacedLinkage
@@ -93,6 +102,8 @@ class DesignFile:
     units: str | None = None
     extra: dict = field(default_factory=dict)
     mechanism: str | None = None
+    poses: np.ndarray | None = None
+    frame: np.ndarray | None = None
 
     def __post_init__(self):
         if self.task not in TASKS:
@@ -108,10 +119,13 @@ class DesignFile:
             raise ValueError(f"mechanism {name!r} disagrees with the design's family {own!r}")
         w = _points("waypoints", self.waypoints)
         t = _vector("theta", self.theta)
-        if t is not None and (w is None or len(t) != len(w)):
+        if t is not None and self.task != "motion" and (w is None or len(t) != len(w)):
             raise ValueError("theta needs waypoints and one angle per waypoint")
         if self.fit is not None and not (isinstance(self.fit, int | float) and math.isfinite(self.fit)):
             raise ValueError(f"fit must be a finite number or null, got {self.fit!r}")
+        poses, frame = _motion_fields(self, w, t)
+        object.__setattr__(self, "poses", poses)
+        object.__setattr__(self, "frame", frame)
         object.__setattr__(self, "mechanism", name)
         object.__setattr__(self, "waypoints", w)
         object.__setattr__(self, "theta", t)
@@ -136,15 +150,29 @@ class DesignFile:
         return self.design.phases(self.waypoints)
 
     def joints(self) -> np.ndarray | None:
-        """(N, n): every joint angle at each waypoint (:meth:`phases`), or None without waypoints."""
+        """(N, n): every joint angle at each waypoint (:meth:`phases`) or pose, or None without either."""
         theta = self.phases()
         return None if theta is None else self.placed.joint_angles(theta)
+
+    def body_poses(self) -> np.ndarray | None:
+        """Motion task: (N, 4, 4) the body's poses on the design, ``F_k(theta_i) @ frame``; else None."""
+        if self.task != "motion":
+            return None
+        p = self.placed
+        return p.link_frames(self.theta)[:, p.link] @ self.frame
+
+    def pose_error(self) -> float | None:
+        """Motion task: the pose error of :meth:`body_poses` against ``poses`` (module docstring); else None."""
+        return None if self.task != "motion" else _pose_error(self.poses, self.body_poses())
 
     def to_dict(self) -> dict:
         from ._version import __version__
 
         p = self.placed
         joints = self.joints()
+        coupler = {"link": p.link, "point": (p.scale * p.point).tolist()}
+        if self.task == "motion":
+            coupler = {"link": p.link, "frame": self.frame.tolist()}
         return {
             "schema": SCHEMA,
             "version": VERSION,
@@ -153,11 +181,12 @@ class DesignFile:
             "design": {
                 "dh": p.dh().tolist(),
                 "base": {"rotation": p.rotation.tolist(), "translation": p.translation.tolist()},
-                "coupler": {"link": p.link, "point": (p.scale * p.point).tolist()},
+                "coupler": coupler,
                 "shape": {**p.shape_dict(), "scale": p.scale, "point": p.point.tolist()},
             },
             "units": self.units,
             "waypoints": None if self.waypoints is None else self.waypoints.tolist(),
+            **({"poses": self.poses.tolist()} if self.task == "motion" else {}),
             "theta": None if self.theta is None else self.theta.tolist(),
             "joints": None if joints is None else joints.tolist(),
             "fit": None if self.fit is None else float(self.fit),
@@ -165,6 +194,75 @@ class DesignFile:
             "created_by": f"ocon {__version__}",
             **self.extra,
         }
+
+
+_RIGID = 1e-9  # |R^T R - I|, |det R - 1| and the bottom row's deviation allowed in a stored pose or body frame:
+# agents.motion_poses.RIGID_TOL, the same bound the synthesis accepted its poses under
+
+
+def _rigid(name: str, value) -> np.ndarray:
+    """(..., 4, 4) homogeneous rigid transforms, or a one-line ValueError naming the first bad one."""
+    m = as_finite(name, value)
+    if m.ndim < 2 or m.shape[-2:] != (4, 4):
+        raise ValueError(f"{name} must hold 4 x 4 matrices, got shape {m.shape}")
+    r = m[..., :3, :3]
+    bottom = np.abs(m[..., 3, :] - (0.0, 0.0, 0.0, 1.0)).max(-1)
+    ortho = np.abs(np.swapaxes(r, -1, -2) @ r - np.eye(3)).max((-1, -2))
+    det = np.abs(np.linalg.det(r) - 1.0)
+    worst = np.maximum(np.maximum(bottom, ortho), det)
+    if (worst > _RIGID).any():
+        where = "" if m.ndim == 2 else f" (pose {int(np.argmax(np.ravel(worst)))})"
+        raise ValueError(f"{name} must be rigid: [[R, p], [0, 0, 0, 1]] with R a proper rotation{where}")
+    return m
+
+
+def _pose_error(target: np.ndarray, got: np.ndarray) -> float:
+    """agents.motion_poses.pose_error (rms position / the targets' rms radius + rms rotation angle),
+    restated here: the design file sits below agents in the data flow and must check what it reads."""
+    p = target[:, :3, 3]
+    rho = float(np.sqrt(((p - p.mean(0)) ** 2).sum(1).mean()))
+    rel = np.swapaxes(target[:, :3, :3], -1, -2) @ got[:, :3, :3]
+    sin = 0.5 * np.linalg.norm(
+        np.stack([rel[:, 2, 1] - rel[:, 1, 2], rel[:, 0, 2] - rel[:, 2, 0], rel[:, 1, 0] - rel[:, 0, 1]], -1), axis=-1
+    )
+    angle = np.arctan2(sin, 0.5 * (np.trace(rel, axis1=-2, axis2=-1) - 1.0))
+    pos = float(np.sqrt(((p - got[:, :3, 3]) ** 2).sum(1).mean()))
+    return pos / max(rho, 1e-300) + float(np.sqrt((angle**2).mean()))
+
+
+def _motion_fields(contents: DesignFile, waypoints, theta):
+    """The motion task's poses and body frame (checked), or (None, None) for the other tasks."""
+    if contents.task != "motion":
+        if contents.poses is not None or contents.frame is not None:
+            raise ValueError(f"poses and a body frame belong to the motion task, not {contents.task!r}")
+        return None, None
+    if waypoints is not None:
+        raise ValueError("the motion task stores poses, not waypoints")
+    if contents.poses is None or contents.frame is None or theta is None:
+        raise ValueError("the motion task needs poses (N, 4, 4), the body frame (4, 4) and theta (N,)")
+    poses, frame = _rigid("poses", contents.poses), _rigid("the body frame", contents.frame)
+    if poses.ndim != 3 or len(poses) == 0 or frame.shape != (4, 4):
+        raise ValueError(f"poses must have shape (N, 4, 4) and the frame (4, 4), got {poses.shape}, {frame.shape}")
+    if len(theta) != len(poses):
+        raise ValueError(f"theta needs one angle per pose ({len(poses)}), got {len(theta)}")
+    p = as_placed(contents.design)
+    if np.abs(p.scale * p.point - frame[:3, 3]).max() / p.scale > _AGREE:
+        raise ValueError("the design's point must be the body frame's origin (design.shape.point x scale)")
+    return poses, frame
+
+
+def motion_design(design: PlacedLinkage, frame, poses, theta, *, fit=None, method=None, units=None) -> DesignFile:
+    """A motion-task design file: ``design`` (its link carries the body), the body ``frame`` (4 x 4 in that
+    link's frame, world units), the target ``poses`` (N, 4, 4) and each pose's input angle ``theta``.
+    The design's point is set to the frame's origin (what viewers trace)."""
+    p = as_placed(design)
+    f = _rigid("the body frame", frame)
+    if f.shape != (4, 4):
+        raise ValueError(f"the body frame must be a 4 x 4 matrix, got shape {f.shape}")
+    placed = PlacedLinkage(p.mechanism, p.shape, p.scale, f[:3, 3] / p.scale, p.rotation, p.translation, p.link)
+    return DesignFile(
+        design=placed, task="motion", poses=poses, frame=f, theta=theta, fit=fit, method=method, units=units
+    )
 
 
 def _points(name: str, value) -> np.ndarray | None:
@@ -279,7 +377,11 @@ def from_dict(doc, source: str = "design file") -> DesignFile:
             raise ValueError(f"{source}: missing field {key!r}")
     try:
         mechanism = mechanisms.get(doc.get("mechanism", "bennett") if version >= 2 else "bennett").name
-        design = _design_v2(doc["design"], mechanism) if version >= 2 else Design.from_json(doc["design"])
+        motion = doc["task"] == "motion"
+        if motion and version < 2:
+            raise ValueError("the motion task needs version 2")
+        design = _design_v2(doc["design"], mechanism, motion) if version >= 2 else Design.from_json(doc["design"])
+        frame = doc["design"]["coupler"]["frame"] if motion else None
         contents = DesignFile(
             design=design,
             mechanism=mechanism,
@@ -290,9 +392,13 @@ def from_dict(doc, source: str = "design file") -> DesignFile:
             method=doc.get("method"),
             units=doc.get("units"),
             extra={k: v for k, v in doc.items() if k not in _KNOWN},
+            poses=doc.get("poses") if motion else None,
+            frame=frame,
         )
         if version >= 2 and doc.get("joints") is not None:
             _check_joints(contents, doc["joints"])
+        if motion:
+            _check_poses(contents)
         return contents
     except (TypeError, KeyError, AttributeError) as exc:
         raise ValueError(f"{source}: malformed design: {exc}") from None
@@ -300,10 +406,11 @@ def from_dict(doc, source: str = "design file") -> DesignFile:
         raise ValueError(f"{source}: {exc}") from None
 
 
-def _design_v2(block, mechanism: str) -> Design | PlacedLinkage:
+def _design_v2(block, mechanism: str, motion: bool = False) -> Design | PlacedLinkage:
     """The design of a version-2 ``design`` block, rebuilt from its ``shape`` and checked against its D-H
-    rows, base and coupler point (a file that disagrees with itself is refused). Bennett's is read as its
-    path Design (its point on link 2, the coupler link 23); any other family's as a PlacedLinkage."""
+    rows, base and coupler point (a file that disagrees with itself is refused). Bennett's path design is
+    read as its path Design (its point on link 2, the coupler link 23); any other family's, and every
+    motion design (the body frame's origin checked against the point), as a PlacedLinkage."""
     if not isinstance(block, dict):
         raise ValueError(f"design must be an object, got {type(block).__name__}")
     family = mechanisms.get(mechanism)
@@ -316,7 +423,7 @@ def _design_v2(block, mechanism: str) -> Design | PlacedLinkage:
             f"design.shape of a {family.name} linkage must hold {', '.join(family.shape_space.names)}, scale and "
             f"point; missing {', '.join(missing)}"
         )
-    if family.name == "bennett":
+    if family.name == "bennett" and not motion:
         if coupler.get("link") != family.coupler_link:
             raise ValueError(
                 f"design.coupler.link must be 2 (the Bennett coupler, link 23), got {coupler.get('link')!r}"
@@ -351,7 +458,13 @@ def _design_v2(block, mechanism: str) -> Design | PlacedLinkage:
     twists = np.abs(np.angle(np.exp(1j * (dh[:, 1] - want[:, 1])))).max()
     if max(lengths, twists) > _AGREE:
         raise ValueError(f"design.dh disagrees with design.shape (by {max(lengths, twists):.2e}): edit one, not both")
-    point = as_finite("design.coupler.point", coupler["point"])
+    if motion:
+        frame = as_finite("design.coupler.frame", coupler["frame"])
+        if frame.shape != (4, 4):
+            raise ValueError(f"design.coupler.frame must be a 4 x 4 matrix, got shape {frame.shape}")
+        point = frame[:3, 3]
+    else:
+        point = as_finite("design.coupler.point", coupler["point"])
     if point.shape != (3,) or np.abs(point - p.scale * p.point).max() / p.scale > _AGREE:
         raise ValueError("design.coupler.point disagrees with design.shape's point times its scale")
     return design
@@ -362,9 +475,11 @@ def _check_joints(contents: DesignFile, joints) -> None:
     (relative 1e-9) and, where theta is stored, the family's own angles at theta (1e-9 rad)."""
     p = contents.placed
     q = as_finite("joints", joints)
-    n_wp = 0 if contents.waypoints is None else len(contents.waypoints)
+    rows = contents.poses if contents.task == "motion" else contents.waypoints
+    n_wp = 0 if rows is None else len(rows)
     if q.shape != (n_wp, p.n_joints):
-        raise ValueError(f"joints must hold one row of {p.n_joints} angles per waypoint ({n_wp}), got shape {q.shape}")
+        what = "pose" if contents.task == "motion" else "waypoint"
+        raise ValueError(f"joints must hold one row of {p.n_joints} angles per {what} ({n_wp}), got shape {q.shape}")
     if len(q) == 0:
         return
     # normalized rows (lengths / scale), so the residual is relative to the linkage's size
@@ -375,3 +490,13 @@ def _check_joints(contents: DesignFile, joints) -> None:
         gap = float(np.abs(np.angle(np.exp(1j * (q - p.joint_angles(contents.theta))))).max())
         if gap > _AGREE:
             raise ValueError(f"joints disagree with the family's joint angles at theta (by {gap:.2e} rad)")
+
+
+def _check_poses(contents: DesignFile) -> None:
+    """A motion file's body poses, recomputed from its design at theta, against its stored poses: within the
+    stored fit (the pose error the writer measured on the same float64 design; a re-evaluation differs by
+    round-off, ~1e-15, so 1e-9 over it is a hand edit), or within 1e-9 without a fit."""
+    got = contents.pose_error()
+    bound = (contents.fit or 0.0) + _AGREE
+    if not got <= bound:
+        raise ValueError(f"the body's poses miss the stored poses by a pose error of {got:.3e} (> {bound:.3e})")
