@@ -34,6 +34,11 @@ COMMANDS = (
         "find a Bennett linkage whose coupler point passes through your points (your frame, your units)",
     ),
     (
+        "synthesize-motion",
+        "agents.motion_cli",
+        "find a linkage one of whose links carries a body through your poses (your frame, your units)",
+    ),
+    (
         "bench",
         "benchmarks.cli",
         "benchmark every synthesis method on the same held-out problems (table, CSV/JSON, figures)",

@@ -28,7 +28,7 @@ print({MARK!r} + json.dumps({{"code": code, "modules": sorted(sys.modules)}}), f
 """
 HEAVY = ("torch", "scipy", "matplotlib", "gymnasium")
 # commands whose registration reads no config dataclass from a numpy module: they import no numpy either
-NUMPY_FREE = ("synthesize", "synthesize-path", "show", "export")
+NUMPY_FREE = ("synthesize", "synthesize-path", "synthesize-motion", "show", "export")
 PROJECT = ("ocon_env", "ocon_net", "agents", "benchmarks", "ocon_viz")
 
 
