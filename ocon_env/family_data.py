@@ -125,6 +125,15 @@ class FamilyDataConfig(DictConfig):
 
     mechanism: str = "goldberg5r"
     """The family (a name of ``ocon_env.mechanisms.names()``)."""
+    candidates: str | None = None
+    """Where Gate 1's candidates come from: "grid" (Algorithm 1: midpoints of a grid over the shape box) or
+    "sampled" (``n_candidates`` assembled shapes drawn by the family's geometric sampler,
+    ``mech.sample_with_counts(..., crank=False)``, seeded by ``seed``: a grid over Bricard's 8 or 7 shape
+    axes is 41^8 candidates, almost none of them assembled); None: the family's default (sampled for
+    Bricard, the grid otherwise)."""
+    n_candidates: int | None = None
+    """"sampled" only: assembled candidates drawn; None: the family's default (:data:`_DEFAULT_N_CANDIDATES`,
+    sized to about 2 minutes of generation on a shared 2-core CPU)."""
     grid_size: tuple[int, ...] | int | None = None
     """Candidates per shape axis of each candidate box (an int: the same on every axis); None: the
     family's default (Goldberg 33^3 on each of its two boxes = 71,874, about the paper's 69,169; others
@@ -160,6 +169,20 @@ class FamilyDataConfig(DictConfig):
     def __post_init__(self):
         m = mechanisms.get(self.mechanism)  # unknown names fail here, listing the valid ones
         k = m.shape_space.size
+        cand = _DEFAULT_CANDIDATES.get(m.name, "grid") if self.candidates is None else self.candidates
+        if cand not in ("grid", "sampled"):
+            raise ValueError(f"candidates must be 'grid' or 'sampled', got {self.candidates!r}")
+        if cand == "sampled" and not hasattr(m, "sample_with_counts"):
+            raise ValueError(f"candidates='sampled' needs a family with sample_with_counts; {m.name} has none")
+        object.__setattr__(self, "candidates", cand)
+        n_cand = self.n_candidates
+        if n_cand is None:
+            n_cand = _DEFAULT_N_CANDIDATES.get(m.name, 0) if cand == "sampled" else 0
+        if isinstance(n_cand, bool) or not isinstance(n_cand, (int, np.integer)) or n_cand < 0:
+            raise ValueError(f"n_candidates must be an integer >= 0, got {self.n_candidates!r}")
+        if cand == "sampled" and n_cand < 1:
+            raise ValueError(f"candidates='sampled' needs n_candidates >= 1, got {n_cand}")
+        object.__setattr__(self, "n_candidates", int(n_cand))
         grid = self.grid_size
         if grid is None:
             grid = _DEFAULT_GRID.get(m.name, (int(round(69169 ** (1.0 / k))),) * k)
@@ -185,6 +208,11 @@ class FamilyDataConfig(DictConfig):
 
 
 _DEFAULT_GRID = {"goldberg5r": (33, 33, 33), "bennett": (263, 263)}
+_DEFAULT_CANDIDATES = {"bricard-line": "sampled", "bricard-plane": "sampled"}
+_DEFAULT_N_CANDIDATES = {"bricard-line": 8000, "bricard-plane": 16000}
+_SAMPLE_BATCH = 1024
+"""Sampled candidates are drawn and crank-gated this many at a time: below the family's trace cache (4096
+cycles), so the crank gate reads the cycles the sampler just traced instead of tracing them again."""
 
 
 @dataclass
@@ -269,10 +297,14 @@ def _content_hash(arrays: dict, c99: float, mechanism: str) -> str:
 
 
 def config_hash(config: FamilyDataConfig | dict, generator_version: int = GENERATOR_VERSION) -> str:
-    """sha256 of a config (every field but ``chunk``) and the generator version (Bennett's rule)."""
+    """sha256 of a config (every field but ``chunk``) and the generator version (Bennett's rule). The fields
+    of the other candidate source are left out (a grid config hashes without ``candidates`` and
+    ``n_candidates``, so the grid families' hashes predate them; a sampled one without ``grid_size``)."""
     if not isinstance(config, FamilyDataConfig):
         config = FamilyDataConfig.from_dict(config)
-    return fields_hash({k: v for k, v in config.to_dict().items() if k not in _NOT_IDENTITY}, generator_version)
+    unused = ("candidates", "n_candidates") if config.candidates == "grid" else ("grid_size",)
+    fields = {k: v for k, v in config.to_dict().items() if k not in _NOT_IDENTITY + unused}
+    return fields_hash(fields, generator_version)
 
 
 # -- the family parts of Gate 1 ---------------------------------------------------------------------
@@ -293,6 +325,51 @@ def candidate_grid(config: FamilyDataConfig) -> np.ndarray:
 _BOXES = {"goldberg5r": [((0.0, np.pi),) * 3, ((np.pi, TWO_PI),) * 3]}
 """Candidate boxes per family. Goldberg: a, c > 0 needs sin(beta), sin(alpha), sin(gamma) of one sign, so
 the grid covers the two cubes where they are (the full [0, 2 pi)^3 box at 41^3 wastes 79 % on the sign)."""
+
+
+def sampled_candidates(config: FamilyDataConfig, *, progress: bool = False) -> tuple[np.ndarray, dict]:
+    """Gate 1's candidates of ``candidates="sampled"`` and their gates with counts: (x (M, k), gates).
+
+    ``config.n_candidates`` assembled shapes are drawn by the family's geometric sampler
+    (``sample_with_counts(rng, n, crank=False)``, rng seeded by ``config.seed``), whose rejections are
+    counted as ``sampler_rejected_*`` (``candidates`` = every geometric draw); then the crank gate keeps the
+    shapes whose input turns once per cycle and never back (:func:`ocon_env.mechanisms.bricard.is_crank`:
+    one configuration per input angle, continuous, as the paper's protocol drives the input through one
+    revolution), counting ``gate1_rejected_rocking_input`` and ``gate1_rejected_input_turns_back``."""
+    from .mechanisms.bricard import is_crank
+
+    m = mechanisms.get(config.mechanism)
+    rng = np.random.default_rng(config.seed)
+    j0 = m.input_joint
+    kept, counts = [], {}
+    rocking = turns_back = 0
+    sizes = [_SAMPLE_BATCH] * (config.n_candidates // _SAMPLE_BATCH)
+    sizes += [config.n_candidates % _SAMPLE_BATCH] if config.n_candidates % _SAMPLE_BATCH else []
+    if progress:
+        from tqdm.auto import tqdm
+
+        sizes = tqdm(sizes, desc=f"{m.name} candidates", unit="batch")
+    for n in sizes:
+        x, c = m.sample_with_counts(rng, n, crank=False)
+        for k, v in c.items():
+            counts[k] = counts.get(k, 0) + int(v)
+        cycles = m.cycles(x)  # cached by the sampler's trace: the batch is below the cache size
+        turns = np.array([cy.winding[j0] != 0 for cy in cycles])
+        crank = np.array([is_crank(cy, j0) for cy in cycles])
+        rocking += int(np.sum(~turns))
+        turns_back += int(np.sum(turns & ~crank))
+        kept.append(x[crank])
+    gates = {"candidates": counts["drawn"]}
+    for k in ("condition", "parallel", "proportions", "near_rigid", "not_traced"):
+        gates[f"sampler_rejected_{k}"] = counts[k]
+    # the sampler draws in rounds and drops a round's surplus beyond n: drawn, never gated
+    gates["sampler_surplus_unused"] = counts["drawn"] - counts["kept"] - sum(
+        counts[k] for k in ("condition", "parallel", "proportions", "near_rigid", "not_traced")
+    )
+    gates["sampled_assembled"] = counts["kept"]
+    gates["gate1_rejected_rocking_input"] = rocking
+    gates["gate1_rejected_input_turns_back"] = turns_back
+    return np.concatenate(kept), gates
 
 
 def _in_domain(m, x: np.ndarray, config: FamilyDataConfig) -> np.ndarray:
@@ -377,7 +454,9 @@ def ambiguity(ds: FamilyDataset, far: float | None = None) -> dict:
     ambiguous data the closest far pair is an exact twin (feature distance ~1e-16)."""
     from scipy.spatial import cKDTree
 
-    far = 2.5 * np.pi / ds.config.grid_size[0] if far is None else float(far)
+    if far is None:  # sampled candidates have no grid step: 0.05 rad, about a 41-step grid's 2.5 steps / 8
+        far = 2.5 * np.pi / ds.config.grid_size[0] if ds.config.candidates == "grid" else 0.05
+    far = float(far)
     f = ds.features[..., :6].reshape(len(ds), -1)
     dist, idx = cKDTree(f).query(f, k=2)
     dist, idx = dist[:, 1], idx[:, 1]
@@ -400,10 +479,14 @@ def ambiguity(ds: FamilyDataset, far: float | None = None) -> dict:
 
 def generate(config: FamilyDataConfig | None = None, *, progress: bool = False, **overrides) -> FamilyDataset:
     """Run Algorithms 1 and 2 for ``config.mechanism``; per-gate counts in ``meta["gates"]``."""
-    config = dataclasses.replace(config or FamilyDataConfig(), **overrides)
+    # no config: the overrides build one (so a family's defaults resolve for it, not Goldberg's)
+    config = FamilyDataConfig(**overrides) if config is None else dataclasses.replace(config, **overrides)
     m = mechanisms.get(config.mechanism)
-    x = candidate_grid(config)
-    gates = {"candidates": int(len(x))}
+    if config.candidates == "sampled":
+        x, gates = sampled_candidates(config, progress=progress)
+    else:
+        x = candidate_grid(config)
+        gates = {"candidates": int(len(x))}
 
     ok = m.feasible(x)
     gates["gate1_rejected_infeasible"] = int(np.sum(~ok))
@@ -424,6 +507,7 @@ def generate(config: FamilyDataConfig | None = None, *, progress: bool = False, 
         np.round(np.arange(config.loop_check_frames) * config.n_frames / config.loop_check_frames).astype(int)
     ]
     keep_frames = F.traj_frame_indices(config.n_frames, config.n_traj)
+    full_ok = np.empty(len(x), dtype=bool)
     loop_ok = np.empty(len(x), dtype=bool)
     jump_ok = np.empty(len(x), dtype=bool)
     traj = np.empty((len(x), config.n_traj, 3))
@@ -435,15 +519,27 @@ def generate(config: FamilyDataConfig | None = None, *, progress: bool = False, 
         starts = tqdm(starts, desc=f"{m.name} data", unit="chunk")
     for i in starts:
         xs = x[i : i + config.chunk]
+        # a full cycle: every frame's configuration exists (continuation families return NaN where the
+        # input cannot reach or the polish does not close to 1e-12; closed forms are finite everywhere)
+        full = np.isfinite(m.joint_angles(xs[:, None, :], theta)).all(axis=(-1, -2))
+        full_ok[i : i + len(xs)] = full
+        sl = np.flatnonzero(full) + i
+        loop_ok[i : i + len(xs)] = False
+        jump_ok[i : i + len(xs)] = False
+        traj[i : i + len(xs)] = 0.0
+        if not len(sl):
+            continue
+        xs = x[sl]
         res = m.loop_residual(xs[:, None, :], check).max(axis=-1)
-        loop_ok[i : i + len(xs)] = res <= config.loop_tol
+        loop_ok[sl] = res <= config.loop_tol
         worst_loop = max(worst_loop, float(res.max()))
         raw = proto.positions(xs, theta)  # (n, n_frames, 3), stage 1 (unit_length) applied
         smooth = lowpass(raw, config.cutoff)
         worst_shift = max(worst_shift, float(np.abs(smooth - raw).max()))
-        jump_ok[i : i + len(xs)] = jump_ratio(smooth, config.jump_window) <= config.jump_ratio
-        traj[i : i + len(xs)] = smooth[:, keep_frames]
-    gates["gate2_rejected_loop_residual"] = int(np.sum(~loop_ok))
+        jump_ok[sl] = jump_ratio(smooth, config.jump_window) <= config.jump_ratio
+        traj[sl] = smooth[:, keep_frames]
+    gates["gate2_rejected_not_full_cycle"] = int(np.sum(~full_ok))
+    gates["gate2_rejected_loop_residual"] = int(np.sum(full_ok & ~loop_ok))
     gates["gate3_rejected_branch_jump"] = int(np.sum(loop_ok & ~jump_ok))
     ok = loop_ok & jump_ok
     x, traj = x[ok], traj[ok]

@@ -245,9 +245,10 @@ class Bricard(Mechanism):
                     traced[k] = _oriented(c, self.input_joint) if c.ok else None
             for key, c in zip(todo, traced, strict=True):
                 self._cycles[key] = c
-            while len(self._cycles) > _CACHE:
-                self._cycles.popitem(last=False)
-        return [self._cycles[k] for k in keys]
+        out = [self._cycles[k] for k in keys]  # read before evicting: a cached key of this call may be the oldest
+        while len(self._cycles) > _CACHE:
+            self._cycles.popitem(last=False)
+        return out
 
     def cycle(self, x) -> Cycle:
         """The traced cycle of one shape (k,): ``q`` (K + 1, 6) unwrapped from the input's minimum, ``s``
