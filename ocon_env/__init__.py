@@ -24,6 +24,7 @@ _ENVS = (
     ("BennettPath-v0", "ocon_env.path_env:BennettPathEnv", None),  # path synthesis (DESIGN.md section 8)
     ("Goldberg-v0", "ocon_env.family_env:FamilyEnv", None),  # any family (DESIGN.md section 13), default Goldberg
     ("GoldbergPath-v0", "ocon_env.family_env:FamilyPathEnv", None),
+    ("BennettMotion-v0", "ocon_env.motion_env:BennettMotionEnv", None),  # motion synthesis (issue 22)
 )
 
 

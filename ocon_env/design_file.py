@@ -163,7 +163,7 @@ class DesignFile:
 
     def pose_error(self) -> float | None:
         """Motion task: the pose error of :meth:`body_poses` against ``poses`` (module docstring); else None."""
-        return None if self.task != "motion" else _pose_error(self.poses, self.body_poses())
+        return None if self.task != "motion" else pose_error(self.poses, self.body_poses())
 
     def to_dict(self) -> dict:
         from ._version import __version__
@@ -216,9 +216,10 @@ def _rigid(name: str, value) -> np.ndarray:
     return m
 
 
-def _pose_error(target: np.ndarray, got: np.ndarray) -> float:
-    """agents.motion_poses.pose_error (rms position / the targets' rms radius + rms rotation angle),
-    restated here: the design file sits below agents in the data flow and must check what it reads."""
+def pose_error(target: np.ndarray, got: np.ndarray) -> float:
+    """The motion task's pose error of body poses ``got`` (N, 4, 4) against ``target`` (N, 4, 4): rms position
+    error / the targets' rms radius about their centroid + rms rotation angle (rad). agents.motion_poses's
+    pose_error, restated here: the design file and BennettMotion-v0 sit below agents in the data flow."""
     p = target[:, :3, 3]
     rho = float(np.sqrt(((p - p.mean(0)) ** 2).sum(1).mean()))
     rel = np.swapaxes(target[:, :3, :3], -1, -2) @ got[:, :3, :3]
