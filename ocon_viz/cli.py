@@ -49,7 +49,7 @@ def register(sub) -> None:
         description="Write a MuJoCo model of the design's closed loop (any family): hinges J1..Jn in a chain from "
         "the base, the loop closed by two `connect` constraints on the last joint's axis (default) or a weld of "
         "the last body, a site `coupler` at the coupler point and a position actuator `drive` on the family's "
-        "input joint (J1 for Bennett, J2 for Goldberg 5R). The model is in "
+        "input joint (J1 for Bennett, J2 for Goldberg 5R); a motion design's body frame is the site `body`. The model is in "
         "metres: the design's world units times the file's unit when it names one (m, cm, mm, um, in, ft), or "
         "--unit-scale. Open it with `python -m mujoco.viewer --mjcf FILE.xml`.",
     )
@@ -145,6 +145,6 @@ def _export(ns: argparse.Namespace) -> int:
     if scale == 0.0:
         per_unit = contents.metres_per_unit
         scale, why = (per_unit, f"units {contents.units!r}") if per_unit else (1.0, "no known unit in the file")
-    path = write_mjcf(contents.design, ns.mjcf, closure=ns.closure, unit_scale=scale)
+    path = write_mjcf(contents.design, ns.mjcf, closure=ns.closure, unit_scale=scale, body=contents.frame)
     print(f"wrote {path} ({scale:g} m per world unit: {why}; open it: python -m mujoco.viewer --mjcf {path})")
     return 0

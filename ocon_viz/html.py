@@ -3,7 +3,8 @@ no network request, no server), an animation over the input angle with a slider 
 
 Any family: the page draws its n links as bars between the joint points (their common normals, and
 the offsets d along the axes), the joint axes, the coupler link's triangle J_k-q-J_{k+1} with the
-coupler point q, q's full curve and the waypoints; the parameters and the fit are the title. Axis ranges are fixed (one cube for every frame), so the scene
+coupler point q, q's full curve and the waypoints (a motion design: the target poses' frames, and the
+body's frame moving with its link); the parameters and the fit are the title. Axis ranges are fixed (one cube for every frame), so the scene
 does not rescale while it plays; ``scatter3d`` draws with WebGL.
 """
 
@@ -47,8 +48,20 @@ def _segments(segments: np.ndarray) -> tuple[list, list, list]:
     return xs, ys, zs
 
 
-def _moving_traces(go, p: scene.Pose, i: int, axis_len: float) -> list:
-    """The traces that move with the input: links, joint axes, coupler triangle and point, at pose i."""
+def _triad_traces(go, frames: np.ndarray, length: float, name: str, width: int) -> list:
+    """Three traces (x, y, z axes, red / green / blue) of frames (K, 4, 4)."""
+    out = []
+    for axis, seg, colour in zip("xyz", scene.triad_segments(frames, length), scene.TRIAD_COLOURS, strict=True):
+        x, y, z = _segments(seg)
+        out.append(
+            go.Scatter3d(x=x, y=y, z=z, mode="lines", line=dict(color=colour, width=width), name=f"{name} {axis}")
+        )
+    return out
+
+
+def _moving_traces(go, p: scene.Pose, i: int, axis_len: float, body=None) -> list:
+    """The traces that move with the input: links, joint axes, coupler triangle and point, at pose i (and a
+    motion design's body frame, ``body`` (F, 4, 4))."""
     traces = [
         go.Scatter3d(
             x=ab[:, 0],
@@ -82,9 +95,11 @@ def _moving_traces(go, p: scene.Pose, i: int, axis_len: float) -> list:
             z=[q[2]],
             mode="markers",
             marker=dict(size=7, color="#ff7f0e", symbol="diamond"),
-            name="coupler point",
+            name="coupler point" if body is None else "body origin",
         )
     )
+    if body is not None:
+        traces += _triad_traces(go, body[i : i + 1], 1.5 * axis_len, "body", 8)
     return traces
 
 
@@ -94,7 +109,9 @@ def figure(contents: DesignFile, n_frames: int = 72):
     design = contents.placed
     theta = np.linspace(0.0, 2.0 * np.pi, n_frames, endpoint=False)
     p = scene.pose(design, theta)
-    centre, half = scene.extent(design, p, contents.waypoints)
+    body = scene.body_frames(contents, theta)
+    targets = contents.waypoints if contents.poses is None else contents.poses[:, :3, 3]
+    centre, half = scene.extent(design, p, targets)
     axis_len = scene.axis_length(design)
     c = scene.curve(design)
     static = [
@@ -114,12 +131,16 @@ def figure(contents: DesignFile, n_frames: int = 72):
                 name="waypoints",
             )
         )
+    if contents.poses is not None:
+        static += _triad_traces(go, contents.poses, 1.5 * axis_len, "target pose", 4)
     n_static = len(static)
     start = n_frames // 8  # open on a spread-out pose (at input 0 the links may lie folded)
-    moving = _moving_traces(go, p, start, axis_len)
+    moving = _moving_traces(go, p, start, axis_len, body)
     frames = [
         go.Frame(
-            data=_moving_traces(go, p, i, axis_len), traces=list(range(n_static, n_static + len(moving))), name=f"{i}"
+            data=_moving_traces(go, p, i, axis_len, body),
+            traces=list(range(n_static, n_static + len(moving))),
+            name=f"{i}",
         )
         for i in range(n_frames)
     ]

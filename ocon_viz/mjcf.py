@@ -21,7 +21,9 @@ Goldberg 5R the connect closure also held it 1.4-1.5x tighter than the weld in a
 
 The coupler point of frame k belongs to the body L_k that J_k turns (link k): frame k is that body's
 frame times Tz(d_k) Tx(a_k) Rx(alpha_k). A site named ``coupler`` marks it; a position actuator
-``drive`` turns the family's input joint (J1 for Bennett, J2 for Goldberg 5R).
+``drive`` turns the family's input joint (J1 for Bennett, J2 for Goldberg 5R). A motion design (``body=``
+its body frame in frame k, whose origin is the coupler point) adds a site ``body`` there with the body
+frame's orientation: MuJoCo's ``site_xmat`` is the body's rotation.
 """
 
 from __future__ import annotations
@@ -126,8 +128,11 @@ def to_mjcf(
     name: str = "linkage",
     timestep: float = 0.0002,
     unit_scale: float = 1.0,
+    body=None,
 ) -> str:
     """The MJCF text of ``design``, in metres: world units times ``unit_scale`` (see the module docstring).
+    ``body``: a motion design's body frame (4 x 4, in the coupler link's frame k; its rotation is used,
+    its origin is the design's point), written as the site ``body``.
 
     Any family: bodies L1 .. L(n-1) in a chain from the base (L_n too with a weld), each turned by its
     hinge J_j about its own z and offset from its parent by the parent's D-H link.
@@ -137,6 +142,10 @@ def to_mjcf(
     if not (math.isfinite(unit_scale) and unit_scale > 0):
         raise ValueError(f"unit_scale must be a positive number (metres per world unit), got {unit_scale!r}")
     loop = design if isinstance(design, Loop) else Loop.of(design, unit_scale)
+    if body is not None:
+        body = np.asarray(body, dtype=np.float64)
+        if body.shape != (4, 4) or not np.all(np.isfinite(body)):
+            raise ValueError(f"body must be a finite 4 x 4 frame, got shape {body.shape}")
     n, th, dh = len(loop.dh), loop.joints, loop.dh
     last = n - 1  # the connect closure: the chain stops at link n - 1, whose far axis is J_n
     if not 0 <= loop.input_joint < (n if closure == "weld" else last):
@@ -165,10 +174,17 @@ def to_mjcf(
             return ""
         a, alpha, d = dh[j - 1]
         q = np.array([a, 0.0, d]) + dh_transform(0.0, 0.0, alpha)[:3, :3] @ loop.point
-        return (
+        out = (
             f'<geom type="sphere" pos="{_v(q)}" size="{1.5 * r_link:.17g}" rgba="1 .5 .05 1"/>'
             f'<site name="coupler" pos="{_v(q)}" size="{r_link:.17g}"/>'
         )
+        if body is not None:  # frame k = L_k Tz Tx Rx, so the body's rotation in L_k is Rx(alpha_k) R_body
+            rot = dh_transform(0.0, 0.0, alpha)[:3, :3] @ body[:3, :3]
+            out += (
+                f'<site name="body" type="box" pos="{_v(q)}" quat="{_v(_quat(rot))}" '
+                f'size="{3 * r_link:.17g} {2 * r_link:.17g} {r_link:.17g}" rgba="1 .5 .05 .6"/>'
+            )
+        return out
 
     if closure == "weld":  # J_n and link n in the chain too; the frame after link n is welded to the base
         last = n
@@ -209,11 +225,12 @@ def to_mjcf(
 
 
 def write_mjcf(
-    design: Design | PlacedLinkage | Loop, path, closure: str = DEFAULT_CLOSURE, unit_scale: float = 1.0
+    design: Design | PlacedLinkage | Loop, path, closure: str = DEFAULT_CLOSURE, unit_scale: float = 1.0, body=None
 ) -> Path:
-    """Write the model of ``design`` to ``path`` (.xml); ``unit_scale``: metres per world unit."""
+    """Write the model of ``design`` to ``path`` (.xml); ``unit_scale``: metres per world unit; ``body``: a
+    motion design's body frame (:func:`to_mjcf`)."""
     path = Path(path)
     if path.suffix.lower() != ".xml":
         raise ValueError(f"MJCF files end in .xml, got {path.name}")
-    text = to_mjcf(design, closure, name=path.stem or "linkage", unit_scale=unit_scale)
+    text = to_mjcf(design, closure, name=path.stem or "linkage", unit_scale=unit_scale, body=body)
     return write_bytes_atomic(path, text.encode())

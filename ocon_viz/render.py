@@ -22,7 +22,8 @@ def _figure(contents: DesignFile, p: scene.Pose, size: float):
     import matplotlib.pyplot as plt
 
     design = contents.placed
-    centre, half = scene.extent(design, p, contents.waypoints)
+    targets = contents.waypoints if contents.poses is None else contents.poses[:, :3, 3]
+    centre, half = scene.extent(design, p, targets)
     fig = plt.figure(figsize=(size, size))
     ax = fig.add_subplot(projection="3d")
     c = scene.curve(design)
@@ -41,8 +42,16 @@ def _figure(contents: DesignFile, p: scene.Pose, size: float):
     axes_lines = [ax.plot([], [], [], color="gray", lw=2)[0] for _ in range(p.n)]
     tri = ax.plot([], [], [], color=link_colour(p.link), lw=1.2, ls=":")[0]
     point = ax.plot([], [], [], color="#ff7f0e", marker="D", ms=6, ls="")[0]
-    ax.legend(loc="upper left", fontsize=7)
     axis_len = scene.axis_length(design)
+    body = scene.body_frames(contents, p.theta)
+    triad = []
+    if body is not None:  # a motion design: the target poses' frames, and the body's frame on its link
+        for j, (seg, colour) in enumerate(zip(scene.triad_segments(contents.poses, 1.5 * axis_len),
+                                               scene.TRIAD_COLOURS, strict=True)):  # fmt: skip
+            for k, ab in enumerate(seg):
+                ax.plot(*ab.T, color=colour, lw=1.2, label="target poses" if j == k == 0 else None)
+        triad = [ax.plot([], [], [], color=c, lw=3)[0] for c in scene.TRIAD_COLOURS]
+    ax.legend(loc="upper left", fontsize=7)
 
     def draw(i: int):
         for line, ab in zip(links, p.links(i), strict=True):
@@ -52,8 +61,11 @@ def _figure(contents: DesignFile, p: scene.Pose, size: float):
         tri.set_data_3d(*p.coupler_triangle(i)[:3].T)  # open: J_k - q - J_k+1
         q = p.coupler[i]
         point.set_data_3d([q[0]], [q[1]], [q[2]])
+        if body is not None:
+            for line, seg in zip(triad, scene.triad_segments(body[i : i + 1], 1.5 * axis_len), strict=True):
+                line.set_data_3d(*seg[0].T)
         ax.view_init(elev=22, azim=-60 + 360.0 * i / len(p.theta))  # the scene turns once per cycle
-        return [*links, *axes_lines, tri, point]
+        return [*links, *axes_lines, tri, point, *triad]
 
     return fig, draw
 

@@ -120,3 +120,21 @@ def describe(design: Design | PlacedLinkage, fit: float | None = None, units: st
     if fit is not None:
         parts.append(f"fit = {fit:.3g}")
     return "; ".join(parts)
+
+
+TRIAD_COLOURS = ("#d62728", "#2ca02c", "#1f77b4")  # a frame's x, y, z axes: red, green, blue
+
+
+def body_frames(contents, theta) -> np.ndarray | None:
+    """A motion design file's body frames (F, 4, 4) at input angles ``theta``: ``F_k(theta) @ frame``; None
+    for the other tasks."""
+    if getattr(contents, "frame", None) is None:
+        return None
+    p = contents.placed
+    return p.link_frames(np.atleast_1d(np.asarray(theta, dtype=np.float64)))[:, p.link] @ contents.frame
+
+
+def triad_segments(frames: np.ndarray, length: float) -> list[np.ndarray]:
+    """For the x, y and z axes of frames (K, 4, 4): the segments (K, 2, 3) from each origin along that axis."""
+    o = frames[:, :3, 3]
+    return [np.stack([o, o + length * frames[:, :3, j]], axis=1) for j in range(3)]

@@ -219,3 +219,36 @@ def test_cli_missing_file_and_bad_out(tmp_path, capsys):
     assert ".csv or .txt" in capsys.readouterr().err
     assert main(["synthesize-motion", "--poses", str(src), "--out", str(tmp_path / "d.txt")]) == 2
     assert "--out must end in .json" in capsys.readouterr().err
+
+
+def test_show_and_export_a_motion_design(tmp_path, capsys):
+    """ocon show draws the target poses' frames and the moving body frame; ocon export writes the body as the
+    site ``body``, which MuJoCo's forward kinematics puts on our body pose (same D-H product twice in float64,
+    a few ulps of the design's size: 1e-12 relative)."""
+    prob, res = _solved(1, 4, "goldberg5r", "lm")
+    path = design_file.write(tmp_path / "g.json", _file(prob, res, units=None))
+    pytest.importorskip("plotly")
+    from ocon_viz.html import figure
+
+    contents = design_file.read(path)
+    fig = figure(contents, n_frames=4)
+    names = [t.name for t in fig.data]
+    assert {"target pose x", "target pose y", "target pose z", "body x", "body y", "body z"} <= set(names)
+    assert all(len(f.data) == len(fig.frames[0].data) for f in fig.frames)  # the body moves in every frame
+    assert main(["show", str(path), "--out", str(tmp_path / "g.png")]) == 0
+    assert (tmp_path / "g.png").stat().st_size > 0
+    mujoco = pytest.importorskip("mujoco")
+    out = tmp_path / "g.xml"
+    assert main(["export", str(path), "--mjcf", str(out)]) == 0
+    capsys.readouterr()
+    model = mujoco.MjModel.from_xml_path(str(out))
+    data = mujoco.MjData(model)
+    site = model.site("body").id
+    p = contents.placed
+    size = float(np.abs(p.dh()[:, [0, 2]]).max())
+    for t in np.linspace(0.0, 2.0 * np.pi, 7):
+        data.qpos[:] = p.joint_angles(t)[: model.nq]
+        mujoco.mj_forward(model, data)
+        want = p.link_frames(t)[p.link] @ contents.frame
+        assert np.abs(data.site_xpos[site] - want[:3, 3]).max() <= 1e-12 * size
+        assert np.abs(data.site_xmat[site].reshape(3, 3) - want[:3, :3]).max() <= 1e-12
