@@ -25,6 +25,8 @@ _ENVS = (
     ("Goldberg-v0", "ocon_env.family_env:FamilyEnv", None),  # any family (DESIGN.md section 13), default Goldberg
     ("GoldbergPath-v0", "ocon_env.family_env:FamilyPathEnv", None),
     ("BennettMotion-v0", "ocon_env.motion_env:BennettMotionEnv", None),  # motion synthesis (issue 22)
+    ("Bricard-v0", "ocon_env.family_env:BricardEnv", None),  # kind="line" | "plane" (bricard-line / -plane)
+    ("BricardPath-v0", "ocon_env.family_env:BricardPathEnv", None),
 )
 
 

@@ -281,7 +281,7 @@ class FamilyEnv(gym.Env):
         if self._true is not None:
             ax.plot(*self.protocol.positions(self._true, theta).T, "-", color="tab:blue", lw=1.5, label="true")
         title = f"step {self._t}"
-        if self._last is not None and bool(self.mechanism.feasible(self._last)):
+        if self._last is not None and drivable(self.mechanism, self._last):
             ax.plot(*self.protocol.positions(self._last, theta).T, "--", color="tab:red", lw=1.5, label="proposal")
             title += f"  fit {self._score(self._last, self._wp)[0]:.3g}"
         ax.scatter(*self._wp.T, marker="*", s=120, color="tab:orange", depthshade=False, label="waypoints")
@@ -314,7 +314,7 @@ class FamilyEnv(gym.Env):
         return FP.nearest_theta(self.mechanism, x, y, n_samples=FREE_GRID)
 
     def _score(self, x: np.ndarray, targets: np.ndarray) -> tuple[float, bool]:
-        if not bool(self.mechanism.feasible(x)):
+        if not drivable(self.mechanism, x):
             return INFEASIBLE_FIT, False
         theta = self._angles(x, targets)
         r = self.protocol.positions(x, theta) - targets
@@ -402,8 +402,11 @@ class FamilyEnv(gym.Env):
             raise ValueError(
                 f"option {name!r} must be a raw {m.name} shape {m.shape_space.names}, shape ({k},), got {x.shape}"
             )
-        if not bool(m.feasible(x)):
-            raise ValueError(f"option {name!r}: {m.name} shape {tuple(float(v) for v in x)} is infeasible")
+        if not drivable(m, x):
+            raise ValueError(
+                f"option {name!r}: {m.name} shape {tuple(float(v) for v in x)} is infeasible (or its input does "
+                f"not turn fully)"
+            )
         s = m.shape_space
         return np.where(s.is_angle, np.mod(x, _TWO_PI), x)
 
@@ -411,7 +414,10 @@ class FamilyEnv(gym.Env):
         """A proposal decoded from uniform actions, the first of 64 draws that is feasible."""
         x = self.codec.decode(self.np_random.uniform(-1.0, 1.0, size=(64, self.codec.size)))
         ok = self.mechanism.feasible(x)
-        return x[int(np.argmax(ok))] if ok.any() else self._targets.shapes[0]
+        for i in np.flatnonzero(ok):
+            if drivable(self.mechanism, x[i]):
+                return x[i]
+        return self._targets.shapes[0]
 
     def _install(self, target: dict) -> None:
         """Per-episode constants, so step() only decodes and scores."""
@@ -690,6 +696,12 @@ class FamilyPathEnv(gym.Env):
     # -- episodes ----------------------------------------------------------------------------------
 
     def _score(self, x, waypoints):
+        if not drivable(self.mechanism, x[: self.mechanism.shape_space.size]):  # FP.fit would trace NaN angles
+            n = len(waypoints)
+            return P.PathFit(
+                fit=np.float64(INFEASIBLE_FIT), feasible=np.bool_(False), theta=np.zeros(n), residuals=np.zeros((n, 3)),
+                rho=np.float64(P.waypoint_radius(waypoints)), phase=np.float64(0.0) if self.timing == "timed" else None,
+            )  # fmt: skip
         return FP.fit(self.mechanism, x, waypoints, self.timing, self.frame, delta=self._delta, link=self.link)
 
     def _draw(self, options: dict) -> dict:
@@ -760,6 +772,52 @@ class FamilyPathEnv(gym.Env):
                 prob["x"] if self._canon is None else FP.to_canonical(self.mechanism, self._canon, prob["x"])
             )
         self._info0 = info
+
+
+def drivable(mechanism, x) -> bool:
+    """Whether one raw shape x (k,) can be scored by the protocol: feasible (assembled) and its input turns
+    through a full revolution. Families with a closed form turn fully wherever feasible; a continuation
+    family (Bricard: ``input_range``) may rock, and then has no configuration at some input angles, so
+    its proposal scores :data:`INFEASIBLE_FIT` like one that does not assemble."""
+    m = get(mechanism)
+    if not bool(m.feasible(x)):
+        return False
+    turns = getattr(m, "input_range", None)
+    return turns is None or bool(turns(np.asarray(x, dtype=np.float64))[2])
+
+
+class BricardEnv(FamilyEnv):
+    """``Bricard-v0``: :class:`FamilyEnv` on ``bricard-line`` (``kind="line"``, default) or ``bricard-plane``
+    (``kind="plane"``); every other argument as FamilyEnv's (no ``mechanism``). A proposal that does not
+    assemble, or whose input rocks, scores the finite :data:`INFEASIBLE_FIT` with ``info["feasible"] =
+    False`` (:func:`drivable`)."""
+
+    def __init__(self, kind: str = "line", **kwargs):
+        super().__init__(mechanism=bricard_mechanism(kind, kwargs), **kwargs)
+
+    def _random_feasible(self) -> np.ndarray:
+        """Refinement's first proposal: a uniform row of the split (a crank, traced once per process). Uniform
+        actions decode to a Bricard crank rarely (each a new continuation trace of tens of ms), so the
+        family default of 64 decoded draws would cost seconds a reset and still fall back to row 0."""
+        shapes = self._targets.shapes
+        return shapes[int(self.np_random.integers(len(shapes)))]
+
+
+class BricardPathEnv(FamilyPathEnv):
+    """``BricardPath-v0``: :class:`FamilyPathEnv` on ``bricard-line`` or ``bricard-plane`` (``kind``), as
+    :class:`BricardEnv`."""
+
+    def __init__(self, kind: str = "line", **kwargs):
+        super().__init__(mechanism=bricard_mechanism(kind, kwargs), **kwargs)
+
+
+def bricard_mechanism(kind, kwargs: dict) -> str:
+    """The family name of a Bricard env's ``kind`` ("line" or "plane"); a ``mechanism`` argument is refused."""
+    if "mechanism" in kwargs:
+        raise ValueError("Bricard envs take kind='line' or 'plane', not mechanism=")
+    if kind not in ("line", "plane"):
+        raise ValueError(f"kind must be 'line' or 'plane', got {kind!r}")
+    return f"bricard-{kind}"
 
 
 def random_problem(mechanism, rng, n_waypoints: int, *, link=None, arc=None, noise_std=0.0, frame="world") -> dict:
