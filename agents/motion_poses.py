@@ -4,7 +4,7 @@ A pose is the body's frame in the user's world, a 4 x 4 homogeneous matrix ``[[R
 ``(x, y, z, qw, qx, qy, qz)`` (position and unit quaternion, scalar first). :func:`as_poses` turns either
 into (N, 4, 4) and refuses what is not a rigid pose.
 
-**Pose error** (:func:`pose_error`), the number every motion method reports and ``success`` reads::
+**Pose error** (:func:`pose_error`, defined in :mod:`ocon_env.pose_error`), the number every motion method reports and ``success`` reads::
 
     error = sqrt(mean_i |p_i - q_i|^2) / L  +  sqrt(mean_i angle(R_i^T S_i)^2)
 
@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from ocon_env._checks import as_finite
+from ocon_env.pose_error import length_scale, pose_error, rotation_angles  # the one definition
 
 RIGID_TOL = 1e-9
 """|R^T R - I|, |det R - 1|, the bottom row's and |quaternion| - 1's deviation allowed in a pose: a pose off
@@ -83,40 +84,6 @@ def quat_to_matrix(q) -> np.ndarray:
         ],
         -2,
     )
-
-
-def length_scale(poses: np.ndarray) -> float:
-    """L: the RMS distance of the poses' positions from their centroid.
-
-    Raises:
-        ValueError: every position is the same point (L = 0: the pose error has no length scale).
-    """
-    p = np.asarray(poses)[:, :3, 3]
-    scale = float(np.sqrt(((p - p.mean(0)) ** 2).sum(1).mean()))
-    if not scale > 1e-12 * max(1.0, float(np.abs(p).max())):  # relative: the positions agree to round-off
-        raise ValueError("the poses' positions all coincide: no length scale for the pose error")
-    return scale
-
-
-def rotation_angles(r1: np.ndarray, r2: np.ndarray) -> np.ndarray:
-    """Angles (...,) in [0, pi] of the rotations r1^T r2: atan2 of the sine and cosine, exact near 0."""
-    rel = np.swapaxes(r1, -1, -2) @ r2
-    s = 0.5 * np.linalg.norm(
-        np.stack(
-            [rel[..., 2, 1] - rel[..., 1, 2], rel[..., 0, 2] - rel[..., 2, 0], rel[..., 1, 0] - rel[..., 0, 1]], -1
-        ),
-        axis=-1,
-    )
-    c = 0.5 * (np.trace(rel, axis1=-2, axis2=-1) - 1.0)
-    return np.arctan2(s, c)
-
-
-def pose_error(target: np.ndarray, design: np.ndarray, scale: float | None = None) -> float:
-    """The module docstring's pose error of ``design`` poses (N, 4, 4) against ``target`` (N, 4, 4)."""
-    scale = length_scale(target) if scale is None else scale
-    pos = np.sqrt(((target[:, :3, 3] - design[:, :3, 3]) ** 2).sum(1).mean()) / scale
-    rot = np.sqrt((rotation_angles(target[:, :3, :3], design[:, :3, :3]) ** 2).mean())
-    return float(pos + rot)
 
 
 __all__ = ["MIN_POSES", "RIGID_TOL", "as_poses", "length_scale", "pose_error", "quat_to_matrix", "rotation_angles"]

@@ -67,6 +67,7 @@ from .mechanisms.base import chain_frames, loop_residual_of
 from .path import Design
 from .path import fit as path_fit
 from .placed import PlacedLinkage, as_placed
+from .pose_error import pose_error
 
 SCHEMA = "ocon.design-file"
 VERSION = 2
@@ -214,21 +215,6 @@ def _rigid(name: str, value) -> np.ndarray:
         where = "" if m.ndim == 2 else f" (pose {int(np.argmax(np.ravel(worst)))})"
         raise ValueError(f"{name} must be rigid: [[R, p], [0, 0, 0, 1]] with R a proper rotation{where}")
     return m
-
-
-def pose_error(target: np.ndarray, got: np.ndarray) -> float:
-    """The motion task's pose error of body poses ``got`` (N, 4, 4) against ``target`` (N, 4, 4): rms position
-    error / the targets' rms radius about their centroid + rms rotation angle (rad). agents.motion_poses's
-    pose_error, restated here: the design file and BennettMotion-v0 sit below agents in the data flow."""
-    p = target[:, :3, 3]
-    rho = float(np.sqrt(((p - p.mean(0)) ** 2).sum(1).mean()))
-    rel = np.swapaxes(target[:, :3, :3], -1, -2) @ got[:, :3, :3]
-    sin = 0.5 * np.linalg.norm(
-        np.stack([rel[:, 2, 1] - rel[:, 1, 2], rel[:, 0, 2] - rel[:, 2, 0], rel[:, 1, 0] - rel[:, 0, 1]], -1), axis=-1
-    )
-    angle = np.arctan2(sin, 0.5 * (np.trace(rel, axis1=-2, axis2=-1) - 1.0))
-    pos = float(np.sqrt(((p - got[:, :3, 3]) ** 2).sum(1).mean()))
-    return pos / max(rho, 1e-300) + float(np.sqrt((angle**2).mean()))
 
 
 def _motion_fields(contents: DesignFile, waypoints, theta):

@@ -22,13 +22,12 @@ from . import family_path as FP
 from . import features as F
 from . import path as P
 from ._checks import finite_option_array, finite_option_scalar
+from .env import LOG_EPS  # the one definition: -log10(fit + eps), a perfect fit earns 9
 from .family_codec import PlacedCodec, ShapeCodec, check_action
 from .mechanisms import get
 from .protocol import INFEASIBLE_FIT, Protocol
 from .scoring import _stencil
 
-LOG_EPS = 1e-9
-"""eps of the ``reward="neg_log10"`` transform, -log10(fit + eps): a perfect fit earns 9."""
 OBS_BOUND = 10.0
 """Bound on observed target coordinates (normalized units); larger targets are refused."""
 FREE_GRID = 360

@@ -1,7 +1,7 @@
 """BennettMotion-v0: motion synthesis as a one-shot environment (DESIGN.md section 12, issue 22).
 
 The agent sees N poses of a rigid body and proposes a placed linkage with the body frame fixed on one of
-its links; it is scored by the motion task's pose error (:func:`ocon_env.design_file.pose_error`), each
+its links; it is scored by the motion task's pose error (:func:`ocon_env.pose_error.pose_error`), each
 pose's input angle chosen by the environment (the proposal's best angle per pose, as the path tasks pick
 each waypoint's nearest curve point).
 """
@@ -15,15 +15,15 @@ import numpy as np
 from gymnasium import spaces
 
 from . import path as P
-from .design_file import pose_error
+from .env import LOG_EPS
 from .family_codec import PlacedCodec, check_action
 from .family_env import _check_common, _fresh
 from .mechanisms import get
 from .path_env import _gram_schmidt
 from .placed import PlacedLinkage
+from .pose_error import pose_error
 from .protocol import INFEASIBLE_FIT
 
-LOG_EPS = 1e-9  # the reward transform's eps (the other environments' LOG_EPS)
 ANGLE_GRID = 256  # dense start of each pose's input angle: 1.4 deg apart, inside the Gauss-Newton basin
 ANGLE_STEPS = 8  # Gauss-Newton steps on each pose's input angle from there (3-4 reach round-off)
 _FD_STEP = 1e-6  # central difference of the pose residual in theta: truncation ~h^2 = 1e-12, round-off ~eps/h
