@@ -57,6 +57,25 @@ Goldberg 5R (x = (beta, alpha, gamma), b = 1), measured on the default config (`
   of normalized points inside the unit ball. A larger grid gives more (``grid_size``; the candidates
   grow as its cube).
 
+Bricard 6R (``bricard-line``: 8 shape parameters, ``bricard-plane``: 7; a1 + a2 + a3 = 1; the tracked point
+is the joint on axis 4, which every shape parameter moves: ``Bricard.coupler_link``'s comment). A grid is no
+longer Algorithm 1 here (41^8 candidates, almost none assembled), so ``candidates="sampled"`` (Bricard's
+default) draws ``n_candidates`` = 8,000 assembled shapes from the family's geometric sampler (lines and a
+half-turn or a mirror, ``sample_with_counts(..., crank=False)``) and counts its rejections; Gate 1 keeps the
+cranks (the input turns once per cycle, never back: one configuration per input angle, as the protocol
+drives one revolution); Gate 2 also rejects a shape with a frame where the continuation has no
+configuration closing to 1e-12. Measured on the defaults (``ocon data generate --mechanism bricard-line``
+/ ``bricard-plane``, /usr/bin/time, this shared 2-core CPU with other jobs running):
+
+- line: 16,064 geometric draws, 5,298 out of proportion, 64 parallel, 4 not traced, 2,698 surplus;
+  of 8,000 assembled 6,242 rock and 18 turn back; Gate 2 0; Gate 3 171; kept 1,569 (1,255 / 157 / 157),
+  c99 = 2.688, loop residual <= 2.8e-15; 130 s wall (75 s user), 0.84 GB peak RSS.
+- plane: see the module's measured figures below (16,000 assembled: 12,318 rock, 3,062 turn back,
+  Gate 3 122, kept 498, 237 s wall, hence the default of 8,000).
+- The twin gate is Goldberg's only: no Bricard twin family is known. :func:`ambiguity` finds no
+  nearest neighbour in feature space closer than 0.037 (line) / 0.037 (plane) between shapes 0.05 rad
+  apart, but continuous draws never sample both members of a twin pair, so that does not rule twins out.
+
 Generation is chunked (``chunk`` shapes at a time: the generic link frames of the 14.6k x 360 frames would
 need 4 GB at once) with a tqdm bar when ``progress=True``.
 """
@@ -209,7 +228,7 @@ class FamilyDataConfig(DictConfig):
 
 _DEFAULT_GRID = {"goldberg5r": (33, 33, 33), "bennett": (263, 263)}
 _DEFAULT_CANDIDATES = {"bricard-line": "sampled", "bricard-plane": "sampled"}
-_DEFAULT_N_CANDIDATES = {"bricard-line": 8000, "bricard-plane": 16000}
+_DEFAULT_N_CANDIDATES = {"bricard-line": 8000, "bricard-plane": 8000}
 _SAMPLE_BATCH = 1024
 """Sampled candidates are drawn and crank-gated this many at a time: below the family's trace cache (4096
 cycles), so the crank gate reads the cycles the sampler just traced instead of tracing them again."""
@@ -535,8 +554,10 @@ def generate(config: FamilyDataConfig | None = None, *, progress: bool = False, 
         worst_loop = max(worst_loop, float(res.max()))
         raw = proto.positions(xs, theta)  # (n, n_frames, 3), stage 1 (unit_length) applied
         smooth = lowpass(raw, config.cutoff)
-        worst_shift = max(worst_shift, float(np.abs(smooth - raw).max()))
-        jump_ok[sl] = jump_ratio(smooth, config.jump_window) <= config.jump_ratio
+        jumps = jump_ratio(smooth, config.jump_window) <= config.jump_ratio
+        jump_ok[sl] = jumps
+        if jumps.any():  # the shift of the kept shapes (a branch-jump reject's spectrum is not band-limited)
+            worst_shift = max(worst_shift, float(np.abs(smooth[jumps] - raw[jumps]).max()))
         traj[sl] = smooth[:, keep_frames]
     gates["gate2_rejected_not_full_cycle"] = int(np.sum(~full_ok))
     gates["gate2_rejected_loop_residual"] = int(np.sum(full_ok & ~loop_ok))

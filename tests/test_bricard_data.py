@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from ocon_env import family_data as FD
+from ocon_env import features as F
 from ocon_env import mechanisms
 from ocon_env.protocol import Protocol
 
@@ -74,7 +75,8 @@ def test_arrays_are_the_protocols(tiny):
     assert set(np.unique(tiny.split_code)) <= {0, 1, 2}
     # stored trajectories are low-passed (harmonics <= 72 of 360 frames), exact protocol positions are not:
     # they differ by at most the measured low-pass shift (meta, normalized units) plus round-off
-    exact = Protocol(tiny.mechanism, tiny.c99).positions(tiny.shape, 2 * np.pi * np.arange(64) / 64)
+    frames = 2 * np.pi * F.traj_frame_indices(360, 64) / 360  # the 64 kept frames of the 360 traced
+    exact = Protocol(tiny.mechanism, tiny.c99).positions(tiny.shape, frames)
     assert np.abs(exact - tiny.trajectory).max() <= tiny.meta["lowpass_max_shift"] + 1e-12
 
 

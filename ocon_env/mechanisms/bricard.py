@@ -133,8 +133,11 @@ class Bricard(Mechanism):
 
     n_joints = 6
     input_joint = 0
-    # The tracked point: the joint on axis 4 (origin of frame 3), opposite the input's axis 1 in the loop;
-    # it moves on the three links 3, 4 away from the ground and sees every D-H parameter.
+    # The tracked point (the data's and envs' protocol): the joint on axis 4 (origin of frame 3), opposite
+    # the input's axis 1 in the loop, three links from the ground either way. Links 1-3 place it and the
+    # closure through links 4-6 sets theta_2, theta_3, so every shape parameter moves it (measured: a 1e-3
+    # change of any one moves the features by > 1e-6, tests/test_bricard_data.py). Axis 2's joint (frame 1)
+    # would see only the input, a1 and d1.
     coupler_link = 3
     protocol_point = (0.0, 0.0, 0.0)
 
