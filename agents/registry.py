@@ -430,20 +430,7 @@ def _finalize(m: Method, problem: Problem, raw: SolverOutput, fit_tol: float) ->
         finite = np.isfinite(a12n) & np.isfinite(alpha12) & (a12n > 0)
         a12n, alpha12 = fallback(a12n, np.mod(alpha12, TWO_PI), finite, problem.c99)
         fit, feasible = problem.fit(a12n, alpha12)
-    success = feasible & finite & (fit <= fit_tol)
-    messages = []
-    for i in range(B):
-        msg = str(raw.messages[i]) or "done"
-        if not finite[i]:
-            msg = f"{msg}; {FALLBACK_NOTE}"
-        elif not feasible[i]:
-            msg = f"{msg}; the proposal is infeasible (Gate 1)"
-        elif fit[i] > fit_tol:
-            msg = f"{msg}; fit {fit[i]:.3g} > fit_tol {fit_tol:g}"
-        messages.append(msg)
-    extras = dict(raw.extras or {})
-    extras["feasible"] = feasible
-    extras["converged"] = np.asarray(raw.converged, bool).reshape(B)
+    success, messages, extras = _verdicts(raw, fit, feasible, finite, fit_tol, FALLBACK_NOTE, "infeasible (Gate 1)")
     a12 = a12_to_raw(a12n, problem.c99)
     res = SynthesisResult(
         a12=a12,
@@ -465,6 +452,27 @@ def _finalize(m: Method, problem: Problem, raw: SolverOutput, fit_tol: float) ->
 SHAPE_FALLBACK_NOTE = "non-finite shape replaced by the family's anchor shape"
 
 
+def _verdicts(raw: SolverOutput, fit, feasible, finite, fit_tol: float, fallback: str, infeasible: str):
+    """(success, one message per problem, extras) of a batch of B results, for both finalizers: the solver's
+    message plus why a problem is not solved (its fallback, infeasibility or the fit above fit_tol)."""
+    B = fit.shape[0]
+    success = feasible & finite & (fit <= fit_tol)
+    messages = []
+    for i in range(B):
+        msg = str(raw.messages[i]) or "done"
+        if not finite[i]:
+            msg = f"{msg}; {fallback}"
+        elif not feasible[i]:
+            msg = f"{msg}; the proposal is {infeasible}"
+        elif fit[i] > fit_tol:
+            msg = f"{msg}; fit {fit[i]:.3g} > fit_tol {fit_tol:g}"
+        messages.append(msg)
+    extras = dict(raw.extras or {})
+    extras["feasible"] = feasible
+    extras["converged"] = np.asarray(raw.converged, bool).reshape(B)
+    return success, messages, extras
+
+
 def _finalize_shapes(m: Method, problem: ShapeProblem, raw: SolverOutput, fit_tol: float) -> SynthesisResult:
     """A family's result built in one place: angles wrapped, non-finite shapes replaced by the protocol's
     anchor (one feasible shape), the fit recomputed by the shared protocol, success and a message each."""
@@ -476,20 +484,8 @@ def _finalize_shapes(m: Method, problem: ShapeProblem, raw: SolverOutput, fit_to
         x = np.where(finite[:, None], x, problem.protocol._anchor)
         x = np.where(np.asarray(space.is_angle), np.mod(x, TWO_PI), x)
         fit, feasible = problem.fit(x)
-    success = feasible & finite & (fit <= fit_tol)
-    messages = []
-    for i in range(B):
-        msg = str(raw.messages[i]) or "done"
-        if not finite[i]:
-            msg = f"{msg}; {SHAPE_FALLBACK_NOTE}"
-        elif not feasible[i]:
-            msg = f"{msg}; the proposal is not a feasible {problem.mechanism.name} shape"
-        elif fit[i] > fit_tol:
-            msg = f"{msg}; fit {fit[i]:.3g} > fit_tol {fit_tol:g}"
-        messages.append(msg)
-    extras = dict(raw.extras or {})
-    extras["feasible"] = feasible
-    extras["converged"] = np.asarray(raw.converged, bool).reshape(B)
+    why = f"not a feasible {problem.mechanism.name} shape"
+    success, messages, extras = _verdicts(raw, fit, feasible, finite, fit_tol, SHAPE_FALLBACK_NOTE, why)
     res = SynthesisResult(
         a12=None, alpha12=None, a12n=None, fit=fit, success=success, message=messages,
         nfev=np.asarray(raw.nfev).reshape(B).astype(int), nit=np.asarray(raw.nit).reshape(B).astype(int),
