@@ -219,10 +219,20 @@ def _is_path_prior(pt: Path) -> bool:
     return isinstance(card, dict) and str(card.get("format", "")).startswith("ocon_net-path")
 
 
-def shipped_checkpoints() -> list[str]:
-    """Names of the paper-task checkpoints ocon_net ships (``ocon_net/pretrained/<name>.pt``; path priors excluded)."""
+def _card_mechanism(pt: Path) -> str:
+    """The family a shipped checkpoint was trained for (its card's model config; cards before families: bennett)."""
+    try:
+        card = json.loads(pt.with_suffix(".json").read_text())
+    except (OSError, ValueError):
+        return "bennett"
+    return str(((card or {}).get("model_config") or {}).get("mechanism") or "bennett")
+
+
+def shipped_checkpoints(mechanism: str = "bennett") -> list[str]:
+    """Names of the paper-task checkpoints ocon_net ships for ``mechanism`` (``ocon_net/pretrained/<name>.pt``;
+    path priors and other families' models excluded: a Goldberg model cannot answer a Bennett problem)."""
     pts = (_root() / "ocon_net" / "pretrained").glob("*.pt")
-    return sorted(f.stem for f in pts if not _is_path_prior(f))
+    return sorted(f.stem for f in pts if not _is_path_prior(f) and _card_mechanism(f) == mechanism)
 
 
 def mlp_reference_shipped() -> bool:

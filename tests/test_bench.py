@@ -655,3 +655,13 @@ def test_family_bench_writes_its_section_and_rows(tmp_path, capsys):
     assert main(["bench", "--mechanisms", "bricard-9r", "--no-progress", "--out", str(out)]) == 2
     assert "unknown mechanism" in capsys.readouterr().err
     assert "cma" in M.family_rows("goldberg5r")[0] and "lm_batch" not in M.family_rows("goldberg5r")[0]
+
+
+def test_checkpoint_rows_are_the_familys_own():
+    """The bench's extra ``oconnet@NAME`` rows on Bennett's problems come from Bennett's checkpoints only: a
+    Goldberg model (6 logits, a shape (beta, alpha, gamma)) cannot answer a Bennett problem."""
+    from benchmarks import methods as bm
+
+    bennett, goldberg = bm.shipped_checkpoints(), bm.shipped_checkpoints("goldberg5r")
+    assert "oconnet-compact" in bennett and "oconnet-goldberg5r" in goldberg
+    assert not set(bennett) & set(goldberg)
