@@ -67,13 +67,16 @@ drives one revolution); Gate 2 also rejects a shape with a frame where the conti
 configuration closing to 1e-12. Measured on the defaults (``ocon data generate --mechanism bricard-line``
 / ``bricard-plane``, /usr/bin/time, this shared 2-core CPU with other jobs running):
 
-- line: 16,064 geometric draws, 5,298 out of proportion, 64 parallel, 4 not traced, 2,698 surplus;
-  of 8,000 assembled 6,242 rock and 18 turn back; Gate 2 0; Gate 3 171; kept 1,569 (1,255 / 157 / 157),
-  c99 = 2.688, loop residual <= 2.8e-15; 130 s wall (75 s user), 0.84 GB peak RSS.
-- plane: see the module's measured figures below (16,000 assembled: 12,318 rock, 3,062 turn back,
-  Gate 3 122, kept 498, 237 s wall, hence the default of 8,000).
+- line: 16,064 geometric draws (5,298 out of proportion, 64 parallel, 4 not traced, 2,698 surplus); of
+  the 8,000 assembled 6,242 rock and 18 turn back; Gate 2 0; Gate 3 171; kept 1,569 (1,255 / 157 / 157),
+  c99 = 2.688, loop residual <= 2.8e-15, low-pass shift <= 3.1e-4 (normalized); 95-130 s wall, 73-75 s
+  user, 0.86 GB peak RSS.
+- plane: 16,064 draws (4,487 out of proportion, 61 parallel, 1 condition, 6 not traced, 3,509 surplus);
+  of 8,000 assembled 6,212 rock and 1,514 turn back; Gate 2 0; Gate 3 54; kept 220 (176 / 22 / 22),
+  c99 = 1.440, loop residual <= 2.1e-15, low-pass shift <= 2.3e-3; 67 s wall, 64 s user, 0.56 GB.
+  (16,000 assembled kept 498 in 237 s wall: ``n_candidates`` grows it linearly.)
 - The twin gate is Goldberg's only: no Bricard twin family is known. :func:`ambiguity` finds no
-  nearest neighbour in feature space closer than 0.037 (line) / 0.037 (plane) between shapes 0.05 rad
+  nearest neighbour in feature space closer than 0.038 (line) / 0.065 (plane) between shapes 0.05 rad
   apart, but continuous draws never sample both members of a twin pair, so that does not rule twins out.
 
 Generation is chunked (``chunk`` shapes at a time: the generic link frames of the 14.6k x 360 frames would
