@@ -232,6 +232,8 @@ class FamilyDataConfig(DictConfig):
 _DEFAULT_GRID = {"goldberg5r": (33, 33, 33), "bennett": (263, 263)}
 _DEFAULT_CANDIDATES = {"bricard-line": "sampled", "bricard-plane": "sampled"}
 _DEFAULT_N_CANDIDATES = {"bricard-line": 8000, "bricard-plane": 8000}
+_SAMPLER_REJECTS = ("condition", "parallel", "proportions", "near_rigid", "not_traced")
+"""The geometric sampler's rejection counts (``sample_with_counts``), reported as ``sampler_rejected_*``."""
 _SAMPLE_BATCH = 1024
 """Sampled candidates are drawn and crank-gated this many at a time: below the family's trace cache (4096
 cycles), so the crank gate reads the cycles the sampler just traced instead of tracing them again."""
@@ -382,12 +384,11 @@ def sampled_candidates(config: FamilyDataConfig, *, progress: bool = False) -> t
         turns_back += int(np.sum(turns & ~crank))
         kept.append(x[crank])
     gates = {"candidates": counts["drawn"]}
-    for k in ("condition", "parallel", "proportions", "near_rigid", "not_traced"):
+    for k in _SAMPLER_REJECTS:
         gates[f"sampler_rejected_{k}"] = counts[k]
     # the sampler draws in rounds and drops a round's surplus beyond n: drawn, never gated
-    gates["sampler_surplus_unused"] = counts["drawn"] - counts["kept"] - sum(
-        counts[k] for k in ("condition", "parallel", "proportions", "near_rigid", "not_traced")
-    )
+    rejected = sum(counts[k] for k in _SAMPLER_REJECTS)
+    gates["sampler_surplus_unused"] = counts["drawn"] - counts["kept"] - rejected
     gates["sampled_assembled"] = counts["kept"]
     gates["gate1_rejected_rocking_input"] = rocking
     gates["gate1_rejected_input_turns_back"] = turns_back
