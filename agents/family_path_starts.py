@@ -1,7 +1,7 @@
 """Starts for a family's path LM: sampled linkages placed on the waypoints by their principal frames.
 
 A candidate is a shape of the family's sampler and a point q on link ``link`` (q ~ N(midpoint of the
-link, 0.5^2 I), the distribution of ``ocon_env.family_env.random_problem``). Its curve, sampled at
+link, 0.5^2 I), the distribution of ``ocon_env.family_path_env.random_problem``). Its curve, sampled at
 :data:`N_CURVE` input angles, has a canonical frame (centroid, RMS radius, principal axes, the signs of
 axes 1 and 2 from the third moments, as ``ocon_env.path.canonicalize``); the curve in that frame is the
 candidate's **pose-free descriptor**. Against waypoints in their own canonical frame, a candidate is placed

@@ -2,7 +2,7 @@
 
     python -m benchmarks.family_path_bench --problems 50 --out benchmarks/results/family-path
 
-Problems: ``ocon_env.family_env.random_problem`` (GoldbergPath-v0's distribution: a shape of the family's
+Problems: ``ocon_env.family_path_env.random_problem`` (GoldbergPath-v0's distribution: a shape of the family's
 sampler, a point q ~ N(midpoint of link 3, 0.5^2 I) that does not trace a circle, scale log-uniform in
 [0.1, 10], a uniform rotation, t ~ N(0, s^2 I), N input angles uniform over the cycle, no noise), N = 7 and
 8, ``problems`` each from seed ``seed + N``. Each method of ``agents.family_path_synthesis.METHODS`` runs
@@ -30,7 +30,7 @@ import numpy as np
 
 
 def _problems(mechanism: str, n: int, count: int, seed: int) -> list[dict]:
-    from ocon_env.family_env import random_problem
+    from ocon_env.family_path_env import random_problem
 
     rng = np.random.default_rng(seed + n)
     return [random_problem(mechanism, rng, n) for _ in range(count)]

@@ -23,10 +23,10 @@ _ENVS = (
     ("Bennett-v0", "ocon_env.env:BennettEnv", None),
     ("BennettPath-v0", "ocon_env.path_env:BennettPathEnv", None),  # path synthesis (DESIGN.md section 8)
     ("Goldberg-v0", "ocon_env.family_env:FamilyEnv", None),  # any family (DESIGN.md section 13), default Goldberg
-    ("GoldbergPath-v0", "ocon_env.family_env:FamilyPathEnv", None),
+    ("GoldbergPath-v0", "ocon_env.family_path_env:FamilyPathEnv", None),
     ("BennettMotion-v0", "ocon_env.motion_env:BennettMotionEnv", None),  # motion synthesis (issue 22)
     ("Bricard-v0", "ocon_env.family_env:BricardEnv", None),  # kind="line" | "plane" (bricard-line / -plane)
-    ("BricardPath-v0", "ocon_env.family_env:BricardPathEnv", None),
+    ("BricardPath-v0", "ocon_env.family_path_env:BricardPathEnv", None),
 )
 
 

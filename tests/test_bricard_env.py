@@ -16,7 +16,8 @@ import pytest
 
 import ocon_env  # noqa: F401  (registers the ids)
 from ocon_env import family_data as FD
-from ocon_env.family_env import BricardEnv, BricardPathEnv, drivable
+from ocon_env.family_env import BricardEnv, drivable
+from ocon_env.family_path_env import BricardPathEnv
 from ocon_env.mechanisms import get
 from ocon_env.protocol import INFEASIBLE_FIT
 

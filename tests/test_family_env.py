@@ -19,7 +19,8 @@ from ocon_env import family_path as FP
 from ocon_env import path as P
 from ocon_env import scoring as S
 from ocon_env.family_codec import PlacedCodec, ShapeCodec
-from ocon_env.family_env import FamilyEnv, FamilyPathEnv, random_problem
+from ocon_env.family_env import FamilyEnv
+from ocon_env.family_path_env import FamilyPathEnv, random_problem
 from ocon_env.mechanisms import Mechanism, ShapeSpace, get
 from ocon_env.protocol import INFEASIBLE_FIT
 

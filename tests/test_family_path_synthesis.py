@@ -14,7 +14,7 @@ from agents import family_path_synthesis as F
 from ocon_cli.main import main as ocon
 from ocon_env import design_file
 from ocon_env import family_path as FP
-from ocon_env.family_env import random_problem
+from ocon_env.family_path_env import random_problem
 from ocon_env.placed import PlacedLinkage
 from tests.dh_oracle import textbook_frames
 
