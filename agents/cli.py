@@ -8,6 +8,8 @@ from pathlib import Path
 
 from ocon_cli.args import CLIError
 
+from .tables import read_table
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -96,28 +98,6 @@ def _register_path(sub) -> None:
     p.set_defaults(handler=_synthesize_path)
 
 
-def read_table(path: Path):
-    """A 2-D float array from a .npy, or from a .csv / .txt with one row a line (comma or whitespace
-    separated, ``#`` comments and a non-numeric header line skipped). ``ValueError`` if it is not one."""
-    import numpy as np
-
-    if not path.is_file():
-        raise FileNotFoundError(f"no file at {path}")
-    if path.suffix == ".npy":
-        try:
-            return np.atleast_2d(np.load(path, allow_pickle=False))
-        except (OSError, ValueError) as exc:
-            raise ValueError(f"{path}: not a .npy array ({exc})") from None
-    text = path.read_text().replace(",", " ").splitlines()
-    rows = [line.split() for line in text if line.strip() and not line.lstrip().startswith("#")]
-    try:
-        if rows and any(not _is_number(v) for v in rows[0]):
-            rows = rows[1:]  # a header
-        return np.atleast_2d(np.array([[float(v) for v in r] for r in rows], dtype=np.float64))
-    except ValueError as exc:
-        raise ValueError(f"{path}: not a table of numbers ({exc})") from None
-
-
 def read_points(path: Path):
     """(N, 3) finite points of a :func:`read_table` file (x, y, z a row)."""
     import numpy as np
@@ -128,14 +108,6 @@ def read_points(path: Path):
     if not np.all(np.isfinite(pts)):
         raise ValueError(f"{path}: points must be finite")
     return pts
-
-
-def _is_number(v: str) -> bool:
-    try:
-        float(v)
-    except ValueError:
-        return False
-    return True
 
 
 def _synthesize_path(ns: argparse.Namespace) -> int:

@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from .tables import read_table
+
 HELP = "find a linkage one of whose links carries a body through your poses (your frame, your units)"
 
 
@@ -41,7 +43,7 @@ def read_poses(path: Path):
 
     if path.suffix.lower() not in (".csv", ".txt"):
         raise ValueError(f"{path}: poses must be a .csv or .txt file, got {path.suffix or 'no suffix'}")
-    rows = _read_rows(path)
+    rows = read_table(path)
     if rows.size == 0:
         raise ValueError(f"{path}: no poses in the file")
     if rows.ndim != 2 or rows.shape[1] not in (7, 12):
@@ -58,41 +60,6 @@ def read_poses(path: Path):
         return as_poses(rows)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from None
-
-
-def _read_rows(path: Path):
-    """The numbers of a text table, one row a line (comma or whitespace separated; ``#`` comments and a
-    non-numeric first line, the header, skipped): agents.cli.read_table's rules, restated because a library
-    module may not import a command module (tests/test_imports.py)."""
-    import numpy as np
-
-    if not path.is_file():
-        raise FileNotFoundError(f"no file at {path}")
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: cannot read it as text ({exc})") from None
-    rows = [line.replace(",", " ").split() for line in text.splitlines()]
-    rows = [r for r in rows if r and not r[0].startswith("#")]
-    if rows and not all(_is_number(v) for v in rows[0]):
-        rows = rows[1:]  # a header
-    if not rows:
-        return np.zeros((0, 0))
-    widths = {len(r) for r in rows}
-    if len(widths) > 1:
-        raise ValueError(f"{path}: every row must hold as many numbers; got rows of {sorted(widths)}")
-    try:
-        return np.array([[float(v) for v in r] for r in rows], dtype=np.float64).reshape(len(rows), -1)
-    except ValueError as exc:
-        raise ValueError(f"{path}: not a table of numbers ({exc})") from None
-
-
-def _is_number(v: str) -> bool:
-    try:
-        float(v)
-    except ValueError:
-        return False
-    return True
 
 
 def pose_errors(target, got, scale: float):
