@@ -77,7 +77,12 @@ def run_checker(path) -> tuple[int, dict]:
 
 
 def assert_checker_accepts(path) -> None:
-    """The shared checker's verdict: exit 0, or a failure that is its arccos floor alone (see ARCCOS_FLOOR)."""
+    """The shared checker's verdict: exit 0, or a failure that is its arccos floor alone (see ARCCOS_FLOOR).
+
+    The checker lives beside the checkout (../shared/tools), not in it: where a clone has no ../shared the
+    test skips at this point, after the project's own plain D-H check above it has passed (the same facts)."""
+    if not CHECKER.exists():
+        pytest.skip(f"no ../shared beside this checkout ({CHECKER}); the test's own D-H check passed")
     code, fig = run_checker(path)
     assert fig["mobility"] == 1 and fig["loop"] <= 1e-8 and fig["position"] <= 1e-8, fig
     assert code == 0 or fig["rotation"] <= ARCCOS_FLOOR, fig
