@@ -14,35 +14,20 @@ import warnings
 import numpy as np
 
 from . import cmaes
-from .budget import BudgetExhausted, Evaluations
+from .budget import BudgetExhausted
 from .family_local import best_rows, refine
 from .family_problem import ShapeProblem, as_shapes
 from .multistart import multistart
 from .output import SolverOutput
-from .search import _de
+from .search import Objective, _de
 
 
-class ShapeObjective(Evaluations):
-    """Waypoint fit of one problem as a function of the raw shape x (k,) or (k, S) (scipy's vectorized
-    convention), counting evaluations and keeping the best; past the budget it raises BudgetExhausted."""
+class ShapeObjective(Objective):
+    """:class:`agents.search.Objective` (evaluations counted, best kept, the budget enforced) on a family's raw
+    shape x (k,) or (k, S), scored by the family's protocol."""
 
-    def __init__(self, problem: ShapeProblem, budget: int | None):
-        super().__init__(budget)
-        self.problem = problem
-        self.budget = None if budget is None else int(budget)
-
-    def __call__(self, x):
-        x = np.asarray(x, dtype=np.float64)
-        single = x.ndim == 1
-        xs = x[:, None] if single else x
-        count = self.take(xs.shape[1])
-        pts = xs[:, :count].T
-        fit = self.problem.fit(pts[None])[0][0]
-        j = int(np.argmin(fit))
-        self.offer(fit[j], pts[j])
-        if count < xs.shape[1]:
-            raise BudgetExhausted
-        return float(fit[0]) if single else fit
+    def _fit(self, xs: np.ndarray) -> np.ndarray:
+        return self.problem.fit(xs.T[None])[0][0]
 
 
 def box(problem: ShapeProblem) -> np.ndarray:

@@ -44,15 +44,19 @@ class Objective(Evaluations):
         xs = x[:, None] if single else x
         count = self.take(xs.shape[1])
         xs = xs[:, :count]
-        a12 = np.clip(xs[0], 1e-12, 1 - 1e-12)
-        fit, _ = self.problem.fit(scoring.a12_to_norm(a12, self.problem.c99)[None], xs[1][None])
-        fit = fit[0]
+        fit = self._fit(xs)
         fit = np.where(np.isfinite(fit), fit, 1e300)
         j = int(np.argmin(fit))
         self.offer(fit[j], xs[:, j])
         if count < (1 if single else x.shape[1]):
             raise BudgetExhausted
         return float(fit[0]) if single else fit
+
+    def _fit(self, xs: np.ndarray) -> np.ndarray:
+        """Fits (S,) of the proposals xs (k, S), one a column: the family's scorer (here Bennett's)."""
+        a12 = np.clip(xs[0], 1e-12, 1 - 1e-12)
+        fit, _ = self.problem.fit(scoring.a12_to_norm(a12, self.problem.c99)[None], xs[1][None])
+        return fit[0]
 
 
 def _bounds(bounds) -> np.ndarray:
