@@ -86,3 +86,22 @@ def action_channels(action) -> tuple[float, float, float]:
             raise ValueError(f"action must be finite, got {list(u)}")
         raise ValueError(f"action must lie in the box [-1, 1]^3, got {list(u)}")
     return u0, u1, u2
+
+
+def check_action(action, size: int) -> np.ndarray:
+    """A validated action (size,) as float64.
+
+    Raises:
+        ValueError: not numeric, the wrong shape, NaN or Inf, or outside the box [-1, 1]^size.
+    """
+    try:
+        u = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"action must be a numeric array of shape ({size},), got {type(action).__name__}") from None
+    if u.shape != (size,):
+        raise ValueError(f"action must have shape ({size},), got {u.shape}")
+    if not float(np.max(np.abs(u))) <= 1.0:  # NaN fails this too
+        if not np.all(np.isfinite(u)):
+            raise ValueError(f"action must be finite, got {u.tolist()}")
+        raise ValueError(f"action must lie in the box [-1, 1]^{size}, got {u.tolist()}")
+    return u

@@ -25,7 +25,7 @@ from .mechanisms import Mechanism, get
 from .path_env import OFFSET_MAX, POINT_MAX, SCALE_MAX, SCALE_MIN, _gram_schmidt
 
 _TWO_PI = 2.0 * math.pi
-__all__ = ["PlacedCodec", "ShapeCodec", "check_action"]
+__all__ = ["PlacedCodec", "ShapeCodec"]
 
 
 @dataclass(frozen=True)
@@ -90,7 +90,7 @@ class ShapeCodec:
         return ang, channel[ang], log, channel[log], log_lo, log_span, lin, channel[lin], lo[lin], hi[lin] - lo[lin]
 
     def decode(self, action) -> np.ndarray:
-        """Action(s) (..., A) -> shapes (..., k), float64; no validation (see :func:`check_action`).
+        """Action(s) (..., A) -> shapes (..., k), float64; no validation (see :func:`ocon_env.action_codec.check_action`).
         u_sin = u_cos = 0 decodes to the angle 0."""
         u = np.asarray(action, dtype=np.float64)
         ang, c_ang, log, c_log, log_lo, log_span, lin, c_lin, lin_lo, lin_span = self._plan
@@ -193,22 +193,3 @@ class PlacedCodec:
                 x[..., k + 7 :] / (OFFSET_MAX * np.exp(x[..., k : k + 1])),
             ]
         return np.clip(np.concatenate(parts, -1), -1.0, 1.0).astype(dtype)
-
-
-def check_action(action, size: int) -> np.ndarray:
-    """A validated action (size,) as float64.
-
-    Raises:
-        ValueError: not numeric, the wrong shape, NaN or Inf, or outside the box [-1, 1]^size.
-    """
-    try:
-        u = np.asarray(action, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"action must be a numeric array of shape ({size},), got {type(action).__name__}") from None
-    if u.shape != (size,):
-        raise ValueError(f"action must have shape ({size},), got {u.shape}")
-    if not float(np.max(np.abs(u))) <= 1.0:  # NaN fails this too
-        if not np.all(np.isfinite(u)):
-            raise ValueError(f"action must be finite, got {u.tolist()}")
-        raise ValueError(f"action must lie in the box [-1, 1]^{size}, got {u.tolist()}")
-    return u

@@ -21,8 +21,9 @@ from . import family_data as FD
 from . import family_path as FP
 from . import features as F
 from ._checks import finite_option_array, finite_option_scalar
+from .action_codec import check_action
 from .env import LOG_EPS  # the one definition: -log10(fit + eps), a perfect fit earns 9
-from .family_codec import ShapeCodec, check_action
+from .family_codec import ShapeCodec
 from .mechanisms import get
 from .protocol import INFEASIBLE_FIT, Protocol
 from .scoring import _stencil

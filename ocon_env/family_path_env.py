@@ -17,8 +17,9 @@ from gymnasium import spaces
 from . import family_path as FP
 from . import path as P
 from ._checks import finite_option_array
+from .action_codec import check_action
 from .env import LOG_EPS
-from .family_codec import PlacedCodec, check_action
+from .family_codec import PlacedCodec
 from .family_env import _LOG_FIT_MAX, _TWO_PI, OBS_BOUND, _check_common, _fresh, bricard_mechanism, drivable
 from .mechanisms import get
 from .protocol import INFEASIBLE_FIT

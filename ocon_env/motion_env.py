@@ -15,8 +15,9 @@ import numpy as np
 from gymnasium import spaces
 
 from . import path as P
+from .action_codec import check_action
 from .env import LOG_EPS
-from .family_codec import PlacedCodec, check_action
+from .family_codec import PlacedCodec
 from .family_env import _check_common, _fresh
 from .mechanisms import get
 from .path_env import _gram_schmidt

@@ -15,6 +15,7 @@ from gymnasium import spaces
 from . import path as P
 from . import path_data as PD
 from ._checks import finite_option_array
+from .action_codec import check_action
 from .env import LOG_EPS  # the reward transform's eps, one definition for both environments
 
 A12_MIN, A12_MAX = 0.01, 0.99
@@ -312,7 +313,7 @@ class BennettPathEnv(gym.Env):
     def step(self, action):
         if not self._active:
             raise RuntimeError("BennettPathEnv.step() called before reset() or after the episode ended; call reset()")
-        u = _as_action(action, self._n_act)
+        u = check_action(action, self._n_act)
         x = _decode_one(u, self.frame)
         r = self._score(x, self._wp, self._rho_wp)
         fit = float(r.fit)
@@ -527,17 +528,3 @@ def _posed(x: np.ndarray, frame: str) -> np.ndarray:
     y = np.array(x, dtype=np.float64)
     y[..., 2], y[..., 6:] = 0.0, 0.0
     return y
-
-
-def _as_action(action, n: int) -> np.ndarray:
-    try:
-        u = np.asarray(action, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"action must be a numeric array of shape ({n},), got {type(action).__name__}") from None
-    if u.shape != (n,):
-        raise ValueError(f"action must have shape ({n},), got {u.shape}")
-    if not float(np.max(np.abs(u))) <= 1.0:  # NaN fails this too
-        if not np.all(np.isfinite(u)):
-            raise ValueError(f"action must be finite, got {u.tolist()}")
-        raise ValueError(f"action must lie in the box [-1, 1]^{n}, got {u.tolist()}")
-    return u
