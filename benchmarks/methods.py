@@ -43,6 +43,13 @@ PATH_REFERENCES = {
 """Path reference rows (issue 11): the truth's own fit (on noisy waypoints: the noise floor), a random
 design from the problems' own distribution placed on the waypoints' centroid, RMS radius and principal
 axes (what a fit is worth before any search), and LM from random starts."""
+FAMILY_REFERENCES = {
+    "ref:median": "median shape of the training split",
+    "ref:nn": "nearest training shape in the 21-d waypoint features",
+    "ref:mlp": "plain MLP on standardized features (pretrained 'mlp-reference-<family>')",
+    "ref:truth": "the true shape (its own fit)",
+}
+"""Another family's reference rows (DESIGN.md section 4), measured by ``benchmarks.synthesis.run_family``."""
 PATH_REFERENCE_RUNS = {"ref:lm-random": ("multistart_lm", {"starts": 1})}
 """Path reference rows that run a registry method with options."""
 QUICK_ATLAS_SIZE = 100_000

@@ -162,6 +162,7 @@ def run_family(
         )  # fmt: skip
         if n_sol is not None:
             agg[name]["solutions"] = {str(k): int(v) for k, v in enumerate(np.bincount(n_sol)) if v}
+    agg.update(_family_references(mechanism, shapes, feats, ds.c99))
     note = (
         f"{n_fast} test problems of the `{mechanism}` dataset (c99 = {ds.c99:.4g}, {len(ds)} in its test split; "
         f"seed {seed}) for the vectorized methods, {n_slow} for the others (one call each), paper's "
@@ -171,6 +172,36 @@ def run_family(
         mechanism=mechanism, mode=mode, seed=seed, c99=ds.c99, data_config_hash=ds.config_hash,
         problems_note=note, fast_problems=n_fast, slow_problems=n_slow, methods=agg, rows=rows, why=why,
     )  # fmt: skip
+
+
+def _family_references(mechanism: str, shapes, feats, c99: float) -> dict:
+    """DESIGN.md section 4's reference rows on the family's problems, measured in the same run: the training
+    split's median shape, its nearest neighbour in the flattened waypoint features, the shipped plain MLP
+    (``mlp-reference-<family>``, where shipped) and the truth, each shape scored by the shared protocol."""
+    from scipy.spatial import cKDTree
+
+    from agents.result import SUCCESS_FIT
+    from ocon_env import family_data
+    from ocon_env.protocol import Protocol
+
+    train = family_data.default(mechanism).split("train")
+    proposals = {"ref:median": np.broadcast_to(np.median(train.shape, axis=0), shapes.shape)}
+    tree = cKDTree(train.features.reshape(len(train), -1))
+    proposals["ref:nn"] = train.shape[tree.query(feats.reshape(len(feats), -1), k=1, workers=1)[1]]
+    if f"mlp-reference-{mechanism}" in bench_methods.shipped_checkpoints(mechanism):
+        from ocon_net import pretrained
+
+        proposals["ref:mlp"] = pretrained.load(f"mlp-reference-{mechanism}").predict(feats)["shape"]
+    proposals["ref:truth"] = shapes
+    proto = Protocol(mechanism, c99)
+    out = {}
+    for name, x in proposals.items():
+        fit, _ = proto.waypoint_fit(x, feats[..., :3])
+        out[name] = dict(
+            family="reference", problems=len(fit), solved=float(np.mean(fit <= SUCCESS_FIT)), median_fit=float(np.median(fit)),
+            median_nfev=0.0, single_ms=None, batched_ms=None, note=bench_methods.FAMILY_REFERENCES[name],
+        )  # fmt: skip
+    return out
 
 
 def _rows(mechanism, name, fam, timing, res, wall_s, problem=None) -> list[dict]:

@@ -639,7 +639,10 @@ def test_family_bench_writes_its_section_and_rows(tmp_path, capsys):
 
     summary = B.run_family("goldberg5r", only=("analytic", "de"), fast_problems=5, slow_problems=1, single_timing=2,
                            progress=False)  # fmt: skip
-    assert set(summary["methods"]) == {"analytic", "de"}
+    refs = {"ref:median", "ref:nn", "ref:mlp", "ref:truth"}  # DESIGN.md section 4's rows, in the same run
+    assert set(summary["methods"]) == {"analytic", "de"} | refs
+    assert summary["methods"]["ref:truth"]["solved"] == 1.0  # exact features of the true shapes: fit 0
+    assert summary["methods"]["ref:median"]["solved"] == 0.0  # one shape for every problem fits none
     a = summary["methods"]["analytic"]
     assert a["problems"] == 5 and a["solved"] == 1.0 and a["single_ms"] > 0 and a["batched_ms"] > 0
     assert sum(a["solutions"].values()) == 5  # every problem's count of exact solutions
