@@ -14,11 +14,31 @@ The distribution (:class:`ProblemConfig` holds every number; defaults in bracket
 * optional Gaussian noise of standard deviation ``noise_std`` x rho per coordinate (rho: the RMS
   radius of the clean waypoints about their centroid); ``clean`` keeps the exact ones.
 
-Two gates, with the counts they reject in ``meta["gates"]``: ``near_circular`` rejects a design whose
+Wider problems (issue 23, item 3; every option off by default, so the default stream is the one above
+draw for draw): each design independently takes a hard mode with the share its field gives, its extra
+draws made after the block's usual ones:
+
+* ``far_point_share``: the coupler point at a distance log-uniform in ``far_point_range`` [(1, 5)] from
+  link 23's midpoint, in a uniform direction (the default sigma puts it 0.8 away, typically);
+* ``fold_share``: alpha12 within ``fold_deg`` [5] degrees of +-90 degrees, a12 ~ U[0.5, 0.98] (from
+  a12 >= a23 on every alpha12 passes Gate 1, and the LM's shape coordinates fold there);
+* ``small_link_share``: a12 or a23 (half each) log-uniform in ``small_link_range`` [(0.005, 0.05)]; a small
+  a12 takes alpha23 with |alpha23| ~ U[5, 89] degrees and alpha12 from the Bennett ratio on a random twin
+  branch (alpha12 uniform would fail Gate 1 almost always);
+* ``short_arc_share``: the waypoints on an arc of span ~ U[``short_arc_deg``] [(20, 90)] degrees;
+* ``bunched_share`` (on the sets not on a short arc): between half and all but one of the waypoints
+  within a window of ``bunch_deg`` [30] degrees of theta1, the others over the whole cycle.
+
+Large and tiny scales are ``scale_range``. :func:`wide` is the config with all of them (scales 1e-3 to
+1e3) and the exactness gate on; N is the config's (6 to 12 is the prior's training mix).
+
+Gates, with the counts they reject in ``meta["gates"]``: ``near_circular`` rejects a design whose
 curve (64 samples) lies within ``circle_tol`` [1e-2] (RMS, relative to its radius) of a circle (q on
 the joint-2 or joint-3 axis traces one exactly: the paper's degenerate case, where 3 waypoints fix
 everything); ``waypoints_too_close`` rejects a set whose closest two waypoints are nearer than
-``min_separation`` [1e-2] x rho.
+``min_separation`` [1e-2] x rho; with ``exact_tol`` set (off by default; :func:`wide`: 1e-12),
+``truth_not_exact`` rejects a problem whose true design scores above it through the shared scorer
+(:func:`ocon_env.path.fit`), so that every problem kept is exactly solvable by the scorer's own measure.
 
 Fixed sets: :data:`SETS` (``val``, ``test``: 500 problems each, N = 6, fixed seeds), written by
 :func:`save` (atomic, byte-identical for one config) and checked by :func:`load` (content hash).
@@ -87,6 +107,28 @@ class ProblemConfig(DictConfig):
     """near_circular gate: reject a curve within this relative RMS distance of a circle."""
     min_separation: float = 1e-2
     """waypoints_too_close gate: minimum pairwise waypoint distance / rho."""
+    far_point_share: float = 0.0
+    """Share of designs with the coupler point far from the links (distance ~ far_point_range)."""
+    far_point_range: tuple[float, float] = (1.0, 5.0)
+    """Far points: distance from link 23's midpoint, log-uniform in this range (normalized units)."""
+    fold_share: float = 0.0
+    """Share of designs with alpha12 within fold_deg of +-90 degrees and a12 in [0.5, 0.98]."""
+    fold_deg: float = 5.0
+    """Fold designs: the largest |alpha12 -+ 90 degrees|."""
+    small_link_share: float = 0.0
+    """Share of designs with a small a12 or a23 (half each), log-uniform in small_link_range."""
+    small_link_range: tuple[float, float] = (0.005, 0.05)
+    """Small links: the range of the small one of a12, a23."""
+    short_arc_share: float = 0.0
+    """Share of waypoint sets on a short arc of theta1 (span ~ U[short_arc_deg])."""
+    short_arc_deg: tuple[float, float] = (20.0, 90.0)
+    """Short arcs: the span's range in degrees."""
+    bunched_share: float = 0.0
+    """Share of the other waypoint sets with most points bunched within bunch_deg of theta1."""
+    bunch_deg: float = 30.0
+    """Bunched sets: the window's width in degrees."""
+    exact_tol: float | None = None
+    """truth_not_exact gate: reject a problem whose true design's fit (ocon_env.path.fit) exceeds this; none: off."""
 
     def __post_init__(self):
         if self.n_problems < 1 or self.n_waypoints < 2:
@@ -102,6 +144,57 @@ class ProblemConfig(DictConfig):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v}")
+        for name in _SHARES:
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"{name} must be a share in [0, 1], got {v}")
+        for name, top in (("far_point_range", math.inf), ("small_link_range", 0.5), ("short_arc_deg", 360.0)):
+            lo, hi = getattr(self, name)
+            if not 0.0 < lo <= hi <= top:
+                raise ValueError(f"{name} must satisfy 0 < lo <= hi <= {top:g}, got {getattr(self, name)}")
+        if not 0.0 < self.fold_deg < 90.0 or not 0.0 < self.bunch_deg <= 360.0:
+            raise ValueError(f"need 0 < fold_deg < 90 and 0 < bunch_deg <= 360, got {self.fold_deg}, {self.bunch_deg}")
+        if self.exact_tol is not None and not (math.isfinite(self.exact_tol) and self.exact_tol > 0.0):
+            raise ValueError(f"exact_tol must be a positive number or None, got {self.exact_tol}")
+
+    def to_dict(self) -> dict:
+        """The fields as a dict, the wider options left out where they have their defaults: a config of the
+        original distribution writes (and hashes, and matches a stored manifest entry) as it did before
+        those options existed."""
+        d = super().to_dict()
+        for name, default in _WIDE_DEFAULTS.items():
+            if d[name] == default:
+                del d[name]
+        return d
+
+    @property
+    def widened(self) -> bool:
+        """Whether any design or waypoint set takes a hard mode (module docstring)."""
+        return any(getattr(self, name) > 0.0 for name in _SHARES)
+
+
+_SHARES = ("far_point_share", "fold_share", "small_link_share", "short_arc_share", "bunched_share")
+_WIDE_DEFAULTS = {
+    f.name: f.default for f in dataclasses.fields(ProblemConfig) if f.name in _SHARES or f.name in (
+        "far_point_range", "fold_deg", "small_link_range", "short_arc_deg", "bunch_deg", "exact_tol")
+}  # fmt: skip
+
+WIDE = {
+    "far_point_share": 0.25,
+    "fold_share": 0.15,
+    "small_link_share": 0.15,
+    "short_arc_share": 0.2,
+    "bunched_share": 0.2,
+    "scale_range": (1e-3, 1e3),
+    "exact_tol": 1e-12,
+}
+"""The wider generator's options (:func:`wide`): about a third of the designs (0.75 x 0.85 x 0.85) and
+64 % of the waypoint sets (0.8 x 0.8) keep the original distribution; scales span six decades."""
+
+
+def wide(**overrides) -> ProblemConfig:
+    """The wider generator's config (:data:`WIDE`, module docstring), with ``overrides`` on top."""
+    return ProblemConfig(**{**WIDE, **overrides})
 
 
 SETS = {
@@ -178,6 +271,8 @@ def generate(config: ProblemConfig | None = None, *, rng=None, **overrides) -> P
     rng = np.random.default_rng(config.seed) if rng is None else rng
     m = config.n_problems
     gates = {"drawn": 0, "gate1_rejected_no_real_alpha23": 0, "near_circular": 0, "waypoints_too_close": 0}
+    if config.exact_tol is not None:  # the key only where the gate runs: earlier sets' metadata unchanged
+        gates["truth_not_exact"] = 0
     xs, thetas, clean = [], [], []
     have = 0
     while have < m:
@@ -236,6 +331,8 @@ def _draw_block(rng, size: int, c: ProblemConfig):
         span = np.radians(rng.uniform(c.arc_deg[0], c.arc_deg[1], size))
         start = rng.uniform(0.0, _TWO_PI, size)
         theta = np.mod(start[:, None] + span[:, None] * np.sort(rng.uniform(0.0, 1.0, (size, n)), axis=1), _TWO_PI)
+    if c.widened:  # after every usual draw of the block: the default stream stays draw for draw
+        a12, alpha12, q, theta = _widen(rng, c, a12, alpha12, q, theta)
     ok1 = K.alpha23(a12, alpha12)[1]
     counts = {"drawn": size, "gate1_rejected_no_real_alpha23": int(np.sum(~ok1))}
     rotvec = P.quaternion_rotation_vector(quat)
@@ -251,7 +348,54 @@ def _draw_block(rng, size: int, c: ProblemConfig):
     sep = np.sqrt(np.min(np.where(np.eye(n, dtype=bool), np.inf, pair), axis=(1, 2)))
     ok3 = sep >= c.min_separation * rho
     counts["waypoints_too_close"] = int(np.sum(~ok3))
-    return x[ok3], theta[ok3], w[ok3], counts
+    x, theta, w = x[ok3], theta[ok3], w[ok3]
+    if c.exact_tol is not None:
+        with np.errstate(all="ignore"):
+            truth = P.fit(x, w).fit
+        ok4 = truth <= c.exact_tol  # nan (a scorer failure) is rejected too
+        counts["truth_not_exact"] = int(np.sum(~ok4))
+        x, theta, w = x[ok4], theta[ok4], w[ok4]
+    return x, theta, w, counts
+
+
+def _widen(rng, c: ProblemConfig, a12, alpha12, q, theta):
+    """The hard modes of the wider generator (module docstring) applied to one block's draws, in place of
+    the usual values where a design or set takes one; new arrays (a12, alpha12, q, theta)."""
+    size, n = theta.shape
+    a12, alpha12, theta = a12.copy(), alpha12.copy(), theta.copy()
+    off = q - np.stack([-0.5 * _BENNETT.unit_length(np.stack([a12, alpha12], -1)), 0 * a12, 0 * a12], -1)
+    # every mode's flags and values are drawn for the whole block, used or not: a fixed number of draws
+    far, fold, small, arc = (rng.uniform(size=size) < s for s in (c.far_point_share, c.fold_share,
+                                                                 c.small_link_share, c.short_arc_share))  # fmt: skip
+    bunch = (rng.uniform(size=size) < c.bunched_share) & ~arc
+    direction = rng.normal(size=(size, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    radius = np.exp(rng.uniform(*np.log(c.far_point_range), size))
+    off = np.where(far[:, None], direction * radius[:, None], off)
+    sign = np.where(rng.uniform(size=size) < 0.5, -1.0, 1.0)
+    fold_a12 = rng.uniform(0.5, 0.98, size)
+    fold_alpha = sign * math.pi / 2 + np.radians(rng.uniform(-c.fold_deg, c.fold_deg, size))
+    a12 = np.where(fold, fold_a12, a12)
+    alpha12 = np.where(fold, fold_alpha, alpha12)
+    tiny = np.exp(rng.uniform(*np.log(c.small_link_range), size))
+    small_a12 = small & (rng.uniform(size=size) < 0.5)  # else a23 is the small one
+    alpha23 = sign * np.radians(rng.uniform(5.0, 89.0, size))
+    twin = rng.uniform(size=size) < 0.5
+    principal = np.arcsin(tiny / (1.0 - tiny) * np.sin(alpha23))  # sin alpha12 = (a12 / a23) sin alpha23
+    a12 = np.where(small, np.where(small_a12, tiny, 1.0 - tiny), a12)
+    alpha12 = np.where(small_a12, np.where(twin, math.pi - principal, principal), alpha12)
+    span = np.radians(rng.uniform(*c.short_arc_deg, size))
+    start = rng.uniform(0.0, _TWO_PI, size)
+    arc_theta = start[:, None] + span[:, None] * np.sort(rng.uniform(0.0, 1.0, (size, n)), axis=1)
+    inside = np.arange(n)[None] < rng.integers((n + 1) // 2, n, size)[:, None]  # ceil(n/2) .. n - 1 points
+    centre = rng.uniform(0.0, _TWO_PI, size)
+    near = centre[:, None] + np.radians(c.bunch_deg) * (rng.uniform(size=(size, n)) - 0.5)
+    bunch_theta = np.sort(np.where(inside, near, rng.uniform(0.0, _TWO_PI, (size, n))) % _TWO_PI, axis=1)
+    theta = np.where(arc[:, None], np.mod(arc_theta, _TWO_PI), theta)
+    theta = np.where(bunch[:, None], bunch_theta, theta)
+    alpha12 = np.mod(alpha12, _TWO_PI)
+    centred = np.stack([-0.5 * _BENNETT.unit_length(np.stack([a12, alpha12], -1)), 0 * a12, 0 * a12], -1)
+    return a12, alpha12, centred + off, theta
 
 
 def _trace(x: np.ndarray, theta: np.ndarray) -> np.ndarray:

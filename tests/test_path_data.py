@@ -178,6 +178,83 @@ def test_bad_config_is_a_clear_error():
         PD.ProblemConfig.from_dict({"colour": 1})
 
 
+def _spans(theta):
+    """The smallest arc (degrees) holding each set's phases: 360 minus its largest cyclic gap."""
+    t = np.sort(np.mod(theta, 2 * np.pi), axis=1)
+    gaps = np.diff(t, axis=1, append=t[:, :1] + 2 * np.pi)
+    return 360.0 - np.degrees(gaps.max(axis=1))
+
+
+@pytest.mark.parametrize("n", [6, 12])
+def test_wide_generator_has_every_hard_mode_and_only_exact_problems(n):
+    p = PD.generate(PD.wide(n_problems=400, n_waypoints=n, seed=30 + n))
+    g = p.meta["gates"]
+    assert g["kept"] == 400
+    # the last block's surplus is drawn but neither kept nor rejected
+    assert g["drawn"] >= 400 + sum(v for k, v in g.items() if k not in ("drawn", "kept"))
+    assert "truth_not_exact" in g
+    # the truth through the shared scorer: the gate's own measure, every problem kept
+    assert float(P.fit(p.x, p.waypoints).fit.max()) <= 1e-12
+    # and independently of the scorer's nearest-point search: the waypoints are the design's trace at theta
+    for i in range(0, 400, 7):
+        w = p.design(i).trace(p.theta[i])
+        # two evaluations of one closed form: round-off of the largest coordinate (translation ~ s tau)
+        np.testing.assert_allclose(w, p.waypoints[i], rtol=0, atol=1e-13 * np.abs(p.waypoints[i]).max())
+    a12, alpha12, s = p.x[:, 0], p.x[:, 1], np.exp(p.x[:, 2])
+    a23 = 1.0 - a12
+    dist = np.linalg.norm(p.x[:, 3:6] - np.column_stack([-0.5 * a23, 0 * a23, 0 * a23]), axis=1)
+    fold = (np.abs(np.abs(np.mod(alpha12 + np.pi, 2 * np.pi) - np.pi) - np.pi / 2) <= np.radians(5)) & (a12 >= 0.5)
+    spans = _spans(p.theta)
+    # each mode's share of the kept problems is well above what the default distribution puts there
+    # (defaults: distance >= 1 from a N(0, 0.25 I) point ~ 11 %, |alpha12 -+ 90| <= 5 deg ~ 6 % x half,
+    # min(a12, a23) < 0.02 never, scale outside [0.1, 10] never, spans < 90 deg never for N >= 6)
+    assert np.mean(dist >= 1.0) >= 0.2
+    assert dist.max() <= 5.0 + 1e-12
+    assert np.mean(fold) >= 0.1
+    assert np.mean(np.minimum(a12, a23) < 0.02) >= 0.03
+    assert np.all(np.minimum(a12, a23) >= 0.005)
+    assert np.mean((s < 0.1) | (s > 10)) >= 0.4
+    assert 1e-3 <= s.min() and s.max() <= 1e3
+    assert np.mean(spans <= 90 + 1e-9) >= 0.1
+    assert np.mean(spans <= 20) >= 0.003  # a short arc's points spread over part of its 20-90 degrees
+    assert np.all(K.alpha23(a12, alpha12)[1])
+    assert np.all(PD._circularity(p.x) > 1e-2)
+
+
+def test_wide_bunched_sets_have_most_points_in_a_window():
+    p = PD.generate(PD.wide(n_problems=300, n_waypoints=10, seed=3, short_arc_share=0.0, bunched_share=1.0))
+    t = np.mod(p.theta, 2 * np.pi)
+    # the most points inside any 30-degree window (checked from each point: a window may start there)
+    rel = np.mod(t[:, None, :] - t[:, :, None], 2 * np.pi)
+    most = np.max(np.sum(rel <= np.radians(30) + 1e-12, axis=2), axis=1)
+    assert np.all(most >= 5)  # ceil(10 / 2) of the 10 drawn inside the window
+    assert np.all(np.diff(p.theta, axis=1) >= 0)
+
+
+def test_wide_options_are_off_by_default_and_round_trip():
+    base = PD.ProblemConfig()
+    assert not base.widened
+    assert "far_point_share" not in base.to_dict() and "exact_tol" not in base.to_dict()
+    w = PD.wide(n_waypoints=9)
+    assert w.widened and w.exact_tol == 1e-12
+    assert PD.ProblemConfig.from_dict(PD.config_json(w)) == w
+    assert w.key() != base.key()
+    # off: the gates' keys and the draws are the original ones
+    p = PD.generate(n_problems=30, seed=12)
+    assert "truth_not_exact" not in p.meta["gates"]
+    on = PD.generate(n_problems=30, seed=12, exact_tol=1e-12)  # the gate alone moves no draw
+    assert np.array_equal(on.x[:5], p.x[:5]) or on.meta["gates"]["truth_not_exact"] > 0
+    for bad, match in (
+        (dict(fold_share=1.5), "share"),
+        (dict(small_link_range=(0.1, 0.7)), "small_link_range"),
+        (dict(short_arc_deg=(0.0, 90.0)), "short_arc_deg"),
+        (dict(fold_deg=95.0), "fold_deg"),
+        (dict(exact_tol=-1.0), "exact_tol"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            PD.ProblemConfig(**bad)
+
+
 # -- files -----------------------------------------------------------------------------------------
 
 
