@@ -20,6 +20,8 @@ from . import (
     family_search,
     goldberg_analytic,
     local,
+    motion_methods,
+    motion_search,
     path_atlas,
     path_local,
     path_prior,
@@ -37,12 +39,16 @@ DEFAULT_FIT_TOL = SUCCESS_FIT
 """``synthesize``'s default success threshold: a fit <= this (:data:`agents.result.SUCCESS_FIT`)."""
 
 
-TASKS = ("bennett", "path")
-"""The problems a method can serve: "bennett" (``synthesize``: waypoints of a Bennett 4R joint-3 point) and
-"path" (``synthesize_path``: a coupler point through points in the user's frame, DESIGN.md section 8)."""
+TASKS = ("bennett", "path", "motion")
+"""The problems a method can serve: "bennett" (``synthesize``: waypoints of a Bennett 4R joint-3 point),
+"path" (``synthesize_path``: a coupler point through points in the user's frame, DESIGN.md section 8) and
+"motion" (``synthesize_motion``: a link through poses of a rigid body, DESIGN.md section 12)."""
 PATH_PREFIX = "path:"
 """Registry names of path methods carry this prefix (``synthesize_path(method="lm")`` runs ``path:lm``), so
 the two tasks can share short names."""
+MOTION_PREFIX = "motion:"
+"""Registry names of motion methods carry this prefix (``synthesize_motion(method="lm")`` runs ``motion:lm``);
+a motion solver is ``solve(poses (N, 4, 4), *, rng, budget, **options) -> agents.motion_methods.MotionOutput``."""
 FAMILIES = ("exact", "learned prior", "amortized", "RL", "search")
 """The report's method families, in table order (the bench adds "reference" for its reference rows)."""
 _FAMILY_OF_KIND = {
@@ -63,8 +69,8 @@ class Method:
         solve: ``solve(problem, *, rng, budget, x0, **options) -> SolverOutput``.
         kind: "exact" | "search" | "local" | "amortized" | "prior" (how it works).
         summary: one line for listings.
-        needs: "oconnet" | "sb3" | "path-prior" | "sb3-path" when it depends on an optional trained
-            artefact, else None.
+        needs: "oconnet" | "sb3" | "path-prior" | "sb3-path" | "motion-prior" when it depends on an optional
+            trained artefact, else None.
         family: the report's family (default: from ``kind``; the SB3 policies are "RL").
         vectorized: one call solves a whole batch at array speed (the bench runs it once on all problems).
         slow: a global search (about 0.1-2 s per problem): the bench runs it on fewer problems.
@@ -179,6 +185,11 @@ _M = [
     Method("path:oconnet+cma", path_prior.solve_oconnet_cma, "prior", "CMA-ES started at the path prior's best design, LM polish", "path-prior", tasks=("path",), slow=True, display=10),
     Method("path:sb3", sb3_path.solve_sb3, "amortized", "shipped SAC one-shot policy on BennettPath-v0", "sb3-path", family="RL", tasks=("path",), display=8),
     Method("path:sb3+lm", sb3_path.solve_sb3_lm, "prior", "SAC path policy's design, then LM", "sb3-path", tasks=("path",), display=9),
+    Method("motion:analytic", motion_methods.solve_analytic, "exact", "3 Bennett poses: quadratic motion interpolation, two factorizations", tasks=("motion",), display=0),
+    Method("motion:lm", motion_methods.solve_lm, "local", "LM from the analytic designs of pose triples and random starts", tasks=("motion",), display=1),
+    Method("motion:multistart_lm", motion_search.solve_multistart_lm, "search", "LM from random starts in batched blocks until solved", tasks=("motion",), display=2),
+    Method("motion:de", motion_search.solve_de, "search", "scipy DE on the profiled pose fit (normalized box), then LM", tasks=("motion",), slow=True, display=3),
+    Method("motion:cma", motion_search.solve_cma, "search", "CMA-ES (pycma, BIPOP) on the profiled pose fit, LM per restart", tasks=("motion",), slow=True, display=4),
 ]  # fmt: skip
 REGISTRY: dict[str, Method] = {m.name: m for m in _M}
 

@@ -118,7 +118,7 @@ def test_bad_calls_refused():
     same = np.repeat(poses[:1], 3, axis=0)
     with pytest.raises(ValueError, match="coincide"):
         synthesize_motion(same, "analytic")
-    assert set(MOTION_METHODS) == {"analytic", "lm"}
+    assert {"analytic", "lm", "multistart_lm", "de", "cma"} <= set(MOTION_METHODS)
 
 
 def test_degenerate_poses_named():
