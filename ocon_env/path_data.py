@@ -338,11 +338,11 @@ def _draw_block(rng, size: int, c: ProblemConfig):
     rotvec = P.quaternion_rotation_vector(quat)
     x = np.column_stack([a12, alpha12, log_s, q, rotvec, t])[ok1]
     theta = theta[ok1]
-    circ = _circularity(x)
+    circ = circularity(x)
     ok2 = circ > c.circle_tol
     counts["near_circular"] = int(np.sum(~ok2))
     x, theta = x[ok2], theta[ok2]
-    w = _trace(x, theta)
+    w = trace_designs(x, theta)
     rho = P.waypoint_radius(w)
     pair = np.sum((w[:, :, None] - w[:, None]) ** 2, -1)
     sep = np.sqrt(np.min(np.where(np.eye(n, dtype=bool), np.inf, pair), axis=(1, 2)))
@@ -398,14 +398,14 @@ def _widen(rng, c: ProblemConfig, a12, alpha12, q, theta):
     return a12, alpha12, centred + off, theta
 
 
-def _trace(x: np.ndarray, theta: np.ndarray) -> np.ndarray:
+def trace_designs(x: np.ndarray, theta: np.ndarray) -> np.ndarray:
     """World positions (M, N, 3) of flat designs x (M, 12) at theta (M, N), through Design's formulas."""
     p = P.base_positions(x, theta)
     rot = P.rotation_matrix(x[:, 6:9])
     return np.exp(x[:, 2])[:, None, None] * np.einsum("bij,bnj->bni", rot, p) + x[:, None, 9:12]
 
 
-def _circularity(x: np.ndarray, n_samples: int = 64) -> np.ndarray:
+def circularity(x: np.ndarray, n_samples: int = 64) -> np.ndarray:
     """RMS distance of each base-frame curve (64 samples) from its best circle, over that circle's radius.
 
     The plane from the scatter matrix (smallest eigenvector), then an algebraic (Kasa) circle fit in

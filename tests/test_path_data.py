@@ -149,14 +149,14 @@ def test_generator_distribution_edges():
     assert s.min() >= 0.1
     assert s.max() <= 10
     assert np.all(np.diff(p.theta, axis=1) >= 0)  # ascending: the driving order
-    assert np.all(PD._circularity(p.x) > 1e-2)
+    assert np.all(PD.circularity(p.x) > 1e-2)
 
 
 def test_near_circular_gate_sees_the_joint_axis_circles():
     p = PD.generate(n_problems=3, seed=6)
     x = p.x.copy()
     x[:, 3:6] = [0.0, 0.0, 0.7]  # on the joint-3 axis: a circle
-    assert np.all(PD._circularity(x) <= 1e-12)
+    assert np.all(PD.circularity(x) <= 1e-12)
 
 
 def test_arc_mode_and_relative_noise():
@@ -218,7 +218,7 @@ def test_wide_generator_has_every_hard_mode_and_only_exact_problems(n):
     assert np.mean(spans <= 90 + 1e-9) >= 0.1
     assert np.mean(spans <= 20) >= 0.003  # a short arc's points spread over part of its 20-90 degrees
     assert np.all(K.alpha23(a12, alpha12)[1])
-    assert np.all(PD._circularity(p.x) > 1e-2)
+    assert np.all(PD.circularity(p.x) > 1e-2)
 
 
 def test_wide_bunched_sets_have_most_points_in_a_window():
@@ -413,7 +413,7 @@ def test_bench_evaluates_its_shipped_sets_and_the_generator_reproduces_them():
     cfg = BenchConfig(protocols=PATH_PROTOCOLS)
     by_key = {c.key: c for c in cases(cfg)}
     entries = PD.read_manifest(BP.DATA_DIR)
-    generated = [k for k, c in by_key.items() if c.protocol != "path-shapes"]
+    generated = [k for k, c in by_key.items() if c.protocol not in ("path-shapes", "path-wide")]  # stored apart
     assert sorted(e["case"] for e in entries.values() if "case" in e) == sorted(generated)
     for name, e in entries.items():
         if "case" not in e:
@@ -443,7 +443,7 @@ def test_tolerances_cover_another_cpus_last_bits(monkeypatch, seed):
 
     stored = [PD.shipped(config) for _, config in _shipped_configs()]
     cfg = BenchConfig(protocols=PATH_PROTOCOLS)
-    bench = [(c, BP.set_seed(0, c, 0)) for c in cases(cfg) if c.protocol != "path-shapes"]
+    bench = [(c, BP.set_seed(0, c, 0)) for c in cases(cfg) if c.protocol not in ("path-shapes", "path-wide")]
     bench_stored = [BP.case_set(cfg, c, s) for c, s in bench]
     _other_libm(monkeypatch, seed)
     for probs in stored:

@@ -15,10 +15,11 @@ import numpy as np
 
 BENNETT_PROTOCOLS = ("paper", "random-phase", "free-phase", "noisy")
 """The paper's task: fixed phase, a known random phase, an unknown phase, noisy waypoints."""
-PATH_PROTOCOLS = ("path", "path-noisy", "path-arc", "path-base", "path-shapes", "path-peer")
+PATH_PROTOCOLS = ("path", "path-noisy", "path-arc", "path-base", "path-wide", "path-shapes", "path-peer")
 """Path synthesis (DESIGN.md section 10): world frame and free timing at N = 6 and 8; noisy waypoints;
-waypoints on an arc of the cycle; the base frame at N = 3; targets no Bennett traces exactly (letters
-and a helix arc, best fit at equal wall time); N = 5 beside the rational-linkages peer (issue 11)."""
+waypoints on an arc of the cycle; the base frame at N = 3; held-out problems of a separate generator
+(stored, N = 6, 8, 12; issue 23); targets no Bennett traces exactly (letters and a helix arc, best fit at
+equal wall time); N = 5 beside the rational-linkages peer (issue 11)."""
 PROTOCOLS = BENNETT_PROTOCOLS + PATH_PROTOCOLS
 OPT_IN_PROTOCOLS = ("path-shapes", "path-peer")
 """Protocols run only when asked for (``--protocols``): they would push --quick past its 5 minutes."""

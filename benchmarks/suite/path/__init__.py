@@ -11,6 +11,9 @@ methods that are not searches (priors, amortized ones, LM from one random start)
 ``path_medium_problems``; searches on ``path_slow_problems``, with a design-evaluation budget in quick mode
 (``path_budget``). The tables print the counts and the budget.
 
+``path-wide`` (issue 23) runs every row on the stored sets of the separate generator family
+:mod:`ocon_env.path_wide` at N = 6, 8, 12 (:func:`.problems.wide_problems`), at most their 100 problems.
+
 Opt-in protocols (not in a run without ``--protocols``): ``path-shapes`` runs :data:`SHAPES_ROWS` on
 targets no Bennett linkage traces exactly, one case per wall time of ``BenchConfig.shapes_seconds``; its
 searches get a design-evaluation budget sized in the worker from their own evaluation rate measured
@@ -27,7 +30,7 @@ from ... import methods as methods_
 from .. import plan
 from ..config import PATH_PROTOCOLS, BenchConfig, Case
 from . import runner, scoring
-from .problems import CASE_N, PathProblems, make_path_problems
+from .problems import CASE_N, WIDE_N, WIDE_SIZE, PathProblems, make_path_problems
 
 __all__ = ["PROTOCOL", "PathProblems", "PathProtocol", "cases", "make_path_problems"]
 
@@ -76,6 +79,8 @@ def cases(config: BenchConfig) -> list[Case]:
             out += [Case(proto, CASE_N[proto], lvl) for lvl in config.path_noise_levels]
         elif proto == "path-shapes":
             out += [Case(proto, CASE_N[proto], seconds=t) for t in config.shapes_seconds]
+        elif proto == "path-wide":
+            out += [Case(proto, n) for n in WIDE_N]
         elif proto in PATH_PROTOCOLS:
             out.append(Case(proto, CASE_N[proto]))
     return out
@@ -149,10 +154,12 @@ class PathProtocol:
             t
         ]
         if own is not None:
-            return max(int(own), 1)
-        if config.quick:
-            return QUICK_COUNTS[t][0 if case.main else 1]
-        return FULL_COUNTS[t]
+            count = max(int(own), 1)
+        elif config.quick:
+            count = QUICK_COUNTS[t][0 if case.main else 1]
+        else:
+            count = FULL_COUNTS[t]
+        return min(count, WIDE_SIZE) if case.protocol == "path-wide" else count  # its stored sets' size
 
     def single_timing(self, config: BenchConfig) -> int:
         return min(config.single_timing, QUICK_SINGLE_TIMING) if config.quick else config.single_timing
@@ -225,7 +232,7 @@ class PathProtocol:
         from ... import peers
         from .problems import CHUNK, generator_config
 
-        generated = [c for c in cases(config) if c.protocol != "path-shapes"]
+        generated = [c for c in cases(config) if c.protocol not in ("path-shapes", "path-wide")]
         extra = {}
         if "path-shapes" in config.protocols:
             extra["shapes"] = dict(
@@ -235,6 +242,15 @@ class PathProtocol:
                 rows=list(SHAPES_ROWS),
                 sized_rows=[m for m in SHAPES_ROWS if runner.is_sized(m)],
                 sizing=runner.SIZING_RULE,
+            )
+        if "path-wide" in config.protocols:
+            from .problems import WIDE_CARD, read_wide_card
+
+            card = read_wide_card()
+            extra["wide"] = dict(
+                generator=card["generator"],
+                card=WIDE_CARD,
+                files={k: dict(sha256=v["sha256"][:16], config=v["config"]) for k, v in card["files"].items()},
             )
         if "path-peer" in config.protocols:
             extra["peers"] = {p: dict(installed=peers.available()) for p in methods_.PEER_ROWS}

@@ -17,6 +17,12 @@ Gaussian draws scaled by each level).
 * ``path-base``: N = 3 waypoints in the base frame (units a12 + a23 = 1; only shape and coupler point
   unknown): the generated designs' base-frame positions at their own theta1;
 * ``path-peer``: N = 5 (the rational-linkages peer's 5-point interpolation beside our methods);
+* ``path-wide``: not generated at bench time: N = 6, 8 and 12 problems of the separate generator family
+  :mod:`ocon_env.path_wide` (designs drawn in world geometry, waypoints by arc length; neither the path
+  prior's training nor the atlas draws from it), stored once in ``data/path-wide-n{N}.npz`` with their
+  card ``data/path-wide.json`` (:data:`WIDE_CARD`: each file's sha256, config and gate counts). Problem i
+  is the file's problem i at every run seed (a second seed reruns the same problems); at most
+  :data:`WIDE_SIZE` per case;
 * ``path-shapes``: not generated: problem i is the i-th target of ``BenchConfig.path_shapes``
   (:func:`ocon_env.path_shapes.shape_targets`, 20 points each: capital letters wrapped on a cylinder, a
   helix arc). No Bennett linkage traces them exactly and there is no true design (``x`` is nan).
@@ -35,13 +41,14 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ocon_env import path as P
-from ocon_env import path_data
+from ocon_env import path_data, path_wide
 
 from ..config import BenchConfig, Case, seed_sequence
 
@@ -50,7 +57,15 @@ CHUNK = 50
 TIMING = "free"
 """Every path protocol leaves each waypoint's theta1 unknown (DESIGN.md section 10)."""
 CASE_N = {"path-noisy": 8, "path-arc": 8, "path-base": 3, "path-peer": 5, "path-shapes": 20}
-"""Waypoint counts of the path protocols other than ``path`` (``BenchConfig.path_n_waypoints``)."""
+"""Waypoint counts of the path protocols other than ``path`` and ``path-wide`` (``BenchConfig.path_n_waypoints``)."""
+WIDE_N = (6, 8, 12)
+"""path-wide's cases: its stored sets' waypoint counts (``ocon_env.path_wide.SETS``)."""
+WIDE_FILE = "path-wide-n{n}.npz"
+"""A stored path-wide set, at ``n`` waypoints."""
+WIDE_CARD = "path-wide.json"
+"""The card of the stored path-wide sets: each file's sha256, generator config and gate counts."""
+WIDE_SIZE = 100
+"""Problems per stored path-wide set."""
 DATA_DIR = Path(__file__).resolve().parent / "data"
 """The shipped sets (module docstring) and their manifest (``ocon_env.path_data.MANIFEST``)."""
 SHAPES_FILE = "path-shapes-n{n}.npz"
@@ -120,6 +135,8 @@ def make_path_problems(config: BenchConfig, case: Case, seed: int, n: int) -> Pa
     n = max(int(n), 1)
     if case.protocol == "path-shapes":
         return shape_problems(config, case, seed)
+    if case.protocol == "path-wide":
+        return wide_problems(case, seed, n)
     parts = []
     for k in range(-(-n // CHUNK)):
         s = set_seed(seed, case, k)
@@ -159,6 +176,75 @@ def generated_set(config: BenchConfig, case: Case, seed: int) -> path_data.Probl
 @functools.lru_cache(maxsize=1)
 def _manifest() -> dict:
     return path_data.read_manifest(DATA_DIR)
+
+
+def wide_problems(case: Case, seed: int, n: int) -> PathProblems:
+    """path-wide: the first ``n`` problems of the stored set at the case's N (module docstring)."""
+    stored = wide_set(case.n_waypoints)
+    if n > len(stored):
+        raise ValueError(f"path-wide stores {len(stored)} problems at N = {case.n_waypoints}, {n} were asked for")
+    sl = slice(0, n)
+    probs = PathProblems(
+        case, seed, stored.x[sl], stored.theta[sl], stored.waypoints[sl], stored.clean[sl], np.zeros(n),
+        np.full(n, stored.meta["config"]["seed"], dtype=np.int64), np.arange(n),
+    )  # fmt: skip
+    probs.truth_fit = np.array([probs.fit(probs.x[i], i)[0] for i in range(n)])
+    return probs
+
+
+def read_wide_card(directory=None) -> dict:
+    """The path-wide card (:data:`WIDE_CARD`); a ``ValueError`` when it is missing."""
+    path = Path(directory or DATA_DIR) / WIDE_CARD
+    if not path.is_file():
+        raise ValueError(f"the path-wide card {path} is missing (a broken checkout or install?)")
+    return json.loads(path.read_text())
+
+
+def wide_set(n_waypoints: int, directory=None) -> path_data.Problems:
+    """The stored path-wide set at ``n_waypoints``, read after the sha256 check of its bytes against the card."""
+    directory = Path(directory or DATA_DIR)
+    name = WIDE_FILE.format(n=int(n_waypoints))
+    entry = read_wide_card(directory)["files"].get(name)
+    if entry is None:
+        raise ValueError(f"no path-wide set at N = {n_waypoints}; stored: {sorted(read_wide_card(directory)['files'])}")
+    arrays, meta = path_data.read_shipped_file(directory / name, entry["sha256"], ("x", "theta", "waypoints"))
+    if meta.get("generator") != path_wide.GENERATOR or meta.get("task") != "path":
+        raise ValueError(f"{directory / name} is not a path-wide set (generator {meta.get('generator')!r})")
+    meta = dict(meta, file=name, sha256=entry["sha256"])
+    return path_data.Problems(clean=arrays["waypoints"].copy(), meta=meta, **arrays)
+
+
+def write_wide(directory=None) -> dict:
+    """(Re)write the stored path-wide sets (``ocon_env.path_wide.SETS``) and their card; ``{file: sha256}``.
+    Only for a deliberate change: results evaluate these bytes. Written by ``python -c "from
+    benchmarks.suite.path import problems; problems.write_wide()"``."""
+    import platform
+
+    from ocon_env.files import write_bytes_atomic
+
+    directory = Path(directory) if directory is not None else DATA_DIR
+    files = {}
+    for n, cfg in path_wide.SETS.items():
+        if n not in WIDE_N or cfg.n_problems != WIDE_SIZE:
+            raise ValueError(f"path_wide.SETS[{n}] is not a path-wide case of {WIDE_SIZE} problems")
+        probs = path_wide.generate(cfg)
+        name = WIDE_FILE.format(n=n)
+        arrays = {"x": probs.x, "theta": probs.theta, "waypoints": probs.waypoints}
+        digest = path_data.write_shipped_file(directory / name, arrays, probs.meta)
+        files[name] = dict(
+            sha256=digest, n_waypoints=n, problems=len(probs), config=cfg.to_dict(), gates=probs.meta["gates"],
+            truth_fit_max=float(P.fit(probs.x, probs.waypoints).fit.max()), bytes=(directory / name).stat().st_size,
+        )  # fmt: skip
+    card = {
+        "note": "path-wide: held-out path problems of ocon_env.path_wide (designs in world geometry, waypoints "
+        "by arc length), written once by benchmarks.suite.path.problems.write_wide(); no training or atlas "
+        "draws from this generator; free timing, world frame, noise-free",
+        "generator": path_wide.GENERATOR,
+        "written_on": {"cpu": path_data._cpu_name() or platform.processor(), "numpy": np.__version__},
+        "files": files,
+    }
+    write_bytes_atomic(directory / WIDE_CARD, (json.dumps(card, indent=1, sort_keys=True) + "\n").encode())
+    return {k: v["sha256"] for k, v in files.items()}
 
 
 def shape_problems(config: BenchConfig, case: Case, seed: int) -> PathProblems:
