@@ -90,6 +90,13 @@ class PathPriorConfig(DictConfig):
     """Share of batches over arcs of 90-180 degrees instead of the whole cycle."""
     noise_levels: tuple[float, ...] = (0.0, 0.0, 1e-3, 1e-2)
     """Noise std / rho drawn per batch (cycled)."""
+    wide_fraction: float = 0.0
+    """Share of batches from the wider generator (``ocon_env.path_data.wide``: far points, the fold, small
+    links, short and bunched arcs, scales 1e-3..1e3; spread evenly over the steps); 0: the original mix only."""
+    wide_n_waypoints: tuple[int, ...] = (6, 7, 8, 9, 10, 11, 12)
+    """Waypoint counts of the wider batches (cycled)."""
+    init: str | None = None
+    """Fine-tune: start from this path prior's weights (a shipped name or a checkpoint path); none: from scratch."""
     batch_size: int = 256
     lr: float = 1e-3
     weight_decay: float = 1e-4
@@ -102,6 +109,10 @@ class PathPriorConfig(DictConfig):
             raise ValueError("need hypotheses >= 1, width >= 8 divisible by heads, blocks >= 0")
         if not self.n_waypoints or min(self.n_waypoints) < 3:
             raise ValueError(f"n_waypoints must be >= 3, got {self.n_waypoints}")
+        if not 0.0 <= self.wide_fraction <= 1.0:
+            raise ValueError(f"wide_fraction must be in [0, 1], got {self.wide_fraction}")
+        if not self.wide_n_waypoints or min(self.wide_n_waypoints) < 3:
+            raise ValueError(f"wide_n_waypoints must be >= 3, got {self.wide_n_waypoints}")
 
 
 class _Block(nn.Module):
@@ -301,11 +312,24 @@ def canonical_batch(waypoints: np.ndarray, x_true: np.ndarray | None, curve_samp
     return Batch(as32(y), as32(curve), as32(target), frames)
 
 
+def is_wide(cfg: PathPriorConfig, step: int) -> bool:
+    """Whether step ``step`` draws from the wider generator: ``wide_fraction`` of the steps, evenly spread
+    (step s is wide when floor((s + 1) f) > floor(s f))."""
+    f = cfg.wide_fraction
+    return f > 0.0 and math.floor((step + 1) * f + 1e-9) > math.floor(step * f + 1e-9)
+
+
 def draw_batch(cfg: PathPriorConfig, step: int, rng: np.random.Generator) -> tuple[Batch, dict]:
-    """Fresh problems for one step: waypoint count, arc mode and noise cycle with the step."""
+    """Fresh problems for one step: waypoint count, arc mode and noise cycle with the step; a wider step
+    (:func:`is_wide`) draws from ``ocon_env.path_data.wide`` with its own short and bunched arcs instead."""
+    noise = cfg.noise_levels[step % len(cfg.noise_levels)]
+    if is_wide(cfg, step):
+        n = cfg.wide_n_waypoints[step % len(cfg.wide_n_waypoints)]
+        probs = PD.generate(PD.wide(n_problems=cfg.batch_size, n_waypoints=n, noise_std=noise), rng=rng)
+        info = {"n": n, "arc": False, "noise": noise, "wide": True}
+        return canonical_batch(probs.waypoints, probs.x, cfg.curve_samples), info
     n = cfg.n_waypoints[step % len(cfg.n_waypoints)]
     arc = (step // len(cfg.n_waypoints)) % max(1, round(1 / cfg.arc_fraction)) == 0 if cfg.arc_fraction > 0 else False
-    noise = cfg.noise_levels[step % len(cfg.noise_levels)]
     pcfg = PD.ProblemConfig(
         n_problems=cfg.batch_size, n_waypoints=n, arc_deg=(90.0, 180.0) if arc else None, noise_std=noise
     )
@@ -423,7 +447,7 @@ def train(
     out.mkdir(parents=True, exist_ok=True)
     last = out / "last.pt"
     torch.manual_seed(cfg.seed)
-    model = PathPrior(cfg)
+    model = initial_model(cfg)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     rng = np.random.default_rng(cfg.seed)
     state = TrainState()
@@ -497,6 +521,23 @@ def train(
     return last
 
 
+def initial_model(cfg: PathPriorConfig) -> PathPrior:
+    """The network training starts from: fresh weights (torch's seeded init), or with ``cfg.init`` the
+    weights of that earlier prior (fine-tuning; it must be the same network)."""
+    model = PathPrior(cfg)
+    if cfg.init is not None:
+        start = load(cfg.init)
+        if _network(start.cfg) != _network(cfg):
+            raise ValueError(f"init {cfg.init!r} is another network ({_network(start.cfg)}) than this config's")
+        model.load_state_dict(start.state_dict())
+    return model
+
+
+def _network(cfg: PathPriorConfig) -> dict:
+    """The fields that fix the network's weights' shapes (what an ``init`` checkpoint must share)."""
+    return {k: getattr(cfg, k) for k in ("width", "blocks", "heads", "hypotheses")}
+
+
 # -- shipped checkpoints -----------------------------------------------------------------------------------
 
 PRETRAINED = Path(__file__).parent / "pretrained"
@@ -558,6 +599,11 @@ def card_for(run_dir: str | Path, command: str) -> dict:
             "problems_sha256": probs.meta["sha256"][:16],
             **prior_metrics(model, probs),
         }
+    if cfg.wide_fraction > 0:  # the wider generator it trained on, at a seed no training stream draws
+        for n in (6, 12):
+            probs = PD.generate(PD.wide(n_problems=512, n_waypoints=n, seed=77_000))
+            metrics[f"wide-n{n}"] = {"problems": len(probs), "generated": "path_data.wide(seed=77000)",
+                                     **prior_metrics(model, probs)}  # fmt: skip
     state = ck["state"]
     return {
         "name": DEFAULT,
@@ -569,7 +615,9 @@ def card_for(run_dir: str | Path, command: str) -> dict:
             "source_sha256": hashlib.sha256(inspect.getsource(PD).encode()).hexdigest()[:16],
             "default_problem_config": PD.ProblemConfig().to_dict(),
             "mix": "per step: n_waypoints cycles over config.n_waypoints, arcs of 90-180 deg on 1 step in "
-            "round(1 / arc_fraction), noise_std cycles over config.noise_levels",
+            "round(1 / arc_fraction), noise_std cycles over config.noise_levels; a wide_fraction share of the "
+            "steps (evenly spread) draws from path_data.wide() at N cycling over config.wide_n_waypoints",
+            "wide_problem_config": PD.wide().to_dict() if cfg.wide_fraction > 0 else None,
         },
         "training": {
             "command": command,
@@ -602,6 +650,11 @@ def main(argv=None) -> int:
     ap.add_argument("--width", type=int, default=128)
     ap.add_argument("--batch-size", type=int, default=256)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--lr", type=float, default=1e-3, help="peak learning rate (cosine to 2 %% of it)")
+    ap.add_argument(
+        "--wide-fraction", type=float, default=0.0, help="share of batches from ocon_env.path_data.wide (0: none)"
+    )
+    ap.add_argument("--init", default=None, help="fine-tune from this path prior (shipped name or checkpoint path)")
     ap.add_argument("--eval-every", type=int, default=250)
     ap.add_argument(
         "--export", metavar="NAME", help="do not train: ship OUT/last.pt as ocon_net/pretrained/NAME.pt + .json"
@@ -615,8 +668,9 @@ def main(argv=None) -> int:
         print(json.dumps(card["heldout_prior_alone"], indent=1))
         return 0
     cfg = PathPriorConfig(
-        loss=a.loss, hypotheses=a.hypotheses, blocks=a.blocks, width=a.width, batch_size=a.batch_size, seed=a.seed
-    )
+        loss=a.loss, hypotheses=a.hypotheses, blocks=a.blocks, width=a.width, batch_size=a.batch_size, seed=a.seed,
+        lr=a.lr, wide_fraction=a.wide_fraction, init=a.init,
+    )  # fmt: skip
     path = train(cfg, a.out, cpu_minutes=a.cpu_minutes, threads=a.threads, eval_every=a.eval_every)
     print(f"checkpoint: {path}")
     return 0

@@ -165,3 +165,41 @@ def test_bad_config_is_a_clear_error():
             W.WideConfig(**bad)
     with pytest.raises(ValueError, match="unknown"):
         W.WideConfig.from_dict({"colour": 1})
+
+
+# -- the path prior's training on the wider generator ------------------------------------------------------
+
+
+def test_wide_batches_are_the_configured_share_of_steps():
+    from ocon_net import path_prior as PP
+
+    for f, want in ((0.0, 0), (0.6, 60), (0.25, 25), (1.0, 100)):
+        cfg = PP.PathPriorConfig(wide_fraction=f)
+        assert sum(PP.is_wide(cfg, s) for s in range(100)) == want
+    cfg = PP.PathPriorConfig(wide_fraction=0.5, batch_size=8, wide_n_waypoints=(11,))
+    rng = np.random.default_rng(0)
+    infos = [PP.draw_batch(cfg, s, rng)[1] for s in range(4)]
+    assert [i.get("wide", False) for i in infos] == [PP.is_wide(cfg, s) for s in range(4)]
+    assert all(i["n"] == 11 for i in infos if i.get("wide"))
+    batch, _ = PP.draw_batch(cfg, next(s for s in range(4) if PP.is_wide(cfg, s)), rng)
+    assert batch.y.shape == (8, 11, 3)
+    with pytest.raises(ValueError, match="wide_fraction"):
+        PP.PathPriorConfig(wide_fraction=1.5)
+
+
+def test_fine_tuning_starts_from_the_given_weights(tmp_path):
+    import torch
+
+    from ocon_net import path_prior as PP
+
+    small = dict(width=16, blocks=1, heads=2, hypotheses=2)
+    first = PP.PathPrior(PP.PathPriorConfig(**small))
+    path = tmp_path / "start.pt"
+    torch.save({"format": PP.FORMAT, "config": first.cfg.to_dict(), "model": first.state_dict()}, path)
+    tuned = PP.initial_model(PP.PathPriorConfig(**small, seed=1, init=str(path), wide_fraction=0.5))
+    for k, v in first.state_dict().items():
+        assert torch.equal(tuned.state_dict()[k], v), k
+    fresh = PP.initial_model(PP.PathPriorConfig(**small, seed=1))
+    assert not all(torch.equal(fresh.state_dict()[k], v) for k, v in first.state_dict().items())
+    with pytest.raises(ValueError, match="another network"):
+        PP.initial_model(PP.PathPriorConfig(width=32, blocks=1, heads=2, hypotheses=2, init=str(path)))
