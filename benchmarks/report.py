@@ -16,7 +16,7 @@ from pathlib import Path
 
 from ocon_env.files import write_bytes_atomic
 
-from . import report_bennett, report_path, report_plots
+from . import report_bennett, report_motion, report_path, report_plots
 from .report_bennett import PAPER_ROWS, TABLE_COLUMNS, bennett_cases, main_row
 from .suite.plan import json_default
 
@@ -187,6 +187,7 @@ def write_table(result, path: Path) -> Path:
     if bennett_cases(cfg):
         lines += report_bennett.tables(result)
     lines += report_path.sections(result)
+    lines += report_motion.sections(result)
     lines += _problem_counts(result)
     write_bytes_atomic(path, ("\n".join(lines) + "\n").encode())
     return path

@@ -20,11 +20,18 @@ PATH_PROTOCOLS = ("path", "path-noisy", "path-arc", "path-base", "path-wide", "p
 waypoints on an arc of the cycle; the base frame at N = 3; held-out problems of a separate generator
 (stored, N = 6, 8, 12; issue 23); targets no Bennett traces exactly (letters and a helix arc, best fit at
 equal wall time); N = 5 beside the rational-linkages peer (issue 11)."""
-PROTOCOLS = BENNETT_PROTOCOLS + PATH_PROTOCOLS
-OPT_IN_PROTOCOLS = ("path-shapes", "path-peer")
-"""Protocols run only when asked for (``--protocols``): they would push --quick past its 5 minutes."""
+MOTION_PROTOCOLS = ("motion", "motion-noisy")
+"""Motion synthesis (DESIGN.md section 12, issue 22): a Bennett link through N generated poses, N = 3 (exact:
+the closed form's case), 4 and 5 (over-determined, exact poses); noisy poses at N = 4 and 5 (approximate)."""
+PROTOCOLS = BENNETT_PROTOCOLS + PATH_PROTOCOLS + MOTION_PROTOCOLS
+FULL_ONLY_PROTOCOLS = MOTION_PROTOCOLS
+"""Opt-in in --quick, run by --full without ``--protocols``: motion's per-problem least squares and searches
+take about 0.2-40 s a problem, minutes over its cases, more than --quick's 5 minutes can spare."""
+OPT_IN_PROTOCOLS = ("path-shapes", "path-peer", *FULL_ONLY_PROTOCOLS)
+"""Protocols run only when asked for (``--protocols``): they would push --quick past its 5 minutes
+(:data:`FULL_ONLY_PROTOCOLS` are on in --full)."""
 DEFAULT_PROTOCOLS = tuple(p for p in PROTOCOLS if p not in OPT_IN_PROTOCOLS)
-"""What a run without ``--protocols`` runs."""
+"""What a --quick run without ``--protocols`` runs (--full adds :data:`FULL_ONLY_PROTOCOLS`)."""
 
 
 @dataclass
@@ -34,7 +41,7 @@ class BenchConfig:
     mode: str = "quick"
     """'quick' (the default: <= 5 minutes on 2 cores) or 'full' (whole test split, several seeds)."""
     protocols: tuple[str, ...] = DEFAULT_PROTOCOLS
-    """Protocols to run: paper, random-phase, free-phase, noisy (the paper's task); path, path-noisy, path-arc, path-base (path synthesis); opt-in: path-shapes, path-peer."""
+    """Protocols to run: paper, random-phase, free-phase, noisy (the paper's task); path, path-noisy, path-arc, path-base (path synthesis); opt-in: path-shapes, path-peer; motion, motion-noisy (opt-in in quick, on in full)."""
     n_waypoints: tuple[int, ...] = (2, 3, 5)
     """Waypoint counts of the paper's task. quick: the sweep runs on the paper protocol, the other protocols at 3 (or the first given); full: every protocol x every count."""
     noise_levels: tuple[float, ...] = (1e-4, 1e-3, 1e-2)
@@ -139,6 +146,8 @@ class BenchConfig:
             raise ValueError(f"threads must be >= 1, got {self.threads}")
         if self.shard_size < 1 or self.single_timing < 0:
             raise ValueError("shard_size must be >= 1 and single_timing >= 0")
+        if self.mode == "full" and tuple(self.protocols) == DEFAULT_PROTOCOLS:
+            self.protocols = DEFAULT_PROTOCOLS + FULL_ONLY_PROTOCOLS
         self.protocols = tuple(dict.fromkeys(self.protocols))
         self.n_waypoints = tuple(dict.fromkeys(int(n) for n in self.n_waypoints))
         self.noise_levels = tuple(float(x) for x in self.noise_levels)
@@ -166,9 +175,11 @@ class BenchConfig:
 
 
 def task_of(protocol: str) -> str:
-    """The task ("bennett" or "path") a protocol belongs to."""
+    """The task ("bennett", "path" or "motion") a protocol belongs to."""
     if protocol in PATH_PROTOCOLS:
         return "path"
+    if protocol in MOTION_PROTOCOLS:
+        return "motion"
     if protocol in BENNETT_PROTOCOLS:
         return "bennett"
     raise ValueError(f"unknown protocol {protocol!r}; valid: {', '.join(PROTOCOLS)}")

@@ -1,8 +1,8 @@
-"""The task protocol: what a task (the paper's "bennett", or "path") tells the bench so that it plugs in.
+"""The task protocol: what a task (the paper's "bennett", "path" or "motion") tells the bench so that it plugs in.
 
 The runner, the planner, the executors and the aggregation are shared; everything that depends on
 the task comes from its protocol object (``benchmarks.suite.bennett.PROTOCOL``,
-``benchmarks.suite.path.PROTOCOL``). Adding a third task is one subpackage with such an object and
+``benchmarks.suite.path.PROTOCOL``, ``benchmarks.suite.motion.PROTOCOL``). Adding a task is one subpackage with such an object and
 one entry in :data:`TASK_MODULES`; its methods come from the registry (``agents.methods(task=...)``).
 """
 
@@ -14,7 +14,11 @@ from typing import Any, Protocol
 from .config import BenchConfig, Case
 from .plan import Task
 
-TASK_MODULES = {"bennett": "benchmarks.suite.bennett", "path": "benchmarks.suite.path"}
+TASK_MODULES = {
+    "bennett": "benchmarks.suite.bennett",
+    "path": "benchmarks.suite.path",
+    "motion": "benchmarks.suite.motion",
+}
 """Each task's protocol module (its ``PROTOCOL``)."""
 
 
@@ -28,7 +32,7 @@ class TaskProtocol(Protocol):
     """
 
     task: str
-    """The registry task ("bennett" | "path")."""
+    """The registry task ("bennett" | "path" | "motion")."""
     protocols: tuple[str, ...]
     """The protocol names it serves."""
     fields: dict
