@@ -156,6 +156,29 @@ def nearest_inputs(z: np.ndarray, target: np.ndarray, known: np.ndarray, n_grid:
     return z
 
 
+def profile_inputs(fixed: np.ndarray, target: np.ndarray, n_grid: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each design's best of ``n_grid`` input angles for each target pose, in one batched chain call.
+
+    Args:
+        fixed: the rows' 15 fixed unknowns (M, 15); target: normalized poses (N, 4, 4).
+
+    Returns:
+        (fits (M,): RMS over poses of the per-pose residual norm of :func:`pose_residual` at those angles
+        (non-finite rows: inf), angles (M, N)).
+    """
+    grid = np.linspace(0.0, 2.0 * math.pi, n_grid, endpoint=False)
+    z = np.concatenate([fixed, np.broadcast_to(grid, (len(fixed), n_grid))], 1)
+    with np.errstate(all="ignore"):
+        p = chain_poses(z)  # (M, G, 4, 4)
+        dp = p[:, :, None, :3, 3] - target[None, None, :, :3, 3]
+        dr = p[:, :, None, :3, :3] - target[None, None, :, :3, :3]
+        sq = (dp * dp).sum(-1) + 0.5 * (dr * dr).sum((-1, -2))  # (M, G, N): residual norm^2 at each angle
+    sq = np.where(np.isfinite(sq), sq, np.inf)
+    best = np.argmin(sq, axis=1)  # (M, N)
+    fit = np.sqrt(np.take_along_axis(sq, best[:, None], 1)[:, 0].mean(-1))
+    return fit, grid[best]
+
+
 def solve_rows(target: np.ndarray, z0: np.ndarray, max_nfev: int, poses_fn=None) -> lm_engine.LMState:
     """LM on every start row (one problem: the first row to reach FIT_STOP ends the others)."""
     res = MotionResiduals(target, poses_fn)
@@ -175,4 +198,4 @@ def designs_of(z: np.ndarray, poses: np.ndarray, centre: np.ndarray, scale: floa
 
 
 __all__ = ["BODY_LINK", "FIT_STOP", "MotionResiduals", "chain_poses", "designs_of", "nearest_inputs", "normalize",
-           "pose_residual", "random_starts", "rodrigues", "solve_rows", "start_of"]  # fmt: skip
+           "pose_residual", "profile_inputs", "random_starts", "rodrigues", "solve_rows", "start_of"]  # fmt: skip

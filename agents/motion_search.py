@@ -43,7 +43,6 @@ class MotionBox(Evaluations):
         super().__init__(cap)
         self.target = target
         self.lo, self.hi = _LOW, _HIGH
-        self.grid = np.linspace(0.0, 2.0 * math.pi, GRID, endpoint=False)
 
     @property
     def dim(self) -> int:
@@ -57,15 +56,8 @@ class MotionBox(Evaluations):
 
     def profile(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(profiled fits (M,), best grid angle per pose (M, N)) of box points (M, 16); not counted."""
-        z = np.concatenate([self.fixed(u), np.broadcast_to(self.grid, (len(u), GRID))], 1)
-        with np.errstate(all="ignore"):
-            p = motion_lm.chain_poses(z)  # (M, G, 4, 4)
-            dp = p[:, :, None, :3, 3] - self.target[None, None, :, :3, 3]
-            dr = p[:, :, None, :3, :3] - self.target[None, None, :, :3, :3]
-            sq = (dp * dp).sum(-1) + 0.5 * (dr * dr).sum((-1, -2))  # (M, G, N): residual norm^2 at each angle
-        best = np.argmin(np.where(np.isfinite(sq), sq, np.inf), axis=1)  # (M, N)
-        fit = np.sqrt(np.take_along_axis(sq, best[:, None], 1)[:, 0].mean(-1))
-        return np.where(np.isfinite(fit), fit, 1e6), self.grid[best]
+        fit, angles = motion_lm.profile_inputs(self.fixed(u), self.target, GRID)
+        return np.where(np.isfinite(fit), fit, 1e6), angles
 
     def score(self, u) -> np.ndarray:
         """Profiled fits (M,) of box points (M, 16) in one batched call; counted, best point kept."""
@@ -78,9 +70,8 @@ class MotionBox(Evaluations):
 
     def row(self, u: np.ndarray) -> np.ndarray:
         """The LM row (15 + N,) of box point u (16,): its inputs the best of 720 angles per pose."""
-        u = np.asarray(u, dtype=np.float64)[None]
-        z = np.concatenate([self.fixed(u)[0], self.profile(u)[1][0]])
-        return motion_lm.nearest_inputs(z, self.target, np.zeros(len(self.target), dtype=bool))
+        fixed = self.fixed(np.asarray(u, dtype=np.float64)[None])
+        return np.concatenate([fixed[0], motion_lm.profile_inputs(fixed, self.target, 720)[1][0]])
 
 
 def _limits(budget, polish_nfev: int, max_evals: int) -> tuple[float, int, float]:
