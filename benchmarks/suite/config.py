@@ -8,6 +8,8 @@ Each task's :mod:`benchmarks.suite.protocol` builds its own cases from the confi
 
 from __future__ import annotations
 
+import dataclasses
+import os
 import zlib
 from dataclasses import dataclass
 
@@ -32,6 +34,14 @@ OPT_IN_PROTOCOLS = ("path-shapes", "path-peer", *FULL_ONLY_PROTOCOLS)
 (:data:`FULL_ONLY_PROTOCOLS` are on in --full)."""
 DEFAULT_PROTOCOLS = tuple(p for p in PROTOCOLS if p not in OPT_IN_PROTOCOLS)
 """What a --quick run without ``--protocols`` runs (--full adds :data:`FULL_ONLY_PROTOCOLS`)."""
+
+
+def available_cores() -> int:
+    """The cores this process may run on (its CPU affinity; ``os.cpu_count()`` where the OS has none): the
+    default number of bench workers."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return max(1, os.cpu_count() or 1)
 
 
 @dataclass
@@ -84,8 +94,8 @@ class BenchConfig:
     """path-shapes: wall time per target each search is sized to; default 1 (quick) or 1 and 10 (full)."""
     path_budget: int | None = None
     """Design-evaluation budget per problem for the path searches; default 2500 (quick) or their own limits (full; 'none')."""
-    workers: int = 1
-    """Processes for the per-problem methods (1: in this process; timings are cleanest with 1)."""
+    workers: int = dataclasses.field(default_factory=available_cores)
+    """Processes running the shards; default: the cores this process may use (os.sched_getaffinity). 1: in this process (timings are cleanest with 1 on an otherwise busy machine). Accuracy columns do not depend on it: every shard is seeded per problem."""
     executor: str = "process"
     """'process' (a local process pool) or 'ray' (needs `pip install ray`; uses a running cluster or a local one)."""
     threads: int | None = 1
