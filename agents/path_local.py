@@ -16,10 +16,12 @@ solutions, best first: the helper a prior calls (``agents.path_refine`` runs the
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
+from ocon_env import jit
 from ocon_env import path as P
 
 from . import lm_engine as E
@@ -183,6 +185,7 @@ def lm_batch(
     solved_fit: float = SUCCESS_FIT,
     stop_after: int | None = None,
     stop_rules=(),
+    compiled: bool | None = None,
 ) -> LMBatch:
     """Levenberg-Marquardt on many (problem, start) rows at once, in the Gate-1-safe coordinates.
 
@@ -207,6 +210,10 @@ def lm_batch(
             ``solved_fit`` (:class:`agents.lm_engine.EnoughSolved`); the solved rows run on to their own stop.
         stop_rules: more of the engine's stop rules, each built from the rows' fit function
             (``rule(fit) -> rule``, e.g. ``functools.partial(agents.lm_engine.FitStalls, window=100)``).
+        compiled: run the compiled solve (:mod:`ocon_env.jit`: the same iteration, statuses, stop rules
+            and fold crossing, rows in parallel) or the engine on the numpy scorer; None (default): compiled
+            where ``ocon_env.jit.enabled()`` (numba present, ``OCON_JIT`` not 0) and the options allow it
+            (damping "nielsen", timing "free", stop rules at most one ``FitStalls`` partial), else numpy.
 
     Returns:
         :class:`LMBatch` (end designs, fits, evaluations, statuses, the best start per problem).
@@ -229,6 +236,27 @@ def lm_batch(
     k = x0.shape[1]
     prob = np.repeat(np.arange(B), k)
     z, branch = coordinates(x0.reshape(B * k, 12))
+    if compiled and not jit.AVAILABLE:
+        raise ValueError("lm_batch: compiled=True needs numba (ocon_env.jit.AVAILABLE)")
+    stall = _compiled_stall(stop_rules)
+    use = compiled if compiled is not None else jit.enabled()
+    if (
+        use
+        and damping == "nielsen"
+        and timing == "free"
+        and stall is not False
+        and (stop_after is None or stop_after > 0)
+    ):
+        from ocon_env.jit import api as J
+
+        out = J.lm_solve(w, prob, z, branch, frame=frame, max_nfev=max_nfev, lam0=lam0, xtol=xtol, ftol=ftol,
+                         fit_stop=fit_stop, stop_after=stop_after, solved_fit=solved_fit, stall=stall)  # fmt: skip
+        fit = np.sqrt(2.0 * out["cost"] / n_wp).reshape(B, k)
+        return LMBatch(
+            x=design_vectors(out["z"], out["branch"]).reshape(B, k, 12), fit=fit, nfev=out["nfev"].reshape(B, k),
+            nit=out["nit"].reshape(B, k), status=out["status"].reshape(B, k),
+            best=np.argmin(np.where(np.isfinite(fit), fit, np.inf), axis=1),
+        )  # fmt: skip
     d_rows = np.broadcast_to(np.asarray(delta, dtype=np.float64), (B, n_wp))[prob] if timing == "timed" else None
     residuals = PathResiduals(w, prob, z, branch, timing, frame, d_rows)
     strategy = E.Nielsen(lam0) if damping == "nielsen" else E.TrustRegion()
@@ -248,6 +276,20 @@ def lm_batch(
         status=state.status.reshape(B, k),
         best=np.argmin(np.where(np.isfinite(fit), fit, np.inf), axis=1),
     )
+
+
+def _compiled_stall(stop_rules):
+    """The compiled solve's form of ``stop_rules``: None (no rule), (window, factor) for one
+    ``functools.partial(FitStalls, window=..., factor=...)``, False for anything it does not run."""
+    rules = tuple(stop_rules)
+    if not rules:
+        return None
+    rule = rules[0]
+    if len(rules) > 1 or not isinstance(rule, functools.partial) or rule.func is not E.FitStalls or rule.args:
+        return False
+    if set(rule.keywords) - {"window", "factor"}:
+        return False
+    return int(rule.keywords.get("window", E.FitStalls.window)), float(rule.keywords.get("factor", E.FitStalls.factor))
 
 
 def refine(
