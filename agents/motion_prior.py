@@ -48,11 +48,8 @@ def available(name: str = DEFAULT) -> bool:
 def _model(name: str):
     if not available(name):
         raise MethodUnavailable(f"method 'oconnet+lm': no motion prior checkpoint {name!r} (or no torch)")
-    import torch
-
     from ocon_net import motion_prior
 
-    torch.set_num_threads(1)  # one problem a call: a forward pass of K = 8 is not worth a thread pool
     return motion_prior.load(_path(name))
 
 

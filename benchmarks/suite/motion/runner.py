@@ -95,7 +95,8 @@ def _run_reference(task, out: dict, poses: np.ndarray) -> None:
 
 def peer_motion(poses: np.ndarray) -> dict:
     """rational-linkages through three poses: ``MotionInterpolation.interpolate`` (the quadratic motion) and
-    ``factorize`` (its two factorizations: the Bennett linkage), timed; its own failures are counted.
+    ``factorize`` (its two factorizations: the Bennett linkage), timed; its own failures are counted. The
+    poses go in relative to the first (its documented setting), which moves the linkage, not the problem.
 
     Returns:
         dict(ok, wall_s, message). The peer's linkage is not re-scored here (its design is in its own
@@ -104,7 +105,8 @@ def peer_motion(poses: np.ndarray) -> dict:
     from rational_linkages import MotionInterpolation, TransfMatrix
 
     mats = []
-    for p in poses:  # its convention: projective coordinate first, [[1, 0], [t, R]]
+    first = np.linalg.inv(poses[0])  # its documented setting: the first pose the identity (it warns otherwise)
+    for p in first @ poses:  # its convention: projective coordinate first, [[1, 0], [t, R]]
         m = np.zeros((4, 4))
         m[0, 0], m[1:, 0], m[1:, 1:] = 1.0, p[:3, 3], p[:3, :3]
         mats.append(TransfMatrix(m))
