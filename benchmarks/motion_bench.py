@@ -2,6 +2,10 @@
 and Goldberg 5R through the generic least squares).
 
     python -m benchmarks.motion_bench [--problems 100] [--seed 0] [--noise 1e-3] [--out benchmarks/results/motion]
+    python -m benchmarks.motion_bench --prior [--problems 50]     # oconnet+lm against lm, N = 3..6 -> prior.md
+
+``--prior`` runs the learned prior + LM (``oconnet+lm``) and ``lm`` from its default starts on the same
+problems at N = 3, 4, 5, 6 (exact poses; torch on one thread), and writes ``prior.md`` / ``prior.json``.
 
 A problem (``agents.motion_problems.make_problem``): a random linkage of the family placed at random, a body
 frame fixed on its coupler link, poses at random input angles; noisy rows move each pose by ``noise`` (positions:
@@ -46,6 +50,10 @@ ROWS = (
 )
 
 
+PRIOR_ROWS = tuple((m, m, n, False, {}) for n in (3, 4, 5, 6) for m in ("lm", "oconnet+lm"))
+"""--prior: both methods at each N on the same problems."""
+
+
 def _problem_seed(seed: int, n: int, noisy: bool, k: int) -> list[int]:
     return [seed, n, int(noisy), k]  # one stream per (row kind, problem): rows of one kind share problems
 
@@ -61,7 +69,7 @@ def _run_row(method, n, noisy, options, problems, seed, noise):
         range(problems), desc=f"{mech} {method} N={n}{' noisy' if noisy else ''}", unit="problem", leave=False
     ):
         prob = make_problem(_problem_seed(seed, n, noisy, k), n, noise if noisy else 0.0, mech)
-        opts = dict(options, rng=k) if method == "lm" else options
+        opts = dict(options, rng=k) if method in ("lm", "oconnet+lm") else options
         t0 = time.perf_counter()
         try:
             r = synthesize_motion(prob.poses, method, **opts)
@@ -147,20 +155,26 @@ def main(argv=None) -> dict:
     ap.add_argument("--seed", type=int, default=0, help="problem stream seed")
     ap.add_argument("--noise", type=float, default=1e-3, help="noisy rows: pose noise (see the module docstring)")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/motion"), help="folder for motion.md/json")
+    ap.add_argument("--prior", action="store_true", help="oconnet+lm against lm at N = 3..6 (prior.md/json)")
     args = ap.parse_args(argv)
+    if args.prior:
+        import torch
+
+        torch.set_num_threads(1)  # one problem a call; a thread pool on a shared machine only adds waiting
     rows = []
-    for label, method, n, noisy, options in ROWS:
+    for label, method, n, noisy, options in PRIOR_ROWS if args.prior else ROWS:
         r = _run_row(method, n, noisy, options, args.problems, args.seed, args.noise)
         rows.append({"label": label, "method": method, "n": n, "noisy": noisy, "options": options, **r})
-    peer = _peer_row(args.problems, args.seed)
+    peer = {"status": "not run (--prior)"} if args.prior else _peer_row(args.problems, args.seed)
     table = _table(rows, peer, args.noise)
     print(table)
     args.out.mkdir(parents=True, exist_ok=True)
     meta = {"command": " ".join(["python -m benchmarks.motion_bench", *(argv or sys.argv[1:])]),
             "machine": platform.platform(), "python": platform.python_version(), "seed": args.seed,
             "noise": args.noise}  # fmt: skip
-    (args.out / "motion.md").write_text(f"Command: `{meta['command']}` on {meta['machine']}\n\n" + table)
-    (args.out / "motion.json").write_text(json.dumps({"meta": meta, "rows": rows, "peer": peer}, indent=2))
+    stem = "prior" if args.prior else "motion"
+    (args.out / f"{stem}.md").write_text(f"Command: `{meta['command']}` on {meta['machine']}\n\n" + table)
+    (args.out / f"{stem}.json").write_text(json.dumps({"meta": meta, "rows": rows, "peer": peer}, indent=2))
     return {"rows": rows, "peer": peer}
 
 

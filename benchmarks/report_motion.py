@@ -65,7 +65,7 @@ def sections(result) -> list[str]:
             if r.get("error"):
                 table.append([name, r["family"], "0", "–", "–", "–", "–", "–", "–", fmt.short(r["error"], 90)])
                 continue
-            note = "solved = returned (not re-scored)" if r["method"].startswith("peer:") else ""
+            note = "its linkage read from its factorization, re-scored" if r["method"].startswith("peer:") else ""
             table.append([
                 name, r["family"], fmt.num(r["n"], kind="int"), fmt.num(r.get("solved"), kind="pct"),
                 fmt.num(r.get("error_median")), fmt.num(r.get("error_p90")), fmt.num(r.get("nfev_median"), kind="int"),

@@ -95,28 +95,66 @@ def _run_reference(task, out: dict, poses: np.ndarray) -> None:
 
 def peer_motion(poses: np.ndarray) -> dict:
     """rational-linkages through three poses: ``MotionInterpolation.interpolate`` (the quadratic motion) and
-    ``factorize`` (its two factorizations: the Bennett linkage), timed; its own failures are counted. The
-    poses go in relative to the first (its documented setting), which moves the linkage, not the problem.
+    ``factorize`` (its two factorizations), timed; then, untimed, its linkage re-read as ours and scored.
+
+    The poses go in relative to the first (its documented setting). Its four axes are read at one regular
+    configuration of the motion as :func:`benchmarks.peers.peer_rational_linkages` reads them (fixed axes L h1
+    and L k1, moving ones L (t - h1) h2 and L (t - k1) k2, L the leading coefficient), named in the project's
+    Bennett convention (:func:`agents.motion_bennett.bennett_designs`) and driven to each pose by the body's
+    displacement; the reached poses come back in the user's frame. Its own failures are counted.
 
     Returns:
-        dict(ok, wall_s, message). The peer's linkage is not re-scored here (its design is in its own
-        projective conventions); ``ok`` says that both steps returned.
+        dict(ok, wall_s, reached (3, 4, 4) or None, message).
     """
     from rational_linkages import MotionInterpolation, TransfMatrix
 
+    from agents.motion_bennett import bennett_designs
+    from agents.motion_poses import pose_error
+
+    from ... import peers
+
+    first = np.linalg.inv(poses[0])
+    rel = first @ poses
     mats = []
-    first = np.linalg.inv(poses[0])  # its documented setting: the first pose the identity (it warns otherwise)
-    for p in first @ poses:  # its convention: projective coordinate first, [[1, 0], [t, R]]
+    for p in rel:  # its convention: projective coordinate first, [[1, 0], [t, R]]
         m = np.zeros((4, 4))
         m[0, 0], m[1:, 0], m[1:, 1:] = 1.0, p[:3, 3], p[:3, :3]
         mats.append(TransfMatrix(m))
     t0 = time.perf_counter()
     try:
-        MotionInterpolation.interpolate(mats).factorize()
-        ok, msg = True, "quadratic motion through the 3 poses, factorized"
+        motion = MotionInterpolation.interpolate(mats)
+        one_way, other_way = motion.factorize()
     except Exception as exc:  # noqa: BLE001 - the peer's own failures are counted, not raised
-        ok, msg = False, f"rational-linkages failed: {type(exc).__name__}: {exc}"
-    return dict(ok=ok, wall_s=time.perf_counter() - t0, message=msg)
+        return dict(ok=False, wall_s=time.perf_counter() - t0, reached=None,
+                    message=f"rational-linkages failed: {type(exc).__name__}: {exc}")  # fmt: skip
+    wall = time.perf_counter() - t0
+    coeffs = np.asarray(motion.coeffs, dtype=np.float64)  # (8, 3): the dual quaternion's polynomials
+    t = peers._T_CONFIG
+    base, one = peers._pose(coeffs[:, 0]), np.r_[t, np.zeros(7)]
+    here = np.eye(4)
+    here[:3, :3], here[:3, 3] = peers._pose([np.polyval(row, t) for row in coeffs])
+    config = np.concatenate([here[None], rel])  # the body at the axes' configuration, then the poses
+    best, reached = math.inf, None
+    for fa, fb in ((one_way, other_way), (other_way, one_way)):
+        h1, h2 = (np.asarray(a.array(), dtype=np.float64) for a in fa.dq_axes)
+        k1, k2 = (np.asarray(a.array(), dtype=np.float64) for a in fb.dq_axes)
+        lines = [
+            peers._move(base, peers._axis(h1)),
+            peers._move(peers._compose(base, peers._pose(one - h1)), peers._axis(h2)),
+            peers._move(peers._compose(base, peers._pose(one - k1)), peers._axis(k2)),
+            peers._move(base, peers._axis(k1)),
+        ]
+        try:
+            cands = bennett_designs(lines, config, config)
+        except ValueError:
+            continue
+        for _, placed, frame, theta in cands:
+            got = placed.link_frames(theta[1:])[:, placed.link] @ frame
+            err = pose_error(rel, got)
+            if err < best:
+                best, reached = err, poses[0] @ got
+    msg = "quadratic motion through the 3 poses, factorized" + ("" if reached is not None else "; no Bennett read")
+    return dict(ok=reached is not None, wall_s=wall, reached=reached, message=msg)
 
 
 def _run_peer(out: dict, poses: np.ndarray) -> None:
@@ -127,7 +165,7 @@ def _run_peer(out: dict, poses: np.ndarray) -> None:
     for j, p in enumerate(poses):
         r = peer_motion(p)
         out["wall_ms"][j] = 1e3 * r["wall_s"]
+        out["reached"][j] = None if r["reached"] is None else _flat(r["reached"])
         out["success"][j] = r["ok"]
         out["n_solutions"][j] = int(r["ok"])
-        out["error_own"][j] = math.nan
         out["message"][j] = r["message"]

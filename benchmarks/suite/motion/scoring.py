@@ -4,8 +4,8 @@ reaches (its forward kinematics, sent back by the worker) against the target pos
 
 Solved: error <= :data:`agents.result.SUCCESS_FIT` (1e-9) on exact poses; on noisy poses, error no worse than
 the generating linkage's own error there, x (1 + :data:`NOISY_SLACK`) (the least-squares optimum lies below
-it). The peer row is not re-scored (:mod:`.runner`): its ``solved`` is the share of calls that returned a
-factorized linkage.
+it). The peer row is re-scored the same way: its linkage, read from its factorization as ours
+(:func:`.runner.peer_motion`), driven to each pose.
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ from agents.result import SUCCESS_FIT
 from ..aggregate import finite, quantile, row_header
 from ..config import Case
 from .problems import MotionProblems
-from .runner import PEER
 
 NOISY_SLACK = 1e-6
 """motion-noisy: solved when error <= truth's error x (1 + this)."""
@@ -45,7 +44,7 @@ def score(problems: MotionProblems, method: str, res: dict) -> dict:
     err = np.full(len(idx), np.nan)
     for j, i in enumerate(idx):
         flat = res["reached"][j]
-        if flat is None or method == PEER:
+        if flat is None:
             continue
         reached = np.zeros((n, 4, 4))
         reached[:, :3, :] = np.asarray(flat, dtype=np.float64).reshape(n, 3, 4)
@@ -53,9 +52,7 @@ def score(problems: MotionProblems, method: str, res: dict) -> dict:
         if np.all(np.isfinite(reached)):
             err[j] = pose_error(problems.poses[i], reached)
     truth = problems.truth_error[idx]
-    if method == PEER:
-        solved = np.asarray(res["success"], bool)
-    elif problems.case.protocol == "motion-noisy":
+    if problems.case.protocol == "motion-noisy":
         solved = np.isfinite(err) & (err <= truth * (1.0 + NOISY_SLACK))
     else:
         solved = np.isfinite(err) & (err <= SUCCESS_FIT)
@@ -71,8 +68,8 @@ def aggregate(case: Case, method: str, per: dict, res: dict, family: str, budget
     row["error_median"] = quantile(err, 0.5) if has else None
     row["error_p90"] = quantile(err, 0.9) if has else None
     row["truth_error_median"] = quantile(per["truth_error"], 0.5) if n else None
-    row["solved"] = float(np.mean(per["solved"])) if (has or method == PEER) and n else None
-    row["solved_rule"] = "returned a factorized linkage (not re-scored)" if method == PEER else solved_rule(case)
+    row["solved"] = float(np.mean(per["solved"])) if has and n else None
+    row["solved_rule"] = solved_rule(case)
     nfev = np.asarray(res.get("nfev") or [0] * n)
     row["nfev_median"] = float(np.median(nfev)) if n else None
     walls = np.asarray(res.get("wall_ms") or [], dtype=np.float64)
