@@ -32,8 +32,8 @@ import weakref
 import numpy as np
 
 from . import lm_engine as E
-from .family_local import best_rows, refine
-from .family_problem import ShapeProblem
+from .family_local import REACH, best_rows, refine, wrap_shapes
+from .family_problem import ShapeProblem, continuation_family, drivable
 from .output import SolverOutput
 from .prior import MethodUnavailable
 from .result import SUCCESS_FIT
@@ -101,8 +101,12 @@ def decode_logits(logits: np.ndarray, layout) -> np.ndarray:
 
 
 def hypotheses(problem: ShapeProblem, model=None, rng=None, fast: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """The prior's shapes (B, K, k), made feasible, and which were replaced by sampler draws (B, K);
-    ``fast``: the parameter-only path where it covers the model."""
+    """The prior's shapes (B, K, k), made drivable (:func:`agents.family_problem.drivable`), and which were
+    replaced by sampler draws (B, K); ``fast``: the parameter-only path where it covers the model.
+
+    The model's ``"shape"`` is in the family's target coordinates (``ocon_net.family.to_targets``: signed
+    lengths moved into the sigmoid's range; the identity for Goldberg); angles are wrapped into the shape
+    box's period."""
     if problem.features.shape[-1] != 7:
         raise ValueError(f"the prior needs waypoint features (N, 7), got k = {problem.features.shape[-1]}")
     model = load_prior(problem.mechanism.name) if model is None else model
@@ -119,11 +123,37 @@ def hypotheses(problem: ShapeProblem, model=None, rng=None, fast: bool = False) 
     if shape.ndim != 3 or shape.shape[0] != B or shape.shape[2] != k:
         raise ValueError(f"the prior's 'shape' must be ({B}, {k}) or ({B}, K, {k}), got {shape.shape}")
     m = problem.mechanism
-    x = np.where(np.isfinite(shape), np.mod(shape, TWO_PI), 0.0)
-    bad = ~(np.all(np.isfinite(shape), -1) & m.feasible(x))
+    finite = np.all(np.isfinite(shape), -1)
+    x = wrap_shapes(m, _raw_shapes(np.where(finite[..., None], shape, 0.0), m.name))
+    bad = ~(finite & drivable(m, x))
     if bad.any():
         x[bad] = m.sample(np.random.default_rng(rng), int(bad.sum()))
     return x, bad
+
+
+def _raw_shapes(t: np.ndarray, mechanism: str) -> np.ndarray:
+    """A family model's target coordinates -> raw shapes (``ocon_net.family.shapes_of_targets``)."""
+    from ocon_net.family import shapes_of_targets  # ocon_net is optional for agents
+
+    return shapes_of_targets(t, mechanism)
+
+
+def _in_table(m, x: np.ndarray) -> np.ndarray:
+    """Mask (...) of shapes with a valid D-H table (``Mechanism.dh`` accepts them; no trace)."""
+    flat = x.reshape(-1, x.shape[-1])
+    try:
+        m.dh(flat)
+        return np.ones(x.shape[:-1], dtype=bool)
+    except ValueError:
+        pass
+    ok = np.zeros(len(flat), dtype=bool)
+    for i, row in enumerate(flat):
+        try:
+            m.dh(row)
+            ok[i] = True
+        except ValueError:
+            pass
+    return ok.reshape(x.shape[:-1])
 
 
 def solve_oconnet(problem: ShapeProblem, *, rng=None, budget=None, x0=None, model=None) -> SolverOutput:
@@ -154,10 +184,18 @@ def solve_oconnet_lm(
     step; measured on the same val problems with a later checkpoint: 1e-5 cuts the median call from 8.0
     to 5.8 ms, the same 99.6 % solved)."""
     x, bad = hypotheses(problem, model, rng, fast=True)
+    m = problem.mechanism
+    anchor = x
     if int(around) > 0:
         gen = np.random.default_rng(rng)
         jit = x[:, :, None] + float(spread) * gen.standard_normal(x.shape[:2] + (int(around), x.shape[2]))
-        jit = np.where(problem.mechanism.feasible(jit)[..., None], jit, x[:, :, None])
+        if continuation_family(m):  # no trace per jitter: each is reached from its hypothesis (WarmResiduals),
+            # which follows no farther than REACH per entry
+            jit = x[:, :, None] + np.clip(jit - x[:, :, None], -REACH, REACH)
+            jit = np.where(_in_table(m, jit)[..., None], jit, x[:, :, None])
+        else:
+            jit = np.where(m.feasible(jit)[..., None], jit, x[:, :, None])
+        anchor = np.concatenate([x, np.repeat(x, int(around), axis=1)], axis=1)
         x = np.concatenate([x, jit.reshape(x.shape[0], -1, x.shape[2])], axis=1)
         bad = np.concatenate([bad, np.zeros((bad.shape[0], x.shape[1] - bad.shape[1]), bool)], axis=1)
     B, K, k = x.shape
@@ -165,7 +203,10 @@ def solve_oconnet_lm(
     per = int(max_iter) + 1 if budget is None else max(int(budget) // K, 1)
     fit_of = lambda cost: np.sqrt(cost / problem.n_waypoints)  # noqa: E731 (the rows' fit, as the residuals')
     stop = E.EnoughSolved(groups=owner, count=1, solved_fit=SUCCESS_FIT, fit=fit_of)
-    state = refine(problem, x.reshape(-1, k), owner, max_nfev=per, strategy=strategy, lam0=lam0, stop_rules=(stop,))
+    state = refine(
+        problem, x.reshape(-1, k), owner, max_nfev=per, strategy=strategy, lam0=lam0, stop_rules=(stop,),
+        anchor=anchor.reshape(-1, k),
+    )  # fmt: skip
     out = best_rows(problem, state, owner, "oconnet+lm")
     out.extras.update(prior_x=x, prior_replaced=bad.sum(1))
     return out

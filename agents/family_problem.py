@@ -18,7 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ocon_env import mechanisms
-from ocon_env.protocol import Protocol
+from ocon_env.family_env import drivable as env_drivable
+from ocon_env.protocol import INFEASIBLE_FIT, Protocol
 
 from .problem import make_problem
 
@@ -36,6 +37,24 @@ def default_c99(mechanism: str) -> float:
 def protocol_for(mechanism: str, c99: float) -> Protocol:
     """One :class:`Protocol` per (family, frame), kept: its anchor shape is drawn once, not per call."""
     return Protocol(mechanism, c99)
+
+
+def continuation_family(m) -> bool:
+    """Whether the family's motion is traced by continuation (``Mechanism.cycles``: Bricard), not in closed form."""
+    return callable(getattr(m, "cycles", None))
+
+
+def drivable(m, x: np.ndarray) -> np.ndarray:
+    """Mask (...) of shapes x (..., k) the protocol can score (``ocon_env.family_env.drivable``, batched):
+    feasible and, for a continuation family, an input that turns through a full revolution (a rocking input
+    has no configuration at some angles; the dataset's protocol drives one revolution). ``feasible`` runs
+    on the whole batch first: it traces the uncached shapes together (16 ms a shape in a batch of 20,
+    125 ms alone), so the per-shape test reads cached cycles."""
+    flat = np.asarray(x, dtype=np.float64).reshape(-1, m.shape_space.size)
+    ok = m.feasible(flat)
+    if continuation_family(m) and ok.any():
+        ok[ok] = [env_drivable(m, row) for row in flat[ok]]
+    return ok.reshape(np.shape(x)[:-1])
 
 
 @dataclass
@@ -86,12 +105,22 @@ class ShapeProblem:
 
     def fit(self, x) -> tuple[np.ndarray, np.ndarray]:
         """Waypoint fit and feasibility (B,) or (B, S) of raw shapes x (B, k) or (B, S, k), by the shared
-        protocol; infeasible proposals score ``INFEASIBLE_FIT``."""
+        protocol; infeasible proposals (for a continuation family also those whose input rocks:
+        :func:`drivable`) score ``INFEASIBLE_FIT``."""
         x = np.asarray(x, dtype=np.float64)
         extra = x.ndim - 2
         pos = self.positions.reshape(self.positions.shape[:1] + (1,) * extra + self.positions.shape[1:])
         th = self.theta.reshape(self.theta.shape[:1] + (1,) * extra + self.theta.shape[1:])
-        return self.protocol.waypoint_fit(x, pos, th)
+        if not continuation_family(self.mechanism):
+            return self.protocol.waypoint_fit(x, pos, th)
+        x = self.mechanism.check_shape(x)
+        ok = drivable(self.mechanism, x)
+        fit = np.full(x.shape[:-1], INFEASIBLE_FIT)
+        if ok.any():
+            pos = np.broadcast_to(pos, x.shape[:-1] + pos.shape[-2:])
+            th = np.broadcast_to(th, x.shape[:-1] + th.shape[-1:])
+            fit[ok] = self.protocol.waypoint_fit(x[ok], pos[ok], th[ok])[0]
+        return fit, ok
 
 
 def make_shape_problem(waypoints, mechanism, *, c99=None, phase: str = "fixed", theta=None) -> ShapeProblem:
@@ -127,4 +156,4 @@ def as_shapes(x0, problem: ShapeProblem, name: str = "x0") -> np.ndarray | None:
     return x
 
 
-__all__ = ["ShapeProblem", "as_shapes", "default_c99", "make_shape_problem"]
+__all__ = ["ShapeProblem", "as_shapes", "continuation_family", "default_c99", "drivable", "make_shape_problem"]

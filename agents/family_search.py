@@ -3,7 +3,11 @@
 ``agents.search``) and CMA-ES (``agents.cmaes``), each scoring proposals with the shared protocol.
 
 The search space is the family's shape box (``shape_space.low`` .. ``high``; for Goldberg [0, 2 pi)^3);
-infeasible shapes score :data:`ocon_env.protocol.INFEASIBLE_FIT`. ``budget`` counts scored proposals (one
+infeasible shapes score :data:`ocon_env.protocol.INFEASIBLE_FIT` (a Bricard shape also when its input rocks:
+``agents.family_problem.drivable``). On Bricard every scored proposal is a continuation trace of its whole
+cycle (about 16 ms a shape in a batch of 20 on this shared CPU), so DE and CMA-ES cost seconds a generation
+there; multistart LM draws its starts from the crank sampler (a fifth of line-symmetric and a twentieth of
+plane-symmetric draws are cranks, each draw traced) and refines them warm (``family_local.WarmResiduals``). ``budget`` counts scored proposals (one
 shape on all waypoints) per problem, through the shared counter (``agents.budget``).
 """
 
@@ -15,7 +19,7 @@ import numpy as np
 
 from . import cmaes
 from .budget import BudgetExhausted
-from .family_local import best_rows, refine
+from .family_local import best_rows, refine, wrap_shapes
 from .family_problem import ShapeProblem, as_shapes
 from .multistart import multistart
 from .output import SolverOutput
@@ -54,7 +58,7 @@ def _each(problem: ShapeProblem, rng, x0, budget, runner, what: str) -> SolverOu
         x[i] = obj.best if obj.best is not None else (start if start is not None else b.mean(1))
         nfev.append(obj.nfev), nit.append(it), msgs.append(f"{what}: {msg}"), conv.append(ok)
     return SolverOutput(
-        a12n=None, alpha12=None, x=np.mod(x, 2.0 * np.pi), nfev=np.array(nfev), nit=np.array(nit),
+        a12n=None, alpha12=None, x=wrap_shapes(problem.mechanism, x), nfev=np.array(nfev), nit=np.array(nit),
         messages=msgs, converged=np.array(conv, bool),
     )  # fmt: skip
 

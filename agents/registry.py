@@ -21,6 +21,7 @@ from . import (
     goldberg_analytic,
     local,
     motion_methods,
+    motion_prior,
     motion_search,
     path_atlas,
     path_local,
@@ -140,23 +141,39 @@ def _family_sb3(algo: str) -> Callable:
 _V = dict(vectorized=True)
 _SLOW = dict(slow=True)
 _G = "goldberg5r"
+_BRICARD = ("bricard-line", "bricard-plane")
+
+
+def _bricard(solver: Callable) -> tuple[tuple[str, Callable], ...]:
+    """The same family solver on both Bricard kinds (the shape, scorer and engines are the family's)."""
+    return tuple((name, solver) for name in _BRICARD)
+
+
+NOT_APPLICABLE = {
+    **{("analytic", b): "it inverts a closed form, and Bricard 6R has none (DESIGN.md section 11: its motion "
+       "is traced by continuation)" for b in _BRICARD},
+    **{(f"sb3_{a}", b): "no SB3 policy is trained on Bricard-v0 (only Bennett's and Goldberg's are shipped)"
+       for a in ("sac", "ppo") for b in _BRICARD},
+}  # fmt: skip
+"""Why a method of the paper's task does not serve a family: (method, mechanism) -> the reason, named in
+the error that ``get_method`` raises."""
 _M = [
     Method("analytic", analytic.solve, "exact", "closed-form circle fit (DESIGN.md section 2), batched", **_V, display=0,
            others=((_G, goldberg_analytic.solve),)),
     Method("de", search.solve_de, "search", "scipy differential_evolution, vectorized population scoring", **_SLOW, display=11,
-           others=((_G, family_search.solve_de),)),
+           others=((_G, family_search.solve_de), *_bricard(family_search.solve_de))),
     Method("dual_annealing", search.solve_dual_annealing, "search", "scipy dual_annealing", **_SLOW, display=12),
     Method("basinhopping", search.solve_basinhopping, "search", "scipy basinhopping with L-BFGS-B", **_SLOW, display=13),
     Method("shgo", search.solve_shgo, "search", "scipy shgo (Sobol sampling)", **_SLOW, display=14),
     Method("direct", search.solve_direct, "search", "scipy direct (DIRECT-L)", **_SLOW, display=15),
     Method("multistart_lm", search.solve_multistart_lm, "search", "random restarts of the batched LM", **_V, display=16,
-           others=((_G, family_search.solve_multistart_lm),)),
+           others=((_G, family_search.solve_multistart_lm), *_bricard(family_search.solve_multistart_lm))),
     Method("nelder_mead", search.solve_nelder_mead, "search", "scipy Nelder-Mead from x0 (or a random start)", display=17),
     Method("lm", local.solve_lm, "local", "scipy least_squares from x0, analytic Jacobian", display=18),
     Method("lm_batch", local.solve_lm_batch, "local", "vectorized Levenberg-Marquardt over many problems", **_V, display=19,
-           others=((_G, family_local.solve_lm_batch),)),
+           others=((_G, family_local.solve_lm_batch), *_bricard(family_local.solve_lm_batch))),
     Method("oconnet", prior.solve_oconnet, "amortized", "one forward pass of the pretrained O-ConNet", "oconnet", **_V, display=6,
-           others=((_G, family_prior.solve_oconnet),)),
+           others=((_G, family_prior.solve_oconnet), *_bricard(family_prior.solve_oconnet))),
     Method("atlas", atlas.solve_atlas, "amortized", "nearest training mechanism (KD-tree, standardized features)", **_V, display=7),
     Method("atlas_cvx", atlas.solve_atlas_cvx, "amortized", "cvxpy simplex combination of the k nearest entries", display=8),
     Method("sb3_sac", prior.solve_sb3_sac, "amortized", "shipped SB3 SAC one-shot policy", "sb3", family="RL", **_V, display=9,
@@ -164,13 +181,13 @@ _M = [
     Method("sb3_ppo", prior.solve_sb3_ppo, "amortized", "shipped SB3 PPO one-shot policy", "sb3", family="RL", **_V, display=10,
            others=((_G, _family_sb3("ppo")),)),
     Method("oconnet+lm", prior.then_local(prior.solve_oconnet_prior), "prior", "O-ConNet prior, then LM", "oconnet", **_V, display=1,
-           others=((_G, family_prior.solve_oconnet_lm),)),
+           others=((_G, family_prior.solve_oconnet_lm), *_bricard(family_prior.solve_oconnet_lm))),
     Method("atlas+lm", prior.then_local(atlas.solve_atlas), "prior", "atlas prior, then LM", **_V, display=2),
     Method("oconnet+de", prior.then_de(prior.solve_oconnet_prior), "prior", "O-ConNet prior, then DE around it", "oconnet", **_SLOW, display=4),
     Method("atlas+de", prior.then_de(atlas.solve_atlas), "prior", "atlas prior, then DE around it", **_SLOW, display=5),
     Method("sb3_sac+lm", prior.then_local(prior.solve_sb3_sac), "prior", "SB3 SAC prior, then LM", "sb3", **_V, display=3),
     Method("cma", search.solve_cma, "search", "CMA-ES (pycma, IPOP restarts), vectorized population scoring, L-BFGS-B polish", **_SLOW, display=20,
-           others=((_G, family_search.solve_cma),)),
+           others=((_G, family_search.solve_cma), *_bricard(family_search.solve_cma))),
     Method("path:lm", path_local.solve_lm, "local", "LM from x0 in Gate-1-safe coordinates, phases projected out", tasks=("path",), display=0),
     Method("path:multistart_lm", path_search.solve_multistart_lm, "search", "LM from random starts until n_solutions distinct solutions", tasks=("path",), display=1),
     Method("path:de", path_search.solve_de, "search", "scipy DE on the batched scorer (canonical frame), then LM polish", tasks=("path",), display=2),
@@ -189,6 +206,7 @@ _M = [
     Method("motion:lm", motion_methods.solve_lm, "local", "LM from the analytic designs of pose triples and random starts", tasks=("motion",), display=1),
     Method("motion:multistart_lm", motion_search.solve_multistart_lm, "search", "LM from random starts in batched blocks until solved", tasks=("motion",), display=2),
     Method("motion:de", motion_search.solve_de, "search", "scipy DE on the profiled pose fit (normalized box), then LM", tasks=("motion",), slow=True, display=3),
+    Method("motion:oconnet+lm", motion_prior.solve_oconnet_lm, "prior", "motion prior's K designs (set encoder over the poses), then the motion LM", "motion-prior", tasks=("motion",), display=0),
     Method("motion:cma", motion_search.solve_cma, "search", "CMA-ES (pycma, BIPOP) on the profiled pose fit, LM per restart", tasks=("motion",), slow=True, display=4),
 ]  # fmt: skip
 REGISTRY: dict[str, Method] = {m.name: m for m in _M}
@@ -238,6 +256,8 @@ def methods(available: bool = False, task: str | None = "bennett", mechanism: st
             continue
         if need == "sb3-path" and not sb3_path.available():
             continue
+        if need == "motion-prior" and not motion_prior.available():
+            continue
         keep.append(n)
     return keep
 
@@ -272,7 +292,11 @@ def get_method(name, task: str = "bennett", mechanism: str = "bennett") -> Metho
         if m is None or mechanism not in m.mechanisms:
             valid = methods(task="bennett", mechanism=mechanism)
             what = "unknown method" if m is None else "method"
-            raise ValueError(f"{what} {name!r} does not apply to {mechanism!r}; methods that do: {', '.join(valid)}")
+            why = NOT_APPLICABLE.get((name, mechanism))
+            because = f" ({why})" if why else ""
+            raise ValueError(
+                f"{what} {name!r} does not apply to {mechanism!r}{because}; methods that do: {', '.join(valid)}"
+            )
         return m
     if m is None or task not in m.tasks:
         valid = [n.removeprefix(PATH_PREFIX) for n in methods(task=task)]

@@ -15,6 +15,16 @@ one protocol every method shares (``ocon_env.protocol.Protocol``):
 
 ``protocol_dataset`` builds a small dataset of the same form straight from the protocol (no generator
 gates) for tests.
+
+**The model's targets** (:func:`targets`): a family's raw shape, except that a *signed* length (a shape
+entry that is not an angle and whose box starts below 0: Bricard's offsets d in [-2, 2]) is moved into the
+sigmoid branch's range (0, high) affinely, t = (x - low) high / (high - low). ``ocon_net.model.head_layout``
+bounds a length's sigmoid by (0, high) and L_p compares the logs of lengths, which a negative offset has not;
+with the map, sigmoid(m) high = t is exactly the bounded branch low + sigmoid(m) (high - low) over the
+whole box, so the architecture is unchanged. Every family without signed lengths (Goldberg's angles,
+Bricard's a2, a3) has the identity map. A family model's ``predict()["shape"]`` is therefore in target
+coordinates: :func:`shapes_of_targets` gives the raw shape (``agents.family_prior`` and the benchmarks read
+it that way), and :func:`summary` takes predictions in target coordinates.
 """
 
 from __future__ import annotations
@@ -25,9 +35,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ocon_env import features as F
+from ocon_env.family_env import drivable as env_drivable
 from ocon_env.mechanisms import get as get_mechanism
 from ocon_env.metrics import wrap_angle
-from ocon_env.protocol import Protocol
+from ocon_env.protocol import INFEASIBLE_FIT, Protocol
 
 SPLITS = ("train", "val", "test")
 
@@ -74,23 +85,91 @@ def subset(ds, index):
 
 
 def targets(ds, mechanism: str) -> np.ndarray:
-    """The model's shape targets (N, k): Bennett's (a12n, alpha12), another family's raw shape."""
+    """The model's shape targets (N, k): Bennett's (a12n, alpha12), another family's raw shape in target
+    coordinates (:func:`to_targets`)."""
     if mechanism == "bennett":
         return np.stack([ds.a12n, ds.alpha12], axis=-1)
-    return np.asarray(ds.shape, dtype=np.float64)
+    return to_targets(ds.shape, mechanism)
+
+
+def _signed_lengths(mechanism: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(mask, low, high) (k,) of the shape entries that are signed lengths (module docstring)."""
+    space = get_mechanism(mechanism).shape_space
+    low, high = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
+    return ~np.asarray(space.is_angle) & (low < 0), low, high
+
+
+def to_targets(shape, mechanism: str) -> np.ndarray:
+    """Raw shapes (..., k) -> the model's target coordinates: signed lengths moved into (0, high)."""
+    mask, low, high = _signed_lengths(mechanism)
+    x = np.asarray(shape, dtype=np.float64)
+    return np.where(mask, (x - low) * high / np.where(mask, high - low, 1.0), x)
+
+
+def shapes_of_targets(t, mechanism: str) -> np.ndarray:
+    """The inverse of :func:`to_targets`: a family model's ``predict()["shape"]`` -> raw shapes (..., k)."""
+    mask, low, high = _signed_lengths(mechanism)
+    t = np.asarray(t, dtype=np.float64)
+    return np.where(mask, low + t * (high - low) / np.where(mask, high, 1.0), t)
+
+
+def drivable(mechanism: str, shape) -> np.ndarray:
+    """Mask (N,) of shapes (N, k) the protocol can trace through a revolution: feasible, and an input that
+    turns fully (``ocon_env.family_env.drivable``; a Bricard shape whose input rocks has no configuration
+    at some angles). ``feasible`` runs on the batch first, tracing the uncached shapes together."""
+    mech = get_mechanism(mechanism)
+    shape = np.asarray(shape, dtype=np.float64)
+    ok = mech.feasible(shape)
+    if ok.any() and callable(getattr(mech, "cycles", None)):
+        ok[ok] = [env_drivable(mech, row) for row in shape[ok]]
+    return ok
+
+
+def _positions(proto: Protocol, shape: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The protocol's points (N, F, 3) of drivable shapes (N, k) at theta (F,) or (N, F), and which rows have
+    a configuration at every angle: a continuation family may lack one at a frame (a polish that does not
+    close to 1e-12; the protocol raises), so a batch that raises is scored row by row (NaN rows: False)."""
+    try:
+        return proto.positions(shape, theta), np.ones(len(shape), dtype=bool)
+    except ValueError:
+        pass
+    th = np.broadcast_to(theta, shape.shape[:1] + np.shape(theta)[-1:])
+    out, ok = np.full(th.shape + (3,), np.nan), np.zeros(len(shape), dtype=bool)
+    for i in range(len(shape)):
+        try:
+            out[i], ok[i] = proto.positions(shape[i], th[i]), True
+        except ValueError:
+            pass
+    return out, ok
 
 
 def kin_trajectory(shape, mechanism: str, c99: float) -> tuple[np.ndarray, np.ndarray]:
-    """The protocol's curve (N, 64, 3) of shapes (N, k) at the dataset's 64 frames, and the feasible mask;
-    infeasible rows are NaN."""
+    """The protocol's curve (N, 64, 3) of shapes (N, k) at the dataset's 64 frames, and the mask of the
+    shapes that have one (:func:`drivable`, and a configuration at every frame); the other rows are NaN."""
     proto = Protocol(mechanism, c99)
     shape = np.asarray(shape, dtype=np.float64)
-    ok = proto.mechanism.feasible(shape)
+    ok = drivable(mechanism, shape)
     theta = 2.0 * np.pi * F.traj_frame_indices() / F.N_FRAMES
     traj = np.full(shape.shape[:-1] + (len(theta), 3), np.nan)
     if ok.any():
-        traj[ok] = proto.positions(shape[ok], theta)
+        idx = np.flatnonzero(ok)
+        traj[idx], ok[idx] = _positions(proto, shape[idx], theta)
     return traj, ok
+
+
+def waypoint_fit(shape, targets, mechanism: str, c99: float) -> np.ndarray:
+    """RMS waypoint distance (N,) of shapes (N, k) to target positions (N, n, 3) at the paper's input
+    angles (``Protocol.waypoint_fit``); a shape the protocol cannot score scores ``INFEASIBLE_FIT``."""
+    proto = Protocol(mechanism, c99)
+    shape = np.asarray(shape, dtype=np.float64)
+    fit = np.full(len(shape), INFEASIBLE_FIT)
+    ok = drivable(mechanism, shape)
+    if ok.any():
+        idx = np.flatnonzero(ok)
+        p, good = _positions(proto, shape[idx], F.waypoint_angles(targets.shape[-2]))
+        d = np.sqrt(np.mean(np.sum((p - targets[idx]) ** 2, axis=-1), axis=-1))
+        fit[idx[good]] = d[good]
+    return fit
 
 
 def entry_errors(pred, true, mechanism: str) -> np.ndarray:
@@ -101,9 +180,11 @@ def entry_errors(pred, true, mechanism: str) -> np.ndarray:
 
 
 def summary(pred: dict, ds, mechanism: str, *, with_kin: bool = True) -> dict:
-    """All metrics (module docstring) of predictions ``pred`` (``shape`` (N, k), optional ``trajectory``
-    and ``velocity``) on a family dataset ``ds``."""
+    """All metrics (module docstring) of predictions ``pred`` (``shape`` (N, k) in target coordinates, as a
+    model predicts it (:func:`to_targets`); optional ``trajectory`` and ``velocity``) on a family dataset
+    ``ds``; every metric is of the raw shape."""
     space = get_mechanism(mechanism).shape_space
+    pred = dict(pred, shape=shapes_of_targets(pred["shape"], mechanism))
     err = entry_errors(pred["shape"], ds.shape, mechanism)
     out = {}
     for i, (name, angle) in enumerate(zip(space.names, space.is_angle, strict=True)):
@@ -118,7 +199,7 @@ def summary(pred: dict, ds, mechanism: str, *, with_kin: bool = True) -> dict:
     if with_kin:
         kin, ok = kin_trajectory(pred["shape"], mechanism, ds.c99)
         out["kin_traj_mae"] = float(np.mean(np.abs(kin[ok] - ds.trajectory[ok]))) if ok.any() else float("nan")
-        fit, _ = Protocol(mechanism, ds.c99).waypoint_fit(pred["shape"], ds.features[..., :3])
+        fit = waypoint_fit(pred["shape"], ds.features[..., :3], mechanism, ds.c99)
         out["waypoint_fit_median"] = float(np.median(fit))
         out["feasible_fraction"] = float(np.mean(ok))
     return out
@@ -177,7 +258,7 @@ def protocol_dataset(mechanism: str, n: int, seed: int = 0, fractions=(0.8, 0.1)
 
 def median_shape(train, ds, mechanism: str) -> dict:
     """The training split's per-entry median shape for every problem (as Bennett's median a12n, alpha12)."""
-    pred = {"shape": np.broadcast_to(np.median(train.shape, axis=0), ds.shape.shape)}
+    pred = {"shape": to_targets(np.broadcast_to(np.median(train.shape, axis=0), ds.shape.shape), mechanism)}
     return summary(pred, ds, mechanism)
 
 
@@ -187,5 +268,6 @@ def nearest_neighbour(train, ds, mechanism: str) -> dict:
 
     tree = cKDTree(train.features.reshape(len(train), -1))
     _, idx = tree.query(ds.features.reshape(len(ds), -1), k=1, workers=1)
-    pred = {"shape": train.shape[idx], "trajectory": train.trajectory[idx], "velocity": train.velocity[idx]}
+    pred = {"shape": to_targets(train.shape[idx], mechanism), "trajectory": train.trajectory[idx],
+            "velocity": train.velocity[idx]}  # fmt: skip
     return summary(pred, ds, mechanism)

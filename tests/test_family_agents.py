@@ -205,3 +205,97 @@ def test_numpy_decode_matches_the_model():
     logits = np.random.default_rng(0).standard_normal((50, 5))
     ref = decode_shape(torch.from_numpy(logits), layout).numpy()
     assert np.allclose(decode_logits(logits, layout), ref, rtol=0, atol=1e-12)  # the same float64 formulas
+
+
+# --- Bricard 6R: a continuation family (its motion traced, no closed form) -----------------------------
+
+BL = "bricard-line"
+
+
+@pytest.fixture(scope="module")
+def bricard():
+    m = mechanisms.get(BL)
+    x = m.sample(4, 6)
+    return m, x, Protocol(m, C99).features(x)
+
+
+def test_warm_residuals_are_the_protocol(bricard):
+    # the closure solved at the waypoints only, warm from a traced shape, gives the protocol's own points:
+    # both close the loop to 1e-12 on the same branch, so positions of size ~1 agree to that order
+    from agents.family_local import STEP, WarmResiduals
+
+    m, x, f = bricard
+    problem = make_shape_problem(f, BL, c99=C99)
+    res = WarmResiduals(problem, np.arange(len(x)), x)
+    moved = x + 0.01 * np.random.default_rng(0).standard_normal(x.shape)  # reached by the homotopy
+    cost, J, r = res.evaluate(np.arange(len(x)), moved)
+    assert np.isfinite(cost).all()
+    proto = problem.protocol
+    p = proto.positions(moved, F.waypoint_angles(3))
+    assert np.abs(r.reshape(p.shape) - (p - f[..., :3])).max() < 1e-11
+    # the Jacobian column of a2 against a central difference of the protocol itself (its truncation error
+    # STEP^2 |p'''| ~ 4e-11 and round-off 1e-12 / STEP ~ 2e-7 of the column: 1e-6 absolute on O(1) entries)
+    e = np.zeros(m.shape_space.size)
+    e[0] = STEP
+    col = proto.positions(moved[0] + e, F.waypoint_angles(3)) - proto.positions(moved[0] - e, F.waypoint_angles(3))
+    assert np.abs(J[0, :, 0] - (col / (2 * STEP)).reshape(-1)).max() < 1e-6
+
+
+def test_bricard_lm_batch_from_a_nearby_start(bricard):
+    m, x, f = bricard
+    start = x + 0.01  # every entry 0.01 off: inside LM's basin on these shapes (measured 20 of 20 test shapes)
+    res = agents.synthesize(f, "lm_batch", mechanism=BL, c99=C99, x0=start)
+    assert res.success.all() and res.fit.max() < ROUND_OFF
+    # offsets and lengths are not angles: they come back as they are (signed), the twists mod 2 pi
+    space = m.shape_space
+    lengths = ~np.asarray(space.is_angle)
+    assert np.abs(res.x[:, lengths] - x[:, lengths]).max() < 1e-6  # a fit of 1e-12 pins the shape to ~1e-9
+    assert np.abs(np.angle(np.exp(1j * (res.x[:, ~lengths] - x[:, ~lengths])))).max() < 1e-6
+
+
+def test_rocking_shape_scores_infeasible(bricard):
+    # an assembled shape whose input rocks has no configuration at some input angles: the protocol cannot
+    # drive it through the paper's revolution, so it scores INFEASIBLE_FIT like a shape that does not assemble
+    from agents.family_problem import drivable
+    from ocon_env.protocol import INFEASIBLE_FIT
+
+    m, x, f = bricard
+    shapes, _ = m.sample_with_counts(7, 12, crank=False)
+    rock = np.array([not m.input_range(s)[2] for s in shapes])
+    assert rock.any()
+    problem = make_shape_problem(f[:1], BL, c99=C99)
+    fit, ok = problem.fit(shapes[rock][None])
+    assert not ok.any() and np.all(fit == INFEASIBLE_FIT)
+    assert not drivable(m, shapes[rock]).any() and drivable(m, x).all()
+
+
+class BricardStandIn:
+    """A Bricard prior stand-in: the truth 0.02 off in every entry, in the model's target coordinates."""
+
+    def __init__(self, truth):
+        self.truth = truth
+
+    def predict(self, feats):
+        from ocon_net.family import to_targets
+
+        return {"shape": to_targets(self.truth + 0.02, BL)}
+
+
+def test_bricard_oconnet_lm_with_a_stand_in_prior(bricard):
+    m, x, f = bricard
+    res = agents.synthesize(f, "oconnet+lm", mechanism=BL, c99=C99, model=BricardStandIn(x), rng=0)
+    assert res.success.all() and res.fit.max() < ROUND_OFF
+    one = agents.synthesize(f, "oconnet", mechanism=BL, c99=C99, model=BricardStandIn(x), rng=0)
+    lengths = ~np.asarray(m.shape_space.is_angle)
+    assert np.allclose(one.x[:, lengths], x[:, lengths] + 0.02)  # the target map inverted: the raw offsets
+
+
+def test_closed_form_methods_say_why_not_on_bricard(bricard):
+    _, _, f = bricard
+    for name in ("bricard-line", "bricard-plane"):
+        with pytest.raises(ValueError, match="has none.*continuation"):
+            agents.synthesize(f[0], "analytic", mechanism=name, c99=C99)
+        assert {"de", "cma", "multistart_lm", "lm_batch", "oconnet", "oconnet+lm"} <= set(
+            agents.methods(mechanism=name)
+        )
+        assert "analytic" not in agents.methods(mechanism=name)

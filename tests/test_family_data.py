@@ -173,3 +173,20 @@ def test_cli_generate(tmp_path, capsys):
     assert main(["data", "info", str(out)]) == 0
     assert "gate1_rejected_twin" in capsys.readouterr().out
     assert main(["data", "generate", "--mechanism", "goldberg5r", "--solver", "lm", "--out", str(out)]) == 2
+
+
+def test_model_targets_map_signed_lengths_into_the_sigmoid_range():
+    # Bricard's offsets d in [-2, 2] reach the length branch's (0, 2) affinely; every other entry (its
+    # lengths a2, a3 in (0, 1), every angle, all of Goldberg) is the identity; the inverse undoes it
+    from ocon_net.family import shapes_of_targets, to_targets
+
+    rng = np.random.default_rng(0)
+    for name in ("bricard-line", "bricard-plane", "goldberg5r"):
+        space = mechanisms.get(name).shape_space
+        lo, hi = np.array(space.low), np.array(space.high)
+        x = lo + (hi - lo) * rng.uniform(size=(100, space.size))
+        t = to_targets(x, name)
+        signed = ~np.array(space.is_angle) & (lo < 0)
+        assert np.array_equal(t[:, ~signed], x[:, ~signed])
+        assert np.all((t[:, signed] >= 0) & (t[:, signed] <= hi[signed]))
+        assert np.allclose(shapes_of_targets(t, name), x, rtol=0, atol=1e-15)  # two affine maps: round-off
