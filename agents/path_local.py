@@ -167,6 +167,7 @@ class LMBatch:
 
 
 _STRATEGIES = {"nielsen": E.Nielsen, "trust": E.TrustRegion}
+_REFERENCE_FIT = P.fit  # the scorer the compiled solve reproduces
 
 
 def lm_batch(
@@ -212,8 +213,9 @@ def lm_batch(
             (``rule(fit) -> rule``, e.g. ``functools.partial(agents.lm_engine.FitStalls, window=100)``).
         compiled: run the compiled solve (:mod:`ocon_env.jit`: the same iteration, statuses, stop rules
             and fold crossing, rows in parallel) or the engine on the numpy scorer; None (default): compiled
-            where ``ocon_env.jit.enabled()`` (numba present, ``OCON_JIT`` not 0) and the options allow it
-            (damping "nielsen", timing "free", stop rules at most one ``FitStalls`` partial), else numpy.
+            where ``ocon_env.jit.enabled()`` (numba present, ``OCON_JIT`` not 0), ``ocon_env.path.fit`` is
+            the reference scorer (not a wrapper patched over it) and the options allow it (damping
+            "nielsen", timing "free", stop rules at most one ``FitStalls`` partial), else numpy.
 
     Returns:
         :class:`LMBatch` (end designs, fits, evaluations, statuses, the best start per problem).
@@ -239,7 +241,8 @@ def lm_batch(
     if compiled and not jit.AVAILABLE:
         raise ValueError("lm_batch: compiled=True needs numba (ocon_env.jit.AVAILABLE)")
     stall = _compiled_stall(stop_rules)
-    use = compiled if compiled is not None else jit.enabled()
+    # a wrapped scorer (a counter, a profiler patched over ocon_env.path.fit) keeps the path that calls it
+    use = compiled if compiled is not None else jit.enabled() and P.fit is _REFERENCE_FIT
     if (
         use
         and damping == "nielsen"
