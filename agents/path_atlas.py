@@ -1,7 +1,7 @@
 """The path atlas: nearest neighbours among a million generated designs, by the path prior's set embedding.
 
 ``atlas`` answers a waypoint set with the designs of its nearest atlas entries; ``atlas+lm`` refines them
-with the same successive-halving LM as ``oconnet+lm`` (:func:`agents.path_refine.refine_rounds`).
+with the same passes of successive-halving LM as ``oconnet+lm`` (:func:`agents.path_refine.refine_passes`).
 
 An entry is a generated problem (``ocon_env.path_data``: N waypoints of a random design's curve): its
 **design in the canonical frame of its own waypoints** (``ocon_env.path.canonicalize``) and its **key**,
@@ -42,9 +42,9 @@ from ocon_env.files import write_atomic
 
 from .output import PathSolverOutput
 from .path_local import delta_of
-from .path_prior import DEFAULT_PRIOR, JITTER, prior_model, prior_starts, ranked_by_fit
-from .path_refine import refine_rounds
-from .path_solutions import distinct_solutions, n_solved, solutions_of
+from .path_prior import DEFAULT_PRIOR, FIRST_ROUNDS, JITTER, prior_model, prior_starts, ranked_by_fit
+from .path_refine import FLOOR, refine_passes, refine_rounds
+from .path_solutions import n_solved, solutions_of
 
 ATLAS_SIZE = 1_000_000
 """Entries of the default atlas."""
@@ -54,13 +54,22 @@ CHUNK = 50_000
 """Entries generated and embedded at a time (one waypoint count and span per chunk)."""
 FORMAT = 2
 ATLAS_ROUNDS = ((64, 20), (8, 200), (2, 3000))
-"""``atlas+lm``'s successive halving (its 64 neighbours all get the short run)."""
+"""``atlas+lm``'s successive halving in one pass over its 64 neighbours (the refinement before :data:`ATLAS_PASSES`)."""
+ATLAS_PASSES = ((12, FIRST_ROUNDS), (None, ATLAS_ROUNDS))
+"""``atlas+lm``'s passes (:func:`agents.path_refine.refine_passes`): its 12 best-fitting neighbours by
+:data:`agents.path_prior.FIRST_ROUNDS`, then, where that fails, all 64 anew by :data:`ATLAS_ROUNDS`."""
 COMBINED_ROUNDS = ((72, 20), (12, 200), (3, 3000))
-"""``oconnet+atlas+lm``'s successive halving: every start of both sources (8 + 16 + 48) gets the short run."""
+"""``oconnet+atlas+lm``'s successive halving in one pass over every start of both sources (8 + 16 + 48)."""
+COMBINED_PASSES = ((12, FIRST_ROUNDS), (None, COMBINED_ROUNDS))
+"""``oconnet+atlas+lm``'s passes: the 12 best-fitting starts of both sources by
+:data:`agents.path_prior.FIRST_ROUNDS`, then, where that fails, all 72 anew by :data:`COMBINED_ROUNDS`."""
 SECOND_PASS = 256
-"""``oconnet+atlas+lm``: the last entry rank a problem left unsolved by the first pass gets to refine."""
+"""``oconnet+atlas+lm``: the last entry rank a problem left unsolved by the first passes gets to refine."""
 SECOND_ROUNDS = ((208, 20), (8, 200), (2, 3000))
-"""The second pass's successive halving (all 208 further entries get the short run)."""
+"""The second pass's successive halving in one pass (all 208 further entries get the short run)."""
+SECOND_PASSES = ((48, ((48, 20), (4, 300), (1, 1000))), (None, SECOND_ROUNDS))
+"""The second pass's passes: its 48 best-fitting entries (20, then 300 for 4, 1,000 for one), then, where
+that fails, all 208 anew by :data:`SECOND_ROUNDS`."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -252,78 +261,83 @@ def solve_atlas(
 
 
 def solve_atlas_lm(
-    w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, neighbours: int = 64, rounds: tuple = ATLAS_ROUNDS,
-    size: int = ATLAS_SIZE, checkpoint: str = DEFAULT_PRIOR, exhaustive: bool = False, max_nfev: int = 2000,
-    stall: tuple | None = None,
+    w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, neighbours: int = 64, passes: tuple = ATLAS_PASSES,
+    floor: float | None = FLOOR, size: int = ATLAS_SIZE, checkpoint: str = DEFAULT_PRIOR, exhaustive: bool = False,
+    max_nfev: int = 2000, stall: tuple | None = None,
 ):  # fmt: skip
     """The ``neighbours`` nearest entries' designs, ranked by fit, refined as ``oconnet+lm`` refines its
-    hypotheses (:func:`agents.path_refine.refine_rounds`, ``rounds``; ``exhaustive``: every neighbour
-    ``max_nfev`` evaluations, every distinct end design returned); ``budget`` counts the rankings; ``stall``
-    as ``oconnet+lm``'s."""
+    hypotheses (:func:`agents.path_refine.refine_passes`, ``passes`` and ``floor``; ``passes=((None,
+    ATLAS_ROUNDS),)``, ``floor=None``: the one pass before them; ``exhaustive``: every neighbour ``max_nfev``
+    evaluations, every distinct end design returned); ``budget`` counts the rankings; ``stall`` as
+    ``oconnet+lm``'s."""
     w = np.asarray(w, dtype=np.float64)
     ws = w if w.ndim == 3 else w[None]
     x, fit, _ = nearest_starts(ws, _within(neighbours, budget), timing, frame, delta, size, checkpoint)
-    outs = refine_rounds(ws, x, fit, timing=timing, frame=frame, delta=delta, budget=budget, n_solutions=n_solutions,
-                         rounds=rounds, exhaustive=exhaustive, max_nfev=max_nfev, scored=x.shape[1], stall=stall)  # fmt: skip
+    outs = _refine(ws, x, fit, passes, floor, timing=timing, frame=frame, delta=delta, budget=budget,
+                   n_solutions=n_solutions, exhaustive=exhaustive, max_nfev=max_nfev, scored=x.shape[1], stall=stall)  # fmt: skip
     for o in outs:
         o.extras["neighbours"] = x.shape[1]
     return outs if w.ndim == 3 else outs[0]
 
 
 def solve_oconnet_atlas_lm(
-    w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, neighbours: int = 48, rounds: tuple = COMBINED_ROUNDS,
-    second_pass: int = SECOND_PASS, size: int = ATLAS_SIZE, checkpoint: str = DEFAULT_PRIOR, exhaustive: bool = False,
-    max_nfev: int = 2000, stall: tuple | None = None,
+    w, *, timing, frame, delta, rng, budget, x0, n_solutions=1, neighbours: int = 48, passes: tuple = COMBINED_PASSES,
+    floor: float | None = FLOOR, second_pass: int = SECOND_PASS, second_passes: tuple = SECOND_PASSES,
+    size: int = ATLAS_SIZE, checkpoint: str = DEFAULT_PRIOR, exhaustive: bool = False, max_nfev: int = 2000,
+    stall: tuple | None = None,
 ):  # fmt: skip
     """Both learned starts in one refinement: ``oconnet+lm``'s (the prior's K hypotheses and the jittered
-    copies of its best two) and ``atlas+lm``'s ``neighbours`` nearest entries, refined together by
-    :func:`agents.path_refine.refine_rounds` (``rounds``; ``exhaustive``: the hypotheses and neighbours,
-    no jittered copies, each ``max_nfev`` evaluations, every distinct end design returned). A problem
-    still short of ``n_solutions`` solved designs then gets a second pass (:func:`_second_pass`) over the
-    next nearest entries, up to rank ``second_pass`` (0: none). ``budget`` counts every ranking and
-    evaluation of both passes; ``stall`` as ``oconnet+lm``'s."""
+    copies of its best two) and ``atlas+lm``'s ``neighbours`` nearest entries, all ranked by fit and refined
+    together by :func:`agents.path_refine.refine_passes` (``passes``, ``floor``; ``exhaustive``: the
+    hypotheses and neighbours, no jittered copies, each ``max_nfev`` evaluations, every distinct end design
+    returned). A problem still short of ``n_solutions`` solved designs, and not on a noise floor, then gets a
+    second pass (:func:`_second_pass`, ``second_passes``) over the next nearest entries, up to rank
+    ``second_pass`` (0: none). ``passes=((None, COMBINED_ROUNDS),)``, ``second_passes=((None, SECOND_ROUNDS),)``,
+    ``floor=None``: the refinement before the passes. ``budget`` counts every ranking and evaluation of both
+    passes; ``stall`` as ``oconnet+lm``'s."""
     w = np.asarray(w, dtype=np.float64)
     ws = w if w.ndim == 3 else w[None]
     xp, fp, n_hyp = prior_starts(ws, timing, frame, delta, rng, None if exhaustive else JITTER, checkpoint)
-    k = _within(neighbours, None if budget is None else int(budget) - n_hyp)
+    k = _within(neighbours, None if budget is None else int(budget) - xp.shape[1])
     spare = 0 if exhaustive else max(int(second_pass) - k, 0)
     xa, fa, later = nearest_starts(ws, k, timing, frame, delta, size, checkpoint, spare)
     x, fit = np.concatenate([xp, xa], axis=1), np.concatenate([fp, fa], axis=1)
-    outs = refine_rounds(ws, x, fit, timing=timing, frame=frame, delta=delta, budget=budget, n_solutions=n_solutions,
-                         rounds=rounds, exhaustive=exhaustive, max_nfev=max_nfev, scored=n_hyp + xa.shape[1],
-                         stall=stall)  # fmt: skip
+    outs = _refine(ws, x, fit, passes, floor, timing=timing, frame=frame, delta=delta, budget=budget,
+                   n_solutions=n_solutions, exhaustive=exhaustive, max_nfev=max_nfev, scored=x.shape[1], stall=stall)  # fmt: skip
     for b, o in enumerate(outs):
         o.extras.update(hypotheses=n_hyp, neighbours=xa.shape[1], second_pass=0)
         if spare:
-            _second_pass(o, later[b], ws[b], timing, frame, delta_of(delta, b), budget, n_solutions, stall)
+            _second_pass(o, later[b], ws[b], timing, frame, delta_of(delta, b), budget, n_solutions, stall,
+                         second_passes, floor)  # fmt: skip
     return outs if w.ndim == 3 else outs[0]
 
 
-def _second_pass(out, later, w, timing, frame, delta, budget, n_solutions, stall=None) -> None:
+def _refine(ws, x, fit, passes, floor, *, exhaustive, max_nfev, **common):
+    """The atlas methods' refinement: :func:`agents.path_refine.refine_passes`, or with ``exhaustive`` one
+    round of ``max_nfev`` evaluations for every start (:func:`agents.path_refine.refine_rounds`)."""
+    if exhaustive:
+        return refine_rounds(ws, x, fit, rounds=(), exhaustive=True, max_nfev=max_nfev, **common)
+    return refine_passes(ws, x, fit, passes=passes, floor=floor, **common)
+
+
+def _second_pass(out, later, w, timing, frame, delta, budget, n_solutions, stall=None, passes=SECOND_PASSES,
+                 floor=FLOOR) -> None:  # fmt: skip
     """One problem's second pass (``out`` updated in place): when fewer than ``n_solutions`` of its
-    solutions are solved, the further entries ``later`` (S, 12) (by key distance, after those of the first
-    pass) are ranked by fit and refined by :data:`SECOND_ROUNDS`, as many as what is left of ``budget`` pays
-    for; the solutions of both passes are merged (distinct, best first). Measured on 100 held-out problems
-    per N (seed 77000): with a million entries, 90 % -> 94 % solved at N = 6 and 98 % -> 99 % at N = 8
-    (100,000 entries: 93 % -> 95 %, 100 % stays), at about 2 s per problem that gets the pass (the median
-    problem is solved before it)."""
-    if n_solved(out.solutions) >= n_solutions:
+    solutions are solved and the first passes did not end on a noise floor, the further entries ``later``
+    (S, 12) (by key distance, after those of the first pass) are ranked by fit and refined by ``passes``
+    (:data:`SECOND_PASSES`, the same floor test continued), as many as what is left of ``budget`` pays for
+    (a ranking and a first short run each); the solutions of both are merged (distinct, best first).
+    Measured on 100 held-out problems per N (seed 77000), in one pass of :data:`SECOND_ROUNDS`: with a
+    million entries, 90 % -> 94 % solved at N = 6 and 98 % -> 99 % at N = 8 (100,000 entries: 93 % -> 95
+    %, 100 % stays), at about 2 s per problem that gets the pass (the median problem is solved before it)."""
+    if n_solved(out.solutions) >= n_solutions or out.extras.get("floor"):
         return
     left = None if budget is None else int(budget) - out.nfev
-    short = 1 + SECOND_ROUNDS[0][1]  # an entry's ranking and its short run
+    short = 1 + passes[0][1][0][1]  # an entry's ranking and its first short run
     count = len(later) if left is None else min(len(later), left // short)
     if count < 1:  # no room left to rank the entries and give each a short run
         return
     x, fit = ranked_by_fit(later[None, :count], w[None], timing, frame, delta)
-    more = refine_rounds(w[None], x, fit, timing=timing, frame=frame, delta=delta, budget=left,
-                         n_solutions=n_solutions, rounds=SECOND_ROUNDS, scored=count, stall=stall)[0]  # fmt: skip
-    if (
-        "stalled" in more.extras
-        and more.solutions
-        and (not out.solutions or more.solutions[0].fit < out.solutions[0].fit)
-    ):
-        out.extras["stalled"] = more.extras["stalled"]  # the best candidate is the second pass's
-    out.solutions = distinct_solutions(out.solutions + more.solutions, w)
-    out.nfev += more.nfev
-    out.starts = max(out.starts, more.starts)
+    refine_passes(w[None], x, fit, passes=passes, timing=timing, frame=frame, delta=delta, budget=budget,
+                  n_solutions=n_solutions, scored=count, stall=stall, floor=floor, outs=[out])  # fmt: skip
     out.extras["second_pass"] = count

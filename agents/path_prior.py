@@ -2,9 +2,10 @@
 
 ``oconnet`` is one forward pass of the shipped path prior (``ocon_net.path_prior``): K candidate designs
 from the waypoints' canonical frame, ranked by their fit to the waypoints (one batched scorer call, K
-design evaluations). ``oconnet+lm`` refines them, with perturbed copies of the best two, by the
-vectorized ``lm_batch`` in rounds of successive halving (:data:`ROUNDS`), a problem stopping once it
-holds ``n_solutions`` solved designs (``exhaustive=True``: every hypothesis, to the end). The prior only
+design evaluations). ``oconnet+lm`` ranks them, with perturbed copies of the best two, by their fit and
+refines them by the vectorized ``lm_batch`` in passes of successive halving (:data:`PASSES`: the best
+starts first), a problem stopping once it holds ``n_solutions`` solved designs or a pass no longer lowers
+its fit (``exhaustive=True``: every hypothesis, to the end). The prior only
 chooses starting points: the refinement is the ordinary LM, and every fit is the shared scorer's. ``oconnet+cma`` starts ``path:cma`` at the
 best hypothesis with a small step.
 """
@@ -22,7 +23,7 @@ from ocon_env import path as P
 from .output import PathSolverOutput
 from .path_coordinates import coordinates, design_vectors
 from .path_local import delta_of
-from .path_refine import refine_rounds
+from .path_refine import FLOOR, refine_passes, refine_rounds
 from .path_search import solve_cma
 from .path_solutions import solutions_of
 from .prior import MethodUnavailable
@@ -83,10 +84,19 @@ def solve_oconnet(
 
 
 ROUNDS = ((24, 20), (8, 200), (2, 3000))
-"""Successive halving of the refinement: (candidates kept, LM evaluations each) per round (see
+"""Successive halving of one pass over every start: (candidates kept, LM evaluations each) per round (see
 :func:`agents.path_refine.refine_rounds`). Measured on 100 held-out problems (seed 77000) after the fold
 crossing of ``lm_batch``: 78 % / 83 % solved at N = 6 / 8 in 95 / 84 ms per problem batched, against
-76 % / 76 % in 64 / 61 ms for ((24, 40), (2, 1500))."""
+76 % / 76 % in 64 / 61 ms for ((24, 40), (2, 1500)). The refinement before :data:`PASSES` (one pass)."""
+FIRST_ROUNDS = ((12, 20), (3, 300), (1, 1000))
+"""The learned priors' first pass: the best-ranked starts (8 or 12) 20 evaluations each, the best 3 of
+them 300 more, the best one 1,000 more (a start in the basin is solved in a median of about 150 LM
+evaluations; measured on 40 held-out N = 6 problems, 12 ranked starts of ``oconnet+atlas+lm``: 33 solved
+by this pass alone)."""
+PASSES = ((8, FIRST_ROUNDS), (None, ROUNDS))
+"""``oconnet+lm``'s passes over its starts ranked by fit (:func:`agents.path_refine.refine_passes`): the best 8
+by :data:`FIRST_ROUNDS`, then, for a problem that pass left unsolved, all 24 anew by :data:`ROUNDS`
+(``python -m benchmarks.path_prior_study --refinement`` measures them against ``((None, ROUNDS),)``)."""
 JITTER = (2, 8, 2.0)
 """(best hypotheses, copies of each, step scale): perturbed copies of the best hypotheses join the starts
 (measured on 40 held-out N = 6 problems with the shipped prior: 70 % solved from the 8 hypotheses alone,
@@ -112,7 +122,8 @@ def jittered(x: np.ndarray, copies: int, scale: float, gen: np.random.Generator)
 
 def prior_starts(ws, timing, frame, delta, rng, jitter=JITTER, checkpoint: str = DEFAULT_PRIOR):
     """``oconnet+lm``'s starts for a batch (B, N, 3): the K hypotheses ranked by fit, then ``jitter``'s perturbed
-    copies of the best of them (unscored: fit -1, refined first); (x (B, k, 12), fit (B, k), K)."""
+    copies of the best of them, ranked by fit too (one batched scorer call each, k evaluations in all);
+    (x (B, k, 12), fit (B, k), K)."""
     x, fit = ranked_starts(ws, timing, frame, checkpoint, delta)  # (B, K, 12), (B, K): one forward pass
     n_hyp = x.shape[1]
     if jitter:
@@ -122,8 +133,9 @@ def prior_starts(ws, timing, frame, delta, rng, jitter=JITTER, checkpoint: str =
             jittered(x[b : b + 1, : int(best)], int(copies), float(scale), _problem_rng(seed, ws[b]))
             for b in range(len(ws))
         ])  # fmt: skip
+        extra, extra_fit = ranked_by_fit(extra, ws, timing, frame, delta)
         x = np.concatenate([x, extra], axis=1)
-        fit = np.concatenate([fit, np.full(extra.shape[:2], -1.0)], axis=1)
+        fit = np.concatenate([fit, extra_fit], axis=1)
     return x, fit, n_hyp
 
 
@@ -137,27 +149,34 @@ def solve_oconnet_lm(
     budget,
     x0,
     n_solutions=1,
-    rounds: tuple = ROUNDS,
+    passes: tuple = PASSES,
+    floor: float | None = FLOOR,
     jitter: tuple | None = JITTER,
     exhaustive: bool = False,
     max_nfev: int = 2000,
     checkpoint: str = DEFAULT_PRIOR,
     stall: tuple | None = None,
 ):
-    """The prior's hypotheses (and ``jitter``'s perturbed copies of the best of them) refined by the
-    vectorized LM with successive halving (:func:`agents.path_refine.refine_rounds`, ``rounds``); ``rng``
-    (default 0) seeds the copies, per problem (keyed by its waypoints, so a problem gets the same result
-    alone or in a batch). ``exhaustive``: every hypothesis gets ``max_nfev`` evaluations and all distinct
-    end designs are returned (the distinct-solutions study). Waypoints (N, 3) or a batch (B, N, 3): one
-    forward pass and one ``lm_batch`` call per round for the batch. ``budget`` per problem counts the K
-    scorings and every LM evaluation. ``stall`` (window, factor): a row stops once its fit falls less than
+    """The prior's hypotheses (and ``jitter``'s perturbed copies of the best of them), all ranked by fit,
+    refined by the vectorized LM in ``passes`` of successive halving, the best starts first, a problem
+    ending on a noise ``floor`` (:func:`agents.path_refine.refine_passes`; ``passes=((None, ROUNDS),)``,
+    ``floor=None``: every start in one pass, as before the passes); ``rng`` (default 0) seeds the copies, per
+    problem (keyed by its waypoints, so a problem gets the same result alone or in a batch). ``exhaustive``:
+    every hypothesis gets ``max_nfev`` evaluations and all distinct end designs are returned (the
+    distinct-solutions study). Waypoints (N, 3) or a batch (B, N, 3): one forward pass and one ``lm_batch``
+    call per round and pass for the batch. ``budget`` per problem counts the starts' scorings and every LM
+    evaluation. ``stall`` (window, factor): a row stops once its fit falls less than
     ``factor`` over ``window`` iterations (``ocon synthesize-path``'s auto pipeline; None: never)."""
     w = np.asarray(w, dtype=np.float64)
     batch = w.ndim == 3
     ws = w if batch else w[None]
     x, fit, n_hyp = prior_starts(ws, timing, frame, delta, rng, None if exhaustive else jitter, checkpoint)
-    outs = refine_rounds(ws, x, fit, timing=timing, frame=frame, delta=delta, budget=budget, n_solutions=n_solutions,
-                         rounds=rounds, exhaustive=exhaustive, max_nfev=max_nfev, scored=n_hyp, stall=stall)  # fmt: skip
+    if exhaustive:
+        outs = refine_rounds(ws, x, fit, timing=timing, frame=frame, delta=delta, budget=budget, n_solutions=n_solutions,
+                             rounds=(), exhaustive=True, max_nfev=max_nfev, scored=n_hyp, stall=stall)  # fmt: skip
+    else:
+        outs = refine_passes(ws, x, fit, passes=passes, timing=timing, frame=frame, delta=delta, budget=budget,
+                             n_solutions=n_solutions, scored=x.shape[1], stall=stall, floor=floor)  # fmt: skip
     for o in outs:
         o.extras["hypotheses"] = n_hyp
     return outs if batch else outs[0]

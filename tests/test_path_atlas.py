@@ -105,7 +105,7 @@ def test_atlas_methods_batched_equal_single_calls_and_keep_the_budget(method, at
 
 def test_second_pass_runs_only_for_unsolved_problems_and_keeps_the_budget(atlas):
     """oconnet+atlas+lm's second pass: skipped for a problem the first pass solved; for one it left unsolved
-    (here forced: a first pass of one evaluation), the next entries (ranks 1-30 of 31 here) are ranked and
+    (here forced: a first pass of one start and one evaluation), the next entries (ranks 1-30 of 31 here) are ranked and
     refined, the evaluations add up, and a budget caps both passes together."""
     from ocon_env import path_data
 
@@ -113,7 +113,7 @@ def test_second_pass_runs_only_for_unsolved_problems_and_keeps_the_budget(atlas)
     solved = agents.synthesize_path(w, method="oconnet+atlas+lm", size=SIZE, neighbours=1, second_pass=31)
     if solved.success:
         assert solved.extras["second_pass"] == 0
-    starved = dict(size=SIZE, neighbours=1, rounds=((1, 1),), second_pass=31)
+    starved = dict(size=SIZE, neighbours=1, passes=((1, ((1, 1),)),), second_pass=31)
     first_only = agents.synthesize_path(w, method="oconnet+atlas+lm", **(starved | {"second_pass": 0}))
     assert not first_only.success
     assert first_only.extras["second_pass"] == 0
@@ -125,3 +125,23 @@ def test_second_pass_runs_only_for_unsolved_problems_and_keeps_the_budget(atlas)
     capped = agents.synthesize_path(w, method="oconnet+atlas+lm", **starved, budget=first_only.nfev + 5 * 21)
     assert capped.extras["second_pass"] == 5  # what is left pays for 5 rankings and their short runs
     assert capped.nfev <= first_only.nfev + 5 * 21
+
+
+def test_a_noise_floor_skips_the_second_pass(atlas):
+    """Noisy N = 8 waypoints (1e-2 rho) no design fits below the noise: when the wide first pass does not
+    lower the fit of the short one by FLOOR, the atlas's second pass is skipped (floor=None: it runs)."""
+    from ocon_env import path_data
+
+    cfg = path_data.ProblemConfig(n_problems=1, n_waypoints=8, noise_std=1e-2, seed=31)
+    w = path_data.generate(cfg).waypoints[0]
+    opts = dict(size=SIZE, neighbours=8, passes=((4, ((4, 20), (1, 200))), (8, ((8, 20), (1, 200)))), second_pass=40)
+    stopped = agents.synthesize_path(w, method="oconnet+atlas+lm", **opts)
+    first, second = stopped.extras["pass_fits"][:2]
+    assert stopped.fit > 1e-6  # on the noise, not solved
+    if second * 2.0 >= first:  # the floor test of agents.path_refine (FLOOR = 2)
+        assert stopped.extras["floor"] and stopped.extras["second_pass"] == 0
+    else:
+        assert stopped.extras["second_pass"] > 0
+    always = agents.synthesize_path(w, method="oconnet+atlas+lm", **opts, floor=None)
+    assert always.extras["second_pass"] > 0 and not always.extras["floor"]
+    assert always.fit <= stopped.fit * (1 + 1e-9)  # more starts never worsen the best (round-off slack)

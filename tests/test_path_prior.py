@@ -186,3 +186,88 @@ def test_oconnet_lm_batched_matches_single_calls(heldout):
         # lm_batch rows are independent (elementwise and per-row solves), so a row computes the same
         # in a batch of 6 as alone up to BLAS blocking round-off; both end at the same basin's bottom
         assert one.fit == pytest.approx(b.fit, rel=1e-6, abs=1e-12)
+
+
+# -- the refinement's passes (agents.path_refine.refine_passes) -------------------------------------------------
+
+
+def _starts(probs, far: int, gen):
+    """Each problem's truth (in its basin: fit ~1e-16, LM keeps it) and ``far`` random designs (outside it)."""
+    from agents.path_search import random_start
+
+    x = np.stack([np.concatenate([t[None], [random_start(w, gen) for _ in range(far)]]) for w, t in zip(probs.waypoints, probs.x, strict=True)])  # fmt: skip
+    fit = np.stack([P.fit(xi, w).fit for xi, w in zip(x, probs.waypoints, strict=True)])
+    return x, fit
+
+
+def _passes(probs, x, fit, passes, **kw):
+    from agents.path_refine import refine_passes
+
+    common = dict(timing="free", frame="world", delta=None, budget=None, n_solutions=1, scored=x.shape[1])
+    return refine_passes(probs.waypoints, x.copy(), fit.copy(), passes=passes, **(common | kw))
+
+
+SHORT = ((1, 5),)  # one start, five evaluations: a pass cheap enough for a test
+
+
+def test_a_first_pass_that_solves_ends_the_problem():
+    probs = PD.generate(n_problems=2, n_waypoints=6, seed=21)
+    x, fit = _starts(probs, 3, np.random.default_rng(0))
+    outs = _passes(probs, x, fit, ((1, SHORT), (None, ((3, 5),))))
+    for o in outs:
+        assert o.solutions[0].fit <= 1e-9  # the truth, best ranked, refined first
+        assert o.extras["passes"] == 1 and o.starts == 1
+        assert o.nfev <= x.shape[1] + 5  # the rankings and the first pass's five evaluations, nothing more
+
+
+def test_a_later_pass_refines_more_starts_anew_only_where_the_first_failed():
+    probs = PD.generate(n_problems=2, n_waypoints=6, seed=22)
+    x, fit = _starts(probs, 3, np.random.default_rng(1))
+    fake = fit.copy()
+    fake[:, 0] = 1.0 + fake[:, 1:].max()  # rank the truth last: the first pass refines a far design
+    outs = _passes(probs, x, fake, ((1, SHORT), (None, ((3, 5),))), floor=None)
+    for o in outs:
+        assert o.extras["passes"] == 2 and o.starts == 4  # one start, then all four anew (the truth among them)
+        assert o.solutions[0].fit <= 1e-9
+        assert len(o.extras["pass_fits"]) == 2 and o.extras["pass_fits"][1] <= 1e-9 < o.extras["pass_fits"][0]
+
+
+def test_a_pass_that_does_not_lower_the_fit_ends_on_the_floor():
+    """Noisy N = 8 waypoints: every start in the truth's basin ends at the same noise-limited fit (~1e-2 rho,
+    far above 1e-9), so the second pass lowers it by less than FLOOR and the third never runs."""
+    from agents.path_refine import FLOOR
+
+    probs = PD.generate(PD.ProblemConfig(n_problems=1, n_waypoints=8, noise_std=1e-2, seed=23))
+    truth = np.repeat(probs.x[:, None], 3, axis=1)
+    fit = np.stack([P.fit(xi, w).fit for xi, w in zip(truth, probs.waypoints, strict=True)])
+    passes = ((1, ((1, 200),)), (2, ((2, 200),)), (3, ((3, 200),)))  # one start, then two, then three
+    floored = _passes(probs, truth, fit, passes)[0]
+    assert floored.extras["floor"] and floored.extras["passes"] == 2
+    first, second = floored.extras["pass_fits"]
+    assert 1e-9 < second and second * FLOOR >= first
+    everything = _passes(probs, truth, fit, passes, floor=None)[0]
+    assert everything.extras["passes"] == 3 and not everything.extras["floor"]
+    assert everything.nfev > floored.nfev
+
+
+def test_passes_keep_the_budget_and_refuse_bad_options():
+    probs = PD.generate(n_problems=1, n_waypoints=6, seed=24)
+    x, fit = _starts(probs, 5, np.random.default_rng(2))
+    fake = fit.copy()
+    fake[:, 0] = 1.0 + fake[:, 1:].max()  # the truth last: every pass runs while the budget lasts
+    out = _passes(probs, x, fake, ((2, ((2, 50),)), (None, ((4, 50),))), budget=x.shape[1] + 60, floor=None)[0]
+    assert out.nfev <= x.shape[1] + 60
+    with pytest.raises(ValueError, match="at least one"):
+        _passes(probs, x, fit, ())
+    with pytest.raises(ValueError, match="floor must be"):
+        _passes(probs, x, fit, ((1, SHORT),), floor=1.0)
+
+
+def test_prior_starts_score_every_start(heldout):
+    from agents.path_prior import prior_starts
+
+    x, fit, n_hyp = prior_starts(heldout.waypoints[:2], "free", "world", None, 0)
+    assert x.shape[1] > n_hyp  # the jittered copies, scored too (they used to enter unscored)
+    for xb, fb, w in zip(x, fit, heldout.waypoints[:2], strict=True):
+        # the same batched scorer on the same designs: equal up to round-off
+        np.testing.assert_allclose(fb, P.fit(xb, w).fit, rtol=1e-12, atol=0)
