@@ -15,9 +15,8 @@ from .. import path as P
 from . import bennett, goldberg5r
 from .scorer import score_batch
 
-# the kernels take the families' functions as first-class function values (numba calls the feature
-# experimental; it is what lets one cached kernel serve every family)
-warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
+_NOTE = """The kernels take the families' functions as first-class function values, which numba calls
+experimental and warns about on each compile; it is what lets one cached kernel serve every family."""
 
 
 @dataclass(frozen=True)
@@ -81,8 +80,10 @@ def fit(designs, waypoints, frame: str = "world", *, family_name: str = "bennett
     theta, res = np.empty((m, n)), np.empty((m, n, 3))
     jac = np.empty((m, n, 3, nx) if jacobian else (m, 1, 3, nx))
     jt = np.empty((m, n, 3) if jacobian else (m, 1, 3))
-    score_batch(fam.consts, fam.point, fam.k, xb, wb, rho, samples, int(newton_steps), frame == "world", jacobian,
-                fits, ok, theta, res, jac, jt)  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NumbaExperimentalFeatureWarning)  # see _NOTE
+        score_batch(fam.consts, fam.point, fam.k, xb, wb, rho, samples, int(newton_steps), frame == "world",
+                    jacobian, fits, ok, theta, res, jac, jt)  # fmt: skip
     return P.PathFit(
         fit=fits.reshape(batch), feasible=ok.reshape(batch), theta=theta.reshape(batch + (n,)),
         residuals=res.reshape(batch + (n, 3)), rho=rho.reshape(batch), phase=None,
@@ -113,8 +114,10 @@ def lm_solve(waypoints, rows, z, branch, *, frame: str = "world", max_nfev: int 
     cost, nfev, nit = np.empty(n_rows), np.empty(n_rows, dtype=np.int64), np.empty(n_rows, dtype=np.int64)
     status = np.empty(n_rows, dtype=np.int64)
     window, factor = (0, 2.0) if stall is None else (int(stall[0]), float(stall[1]))
-    solve(fam.consts, fam.point, w, rho, rows, z, branch, free, frame == "world", fam.n_samples, P.NEWTON_STEPS,
-          max(int(max_nfev), 1), float(lam0), float(xtol), float(ftol), float(fit_stop),
-          -np.inf if min_gain is None else float(min_gain), 0 if stop_after is None else int(stop_after),
-          float(solved_fit), window, factor, cost, nfev, nit, status)  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NumbaExperimentalFeatureWarning)  # see _NOTE
+        solve(fam.consts, fam.point, w, rho, rows, z, branch, free, frame == "world", fam.n_samples,
+              P.NEWTON_STEPS, max(int(max_nfev), 1), float(lam0), float(xtol), float(ftol), float(fit_stop),
+              -np.inf if min_gain is None else float(min_gain), 0 if stop_after is None else int(stop_after),
+              float(solved_fit), window, factor, cost, nfev, nit, status)  # fmt: skip
     return {"z": z, "branch": branch, "cost": cost, "nfev": nfev, "nit": nit, "status": status}
