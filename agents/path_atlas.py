@@ -307,8 +307,9 @@ def solve_oconnet_atlas_lm(
     for b, o in enumerate(outs):
         o.extras.update(hypotheses=n_hyp, neighbours=xa.shape[1], second_pass=0)
         if spare:
-            _second_pass(o, later[b], ws[b], timing, frame, delta_of(delta, b), budget, n_solutions, stall,
-                         second_passes, floor)  # fmt: skip
+            _second_pass(
+                o, later[b], ws[b], timing, frame, delta_of(delta, b), budget, n_solutions, stall, second_passes
+            )
     return outs if w.ndim == 3 else outs[0]
 
 
@@ -320,12 +321,11 @@ def _refine(ws, x, fit, passes, floor, *, exhaustive, max_nfev, **common):
     return refine_passes(ws, x, fit, passes=passes, floor=floor, **common)
 
 
-def _second_pass(out, later, w, timing, frame, delta, budget, n_solutions, stall=None, passes=SECOND_PASSES,
-                 floor=FLOOR) -> None:  # fmt: skip
+def _second_pass(out, later, w, timing, frame, delta, budget, n_solutions, stall=None, passes=SECOND_PASSES) -> None:
     """One problem's second pass (``out`` updated in place): when fewer than ``n_solutions`` of its
     solutions are solved and the first passes did not end on a noise floor, the further entries ``later``
     (S, 12) (by key distance, after those of the first pass) are ranked by fit and refined by ``passes``
-    (:data:`SECOND_PASSES`, the same floor test continued), as many as what is left of ``budget`` pays for
+    (:data:`SECOND_PASSES`, without a floor test), as many as what is left of ``budget`` pays for
     (a ranking and a first short run each); the solutions of both are merged (distinct, best first).
     Measured on 100 held-out problems per N (seed 77000), in one pass of :data:`SECOND_ROUNDS`: with a
     million entries, 90 % -> 94 % solved at N = 6 and 98 % -> 99 % at N = 8 (100,000 entries: 93 % -> 95
@@ -338,6 +338,7 @@ def _second_pass(out, later, w, timing, frame, delta, budget, n_solutions, stall
     if count < 1:  # no room left to rank the entries and give each a short run
         return
     x, fit = ranked_by_fit(later[None, :count], w[None], timing, frame, delta)
+    # no floor inside: its short first pass may leave a slow valley the wide one solves (measured: one of 40 N = 6)
     refine_passes(w[None], x, fit, passes=passes, timing=timing, frame=frame, delta=delta, budget=budget,
-                  n_solutions=n_solutions, scored=count, stall=stall, floor=floor, outs=[out])  # fmt: skip
+                  n_solutions=n_solutions, scored=count, stall=stall, floor=None, outs=[out])  # fmt: skip
     out.extras["second_pass"] = count
