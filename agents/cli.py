@@ -93,8 +93,12 @@ def _register_path(sub) -> None:
     p.add_argument("--out", type=Path, default=None, help="design file to write (.json)")
     p.add_argument("--mechanism", default="bennett", help="the family (default bennett); another (goldberg5r) runs "
                    "multistart_lm or atlas+lm (default for --method auto), free timing, world frame")  # fmt: skip
-    p.add_argument("--link", type=int, default=None, help="a family other than Bennett: the moving link (frame index) "
-                   "carrying the point (default: the family's coupler link; Goldberg 5R: 3)")  # fmt: skip
+    p.add_argument("--link", type=int, default=None, help="a family other than Bennett, or with --ground: the moving "
+                   "link carrying the point, counted along the loop from the ground (frame index; default: the "
+                   "family's coupler link; Goldberg 5R and Bricard: 3)")  # fmt: skip
+    p.add_argument("--ground", type=int, default=None, help="the family's link (1..n, its loop order) fixed in your "
+                   "frame (default: n, the family's own; the design file's rows are relabeled so that it is last). "
+                   "Bennett with another ground runs the family methods (multistart_lm, atlas+lm)")  # fmt: skip
     p.set_defaults(handler=_synthesize_path)
 
 
@@ -118,10 +122,11 @@ def _synthesize_path(ns: argparse.Namespace) -> int:
     import agents
     from ocon_env import design_file
 
-    if ns.mechanism != "bennett":
+    if ns.mechanism != "bennett" or ns.ground not in (None, 4):
         return _synthesize_family_path(ns)
     if ns.link is not None:
-        raise ValueError("--link goes with --mechanism other than bennett (Bennett's point rides on its coupler, link 2)")
+        raise ValueError("--link goes with --mechanism other than bennett or with --ground (Bennett's point rides on "
+                         "its coupler, link 2)")  # fmt: skip
     if ns.list:
         from agents.registry import PATH_PREFIX
 
@@ -163,7 +168,6 @@ def _synthesize_family_path(ns: argparse.Namespace) -> int:
 
     import numpy as np
 
-    import agents
     from agents import family_path_synthesis as F
     from ocon_env import design_file, mechanisms
 
@@ -177,18 +181,22 @@ def _synthesize_family_path(ns: argparse.Namespace) -> int:
     _check_json_out(ns.out)
     pts = read_points(ns.waypoints)
     method = "atlas+lm" if ns.method == "auto" else ns.method
-    opts = {"starts": ns.starts, "progress": sys.stderr.isatty(), "link": ns.link}
+    opts = {"starts": ns.starts, "progress": sys.stderr.isatty(), "link": ns.link, "ground": ns.ground}
     if ns.atlas_size is not None:
         opts["atlas_size"] = ns.atlas_size
-    res = agents.synthesize_path(
+    res = F.synthesize_family_path(  # agents.synthesize_path's family branch (Bennett with --ground too)
         pts, method, mechanism=family.name, timing=ns.timing, frame=ns.frame, n_solutions=ns.solutions, rng=ns.seed,
         budget=ns.budget, **opts,
     )  # fmt: skip
     print(f"{family.name} {res.method}: {res.message} ({res.nfev} design evaluations, {res.wall_time:.2f} s)")
     for k, sol in enumerate(res.solutions[: max(ns.solutions, 1)]):
         d = sol.design
-        shape = "  ".join(f"{n} {np.degrees(v):.6g} deg" for n, v in d.shape_dict().items())
-        print(f"  [{k}] fit {sol.fit:.3e}  {shape}  scale {d.scale:.6g}  point on link {d.link}  "
+        angle = dict(zip(family.shape_space.names, family.shape_space.is_angle, strict=True))
+        shape = "  ".join(
+            f"{n} {np.degrees(v):.6g} deg" if angle[n] else f"{n} {v:.6g}" for n, v in d.shape_dict().items()
+        )
+        ground = "" if d.default_ground else f" (family link {d.family_link()}), ground link {d.ground}"
+        print(f"  [{k}] fit {sol.fit:.3e}  {shape}  scale {d.scale:.6g}  point on link {d.link}{ground}  "
               f"largest link / rho {sol.compactness:.3g}")  # fmt: skip
     if ns.out is not None and res.design is not None:
         contents = design_file.DesignFile(

@@ -9,14 +9,25 @@ by mapping its canonical frame onto theirs, in each of the four proper sign flip
 curve points' principal frame is near the curve's but their third-moment signs need not agree), and is
 ranked by the RMS distance of the waypoints to the nearest of its curve samples. Its LM start is that
 placement, with each waypoint's input angle the nearest sample's.
+
+A traced family (Bricard: :func:`agents.family_path_lm.traced`) samples at ~0.1 s (line) to ~1 s (plane) a
+shape (most geometric draws are rejected: rocking inputs), so its candidates' shapes are drawn from a pool
+instead: the shapes of the family's default dataset (``ocon_env.family_data.default``: 1,569 line-symmetric,
+220 plane-symmetric cranks, cached on disk), each traced once per process; the points q stay fresh draws.
 """
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
+from ocon_env import family_data
 from ocon_env import path as P
 from ocon_env.mechanisms import Mechanism
+from ocon_env.placed import unground
+
+from . import family_path_lm as L
 
 N_CURVE = 64  # curve samples per candidate: 5.6 degrees of input apart, inside the LM's basin in the angles
 _FLIPS = np.array([[1, 1, 1], [-1, -1, 1], [-1, 1, -1], [1, -1, -1]], dtype=np.float64)  # proper sign flips
@@ -26,11 +37,22 @@ _CHUNK = 512  # candidates per block in the ranking: (chunk, 4, N, 64) distances
 
 
 def sample_candidates(m: Mechanism, rng, count: int, link: int) -> tuple[np.ndarray, np.ndarray]:
-    """``count`` random (shape (count, k), q (count, 3)) of the family, q near the middle of link ``link``."""
-    shapes = m.sample(rng, count)
+    """``count`` random (shape (count, k), q (count, 3)) of the family, q near the middle of link ``link`` (a
+    traced family's shapes drawn from :func:`shape_pool` with replacement)."""
+    if L.traced(m):
+        pool = shape_pool(unground(m)[0].name)
+        shapes = pool[rng.integers(0, len(pool), count)]
+    else:
+        shapes = m.sample(rng, count)
     mid = np.zeros((count, 3))
     mid[:, 0] = -0.5 * m.dh(shapes)[:, link - 1, 0]  # link j ends at (-a_j, 0, 0) in frame j
     return shapes, mid + rng.normal(0.0, 0.5, (count, 3))
+
+
+@functools.lru_cache(maxsize=4)
+def shape_pool(name: str) -> np.ndarray:
+    """The shapes (K, k) of family ``name``'s default dataset, every split (module docstring)."""
+    return np.array(family_data.default(name).shape, dtype=np.float64)
 
 
 def descriptors(m: Mechanism, shapes, qs, link: int) -> dict:
@@ -109,4 +131,4 @@ def starts(m: Mechanism, shapes, qs, desc: dict, pick: np.ndarray, flip: np.ndar
     return np.concatenate([shapes[pick], np.log(s)[:, None], qs[pick], P.rotation_vector(rot), t, theta], axis=1)
 
 
-__all__ = ["ICP_ITERS", "N_CURVE", "align", "descriptors", "rank", "sample_candidates", "starts"]
+__all__ = ["ICP_ITERS", "N_CURVE", "align", "descriptors", "rank", "sample_candidates", "shape_pool", "starts"]

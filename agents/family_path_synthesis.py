@@ -2,7 +2,9 @@
 
 A point fixed on a moving link (``link``, default the family's ``coupler_link``) must pass through N
 waypoints in the user's frame and units; shape, scale, point, base pose and every waypoint's input angle
-are unknown (the world + free problem; the ground is the family's last link, frame 0 = frame n). Methods:
+are unknown (the world + free problem). The ground is the family's link ``ground`` (default n, its last;
+frame 0 = frame n): the loop is relabeled so that it is last (``ocon_env.placed.reground``) and ``link``
+counts from it (link k is the family's link ground + k mod n). Methods:
 
 * ``multistart_lm``: random candidates of the family (``agents.family_path_starts``), each placed on the
   waypoints by its principal frame in its best sign flip, refined by LM (``agents.family_path_lm``) in
@@ -37,7 +39,7 @@ import numpy as np
 from ocon_env import family_path as FP
 from ocon_env import mechanisms
 from ocon_env import path as P
-from ocon_env.placed import PlacedLinkage
+from ocon_env.placed import PlacedLinkage, reground, unground
 
 from . import family_path_lm as L
 from . import family_path_starts as S
@@ -47,7 +49,8 @@ from .result import SUCCESS_FIT, PathResult, PathSolution
 METHODS = ("multistart_lm", "atlas+lm")
 SAME_CURVE = 1e-6  # two solutions are one when their curves' symmetric Hausdorff distance is <= this x rho
 _HAUSDORFF_SAMPLES = 256
-_OPTIONS = {"starts", "batch", "max_nfev", "atlas_size", "atlas_seed", "link", "progress", "polish", "polish_nfev"}
+_OPTIONS = {"starts", "batch", "max_nfev", "atlas_size", "atlas_seed", "link", "ground", "progress", "polish",
+            "polish_nfev"}  # fmt: skip
 _TWO_PI = 2.0 * math.pi
 STALL_WINDOW = 30
 DEFAULT_STARTS = {"multistart_lm": 256, "atlas+lm": 256}
@@ -86,7 +89,8 @@ def synthesize_family_path(
 ):
     """``agents.synthesize_path`` for a family other than Bennett (module docstring).
 
-    Options: ``link`` (frame carrying the point, 1..n-1; default the coupler link), ``starts`` (candidates
+    Options: ``ground`` (the family's link fixed in the world, 1..n in its loop order; default n), ``link``
+    (frame carrying the point, 1..n-1 counted from the ground; default the coupler link), ``starts`` (candidates
     refined at most, default :data:`DEFAULT_STARTS`), ``batch`` (LM rows per round, default 16), ``max_nfev``
     (evaluations per row, default 150), ``atlas_size`` / ``atlas_seed`` (``atlas+lm``: entries, default 8192, and their seed,
     default 0), ``polish`` / ``polish_nfev`` (when no round solved it, the best ``polish`` rows, default 4, run
@@ -95,7 +99,8 @@ def synthesize_family_path(
     share what is left; the engine may pass its cap by a step);
     ``x0`` a flat world design (k + 10,) tried first.
     """
-    m = mechanisms.get(mechanism)
+    family, own_ground = unground(mechanism)
+    m = reground(family, own_ground if options.get("ground") is None else options["ground"])
     if method not in METHODS:
         raise ValueError(f"unknown path method {method!r} for {m.name}; valid methods: {', '.join(METHODS)}")
     if timing != "free" or frame != "world" or delta is not None:
@@ -160,11 +165,17 @@ def _check_waypoints(w: np.ndarray) -> None:
         raise ValueError("waypoints must not all coincide (rho = 0)")
 
 
+def _names(m) -> tuple[str, int]:
+    family, ground = unground(m)
+    return family.name, ground
+
+
 @functools.lru_cache(maxsize=4)
-def atlas(mechanism: str, link: int, size: int, seed: int) -> tuple[np.ndarray, np.ndarray, dict]:
-    """The atlas of ``atlas+lm``: ``size`` sampled (shapes, points, descriptors) (``agents.family_path_starts``),
-    drawn from ``seed`` and kept in memory (about 0.1 s per thousand entries)."""
-    m = mechanisms.get(mechanism)
+def atlas(mechanism: str, ground: int, link: int, size: int, seed: int) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The atlas of ``atlas+lm``: ``size`` sampled (shapes, points, descriptors) (``agents.family_path_starts``)
+    of the family with its link ``ground`` as the ground, drawn from ``seed`` and kept in memory (about 0.1 s
+    per thousand entries; a traced family's candidates come from its shape pool, whose shapes are traced once)."""
+    m = reground(mechanism, ground)
     shapes, qs = S.sample_candidates(m, np.random.default_rng(seed), size, link)
     return shapes, qs, S.descriptors(m, shapes, qs, link)
 
@@ -174,7 +185,7 @@ def _solve(m, w, method: str, cfg: _Config, gen, x0) -> tuple[list[PathSolution]
     canon = P.canonicalize(w)
     y = canon.points
     if method == "atlas+lm":
-        shapes, qs, desc = atlas(m.name, cfg.link, cfg.atlas_size, cfg.atlas_seed)
+        shapes, qs, desc = atlas(*_names(m), cfg.link, cfg.atlas_size, cfg.atlas_seed)
         score, _ = S.rank(desc, y)
         # the best principal-frame placements, re-ranked after ICP (which moves them by a few tenths of rho)
         order = np.argsort(score, axis=None)[: max(cfg.starts, _SCREEN)]
@@ -237,7 +248,9 @@ def _collect(m, canon, state: E.LMState, w, cfg: _Config, kept: list[PathSolutio
     fit = np.sqrt(state.cost / len(w))
     for i in np.argsort(fit):
         if np.isfinite(fit[i]) and (fit[i] <= SUCCESS_FIT or len(kept) < cfg.n_solutions):
-            kept = _add_distinct(kept, _solution(m, canon, state.z[i], w, cfg.link), w)
+            sol = _solution(m, canon, state.z[i], w, cfg.link)
+            if sol is not None:
+                kept = _add_distinct(kept, sol, w)
     return kept
 
 
@@ -256,10 +269,14 @@ def _rules(rows: int, count: int, n: int) -> tuple:
             E.FitStalls(fit, window=STALL_WINDOW, factor=2.0))  # fmt: skip
 
 
-def _solution(m, canon, z, w, link: int) -> PathSolution:
-    """The :class:`PathSolution` of an LM row (canonical frame) in the waypoints' frame, re-scored."""
+def _solution(m, canon, z, w, link: int) -> PathSolution | None:
+    """The :class:`PathSolution` of an LM row (canonical frame) in the waypoints' frame, re-scored (None: a
+    traced family's shape with no traced branch, or whose input does not turn fully: ``ocon_env.family_path.drivable``)."""
     k = m.shape_space.size
-    x = FP.to_world(m, canon, np.r_[np.mod(z[:k], _TWO_PI), z[k : k + 10]])
+    shape = np.where(m.shape_space.is_angle, np.mod(z[:k], _TWO_PI), z[:k])  # angles to one period
+    x = FP.to_world(m, canon, np.r_[shape, z[k : k + 10]])
+    if L.traced(m) and not FP.drivable(m, shape):
+        return None
     design = placed(m, x, link)
     res = FP.fit(m, x, w, "free", link=link)
     rho = float(P.waypoint_radius(w))
@@ -268,10 +285,12 @@ def _solution(m, canon, z, w, link: int) -> PathSolution:
 
 
 def placed(mechanism, x, link: int | None = None) -> PlacedLinkage:
-    """A flat world design (k + 10,) (``ocon_env.family_path``) as a :class:`PlacedLinkage`."""
+    """A flat world design (k + 10,) (``ocon_env.family_path``) of a family (or a relabeled loop,
+    ``ocon_env.placed.reground``) as a :class:`PlacedLinkage`."""
     m = mechanisms.get(mechanism)
+    family, ground = unground(m)
     shape, s, q, rot, t = FP.split_design(m, x)
-    return PlacedLinkage(m.name, shape, s, q, rot, t, m.coupler_link if link is None else link)
+    return PlacedLinkage(family.name, shape, s, q, rot, t, m.coupler_link if link is None else link, ground)
 
 
 def curve_distance(a: PlacedLinkage, b: PlacedLinkage) -> float:
@@ -280,7 +299,7 @@ def curve_distance(a: PlacedLinkage, b: PlacedLinkage) -> float:
     worst = 0.0
     for one, other in ((a, b), (b, a)):
         x = _flat(one)
-        res = FP.fit(one.mechanism, x, other.trace(theta), "free", link=one.link)
+        res = FP.fit(one.family, x, other.trace(theta), "free", link=one.link)
         worst = max(worst, float(np.sqrt(np.max(np.sum(res.residuals**2, -1)))))
     return worst
 
@@ -316,23 +335,27 @@ def _result(sols: list[PathSolution], nfev: int, starts: int, w, wall: float, me
     )  # fmt: skip
 
 
-def jacobian_rank(mechanism, x, theta, waypoints, link: int | None = None, rtol: float = 1e-8) -> dict:
+def jacobian_rank(mechanism, x, theta, waypoints, link: int | None = None, rtol: float = L.RANK_RTOL) -> dict:
     """Rank and nullity of the world + free problem's Jacobian (3N x (k + 10 + N)) at design ``x`` (world,
     flat) with input angles ``theta`` (N,) against ``waypoints`` (N, 3), in the waypoints' canonical frame.
 
-    ``rtol``: a singular value below rtol x the largest is zero. The Jacobian's finite-difference columns
-    carry ~4e-11 relative error (``agents.family_path_lm``) and the conditioning of a generic solution puts
-    its smallest true singular value near 1e-6 .. 1e-3 of the largest (measured), so 1e-8 lies between.
-    ``null`` is the right singular vector of the smallest singular value."""
+    The columns are scaled to unit norm and a singular value below ``rtol`` x the largest is zero
+    (``agents.family_path_lm.RANK_RTOL``: where the measured null and genuine values fall). ``smallest`` is the
+    smallest singular value counted in the rank, ``null`` the right singular vector of the smallest one (scaled
+    columns). A traced family (Bricard) is measured on the Jacobian of its closure residuals
+    (``agents.family_path_lm.ClosureResiduals``: (15N, k + 10 + nN), the same nullity); rank is then reported
+    as unknowns - nullity of the k + 10 + N count."""
     m = mechanisms.get(mechanism)
     link = m.coupler_link if link is None else int(link)
     canon = P.canonicalize(waypoints)
     z = np.r_[FP.to_canonical(m, canon, x), np.asarray(theta, dtype=np.float64)]
     J = L.jacobian(m, canon.points, z, link)
-    _, sv, vt = np.linalg.svd(J)
-    rank = int(np.sum(sv > rtol * sv[0]))
-    return dict(rank=rank, unknowns=J.shape[1], equations=J.shape[0], nullity=J.shape[1] - rank,
-                singular=sv, null=vt[-1])  # fmt: skip
+    sv, vt = L.scaled_svd(J)
+    kept = sv > rtol
+    nullity = J.shape[1] - int(np.sum(kept))
+    unknowns = len(z)  # k + 10 + N (a traced family's Jacobian has n joints per waypoint: the same nullity)
+    return dict(rank=unknowns - nullity, unknowns=unknowns, equations=3 * len(canon.points), nullity=nullity,
+                singular=sv, smallest=float(sv[kept][-1]), null=vt[-1])  # fmt: skip
 
 
 __all__ = ["METHODS", "SAME_CURVE", "FamilyPathResult", "atlas", "curve_distance", "jacobian_rank", "placed",

@@ -20,6 +20,9 @@ Schema ``ocon.design-file``, version 2 (DESIGN.md section 13; a JSON object; unk
     task        "bennett" | "path" | "motion"
     design      dh: [[a_j, alpha_j, d_j], ...] one row per link in loop order, world units
                     (T_j = Rz(theta_j) Tz(d_j) Tx(a_j) Rx(alpha_j), T_1 ... T_n = I; the ground is link n)
+                ground: the family's link (1..n, its own loop order) that is the ground; the rows of dh
+                    (and the joints) are the family's rotated so that it is last: row j is the family's
+                    link ground + j (mod n). Written only when it is not the family's own ground n (absent: n)
                 base: {rotation (3 x 3), translation (3,)}: frame 0 (z along axis 1) in the world
                 coupler: {link: k, point: (3,)}: the traced point, fixed in frame k, world units;
                     motion task: {link: k, frame: 4 x 4}: the body frame fixed in frame k (world units)
@@ -182,6 +185,7 @@ class DesignFile:
             "design": {
                 "dh": p.dh().tolist(),
                 "base": {"rotation": p.rotation.tolist(), "translation": p.translation.tolist()},
+                **({} if p.default_ground else {"ground": p.ground}),
                 "coupler": coupler,
                 "shape": {**p.shape_dict(), "scale": p.scale, "point": p.point.tolist()},
             },
@@ -291,12 +295,14 @@ def family_design(
     translation=None,
     n_waypoints: int = 6,
     units: str | None = None,
+    ground: int | None = None,
 ) -> DesignFile:
     """A constructed design file of any family: the linkage placed, and ``n_waypoints`` points of its curve.
 
     Not a synthesis result: the waypoints are traced at equally spaced input angles (theta stored), so
     the file passes through them to round-off and any viewer or exporter can show it. ``point`` (frame
-    ``link``, normalized units) defaults to the family's protocol point on its coupler link.
+    ``link``, normalized units) defaults to the family's protocol point on its coupler link; ``ground`` (the
+    family's link fixed in the world, default n) relabels the loop (:func:`ocon_env.placed.reground`).
 
         >>> f = family_design("goldberg5r", [1.2, 0.5, 0.7], scale=100.0, units="mm")
         >>> write("goldberg.json", f)   # then: ocon show goldberg.json ; ocon export goldberg.json --mjcf g.xml
@@ -313,6 +319,7 @@ def family_design(
         np.eye(3) if rotation is None else rotation,
         (0.0, 0.0, 0.0) if translation is None else translation,
         link,
+        ground,
     )
     theta = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
     return DesignFile(
@@ -410,7 +417,8 @@ def _design_v2(block, mechanism: str, motion: bool = False) -> Design | PlacedLi
             f"design.shape of a {family.name} linkage must hold {', '.join(family.shape_space.names)}, scale and "
             f"point; missing {', '.join(missing)}"
         )
-    if family.name == "bennett" and not motion:
+    ground = block.get("ground")
+    if family.name == "bennett" and not motion and ground in (None, family.n_joints):
         if coupler.get("link") != family.coupler_link:
             raise ValueError(
                 f"design.coupler.link must be 2 (the Bennett coupler, link 23), got {coupler.get('link')!r}"
@@ -432,6 +440,7 @@ def _design_v2(block, mechanism: str, motion: bool = False) -> Design | PlacedLi
             base["rotation"],
             base["translation"],
             coupler["link"],
+            ground,
         )
     p = as_placed(design)
     dh = as_finite("design.dh", block["dh"])

@@ -14,7 +14,8 @@ a grid of ``n_samples`` input angles, then Gauss-Newton steps on each waypoint's
 :func:`_gauss_newton`), the angle kept within one grid cell of its sample (the nearest point
 lies in a cell next to the nearest sample, and where the speed varies within a cell, in its farther
 half: a half-cell clip missed it by 1e-6 on Goldberg targets) and the result kept only where it is
-nearer than its grid sample (so the fit never exceeds the grid's). Timings as in
+nearer than its grid sample (so the fit never exceeds the grid's). A traced family (Bricard) traces each
+shape once (the family caches its cycle) and is scored only where its input turns fully (:func:`drivable`). Timings as in
 :func:`ocon_env.path.fit`: "free" (every angle unknown), "ordered" (the grid search restricted to the
 given cyclic order, either direction, then Gauss-Newton per waypoint) and "timed" (theta_j = phase +
 delta_j, one unknown phase: a grid over the phase, then the same steps on it).
@@ -33,6 +34,7 @@ import numpy as np
 from . import path as P
 from ._checks import as_finite, last_dim
 from .mechanisms import Mechanism, get
+from .placed import unground
 from .protocol import INFEASIBLE_FIT
 
 N_SAMPLES = 128
@@ -53,6 +55,7 @@ __all__ = [
     "INFEASIBLE_FIT",
     "N_SAMPLES",
     "NEWTON_STEPS",
+    "drivable",
     "fit",
     "nearest_theta",
     "split_design",
@@ -196,6 +199,17 @@ def fit(
     )
 
 
+def drivable(mechanism, shape) -> bool:
+    """Whether one shape (k,) is scored: feasible, and its input turns through a full revolution (a traced
+    family's input may rock, ``Bricard.input_range``: then it has no configuration at some input angles; the
+    rule of ``ocon_env.family_env.drivable``, here for any ground too)."""
+    m = get(mechanism)
+    if not bool(m.feasible(shape)):
+        return False
+    turns = getattr(unground(m)[0], "input_range", None)
+    return turns is None or bool(turns(np.asarray(shape, dtype=np.float64))[2])
+
+
 def _fit_one(m: Mechanism, x, w, rho, timing, frame, delta, link, grid, steps) -> tuple:
     """(fit, feasible, theta (N,), residuals (N, 3), phase) of one design against one waypoint set."""
     n = len(w)
@@ -205,11 +219,14 @@ def _fit_one(m: Mechanism, x, w, rho, timing, frame, delta, link, grid, steps) -
         s, rot, t = math.exp(x[k]), P.rotation_matrix(x[k + 4 : k + 7]), x[k + 7 :]
     else:
         s, rot, t = 1.0, np.eye(3), np.zeros(3)
-    if not (bool(m.feasible(shape)) and math.isfinite(s) and s > 0.0):
+    if not (math.isfinite(s) and s > 0.0 and drivable(m, shape)):
         return INFEASIBLE_FIT, False, np.zeros(n), np.zeros((n, 3)), 0.0
     y = (w - t) @ rot / s  # the waypoints in the base frame, in units of the scale
     curve = m.trace(shape, grid, point=q, link=link)  # (G, 3)
-    d2 = np.sum((y[:, None, :] - curve[None, :, :]) ** 2, axis=-1)  # (N, G)
+    # a traced family's input may not reach some grid angles (NaN: a rocking input): never the nearest sample
+    d2 = np.nan_to_num(np.sum((y[:, None, :] - curve[None, :, :]) ** 2, axis=-1), nan=np.inf)  # (N, G)
+    if not np.isfinite(d2).any():
+        return INFEASIBLE_FIT, False, np.zeros(n), np.zeros((n, 3)), 0.0
     cell = grid[1]
     phase = 0.0
     if timing == "timed":

@@ -7,6 +7,13 @@ and its frame 0 (z along axis 1, riding on the ground link n) is placed in the w
     world frame j      = [[R, t], [0, 1]] @ S(F_j(joints)),   S: the translation of F_j times ``scale``
     traced point       = scale * R @ (F_k(joints) @ [point, 1])[:3] + t,   k = ``link``
 
+Any link of a family may be the ground (DESIGN.md section 13): :func:`reground` relabels the loop so that
+the family's link ``ground`` is last (its D-H rows and joint angles rotated by ``ground``: the family's
+link ``ground + j`` (mod n) is link j of the relabeled loop, its joint ``ground + j`` joint j), and every
+method of the interface then reads the relabeled loop, whose frame 0 rides on the chosen ground. A placed
+linkage's ``link`` counts in the relabeled loop (link k is k links along the loop from the ground: the family's
+link ``ground + k`` mod n), so the default coupler link keeps its distance from the ground.
+
 Bennett's path synthesis keeps its own :class:`ocon_env.path.Design` (same fields, a closed-form curve
 and its Jacobian); :func:`as_placed` turns one into this type, and the two agree to round-off
 (tests/test_design_generic.py).
@@ -14,6 +21,7 @@ and its Jacobian); :func:`as_placed` turns one into this type, and the two agree
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -21,12 +29,89 @@ import numpy as np
 
 from . import mechanisms
 from ._checks import as_finite
-from .mechanisms.base import Mechanism
+from .mechanisms.base import Mechanism, Symmetry
 from .path import Design
 from .path.rotations import _check_rotation  # the Design's own check (orthonormal to 1e-9, det +1)
 
 _NEAREST_SAMPLES = 2048  # dense start of the nearest-phase search: 0.18 deg apart, well inside the Newton basin
 _NEAREST_STEPS = 8  # Gauss-Newton steps on the input angle from there (quadratic: 3-4 reach round-off)
+
+
+class Regrounded(Mechanism):
+    """A family with another of its links as the ground: the loop relabeled so that link ``ground`` is last.
+
+    Link j of this loop is the family's link ``ground + j`` (mod n, counted 1..n), joint j the family's joint
+    ``ground + j``: the D-H rows and joint angles are the family's rolled by ``ground``, so frame j here is
+    ``F_ground^-1 F_(ground + j)`` of the family's loop (the same motion seen from link ``ground``). Shape,
+    feasibility, sampler and input angle are the family's (the input is still the family's input joint, now
+    joint ``input_joint - ground`` mod n: a parameter of the one motion, not necessarily a ground joint).
+    Built by :func:`reground`; the symmetry group is not carried over (identity only).
+    """
+
+    path_kernel = None
+
+    def __init__(self, family: Mechanism, ground: int):
+        self.family, self.ground = family, int(ground)
+        self.name = f"{family.name}@ground{self.ground}"
+        self.n_joints = family.n_joints
+        self.shape_space = family.shape_space
+        self.input_joint = (family.input_joint - self.ground) % family.n_joints
+        self.coupler_link = family.coupler_link  # as many links from the ground as the family's own coupler
+        self.protocol_point = family.protocol_point
+
+    def feasible(self, x) -> np.ndarray:
+        return self.family.feasible(x)
+
+    def dh(self, x) -> np.ndarray:
+        return np.roll(self.family.dh(x), -self.ground, axis=-2)
+
+    def joint_angles(self, x, theta) -> np.ndarray:
+        return np.roll(self.family.joint_angles(x, theta), -self.ground, axis=-1)
+
+    def joint_rates(self, x, theta) -> np.ndarray:
+        return np.roll(self.family.joint_rates(x, theta), -self.ground, axis=-1)
+
+    def sample(self, rng, n: int) -> np.ndarray:
+        return self.family.sample(rng, n)
+
+    def unit_length(self, x) -> np.ndarray:
+        return self.family.unit_length(x)
+
+    def symmetries(self, x) -> list[Symmetry]:
+        eye = np.eye(4)
+        return [Symmetry("identity", np.asarray(x, dtype=np.float64), eye, eye, self.input_joint, 1.0)]
+
+
+def check_ground(family: Mechanism, ground) -> int:
+    """``ground`` (None: the family's own, link n) as a link number 1..n of ``family``; ``ValueError`` otherwise."""
+    n = family.n_joints
+    if ground is None:
+        return n
+    if isinstance(ground, bool) or not isinstance(ground, int | np.integer) or not 1 <= ground <= n:
+        raise ValueError(f"ground must be a link number 1..{n} of {family.name} (its loop order), got {ground!r}")
+    return int(ground)
+
+
+@functools.lru_cache(maxsize=64)
+def _regrounded(name: str, ground: int) -> Regrounded:
+    return Regrounded(mechanisms.get(name), ground)
+
+
+def reground(mechanism, ground=None) -> Mechanism:
+    """The family ``mechanism`` (a name or a :class:`Mechanism`) with its link ``ground`` (1..n) as the ground.
+
+    The family's own ground (link n, or None) returns the family itself, unchanged; any other a
+    :class:`Regrounded` loop (one object per family and ground). A :class:`Regrounded` passed in is
+    relabeled from its family's numbering (``ground`` counts the family's links)."""
+    family = unground(mechanisms.get(mechanism))[0]
+    g = check_ground(family, ground)
+    return family if g == family.n_joints else _regrounded(family.name, g)
+
+
+def unground(mechanism) -> tuple[Mechanism, int]:
+    """(the registered family, the ground link in its numbering) of a family or a :class:`Regrounded` loop."""
+    m = mechanisms.get(mechanism)
+    return (m.family, m.ground) if isinstance(m, Regrounded) else (m, m.n_joints)
 
 
 def _frozen(value) -> np.ndarray:
@@ -46,7 +131,9 @@ class PlacedLinkage:
         point: q (3,), the traced point fixed in frame ``link``, normalized units.
         rotation: R (3, 3), a proper rotation: frame 0's axes in the world.
         translation: t (3,), frame 0's origin in the world (world units).
-        link: k in 1..n-1, the frame carrying the point (default: the family's ``coupler_link``).
+        link: k in 1..n-1, the frame carrying the point (default: the family's ``coupler_link``), counted in
+            the loop relabeled so that ``ground`` is last (module docstring).
+        ground: the family's link (1..n, its loop order) fixed in the world (default: n, the family's own).
 
     Raises:
         ValueError: naming the field, for an unknown family, a non-finite value, an infeasible
@@ -60,9 +147,13 @@ class PlacedLinkage:
     rotation: np.ndarray = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
     translation: np.ndarray = (0.0, 0.0, 0.0)
     link: int | None = None
+    ground: int | None = None
 
     def __post_init__(self):
         family = mechanisms.get(self.mechanism)
+        if isinstance(family, Regrounded):
+            raise ValueError("mechanism must be a registered family; give a relabeled loop's ground as ground=")
+        ground = check_ground(family, self.ground)
         x = family.check_shape(self.shape)
         if x.shape != (family.shape_space.size,):
             raise ValueError(f"{family.name} shape must have shape ({family.shape_space.size},), got {x.shape}")
@@ -89,13 +180,18 @@ class PlacedLinkage:
             ("rotation", _frozen(_check_rotation("rotation", self.rotation))),
             ("translation", _frozen(translation)),
             ("link", int(link)),
+            ("ground", ground),
         ):
             object.__setattr__(self, name, value)
 
     def __eq__(self, other) -> bool:
         if not isinstance(other, PlacedLinkage):
             return NotImplemented
-        return (self.mechanism, self.scale, self.link) == (other.mechanism, other.scale, other.link) and all(
+        mine, theirs = (
+            (self.mechanism, self.scale, self.link, self.ground),
+            (other.mechanism, other.scale, other.link, other.ground),
+        )
+        return mine == theirs and all(
             np.array_equal(getattr(self, f), getattr(other, f)) for f in ("shape", "point", "rotation", "translation")
         )
 
@@ -105,7 +201,18 @@ class PlacedLinkage:
 
     @property
     def family(self) -> Mechanism:
-        return mechanisms.get(self.mechanism)
+        """The loop this design reads: the family relabeled so that its link ``ground`` is last (:func:`reground`)."""
+        return reground(self.mechanism, self.ground)
+
+    @property
+    def default_ground(self) -> bool:
+        """Whether the ground is the family's own (its link n)."""
+        return self.ground == self.n_joints
+
+    def family_link(self, link: int | None = None) -> int:
+        """The family's number (1..n) of relabeled link ``link`` (default: the point's link)."""
+        k = self.link if link is None else int(link)
+        return (self.ground + k - 1) % self.n_joints + 1
 
     @property
     def n_joints(self) -> int:
@@ -179,14 +286,19 @@ class PlacedLinkage:
 
     def to_bennett(self) -> Design:
         """The same linkage as Bennett's path :class:`~ocon_env.path.Design` (Bennett, point on link 2 only)."""
-        if self.mechanism != "bennett" or self.link != mechanisms.get("bennett").coupler_link:
+        if (
+            self.mechanism != "bennett"
+            or self.link != mechanisms.get("bennett").coupler_link
+            or not self.default_ground
+        ):
             raise ValueError(f"only a Bennett linkage with its point on link 2 is a path Design, got {self!r}")
         a12, alpha12 = self.shape
         return Design(a12, alpha12, self.scale, self.point, self.rotation, self.translation)
 
     def __repr__(self) -> str:
         shape = ", ".join(f"{k}={v:.6g}" for k, v in self.shape_dict().items())
-        return f"PlacedLinkage({self.mechanism}: {shape}, scale={self.scale:.6g}, point on link {self.link})"
+        ground = "" if self.default_ground else f", ground link {self.ground}"
+        return f"PlacedLinkage({self.mechanism}: {shape}, scale={self.scale:.6g}, point on link {self.link}{ground})"
 
 
 def as_placed(design: Design | PlacedLinkage) -> PlacedLinkage:

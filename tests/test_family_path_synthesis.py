@@ -1,9 +1,13 @@
-"""Goldberg 5R path synthesis (issue 20 item 7): agents.synthesize_path(..., mechanism="goldberg5r")."""
+"""Family path synthesis (issue 20 item 7, issue 21 item 6): agents.synthesize_path(..., mechanism=NAME), any
+link as the ground (ocon_env.placed.reground), Bricard's closure LM."""
 
 from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,10 +16,10 @@ import agents
 from agents import family_path_lm as L
 from agents import family_path_synthesis as F
 from ocon_cli.main import main as ocon
-from ocon_env import design_file
+from ocon_env import design_file, mechanisms
 from ocon_env import family_path as FP
 from ocon_env.family_path_env import random_problem
-from ocon_env.placed import PlacedLinkage
+from ocon_env.placed import PlacedLinkage, reground
 from tests.dh_oracle import textbook_frames
 
 G = "goldberg5r"
@@ -138,3 +142,90 @@ def test_bad_input_is_refused(capsys):
         agents.synthesize_path(w, "multistart_lm", mechanism="nonesuch")
     assert ocon(["synthesize-path", "--mechanism", G, "--waypoints", "x.csv", "--out", "d.txt"]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+# -- any link as the ground (DESIGN.md section 13) ---------------------------------------------------------------
+
+CHECKER = Path(__file__).resolve().parents[2] / "shared" / "tools" / "check_design_file.py"
+
+
+@pytest.mark.parametrize("name", ["bennett", G, "bricard-line"])
+def test_reground_is_the_loop_seen_from_another_link(name):
+    """Relabeled frame j is F_g^-1 F_(g+j) of the family's own loop, by a textbook D-H product of each table; the
+    input angle stays the family's input joint's."""
+    family = mechanisms.get(name)
+    x = family.sample(np.random.default_rng(3), 1)[0]
+    t = 0.7
+    n = family.n_joints
+    own = textbook_frames(family.joint_angles(x, t), family.dh(x))
+    for g in range(1, n + 1):
+        m = reground(name, g)
+        assert (m is family) == (g == n)
+        q = m.joint_angles(x, t)
+        assert q[m.input_joint] == pytest.approx(t, abs=1e-12)
+        mine = textbook_frames(q, m.dh(x))
+        for j in range(n + 1):
+            # products of n O(1) transforms: ~1e-15 apart; 1e-12 is far below any relabeling error (O(1))
+            want = np.linalg.inv(own[g % n]) @ own[(g + j) % n]
+            assert np.abs(mine[j] - want).max() <= 1e-12
+    if name == "bennett":  # opposite links equal: ground 2 is the family's own table, ground 1 the swapped one
+        assert np.array_equal(reground(name, 2).dh(x), family.dh(x))
+        rows = reground(name, 1).dh(x)
+        assert np.array_equal(rows[0], family.dh(x)[1]) and np.array_equal(rows[1], family.dh(x)[0])
+    with pytest.raises(ValueError, match="ground must be"):
+        reground(name, n + 1)
+
+
+def test_non_default_ground_solved_and_its_design_file_checks(tmp_path):
+    """Goldberg 5R with its link 1 fixed: a generated problem solved, the file names the ground, and its traced
+    point is base @ F_k(joints) @ [point, 1] under a plain D-H product of the relabeled table."""
+    m = reground(G, 1)
+    pr = random_problem(m, np.random.default_rng(2), 7)
+    res = agents.synthesize_path(pr["wp"], "multistart_lm", mechanism=G, ground=1, rng=0, starts=64)
+    assert res.success and res.fit <= TOL
+    d = res.design
+    assert d.ground == 1 and d.link == 3 and d.family_link() == 4 and not d.default_ground
+    out = design_file.write(tmp_path / "g1.json", design_file.DesignFile(
+        design=d, waypoints=pr["wp"], theta=res.theta, fit=res.fit, method=res.method))  # fmt: skip
+    doc = json.loads(out.read_text())
+    assert doc["design"]["ground"] == 1
+    assert np.array_equal(
+        np.asarray(doc["design"]["dh"]), np.roll(mechanisms.get(G).dh(d.shape), -1, 0) * [d.scale, 1, d.scale]
+    )
+    loop, dist = _textbook_errors(doc)
+    assert loop <= 1e-12 and dist <= 1e-8  # as in the first test
+    back = design_file.read(out)
+    assert back.design == d
+    if CHECKER.exists():
+        run = subprocess.run([sys.executable, str(CHECKER), str(out)], capture_output=True, text=True)
+        assert run.returncode == 0, run.stdout
+
+
+def test_cli_ground_option(tmp_path, capsys):
+    pr = random_problem(reground(G, 3), np.random.default_rng(1), 7)
+    pts = tmp_path / "points.csv"
+    pts.write_text("\n".join(",".join(repr(float(v)) for v in p) for p in pr["wp"]))
+    out = tmp_path / "g3.json"
+    args = ["synthesize-path", "--mechanism", G, "--ground", "3", "--waypoints", str(pts), "--method", "multistart_lm"]
+    assert ocon([*args, "--starts", "64", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "solved" in text and "not solved" not in text and "ground link 3" in text and "family link 1" in text
+    contents = design_file.read(out)
+    assert contents.placed.ground == 3 and contents.fit <= TOL
+    loop, dist = _textbook_errors(json.loads(out.read_text()))
+    assert loop <= 1e-12 and dist <= 1e-8
+    with pytest.raises(ValueError, match="ground must be"):
+        agents.synthesize_path(pr["wp"], "multistart_lm", mechanism=G, ground=6)
+
+
+def test_gauge_is_measured_for_other_grounds():
+    """The default ground's rule (alpha for links 3, 4; gamma for 1, 2) is what the measurement finds there too."""
+    own = mechanisms.get(G)
+    assert L.measured_gauge(own, 3) == L.gauge(own, 3) == 1
+    assert L.measured_gauge(own, 2) == L.gauge(own, 2) == 2
+    for g in (1, 3):  # whatever is held, the world + free Jacobian is left without a null direction
+        m = reground(G, g)
+        pr = random_problem(m, np.random.default_rng(5), 8)
+        out = F.jacobian_rank(m, pr["x"], pr["theta"], pr["wp"])
+        held = L.gauge(m, 3)
+        assert out["nullity"] == (0 if held is None else 1)
