@@ -169,7 +169,7 @@ def solve_oconnet(problem: ShapeProblem, *, rng=None, budget=None, x0=None, mode
 
 def solve_oconnet_lm(
     problem: ShapeProblem, *, rng=None, budget=None, x0=None, model=None, max_iter: int = 100,
-    strategy: str = "marquardt", around: int = 15, spread: float = 0.3, lam0: float = 1e-5,
+    strategy: str = "marquardt", around: int | None = None, spread: float = 0.3, lam0: float = 1e-5,
 ) -> SolverOutput:  # fmt: skip
     """Every hypothesis of the prior refined by one batched LM; each problem's best row.
 
@@ -179,12 +179,16 @@ def solve_oconnet_lm(
     Measured with an early ``oconnet-goldberg5r`` (epoch 2 of training, shortcut-head MAE 0.33 rad) on the
     1,461 val problems: around = 0 solves 92.0 %, (15, 0.3) 97.7 %, (15, 0.5) 98.2 %, (31, 0.3) 98.5 %, at
     about the same median time per call (a near start finishes sooner and stops its siblings; on a small
-    batch the cost is per iteration, not per row); the default is (15, 0.3). ``lam0``: Marquardt's first
+    batch the cost is per iteration, not per row); the default (None) is (15, 0.3). A continuation family's
+    default is around = 0: there every row's LM costs its homotopies (``family_local.WarmResiduals``), and
+    with ``oconnet-bricard-line`` on 24 test problems (15, 0.3) solved the same 8.3 % as 0 in 9.3x the
+    time (9.1 s against 0.98 s a problem batched). ``lam0``: Marquardt's first
     damping, small because a prior's start takes the Gauss-Newton step (1e-3 decays by 3 per accepted
     step; measured on the same val problems with a later checkpoint: 1e-5 cuts the median call from 8.0
     to 5.8 ms, the same 99.6 % solved)."""
     x, bad = hypotheses(problem, model, rng, fast=True)
     m = problem.mechanism
+    around = (0 if continuation_family(m) else 15) if around is None else int(around)
     anchor = x
     if int(around) > 0:
         gen = np.random.default_rng(rng)

@@ -1,15 +1,20 @@
-"""O-ConNet transferred to Goldberg 5R (issue 20 item 5, the seed paper's future-work question): one table.
+"""O-ConNet transferred to Goldberg 5R and Bricard 6R (issues 20 and 21 item 5, the seed paper's future-work
+question): one table with every family side by side.
 
     python -m benchmarks.family_transfer                   # rebuild the table from the shipped checkpoints
-    python -m benchmarks.family_transfer --ship runs/oconnet-goldberg5r runs/mlp-reference-goldberg5r
+    python -m benchmarks.family_transfer --ship goldberg5r runs/oconnet-goldberg5r runs/mlp-reference-goldberg5r
+    python -m benchmarks.family_transfer --ship bricard-line runs/oconnet-bricard-line runs/mlp-reference-bricard-line
 
 Rows, each on its family's held-out test split, measured in this run with the same metrics: the O-ConNet
 at oconnet-compact's config (the head sized by the family's shape space, nothing else changed), the plain
 standardized MLP reference (``mlp-reference``), the nearest training sample in the 21-d features and the
 training median. Bennett's rows come from the shipped oconnet-compact and mlp-reference on Bennett's
-dataset; Goldberg's from the shipped oconnet-goldberg5r and mlp-reference-goldberg5r on
-``ocon_env.family_data.default("goldberg5r")``. ``--ship`` first exports the two runs' best checkpoints
-(float32: 0.15 M and 0.54 M parameters) with their cards into ``ocon_net/pretrained``.
+dataset; every other family's from its shipped ``oconnet-<family>`` and ``mlp-reference-<family>`` on
+``ocon_env.family_data.default(family)`` (Goldberg 5R, both Bricard kinds). ``--ship FAMILY`` first exports
+the two runs' best checkpoints (float32: 0.15 M and 0.54 M parameters) with their cards into
+``ocon_net/pretrained``. A family model predicts its shape in target coordinates
+(``ocon_net.family.to_targets``: Bricard's signed offsets moved into the sigmoid's range), which
+``ocon_net.family.summary`` reads as such.
 
 Metrics (``ocon_env.metrics.summary`` for Bennett, ``ocon_net.family.summary`` for another family):
 per-entry MAE (lengths in normalized units, angles the periodic error in degrees, as the paper reports
@@ -27,7 +32,12 @@ from pathlib import Path
 
 RESULTS = Path("benchmarks/results/family-transfer")
 GOLDBERG = "goldberg5r"
-NAMES = {"bennett": ("oconnet-compact", "mlp-reference"), GOLDBERG: ("oconnet-goldberg5r", "mlp-reference-goldberg5r")}
+FAMILIES = (GOLDBERG, "bricard-line", "bricard-plane")
+"""The families beside Bennett, in the table's order."""
+NAMES = {
+    "bennett": ("oconnet-compact", "mlp-reference"),
+    **{f: (f"oconnet-{f}", f"mlp-reference-{f}") for f in FAMILIES},
+}
 
 
 def bennett_rows() -> dict:
@@ -91,11 +101,11 @@ def _check(model, ds, name: str) -> str | None:
     return C.check_data(model.data_record, ds, f"the shipped {name}")  # other data: ValueError
 
 
-def ship(run: Path, mlp_run: Path, directory: Path) -> None:
-    """Export the two Goldberg runs' best checkpoints with their cards (validation metrics; test added below)."""
+def ship(mechanism: str, run: Path, mlp_run: Path, directory: Path) -> None:
+    """Export a family's two runs' best checkpoints with their cards (validation metrics; test added below)."""
     from ocon_net.pretrained import export
 
-    for folder, name in ((run, NAMES[GOLDBERG][0]), (mlp_run, NAMES[GOLDBERG][1])):
+    for folder, name in ((run, NAMES[mechanism][0]), (mlp_run, NAMES[mechanism][1])):
         pt = export(folder / "best.pt", name, directory=directory)
         print(f"wrote {pt} ({pt.stat().st_size / 1e6:.2f} MB)")
 
@@ -134,7 +144,9 @@ def markdown(result: dict) -> str:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--ship", type=Path, nargs=2, metavar=("OCONNET_RUN", "MLP_RUN"), help="export these runs first")
+    p.add_argument(
+        "--ship", nargs=3, metavar=("FAMILY", "OCONNET_RUN", "MLP_RUN"), help="export a family's two runs first"
+    )
     p.add_argument("--pretrained", type=Path, default=Path("ocon_net/pretrained"))
     p.add_argument("--out", type=Path, default=RESULTS)
     p.add_argument("--notes", type=Path, default=None, help="a markdown file of notes appended under the table")
@@ -144,22 +156,29 @@ def main(argv=None) -> int:
 
     torch.set_num_threads(1)
     if a.ship:
-        ship(*a.ship, a.pretrained)
-    result = {"families": {"bennett": bennett_rows(), GOLDBERG: family_rows(GOLDBERG, a.pretrained)}}
+        if a.ship[0] not in FAMILIES:
+            p.error(f"--ship FAMILY must be one of {', '.join(FAMILIES)}, got {a.ship[0]!r}")
+        ship(a.ship[0], Path(a.ship[1]), Path(a.ship[2]), a.pretrained)
+    shipped = [f for f in FAMILIES if all((a.pretrained / f"{n}.pt").is_file() for n in NAMES[f])]
+    result = {"families": {"bennett": bennett_rows(), **{f: family_rows(f, a.pretrained) for f in shipped}}}
     for block in result["families"].values():
         relative(block)
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "table.json").write_text(json.dumps(result, indent=1))
-    text = "# O-ConNet transfer: Bennett and Goldberg 5R, test splits\n\n" + markdown(result) + "\n"
+    text = (
+        "# O-ConNet transfer: Bennett, Goldberg 5R and Bricard 6R (line, plane), test splits\n\n"
+        + markdown(result)
+        + "\n"
+    )
     if a.notes:
         text += "\n" + a.notes.read_text()
     (a.out / "table.md").write_text(text)
     if a.ship:
         from ocon_net.pretrained import update_card
 
-        for name in NAMES[GOLDBERG]:
+        for name in NAMES[a.ship[0]]:
             card = json.loads((a.pretrained / f"{name}.json").read_text())
-            metrics = {**card["metrics"], "test": result["families"][GOLDBERG]["rows"][name]}
+            metrics = {**card["metrics"], "test": result["families"][a.ship[0]]["rows"][name]}
             update_card(name, directory=a.pretrained, metrics=metrics, table=str(a.out / "table.md"))
     print(text)
     return 0
