@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import textwrap
 from pathlib import Path
 
 from ocon_cli.args import CLIError
@@ -23,8 +24,10 @@ analytic inverse. Path synthesis (agents.path_methods(), protocols path, path-no
 path-base; DESIGN.md section 10): generated problems, reference rows the true design, a random design,
 LM from one random start.
 
---quick (the default) finishes in about 5 minutes on 2 cores: the paper's fast (vectorized) methods on
-2,000 problems (300 outside the main case), per-problem methods on 100 (25), global searches on 10 (and
+{coverage}
+
+--quick (the default; target: 5 minutes on 2 cores with the default workers): the paper's fast
+(vectorized) methods on 2,000 problems (300 outside the main case), per-problem methods on 100 (25), global searches on 10 (and
 outside the paper protocol only DE); path searches on 3 problems per case of `path` (outside it only
 multistart_lm, on 2) with a budget of 2,500 design evaluations each, vectorized path methods and the references on 50 (10),
 other path methods on 10 (4), the path atlas rows on a 100,000-entry atlas (atlas[100k], built once in
@@ -47,9 +50,26 @@ examples:
   ocon bench                                   # quick run into runs/bench-quick
   ocon bench --protocol paper --methods analytic atlas atlas+lm de --out /tmp/b
   ocon bench --protocols path,path-noisy --methods multistart_lm de --out /tmp/p
-  ocon bench --full --workers 2 --out runs/bench-full
+  ocon bench --full --out runs/bench-full      # on every core this process may use
+  ocon bench --quick --workers 1 --out /tmp/q1 # in one process (cleanest timings)
   ocon bench --mechanisms goldberg5r --out /tmp/g   # the Goldberg 5R's paper task only
 """
+
+
+def _coverage() -> str:
+    """--help's paragraph on what each mode runs and on how many processes (from the config's own lists)."""
+    from .suite.config import DEFAULT_PROTOCOLS, FULL_ONLY_PROTOCOLS, OPT_IN_PROTOCOLS, available_cores
+
+    asked = [p for p in OPT_IN_PROTOCOLS if p not in FULL_ONLY_PROTOCOLS]
+    return textwrap.fill(
+        f"What runs: --quick runs the protocols {', '.join(DEFAULT_PROTOCOLS)}; --full adds "
+        f"{', '.join(FULL_ONLY_PROTOCOLS) or 'nothing'}; {', '.join(asked)} run only when named in --protocols. "
+        f"Shards run on --workers processes, by default the cores this process may use ({available_cores()} here, "
+        "os.sched_getaffinity); --workers 1 runs them in this process (the cleanest timings). The accuracy columns "
+        "do not depend on the count: every shard is seeded per problem.",
+        width=104,
+        break_on_hyphens=False,
+    )
 
 
 def _protocol_list(text: str) -> list[str]:
@@ -62,7 +82,7 @@ def register(sub) -> None:
     p = sub.add_parser(
         "bench",
         help="benchmark every synthesis method on the same held-out problems (table, CSV/JSON, figures)",
-        description=_DESCRIPTION,
+        description=_DESCRIPTION.format(coverage=_coverage()),
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

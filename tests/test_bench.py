@@ -25,6 +25,7 @@ TINY = dict(
     slow_problems=2,
     single_timing=2,
     budget=150,
+    workers=1,  # in this process (the default is every core: test_*_pool_matches_serial checks that path)
     progress=False,
 )
 ACCURACY = ("a12n", "alpha12", "a12_err", "alpha12_err", "param_err", "kin_traj_err", "fit", "feasible", "nfev")
@@ -238,8 +239,30 @@ def test_process_pool_matches_serial(tmp_path):
         TINY, methods=("de",), protocols=("paper",), slow_problems=4, shard_size=2, references=False, figures=False
     )
     serial = B.run(B.BenchConfig(**cfg), tmp_path / "serial")
-    pooled = B.run(B.BenchConfig(**cfg, workers=2), tmp_path / "pool")
+    pooled = B.run(B.BenchConfig(**(cfg | {"workers": 2})), tmp_path / "pool")
     cols = ("a12n", "alpha12", "fit", "nfev")
+    assert [tuple(r[k] for k in cols) for r in serial.per_problem] == [
+        tuple(r[k] for k in cols) for r in pooled.per_problem
+    ]
+
+
+def test_workers_default_to_the_cores_this_process_may_use():
+    import os
+
+    from benchmarks.suite.config import available_cores
+
+    assert B.BenchConfig().workers == available_cores() == len(os.sched_getaffinity(0))
+
+
+def test_path_process_pool_matches_serial(tmp_path):
+    """The quick run's default (a pool over the cores) against one process, on path problems: the shards are
+    seeded per problem, so every accuracy column is the same (the same code on the same inputs and CPU)."""
+    cfg = dict(PATH_TINY, protocols=("path",), methods=("multistart_lm", "oconnet+lm"), shard_size=1)
+    cfg.update(references=False, figures=False, path_medium_problems=2)
+    serial = B.run(B.BenchConfig(**cfg), tmp_path / "serial")
+    pooled = B.run(B.BenchConfig(**(cfg | {"workers": 2})), tmp_path / "pool")
+    cols = ("method", "case", "problem", "fit", "nfev", "solved", "design")
+    assert len(serial.per_problem) >= 4
     assert [tuple(r[k] for k in cols) for r in serial.per_problem] == [
         tuple(r[k] for k in cols) for r in pooled.per_problem
     ]
@@ -272,7 +295,7 @@ def _accuracy(run) -> list[tuple]:
 
 
 def test_ray_matches_the_process_executor(local_ray, in_process_run, tmp_path):
-    on_ray = B.run(B.BenchConfig(**RAY_CFG, executor="ray", workers=2), tmp_path)
+    on_ray = B.run(B.BenchConfig(**(RAY_CFG | {"workers": 2}), executor="ray"), tmp_path)
     assert local_ray.is_initialized()  # the bench used the runtime it found and left it running
     assert _accuracy(on_ray) == _accuracy(in_process_run)
     assert {r["method"]: r["solved_1e-09"] for r in on_ray.summary}["analytic"] == 1.0
@@ -297,7 +320,7 @@ def test_ray_worker_killed_mid_run_is_retried(local_ray, in_process_run, tmp_pat
         return real(task)
 
     monkeypatch.setattr(worker, "run_task", dies_once)
-    res = B.run(B.BenchConfig(**RAY_CFG, executor="ray", workers=2), tmp_path / "out")
+    res = B.run(B.BenchConfig(**(RAY_CFG | {"workers": 2}), executor="ray"), tmp_path / "out")
     assert marker.exists()  # a worker really died
     assert _accuracy(res) == _accuracy(in_process_run)
     assert all(r.get("error") is None for r in res.summary)
@@ -330,7 +353,7 @@ def test_ray_executor_path_with_a_stand_in(monkeypatch, tmp_path):
     fake.get = lambda ref: ref.value
     monkeypatch.setitem(sys.modules, "ray", fake)
     cfg = dict(TINY, methods=("analytic", "de"), protocols=("paper",), references=False, figures=False)
-    res = B.run(B.BenchConfig(**cfg, executor="ray", workers=2), tmp_path)
+    res = B.run(B.BenchConfig(**(cfg | {"workers": 2}), executor="ray"), tmp_path)
     assert calls[0][0] == "init"
     assert calls[0][1]["num_cpus"] == 2
     assert calls[-1] == ("shutdown",)
@@ -391,6 +414,7 @@ PATH_TINY = dict(
     path_medium_problems=1,
     path_slow_problems=2,
     path_budget=300,
+    workers=1,
     progress=False,
 )
 PATH_CASES = ("path-n6", "path-noisy-n8-1e-02", "path-base-n3")
@@ -532,6 +556,7 @@ SHAPES_TINY = dict(
     path_shapes_seconds=(0.05,),
     methods=("de",),
     references=False,
+    workers=1,
     progress=False,
 )
 PEER_TINY = dict(
@@ -539,6 +564,7 @@ PEER_TINY = dict(
     methods=("peer:rational-linkages",),
     references=False,
     path_problems=1,
+    workers=1,
     progress=False,
     figures=False,
 )
