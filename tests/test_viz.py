@@ -307,3 +307,103 @@ def test_synthesize_writes_a_bennett_design_file(tmp_path, capsys):
     capsys.readouterr()
     assert ocon(["synthesize", "--method", "analytic", "--index", "0", "1", "--out", str(out)]) == 2
     assert "one problem" in capsys.readouterr().err
+
+
+# -- Bricard 6R designs (issue 21 item 7): six links drawn, six bodies exported, MuJoCo agreement ----------------
+
+
+def _bricard(kind: str = "line", scale: float = 50.0, ground: int | None = None) -> design_file.DesignFile:
+    from ocon_env import mechanisms
+
+    shape = mechanisms.get(f"bricard-{kind}").sample(np.random.default_rng(7), 1)[0]  # a crank: turns fully
+    return design_file.family_design(
+        f"bricard-{kind}", shape, scale=scale, point=[0.1, -0.2, 0.15], rotation=rotation_matrix([0.3, -0.5, 0.9]),
+        translation=[0.5 * scale, 0.0, 0.1 * scale], units="mm", ground=ground,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("kind", ["line", "plane"])
+def test_bricard_show_draws_six_links(tmp_path, kind):
+    pytest.importorskip("plotly")
+    path = design_file.write(tmp_path / "b.json", _bricard(kind))
+    page = tmp_path / "b.html"
+    assert ocon(["show", str(path), "--out", str(page)]) == 0
+    html = page.read_text()
+    for name in ("link 12", "link 23", "link 34", "link 45", "link 56", "link 61", "coupler (link 34)"):
+        assert name in html
+    assert "link 71" not in html and "link 51" not in html
+
+
+def test_bricard_page_draws_in_headless_chromium_offline(tmp_path):
+    """As Bennett's viewer test: no console errors, no request beyond the file, the WebGL scene drawn."""
+    pytest.importorskip("plotly")
+    pytest.importorskip("playwright.sync_api", reason="playwright is in the dev extra")
+    from PIL import Image
+
+    from ocon_viz import browser
+
+    if browser.chromium() is None:
+        pytest.skip("no Chromium on PATH (Debian package 'chromium'; .ci/run installs it where it can)")
+    page_file = tmp_path / "b.html"
+    assert ocon(["show", str(design_file.write(tmp_path / "b.json", _bricard())), "--out", str(page_file)]) == 0
+    load = browser.screenshot(page_file, tmp_path / "shot.png")
+    assert load.errors == [] and load.remote_requests == []
+    pixels = np.asarray(Image.open(load.screenshot).convert("L"), dtype=float)
+    assert np.mean(pixels[200:650, 250:750] < 100) > 0.002  # dark curve, links and axes on a light background
+
+
+@pytest.mark.parametrize("closure", ["connect", "weld"])
+@pytest.mark.parametrize("ground", [None, 2])
+def test_bricard_mjcf_closes_under_mj_forward(tmp_path, closure, ground):
+    """Six bodies (L1..L5 closed on the J6 axis, or L1..L6 welded); with our continuation's joint angles MuJoCo's
+    forward kinematics is ours: the site on our trace, the loop closed. Both are the same six-transform D-H
+    product in float64 (our angles close the loop to <= 1e-12 by the family's contract, ~1e-15 measured), so
+    1e-11 of the size (scale 50) is round-off plus that contract, far inside the issue's 1e-9; also with link 2
+    as the ground (the relabeled table)."""
+    mujoco = pytest.importorskip("mujoco")
+    from ocon_viz.mjcf import write_mjcf
+
+    p = _bricard(ground=ground).placed
+    xml = write_mjcf(p, tmp_path / "m.xml", closure, 1.0)
+    model = mujoco.MjModel.from_xml_path(str(xml))
+    assert model.nq == (5 if closure == "connect" else 6)
+    assert xml.read_text().count('<body name="L') == (5 if closure == "connect" else 6)
+    assert model.actuator("drive").trnid[0] == model.joint(f"J{p.input_joint + 1}").id
+    data = mujoco.MjData(model)
+    site = model.site("coupler").id
+    theta = np.linspace(0.0, 2.0 * np.pi, 25)
+    q = p.joint_angles(theta)
+    for i, t in enumerate(theta):
+        data.qpos[:] = q[i, : model.nq]
+        mujoco.mj_forward(model, data)
+        assert np.abs(data.site_xpos[site] - p.trace(t)).max() <= 1e-11 * p.scale
+        assert _loop_residual(mujoco, data) <= 1e-11 * p.scale
+
+
+def test_bricard_driven_simulation_follows_the_continuation(tmp_path):
+    """J1 (the input, a crank) driven through one turn in 6 s (Goldberg's pace), gravity on, the default closure:
+    the loop stays closed and the site on our curve at the simulated J1 angle, within Bennett's bounds
+    (residual <= 1e-6 rho, site within 1e-3 rho)."""
+    mujoco = pytest.importorskip("mujoco")
+    from ocon_viz.mjcf import write_mjcf
+
+    p = _bricard(scale=1.0).placed
+    c = p.trace(np.linspace(0.0, 2.0 * np.pi, 64, endpoint=False))
+    rho = float(np.sqrt(np.mean(np.sum((c - c.mean(0)) ** 2, -1))))
+    model = mujoco.MjModel.from_xml_path(str(write_mjcf(p, tmp_path / "m.xml")))
+    data = mujoco.MjData(model)
+    site, drive = model.site("coupler").id, model.joint("J1").qposadr[0]
+    start = float(data.qpos[drive])
+    steps = int(6.0 / model.opt.timestep)
+    worst_loop = 0.0
+    angles, sites = np.empty(steps), np.empty((steps, 3))
+    for k in range(steps):
+        data.ctrl[0] = start + 2.0 * np.pi * min(1.0, k / (0.9 * steps))
+        angles[k] = data.qpos[drive]
+        mujoco.mj_step(model, data)  # positions, sites and constraints of the step are those of angles[k]
+        worst_loop = max(worst_loop, _loop_residual(mujoco, data))
+        sites[k] = data.site_xpos[site]
+    worst_site = float(np.linalg.norm(sites - p.trace(angles), axis=-1).max())  # one batched continuation lookup
+    assert data.qpos[drive] > start + 2.0 * np.pi - 0.05  # it did turn once
+    assert worst_loop <= 1e-6 * rho
+    assert worst_site <= 1e-3 * rho
