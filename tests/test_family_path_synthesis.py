@@ -229,3 +229,79 @@ def test_gauge_is_measured_for_other_grounds():
         out = F.jacobian_rank(m, pr["x"], pr["theta"], pr["wp"])
         held = L.gauge(m, 3)
         assert out["nullity"] == (0 if held is None else 1)
+
+
+# -- Bricard: the closure LM (every waypoint's configuration unknown) -------------------------------------------
+
+
+def _bricard_problem(kind: str, seed: int, n: int) -> dict:
+    return random_problem(f"bricard-{kind}", np.random.default_rng(seed), n)
+
+
+def test_closure_residuals_jacobian_against_differences():
+    """The closure LM's analytic joint columns (positions and F_n - I) and its shape / pose differences against
+    central differences of its own residual vector. Step 1e-6: truncation h^2 |r'''| / 6 ~ 1e-13 and round-off
+    eps |r| / h ~ 1e-10 on O(1) entries, so 1e-7 of the largest entry separates a wrong column (O(1)) cleanly."""
+    m = mechanisms.get("bricard-line")
+    pr = _bricard_problem("line", 0, 5)
+    canon = FP.P.canonicalize(pr["wp"])
+    z = L.with_joints(m, np.r_[FP.to_canonical(m, canon, pr["x"]), pr["theta"]][None])[0]
+    z = z + 0.01 * np.random.default_rng(1).normal(size=z.shape)  # off the solution: every residual non-zero
+    res = L.ClosureResiduals(m, canon.points[None], np.zeros(1, dtype=int), m.coupler_link)
+    _, J, r = res.evaluate(np.zeros(1, dtype=int), z[None])
+    h = 1e-6
+    fd = np.empty_like(J[0])
+    for i in range(len(z)):
+        e = np.zeros_like(z)
+        e[i] = h
+        fd[:, i] = (res.evaluate(np.zeros(1, dtype=int), (z + e)[None])[2][0]
+                    - res.evaluate(np.zeros(1, dtype=int), (z - e)[None])[2][0]) / (2 * h)  # fmt: skip
+    assert J.shape == (1, 15 * 5, 8 + 10 + 6 * 5) and np.abs(r).max() > 1e-3
+    assert np.abs(J[0] - fd).max() <= 1e-7 * np.abs(J[0]).max()
+
+
+def test_closure_lm_converges_from_near_the_truth():
+    """From the true design moved by 1e-3 (shape, pose and every joint), LM lands on the waypoints and on the loop:
+    the residual vector (positions and closure together) at round-off (1e-12 of O(1) entries)."""
+    m = mechanisms.get("bricard-line")
+    pr = _bricard_problem("line", 1, 9)
+    canon = FP.P.canonicalize(pr["wp"])
+    z = np.r_[FP.to_canonical(m, canon, pr["x"]), pr["theta"]]
+    z0 = z + 1e-3 * np.random.default_rng(2).normal(size=(4, len(z)))
+    state = L.refine(m, canon.points[None], z0, np.zeros(4, dtype=int), link=m.coupler_link, max_nfev=200)
+    assert np.all(np.sqrt(state.cost) <= 1e-12)
+    theta = L.input_angles(m, state.z)
+    assert theta.shape == (4, 9)
+
+
+@pytest.mark.parametrize(("kind", "n", "nullity"), [("line", 8, 2), ("line", 10, 0), ("plane", 8, 1), ("plane", 9, 0)])
+def test_bricard_dof(kind, n, nullity):
+    """The count k + 10 + N unknowns against 3N equations (line k = 8: finite from N = 9; plane k = 7: from N = 9,
+    N = 8 leaves one free direction), measured at a generated problem's true design."""
+    pr = _bricard_problem(kind, 100 * n, n)
+    out = F.jacobian_rank(f"bricard-{kind}", pr["x"], pr["theta"], pr["wp"])
+    assert out["nullity"] == nullity
+    assert out["unknowns"] == (8 if kind == "line" else 7) + 10 + n and out["equations"] == 3 * n
+
+
+def test_bricard_cli_end_to_end_writes_a_checked_version_2_file(tmp_path, capsys):
+    """Six points on a line-symmetric Bricard's curve (an under-determined problem, 24 unknowns against 18
+    equations: solved from the data's shapes in a few rounds), the version-2 file with six joints per waypoint,
+    checked by a plain D-H product here and by the shared checker."""
+    pr = _bricard_problem("line", 0, 6)
+    pts = tmp_path / "points.csv"
+    pts.write_text("\n".join(",".join(repr(float(v)) for v in p) for p in pr["wp"]))
+    out = tmp_path / "b.json"
+    args = ["synthesize-path", "--mechanism", "bricard-line", "--waypoints", str(pts), "--method", "multistart_lm"]
+    assert ocon([*args, "--starts", "64", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "solved" in text and "not solved" not in text and "alpha1" in text
+    doc = json.loads(out.read_text())
+    assert doc["mechanism"] == "bricard-line" and np.asarray(doc["joints"]).shape == (6, 6)
+    contents = design_file.read(out)  # the reader checks the joints against the family's traced angles
+    assert contents.fit <= TOL
+    loop, dist = _textbook_errors(doc)
+    assert loop <= 1e-12 and dist <= 1e-8  # the continuation's contract (closes to 1e-12); the fit as above
+    if CHECKER.exists():
+        run = subprocess.run([sys.executable, str(CHECKER), str(out)], capture_output=True, text=True)
+        assert run.returncode == 0, run.stdout
