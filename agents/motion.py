@@ -21,9 +21,13 @@ Methods (:data:`MOTION_METHODS`):
   inputs set to their best grid angle) and ``n_starts`` random starts.
 * ``multistart_lm``, ``de``, ``cma``: the search baselines (:mod:`agents.motion_search`), Bennett, any
   N >= 3, each ending in the same LM.
+* ``oconnet+lm``: the shipped motion prior's K = 8 designs (:mod:`agents.motion_prior`,
+  :mod:`ocon_net.motion_prior`), then the same LM (optionally with ``n_starts`` random starts). Measured
+  (``benchmarks/results/motion/prior.md``): it solves fewer problems than ``lm`` from its analytic triple
+  starts (47-72 % against 100 % at N = 3..6) and is not faster.
 
 The methods are the registry's ``motion:`` entries (:mod:`agents.registry`, ``agents.methods(task="motion")``);
-their solvers live in :mod:`agents.motion_methods` and :mod:`agents.motion_search`.
+their solvers live in :mod:`agents.motion_methods`, :mod:`agents.motion_search` and :mod:`agents.motion_prior`.
 
 Every design is named in the project's Bennett convention (:mod:`agents.motion_bennett`) and scored by
 forward kinematics of the :class:`ocon_env.placed.PlacedLinkage`; the pose error is
@@ -140,7 +144,8 @@ def synthesize_motion(poses, method: str = "analytic", mechanism: str = "bennett
         rng: seed or Generator of the methods with random starts. budget: evaluations (None: the method's
             own limits; each solver's docstring in :mod:`agents.motion_methods` / :mod:`agents.motion_search` says what it counts).
         **options: the method's (``analytic``: polish, polish_nfev; ``lm``: n_starts, n_triples, max_nfev;
-            ``de``, ``cma``, ``multistart_lm``: :mod:`agents.motion_search`; another family's ``lm``:
+            ``de``, ``cma``, ``multistart_lm``: :mod:`agents.motion_search`; ``oconnet+lm``: max_nfev,
+            n_starts, checkpoint; another family's ``lm``:
             n_starts, max_nfev, link).
 
     Raises:
