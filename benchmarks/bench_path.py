@@ -2,6 +2,7 @@
 
     python -m benchmarks.bench_path [--batch 4096] [--n-steps 3000] [--repeats 3] [--clock cpu|wall]
                                     [--against REV] [--no-small] [--no-env]
+    python -m benchmarks.bench_path --jit [--calls 20] [--repeats 3]
 
 Prints: design evaluations/s of :func:`ocon_env.path.fit` batched at N = 8 (64 samples + 2 Newton
 steps, then Newton only on unconverged phases; issue 10 target >= 200,000/s), the Jacobian's cost as a
@@ -17,6 +18,17 @@ resolve to the current package) and times it on the same inputs, each measuremen
 the two, then prints old, new and old / new. The environment rate is the current module's only.
 ``--clock cpu`` (default) times with the process's CPU clock, which a busy machine's preemption does not
 inflate (the scorer is single-threaded at these sizes); ``wall`` uses ``time.perf_counter``.
+
+``--jit`` (issue 23) times the compiled kernels (:mod:`ocon_env.jit`) against the numpy reference in the
+same run, N = 6 and 8, wall clock (the kernels run on every core numba is given): one design's
+evaluation with its Jacobian (``ocon_env.path.fit`` against ``ocon_env.jit.api.fit``), per design in a
+batch of 4096, one LM solve (``lm_batch`` on 32 problems x 8 starts at 5 % of each range, 300
+evaluations at most: ms per (problem, start) row, and the solved count of each), and
+``synthesize_path(method="oconnet+atlas+lm")`` per call (median over ``--calls`` held-out problems of
+ocon_env/data's prior-study sets; ``--atlas-size``, default the quick run's 100,000 entries) and batched
+(ms per problem), each with its solved count; the
+targets: <= 20 ms per call, <= 2 ms per problem batched. The first compiled call of a fresh process
+(numba's cache warm or cold) is printed as well.
 """
 
 from __future__ import annotations
@@ -149,6 +161,80 @@ def measure(
     return out
 
 
+def _jit_rows(calls: int, repeats: int, atlas_size: int) -> list[str]:
+    """The lines of ``--jit`` (module docstring): compiled against numpy, measured in this run."""
+    import os
+
+    from agents import path_local as L
+    from agents import synthesize_path
+    from ocon_env import jit
+    from ocon_env import path as P
+    from ocon_env import path_data as PD
+
+    if not jit.AVAILABLE:
+        return ["--jit: numba is not installed (nothing compiled to time)"]
+    from ocon_env.jit import api as J
+
+    wall = time.perf_counter
+    lines = []
+    rng = np.random.default_rng(23)
+    t0 = wall()
+    probe = PD.generate(n_problems=2, n_waypoints=6, seed=1)
+    J.fit(probe.x, probe.waypoints, jacobian=True)
+    L.lm_batch(probe.waypoints, probe.x[:, None], max_nfev=3, compiled=True)
+    lines.append(f"first compiled calls in this process (numba cache load or compile): {wall() - t0:.2f} s")
+    saved = os.environ.get(jit.ENV)
+    try:
+        for n in SMALL_N:
+            x, w, _, _ = _proposals(4096, n, 30 + n, rng)
+            pair = [P.fit, J.fit]
+            one = _best([lambda f=f, x=x, w=w: f(x[0], w[0], jacobian=True) for f in pair], max(repeats, 5), wall, 200)
+            many = _best([lambda f=f, x=x, w=w: f(x, w, jacobian=True) for f in pair], repeats, wall)
+            lines.append(f"N = {n}: one evaluation + Jacobian: numpy {1e6 * one[0]:.1f} us, compiled "
+                         f"{1e6 * one[1]:.1f} us (x{one[0] / one[1]:.1f}); batched 4096: numpy "
+                         f"{1e6 * many[0] / 4096:.2f} us/design, compiled {1e6 * many[1] / 4096:.2f} "
+                         f"(x{many[0] / many[1]:.1f})")  # fmt: skip
+            probs = PD.generate(n_problems=32, n_waypoints=n, seed=50 + n)
+            x0 = probs.x[:, None] + rng.normal(0.0, 0.05, (32, 8, 12))
+            x0[..., 0] = np.clip(x0[..., 0], 0.05, 0.95)
+            out = {}
+            for compiled in (False, True):
+                best = np.inf
+                for _ in range(repeats):
+                    t = wall()
+                    res = L.lm_batch(probs.waypoints, x0, max_nfev=300, compiled=compiled)
+                    best = min(best, wall() - t)
+                out[compiled] = (best, int(np.sum(res.best_fit <= 1e-9)), int(res.nfev.sum()))
+            (tn, sn, en), (tc, sc, ec) = out[False], out[True]
+            lines.append(f"  LM solve (lm_batch, 32 x 8 rows, <= 300 evaluations): numpy {1e3 * tn / 256:.2f} ms/row "
+                         f"({1e6 * tn / en:.1f} us/evaluation, {sn}/32 solved), compiled {1e3 * tc / 256:.2f} ms/row "
+                         f"({1e6 * tc / ec:.1f} us/evaluation, {sc}/32 solved): x{tn / tc:.1f}")  # fmt: skip
+            ws = PD.shipped(PD.SHIPPED[f"prior-study-n{n}"]).waypoints[:calls]
+            opts = {"method": "oconnet+atlas+lm", "size": atlas_size}
+            synthesize_path(ws[0], **opts)  # the prior and the atlas loaded
+            for mode, name in (("0", "numpy"), ("1", "compiled")):
+                os.environ[jit.ENV] = mode
+                times, solved = [], 0
+                for w1 in ws:
+                    t = wall()
+                    r = synthesize_path(w1, **opts)
+                    times.append(wall() - t)
+                    solved += bool(r.success)
+                t = wall()
+                batch = synthesize_path(ws, **opts)
+                tb = (wall() - t) / len(ws)
+                ok_b = sum(bool(r.success) for r in batch)
+                lines.append(f"  oconnet+atlas+lm, {name:8s}: {1e3 * np.median(times):7.1f} ms per call (median, "
+                             f"{solved}/{len(ws)} solved), {1e3 * tb:7.1f} ms per problem batched ({ok_b}/{len(ws)} "
+                             f"solved)  (targets 20 ms, 2 ms)")  # fmt: skip
+    finally:
+        if saved is None:
+            os.environ.pop(jit.ENV, None)
+        else:
+            os.environ[jit.ENV] = saved
+    return lines
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, default=4096)
@@ -158,7 +244,17 @@ def main(argv=None) -> int:
     ap.add_argument("--against", metavar="REV", help="also time ocon_env/path.py as of this git revision")
     ap.add_argument("--no-small", action="store_true", help="skip the small-batch table")
     ap.add_argument("--no-env", action="store_true", help="skip the BennettPath-v0 rate")
+    ap.add_argument("--jit", action="store_true", help="only the compiled kernels against numpy (issue 23)")
+    ap.add_argument("--calls", type=int, default=20, help="--jit: held-out problems per synthesize_path figure")
+    ap.add_argument("--atlas-size", type=int, default=100_000, help="--jit: the atlas (the quick run's 100k)")
     ns = ap.parse_args(argv)
+    if ns.jit:
+        import numba
+
+        print(f"(wall time; numba {numba.__version__}, {numba.get_num_threads()} threads)")
+        for line in _jit_rows(ns.calls, ns.repeats, ns.atlas_size):
+            print(line)
+        return 0
     m = measure(ns.batch, ns.n_steps, ns.repeats, ns.clock, ns.against, not ns.no_small, not ns.no_env)
 
     def fig(key: str, fmt: str) -> str:

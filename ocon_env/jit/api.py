@@ -13,7 +13,7 @@ from numba.core.errors import NumbaExperimentalFeatureWarning
 
 from .. import path as P
 from . import bennett, goldberg5r
-from .scorer import score_batch
+from .scorer import score_batch, score_serial
 
 _NOTE = """The kernels take the families' functions as first-class function values, which numba calls
 experimental and warns about on each compile; it is what lets one cached kernel serve every family."""
@@ -42,6 +42,12 @@ FAMILIES = {
     "goldberg5r": Family("goldberg5r", goldberg5r.consts, goldberg5r.point, goldberg5r.SHAPE_SIZE, 128),
 }
 """The families with a closed-form curve point (Bricard has none: see the package docstring)."""
+
+
+PARALLEL_MIN = 16
+"""Designs (or LM rows) below which a call runs in the calling thread: starting a parallel region costs tens
+of microseconds on a quiet machine and milliseconds on an oversubscribed one (measured here: one design's
+evaluation took 4.7 ms through the parallel kernel at load 11 on 2 cores, against 0.8 ms of numpy)."""
 
 
 def family(name: str) -> Family:
@@ -82,8 +88,9 @@ def fit(designs, waypoints, frame: str = "world", *, family_name: str = "bennett
     jt = np.empty((m, n, 3) if jacobian else (m, 1, 3))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NumbaExperimentalFeatureWarning)  # see _NOTE
-        score_batch(fam.consts, fam.point, fam.k, xb, wb, rho, samples, int(newton_steps), frame == "world",
-                    jacobian, fits, ok, theta, res, jac, jt)  # fmt: skip
+        kernel = score_batch if m >= PARALLEL_MIN else score_serial
+        kernel(fam.consts, fam.point, fam.k, xb, wb, rho, samples, int(newton_steps), frame == "world", jacobian,
+               fits, ok, theta, res, jac, jt)  # fmt: skip
     return P.PathFit(
         fit=fits.reshape(batch), feasible=ok.reshape(batch), theta=theta.reshape(batch + (n,)),
         residuals=res.reshape(batch + (n, 3)), rho=rho.reshape(batch), phase=None,
@@ -119,5 +126,5 @@ def lm_solve(waypoints, rows, z, branch, *, frame: str = "world", max_nfev: int 
         solve(fam.consts, fam.point, w, rho, rows, z, branch, free, frame == "world", fam.n_samples,
               P.NEWTON_STEPS, max(int(max_nfev), 1), float(lam0), float(xtol), float(ftol), float(fit_stop),
               -np.inf if min_gain is None else float(min_gain), 0 if stop_after is None else int(stop_after),
-              float(solved_fit), window, factor, cost, nfev, nit, status)  # fmt: skip
+              float(solved_fit), window, factor, PARALLEL_MIN, cost, nfev, nit, status)  # fmt: skip
     return {"z": z, "branch": branch, "cost": cost, "nfev": nfev, "nit": nit, "status": status}

@@ -388,8 +388,8 @@ def _rules(idx, rows, prob, n, st, ints, stop_after, solved_fit, window, factor)
 @njit(cache=True)
 def _lockstep(rows, parallel, fns, w, rho, prob, z, branch, free, world, samples, steps, st, ints, opts, stop_after,
               solved_fit, window, factor):  # fmt: skip
-    """Iterations of ``rows`` in lock step until none runs (the engine's loop); ``parallel``: the rows of each
-    iteration in parallel (else in this thread)."""
+    """Iterations of ``rows`` in lock step until none runs (the engine's loop); the rows of an iteration in
+    parallel while at least ``parallel`` of them run (0: never), else in this thread."""
     status = ints[2]
     n = w.shape[1]
     while True:
@@ -405,36 +405,51 @@ def _lockstep(rows, parallel, fns, w, rho, prob, z, branch, free, world, samples
             if status[i] == RUNNING:
                 idx[count] = i
                 count += 1
-        if parallel:
+        if parallel and count >= parallel:
             _iterate_par(idx, fns, w, rho, prob, z, branch, free, world, samples, steps, st, ints, opts)
         else:
             _iterate_ser(idx, fns, w, rho, prob, z, branch, free, world, samples, steps, st, ints, opts)
         _rules(idx, rows, prob, n, st, ints, stop_after, solved_fit, window, factor)
-        if parallel:
+        if parallel and count >= parallel:
             _fold_par(idx, fns, w, rho, prob, z, branch, free, world, samples, steps, st, ints, opts)
         else:
             _fold_ser(idx, fns, w, rho, prob, z, branch, free, world, samples, steps, st, ints, opts)
 
 
 @njit(cache=True, parallel=True)
-def _start(fns, w, rho, prob, z, branch, free, world, samples, steps, st, ints, max_nfev, fit_stop):
+def _start_par(fns, w, rho, prob, z, branch, free, world, samples, steps, st, ints, max_nfev, fit_stop):
+    for i in prange(z.shape[0]):
+        _start_row(i, fns, w, rho, prob, z, branch, free, world, samples, steps, st, ints, max_nfev, fit_stop)
+
+
+@njit(cache=True)
+def _start(fns, w, rho, prob, z, branch, free, world, samples, steps, st, ints, max_nfev, fit_stop, parallel):
+    """Every row's first evaluation and the statuses a start can already have."""
+    if parallel:
+        _start_par(fns, w, rho, prob, z, branch, free, world, samples, steps, st, ints, max_nfev, fit_stop)
+    else:
+        for i in range(z.shape[0]):
+            _start_row(i, fns, w, rho, prob, z, branch, free, world, samples, steps, st, ints, max_nfev, fit_stop)
+
+
+@njit(cache=True)
+def _start_row(i, fns, w, rho, prob, z, branch, free, world, samples, steps, st, ints, max_nfev, fit_stop):
     cost, jac, r, scale = st[0], st[1], st[2], st[3]
     nfev, nit, status = ints[0], ints[1], ints[2]
     n = w.shape[1]
-    for i in prange(z.shape[0]):
-        b = prob[i]
-        cost[i] = evaluate(fns[0], fns[1], w[b], rho[b], z[i], branch[i], free, world, samples, steps, r[i], jac[i])
-        _colnorms_max(jac[i], scale[i], True)
-        nfev[i] = 1
-        nit[i] = 0
-        if not math.isfinite(cost[i]):
-            status[i] = NOT_FINITE
-        elif _fit(cost[i], n) <= fit_stop:
-            status[i] = FIT_STOP
-        elif nfev[i] >= max_nfev:
-            status[i] = MAX_NFEV
-        else:
-            status[i] = RUNNING
+    b = prob[i]
+    cost[i] = evaluate(fns[0], fns[1], w[b], rho[b], z[i], branch[i], free, world, samples, steps, r[i], jac[i])
+    _colnorms_max(jac[i], scale[i], True)
+    nfev[i] = 1
+    nit[i] = 0
+    if not math.isfinite(cost[i]):
+        status[i] = NOT_FINITE
+    elif _fit(cost[i], n) <= fit_stop:
+        status[i] = FIT_STOP
+    elif nfev[i] >= max_nfev:
+        status[i] = MAX_NFEV
+    else:
+        status[i] = RUNNING
 
 
 @njit(cache=True, parallel=True)
@@ -444,16 +459,18 @@ def _by_problem(starts, fns, w, rho, prob, z, branch, free, world, samples, step
     step in one thread, the problems in parallel: nothing crosses problems, so this is the same solve."""
     for p in prange(starts.size - 1):
         rows = np.arange(starts[p], starts[p + 1])
-        _lockstep(rows, False, fns, w, rho, prob, z, branch, free, world, samples, steps, st, ints, opts, stop_after,
+        _lockstep(rows, 0, fns, w, rho, prob, z, branch, free, world, samples, steps, st, ints, opts, stop_after,
                   solved_fit, window, factor)  # fmt: skip
 
 
 def solve(consts_fn, point_fn, w, rho, prob, z, branch, free, world, n_samples, newton_steps, max_nfev, lam0, xtol,
-          ftol, fit_stop, min_gain, stop_after, solved_fit, window, factor, cost, nfev, nit, status):  # fmt: skip
+          ftol, fit_stop, min_gain, stop_after, solved_fit, window, factor, parallel_min, cost, nfev, nit,
+          status):  # fmt: skip
     """Nielsen LM on rows z (R, 12) (full coordinates, updated in place, as ``branch`` (R,)) of problems
     ``prob`` (R,) (rows grouped by problem, in order) with waypoints w (B, N, 3) and radii rho (B,); fills
     cost, nfev, nit, status (R,). ``stop_after`` > 0: EnoughSolved at ``solved_fit``; ``window`` > 0:
-    FitStalls (window, factor). Several problems run in parallel by problem, one problem by row."""
+    FitStalls (window, factor). Several problems run in parallel by problem, one problem by row while at
+    least ``parallel_min`` of its rows run (fewer: in this thread)."""
     n_rows = z.shape[0]
     m, nf = 3 * w.shape[1], free.shape[0]
     fns = (consts_fn, point_fn)
@@ -462,11 +479,27 @@ def solve(consts_fn, point_fn, w, rho, prob, z, branch, free, world, n_samples, 
           np.zeros((n_rows, nf, nf)), np.zeros((n_rows, nf)))  # fmt: skip
     ints = (nfev, nit, status, np.zeros(n_rows, dtype=np.int64), np.ones(n_rows, dtype=np.bool_))
     opts = np.array([max_nfev, xtol, ftol, fit_stop, min_gain], dtype=np.float64)
-    _start(fns, w, rho, prob, z, branch, free, world, n_samples, newton_steps, st, ints, max_nfev, fit_stop)
+    _start(
+        fns,
+        w,
+        rho,
+        prob,
+        z,
+        branch,
+        free,
+        world,
+        n_samples,
+        newton_steps,
+        st,
+        ints,
+        max_nfev,
+        fit_stop,
+        n_rows >= parallel_min,
+    )
     starts = np.flatnonzero(np.r_[True, prob[1:] != prob[:-1], True])
-    if starts.size > 2:
+    if starts.size > 2 and n_rows >= parallel_min:
         _by_problem(starts, fns, w, rho, prob, z, branch, free, world, n_samples, newton_steps, st, ints, opts,
                     stop_after, solved_fit, window, factor)  # fmt: skip
     else:
-        _lockstep(np.arange(n_rows), True, fns, w, rho, prob, z, branch, free, world, n_samples, newton_steps, st,
+        _lockstep(np.arange(n_rows), parallel_min, fns, w, rho, prob, z, branch, free, world, n_samples, newton_steps, st,
                   ints, opts, stop_after, solved_fit, window, factor)  # fmt: skip

@@ -206,6 +206,17 @@ def _jacobian_rows(k, pp, sr, jl, world, jrow, jtrow, nx):
         jrow[c, k + 7 + c] = 1.0
 
 
+@njit(cache=True)
+def score_serial(consts_fn, point_fn, k, x, w, rho, n_samples, newton_steps, world, want_jac, fit, ok, theta, res,
+                 jac, jt):  # fmt: skip
+    """:func:`score_batch` in this thread (small batches: a parallel region's start costs more than they do)."""
+    for b in range(x.shape[0]):
+        f, feasible = score(consts_fn, point_fn, k, x[b], w[b], rho[b], n_samples, newton_steps, world, want_jac,
+                            theta[b], res[b], jac[b], jt[b])  # fmt: skip
+        fit[b] = f
+        ok[b] = feasible
+
+
 @njit(cache=True, parallel=True)
 def score_batch(consts_fn, point_fn, k, x, w, rho, n_samples, newton_steps, world, want_jac, fit, ok, theta, res,
                 jac, jt):  # fmt: skip
