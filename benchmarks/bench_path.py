@@ -250,8 +250,10 @@ def main(argv=None) -> int:
     ns = ap.parse_args(argv)
     if ns.jit:
         import numba
+        import torch
 
-        print(f"(wall time; numba {numba.__version__}, {numba.get_num_threads()} threads)")
+        torch.set_num_threads(1)  # as benchmarks.latency: the prior's forward pass, one problem a call
+        print(f"(wall time; numba {numba.__version__}, {numba.get_num_threads()} threads; torch 1 thread)")
         for line in _jit_rows(ns.calls, ns.repeats, ns.atlas_size):
             print(line)
         return 0

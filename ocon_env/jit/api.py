@@ -5,15 +5,24 @@ Import this module only where numba is present (``ocon_env.jit.enabled()``).
 
 from __future__ import annotations
 
+import os
 import warnings
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numba.core.errors import NumbaExperimentalFeatureWarning
 
 from .. import path as P
 from . import bennett, goldberg5r
 from .scorer import score_batch, score_serial
+
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    # numba's OpenMP layer leaves its threads spinning after each parallel region, which on 2 cores starved
+    # the path prior's torch forward pass (its layer_norm and gelu calls took 20 ms each: 3.5 s of a 4.6 s
+    # profile of five oconnet+atlas+lm calls); the workqueue layer's threads sleep. Chosen before any
+    # parallel region starts; NUMBA_THREADING_LAYER overrides it.
+    numba.config.THREADING_LAYER = "workqueue"
 
 _NOTE = """The kernels take the families' functions as first-class function values, which numba calls
 experimental and warns about on each compile; it is what lets one cached kernel serve every family."""
