@@ -80,9 +80,10 @@ def _jac(m, pr) -> np.ndarray:
     return L.jacobian(m, canon.points, np.r_[FP.to_canonical(m, canon, pr["x"]), pr["theta"]], m.coupler_link)
 
 
-def solve_rows(mechanism, methods, ns, count: int, seed: int, options=None) -> tuple[list[dict], float]:
+def solve_rows(mechanism, methods, ns, count: int, seed: int, options=None, on_row=None) -> tuple[list[dict], float]:
     """(one row per method x N, the atlas build time in s (0 when atlas+lm is not run)); ``mechanism`` may be
-    a relabeled loop; ``options`` go to every call (e.g. ``starts``)."""
+    a relabeled loop; ``options`` go to every call (e.g. ``starts``); ``on_row(rows)`` runs after each row (the
+    report is written as it grows, so a run cut short keeps its finished rows)."""
     from tqdm import tqdm
 
     import agents
@@ -117,6 +118,8 @@ def solve_rows(mechanism, methods, ns, count: int, seed: int, options=None) -> t
                 mean_s=float(np.mean(walls)), median_s=float(np.median(walls)), max_s=float(np.max(walls)),
                 mean_nfev=float(np.mean(nfev)), mean_starts=float(np.mean(starts)),
             ))  # fmt: skip
+            if on_row is not None:
+                on_row(rows)
     return rows, build
 
 
@@ -167,6 +170,7 @@ def main(argv=None) -> int:
     p.add_argument("--dof-n", type=int, nargs="+", default=[5, 6, 7, 8, 9], help="N of the DOF table (default 5..9)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/family-path"))
+    p.add_argument("--stem", default=None, help="report file name without suffix (default: from mechanism and ground)")
     ns = p.parse_args(argv)
     from agents.family_path_synthesis import METHODS
     from ocon_env import mechanisms
@@ -176,22 +180,26 @@ def main(argv=None) -> int:
     grounds = ns.ground or [family.n_joints]
     command = "python -m benchmarks.family_path_bench " + shlex.join(sys.argv[1:] if argv is None else argv)
     options = {} if ns.starts is None else {"starts": ns.starts}
+    own = family.name == "goldberg5r" and grounds == [family.n_joints]
+    stem = ns.stem or ("family_path" if own else f"family_path_{family.name}_ground{'-'.join(map(str, grounds))}")
+    ns.out.mkdir(parents=True, exist_ok=True)
     dof, rows, build = {}, [], 0.0
+
+    def report(done: list[dict]) -> str:
+        text = markdown(rows + done, dof, build, family.name, command)
+        doc = dict(command=command, mechanism=family.name, config=vars(ns) | {"out": str(ns.out)}, rows=rows + done,
+                   dof={str(g): t for g, t in dof.items()}, atlas_build_s=build)  # fmt: skip
+        (ns.out / f"{stem}.json").write_text(json.dumps(doc, indent=1) + "\n")
+        (ns.out / f"{stem}.md").write_text(text)
+        return text
+
     for g in grounds:
         m = reground(family, g)
         dof[g] = dof_rows(m, ns.dof_problems, ns.seed, ns.dof_n)
-        r, b = solve_rows(m, ns.methods or list(METHODS), ns.n, ns.problems, ns.seed, options)
+        r, b = solve_rows(m, ns.methods or list(METHODS), ns.n, ns.problems, ns.seed, options, on_row=report)
         rows += r
         build += b
-    text = markdown(rows, dof, build, family.name, command)
-    print(text)
-    ns.out.mkdir(parents=True, exist_ok=True)
-    doc = dict(command=command, mechanism=family.name, config=vars(ns) | {"out": str(ns.out)}, rows=rows,
-               dof={str(g): t for g, t in dof.items()}, atlas_build_s=build)  # fmt: skip
-    own = family.name == "goldberg5r" and grounds == [family.n_joints]
-    stem = "family_path" if own else f"family_path_{family.name}_ground{'-'.join(map(str, grounds))}"
-    (ns.out / f"{stem}.json").write_text(json.dumps(doc, indent=1) + "\n")
-    (ns.out / f"{stem}.md").write_text(text)
+    print(report([]))
     return 0
 
 

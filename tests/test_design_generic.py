@@ -390,3 +390,40 @@ def test_every_family_exports_with_its_input_joint_driven():
         assert loop.dh.shape == (m.n_joints, 3) and loop.input_joint == m.input_joint
         np.testing.assert_array_equal(loop.dh, p.dh() * [0.5, 1.0, 0.5])
         assert f'joint="J{m.input_joint + 1}"' in to_mjcf(loop)
+
+
+# -- any link as the ground ------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("name", "ground"), [("goldberg5r", 2), ("bennett", 1), ("bricard-plane", 4)])
+def test_a_regrounded_design_file_round_trips_and_checks(tmp_path, name, ground):
+    """A family's design with another link as the ground: the file names it, its rows are the family's rotated
+    so that link is last, and its traced point is base @ F_k(joints) @ [point, 1] under a plain D-H product
+    of those rows (the tests' textbook oracle; the shared checker too). Bounds: float64 products of n O(1)
+    transforms (~1e-15 of the size); 1e-12 leaves the continuation's closure contract (1e-12) as the margin."""
+    m = mechanisms.get(name)
+    shape = SHAPE if name == "goldberg5r" else m.sample(np.random.default_rng(1), 1)[0]
+    contents = design_file.family_design(name, shape, scale=20.0, point=[0.2, -0.1, 0.3], link=2, ground=ground,
+                                         rotation=rotation_matrix([0.3, -0.5, 0.9]), units="mm")  # fmt: skip
+    path = design_file.write(tmp_path / "r.json", contents)
+    doc = json.loads(path.read_text())
+    assert doc["design"]["ground"] == ground
+    rows = np.asarray(doc["design"]["dh"])
+    np.testing.assert_array_equal(rows, np.roll(m.dh(shape), -ground, axis=0) * [20.0, 1.0, 20.0])
+    back = design_file.read(path)
+    assert back.design == contents.design and back.design.ground == ground
+    base = np.eye(4)
+    base[:3, :3] = doc["design"]["base"]["rotation"]
+    base[:3, 3] = doc["design"]["base"]["translation"]
+    point = np.r_[doc["design"]["coupler"]["point"], 1.0]
+    for joints, w in zip(np.asarray(doc["joints"]), np.asarray(doc["waypoints"]), strict=True):
+        f = textbook_frames(joints, rows, base)
+        assert np.abs(np.linalg.inv(base) @ f[-1] - np.eye(4)).max() <= 1e-12 * 20.0
+        assert np.linalg.norm((f[2] @ point)[:3] - w) <= 1e-12 * 20.0
+    if CHECKER.exists():
+        run = subprocess.run([sys.executable, str(CHECKER), str(path)], capture_output=True, text=True)
+        assert run.returncode == 0, run.stdout + run.stderr
+    doc["design"]["ground"] = m.n_joints + 1
+    path.write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="ground must be"):
+        design_file.read(path)

@@ -305,3 +305,21 @@ def test_bricard_cli_end_to_end_writes_a_checked_version_2_file(tmp_path, capsys
     if CHECKER.exists():
         run = subprocess.run([sys.executable, str(CHECKER), str(out)], capture_output=True, text=True)
         assert run.returncode == 0, run.stdout
+
+
+def test_bennett_with_another_ground_runs_the_family_methods(tmp_path, capsys):
+    """Bennett's opposite links are equal: ground 1 is the Bennett table with (a12, alpha12) and (a23, alpha23)
+    exchanged, so its curves are Bennett curves again; the family methods solve it and the file names the ground."""
+    pr = random_problem(reground("bennett", 1), np.random.default_rng(0), 6)
+    pts = tmp_path / "points.csv"
+    pts.write_text("\n".join(",".join(repr(float(v)) for v in p) for p in pr["wp"]))
+    out = tmp_path / "b1.json"
+    args = ["synthesize-path", "--mechanism", "bennett", "--ground", "1", "--waypoints", str(pts)]
+    assert ocon([*args, "--method", "multistart_lm", "--starts", "64", "--out", str(out)]) == 0
+    assert "ground link 1" in capsys.readouterr().out
+    contents = design_file.read(out)
+    assert isinstance(contents.design, PlacedLinkage) and contents.design.ground == 1 and contents.fit <= TOL
+    loop, dist = _textbook_errors(json.loads(out.read_text()))
+    assert loop <= 1e-12 and dist <= 1e-8
+    with pytest.raises(ValueError, match="only a Bennett linkage"):
+        contents.design.to_bennett()
