@@ -255,8 +255,9 @@ def train(cfg: MotionPriorConfig, sampler, out_dir: str | Path, *, cpu_minutes: 
             opt.zero_grad(set_to_none=True)
             loss.backward()
             nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-            if step == 50:  # plan the cosine over the budget from the measured pace
-                total = int(50 * cpu_minutes * 60 / max(cpu, 1e-3))
+            if step >= 50 and step % 50 == 0:  # plan the cosine over the budget from the pace so far, re-planned
+                # as it changes (planned once at step 50, the shipped run's pace rose and its last 647 steps ran at lr 0)
+                total = max(step + 1, int(step * cpu_minutes * 60 / max(cpu, 1e-3)))
             if total:
                 for g in opt.param_groups:
                     g["lr"] = cfg.lr * 0.5 * (1.0 + math.cos(math.pi * min(1.0, (step - 50) / max(1, total - 50))))
