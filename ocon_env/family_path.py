@@ -221,12 +221,22 @@ def _fit_one(m: Mechanism, x, w, rho, timing, frame, delta, link, grid, steps) -
         s, rot, t = 1.0, np.eye(3), np.zeros(3)
     if not (math.isfinite(s) and s > 0.0 and drivable(m, shape)):
         return INFEASIBLE_FIT, False, np.zeros(n), np.zeros((n, 3)), 0.0
+    try:
+        return _fit_drivable(m, shape, s, q, rot, t, w, rho, timing, delta, link, grid, steps)
+    except ValueError:
+        # a traced family's configuration that its lookup could not close at some angle (NaN joints, which the
+        # D-H product refuses): that design has no curve point there, so it is scored as not drivable
+        if getattr(unground(m)[0], "input_range", None) is None:
+            raise
+        return INFEASIBLE_FIT, False, np.zeros(n), np.zeros((n, 3)), 0.0
+
+
+def _fit_drivable(m: Mechanism, shape, s, q, rot, t, w, rho, timing, delta, link, grid, steps) -> tuple:
+    """:func:`_fit_one` past its feasibility test."""
+    n = len(w)
     y = (w - t) @ rot / s  # the waypoints in the base frame, in units of the scale
     curve = m.trace(shape, grid, point=q, link=link)  # (G, 3)
-    # a traced family's input may not reach some grid angles (NaN: a rocking input): never the nearest sample
-    d2 = np.nan_to_num(np.sum((y[:, None, :] - curve[None, :, :]) ** 2, axis=-1), nan=np.inf)  # (N, G)
-    if not np.isfinite(d2).any():
-        return INFEASIBLE_FIT, False, np.zeros(n), np.zeros((n, 3)), 0.0
+    d2 = np.sum((y[:, None, :] - curve[None, :, :]) ** 2, axis=-1)  # (N, G)
     cell = grid[1]
     phase = 0.0
     if timing == "timed":
