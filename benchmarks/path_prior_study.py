@@ -17,11 +17,23 @@ With ``--atlas SIZE``, nearest-neighbour rows (``agents.path_atlas``) on the sam
 Reference rows, measured in the same run on the same problems: LM from one random start (the design
 notes' 2-7 % at N = 8), and the median fit of a random design (``agents.path_search.random_start``).
 Writes ``study.json`` and ``study.md`` into ``--out``.
+
+``--refinement`` measures instead the learned priors' refinement before and after its passes (issue 23
+item 2), in one run on the same problems: ``oconnet+lm``, ``atlas+lm`` and ``oconnet+atlas+lm`` with their
+starts ranked by fit and refined in passes ending on a noise floor (``agents.path_refine.refine_passes``,
+the methods' defaults) against one pass over every start with no floor (the refinement before), on the
+shipped held-out sets at N = 6 and 8 and on noisy generated sets (``--noise``); figures: solved at 1e-9,
+median fit, evaluations (median, mean, and all evaluations over the problems solved), CPU and wall ms per
+problem of one batched call, and the median wall and CPU ms of single calls. Writes ``refinement.json`` and
+``refinement.md``.
+
+    python -m benchmarks.path_prior_study --refinement --problems 40 --atlas 100000 --out benchmarks/results/path-passes
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import shlex
 import sys
@@ -83,6 +95,109 @@ def study_atlas(size: int, problems, n: int) -> list[dict]:
     return rows
 
 
+REFINEMENTS = ("before: one pass, no floor", "after: ranked passes, floor")
+
+
+def _before_options(method: str) -> dict:
+    """The options that give a method the refinement before its passes: one pass over every start, no floor."""
+    from agents import path_atlas as A
+    from agents import path_prior as AP
+
+    if method == "oconnet+lm":
+        return dict(passes=((None, AP.ROUNDS),), floor=None)
+    if method == "atlas+lm":
+        return dict(passes=((None, A.ATLAS_ROUNDS),), floor=None)
+    return dict(passes=((None, A.COMBINED_ROUNDS),), second_passes=((None, A.SECOND_ROUNDS),), floor=None)
+
+
+def _timed(call):
+    """(result, wall s, CPU s) of ``call()``: CPU time (this process, one thread) is what the solve costs on a
+    machine other jobs share, where wall time also counts their turns."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    out = call()
+    return out, time.perf_counter() - t0, time.process_time() - c0
+
+
+PRIOR_METHODS = ("oconnet+lm", "atlas+lm", "oconnet+atlas+lm")
+
+
+def study_refinement(label: str, w: np.ndarray, size: int, single: int, methods=PRIOR_METHODS) -> list[dict]:
+    """Rows for one problem set (waypoints (B, N, 3)): each learned-prior method, before and after."""
+    from agents import synthesize_path
+    from agents.path_synthesis import SUCCESS_FIT
+
+    rows = []
+    for method in methods:
+        extra = {} if method == "oconnet+lm" else {"size": size}
+        synthesize_path(w[:2], method=method, **extra)  # warm-up: model, atlas, any compiled kernel
+        for variant in REFINEMENTS:
+            opts = extra | (_before_options(method) if variant.startswith("before") else {})
+            res, wall, cpu = _timed(functools.partial(synthesize_path, w, method=method, **opts))
+            fits = np.array([r.fit for r in res])
+            nfev = np.array([r.nfev for r in res])
+            solved = fits <= SUCCESS_FIT
+            singles = [_timed(functools.partial(synthesize_path, wi, method=method, **opts))[1:] for wi in w[:single]]
+            rows.append(dict(
+                set=label, n_waypoints=int(w.shape[1]), problems=len(w), method=method, refinement=variant,
+                solved=float(solved.mean()), fit_median=float(np.median(fits)),
+                nfev_median=float(np.median(nfev)), nfev_mean=float(nfev.mean()),
+                nfev_per_solve=float(nfev.sum() / max(int(solved.sum()), 1)),
+                floor=int(sum(bool(r.extras.get("floor")) for r in res)),
+                batched_cpu_ms=1e3 * cpu / len(w), batched_wall_ms=1e3 * wall / len(w),
+                single_wall_ms=float(np.median([s[0] for s in singles])) * 1e3 if singles else None,
+                single_cpu_ms=float(np.median([s[1] for s in singles])) * 1e3 if singles else None,
+            ))  # fmt: skip
+            print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
+def refinement_markdown(rows: list[dict], command: str) -> str:
+    head = ["set", "method", "refinement", "solved 1e-9", "fit median", "evaluations median", "mean",
+            "per solve", "floor stops", "batched CPU ms / problem", "wall", "single call wall ms (median)", "CPU"]  # fmt: skip
+    lines = [
+        "# The learned priors' refinement: ranked passes and a noise floor (issue 23 item 2)",
+        "",
+        f"`{command}`",
+        "",
+        "Before: one pass of successive halving over every start, no floor (the refinement until this change; its",
+        "jittered copies are now scored too, 16 evaluations). After (the defaults): every start ranked by its fit,",
+        "the best 8 (`oconnet+lm`) or 12 refined first (`agents.path_prior.FIRST_ROUNDS`), every start anew by the",
+        "old rounds only where that fails; floor: problems whose wide pass lowered the best fit less than 2x, for",
+        "which `oconnet+atlas+lm` skips its second pass over the atlas's further entries.",
+        "Solved: fit <= 1e-9. Per solve: all evaluations over the set / the problems solved. CPU ms: this process's",
+        "CPU time (one thread), the cost on a machine other jobs share; wall ms counts their turns too.",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    for r in rows:
+
+        def num(v, fmt="{:.3g}"):
+            return "-" if v is None else fmt.format(v)
+
+        lines.append("| " + " | ".join([
+            r["set"], f"`{r['method']}`", r["refinement"], f"{100 * r['solved']:.1f} %", num(r["fit_median"]),
+            num(r["nfev_median"], "{:.0f}"), num(r["nfev_mean"], "{:.0f}"), num(r["nfev_per_solve"], "{:.0f}"),
+            str(r["floor"]), num(r["batched_cpu_ms"], "{:.0f}"), num(r["batched_wall_ms"], "{:.0f}"),
+            num(r["single_wall_ms"], "{:.0f}"), num(r["single_cpu_ms"], "{:.0f}"),
+        ]) + " |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def refinement_sets(problems: int, noisy: int, noise: tuple[float, ...], ns: tuple[int, ...]):
+    """(label, waypoints) of the refinement study: the shipped held-out sets at each N (their first
+    ``problems``), and generated noisy sets (seed 4242, ``noisy`` problems) at N = 8 for each noise level."""
+    from ocon_env import path_data as PD
+    from ocon_net.path_prior import validation_set
+
+    for n in ns:
+        _, probs = validation_set(problems, n_waypoints=n)
+        yield f"held-out N = {n}", probs.waypoints
+    for sigma in noise:
+        cfg = PD.ProblemConfig(n_problems=noisy, n_waypoints=8, noise_std=sigma, seed=4242)
+        yield f"noisy N = 8, {sigma:g} rho", PD.generate(cfg).waypoints
+
+
 def references(problems, n: int, seed: int = 0) -> list[dict]:
     from agents.path_local import lm_batch
     from agents.path_search import random_start
@@ -133,12 +248,34 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--atlas", type=int, action="append", default=[], metavar="SIZE",
                     help="add the nearest-neighbour rows for a path atlas of SIZE entries; repeat")  # fmt: skip
+    ap.add_argument("--refinement", action="store_true",
+                    help="the learned priors' refinement before and after its passes (module docstring)")  # fmt: skip
+    ap.add_argument("--noisy", type=int, default=20, help="--refinement: problems per noisy set")
+    ap.add_argument("--noise", default="1e-3,1e-2", help="--refinement: noise levels of the noisy sets (x rho)")
+    ap.add_argument("--single", type=int, default=10, help="--refinement: problems timed one call each")
+    ap.add_argument("--methods", default=",".join(PRIOR_METHODS), help="--refinement: the methods (comma separated)")
     a = ap.parse_args(argv)
     import torch
 
     from ocon_net.path_prior import validation_set
 
     torch.set_num_threads(a.threads)
+    command = "python -m benchmarks.path_prior_study " + shlex.join(sys.argv[1:] if argv is None else argv)
+    out = Path(a.out)
+    if a.refinement:
+        size = a.atlas[0] if a.atlas else 1_000_000
+        ns = tuple(int(v) for v in a.n_waypoints.split(",") if v)
+        noise = tuple(float(v) for v in a.noise.split(",") if v)
+        rows = []
+        for label, w in refinement_sets(a.problems, a.noisy, noise, ns):
+            rows += study_refinement(label, w, size, a.single, tuple(a.methods.split(",")))
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "refinement.json").write_text(
+            json.dumps({"command": command, "atlas": size, "rows": rows}, indent=1) + "\n"
+        )
+        (out / "refinement.md").write_text(refinement_markdown(rows, command))
+        print(refinement_markdown(rows, command))
+        return 0
     rows = []
     for n in (int(v) for v in a.n_waypoints.split(",")):
         _, probs = validation_set(a.problems, n_waypoints=n)
@@ -149,8 +286,6 @@ def main(argv: list[str] | None = None) -> int:
         for size in a.atlas:
             rows += study_atlas(size, probs, n)
         rows += references(probs, n)
-    command = "python -m benchmarks.path_prior_study " + shlex.join(sys.argv[1:] if argv is None else argv)
-    out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "study.json").write_text(json.dumps({"command": command, "rows": rows}, indent=1) + "\n")
     (out / "study.md").write_text(markdown(rows, command, a.problems))
