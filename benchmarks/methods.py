@@ -255,6 +255,20 @@ def shipped_variants() -> list[str]:
 FAMILY_SLOW_QUICK = 8
 """--quick: problems per global search (de, cma) of another family's paper task (about 0.7 s / 2 s each on
 Goldberg); --full runs 200."""
+FAMILY_PROBLEMS = {"bricard-line": (24, 3, 4), "bricard-plane": (22, 3, 4)}
+"""A continuation family's problem counts (vectorized methods' batch, global searches' calls, single-call
+timings) in both modes, where each scored shape is a traced cycle (16 ms a shape in a batch of 20, 125 ms
+alone on a shared 2-core CPU): the quick defaults (300 / 8 / 20) would take most of an hour there. The
+bench's --problems / --slow-problems / --single-timing still override them."""
+FAMILY_OPTIONS = {(name, mech): {"budget": 600} for name in ("de", "cma") for mech in ("bricard-line", "bricard-plane")}
+"""Options of a family's rows: Bricard's global searches run to 600 scored shapes (each a traced cycle,
+about 10-20 s a call); their time per call is then a lower bound on what solving would cost, and the
+speed-ups against ``de`` lower bounds too."""
+
+
+def family_options(name: str, mechanism: str) -> dict:
+    """The options a family's row passes to ``agents.synthesize`` (:data:`FAMILY_OPTIONS`)."""
+    return dict(FAMILY_OPTIONS.get((name, mechanism), {}))
 
 
 def family_rows(mechanism: str) -> tuple[list[str], str | None]:

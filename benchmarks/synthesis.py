@@ -101,8 +101,10 @@ def run_family(
     Vectorized methods run once on ``fast_problems`` problems (batched time / problem) and one call each on
     ``single_timing`` of them (median time per call); the others one call per problem on ``slow_problems``
     (global searches) problems, whose median is their time per call. Defaults: quick 300 / 8, full the whole
-    split / 200 (``ocon bench``'s --problems, --slow-problems (0: all) and --single-timing set them). Returns
-    the summary (per-method aggregates, ``rows`` per problem).
+    split / 200; a continuation family (Bricard) its own :data:`benchmarks.methods.FAMILY_PROBLEMS` in both
+    modes, and its global searches a budget (:data:`benchmarks.methods.FAMILY_OPTIONS`) (``ocon bench``'s
+    --problems, --slow-problems (0: all) and --single-timing set them). Returns the summary (per-method
+    aggregates, ``rows`` per problem).
     """
     import agents
     from ocon_env import family_data
@@ -112,6 +114,11 @@ def run_family(
     rng = np.random.default_rng(seed)
     order = rng.permutation(len(ds))
     full = mode == "full"
+    small = bench_methods.FAMILY_PROBLEMS.get(mechanism)  # a continuation family: its own counts
+    if small is not None:
+        fast_problems = fast_problems or small[0]
+        slow_problems = small[1] if slow_problems is None else slow_problems
+        single_timing = small[2] if single_timing == 20 else single_timing  # 20: the CLI's default
     n_fast = len(ds) if (fast_problems is None and full) else min(fast_problems or 300, len(ds))
     n_slow = (
         len(ds)
@@ -124,7 +131,6 @@ def run_family(
     if only is not None:
         names = [n for n in names if n in set(only)]
     rows, agg = [], {}
-    kw = dict(mechanism=mechanism, c99=ds.c99)
     try:
         from tqdm.auto import tqdm
     except ImportError:  # pragma: no cover - tqdm is a dependency
@@ -133,6 +139,7 @@ def run_family(
     for name in bar:
         m = agents.get_method(name, mechanism=mechanism)
         fam = bench_methods.family(name)
+        kw = dict(mechanism=mechanism, c99=ds.c99, **bench_methods.family_options(name, mechanism))
         try:
             agents.synthesize(feats[:1], name, rng=seed, **kw)  # burn-in (imports, caches), not timed
         except (agents.MethodUnavailable, ValueError) as exc:
@@ -160,6 +167,8 @@ def run_family(
             median_nfev=float(np.median(nfev)), single_ms=single, batched_ms=batched,
             note="nfev: LM evaluations (residual + central-difference Jacobian)" if "lm" in name else "",
         )  # fmt: skip
+        if "budget" in kw:
+            agg[name]["note"] = f"budget {kw['budget']} scored shapes a call: its time is a lower bound"
         if n_sol is not None:
             agg[name]["solutions"] = {str(k): int(v) for k, v in enumerate(np.bincount(n_sol)) if v}
     agg.update(_family_references(mechanism, shapes, feats, ds.c99))
@@ -182,7 +191,7 @@ def _family_references(mechanism: str, shapes, feats, c99: float) -> dict:
 
     from agents.result import SUCCESS_FIT
     from ocon_env import family_data
-    from ocon_env.protocol import Protocol
+    from ocon_net.family import waypoint_fit  # a shape the protocol cannot drive scores INFEASIBLE_FIT
 
     train = family_data.default(mechanism).split("train")
     proposals = {"ref:median": np.broadcast_to(np.median(train.shape, axis=0), shapes.shape)}
@@ -190,13 +199,14 @@ def _family_references(mechanism: str, shapes, feats, c99: float) -> dict:
     proposals["ref:nn"] = train.shape[tree.query(feats.reshape(len(feats), -1), k=1, workers=1)[1]]
     if f"mlp-reference-{mechanism}" in bench_methods.shipped_checkpoints(mechanism):
         from ocon_net import pretrained
+        from ocon_net.family import shapes_of_targets
 
-        proposals["ref:mlp"] = pretrained.load(f"mlp-reference-{mechanism}").predict(feats)["shape"]
+        mlp = pretrained.load(f"mlp-reference-{mechanism}")
+        proposals["ref:mlp"] = shapes_of_targets(mlp.predict(feats)["shape"], mechanism)  # the model's targets
     proposals["ref:truth"] = shapes
-    proto = Protocol(mechanism, c99)
     out = {}
     for name, x in proposals.items():
-        fit, _ = proto.waypoint_fit(x, feats[..., :3])
+        fit = waypoint_fit(x, feats[..., :3], mechanism, c99)
         out[name] = dict(
             family="reference", problems=len(fit), solved=float(np.mean(fit <= SUCCESS_FIT)), median_fit=float(np.median(fit)),
             median_nfev=0.0, single_ms=None, batched_ms=None, note=bench_methods.FAMILY_REFERENCES[name],
