@@ -24,7 +24,17 @@ Degrees of freedom (measured by :func:`jacobian_rank`, ``benchmarks/family_path_
 on link 3 or 4 of the Goldberg 5R the solution set is never finite: alpha moves only frame 0 against Bennett
 B's links (theta_3 .. theta_5 and the motion of links 3, 4 against the ground depend on beta, gamma and the
 input alone), so (alpha, base pose) has a one-parameter gauge with the same curve; likewise gamma for a
-point on links 1, 2. Modulo it, the count is 12 + N unknowns against 3N equations.
+point on links 1, 2. Modulo it, the count is 12 + N unknowns against 3N equations. Another ground has its own
+gauge (measured, ``agents.family_path_lm.measured_gauge``: with link 1 as the ground, beta for a point on link 3;
+link 3 as the ground, none for link 3). Bricard (k = 8 line, 7 plane): k + 10 + N unknowns against 3N equations,
+measured nullity 2 (line) / 1 (plane) at N = 8 and 0 from N = 9 (line: 27 against 27; plane: 26 against 27):
+finitely many solutions from N = 9.
+
+A traced family (Bricard) solves with every waypoint's configuration unknown and the loop closure among the
+residuals (``agents.family_path_lm.ClosureResiduals``: no continuation inside LM), its starts' shapes drawn from
+the family's dataset (``agents.family_path_starts.shape_pool``); a converged row's shape is then traced once by
+the family's scorer, which accepts it only where the input turns fully and the traced branch passes through
+every waypoint (so an LM solution on another assembly branch is not counted).
 """
 
 from __future__ import annotations
