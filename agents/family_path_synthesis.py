@@ -49,6 +49,7 @@ import numpy as np
 from ocon_env import family_path as FP
 from ocon_env import mechanisms
 from ocon_env import path as P
+from ocon_env.mechanisms.base import chain_frames
 from ocon_env.placed import PlacedLinkage, reground, unground
 
 from . import family_path_lm as L
@@ -304,14 +305,28 @@ def placed(mechanism, x, link: int | None = None) -> PlacedLinkage:
 
 
 def curve_distance(a: PlacedLinkage, b: PlacedLinkage) -> float:
-    """Symmetric Hausdorff distance between two placed designs' full curves (world units)."""
+    """Symmetric Hausdorff distance between two placed designs' full curves (world units); inf where either
+    cannot be scored against the other's points (a traced family's design that is not drivable)."""
     theta = np.linspace(0.0, _TWO_PI, _HAUSDORFF_SAMPLES, endpoint=False)
     worst = 0.0
     for one, other in ((a, b), (b, a)):
-        x = _flat(one)
-        res = FP.fit(one.family, x, other.trace(theta), "free", link=one.link)
+        pts = _curve_points(other, theta)
+        if len(pts) == 0:
+            return math.inf
+        res = FP.fit(one.family, _flat(one), pts, "free", link=one.link)
+        if not bool(res.feasible):
+            return math.inf
         worst = max(worst, float(np.sqrt(np.max(np.sum(res.residuals**2, -1)))))
     return worst
+
+
+def _curve_points(d: PlacedLinkage, theta) -> np.ndarray:
+    """World points (M, 3) of d's curve at the angles where it has a configuration (a traced family's lookup
+    may leave NaN joints at an angle; a D-H product of them would raise)."""
+    q = d.family.joint_angles(d.shape, theta)
+    q = q[np.all(np.isfinite(q), axis=-1)]
+    f = chain_frames(d.family.dh(d.shape), q)[:, d.link]
+    return d.scale * (f[:, :3, :3] @ d.point + f[:, :3, 3]) @ d.rotation.T + d.translation
 
 
 def _flat(d: PlacedLinkage) -> np.ndarray:
