@@ -57,12 +57,17 @@ ATLAS_ROUNDS = ((64, 20), (8, 200), (2, 3000))
 """``atlas+lm``'s successive halving in one pass over its 64 neighbours (the refinement before :data:`ATLAS_PASSES`)."""
 ATLAS_PASSES = ((12, FIRST_ROUNDS), (None, ATLAS_ROUNDS))
 """``atlas+lm``'s passes (:func:`agents.path_refine.refine_passes`): its 12 best-fitting neighbours by
-:data:`agents.path_prior.FIRST_ROUNDS`, then, where that fails, all 64 anew by :data:`ATLAS_ROUNDS`."""
+:data:`agents.path_prior.FIRST_ROUNDS`, then, where that fails, all 64 anew by :data:`ATLAS_ROUNDS` (40 held-out
+problems, 100,000 entries: solved 90.0 % -> 92.5 % at N = 6, 92.5 % both at N = 8; median evaluations 1,934 -> 936
+and 1,540 -> 502; noisy N = 8 points 1,942 -> 2,523; benchmarks/results/path-passes)."""
 COMBINED_ROUNDS = ((72, 20), (12, 200), (3, 3000))
 """``oconnet+atlas+lm``'s successive halving in one pass over every start of both sources (8 + 16 + 48)."""
 COMBINED_PASSES = ((12, FIRST_ROUNDS), (None, COMBINED_ROUNDS))
 """``oconnet+atlas+lm``'s passes: the 12 best-fitting starts of both sources by
-:data:`agents.path_prior.FIRST_ROUNDS`, then, where that fails, all 72 anew by :data:`COMBINED_ROUNDS`."""
+:data:`agents.path_prior.FIRST_ROUNDS`, then, where that fails, all 72 anew by :data:`COMBINED_ROUNDS` (40 held-out
+problems, 100,000 entries: solved 97.5 % both at N = 6, 92.5 % both at N = 8; median evaluations 2,392 -> 824 and
+1,822 -> 510; noisy N = 8 points (1e-3 rho), the second pass skipped on the floor: 7,382 -> 3,417, 1,224 -> 191 CPU
+ms per problem batched; benchmarks/results/path-passes)."""
 SECOND_PASS = 256
 """``oconnet+atlas+lm``: the last entry rank a problem left unsolved by the first passes gets to refine."""
 SECOND_ROUNDS = ((208, 20), (8, 200), (2, 3000))

@@ -96,7 +96,10 @@ by this pass alone)."""
 PASSES = ((8, FIRST_ROUNDS), (None, ROUNDS))
 """``oconnet+lm``'s passes over its starts ranked by fit (:func:`agents.path_refine.refine_passes`): the best 8
 by :data:`FIRST_ROUNDS`, then, for a problem that pass left unsolved, all 24 anew by :data:`ROUNDS`
-(``python -m benchmarks.path_prior_study --refinement`` measures them against ``((None, ROUNDS),)``)."""
+(``python -m benchmarks.path_prior_study --refinement`` measures them against ``((None, ROUNDS),)``: on 40
+held-out problems, solved 85.0 % -> 85.0 % at N = 6 and 85.0 % -> 87.5 % at N = 8, median evaluations
+1,324 -> 764 and 1,012 -> 484; on noisy N = 8 points, where nothing is solved, 1,576 -> 2,154: the first
+pass comes on top; benchmarks/results/path-passes)."""
 JITTER = (2, 8, 2.0)
 """(best hypotheses, copies of each, step scale): perturbed copies of the best hypotheses join the starts
 (measured on 40 held-out N = 6 problems with the shipped prior: 70 % solved from the 8 hypotheses alone,
