@@ -20,6 +20,12 @@ against DE's 535 ms (53x), 99.0 % of 200 solved. O-ConNet alone (``oconnet``, fu
 fit 0.009): the prior's value is the start it gives. ``agents.goldberg_analytic`` solves every problem
 exactly in about 2 ms a call.
 
+Bricard 6R (``oconnet-bricard-line`` / ``-plane``): the shipped priors sit at their median row (notes in
+``benchmarks/results/family-transfer/``), so ``oconnet+lm`` starts far from the answer: 8.3 % of 24 line test
+problems solved (``ocon bench --mechanisms bricard-line``; 16 sampler cranks per problem, ``multistart_lm``,
+solved 41.7 %). A continuation family's starts are reached from their traced hypotheses
+(``family_local.WarmResiduals``), so jittered starts cost no trace of their own.
+
 Option ``model``: any object with that ``predict`` (and optionally ``c99``, the frame it was trained in):
 a stand-in prior for tests, or a checkpoint loaded by hand; default the shipped ``oconnet-<family>``.
 """

@@ -6,6 +6,9 @@
 :class:`ocon_env.protocol.Protocol` (the family's tracked point at the waypoints' input angles, in the
 dataset's normalized units). Bennett keeps its own :class:`agents.problem.Problem` and closed-form scorer.
 
+A continuation family (Bricard 6R, ``Mechanism.cycles``) scores a shape whose input rocks as infeasible
+(:func:`drivable`): the protocol drives its input through a full revolution.
+
 Only the fixed phase is served (the waypoints' input angles known, by default the paper's): a family's
 free-phase task needs each candidate's own input angle per waypoint, which only Bennett has in closed form.
 """

@@ -1,4 +1,5 @@
-"""The bench's section for another family's paper task (``ocon bench --mechanisms goldberg5r``).
+"""The bench's section for another family's paper task (``ocon bench --mechanisms goldberg5r``, also
+``bricard-line`` / ``bricard-plane``).
 
 Reads the summary :func:`benchmarks.synthesis.run_family` returns and writes ``<family>/results.csv.gz``
 (one row per method x problem x timing mode), ``<family>/summary.json`` and the markdown section that
@@ -22,7 +23,8 @@ FAMILY_CSV_COLUMNS = ("mechanism", "method", "family", "timing", "problem", "fit
 call's time / problems) or "single" (one call per problem)."""
 TARGET_SOLVED = 0.99
 TARGET_SPEEDUP = 50.0
-"""Issue 20's targets for ``oconnet+lm``: >= 99 % solved at 1e-9, >= 50x faster than DE per call and batched."""
+"""Issues 20 and 21's targets for ``oconnet+lm``: >= 99 % solved at 1e-9, >= 50x faster than DE per call and
+batched (on Bricard DE runs to a budget, so its time and these ratios are lower bounds)."""
 
 
 def write_family(summary: dict, out: Path) -> list[Path]:
