@@ -8,7 +8,8 @@ coordinates with the phases projected out (``agents.path_coordinates``).
   batched scorer call per iteration for all active rows, damped steps from the SVD of each row's
   column-scaled Jacobian, per-row damping (Nielsen's update, or MINPACK's step bound), accept/reject on
   the gain ratio, per-row statuses, and the fold crossing to the twin branch as the engine's hook
-  (``agents.path_coordinates.FoldCrossing``).
+  (``agents.path_coordinates.FoldCrossing``); where numba is present the same solve runs compiled
+  (``ocon_env.jit``, rows in parallel; ``OCON_JIT=0`` or ``compiled=False``: the engine on numpy).
 
 :func:`refine` refines one or several starts of one problem with either and returns the distinct
 solutions, best first: the helper a prior calls (``agents.path_refine`` runs the priors' rounds).
@@ -250,7 +251,7 @@ def lm_batch(
         and stall is not False
         and (stop_after is None or stop_after > 0)
     ):
-        from ocon_env.jit import api as J
+        from ocon_env.jit import api as J  # imports numba (optional): here only
 
         out = J.lm_solve(w, prob, z, branch, frame=frame, max_nfev=max_nfev, lam0=lam0, xtol=xtol, ftol=ftol,
                          fit_stop=fit_stop, stop_after=stop_after, solved_fit=solved_fit, stall=stall)  # fmt: skip

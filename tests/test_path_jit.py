@@ -233,3 +233,22 @@ def test_everything_imports_and_runs_without_numba(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stderr.count("numba is not installed") == 1
+
+
+def test_the_kernel_cache_is_dropped_when_a_source_changes(tmp_path, monkeypatch):
+    """numba keys a cached kernel by its own file only; ocon_env.jit.cache drops the package's cached
+    kernels when any file they read changes (a callee in another file, an imported constant)."""
+    from ocon_env.jit import cache
+
+    src = tmp_path / "kernel.py"
+    src.write_text("A = 1\n")
+    monkeypatch.setattr(cache, "_SOURCES", (src,))
+    monkeypatch.setattr(cache, "_HERE", tmp_path)
+    (tmp_path / "__pycache__").mkdir()
+    cached = tmp_path / "__pycache__" / "kernel.f-1.py311.nbi"
+    cached.write_text("")
+    assert cache.check() and not cached.exists()  # no stamp yet: dropped, stamped
+    cached.write_text("")
+    assert not cache.check() and cached.exists()  # unchanged sources: kept
+    src.write_text("A = 2\n")
+    assert cache.check() and not cached.exists()  # a changed source: dropped

@@ -18,7 +18,8 @@ The modules (imported only when numba is present; each imports only those listed
     lm          Levenberg-Marquardt (Nielsen damping from the SVD of the column-scaled Jacobian) over
                 (problem, start) rows in Bennett's Gate-1-safe coordinates, with lm_engine's statuses,
                 EnoughSolved, FitStalls and the fold crossing
-    api         the Python entry points: FAMILIES, fit, lm_rows
+    cache       numba's cache of the kernels dropped when any file they read changed
+    api         the Python entry points: FAMILIES, fit, lm_solve (import it only where numba is present)
 
 Bricard has no closed form for its curve (DESIGN.md section 11: it is traced by continuation), so it
 has no compiled point function here; its scorer stays ocon_env.family_path's.

@@ -14,8 +14,12 @@ import numpy as np
 from numba.core.errors import NumbaExperimentalFeatureWarning
 
 from .. import path as P
-from . import bennett, goldberg5r
-from .scorer import score_batch, score_serial
+from . import cache
+
+cache.check()  # before the kernels load from numba's cache
+
+from . import bennett, goldberg5r  # noqa: E402
+from .scorer import score_batch, score_serial  # noqa: E402
 
 if "NUMBA_THREADING_LAYER" not in os.environ:
     # numba's OpenMP layer leaves its threads spinning after each parallel region, which on 2 cores starved
