@@ -225,7 +225,7 @@ def test_a_later_pass_refines_more_starts_anew_only_where_the_first_failed():
     x, fit = _starts(probs, 3, np.random.default_rng(1))
     fake = fit.copy()
     fake[:, 0] = 1.0 + fake[:, 1:].max()  # rank the truth last: the first pass refines a far design
-    outs = _passes(probs, x, fake, ((1, SHORT), (None, ((3, 5),))), floor=None)
+    outs = _passes(probs, x, fake, ((1, SHORT), (None, ((4, 5),))), floor=None)
     for o in outs:
         assert o.extras["passes"] == 2 and o.starts == 4  # one start, then all four anew (the truth among them)
         assert o.solutions[0].fit <= 1e-9
