@@ -214,16 +214,17 @@ def _root() -> Path:
     return Path(__file__).resolve().parents[1]
 
 
-def _is_path_prior(pt: Path) -> bool:
-    """A shipped path-synthesis prior (``ocon_net.path_prior``: named ``path-*``, card format ``ocon_net-path-...``),
-    which the paper's ``oconnet`` method cannot load."""
-    if pt.stem.startswith("path-"):
+def _is_prior(pt: Path) -> bool:
+    """A shipped path or motion prior (``ocon_net.path_prior``, ``ocon_net.motion_prior``: named ``path-*`` or
+    ``motion-*``, card format ``ocon_net-path-...`` / ``ocon_net-motion-...``), which the paper's ``oconnet``
+    method cannot load."""
+    if pt.stem.startswith(("path-", "motion-")):
         return True
     try:
         card = json.loads(pt.with_suffix(".json").read_text())
     except (OSError, ValueError):
         return False
-    return isinstance(card, dict) and str(card.get("format", "")).startswith("ocon_net-path")
+    return isinstance(card, dict) and str(card.get("format", "")).startswith(("ocon_net-path", "ocon_net-motion"))
 
 
 def _card_mechanism(pt: Path) -> str:
@@ -237,9 +238,9 @@ def _card_mechanism(pt: Path) -> str:
 
 def shipped_checkpoints(mechanism: str = "bennett") -> list[str]:
     """Names of the paper-task checkpoints ocon_net ships for ``mechanism`` (``ocon_net/pretrained/<name>.pt``;
-    path priors and other families' models excluded: a Goldberg model cannot answer a Bennett problem)."""
+    path and motion priors and other families' models excluded: a Goldberg model cannot answer a Bennett problem)."""
     pts = (_root() / "ocon_net" / "pretrained").glob("*.pt")
-    return sorted(f.stem for f in pts if not _is_path_prior(f) and _card_mechanism(f) == mechanism)
+    return sorted(f.stem for f in pts if not _is_prior(f) and _card_mechanism(f) == mechanism)
 
 
 def mlp_reference_shipped() -> bool:

@@ -27,10 +27,19 @@ from ocon_net.pretrained import PRETRAINED_DIR
 
 PAPER_CHECKPOINTS = ("mlp-reference", "oconnet-compact", "oconnet-paper")
 """ocon_net/pretrained/<name>.pt + .json: the paper task's models (``ocon_net.load_pretrained``)."""
-FAMILY_CHECKPOINTS = (("oconnet-goldberg5r", "goldberg5r"), ("mlp-reference-goldberg5r", "goldberg5r"))
+FAMILY_CHECKPOINTS = (
+    ("oconnet-goldberg5r", "goldberg5r"),
+    ("mlp-reference-goldberg5r", "goldberg5r"),
+    ("oconnet-bricard-line", "bricard-line"),
+    ("mlp-reference-bricard-line", "bricard-line"),
+    ("oconnet-bricard-plane", "bricard-plane"),
+    ("mlp-reference-bricard-plane", "bricard-plane"),
+)
 """ocon_net/pretrained/<name>.pt + .json: models of another family (``ocon_net.pretrained.load``), with the family."""
 PATH_PRIORS = ("path-prior",)
 """ocon_net/pretrained/<name>.pt + .json: path priors (``ocon_net.path_prior.load``)."""
+MOTION_PRIORS = ("motion-prior",)
+"""ocon_net/pretrained/<name>.pt + .json: the motion prior (``ocon_net.motion_prior``)."""
 REPORTS = (
     "evaluate_oconnet-compact.txt",
     "fig3_oconnet-compact.png",
@@ -51,7 +60,7 @@ PATH_POLICIES = ("sac-path",)
 
 def test_the_shipped_folders_hold_exactly_these_artefacts():
     """A new artefact is added to the lists above (so that it is loaded here); a lost one fails."""
-    checkpoints = PAPER_CHECKPOINTS + tuple(n for n, _ in FAMILY_CHECKPOINTS) + PATH_PRIORS
+    checkpoints = PAPER_CHECKPOINTS + tuple(n for n, _ in FAMILY_CHECKPOINTS) + PATH_PRIORS + MOTION_PRIORS
     pretrained = {f"{n}{ext}" for n in checkpoints for ext in (".pt", ".json")} | set(REPORTS)
     assert {p.name for p in PRETRAINED_DIR.iterdir() if p.is_file()} == pretrained
     names = [f"{a}-{m}" for a, m in BENNETT_POLICIES] + list(PATH_POLICIES)
@@ -63,7 +72,7 @@ def test_the_shipped_folders_hold_exactly_these_artefacts():
 def test_every_registered_method_is_available():
     """Every trained artefact a method needs ships, so no method may be unavailable in this checkout."""
     assert agents.methods(available=True, task=None) == agents.methods(task=None)
-    for family in ("goldberg5r",):
+    for family in ("goldberg5r", "bricard-line", "bricard-plane"):
         assert agents.methods(available=True, mechanism=family) == agents.methods(mechanism=family)
 
 
