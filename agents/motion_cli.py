@@ -25,8 +25,11 @@ def register(sub) -> None:
         "writes the design file (task motion) for `ocon show` / `ocon export`.",
     )
     p.add_argument("--poses", type=Path, required=True, help="poses file (.csv or .txt), (N, 7) or (N, 12)")
-    p.add_argument("--method", default="analytic", choices=("analytic", "lm"), help="analytic: Bennett's "
-                   "closed form, exactly 3 poses (default); lm: least squares from several starts, any N >= 3")  # fmt: skip
+    # no argparse choices: the registry's motion names (agents.motion.MOTION_METHODS) would import numpy here
+    p.add_argument("--method", default="analytic", help="analytic: Bennett's closed form, exactly 3 poses "
+                   "(default); lm: least squares from several starts, any N >= 3; multistart_lm, de, cma: search "
+                   "baselines polished by lm; oconnet+lm: the learned prior's hypotheses refined by lm (slower and "
+                   "less reliable than lm: benchmarks/results/motion/prior.md)")  # fmt: skip
     p.add_argument("--mechanism", default="bennett", help="the family (ocon_env.mechanisms.names(); default "
                    "bennett); another family takes --method lm")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="rng seed of lm's random starts (default: 0)")
