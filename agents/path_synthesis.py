@@ -66,7 +66,8 @@ def synthesize_path(
 
     ``mechanism``: another family (``ocon_env.mechanisms.names()``) goes to
     :func:`agents.family_path_synthesis.synthesize_family_path` (methods ``multistart_lm`` and ``atlas+lm``,
-    free timing, world frame, option ``link``; its designs are ``ocon_env.placed.PlacedLinkage``).
+    free timing, world frame, options ``ground`` and ``link``; its designs are ``ocon_env.placed.PlacedLinkage``),
+    and so does Bennett with a ``ground`` or ``link`` option (DESIGN.md section 13's relabeled loop).
 
     Args:
         waypoints: world positions in the user's units.
@@ -86,7 +87,9 @@ def synthesize_path(
         (``lm_batch``) solves a batch in one call; each result then carries the batch's wall time / B and
         ``extras["batch"] = B``.
     """
-    if mechanism != "bennett" and mechanisms.get(mechanism).name != "bennett":
+    # Bennett with another ground or coupler link is a relabeled loop: the family path code serves it
+    relabeled = "ground" in options or "link" in options
+    if relabeled or (mechanism != "bennett" and mechanisms.get(mechanism).name != "bennett"):
         return synthesize_family_path(waypoints, method, mechanism=mechanism, timing=timing, frame=frame, delta=delta,
                                       n_solutions=n_solutions, rng=rng, budget=budget, x0=x0, **options)  # fmt: skip
     try:

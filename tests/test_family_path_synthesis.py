@@ -323,3 +323,12 @@ def test_bennett_with_another_ground_runs_the_family_methods(tmp_path, capsys):
     assert loop <= 1e-12 and dist <= 1e-8
     with pytest.raises(ValueError, match="only a Bennett linkage"):
         contents.design.to_bennett()
+
+
+def test_the_front_door_routes_bennett_with_a_ground_to_the_family_methods():
+    """synthesize_path(..., ground=) on Bennett is the relabeled loop of section 13, not an unknown option."""
+    pr = random_problem(reground("bennett", 1), np.random.default_rng(0), 6)  # the CLI test's problem
+    res = agents.synthesize_path(pr["wp"], "multistart_lm", ground=1, rng=0, starts=64)
+    assert isinstance(res.design, PlacedLinkage) and res.design.ground == 1 and res.fit <= TOL
+    with pytest.raises(ValueError, match="valid methods: multistart_lm"):
+        agents.synthesize_path(pr["wp"], "oconnet+lm", ground=1)
