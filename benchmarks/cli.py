@@ -26,7 +26,8 @@ LM from one random start.
 
 {coverage}
 
---quick (the default; target: 5 minutes on 2 cores with the default workers): the paper's fast
+--quick (the default; target: 5 minutes on 2 cores with the default workers; measured 296 s with 2 workers and
+340 s with 1 on an AMD EPYC 2-core that other jobs shared, load average 3.5): the paper's fast
 (vectorized) methods on 2,000 problems (300 outside the main case), per-problem methods on 100 (25), global searches on 10 (and
 outside the paper protocol only DE); path searches on 3 problems per case of `path` (outside it only
 multistart_lm, on 2) with a budget of 2,500 design evaluations each, vectorized path methods and the references on 50 (10),
