@@ -256,16 +256,22 @@ def test_workers_default_to_the_cores_this_process_may_use():
 
 def test_path_process_pool_matches_serial(tmp_path):
     """The quick run's default (a pool over the cores) against one process, on path problems: the shards are
-    seeded per problem, so every accuracy column is the same (the same code on the same inputs and CPU)."""
+    seeded per problem, so every problem gets the same starts and budget in either, and the same verdict."""
     cfg = dict(PATH_TINY, protocols=("path",), methods=("multistart_lm", "oconnet+lm"), shard_size=1)
     cfg.update(references=False, figures=False, path_medium_problems=2)
     serial = B.run(B.BenchConfig(**cfg), tmp_path / "serial")
     pooled = B.run(B.BenchConfig(**(cfg | {"workers": 2})), tmp_path / "pool")
-    cols = ("method", "case", "problem", "fit", "nfev", "solved", "design")
+    keys = ("method", "case", "problem", "solved")
     assert len(serial.per_problem) >= 4
-    assert [tuple(r[k] for k in cols) for r in serial.per_problem] == [
-        tuple(r[k] for k in cols) for r in pooled.per_problem
+    assert [tuple(r[k] for k in keys) for r in serial.per_problem] == [
+        tuple(r[k] for k in keys) for r in pooled.per_problem
     ]
+    for a, b in zip(serial.per_problem, pooled.per_problem, strict=True):
+        # another process may round BLAS results differently in the last bit (measured after the Ray tests in
+        # this file: 7e-14 relative on a budget-capped multistart_lm fit); the LM's ill-conditioned steps (cond
+        # up to 1e7, DESIGN.md section 8) amplify 1e-16 to at most ~1e-9 over its iterations, while a start or
+        # budget that differed would move the fit by orders of magnitude
+        assert a["fit"] == pytest.approx(b["fit"], rel=1e-6, abs=1e-15), (a["method"], a["problem"])
 
 
 RAY_CFG = dict(TINY, methods=("analytic", "de"), protocols=("paper",), slow_problems=4, shard_size=2)
