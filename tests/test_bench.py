@@ -700,3 +700,17 @@ def test_checkpoint_rows_are_the_familys_own():
     bennett, goldberg = bm.shipped_checkpoints(), bm.shipped_checkpoints("goldberg5r")
     assert "oconnet-compact" in bennett and "oconnet-goldberg5r" in goldberg
     assert not set(bennett) & set(goldberg)
+
+
+def test_pool_workers_start_with_a_one_thread_blas(monkeypatch):
+    """Workers are spawned with one BLAS thread each (executors._one_blas_thread); a value the user set is
+    kept, and this process's environment is restored after."""
+    import os
+
+    from benchmarks.suite import executors
+
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")
+    with executors._one_blas_thread():
+        assert os.environ["OPENBLAS_NUM_THREADS"] == "1" and os.environ["OMP_NUM_THREADS"] == "3"
+    assert "OPENBLAS_NUM_THREADS" not in os.environ and os.environ["OMP_NUM_THREADS"] == "3"

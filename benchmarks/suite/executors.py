@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterator
+from contextlib import contextmanager
 
 from . import worker
 from .config import BenchConfig
@@ -34,6 +35,26 @@ def _failed(task: Task, what: str, exc: BaseException) -> dict:
     return dict(method=task.method, idx=list(task.idx), error=f"{what}: {type(exc).__name__}: {exc}")
 
 
+_BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextmanager
+def _one_blas_thread():
+    """One worker per core, each with a one-thread BLAS: spawned children read these variables when they
+    import numpy. Two workers with OpenBLAS's default thread count oversubscribe 2 cores, and the LM's
+    batched SVDs then ran up to 200x slower (measured on a loaded 2-core machine). A value the user set is
+    kept; this process's environment is restored after."""
+    saved = {v: os.environ.get(v) for v in _BLAS_THREADS}
+    for v in _BLAS_THREADS:
+        os.environ.setdefault(v, "1")
+    try:
+        yield
+    finally:
+        for v, old in saved.items():
+            if old is None:
+                os.environ.pop(v, None)
+
+
 def _execute_serial(tasks):
     run_task = worker.run_task
     for t in tasks:
@@ -47,7 +68,8 @@ def _execute_pool(tasks, workers: int):
     run_task = worker.run_task
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
     try:
-        futures = {pool.submit(run_task, t): t for t in tasks}
+        with _one_blas_thread():  # the workers start while the shards are submitted
+            futures = {pool.submit(run_task, t): t for t in tasks}
         for fut in as_completed(futures):
             t = futures[fut]
             try:
