@@ -11,6 +11,9 @@ from ocon_env.config_args import add_dataclass, build
 
 DEFAULT_FAMILIES = ("bennett", "goldberg5r")
 """The families ``ocon bench`` runs by default (another family only where the paper protocol runs)."""
+FULL_FAMILIES = DEFAULT_FAMILIES + ("bricard-line", "bricard-plane")
+"""The families of ``ocon bench --full``: Bricard's paper task has a continuation solve in every scoring
+(about 25 minutes a kind on 2 loaded cores), too slow for the quick run."""
 
 _DESCRIPTION = """\
 Run every synthesis method of the registry on the same seeded problems, for both tasks, with the shipped
@@ -43,7 +46,9 @@ Rerunning with the same --out resumes: finished shards whose configuration hash 
 Goldberg 5R's paper task (agents.synthesize(..., mechanism="goldberg5r"): every method that serves it on the test split
 of its default dataset, exact features; --quick: vectorized methods on 300 problems and 20 single calls,
 de and cma on 8, about half a minute) into <out>/goldberg5r/ and a section of table.md; --mechanisms bennett
-runs Bennett's alone.
+runs Bennett's alone. --full also benches bricard-line and bricard-plane (Bricard's paper task: 24 / 22 test
+problems, DE and CMA-ES capped at 600 scored shapes; about 25 minutes a kind on 2 loaded cores, so not in
+--quick; --mechanisms bricard-line runs one alone).
 """
 
 _EPILOG = """\
@@ -131,7 +136,8 @@ def register(sub) -> None:
         default=None,
         metavar="NAMES",
         help="families to bench (comma separated; default: bennett,goldberg5r when the paper protocol runs, "
-        "else bennett; bennett: the paper's task and path synthesis; goldberg5r: the Goldberg 5R's paper task)",
+        "with --full also bricard-line,bricard-plane, else bennett; bennett: the paper's task and path synthesis; "
+        "another family: its paper task)",
     )
     p.add_argument(
         "--list-methods", action="store_true", help="print the registry's methods and their families, then exit"
@@ -176,7 +182,8 @@ def _bench(ns: argparse.Namespace) -> int:
 
     protocols = DEFAULT_PROTOCOLS if ns.protocols is None else tuple(p for group in ns.protocols for p in group)
     # another family has only the paper's task: by default it joins whenever that protocol runs
-    wanted = ns.mechanisms or (DEFAULT_FAMILIES if "paper" in protocols else ("bennett",))
+    families_of_mode = FULL_FAMILIES if ns.mode == "full" else DEFAULT_FAMILIES
+    wanted = ns.mechanisms or (families_of_mode if "paper" in protocols else ("bennett",))
     try:
         mechs = tuple(dict.fromkeys(families.get(m).name for m in wanted))
     except ValueError as exc:
