@@ -224,7 +224,10 @@ def test_auto_says_why_on_collinear_points(monkeypatch):
     res = path_auto.synthesize_path_auto(pts, report=lines.append)
     assert lines[0].startswith("note: the waypoints are collinear")
     assert stages[0] == ("oconnet+lm", path_auto.STALL)
-    assert res.nfev < 4000  # without the stall rule: 8,088 evaluations to reach 6.7e-7
+    # the stall rule at least halves the evaluations of the same call without it (measured here: 4,367 against
+    # 10,164 to reach 6.7e-7 since the ranked passes; 8,088 against < 4,000 before them)
+    unstalled = agents.synthesize_path(pts, "oconnet+lm")
+    assert res.nfev < 0.5 * unstalled.nfev
     assert res.extras["stalled"]
     assert [m for m, _ in stages] == ["oconnet+lm", "atlas+lm"]  # no multistart_lm
     assert any("no longer falls under LM" in line for line in lines)
