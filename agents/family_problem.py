@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ocon_env import mechanisms
-from ocon_env.family_env import drivable as env_drivable
+from ocon_env.family_path import drivable as env_drivable  # not family_env: it imports gymnasium
 from ocon_env.protocol import INFEASIBLE_FIT, Protocol
 
 from .problem import make_problem
@@ -48,7 +48,7 @@ def continuation_family(m) -> bool:
 
 
 def drivable(m, x: np.ndarray) -> np.ndarray:
-    """Mask (...) of shapes x (..., k) the protocol can score (``ocon_env.family_env.drivable``, batched):
+    """Mask (...) of shapes x (..., k) the protocol can score (``ocon_env.family_path.drivable``, batched):
     feasible and, for a continuation family, an input that turns through a full revolution (a rocking input
     has no configuration at some angles; the dataset's protocol drives one revolution). ``feasible`` runs
     on the whole batch first: it traces the uncached shapes together (16 ms a shape in a batch of 20,

@@ -449,16 +449,10 @@ class FamilyEnv(gym.Env):
         self._info0 = info
 
 
-def drivable(mechanism, x) -> bool:
-    """Whether one raw shape x (k,) can be scored by the protocol: feasible (assembled) and its input turns
-    through a full revolution. Families with a closed form turn fully wherever feasible; a continuation
-    family (Bricard: ``input_range``) may rock, and then has no configuration at some input angles, so
-    its proposal scores :data:`INFEASIBLE_FIT` like one that does not assemble."""
-    m = get(mechanism)
-    if not bool(m.feasible(x)):
-        return False
-    turns = getattr(m, "input_range", None)
-    return turns is None or bool(turns(np.asarray(x, dtype=np.float64))[2])
+drivable = FP.drivable
+"""Whether one raw shape x (k,) can be scored by the protocol: feasible (assembled) and its input turns
+through a full revolution (``ocon_env.family_path.drivable``, any ground); a proposal that is not scores
+:data:`INFEASIBLE_FIT` like one that does not assemble."""
 
 
 class BricardEnv(FamilyEnv):

@@ -202,7 +202,7 @@ def fit(
 def drivable(mechanism, shape) -> bool:
     """Whether one shape (k,) is scored: feasible, and its input turns through a full revolution (a traced
     family's input may rock, ``Bricard.input_range``: then it has no configuration at some input angles; the
-    rule of ``ocon_env.family_env.drivable``, here for any ground too)."""
+    rule of every family env and scorer, for any ground)."""
     m = get(mechanism)
     if not bool(m.feasible(shape)):
         return False

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ocon_env import features as F
-from ocon_env.family_env import drivable as env_drivable
+from ocon_env.family_path import drivable as env_drivable  # not family_env: it imports gymnasium
 from ocon_env.mechanisms import get as get_mechanism
 from ocon_env.metrics import wrap_angle
 from ocon_env.protocol import INFEASIBLE_FIT, Protocol
@@ -115,7 +115,7 @@ def shapes_of_targets(t, mechanism: str) -> np.ndarray:
 
 def drivable(mechanism: str, shape) -> np.ndarray:
     """Mask (N,) of shapes (N, k) the protocol can trace through a revolution: feasible, and an input that
-    turns fully (``ocon_env.family_env.drivable``; a Bricard shape whose input rocks has no configuration
+    turns fully (``ocon_env.family_path.drivable``; a Bricard shape whose input rocks has no configuration
     at some angles). ``feasible`` runs on the batch first, tracing the uncached shapes together."""
     mech = get_mechanism(mechanism)
     shape = np.asarray(shape, dtype=np.float64)

@@ -417,3 +417,18 @@ def test_shipped_bennett_configs_predate_the_mechanism_field_and_load_strict():
         assert "mechanism" not in model.card["model_config"]  # written before the field: the default applies
         assert model.cfg.mechanism == "bennett"
         assert model(torch.zeros(2, 3, 7))["logits"].shape == (2, 3)
+
+
+def test_training_imports_without_gymnasium_sb3_or_cvxpy():
+    """The GPU machine's image has torch, numpy, scipy, matplotlib and tqdm only: training (Bennett's and every
+    family's, and the path and motion priors) must import none of the env / agent extras (a fresh process, so
+    that modules other tests loaded do not count)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; import ocon_net.train, ocon_net.family, ocon_net.path_prior, ocon_net.motion_prior; "
+        "print(sorted({'gymnasium', 'stable_baselines3', 'cvxpy'} & set(sys.modules)))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr
