@@ -42,7 +42,7 @@ from ocon_env.config_io import DictConfig
 from ocon_env.path import canonicalize
 
 from .model import SetPool, mlp
-from .path_prior import _Block, _rotation_6d  # the path prior's attention block and 6-D rotation decode
+from .path_prior import AttentionBlock, rotation_6d  # the path prior's attention block and 6-D decode
 
 FORMAT = "ocon_net-motion-prior-v1"
 OUT_PER_HYPOTHESIS = 23
@@ -93,7 +93,7 @@ class MotionPrior(nn.Module):
         self.cfg = cfg
         d = cfg.width
         self.pose = mlp((TOKEN, d, d), norm=True, dropout=0.0)
-        self.blocks = nn.ModuleList(_Block(d, cfg.heads) for _ in range(cfg.blocks))
+        self.blocks = nn.ModuleList(AttentionBlock(d, cfg.heads) for _ in range(cfg.blocks))
         self.pool = SetPool(d, "attn+max", d)
         self.head = nn.Sequential(
             nn.Linear(self.pool.out_dim, 2 * d), nn.LayerNorm(2 * d), nn.GELU(), nn.Linear(2 * d, 2 * d), nn.GELU(),
@@ -143,8 +143,8 @@ def decode(raw: torch.Tensor) -> dict:
         "alpha": torch.atan2(raw[..., 0], raw[..., 1]),
         "beta": torch.atan2(raw[..., 2], raw[..., 3]),
         "s": sign * torch.exp(raw[..., 4].clamp(-5.0, 5.0)),
-        "base": _homogeneous(_rotation_6d(raw[..., 5:11]), raw[..., 11:14]),
-        "body": _homogeneous(_rotation_6d(raw[..., 14:20]), raw[..., 20:23]),
+        "base": _homogeneous(rotation_6d(raw[..., 5:11]), raw[..., 11:14]),
+        "body": _homogeneous(rotation_6d(raw[..., 14:20]), raw[..., 20:23]),
     }
 
 

@@ -115,7 +115,7 @@ class PathPriorConfig(DictConfig):
             raise ValueError(f"wide_n_waypoints must be >= 3, got {self.wide_n_waypoints}")
 
 
-class _Block(nn.Module):
+class AttentionBlock(nn.Module):
     """Pre-norm self-attention + MLP over the point axis (no positions: permutation-equivariant)."""
 
     def __init__(self, d: int, heads: int):
@@ -138,7 +138,7 @@ class PathPrior(nn.Module):
         self.cfg = cfg
         d = cfg.width
         self.point = mlp((3, d, d), norm=True, dropout=0.0)
-        self.blocks = nn.ModuleList(_Block(d, cfg.heads) for _ in range(cfg.blocks))
+        self.blocks = nn.ModuleList(AttentionBlock(d, cfg.heads) for _ in range(cfg.blocks))
         self.pool = SetPool(d, "attn+max", d)
         self.head = nn.Sequential(
             nn.Linear(self.pool.out_dim, 2 * d), nn.LayerNorm(2 * d), nn.GELU(), nn.Linear(2 * d, 2 * d), nn.GELU(),
@@ -163,7 +163,7 @@ class PathPrior(nn.Module):
 # -- decoding ---------------------------------------------------------------------------------------------
 
 
-def _rotation_6d(r: torch.Tensor) -> torch.Tensor:
+def rotation_6d(r: torch.Tensor) -> torch.Tensor:
     """Gram-Schmidt of two 3-vectors -> rotation matrices (..., 3, 3) with those columns (Zhou et al.)."""
     a, b = r[..., :3], r[..., 3:6]
     e1 = a / a.norm(dim=-1, keepdim=True).clamp_min(1e-8)
@@ -195,7 +195,7 @@ def decode(raw: torch.Tensor) -> dict:
         "twist23": _COORDS.torch_twist23(a12, s, _RATIO_CLAMP),
         "log_s": raw[..., 3],
         "q": raw[..., 4:7],
-        "rotation": _rotation_6d(raw[..., 7:13]),
+        "rotation": rotation_6d(raw[..., 7:13]),
         "t": raw[..., 13:16],
     }
 
