@@ -530,6 +530,8 @@ def _finalize_shapes(m: Method, problem: ShapeProblem, raw: SolverOutput, fit_to
 
 
 def describe(name: str, mechanism: str = "bennett") -> str:
-    """The one-line summary and the options docstring of a method (its solver for family ``mechanism``)."""
-    m = get_method(name, mechanism=mechanism)
+    """The one-line summary and the options docstring of a method (its solver for family ``mechanism``); the
+    name's prefix picks the task (``path:``, ``motion:``; none: the paper's task)."""
+    task = "path" if name.startswith(PATH_PREFIX) else "motion" if name.startswith(MOTION_PREFIX) else "bennett"
+    m = get_method(name, task=task, mechanism=mechanism)
     return f"{m.name} ({m.kind}): {m.summary}\n\n{inspect.getdoc(m.solver(_mechanism_name(mechanism))) or ''}"

@@ -53,6 +53,9 @@ def test_registry_names():
     with pytest.raises(ValueError, match="valid methods: analytic, de"):
         agents.synthesize(W, "gradient_descent", c99=C99)
     assert "lm" in agents.describe("lm")
+    for task in ("path", "motion"):  # every task's names describe themselves (the prefix picks the task)
+        for name in agents.methods(task=task):
+            assert agents.describe(name).startswith(name + " (")
 
 
 def test_registry_facts():
