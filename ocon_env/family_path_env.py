@@ -22,6 +22,7 @@ from .env import LOG_EPS
 from .family_codec import PlacedCodec
 from .family_env import _LOG_FIT_MAX, _TWO_PI, OBS_BOUND, _check_common, _fresh, bricard_mechanism, drivable
 from .mechanisms import get
+from .path_env import render_path_frame
 from .protocol import INFEASIBLE_FIT
 
 
@@ -241,29 +242,11 @@ class FamilyPathEnv(gym.Env):
         return info
 
     def render(self):
-        if self.render_mode is None:
-            gym.logger.warn("render() called without render_mode; create the env with render_mode='rgb_array'")
-            return None
-        if self._wp is None:
-            raise RuntimeError("FamilyPathEnv.render() called before reset(); call reset() first")
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-
-        fig = Figure(figsize=(4.8, 4.8), dpi=100)
-        canvas = FigureCanvasAgg(fig)
-        ax = fig.add_subplot(projection="3d")
-        ax.scatter(*self._wp.T, marker="*", s=120, color="tab:orange", depthshade=False, label="waypoints")
-        title = f"step {self._t}"
-        if self._last is not None and bool(self._last[1].feasible):
-            x, r = self._last
+        def proposal(x, r):
             curve = FP.trace(self.mechanism, x, np.linspace(0.0, _TWO_PI, 181), link=self.link)
-            ax.plot(*curve.T, "-", color="tab:red", lw=1.2, label="proposal")
-            title += f"  fit {float(r.fit):.3g}"
-        ax.legend(loc="upper left", fontsize=7)
-        ax.tick_params(labelsize=6)
-        ax.set_title(title, fontsize=8)
-        canvas.draw()
-        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+            return [(curve, "-", dict(color="tab:red", lw=1.2, label="proposal"))]
+
+        return render_path_frame(self, "FamilyPathEnv", proposal)
 
     def close(self):
         self._active = False

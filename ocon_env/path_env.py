@@ -391,35 +391,17 @@ class BennettPathEnv(gym.Env):
         return {k: v.copy() for k, v in self._info0.items()}
 
     def render(self):
-        if self.render_mode is None:
-            gym.logger.warn("render() called without render_mode; create the env with render_mode='rgb_array'")
-            return None
-        if self._wp is None:
-            raise RuntimeError("BennettPathEnv.render() called before reset(); call reset() first")
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-
-        fig = Figure(figsize=(4.8, 4.8), dpi=100)
-        canvas = FigureCanvasAgg(fig)
-        ax = fig.add_subplot(projection="3d")
-        ax.scatter(*self._wp.T, marker="*", s=120, color="tab:orange", depthshade=False, label="waypoints")
-        title = f"step {self._t}"
-        if self._last is not None and bool(self._last[1].feasible):
-            x, r = self._last
+        def proposal(x, r):
             d = P.Design.from_vector(_posed(x, self.frame))
-            curve = d.trace(np.linspace(0.0, _TWO_PI, 181))
-            ax.plot(*curve.T, "-", color="tab:red", lw=1.2, label="proposal")
             j = d.joints(float(r.theta[0]))
-            loop = np.vstack([j, j[:1]])
-            ax.plot(*loop.T, "-o", color="0.3", lw=2, ms=3, label="linkage")
             pt = d.trace(float(r.theta[0]))
-            ax.plot(*np.stack([j[1], pt, j[2]]).T, "-", color="tab:green", lw=1.5, label="coupler")
-            title += f"  fit {float(r.fit):.3g}"
-        ax.legend(loc="upper left", fontsize=7)
-        ax.tick_params(labelsize=6)
-        ax.set_title(title, fontsize=8)
-        canvas.draw()
-        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+            return [
+                (d.trace(np.linspace(0.0, _TWO_PI, 181)), "-", dict(color="tab:red", lw=1.2, label="proposal")),
+                (np.vstack([j, j[:1]]), "-o", dict(color="0.3", lw=2, ms=3, label="linkage")),
+                (np.stack([j[1], pt, j[2]]), "-", dict(color="tab:green", lw=1.5, label="coupler")),
+            ]
+
+        return render_path_frame(self, "BennettPathEnv", proposal)
 
     def close(self):
         self._active = False
@@ -519,6 +501,36 @@ class BennettPathEnv(gym.Env):
             else:
                 info["true_x_canonical"] = prob["x"]
         self._info0 = info
+
+
+def render_path_frame(env, name: str, proposal):
+    """The rgb_array frame of a path environment (``BennettPathEnv``, ``FamilyPathEnv``): the episode's
+    waypoints (``env._wp``) and, when the last proposal ``env._last = (x, fit result)`` was feasible, the
+    lines ``proposal(x, r)`` returns, each (points (M, 3), matplotlib format, style), with its fit in the title.
+    None (and a warning) without a render mode; a ``RuntimeError`` before the first reset."""
+    if env.render_mode is None:
+        gym.logger.warn("render() called without render_mode; create the env with render_mode='rgb_array'")
+        return None
+    if env._wp is None:
+        raise RuntimeError(f"{name}.render() called before reset(); call reset() first")
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(4.8, 4.8), dpi=100)
+    canvas = FigureCanvasAgg(fig)
+    ax = fig.add_subplot(projection="3d")
+    ax.scatter(*env._wp.T, marker="*", s=120, color="tab:orange", depthshade=False, label="waypoints")
+    title = f"step {env._t}"
+    if env._last is not None and bool(env._last[1].feasible):
+        x, r = env._last
+        for pts, fmt, style in proposal(x, r):
+            ax.plot(*np.asarray(pts).T, fmt, **style)
+        title += f"  fit {float(r.fit):.3g}"
+    ax.legend(loc="upper left", fontsize=7)
+    ax.tick_params(labelsize=6)
+    ax.set_title(title, fontsize=8)
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
 
 def _posed(x: np.ndarray, frame: str) -> np.ndarray:
